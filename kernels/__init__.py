@@ -1,0 +1,10 @@
+"""GPU particle-based self-collision detection for cloth (Ji & Liu 2011), in Numba CUDA.
+
+Importing this package picks the CUDA backend first (see ``_backend``): a real
+GPU when the driver reports one, otherwise the CUDA simulator.
+"""
+
+from ._backend import IS_SIMULATOR, backend_description, device_name  # noqa: F401  (must be first)
+from .pipeline import METHODS, DetectResult, detect  # noqa: E402,F401
+
+__all__ = ["detect", "DetectResult", "METHODS", "IS_SIMULATOR", "device_name", "backend_description"]

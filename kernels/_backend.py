@@ -1,0 +1,90 @@
+"""Pick the CUDA backend before numba is imported.
+
+Numba decides once, at its first import, whether ``numba.cuda`` is the real CUDA
+target or the CUDA simulator (``NUMBA_ENABLE_CUDASIM=1``).  So the choice has to
+be made *before* anything imports numba, which is why ``kernels/__init__.py``
+imports this module first.
+
+Rules, in order:
+
+1. ``NUMBA_ENABLE_CUDASIM`` set by the user (to anything) is respected.
+2. numba already imported: whatever it chose stands (we cannot change it).
+3. Otherwise we ask the CUDA driver directly (``libcuda`` through ctypes, no
+   numba involved) whether a GPU is present; if not, we turn the simulator on,
+   so every script in this project runs on a CPU-only machine unchanged.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import ctypes
+import os
+import sys
+
+
+def _driver_sees_a_gpu() -> bool:
+    for name in ("libcuda.so.1", "libcuda.so", "nvcuda.dll"):
+        try:
+            lib = ctypes.CDLL(name)
+        except OSError:
+            continue
+        try:
+            if lib.cuInit(0) != 0:
+                return False
+            count = ctypes.c_int(0)
+            if lib.cuDeviceGetCount(ctypes.byref(count)) != 0:
+                return False
+            return count.value > 0
+        except AttributeError:
+            return False
+    return False
+
+
+FELL_BACK_TO_SIMULATOR = False
+if "NUMBA_ENABLE_CUDASIM" not in os.environ and "numba" not in sys.modules:
+    if not _driver_sees_a_gpu():
+        os.environ["NUMBA_ENABLE_CUDASIM"] = "1"
+        FELL_BACK_TO_SIMULATOR = True
+
+import numba  # noqa: E402  (must come after the choice above)
+from numba import cuda  # noqa: E402
+
+IS_SIMULATOR: bool = bool(numba.config.ENABLE_CUDASIM)
+
+
+@contextlib.contextmanager
+def barrier_friendly_simulator():
+    """Speed up kernels full of ``syncthreads`` in the simulator; a no-op on a GPU.
+
+    The simulator runs one Python thread per CUDA thread; at every barrier each of
+    them waits for the GIL, which is handed over every 5 ms by default.  A short
+    interval makes the scan about 5x faster there, but it slows barrier-free
+    kernels (the simulator's scheduler polls its threads), so it is set only
+    around the kernels that need it.
+    """
+    if not IS_SIMULATOR:
+        yield
+        return
+    old = sys.getswitchinterval()
+    sys.setswitchinterval(1e-4)
+    try:
+        yield
+    finally:
+        sys.setswitchinterval(old)
+
+
+def device_name() -> str:
+    """Human-readable name of the device the kernels run on."""
+    if IS_SIMULATOR:
+        return "CUDA simulator (CPU)"
+    name = cuda.get_current_device().name
+    return name.decode() if isinstance(name, bytes) else str(name)
+
+
+def backend_description() -> str:
+    """One line saying where kernels run, and why (for scripts to print)."""
+    if not IS_SIMULATOR:
+        return f"running on GPU: {device_name()}"
+    why = ("no CUDA GPU was found, so the CUDA simulator was switched on"
+           if FELL_BACK_TO_SIMULATOR else "NUMBA_ENABLE_CUDASIM=1 is set")
+    return f"running in the CUDA simulator on the CPU ({why}); sizes are kept small and timings are not GPU timings"

@@ -1,0 +1,23 @@
+"""Stage 1: per-particle swept-sphere AABBs (the paper's ``tex_ABmin`` / ``tex_ABmax``).
+
+A sphere of radius R whose centre moves linearly from x0 to x1 stays inside the
+box ``min(x0, x1) - R .. max(x0, x1) + R`` on every axis.  Two particles whose
+boxes are disjoint cannot touch this step: that is all the culling there is.
+"""
+
+from __future__ import annotations
+
+from numba import cuda
+
+TPB_BOUNDS = 128
+
+
+@cuda.jit
+def swept_sphere_bounds(x0, x1, radius, lo, hi):
+    i = cuda.grid(1)
+    if i < x0.shape[0]:
+        for axis in range(3):
+            a = x0[i, axis]
+            b = x1[i, axis]
+            lo[i, axis] = min(a, b) - radius
+            hi[i, axis] = max(a, b) + radius

@@ -1,0 +1,86 @@
+"""Stage 4: turn slots into pairs and times of impact (the paper's pass 2).
+
+Two versions, same output:
+
+* ``emit_paper`` (Algorithm 2, Fig. 6): one thread per *slot* s.  It finds the
+  owner i of s (the last i with ``offsets[i] <= s``: the paper's ``tex_Related``
+  G channel, found here by binary search in the scan instead of a stored table)
+  and the rank ``B = s - offsets[i]`` (the B channel), then re-runs i's partner
+  tests until the B-th hit, which names j.  It repeats pass 1's tests, as the
+  paper admits, but every thread's work is bounded by (n - 1) / 2 tests.
+* ``emit_direct``: one thread per *primitive* re-walks its partners once and
+  writes every hit from its own offset.  No binary search, no repeated prefix of
+  tests per slot; possible because a CUDA thread, unlike a 2008 fragment, can
+  write many outputs.
+
+Both then run the exact swept-sphere test (``swept_sphere_toi``) and write the
+pair as (min, max) and its time of impact (``NO_CONTACT`` if the spheres never
+meet: the slot is an AABB candidate but not a collision).
+"""
+
+from __future__ import annotations
+
+from numba import cuda
+
+from .count import is_candidate, num_partners_balanced, num_partners_unbalanced, partner
+from .toi import swept_sphere_toi
+
+TPB_EMIT = 128
+
+
+@cuda.jit(device=True)
+def owner_of_slot(offsets, n, s):
+    """Last i in [0, n) with offsets[i] <= s (primitives with no hits share offsets)."""
+    left = 0
+    right = n  # invariant: offsets[left] <= s < offsets[right]
+    while right - left > 1:
+        mid = (left + right) // 2
+        if offsets[mid] <= s:
+            left = mid
+        else:
+            right = mid
+    return left
+
+
+@cuda.jit(device=True)
+def write_pair(x0, x1, contact_distance, i, j, s, pairs, toi):
+    a = min(i, j)
+    b = max(i, j)
+    pairs[s, 0] = a
+    pairs[s, 1] = b
+    toi[s] = swept_sphere_toi(x0, x1, a, b, contact_distance)
+
+
+@cuda.jit
+def emit_paper(lo, hi, x0, x1, contact_distance, excl_off, excl_nbr, offsets, balanced, pairs, toi):
+    s = cuda.grid(1)
+    n = lo.shape[0]
+    if s >= offsets[n]:
+        return
+    i = owner_of_slot(offsets, n, s)
+    rank = s - offsets[i]
+    n_partners = num_partners_balanced(i, n) if balanced else num_partners_unbalanced(i, n)
+    hits = 0
+    j = -1
+    for k in range(1, n_partners + 1):
+        candidate = partner(i, k, n)
+        if is_candidate(lo, hi, excl_off, excl_nbr, i, candidate):
+            if hits == rank:
+                j = candidate
+                break
+            hits += 1
+    write_pair(x0, x1, contact_distance, i, j, s, pairs, toi)
+
+
+@cuda.jit
+def emit_direct(lo, hi, x0, x1, contact_distance, excl_off, excl_nbr, offsets, pairs, toi):
+    i = cuda.grid(1)
+    n = lo.shape[0]
+    if i >= n:
+        return
+    s = offsets[i]
+    for k in range(1, num_partners_balanced(i, n) + 1):
+        j = partner(i, k, n)
+        if is_candidate(lo, hi, excl_off, excl_nbr, i, j):
+            write_pair(x0, x1, contact_distance, i, j, s, pairs, toi)
+            s += 1

@@ -1,0 +1,66 @@
+"""Input checking shared by every host entry point: say what is wrong, never guess."""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def as_points(name: str, value) -> np.ndarray:
+    """(n, 3) finite real array as float64, or ValueError saying what is wrong."""
+    try:
+        arr = np.asarray(value)
+    except Exception as exc:  # ragged lists and the like
+        raise ValueError(f"{name} must be an (n, 3) array of real numbers: {exc}") from exc
+    if arr.dtype == object or not (np.issubdtype(arr.dtype, np.floating) or np.issubdtype(arr.dtype, np.integer)) \
+            or arr.dtype == np.bool_:
+        raise ValueError(f"{name} must hold real numbers (float32/float64), got dtype {arr.dtype}")
+    if arr.ndim != 2 or arr.shape[1] != 3:
+        raise ValueError(f"{name} must have shape (n, 3), got {arr.shape}")
+    arr = arr.astype(np.float64, copy=False)
+    if not np.all(np.isfinite(arr)):
+        bad = np.argwhere(~np.isfinite(arr))[0]
+        raise ValueError(f"{name} holds NaN or inf (first at row {bad[0]}, column {bad[1]})")
+    return arr
+
+
+def as_radius(value, name: str = "radius") -> float:
+    arr = np.asarray(value) if not isinstance(value, (list, tuple)) else np.asarray([])
+    if arr.ndim != 0 or arr.dtype.kind not in "iuf":
+        raise ValueError(f"{name} must be one positive finite number, got {value!r}")
+    r = float(arr)
+    if not np.isfinite(r) or r <= 0.0:
+        raise ValueError(f"{name} must be a positive finite number, got {r!r}")
+    return r
+
+
+def as_index_pairs(name: str, value, n: int) -> np.ndarray:
+    """(e, 2) int64 pairs of indices in [0, n), or ValueError."""
+    arr = np.asarray(value)
+    if arr.size == 0:
+        return np.zeros((0, 2), dtype=np.int64)
+    if not np.issubdtype(arr.dtype, np.integer) or arr.dtype == np.bool_:
+        raise ValueError(f"{name} must hold integer indices, got dtype {arr.dtype}")
+    if arr.ndim != 2 or arr.shape[1] != 2:
+        raise ValueError(f"{name} must have shape (e, 2), got {arr.shape}")
+    arr = arr.astype(np.int64)
+    if arr.min() < 0 or arr.max() >= n:
+        raise ValueError(f"{name} indices must lie in [0, {n}), found range [{arr.min()}, {arr.max()}]")
+    return arr
+
+
+def check_same_shape(a_name: str, a: np.ndarray, b_name: str, b: np.ndarray) -> None:
+    if a.shape != b.shape:
+        raise ValueError(f"{a_name} and {b_name} must have the same shape, got {a.shape} and {b.shape}")
+
+
+def exclusion_csr(pairs: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Symmetric CSR table of excluded partners: row i = sorted unique partners of i."""
+    pairs = pairs[pairs[:, 0] != pairs[:, 1]]
+    both = np.concatenate([pairs, pairs[:, ::-1]])
+    keys = np.unique(both[:, 0] * np.int64(n) + both[:, 1])
+    rows, cols = keys // n, keys % n
+    off = np.zeros(n + 1, dtype=np.int64)
+    np.add.at(off, rows + 1, 1)
+    np.cumsum(off, out=off)
+    nbr = cols.astype(np.int32) if cols.size else np.full(1, -1, dtype=np.int32)  # never empty on device
+    return off, nbr

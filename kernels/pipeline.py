@@ -1,0 +1,140 @@
+"""The host side of the particle pipeline: ``detect`` runs the stages in order.
+
+    x0, x1 --bounds--> lo, hi --count--> counts --scan--> offsets, m --emit--> slots
+    slots --host--> sorted candidates, pairs (toi <= 1) and their times of impact
+
+Methods (``METHODS``):
+
+==================  ===================  ============================
+method              count pass           emit pass
+==================  ===================  ============================
+``unbalanced``      thread i: all j > i  paper's (one thread per slot)
+``balanced``        paper's Algorithm 1  paper's (one thread per slot)
+``balanced-direct`` paper's Algorithm 1  one thread per primitive
+==================  ===================  ============================
+
+All methods share the bounds buffer, so they return identical sets.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from numba import cuda
+
+from ._backend import device_name
+from .bounds import TPB_BOUNDS, swept_sphere_bounds
+from .count import TPB_COUNT, count_balanced, count_unbalanced
+from .emit import TPB_EMIT, emit_direct, emit_paper
+from .inputs import as_index_pairs, as_points, as_radius, check_same_shape, exclusion_csr
+from .scan import exclusive_scan
+from .timing import StageTimer
+
+METHODS: tuple[str, ...] = ("unbalanced", "balanced", "balanced-direct")
+
+
+@dataclass
+class DetectResult:
+    """What ``detect`` found.  Index pairs are (i, j) with i < j, sorted, unique."""
+
+    candidates: np.ndarray  # (c, 2) int64: swept AABBs overlap (closed), after exclusion
+    pairs: np.ndarray  # (m, 2) int64: swept spheres come within 2R for some t in [0, 1]
+    toi: np.ndarray  # (m,) float64: first contact time of each row of pairs
+    timings: dict = field(default_factory=dict)  # per-stage milliseconds
+    method: str = "balanced"
+    device: str = ""
+    buffers: dict = field(default_factory=dict)  # stage buffers, if keep_buffers=True
+
+
+def _blocks(n: int, tpb: int) -> int:
+    return max(1, (n + tpb - 1) // tpb)
+
+
+def _empty_result(method: str, buffers: dict | None = None) -> DetectResult:
+    return DetectResult(np.zeros((0, 2), np.int64), np.zeros((0, 2), np.int64), np.zeros(0, np.float64),
+                        {}, method, device_name(), buffers or {})
+
+
+def detect(x0, x1, radius, method: str = "balanced", exclude=None, *,
+           threads_per_block: int | None = None, keep_buffers: bool = False) -> DetectResult:
+    """Particle self-collision detection over one linear step (Ji & Liu 2011).
+
+    x0, x1: (n, 3) start and end positions; radius: sphere radius R (> 0);
+    exclude: optional (e, 2) index pairs never reported (springs, for example).
+    threads_per_block overrides every stage's block size (results do not depend on it).
+    keep_buffers=True adds each stage's device output to ``result.buffers`` (for lessons).
+    """
+    if method not in METHODS:
+        raise ValueError(f"method must be one of {METHODS}, got {method!r}")
+    x0 = as_points("x0", x0)
+    x1 = as_points("x1", x1)
+    check_same_shape("x0", x0, "x1", x1)
+    radius = as_radius(radius)
+    n = x0.shape[0]
+    exclude = as_index_pairs("exclude", [] if exclude is None else exclude, max(n, 0))
+    if threads_per_block is not None and (int(threads_per_block) != threads_per_block or threads_per_block < 1
+                                          or threads_per_block > 1024):
+        raise ValueError(f"threads_per_block must be an integer in [1, 1024], got {threads_per_block!r}")
+    if n < 2:
+        return _empty_result(method)
+
+    # Everything is translation invariant, so centre the cloud before rounding to
+    # float32: coordinates offset by 100 then keep the precision of offset 0.
+    origin = 0.5 * (np.minimum(x0.min(0), x1.min(0)) + np.maximum(x0.max(0), x1.max(0)))
+    x0f = np.ascontiguousarray(x0 - origin, dtype=np.float32)
+    x1f = np.ascontiguousarray(x1 - origin, dtype=np.float32)
+    r32 = np.float32(radius)
+    excl_off, excl_nbr = exclusion_csr(exclude, n)
+    tpb = {k: int(threads_per_block or v) for k, v in
+           (("bounds", TPB_BOUNDS), ("count", TPB_COUNT), ("emit", TPB_EMIT))}
+
+    timer = StageTimer()
+    timer.start()
+    d_x0, d_x1 = cuda.to_device(x0f), cuda.to_device(x1f)
+    d_off, d_nbr = cuda.to_device(excl_off), cuda.to_device(excl_nbr)
+    timer.mark("upload")
+
+    d_lo = cuda.device_array((n, 3), np.float32)
+    d_hi = cuda.device_array((n, 3), np.float32)
+    swept_sphere_bounds[_blocks(n, tpb["bounds"]), tpb["bounds"]](d_x0, d_x1, r32, d_lo, d_hi)
+    timer.mark("bounds")
+
+    d_counts = cuda.device_array(n, np.int32)
+    count = count_unbalanced if method == "unbalanced" else count_balanced
+    count[_blocks(n, tpb["count"]), tpb["count"]](d_lo, d_hi, d_off, d_nbr, d_counts)
+    timer.mark("count")
+
+    d_offsets = exclusive_scan(d_counts, n)
+    timer.mark("scan")
+    m = int(d_offsets[n:n + 1].copy_to_host()[0])  # the one scalar the host must know
+    timer.mark("read_total")
+
+    d_pairs = cuda.device_array((max(m, 1), 2), np.int64)
+    d_toi = cuda.device_array(max(m, 1), np.float32)
+    if m > 0:
+        contact = np.float32(2.0) * r32
+        if method == "balanced-direct":
+            emit_direct[_blocks(n, tpb["emit"]), tpb["emit"]](
+                d_lo, d_hi, d_x0, d_x1, contact, d_off, d_nbr, d_offsets, d_pairs, d_toi)
+        else:
+            emit_paper[_blocks(m, tpb["emit"]), tpb["emit"]](
+                d_lo, d_hi, d_x0, d_x1, contact, d_off, d_nbr, d_offsets, method != "unbalanced", d_pairs, d_toi)
+    timer.mark("emit")
+
+    slots = d_pairs.copy_to_host()[:m]
+    slot_toi = d_toi.copy_to_host()[:m].astype(np.float64)
+    timer.mark("download")
+
+    order = np.lexsort((slots[:, 1], slots[:, 0]))
+    candidates = slots[order]
+    cand_toi = slot_toi[order]
+    hit = cand_toi <= 1.0
+    timer.mark("host_sort")
+
+    buffers = {}
+    if keep_buffers:
+        buffers = {"lo": d_lo.copy_to_host() + origin, "hi": d_hi.copy_to_host() + origin,
+                   "counts": d_counts.copy_to_host(), "offsets": d_offsets.copy_to_host(),
+                   "slot_pairs": slots, "slot_toi": slot_toi, "origin": origin}
+    return DetectResult(candidates, candidates[hit], cand_toi[hit], timer.result(), method, device_name(), buffers)

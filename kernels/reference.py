@@ -1,0 +1,122 @@
+"""Float64 numpy reference for every stage of the particle pipeline.
+
+Written for clarity and independence from the kernels: whole-array numpy, the
+textbook quadratic for the time of impact, and brute force over all pairs (in
+row chunks, so 24K particles fit in memory).  Tests and the validation report
+compare the GPU stages against these functions.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def swept_sphere_bounds(x0, x1, radius):
+    x0 = np.asarray(x0, np.float64)
+    x1 = np.asarray(x1, np.float64)
+    return np.minimum(x0, x1) - radius, np.maximum(x0, x1) + radius
+
+
+def aabb_gap(lo, hi, i, j):
+    """Signed separation of boxes i and j: <= 0 means they overlap (closed)."""
+    return np.max(np.maximum(lo[i] - hi[j], lo[j] - hi[i]), axis=-1)
+
+
+def tests_per_thread(n: int, balanced: bool) -> np.ndarray:
+    i = np.arange(n)
+    if not balanced:
+        return n - 1 - i
+    k = np.full(n, (n - 1) // 2)
+    if n % 2 == 0:
+        k[: n // 2] += 1
+    return k
+
+
+def partner_lists(n: int, balanced: bool) -> list[np.ndarray]:
+    """Partners each thread tests, in order: (i + k) mod n, k = 1..tests_per_thread."""
+    return [(i + np.arange(1, k + 1)) % n for i, k in enumerate(tests_per_thread(n, balanced))]
+
+
+def _excluded_keys(exclude, n):
+    if exclude is None or len(exclude) == 0:
+        return np.zeros(0, np.int64)
+    e = np.sort(np.asarray(exclude, np.int64), axis=1)
+    return np.unique(e[:, 0] * n + e[:, 1])
+
+
+def candidate_pairs(lo, hi, exclude=None, chunk: int = 2048) -> np.ndarray:
+    """All (i < j) whose closed boxes overlap, minus excluded pairs, sorted."""
+    n = len(lo)
+    found = []
+    for start in range(0, n, chunk):
+        rows = np.arange(start, min(start + chunk, n))
+        ok = np.all((lo[rows, None, :] <= hi[None, :, :]) & (lo[None, :, :] <= hi[rows, None, :]), axis=2)
+        ok &= np.arange(n)[None, :] > rows[:, None]
+        r, c = np.nonzero(ok)
+        found.append(np.stack([rows[r], c], axis=1))
+    pairs = np.concatenate(found) if found else np.zeros((0, 2), np.int64)
+    pairs = pairs.astype(np.int64)
+    keys = pairs[:, 0] * n + pairs[:, 1]
+    pairs = pairs[~np.isin(keys, _excluded_keys(exclude, n))]
+    return pairs[np.lexsort((pairs[:, 1], pairs[:, 0]))]
+
+
+def counts(lo, hi, balanced: bool, exclude=None) -> np.ndarray:
+    """Per-thread hit counts under the unbalanced or the balanced split."""
+    n = len(lo)
+    pairs = candidate_pairs(lo, hi, exclude)
+    i, j = pairs[:, 0], pairs[:, 1]
+    if balanced:
+        # pair (i, j) with i < j is owned by i if j - i <= (n-1)/2, by j otherwise;
+        # for even n the distance n/2 goes to the lower index.
+        owner = np.where((j - i) <= (n - 1) // 2, i, j)
+        if n % 2 == 0:
+            owner = np.where(j - i == n // 2, i, owner)
+    else:
+        owner = i
+    return np.bincount(owner, minlength=n).astype(np.int64)
+
+
+def exclusive_scan(values) -> np.ndarray:
+    """n + 1 offsets; the last is the total."""
+    return np.concatenate([[0], np.cumsum(np.asarray(values, np.int64))])
+
+
+def swept_sphere_toi(x0i, x1i, x0j, x1j, radius) -> np.ndarray:
+    """First t in [0, 1] with |d(t)| = 2R (0 if touching at t=0); inf if none. Vectorised."""
+    d0 = np.asarray(x0i, np.float64) - np.asarray(x0j, np.float64)
+    dv = (np.asarray(x1i, np.float64) - x0i) - (np.asarray(x1j, np.float64) - x0j)
+    r = 2.0 * radius
+    a = np.sum(dv * dv, axis=-1)
+    b = np.sum(d0 * dv, axis=-1)
+    c = np.sum(d0 * d0, axis=-1) - r * r
+    disc = b * b - a * c
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = (-b - np.sqrt(np.maximum(disc, 0.0))) / a
+    t = np.where((a > 0) & (disc >= 0) & (b < 0) & (t <= 1.0), t, np.inf)
+    return np.where(c <= 0, 0.0, t)
+
+
+def min_distance(x0i, x1i, x0j, x1j) -> np.ndarray:
+    """Closest approach of the two centres over t in [0, 1] (for ambiguity bands)."""
+    d0 = np.asarray(x0i, np.float64) - x0j
+    dv = (np.asarray(x1i, np.float64) - x0i) - (np.asarray(x1j, np.float64) - x0j)
+    a = np.sum(dv * dv, axis=-1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = np.clip(np.where(a > 0, -np.sum(d0 * dv, axis=-1) / a, 0.0), 0.0, 1.0)
+    return np.linalg.norm(d0 + t[..., None] * dv, axis=-1)
+
+
+def detect(x0, x1, radius, exclude=None):
+    """(candidates, pairs, toi) exactly as ``kernels.detect`` defines them, in float64."""
+    x0 = np.asarray(x0, np.float64)
+    x1 = np.asarray(x1, np.float64)
+    if len(x0) < 2:
+        z = np.zeros((0, 2), np.int64)
+        return z, z.copy(), np.zeros(0)
+    lo, hi = swept_sphere_bounds(x0, x1, radius)
+    cand = candidate_pairs(lo, hi, exclude)
+    i, j = cand[:, 0], cand[:, 1]
+    toi = swept_sphere_toi(x0[i], x1[i], x0[j], x1[j], radius)
+    hit = toi <= 1.0
+    return cand, cand[hit], toi[hit]

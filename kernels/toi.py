@@ -1,0 +1,75 @@
+"""Swept-sphere time of impact, as a CUDA device function.
+
+Two spheres of radius R move linearly over one step, centres ``x0 -> x1``.  Their
+relative position is ``d(t) = d0 + t dv`` with ``d0 = x0_i - x0_j`` and
+``dv = (x1_i - x0_i) - (x1_j - x0_j)``.  They touch when ``|d(t)| = r`` with
+``r = 2R``: a quadratic ``a t^2 + 2 b t + c = 0`` with
+
+    a = dv.dv,   b = d0.dv,   c = d0.d0 - r^2.
+
+The textbook ``(-b - sqrt(b^2 - a c)) / a`` loses every digit in float32 when
+the spheres start far apart compared with r (b^2 and a c are both huge and
+nearly equal).  Two rewrites keep it stable:
+
+* the discriminant by Lagrange's identity, ``b^2 - a c = r^2 a - |d0 x dv|^2``,
+  factored as ``(r|dv| - |d0 x dv|)(r|dv| + |d0 x dv|)``: no large terms cancel;
+* the smaller root in the "citardauq" form ``t = c / (-b + sqrt(disc))``: for an
+  approaching pair ``b < 0``, so the denominator adds two positive numbers;
+* ``c`` itself as ``(|d0| - r)(|d0| + r)``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import cuda
+
+NO_CONTACT = np.float32(np.inf)  # toi value meaning "the spheres do not meet in [0, 1]"
+_ZERO = np.float32(0.0)
+_ONE = np.float32(1.0)
+
+
+@cuda.jit(device=True)
+def toi_from_relative(d0x, d0y, d0z, dvx, dvy, dvz, r):
+    """First t in [0, 1] with |d0 + t dv| = r; 0 if already touching; NO_CONTACT if never."""
+    dist0 = math.sqrt(d0x * d0x + d0y * d0y + d0z * d0z)
+    c = (dist0 - r) * (dist0 + r)
+    if c <= _ZERO:
+        return _ZERO  # touching or overlapping at the start of the step
+    b = d0x * dvx + d0y * dvy + d0z * dvz
+    if b >= _ZERO:
+        return NO_CONTACT  # not approaching (also covers dv = 0)
+    a = dvx * dvx + dvy * dvy + dvz * dvz
+    cx = d0y * dvz - d0z * dvy
+    cy = d0z * dvx - d0x * dvz
+    cz = d0x * dvy - d0y * dvx
+    cross = math.sqrt(cx * cx + cy * cy + cz * cz)
+    speed = math.sqrt(a)
+    disc = (r * speed - cross) * (r * speed + cross)
+    if disc < _ZERO:
+        return NO_CONTACT  # closest approach stays outside r
+    t = c / (-b + math.sqrt(disc))
+    if t > _ONE:
+        return NO_CONTACT
+    return t
+
+
+@cuda.jit(device=True)
+def swept_sphere_toi(x0, x1, i, j, r):
+    """Time of impact of particles i and j (rows of x0, x1); r is the contact distance 2R."""
+    d0x = x0[i, 0] - x0[j, 0]
+    d0y = x0[i, 1] - x0[j, 1]
+    d0z = x0[i, 2] - x0[j, 2]
+    dvx = (x1[i, 0] - x0[i, 0]) - (x1[j, 0] - x0[j, 0])
+    dvy = (x1[i, 1] - x0[i, 1]) - (x1[j, 1] - x0[j, 1])
+    dvz = (x1[i, 2] - x0[i, 2]) - (x1[j, 2] - x0[j, 2])
+    return toi_from_relative(d0x, d0y, d0z, dvx, dvy, dvz, r)
+
+
+@cuda.jit
+def toi_kernel(d0, dv, r, out):
+    """Test harness: one time of impact per row of relative positions/motions."""
+    k = cuda.grid(1)
+    if k < d0.shape[0]:
+        out[k] = toi_from_relative(d0[k, 0], d0[k, 1], d0[k, 2], dv[k, 0], dv[k, 1], dv[k, 2], r)

@@ -1,0 +1,157 @@
+"""``kernels.detect`` end to end: every method against the float64 reference, edge cases, bad input."""
+
+import numpy as np
+import pytest
+
+import kernels
+from validation.checks import assert_matches_reference
+from validation.grids import flat_grid, grid_springs
+
+from conftest import random_motion, sparse_box
+
+
+def run_all(x0, x1, r, exclude=None, **kw):
+    results = [kernels.detect(x0, x1, r, method=m, exclude=exclude, **kw) for m in kernels.METHODS]
+    first = results[0]
+    for res in results[1:]:
+        np.testing.assert_array_equal(res.candidates, first.candidates, err_msg=res.method)
+        np.testing.assert_array_equal(res.pairs, first.pairs, err_msg=res.method)
+        np.testing.assert_array_equal(res.toi, first.toi, err_msg=res.method)
+    for res in results:
+        assert_matches_reference(res, x0, x1, r, exclude)
+    return first
+
+
+def test_methods_listed():
+    assert set(kernels.METHODS) >= {"unbalanced", "balanced", "balanced-direct"}
+
+
+@pytest.mark.parametrize("n", [2, 3, 33, 64, 129, 251])
+def test_random_clouds(rng, n):
+    x0, x1 = random_motion(rng, n, box=sparse_box(n), step=0.05)
+    res = run_all(x0, x1, 0.05)
+    assert len(res.candidates) > 0
+    assert n < 10 or 0 < len(res.pairs) < len(res.candidates)  # both hits and AABB-only candidates
+
+
+def test_exclusion_of_springs(rng):
+    nx, ny = 9, 7
+    x0 = flat_grid(nx, ny, spacing=0.1) + rng.normal(0, 0.01, (nx * ny, 3))
+    x1 = x0 + rng.normal(0, 0.02, x0.shape)
+    springs = grid_springs(nx, ny)
+    res = run_all(x0, x1, 0.05, exclude=springs)
+    keys = set(map(tuple, np.sort(springs, axis=1).tolist()))
+    assert not keys & set(map(tuple, res.candidates.tolist()))
+    unexcluded = kernels.detect(x0, x1, 0.05)
+    assert len(unexcluded.candidates) > len(res.candidates)
+
+
+def test_two_sheets_passing_through_each_other(rng):
+    nx, ny = 6, 5
+    a = flat_grid(nx, ny, 0.1, z=0.05)
+    b = flat_grid(nx, ny, 0.1, z=-0.05) + [0.05, 0.05, 0.0]
+    x0 = np.concatenate([a, b])
+    x1 = np.concatenate([a - [0, 0, 0.1], b + [0, 0, 0.1]])  # they swap sides during the step
+    res = run_all(x0, x1, 0.04, exclude=np.concatenate([grid_springs(nx, ny), grid_springs(nx, ny) + nx * ny]))
+    across = res.pairs[(res.pairs[:, 0] < nx * ny) & (res.pairs[:, 1] >= nx * ny)]
+    assert len(across) >= nx * ny  # every particle of sheet a meets sheet b
+    # a and b pass within 2R exactly at mid-step in z; the first touch is a bit before
+    assert np.all(res.toi[np.isin(res.pairs[:, 0], np.arange(nx * ny))] <= 0.5 + 1e-6)
+
+
+def test_duplicate_positions(rng):
+    x0 = np.repeat(rng.uniform(0, 1, (20, 3)), 3, axis=0)  # every point three times
+    x1 = x0.copy()
+    res = run_all(x0, x1, 0.01)
+    dup = {(3 * k + a, 3 * k + b) for k in range(20) for a in range(3) for b in range(a + 1, 3)}
+    assert dup <= set(map(tuple, res.pairs.tolist()))
+    assert np.all(res.toi[[tuple(p) in dup for p in res.pairs.tolist()]] == 0.0)
+
+
+def test_large_coordinates(rng):
+    x0, x1 = random_motion(rng, 97, box=sparse_box(97), step=0.05)
+    near = run_all(x0, x1, 0.05)
+    far = run_all(x0 + 100.0, x1 + 100.0, 0.05)
+    np.testing.assert_array_equal(near.pairs, far.pairs)
+    np.testing.assert_allclose(near.toi, far.toi, atol=1e-4)
+
+
+def test_huge_motions(rng):
+    n = 31
+    x0 = rng.uniform(-1, 1, (n, 3))
+    x1 = -x0 + rng.normal(0, 0.01, (n, 3))  # everything flies through the centre
+    res = run_all(x0, x1, 0.02)
+    assert len(res.candidates) > n  # the swept boxes are enormous
+
+
+def test_touching_boxes_count(rng):
+    # neighbours exactly 2R apart on a grid of spacing 1 (dyadic, exact in float32)
+    x0 = flat_grid(5, 3, spacing=1.0)
+    res = run_all(x0, x0.copy(), 0.5)
+    assert [0, 1] in res.candidates.tolist() and [0, 1] in res.pairs.tolist()
+    assert [0, 2] not in res.candidates.tolist()
+
+
+@pytest.mark.parametrize("tpb", [1, 32, 33, 256])
+def test_independent_of_block_size(rng, tpb):
+    x0, x1 = random_motion(rng, 77, box=sparse_box(77), step=0.05)
+    base = kernels.detect(x0, x1, 0.05)
+    for m in kernels.METHODS:
+        res = kernels.detect(x0, x1, 0.05, method=m, threads_per_block=tpb)
+        np.testing.assert_array_equal(res.candidates, base.candidates)
+        np.testing.assert_array_equal(res.pairs, base.pairs)
+        np.testing.assert_array_equal(res.toi, base.toi)
+
+
+@pytest.mark.parametrize("n", [0, 1])
+def test_trivial_sizes(n):
+    for m in kernels.METHODS:
+        res = kernels.detect(np.zeros((n, 3)), np.zeros((n, 3)), 0.1, method=m)
+        assert res.candidates.shape == (0, 2) and res.pairs.shape == (0, 2) and res.toi.shape == (0,)
+
+
+def test_float32_input_and_lists(rng):
+    x0, x1 = random_motion(rng, 41, box=0.4)
+    a = kernels.detect(x0.astype(np.float32), x1.astype(np.float32), 0.05)
+    b = kernels.detect(x0.astype(np.float32).tolist(), x1.astype(np.float32).tolist(), 0.05)
+    np.testing.assert_array_equal(a.pairs, b.pairs)
+    assert a.candidates.dtype == np.int64 and a.pairs.dtype == np.int64
+
+
+def test_timings_and_buffers(rng):
+    x0, x1 = random_motion(rng, 30, box=0.3)
+    res = kernels.detect(x0, x1, 0.05, keep_buffers=True)
+    assert {"bounds", "count", "scan", "emit", "total"} <= set(res.timings)
+    assert all(v >= 0 for v in res.timings.values())
+    b = res.buffers
+    assert b["offsets"][-1] == len(res.candidates) == b["counts"].sum()
+
+
+GOOD = np.zeros((4, 3)) + np.arange(4)[:, None]
+
+
+@pytest.mark.parametrize("kwargs, message", [
+    (dict(x0=np.zeros((4, 2)), x1=np.zeros((4, 2))), "shape"),
+    (dict(x0=np.zeros(12), x1=np.zeros(12)), "shape"),
+    (dict(x1=np.zeros((5, 3))), "same shape"),
+    (dict(x0=np.where(np.eye(4, 3) > 0, np.nan, GOOD)), "NaN"),
+    (dict(x1=np.where(np.eye(4, 3) > 0, np.inf, GOOD)), "NaN or inf"),
+    (dict(x0=np.full((4, 3), "a")), "real numbers"),
+    (dict(radius=0.0), "radius"),
+    (dict(radius=-1.0), "radius"),
+    (dict(radius=np.nan), "radius"),
+    (dict(radius=np.inf), "radius"),
+    (dict(radius=[0.1, 0.2]), "radius"),
+    (dict(radius="0.1"), "radius"),
+    (dict(exclude=[[0, 4]]), "exclude"),
+    (dict(exclude=[[-1, 2]]), "exclude"),
+    (dict(exclude=[[0.0, 1.0]]), "exclude"),
+    (dict(exclude=[0, 1, 2]), "exclude"),
+    (dict(method="fastest"), "method"),
+    (dict(threads_per_block=0), "threads_per_block"),
+])
+def test_bad_input(kwargs, message):
+    args = dict(x0=GOOD, x1=GOOD + 0.1, radius=0.3)
+    args.update(kwargs)
+    with pytest.raises(ValueError, match=message):
+        kernels.detect(args.pop("x0"), args.pop("x1"), args.pop("radius"), **args)

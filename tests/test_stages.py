@@ -1,0 +1,82 @@
+"""Each pipeline stage on its own against the float64 reference, at awkward sizes."""
+
+import numpy as np
+import pytest
+from numba import cuda
+
+from kernels import reference as ref
+from kernels.bounds import swept_sphere_bounds
+from kernels.count import count_balanced, count_unbalanced, list_partners, work_per_thread
+from kernels.inputs import exclusion_csr
+from kernels.scan import TPB_SCAN, exclusive_scan
+
+from conftest import random_motion
+
+
+def blocks(n, tpb):
+    return max(1, (n + tpb - 1) // tpb)
+
+
+@pytest.mark.parametrize("n", [1, 2, 3, 37, 130])
+def test_bounds(rng, n):
+    x0, x1 = random_motion(rng, n, box=3.0, step=0.5)
+    r = rng.uniform(0.01, 0.2)
+    lo = cuda.device_array((n, 3), np.float32)
+    hi = cuda.device_array((n, 3), np.float32)
+    swept_sphere_bounds[blocks(n, 32), 32](cuda.to_device(x0.astype(np.float32)),
+                                           cuda.to_device(x1.astype(np.float32)), np.float32(r), lo, hi)
+    want_lo, want_hi = ref.swept_sphere_bounds(x0, x1, r)
+    np.testing.assert_allclose(lo.copy_to_host(), want_lo, atol=1e-6)
+    np.testing.assert_allclose(hi.copy_to_host(), want_hi, atol=1e-6)
+    assert np.all(hi.copy_to_host() > lo.copy_to_host())
+
+
+@pytest.mark.parametrize("n", list(range(1, 14)) + [40, 41])
+@pytest.mark.parametrize("balanced", [False, True])
+def test_every_pair_tested_exactly_once(n, balanced):
+    partners = cuda.device_array((n, n), np.int64)
+    list_partners[blocks(n, 8), 8](balanced, partners)
+    p = partners.copy_to_host()
+    seen = [(min(i, j), max(i, j)) for i in range(n) for j in p[i] if j >= 0]
+    assert all(i != j for i, j in seen)
+    assert sorted(seen) == [(i, j) for i in range(n) for j in range(i + 1, n)]  # each once, none missing
+    for i in range(n):
+        np.testing.assert_array_equal(p[i][p[i] >= 0], ref.partner_lists(n, balanced)[i])
+
+
+@pytest.mark.parametrize("n", [2, 7, 8, 101, 102])
+def test_balanced_work_is_equal(n):
+    work = cuda.device_array(n, np.int64)
+    work_per_thread[blocks(n, 32), 32](True, work)
+    w = work.copy_to_host()
+    np.testing.assert_array_equal(w, ref.tests_per_thread(n, True))
+    assert w.max() - w.min() <= 1  # even n: the lower half takes the shared offset n/2
+    assert w.sum() == n * (n - 1) // 2
+    work_per_thread[blocks(n, 32), 32](False, work)
+    assert work.copy_to_host().max() == n - 1
+
+
+@pytest.mark.parametrize("n", [2, 3, 50, 129, 200])
+@pytest.mark.parametrize("balanced", [False, True])
+def test_counts(rng, n, balanced):
+    x0, x1 = random_motion(rng, n, box=0.1 if n < 10 else 1.0, step=0.1)
+    r = 0.08
+    exclude = rng.integers(0, n, (n // 3, 2))
+    lo, hi = ref.swept_sphere_bounds(x0, x1, r)
+    off, nbr = exclusion_csr(exclude, n)
+    counts = cuda.device_array(n, np.int32)
+    kernel = count_balanced if balanced else count_unbalanced
+    # the boxes are given in float64 so the kernel sees exactly what the reference sees
+    kernel[blocks(n, 32), 32](cuda.to_device(lo), cuda.to_device(hi), cuda.to_device(off), cuda.to_device(nbr),
+                              counts)
+    want = ref.counts(lo, hi, balanced, exclude)
+    assert want.sum() > 0
+    np.testing.assert_array_equal(counts.copy_to_host(), want)
+
+
+@pytest.mark.parametrize("n", [1, 2, TPB_SCAN - 1, TPB_SCAN, TPB_SCAN + 1, 3 * TPB_SCAN + 17,
+                               TPB_SCAN * TPB_SCAN + 3])
+def test_scan(rng, n):
+    values = rng.integers(0, 1000, n).astype(np.int32)
+    got = exclusive_scan(cuda.to_device(values), n).copy_to_host()
+    np.testing.assert_array_equal(got, ref.exclusive_scan(values))

@@ -1,0 +1,1 @@
+"""Validation of the particle method: references, checks, scenes and the report."""
