@@ -29,7 +29,7 @@ def sparse_box(n, per_50=0.5):
     The simulator pays per candidate slot, so tests keep the density, not n, in check;
     below 10 particles everything is packed close so that pairs exist at all.
     """
-    return 0.05 if n < 10 else per_50 * (n / 50) ** (1 / 3)
+    return 0.04 if n < 10 else per_50 * (n / 50) ** (1 / 3)
 
 
 def random_motion(rng, n, box=1.0, step=0.1):

@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 import kernels
+from kernels import reference
 from validation.checks import assert_matches_reference
 from validation.grids import flat_grid, grid_springs
 
@@ -28,10 +29,14 @@ def test_methods_listed():
 
 @pytest.mark.parametrize("n", [2, 3, 33, 64, 129, 251])
 def test_random_clouds(rng, n):
-    x0, x1 = random_motion(rng, n, box=sparse_box(n), step=0.05)
+    for _ in range(10):  # redraw the rare sample without both hits and AABB-only candidates
+        x0, x1 = random_motion(rng, n, box=sparse_box(n, per_50=0.4), step=0.05)
+        cand, pairs, _toi = reference.detect(x0, x1, 0.05)
+        if n < 10 or 0 < len(pairs) < len(cand):
+            break
     res = run_all(x0, x1, 0.05)
     assert len(res.candidates) > 0
-    assert n < 10 or 0 < len(res.pairs) < len(res.candidates)  # both hits and AABB-only candidates
+    assert n < 10 or 0 < len(res.pairs) < len(res.candidates)
 
 
 def test_exclusion_of_springs(rng):

@@ -10,7 +10,7 @@ from kernels.count import count_balanced, count_unbalanced, list_partners, work_
 from kernels.inputs import exclusion_csr
 from kernels.scan import TPB_SCAN, exclusive_scan
 
-from conftest import random_motion
+from conftest import random_motion, sparse_box
 
 
 def blocks(n, tpb):
@@ -59,7 +59,7 @@ def test_balanced_work_is_equal(n):
 @pytest.mark.parametrize("n", [2, 3, 50, 129, 200])
 @pytest.mark.parametrize("balanced", [False, True])
 def test_counts(rng, n, balanced):
-    x0, x1 = random_motion(rng, n, box=0.1 if n < 10 else 1.0, step=0.1)
+    x0, x1 = random_motion(rng, n, box=sparse_box(n), step=0.05)
     r = 0.08
     exclude = rng.integers(0, n, (n // 3, 2))
     lo, hi = ref.swept_sphere_bounds(x0, x1, r)
