@@ -13,7 +13,8 @@ Two versions, same output:
   tests per slot; possible because a CUDA thread, unlike a 2008 fragment, can
   write many outputs.
 
-Both then run the exact swept-sphere test (``swept_sphere_toi``) and write the
+Both check that they find exactly the hits pass 1 counted and raise a flag
+otherwise (on a GPU an overrun would silently corrupt memory).  Both then run the exact swept-sphere test (``swept_sphere_toi``) and write the
 pair as (min, max) and its time of impact (``NO_CONTACT`` if the spheres never
 meet: the slot is an AABB candidate but not a collision).
 """
@@ -52,7 +53,7 @@ def write_pair(x0, x1, contact_distance, i, j, s, pairs, toi):
 
 
 @cuda.jit
-def emit_paper(lo, hi, x0, x1, contact_distance, excl_off, excl_nbr, offsets, balanced, pairs, toi):
+def emit_paper(lo, hi, x0, x1, contact_distance, excl_off, excl_nbr, offsets, balanced, pairs, toi, mismatch):
     s = cuda.grid(1)
     n = lo.shape[0]
     if s >= offsets[n]:
@@ -69,18 +70,27 @@ def emit_paper(lo, hi, x0, x1, contact_distance, excl_off, excl_nbr, offsets, ba
                 j = candidate
                 break
             hits += 1
+    if j < 0:
+        mismatch[0] = 1  # pass 1 counted a hit that pass 2 cannot find: never silently
+        return
     write_pair(x0, x1, contact_distance, i, j, s, pairs, toi)
 
 
 @cuda.jit
-def emit_direct(lo, hi, x0, x1, contact_distance, excl_off, excl_nbr, offsets, pairs, toi):
+def emit_direct(lo, hi, x0, x1, contact_distance, excl_off, excl_nbr, offsets, pairs, toi, mismatch):
     i = cuda.grid(1)
     n = lo.shape[0]
     if i >= n:
         return
     s = offsets[i]
+    end = offsets[i + 1]
     for k in range(1, num_partners_balanced(i, n) + 1):
         j = partner(i, k, n)
         if is_candidate(lo, hi, excl_off, excl_nbr, i, j):
+            if s >= end:
+                mismatch[0] = 1  # more hits than pass 1 counted: stop rather than overrun
+                return
             write_pair(x0, x1, contact_distance, i, j, s, pairs, toi)
             s += 1
+    if s != end:
+        mismatch[0] = 1

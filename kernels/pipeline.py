@@ -112,19 +112,25 @@ def detect(x0, x1, radius, method: str = "balanced", exclude=None, *,
 
     d_pairs = cuda.device_array((max(m, 1), 2), np.int64)
     d_toi = cuda.device_array(max(m, 1), np.float32)
+    d_mismatch = cuda.to_device(np.zeros(1, np.int32))
     if m > 0:
         contact = np.float32(2.0) * r32
         if method == "balanced-direct":
             emit_direct[_blocks(n, tpb["emit"]), tpb["emit"]](
-                d_lo, d_hi, d_x0, d_x1, contact, d_off, d_nbr, d_offsets, d_pairs, d_toi)
+                d_lo, d_hi, d_x0, d_x1, contact, d_off, d_nbr, d_offsets, d_pairs, d_toi, d_mismatch)
         else:
             emit_paper[_blocks(m, tpb["emit"]), tpb["emit"]](
-                d_lo, d_hi, d_x0, d_x1, contact, d_off, d_nbr, d_offsets, method != "unbalanced", d_pairs, d_toi)
+                d_lo, d_hi, d_x0, d_x1, contact, d_off, d_nbr, d_offsets, method != "unbalanced", d_pairs, d_toi,
+                d_mismatch)
     timer.mark("emit")
 
     slots = d_pairs.copy_to_host()[:m]
     slot_toi = d_toi.copy_to_host()[:m].astype(np.float64)
+    mismatch = int(d_mismatch.copy_to_host()[0])
     timer.mark("download")
+    if mismatch:
+        raise RuntimeError(f"detect({method}): the emit pass found a different number of hits than the count pass "
+                           "(a kernel bug or a device fault); results discarded")
 
     order = np.lexsort((slots[:, 1], slots[:, 0]))
     candidates = slots[order]

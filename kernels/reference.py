@@ -120,3 +120,14 @@ def detect(x0, x1, radius, exclude=None):
     toi = swept_sphere_toi(x0[i], x1[i], x0[j], x1[j], radius)
     hit = toi <= 1.0
     return cand, cand[hit], toi[hit]
+
+
+def triangle_candidates(x0, x1, faces, thickness: float = 0.0) -> np.ndarray:
+    """Face pairs f < g whose swept triangle boxes overlap and that share no vertex (brute force)."""
+    faces = np.asarray(faces, np.int64)
+    pts = np.concatenate([np.asarray(x0, np.float64)[faces], np.asarray(x1, np.float64)[faces]], axis=1)
+    lo = pts.min(axis=1) - thickness
+    hi = pts.max(axis=1) + thickness
+    pairs = candidate_pairs(lo, hi)
+    shared = (faces[pairs[:, 0]][:, :, None] == faces[pairs[:, 1]][:, None, :]).any(axis=(1, 2))
+    return pairs[~shared]

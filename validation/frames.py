@@ -1,0 +1,42 @@
+"""Save, load and export simulation frames.
+
+A frame is one step: ``x0`` (start), ``x1`` (end) and the faces.  Frames are
+stored losslessly as ``.npz``; for looking at them, ``export_mesh`` writes any
+format meshio knows (``.obj``, ``.ply``, ...) through meshio rather than a
+hand-written writer, so every mesh viewer opens the result.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import meshio
+import numpy as np
+
+
+def save_frame(path, x0, x1, faces) -> Path:
+    path = Path(path)
+    np.savez_compressed(path, x0=np.asarray(x0, np.float64), x1=np.asarray(x1, np.float64),
+                        faces=np.asarray(faces, np.int64))
+    return path if path.suffix == ".npz" else path.with_suffix(path.suffix + ".npz")
+
+
+def load_frame(path):
+    with np.load(path) as data:
+        return data["x0"], data["x1"], data["faces"]
+
+
+def export_mesh(path, x, faces) -> Path:
+    """Write positions x (n, 3) and triangles to path; the suffix picks the format."""
+    path = Path(path)
+    meshio.write(path, meshio.Mesh(np.asarray(x, np.float64), [("triangle", np.asarray(faces, np.int64))]))
+    return path
+
+
+def read_mesh(path):
+    """(points float64, faces int64) of a triangle mesh file (PLY, OBJ, ...)."""
+    mesh = meshio.read(path)
+    tris = [c.data for c in mesh.cells if c.type == "triangle"]
+    if not tris:
+        raise ValueError(f"{path} holds no triangles")
+    return np.asarray(mesh.points, np.float64), np.concatenate(tris).astype(np.int64)

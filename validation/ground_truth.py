@@ -1,0 +1,170 @@
+"""Exact triangle-level ground truth: which vertex-face and edge-edge pairs really collide in a step.
+
+Broad phase: ipctk's LBVH over the swept vertices, edges and faces (candidates
+that share a vertex are dropped: adjacent elements always "touch").  Narrow
+phase: ipctk's Tight Inclusion CCD, a conservative root finder whose answer
+is exact up to its tolerance.
+
+Why two tolerances: at ipctk's usual 1e-6 every near-contact query of the
+cloth-funnel dataset is a hit, including the 221 that the exact (Mathematica)
+answer says miss: the gaps there are below 1e-6.  At 1e-8 all 355 agree.  The
+tight tolerance is slow on exactly those near-contacts, so every candidate is
+screened at 1e-6 first and only its hits are re-run at ``tolerance``.
+
+``conservative_rescaling=1.0`` makes the reported time the root itself (ipctk's
+default, 0.8, answers early on purpose, for a simulator's step back).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import ipctk
+import numpy as np
+
+ipctk.set_logger_level(ipctk.LoggerLevel.error)
+
+SCREEN_TOLERANCE = 1e-6
+EXACT_TOLERANCE = 1e-8
+
+
+@dataclass
+class TriangleCollisions:
+    edges: np.ndarray  # (e, 2) the mesh's edges, indexed by ``ee``
+    vf: np.ndarray  # (a, 2) int64: (vertex, face) pairs that collide
+    vf_toi: np.ndarray
+    ee: np.ndarray  # (b, 2) int64: (edge, edge) index pairs that collide, e < e'
+    ee_toi: np.ndarray
+    vf_candidates: int = 0
+    ee_candidates: int = 0
+
+
+def _ccd(tolerance: float):
+    return ipctk.TightInclusionCCD(tolerance=tolerance, max_iterations=10_000_000, conservative_rescaling=1.0)
+
+
+def vertex_face_ccd(p0, a0, b0, c0, p1, a1, b1, c1, tolerance: float = EXACT_TOLERANCE):
+    """(hit, toi) of one vertex-face query, screened at 1e-6 then decided at ``tolerance``."""
+    hit, toi = _ccd(SCREEN_TOLERANCE).point_triangle_ccd(p0, a0, b0, c0, p1, a1, b1, c1, min_distance=0.0, tmax=1.0)
+    if hit and tolerance < SCREEN_TOLERANCE:
+        hit, toi = _ccd(tolerance).point_triangle_ccd(p0, a0, b0, c0, p1, a1, b1, c1, min_distance=0.0, tmax=1.0)
+    return bool(hit), float(toi)
+
+
+def edge_edge_ccd(a0, b0, c0, d0, a1, b1, c1, d1, tolerance: float = EXACT_TOLERANCE):
+    """(hit, toi) of one edge-edge query (edges ab and cd), screened then decided."""
+    hit, toi = _ccd(SCREEN_TOLERANCE).edge_edge_ccd(a0, b0, c0, d0, a1, b1, c1, d1, min_distance=0.0, tmax=1.0)
+    if hit and tolerance < SCREEN_TOLERANCE:
+        hit, toi = _ccd(tolerance).edge_edge_ccd(a0, b0, c0, d0, a1, b1, c1, d1, min_distance=0.0, tmax=1.0)
+    return bool(hit), float(toi)
+
+
+def triangle_collisions(x0, x1, faces, tolerance: float = EXACT_TOLERANCE) -> TriangleCollisions:
+    """True vertex-face and edge-edge collisions of the triangle mesh moving linearly x0 -> x1."""
+    x0 = np.asfortranarray(x0, np.float64)
+    x1 = np.asfortranarray(x1, np.float64)
+    faces = np.asarray(faces, np.int64)
+    edges = ipctk.edges(np.asfortranarray(faces, np.int32)).astype(np.int64)
+    bp = ipctk.LBVH()
+    bp.build(x0, x1, np.asfortranarray(edges, np.int32), np.asfortranarray(faces, np.int32), 0.0)
+
+    vf, vf_t = [], []
+    cands = bp.detect_face_vertex_candidates()
+    for c in cands:
+        v, f = c.vertex_id, c.face_id
+        a, b, cc = faces[f]
+        if v in (a, b, cc):
+            continue
+        hit, t = vertex_face_ccd(x0[v], x0[a], x0[b], x0[cc], x1[v], x1[a], x1[b], x1[cc], tolerance)
+        if hit:
+            vf.append((v, f))
+            vf_t.append(t)
+    n_vf = len(cands)
+
+    ee, ee_t = [], []
+    cands = bp.detect_edge_edge_candidates()
+    for c in cands:
+        e, g = sorted((c.edge0_id, c.edge1_id))
+        (a, b), (cc, d) = edges[e], edges[g]
+        if len({a, b, cc, d}) < 4:
+            continue
+        hit, t = edge_edge_ccd(x0[a], x0[b], x0[cc], x0[d], x1[a], x1[b], x1[cc], x1[d], tolerance)
+        if hit:
+            ee.append((e, g))
+            ee_t.append(t)
+    pairs = lambda p: np.array(p, np.int64).reshape(-1, 2)  # noqa: E731
+    return TriangleCollisions(edges, pairs(vf), np.array(vf_t), pairs(ee), np.array(ee_t), n_vf, len(cands))
+
+
+# --- the shipped cloth-funnel queries --------------------------------------------------------------
+
+def load_funnel_queries(root, kind: str):
+    """(points (q, 8, 3) float64, exact answers (q,) bool) of ``227vf`` or ``227ee``."""
+    import json
+    from pathlib import Path
+
+    root = Path(root)
+    raw = np.loadtxt(root / "queries" / f"227{kind}.csv", delimiter=",")
+    points = (raw[:, 0::2] / raw[:, 1::2]).reshape(-1, 8, 3)
+    truth = np.array(json.loads((root / "mma_bool" / f"227{kind}_mma_bool.json").read_text()), bool)
+    if len(points) != len(truth):
+        raise ValueError(f"{kind}: {len(points)} queries but {len(truth)} answers")
+    return points, truth
+
+
+def check_funnel_queries(root, kind: str, tolerance: float = EXACT_TOLERANCE):
+    """Run the ground-truth CCD on every shipped query: dict of counts against the exact answers."""
+    points, truth = load_funnel_queries(root, kind)
+    ccd = vertex_face_ccd if kind == "vf" else edge_edge_ccd
+    got = np.array([ccd(*p, tolerance=tolerance)[0] for p in points])
+    return {"kind": kind, "queries": len(truth), "true_collisions": int(truth.sum()), "reported": int(got.sum()),
+            "agree": int((got == truth).sum()), "false_hits": int((got & ~truth).sum()),
+            "misses": int((~got & truth).sum()), "tolerance": tolerance}
+
+
+# --- FCL on rigidly translating triangles ------------------------------------------------------------
+
+def fcl_translating_triangles(tri_a0, tri_a1, tri_b0, tri_b1):
+    """(hit, toi) from FCL for two triangles that only translate (FCL's one exact triangle case).
+
+    Each query builds fresh one-triangle BVH models: FCL's polynomial solver
+    moves the model's vertices in place (see shared/REFERENCES.md).
+    """
+    import fcl
+
+    def model(tri):
+        m = fcl.BVHModel()
+        m.beginModel(3, 1)
+        m.addSubModel(np.asarray(tri, np.float64), np.array([[0, 1, 2]]))
+        m.endModel()
+        return m
+
+    da = np.asarray(tri_a1, np.float64)[0] - np.asarray(tri_a0, np.float64)[0]
+    db = np.asarray(tri_b1, np.float64)[0] - np.asarray(tri_b0, np.float64)[0]
+    req = fcl.ContinuousCollisionRequest(ccd_motion_type=fcl.CCDMotionType.CCDM_TRANS,
+                                         ccd_solver_type=fcl.CCDSolverType.CCDC_POLYNOMIAL_SOLVER,
+                                         gjk_solver_type=fcl.GJKSolverType.GST_INDEP)
+    res = fcl.ContinuousCollisionResult()
+    oa = fcl.CollisionObject(model(tri_a0), fcl.Transform())
+    ob = fcl.CollisionObject(model(tri_b0), fcl.Transform())
+    fcl.continuousCollide(oa, fcl.Transform(da), ob, fcl.Transform(db), req, res)
+    return bool(res.is_collide), float(res.time_of_contact)
+
+
+def triangle_pair_truth(tri_a0, tri_a1, tri_b0, tri_b1, tolerance: float = EXACT_TOLERANCE):
+    """(hit, earliest toi) over the 6 vertex-face and 9 edge-edge tests of two separate triangles."""
+    A0, A1, B0, B1 = (np.asarray(t, np.float64) for t in (tri_a0, tri_a1, tri_b0, tri_b1))
+    times = []
+    for P0, P1, T0, T1 in ((A0, A1, B0, B1), (B0, B1, A0, A1)):
+        for v in range(3):
+            hit, t = vertex_face_ccd(P0[v], *T0, P1[v], *T1, tolerance=tolerance)
+            if hit:
+                times.append(t)
+    for i in range(3):
+        for j in range(3):
+            ea, eb = (i, (i + 1) % 3), (j, (j + 1) % 3)
+            hit, t = edge_edge_ccd(A0[ea[0]], A0[ea[1]], B0[eb[0]], B0[eb[1]], A1[ea[0]], A1[ea[1]], B1[eb[0]],
+                                   B1[eb[1]], tolerance=tolerance)
+            if hit:
+                times.append(t)
+    return (True, min(times)) if times else (False, 1.0)

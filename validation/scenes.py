@@ -1,0 +1,94 @@
+"""Cloth scenes used by the tests, lessons, report and benchmarks.
+
+Every scene returns a :class:`validation.cloth.Cloth` with ``x``, ``v``, ``faces``,
+``springs``, ``rest_length`` and ``step(dt=None) -> (x0, x1)``.  Keyword arguments
+(``radius_over_L``, ``collisions``, ``dt``, ``method``, ...) go to ``Cloth``.
+
+* ``curtain``: the paper's Fig. 7: a curtain hanging from a rail, with folds; the
+  rail closes over the first steps, which pushes the folds into each other.
+* ``drape``: a sheet folded over itself; the lower half lies pinned on a table,
+  the upper half falls onto it (heavy face-to-face contact).
+* ``twist``: a strip twisted about its long axis by rotating one end (tight,
+  layered contact).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .cloth import Cloth
+
+SPACING = 0.01  # rest length L of a structural spring, metres
+
+
+def _folded_polyline(count: int, spacing: float, amplitude: float, wavelength: float):
+    """``count`` points spaced ``spacing`` apart (arc length) along y = A sin(2 pi x / lambda)."""
+    u = np.linspace(0.0, count * spacing * 2.0, 20000)
+    y = amplitude * np.sin(2 * np.pi * u / wavelength)
+    s = np.concatenate([[0.0], np.cumsum(np.hypot(np.diff(u), np.diff(y)))])
+    at = np.arange(count) * spacing
+    if at[-1] > s[-1]:
+        raise ValueError("fold too deep for the sampled length")
+    return np.interp(at, s, u), np.interp(at, s, y)
+
+
+def curtain(nx: int = 160, ny: int = 150, close_to: float = 0.6, close_steps: int = 100, **kw) -> Cloth:
+    L = SPACING
+    fx, fy = _folded_polyline(nx, L, amplitude=3 * L, wavelength=16 * L)
+    fx = fx - fx.mean()
+    ix, iy = np.meshgrid(np.arange(nx), np.arange(ny))
+    x = np.stack([fx[ix.ravel()], fy[ix.ravel()], -(ny - 1 - iy.ravel()) * L], axis=1)
+    pinned = iy.ravel() == ny - 1  # the top row hangs on the rail
+    rail = x[pinned].copy()
+
+    def drive(step: int, dt: float) -> np.ndarray:
+        squeeze = 1.0 - (1.0 - close_to) * min(step / close_steps, 1.0)
+        out = rail.copy()
+        out[:, 0] *= squeeze
+        return out
+
+    return Cloth(x, nx, ny, L, pinned=pinned, drive=drive, **kw)
+
+
+def drape(nx: int = 16, ny: int = 24, fold_radius: float = 1.0, **kw) -> Cloth:
+    L = SPACING
+    rho = fold_radius * L
+    s = np.arange(ny) * L
+    s0 = (ny // 2) * L - np.pi * rho / 2
+    theta = np.clip((s - s0) / rho, 0.0, np.pi)
+    y = np.where(s < s0, s, np.where(s <= s0 + np.pi * rho, s0 + rho * np.sin(theta), s0 - (s - s0 - np.pi * rho)))
+    z = np.where(s < s0, 0.0, rho * (1 - np.cos(theta)))
+    ix, iy = np.meshgrid(np.arange(nx), np.arange(ny))
+    x = np.stack([ix.ravel() * L, y[iy.ravel()], z[iy.ravel()]], axis=1)
+    pinned = s[iy.ravel()] < s0  # the lower layer lies on a table
+    cloth = Cloth(x, nx, ny, L, pinned=pinned, **kw)
+    cloth.upper_layer = s[iy.ravel()] > s0 + np.pi * rho  # the part that falls onto the table layer
+    return cloth
+
+
+def twist(nx: int = 40, ny: int = 10, turns_per_second: float = 0.5, slack: float = 0.3, **kw) -> Cloth:
+    L = SPACING
+    ix, iy = np.meshgrid(np.arange(nx), np.arange(ny))
+    x = np.stack([ix.ravel() * L, (iy.ravel() - (ny - 1) / 2) * L, np.zeros(nx * ny)], axis=1)
+    left, right = ix.ravel() == 0, ix.ravel() == nx - 1
+    pinned = left | right
+    ends = x[pinned].copy()
+    turning = right[pinned]
+    width = (nx - 1) * L
+    kw.setdefault("gravity", (0.0, 0.0, -1.0))  # mostly the twist, a little sag
+
+    def drive(step: int, dt: float) -> np.ndarray:
+        t = step * dt
+        angle = 2 * np.pi * turns_per_second * t
+        c, s_ = np.cos(angle), np.sin(angle)
+        out = ends.copy()
+        y, z = ends[turning, 1], ends[turning, 2]
+        out[turning, 1] = c * y - s_ * z
+        out[turning, 2] = s_ * y + c * z
+        out[turning, 0] = width * (1.0 - slack * min(t * turns_per_second, 1.0))  # let the strip buckle
+        return out
+
+    return Cloth(x, nx, ny, L, pinned=pinned, drive=drive, **kw)
+
+
+SCENES = {"curtain": curtain, "drape": drape, "twist": twist}
