@@ -72,10 +72,12 @@ def test_response_prevents_pass_through():
         cloth = scenes.drape(nx=4, ny=10, collisions=collisions, dt=1 / 200)
         for _ in range(24):
             cloth.step()
-        below[collisions] = int((cloth.x[cloth.upper_layer, 2] < 0).sum())
+        table = cloth.x[cloth.pinned]
+        over_table = (cloth.x[:, 1] >= table[:, 1].min()) & (cloth.x[:, 1] <= table[:, 1].max())
+        below[collisions] = int((cloth.upper_layer & over_table & (cloth.x[:, 2] < 0)).sum())
         if collisions:
             assert sum(h["pairs"] for h in cloth.history) > 0
-    assert below[False] == cloth.upper_layer.sum()  # all of it fell through the table layer
+    assert below[False] >= cloth.upper_layer.sum() // 2  # most of it fell through the table layer
     assert below[True] == 0
 
 

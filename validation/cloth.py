@@ -11,7 +11,9 @@ returns that step's ``(x0, x1)``; ``render()`` draws it.  Each step:
    or collisions slip between particles);
 3. with collisions on, ``kernels.detect`` finds the particle pairs whose swept
    spheres meet during (x0 -> x1), and ``kernels.response`` corrects x1 at the
-   time of impact; detection and response repeat for a few rounds;
+   time of impact; detection and response repeat for a few rounds, and
+   particles still colliding after the last round keep their start position for
+   this step (a fail-safe in the spirit of Bridson et al. 2002);
 4. the velocity is the step's displacement over dt.
 """
 
@@ -169,6 +171,18 @@ class Cloth:
             moved = d_x1.copy_to_host().astype(np.float64)
             moved[self.pinned] = x1[self.pinned]
             x1 = moved
+        else:
+            # Fail-safe: pairs still colliding after every round stop where they
+            # started the step (zero motion), which was collision-free; repeat
+            # while that uncovers new pairs.
+            for _ in range(self.response_rounds):
+                res = kernels.detect(x0, x1, self.radius, method=self.method, exclude=self.springs)
+                stats["rounds"] += 1
+                if len(res.pairs) == 0:
+                    break
+                stuck = np.unique(res.pairs)
+                x1[stuck] = x0[stuck]
+                stats["frozen"] = stats.get("frozen", 0) + len(stuck)
         return x1
 
     def reference_step(self, x, v, dt: float | None = None):

@@ -1,0 +1,105 @@
+"""The naive triangle workload and the exact triangle ground truth."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import kernels
+from kernels import reference as ref
+from validation import ground_truth as gt
+from validation.grids import flat_grid, triangulate_grid
+
+FUNNEL = Path(__file__).resolve().parents[2] / "shared" / "data" / "cloth-funnel"
+
+
+def soup(rng, n_faces, box):
+    """Random triangles that share vertices here and there (index reuse)."""
+    n_vertices = max(3, int(n_faces * 1.5))
+    x0 = rng.uniform(-box, box, (n_vertices, 3))
+    x1 = x0 + rng.normal(0, 0.05, x0.shape)
+    faces = np.array([rng.choice(n_vertices, 3, replace=False) for _ in range(n_faces)])
+    return x0, x1, faces
+
+
+@pytest.mark.parametrize("n_faces", [1, 2, 3, 31, 64, 97])
+def test_detect_triangles_against_brute_force(rng, n_faces):
+    x0, x1, faces = soup(rng, n_faces, box=0.3 * max(1, n_faces / 30) ** (1 / 3))
+    thickness = 0.01
+    got = kernels.detect_triangles(x0, x1, faces, thickness=thickness)
+    want = ref.triangle_candidates(x0, x1, faces, thickness)
+    np.testing.assert_array_equal(got.candidates, want)
+    if n_faces > 30:
+        assert len(want) > 0
+        assert {"count", "scan", "emit"} <= set(got.timings)
+
+
+def test_detect_triangles_on_a_folded_grid(rng):
+    nx, ny = 6, 5
+    lower = flat_grid(nx, ny, 0.1)
+    x0 = np.concatenate([lower, lower + [0.03, 0.02, 0.05]])
+    x1 = np.concatenate([lower, lower + [0.03, 0.02, -0.05]])
+    faces = np.concatenate([triangulate_grid(lower, nx, ny), triangulate_grid(lower, nx, ny) + nx * ny])
+    got = kernels.detect_triangles(x0, x1, faces)
+    np.testing.assert_array_equal(got.candidates, ref.triangle_candidates(x0, x1, faces))
+    # neighbours within one sheet share vertices and are never reported
+    shared = [set(faces[f]) & set(faces[g]) for f, g in got.candidates]
+    assert not any(shared)
+
+
+@pytest.mark.parametrize("faces, message", [
+    (np.array([[0, 1]]), "shape"),
+    (np.array([[0, 1, 9]]), "range"),
+    (np.array([[0, 1, 1]]), "repeats a vertex"),
+    (np.array([[0.0, 1.0, 2.0]]), "integer"),
+])
+def test_detect_triangles_bad_input(faces, message):
+    x = np.random.default_rng().random((4, 3))
+    with pytest.raises(ValueError, match=message):
+        kernels.detect_triangles(x, x, faces)
+    with pytest.raises(ValueError, match="NaN"):
+        kernels.detect_triangles(np.full((4, 3), np.nan), x, [[0, 1, 2]])
+
+
+def test_ground_truth_finds_a_vertex_through_a_face():
+    x0 = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0.2, 0.2, 0.5]], float)
+    x1 = x0.copy()
+    x1[3, 2] = -0.5  # the vertex falls through the triangle at t = 0.5
+    faces = np.array([[0, 1, 2]])
+    # ground truth on a mesh needs the vertex to be in a face of its own
+    x0 = np.concatenate([x0, [[5, 5, 5], [6, 5, 5]]])
+    x1 = np.concatenate([x1, [[5, 5, 5], [6, 5, 5]]])
+    faces = np.array([[0, 1, 2], [3, 4, 5]])
+    truth = gt.triangle_collisions(x0, x1, faces)
+    assert [3, 0] in truth.vf.tolist()
+    assert truth.vf_toi[truth.vf.tolist().index([3, 0])] == pytest.approx(0.5, abs=1e-6)
+
+
+def test_ground_truth_against_fcl_translating_triangles(rng):
+    agree, hits = 0, 0
+    for _ in range(40):
+        a0, b0 = rng.random((3, 3)), rng.random((3, 3)) + [1.2, 0, 0]
+        da, db = rng.normal(0, 0.8, 3), rng.normal(0, 0.8, 3)
+        h_fcl, t_fcl = gt.fcl_translating_triangles(a0, a0 + da, b0, b0 + db)
+        h_gt, t_gt = gt.triangle_pair_truth(a0, a0 + da, b0, b0 + db)
+        assert h_fcl == h_gt
+        if h_gt:
+            hits += 1
+            assert t_fcl == pytest.approx(t_gt, abs=1e-6)
+        agree += 1
+    assert 0 < hits < 40
+
+
+@pytest.mark.skipif(not FUNNEL.exists(), reason="../shared/data/cloth-funnel not present")
+@pytest.mark.parametrize("kind, collide, total", [("vf", 27, 92), ("ee", 107, 263)])
+def test_ground_truth_matches_exact_funnel_answers(kind, collide, total):
+    got = gt.check_funnel_queries(FUNNEL, kind)
+    assert got["queries"] == total and got["true_collisions"] == collide
+    assert got["agree"] == total, got
+
+
+@pytest.mark.skipif(not FUNNEL.exists(), reason="../shared/data/cloth-funnel not present")
+def test_screening_tolerance_alone_reports_every_funnel_query():
+    """Why the ground truth re-checks at 1e-8: at ipctk's usual 1e-6 every near-contact is a hit."""
+    got = gt.check_funnel_queries(FUNNEL, "vf", tolerance=gt.SCREEN_TOLERANCE)
+    assert got["reported"] == 92 and got["false_hits"] == 65
