@@ -46,6 +46,13 @@ if "NUMBA_ENABLE_CUDASIM" not in os.environ and "numba" not in sys.modules:
         os.environ["NUMBA_ENABLE_CUDASIM"] = "1"
         FELL_BACK_TO_SIMULATOR = True
 
+import numpy as _np  # noqa: E402
+
+if not hasattr(_np, "row_stack"):
+    # numpy 2.5 removed row_stack; numba-cuda 0.30.4 still registers an overload
+    # for it while compiling its first kernel (seen on the GPU image, numpy 2.5.2).
+    _np.row_stack = _np.vstack
+
 import numba  # noqa: E402  (must come after the choice above)
 from numba import cuda  # noqa: E402
 
