@@ -47,6 +47,20 @@ class DetectResult:
     buffers: dict = field(default_factory=dict)  # stage buffers, if keep_buffers=True
 
 
+class ExclusionTable:
+    """Pairs never reported, prepared once (CSR on the device) for many ``detect`` calls on the same n.
+
+    A cloth's springs do not change between steps; building the table costs a
+    sort of all springs, which would otherwise be paid on every call.
+    """
+
+    def __init__(self, pairs, n: int):
+        self.n = int(n)
+        self.pairs = as_index_pairs("exclude", pairs, max(self.n, 0))
+        off, nbr = exclusion_csr(self.pairs, max(self.n, 1))
+        self.d_off, self.d_nbr = cuda.to_device(off), cuda.to_device(nbr)
+
+
 def _blocks(n: int, tpb: int) -> int:
     return max(1, (n + tpb - 1) // tpb)
 
@@ -61,7 +75,8 @@ def detect(x0, x1, radius, method: str = "balanced", exclude=None, *,
     """Particle self-collision detection over one linear step (Ji & Liu 2011).
 
     x0, x1: (n, 3) start and end positions; radius: sphere radius R (> 0);
-    exclude: optional (e, 2) index pairs never reported (springs, for example).
+    exclude: optional (e, 2) index pairs never reported (springs, for example), or an
+    ``ExclusionTable`` built once for many calls.
     threads_per_block overrides every stage's block size (results do not depend on it).
     keep_buffers=True adds each stage's device output to ``result.buffers`` (for lessons).
     """
@@ -72,7 +87,13 @@ def detect(x0, x1, radius, method: str = "balanced", exclude=None, *,
     check_same_shape("x0", x0, "x1", x1)
     radius = as_radius(radius)
     n = x0.shape[0]
-    exclude = as_index_pairs("exclude", [] if exclude is None else exclude, max(n, 0))
+    if isinstance(exclude, ExclusionTable):
+        if exclude.n != n:
+            raise ValueError(f"exclude was prepared for {exclude.n} particles, got {n}")
+        table = exclude
+    else:
+        table = None
+        exclude = as_index_pairs("exclude", [] if exclude is None else exclude, max(n, 0))
     if threads_per_block is not None and (int(threads_per_block) != threads_per_block or threads_per_block < 1
                                           or threads_per_block > 1024):
         raise ValueError(f"threads_per_block must be an integer in [1, 1024], got {threads_per_block!r}")
@@ -85,14 +106,14 @@ def detect(x0, x1, radius, method: str = "balanced", exclude=None, *,
     x0f = np.ascontiguousarray(x0 - origin, dtype=np.float32)
     x1f = np.ascontiguousarray(x1 - origin, dtype=np.float32)
     r32 = np.float32(radius)
-    excl_off, excl_nbr = exclusion_csr(exclude, n)
     tpb = {k: int(threads_per_block or v) for k, v in
            (("bounds", TPB_BOUNDS), ("count", TPB_COUNT), ("emit", TPB_EMIT))}
 
     timer = StageTimer()
     timer.start()
     d_x0, d_x1 = cuda.to_device(x0f), cuda.to_device(x1f)
-    d_off, d_nbr = cuda.to_device(excl_off), cuda.to_device(excl_nbr)
+    table = table or ExclusionTable(exclude, n)
+    d_off, d_nbr = table.d_off, table.d_nbr
     timer.mark("upload")
 
     d_lo = cuda.device_array((n, 3), np.float32)

@@ -160,3 +160,15 @@ def test_bad_input(kwargs, message):
     args.update(kwargs)
     with pytest.raises(ValueError, match=message):
         kernels.detect(args.pop("x0"), args.pop("x1"), args.pop("radius"), **args)
+
+
+def test_prepared_exclusion_table(rng):
+    x0, x1 = random_motion(rng, 45, box=sparse_box(45, per_50=0.3), step=0.05)
+    pairs = rng.integers(0, 45, (30, 2))
+    table = kernels.ExclusionTable(pairs, 45)
+    a = kernels.detect(x0, x1, 0.05, exclude=pairs)
+    b = kernels.detect(x0, x1, 0.05, exclude=table)
+    np.testing.assert_array_equal(a.candidates, b.candidates)
+    assert_matches_reference(b, x0, x1, 0.05, pairs)
+    with pytest.raises(ValueError, match="prepared for 45"):
+        kernels.detect(x0[:40], x1[:40], 0.05, exclude=table)

@@ -79,7 +79,8 @@ def test_ground_truth_against_fcl_translating_triangles(rng):
     agree, hits = 0, 0
     for _ in range(40):
         a0, b0 = rng.random((3, 3)), rng.random((3, 3)) + [1.2, 0, 0]
-        da, db = rng.normal(0, 0.8, 3), rng.normal(0, 0.8, 3)
+        da = rng.normal(0, 0.3, 3)
+        db = np.array([-rng.uniform(0.3, 2.5), *rng.normal(0, 0.3, 2)])  # b heads towards a: hits and misses
         h_fcl, t_fcl = gt.fcl_translating_triangles(a0, a0 + da, b0, b0 + db)
         h_gt, t_gt = gt.triangle_pair_truth(a0, a0 + da, b0, b0 + db)
         assert h_fcl == h_gt

@@ -99,6 +99,7 @@ class Cloth:
                        rest=cuda.to_device(per_edge(spring_rest)), k=cuda.to_device(per_edge(k_of_kind)),
                        damp=cuda.to_device(per_edge(damp)), limit=cuda.to_device(per_edge(limit)),
                        inv_mass=cuda.to_device(inv_mass.astype(np.float32)))
+        self.exclusion = kernels.ExclusionTable(self.springs, self.n)
         self.x = x.copy()
         self.v = np.zeros_like(self.x)
         self._d_x = cuda.to_device(self.x.astype(np.float32))
@@ -151,7 +152,7 @@ class Cloth:
         d = self._d
         d_x0 = cuda.to_device(x0.astype(np.float32))
         for _ in range(self.response_rounds):
-            res = kernels.detect(x0, x1, self.radius, method=self.method, exclude=self.springs)
+            res = kernels.detect(x0, x1, self.radius, method=self.method, exclude=self.exclusion)
             stats["rounds"] += 1
             stats["detect_ms"] += res.timings.get("total", 0.0)
             for key, ms in res.timings.items():
@@ -176,7 +177,7 @@ class Cloth:
             # started the step (zero motion), which was collision-free; repeat
             # while that uncovers new pairs.
             for _ in range(self.response_rounds):
-                res = kernels.detect(x0, x1, self.radius, method=self.method, exclude=self.springs)
+                res = kernels.detect(x0, x1, self.radius, method=self.method, exclude=self.exclusion)
                 stats["rounds"] += 1
                 if len(res.pairs) == 0:
                     break

@@ -47,6 +47,8 @@ def curtain(nx: int = 160, ny: int = 150, close_to: float = 0.6, close_steps: in
         out[:, 0] *= squeeze
         return out
 
+    # a long hanging column needs many Jacobi sweeps for the limit to reach the top rows
+    kw.setdefault("limit_iterations", 40)
     return Cloth(x, nx, ny, L, pinned=pinned, drive=drive, **kw)
 
 
