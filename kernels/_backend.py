@@ -59,6 +59,44 @@ from numba import cuda  # noqa: E402
 IS_SIMULATOR: bool = bool(numba.config.ENABLE_CUDASIM)
 
 
+def _patch_simulator_shared_arrays() -> None:
+    """Make the simulator's ``cuda.shared.array`` thread-safe.
+
+    numba-cuda 0.30.4's simulator finds a block's shared array with an unlocked
+    check-then-insert on a dict keyed by the calling line.  Two threads of one
+    block can both miss and each allocate their own "shared" array; the scan
+    then reads another thread's never-written buffer and returns garbage (seen
+    here: about one launch in a few thousand, more with a short GIL switch
+    interval).  Same key, same semantics, under a lock.
+    """
+    import threading
+
+    import numpy as np
+    from numba.cuda.simulator import kernelapi
+
+    lock = threading.Lock()
+    original = kernelapi.FakeCUDAShared.array
+
+    def array(self, shape, dtype, alignment=None):
+        if shape == 0 or alignment is not None:
+            return original(self, shape, dtype, alignment)
+        if isinstance(dtype, kernelapi.types.Type):
+            dtype = kernelapi.numpy_support.as_dtype(dtype)
+        caller = sys._getframe(1)
+        key = (caller.f_code.co_filename, caller.f_lineno)
+        with lock:
+            res = self._allocations.get(key)
+            if res is None:
+                res = self._allocations[key] = np.empty(shape, dtype)
+        return res
+
+    kernelapi.FakeCUDAShared.array = array
+
+
+if IS_SIMULATOR:
+    _patch_simulator_shared_arrays()
+
+
 @contextlib.contextmanager
 def barrier_friendly_simulator():
     """Speed up kernels full of ``syncthreads`` in the simulator; a no-op on a GPU.
