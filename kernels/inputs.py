@@ -53,6 +53,22 @@ def check_same_shape(a_name: str, a: np.ndarray, b_name: str, b: np.ndarray) -> 
         raise ValueError(f"{a_name} and {b_name} must have the same shape, got {a.shape} and {b.shape}")
 
 
+def blocks_for(n: int, tpb: int) -> int:
+    """Blocks of ``tpb`` threads that cover n items (at least one: a launch of 0 blocks is an error)."""
+    return max(1, (n + tpb - 1) // tpb)
+
+
+def centred_float32(x0: np.ndarray, x1: np.ndarray):
+    """(origin, x0 - origin, x1 - origin) with the two shifted arrays as contiguous float32.
+
+    Collision detection is translation invariant, so centring the cloud on its
+    box before rounding keeps coordinates offset by 100 as precise as near 0.
+    """
+    origin = 0.5 * (np.minimum(x0.min(0), x1.min(0)) + np.maximum(x0.max(0), x1.max(0)))
+    return (origin, np.ascontiguousarray(x0 - origin, dtype=np.float32),
+            np.ascontiguousarray(x1 - origin, dtype=np.float32))
+
+
 def exclusion_csr(pairs: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
     """Symmetric CSR table of excluded partners: row i = sorted unique partners of i."""
     pairs = pairs[pairs[:, 0] != pairs[:, 1]]

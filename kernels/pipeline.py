@@ -27,7 +27,7 @@ from ._backend import device_name
 from .bounds import TPB_BOUNDS, swept_sphere_bounds
 from .count import TPB_COUNT, count_balanced, count_unbalanced
 from .emit import TPB_EMIT, emit_direct, emit_paper
-from .inputs import as_index_pairs, as_points, as_radius, check_same_shape, exclusion_csr
+from .inputs import as_index_pairs, as_points, as_radius, blocks_for, centred_float32, check_same_shape, exclusion_csr
 from .scan import exclusive_scan
 from .timing import StageTimer
 
@@ -59,10 +59,6 @@ class ExclusionTable:
         self.pairs = as_index_pairs("exclude", pairs, max(self.n, 0))
         off, nbr = exclusion_csr(self.pairs, max(self.n, 1))
         self.d_off, self.d_nbr = cuda.to_device(off), cuda.to_device(nbr)
-
-
-def _blocks(n: int, tpb: int) -> int:
-    return max(1, (n + tpb - 1) // tpb)
 
 
 def _empty_result(method: str, buffers: dict | None = None) -> DetectResult:
@@ -100,11 +96,7 @@ def detect(x0, x1, radius, method: str = "balanced", exclude=None, *,
     if n < 2:
         return _empty_result(method)
 
-    # Everything is translation invariant, so centre the cloud before rounding to
-    # float32: coordinates offset by 100 then keep the precision of offset 0.
-    origin = 0.5 * (np.minimum(x0.min(0), x1.min(0)) + np.maximum(x0.max(0), x1.max(0)))
-    x0f = np.ascontiguousarray(x0 - origin, dtype=np.float32)
-    x1f = np.ascontiguousarray(x1 - origin, dtype=np.float32)
+    origin, x0f, x1f = centred_float32(x0, x1)
     r32 = np.float32(radius)
     tpb = {k: int(threads_per_block or v) for k, v in
            (("bounds", TPB_BOUNDS), ("count", TPB_COUNT), ("emit", TPB_EMIT))}
@@ -118,12 +110,12 @@ def detect(x0, x1, radius, method: str = "balanced", exclude=None, *,
 
     d_lo = cuda.device_array((n, 3), np.float32)
     d_hi = cuda.device_array((n, 3), np.float32)
-    swept_sphere_bounds[_blocks(n, tpb["bounds"]), tpb["bounds"]](d_x0, d_x1, r32, d_lo, d_hi)
+    swept_sphere_bounds[blocks_for(n, tpb["bounds"]), tpb["bounds"]](d_x0, d_x1, r32, d_lo, d_hi)
     timer.mark("bounds")
 
     d_counts = cuda.device_array(n, np.int32)
     count = count_unbalanced if method == "unbalanced" else count_balanced
-    count[_blocks(n, tpb["count"]), tpb["count"]](d_lo, d_hi, d_off, d_nbr, d_counts)
+    count[blocks_for(n, tpb["count"]), tpb["count"]](d_lo, d_hi, d_off, d_nbr, d_counts)
     timer.mark("count")
 
     d_offsets = exclusive_scan(d_counts, n)
@@ -137,10 +129,10 @@ def detect(x0, x1, radius, method: str = "balanced", exclude=None, *,
     if m > 0:
         contact = np.float32(2.0) * r32
         if method == "balanced-direct":
-            emit_direct[_blocks(n, tpb["emit"]), tpb["emit"]](
+            emit_direct[blocks_for(n, tpb["emit"]), tpb["emit"]](
                 d_lo, d_hi, d_x0, d_x1, contact, d_off, d_nbr, d_offsets, d_pairs, d_toi, d_mismatch)
         else:
-            emit_paper[_blocks(m, tpb["emit"]), tpb["emit"]](
+            emit_paper[blocks_for(m, tpb["emit"]), tpb["emit"]](
                 d_lo, d_hi, d_x0, d_x1, contact, d_off, d_nbr, d_offsets, method != "unbalanced", d_pairs, d_toi,
                 d_mismatch)
     timer.mark("emit")

@@ -18,7 +18,7 @@ from numba import cuda
 from .bounds import TPB_BOUNDS
 from .count import TPB_COUNT, aabb_overlap, num_partners_balanced, partner
 from .emit import TPB_EMIT
-from .inputs import as_points, check_same_shape
+from .inputs import as_points, blocks_for, centred_float32, check_same_shape
 from .scan import exclusive_scan
 from .timing import StageTimer
 
@@ -112,20 +112,19 @@ def detect_triangles(x0, x1, faces, thickness: float = 0.0) -> TriangleResult:
     nf = len(faces)
     if nf < 2:
         return TriangleResult(np.zeros((0, 2), np.int64), {})
-    origin = 0.5 * (np.minimum(x0.min(0), x1.min(0)) + np.maximum(x0.max(0), x1.max(0)))
+    _origin, x0f, x1f = centred_float32(x0, x1)
     timer = StageTimer()
     timer.start()
-    d_x0 = cuda.to_device(np.ascontiguousarray(x0 - origin, np.float32))
-    d_x1 = cuda.to_device(np.ascontiguousarray(x1 - origin, np.float32))
+    d_x0, d_x1 = cuda.to_device(x0f), cuda.to_device(x1f)
     d_faces = cuda.to_device(faces)
     timer.mark("upload")
     d_lo = cuda.device_array((nf, 3), np.float32)
     d_hi = cuda.device_array((nf, 3), np.float32)
-    swept_triangle_bounds[(nf + TPB_BOUNDS - 1) // TPB_BOUNDS, TPB_BOUNDS](d_x0, d_x1, d_faces,
+    swept_triangle_bounds[blocks_for(nf, TPB_BOUNDS), TPB_BOUNDS](d_x0, d_x1, d_faces,
                                                                         np.float32(thickness), d_lo, d_hi)
     timer.mark("bounds")
     d_counts = cuda.device_array(nf, np.int32)
-    count_triangles_balanced[(nf + TPB_COUNT - 1) // TPB_COUNT, TPB_COUNT](d_lo, d_hi, d_faces, d_counts)
+    count_triangles_balanced[blocks_for(nf, TPB_COUNT), TPB_COUNT](d_lo, d_hi, d_faces, d_counts)
     timer.mark("count")
     d_offsets = exclusive_scan(d_counts, nf)
     timer.mark("scan")
@@ -133,7 +132,7 @@ def detect_triangles(x0, x1, faces, thickness: float = 0.0) -> TriangleResult:
     timer.mark("read_total")
     d_pairs = cuda.device_array((max(m, 1), 2), np.int64)
     if m:
-        emit_triangles_direct[(nf + TPB_EMIT - 1) // TPB_EMIT, TPB_EMIT](d_lo, d_hi, d_faces, d_offsets, d_pairs)
+        emit_triangles_direct[blocks_for(nf, TPB_EMIT), TPB_EMIT](d_lo, d_hi, d_faces, d_offsets, d_pairs)
     timer.mark("emit")
     pairs = d_pairs.copy_to_host()[:m]
     timer.mark("download")

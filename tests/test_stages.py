@@ -7,14 +7,10 @@ from numba import cuda
 from kernels import reference as ref
 from kernels.bounds import swept_sphere_bounds
 from kernels.count import count_balanced, count_unbalanced, list_partners, work_per_thread
-from kernels.inputs import exclusion_csr
+from kernels.inputs import blocks_for as blocks, exclusion_csr
 from kernels.scan import TPB_SCAN, exclusive_scan
 
 from conftest import random_motion, sparse_box
-
-
-def blocks(n, tpb):
-    return max(1, (n + tpb - 1) // tpb)
 
 
 @pytest.mark.parametrize("n", [1, 2, 3, 37, 130])

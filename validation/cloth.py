@@ -27,6 +27,7 @@ from numba import cuda
 
 import kernels
 from kernels.cloth import STRAIN_RELAX, TPB_CLOTH, spring_forces, strain_limit, symplectic_euler, velocity_from_positions
+from kernels.inputs import blocks_for
 from kernels.response import TPB_RESPONSE, accumulate_corrections, apply_corrections
 
 from .grids import triangulate_grid
@@ -49,10 +50,6 @@ def grid_spring_table(nx: int, ny: int, spacing: float):
             kind.append(np.full(a.size, k))
             rest.append(np.full(a.size, length * spacing))
     return np.concatenate(springs).astype(np.int64), np.concatenate(kind), np.concatenate(rest)
-
-
-def _blocks(n, tpb):
-    return max(1, (n + tpb - 1) // tpb)
 
 
 class Cloth:
@@ -116,7 +113,7 @@ class Cloth:
         d_f = cuda.device_array((n, 3), np.float32)
         d_x1 = cuda.device_array((n, 3), np.float32)
         d_v1 = cuda.device_array((n, 3), np.float32)
-        grid = _blocks(n, TPB_CLOTH)
+        grid = blocks_for(n, TPB_CLOTH)
         spring_forces[grid, TPB_CLOTH](self._d_x, self._d_v, d["off"], d["nbr"], d["rest"], d["k"], d["damp"], d_f)
         gx, gy, gz = (np.float32(g) for g in self.gravity)
         symplectic_euler[grid, TPB_CLOTH](self._d_x, self._d_v, d_f, d["inv_mass"], gx, gy, gz, np.float32(dt),
@@ -165,10 +162,10 @@ class Cloth:
             d_dx = cuda.to_device(np.zeros((self.n, 3), np.float32))
             d_hits = cuda.to_device(np.zeros(self.n, np.int32))
             m = len(res.pairs)
-            accumulate_corrections[_blocks(m, TPB_RESPONSE), TPB_RESPONSE](
+            accumulate_corrections[blocks_for(m, TPB_RESPONSE), TPB_RESPONSE](
                 d_x0, d_x1, cuda.to_device(res.pairs), cuda.to_device(res.toi.astype(np.float32)),
                 d["inv_mass"], np.float32(2.0 * self.radius), d_dx, d_hits)
-            apply_corrections[_blocks(self.n, TPB_RESPONSE), TPB_RESPONSE](d_x1, d_dx, d_hits)
+            apply_corrections[blocks_for(self.n, TPB_RESPONSE), TPB_RESPONSE](d_x1, d_dx, d_hits)
             moved = d_x1.copy_to_host().astype(np.float64)
             moved[self.pinned] = x1[self.pinned]
             x1 = moved

@@ -66,6 +66,20 @@ def loglog_slope(ns, ms) -> float:
     return float(np.polyfit(np.log(ns[keep]), np.log(ms[keep]), 1)[0])
 
 
+def device_ms(record) -> float:
+    """What a simulation loop with data already on the device pays: total minus the upload."""
+    return record["stage_ms"]["total"] - record["stage_ms"].get("upload", 0.0)
+
+
+def slopes(records) -> dict:
+    """Fitted log-log slope of ``device_ms`` against n, per method."""
+    out = {}
+    for method in sorted({r["method"] for r in records}):
+        rs = [r for r in records if r["method"] == method]
+        out[method] = loglog_slope([r["n"] for r in rs], [device_ms(r) for r in rs])
+    return out
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sizes", default="1000,2000,4000,8000,16000,24000,48000")
@@ -79,11 +93,7 @@ def main(argv=None):
     device = kernels.device_name()
     out = {"device": device, "date": datetime.date.today().isoformat(), "simulator": kernels.IS_SIMULATOR,
            "repeats": args.repeats, "scene": "folded sheet, R = 0.4 L, springs excluded", "records": records,
-           "slopes": {}}
-    for method in sorted({r["method"] for r in records}):
-        rs = [r for r in records if r["method"] == method]
-        device_ms = [r["stage_ms"]["total"] - r["stage_ms"].get("upload", 0) for r in rs]
-        out["slopes"][method] = loglog_slope([r["n"] for r in rs], device_ms)
+           "slopes": slopes(records)}
     args.out.mkdir(parents=True, exist_ok=True)
     slug = re.sub(r"[^A-Za-z0-9]+", "_", device).strip("_")
     path = args.out / f"fig12_{slug}.json"

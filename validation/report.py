@@ -106,15 +106,16 @@ def section_fcl(cfg, rng):
 
 # ------------------------------------------------- shared: how the particle method sees triangle truth -----
 
+def joins(joined: set, side_a, side_b) -> bool:
+    """Does some reported pair (a set of sorted tuples) join a particle of side_a to one of side_b?"""
+    return any((min(a, b), max(a, b)) in joined for a in side_a for b in side_b)
+
+
 def truth_recall(pairs, truth, faces):
     """Fractions of true VF / EE collisions caught by reported particle pairs, and false alarms."""
     joined = set(map(tuple, np.sort(np.asarray(pairs).reshape(-1, 2), axis=1).tolist()))
-
-    def caught(side_a, side_b):
-        return any((min(a, b), max(a, b)) in joined for a in side_a for b in side_b)
-
-    vf = [caught([v], faces[f]) for v, f in truth.vf]
-    ee = [caught(truth.edges[e], truth.edges[g]) for e, g in truth.ee]
+    vf = [joins(joined, [v], faces[f]) for v, f in truth.vf]
+    ee = [joins(joined, truth.edges[e], truth.edges[g]) for e, g in truth.ee]
     explained = set()
     for v, f in truth.vf:
         explained |= {(min(v, w), max(v, w)) for w in faces[f]}
@@ -233,18 +234,14 @@ def section_timing(cfg, out: Path):
                "records": fig12.run(cfg["timing_sizes"], 10, 24000), "source": "this run"}
     results.append(sim)
     for data in results:
-        data["slopes"] = {}
-        for method in sorted({r["method"] for r in data["records"]}):
-            rs = [r for r in data["records"] if r["method"] == method]
-            data["slopes"][method] = fig12.loglog_slope(
-                [r["n"] for r in rs], [r["stage_ms"]["total"] - r["stage_ms"].get("upload", 0) for r in rs])
+        data["slopes"] = fig12.slopes(data["records"])
     plt = _plt()
     figs = []
     for k, data in enumerate(results):
         fig, ax = plt.subplots(figsize=(6.4, 4.2))
         for method in sorted({r["method"] for r in data["records"]}):
             rs = sorted([r for r in data["records"] if r["method"] == method], key=lambda r: r["n"])
-            ax.loglog([r["n"] for r in rs], [r["stage_ms"]["total"] - r["stage_ms"].get("upload", 0) for r in rs],
+            ax.loglog([r["n"] for r in rs], [fig12.device_ms(r) for r in rs],
                       "o-", label=f"{method} (slope {data['slopes'][method]:.2f})")
         kind = "CUDA SIMULATOR on the CPU, not GPU times" if data["simulator"] else "GPU"
         ax.set_title(f"Detection time per frame: {data['device']} ({kind}), {data['date']}", fontsize=9)
@@ -294,14 +291,10 @@ def section_real_frames(cfg):
         radius = factor * median_l
         res = kernels.detect(x0[keep], x1[keep], radius, exclude=remap[exclude])
         joined = set(map(tuple, keep[res.pairs].tolist()))
-
-        def caught(side_a, side_b):
-            return any((min(a, b), max(a, b)) in joined for a in side_a for b in side_b)
-
         vf_ids, vf_truth = queries["vf"]
         ee_ids, ee_truth = queries["ee"]
-        vf_hit = np.array([caught([q[0]], q[1:]) for q in vf_ids])
-        ee_hit = np.array([caught(q[:2], q[2:]) for q in ee_ids])
+        vf_hit = np.array([joins(joined, [q[0]], q[1:]) for q in vf_ids])
+        ee_hit = np.array([joins(joined, q[:2], q[2:]) for q in ee_ids])
         records.append({"R_over_median_L": factor, "radius": radius,
                         "vf_caught": int((vf_hit & vf_truth).sum()), "vf_true": int(vf_truth.sum()),
                         "ee_caught": int((ee_hit & ee_truth).sum()), "ee_true": int(ee_truth.sum()),
