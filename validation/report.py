@@ -154,8 +154,8 @@ def section_triangle_truth(cfg):
 
 def section_radius_sweep(cfg):
     records = []
-    for name, size, steps in cfg["sweep_scenes"]:
-        for r_over_l in tqdm(cfg["sweep_radii"], desc=f"radius sweep {name}"):
+    for label, name, size, steps in cfg["sweep_scenes"]:
+        for r_over_l in tqdm(cfg["sweep_radii"], desc=f"radius sweep {label}"):
             cloth = scenes.SCENES[name](radius_over_L=min(r_over_l, 0.5), **size)
             if r_over_l > 0.5:  # the paper's R <= L/2 is a bound of Cloth; go past it here on purpose
                 cloth.radius = r_over_l * cloth.rest_length
@@ -167,15 +167,42 @@ def section_radius_sweep(cfg):
                 penetrations += len(truth.vf) + len(truth.ee)
                 res = kernels.detect(a, b, cloth.radius, exclude=cloth.exclusion)
                 false_alarms += truth_recall(res.pairs, truth, cloth.faces)["false_alarms"]
-            rec = {"scene": name, "R_over_L": float(r_over_l), "n": cloth.n, "steps": steps,
+            rec = {"scene": label, "R_over_L": float(r_over_l), "n": cloth.n, "steps": steps,
                    "penetrations": penetrations, "false_alarms": false_alarms,
                    "max_strain": float(np.abs(cloth.strain()).max())}
             if hasattr(cloth, "upper_layer"):
                 table = cloth.x[cloth.pinned]
-                over = cloth.upper_layer & (cloth.x[:, 1] <= table[:, 1].max())
+                over = cloth.upper_layer & np.all((cloth.x[:, :2] >= table[:, :2].min(0))
+                                                  & (cloth.x[:, :2] <= table[:, :2].max(0)), axis=1)
+                rec["fell_through"] = int((over & (cloth.x[:, 2] < 0)).sum())
+                rec["over_table"] = int(over.sum())
                 rec["layer_gap_over_L"] = float(np.median(cloth.x[over, 2]) / cloth.rest_length) if over.any() else None
             records.append(rec)
     return records
+
+
+def sweep_verdict(records) -> str:
+    """One paragraph comparing the measured sweep with the paper's four bands, from the numbers alone."""
+    lines = []
+    for scene in sorted({r["scene"] for r in records}):
+        rs = sorted([r for r in records if r["scene"] == scene], key=lambda r: r["R_over_L"])
+        leaky = [r["R_over_L"] for r in rs if r.get("fell_through", r["penetrations"])]
+        tight = [r["R_over_L"] for r in rs if not r.get("fell_through", r["penetrations"])]
+        gap = [(r["R_over_L"], r.get("layer_gap_over_L")) for r in rs if r.get("layer_gap_over_L") is not None]
+        text = f"*{scene}*: "
+        text += (f"particles fell through the other layer at R/L <= {max(leaky):.3g}" if leaky
+                 else "no particle fell through at any R/L")
+        if tight:
+            text += f"; none did from R/L = {min(tight):.3g} on"
+        if gap:
+            text += (f"; the resting gap between layers grows from {gap[0][1]:.2f} L to {gap[-1][1]:.2f} L "
+                     f"(2R/L would be {2 * gap[0][0]:.2f} to {2 * gap[-1][0]:.2f})")
+        lines.append(text + ".")
+    return ("\n**Measured against Table 1.** " + " ".join(lines) + " (A negative gap means the layer ended below "
+            "the table.) The paper puts 'a little penetration' below 0.3 L, 'good' from 0.3 L and distortion from "
+            f"0.4 L; geometry (Section 2) says the worst-case layering leaks below sqrt(2)/4 = {CLAIMED:.3f} L. Compare "
+            "the first leak-free R/L above with both; the distortion measured here, the resting gap, follows 2R and "
+            "has no sharp band edge.\n")
 
 
 def paper_band(r):
@@ -322,20 +349,24 @@ def configs(quick: bool, simulator: bool):
                     truth_scenes=[("curtain", dict(nx=60, ny=50), 20), ("drape", dict(nx=16, ny=24), 40),
                                   ("twist", dict(nx=40, ny=10), 60)],
                     truth_radii=[0.2, 0.25, 0.3, CLAIMED, 0.4, 0.45, 0.5],
-                    sweep_scenes=[("drape", dict(nx=16, ny=24), 60), ("twist", dict(nx=40, ny=10), 120)],
+                    sweep_scenes=[("drape-staggered", "drape", dict(nx=16, ny=24, stagger=True), 60),
+                                  ("drape", "drape", dict(nx=16, ny=24), 60),
+                                  ("twist", "twist", dict(nx=40, ny=10), 120)],
                     sweep_radii=list(np.round(np.arange(0.2, 0.5501, 0.025), 3)),
                     timing_sizes=[1000, 2000, 4000, 8000, 16000, 24000], funnel_crop=None,
                     funnel_factors=[0.1, 0.2, 0.3, 0.4, 0.5, 1.0])
     if quick:
         return dict(fcl_n=120, fcl_near=20, truth_scenes=[("drape", dict(nx=4, ny=10, dt=1 / 200), 18)],
-                    truth_radii=[0.25, CLAIMED, 0.45], sweep_scenes=[("drape", dict(nx=4, ny=10, dt=1 / 200), 14)],
+                    truth_radii=[0.25, CLAIMED, 0.45],
+                    sweep_scenes=[("drape-staggered", "drape", dict(nx=4, ny=10, dt=1 / 200, stagger=True), 20)],
                     sweep_radii=[0.2, 0.3, 0.4, 0.5], timing_sizes=[40, 80], funnel_crop=0.006,
                     funnel_factors=[0.2, 0.4])
     return dict(fcl_n=300, fcl_near=40,
                 truth_scenes=[("drape", dict(nx=5, ny=10, dt=1 / 200), 20), ("twist", dict(nx=10, ny=4), 15),
                               ("curtain", dict(nx=8, ny=6), 6)],
                 truth_radii=[0.25, 0.3, CLAIMED, 0.4, 0.5],
-                sweep_scenes=[("drape", dict(nx=5, ny=10, dt=1 / 200), 20)],
+                sweep_scenes=[("drape-staggered", "drape", dict(nx=5, ny=10, dt=1 / 200, stagger=True), 22),
+                              ("drape", "drape", dict(nx=5, ny=10, dt=1 / 200), 22)],
                 sweep_radii=[0.2, 0.25, 0.3, 0.35, 0.4, 0.45, 0.5, 0.55], timing_sizes=[40, 80, 160],
                 funnel_crop=0.01, funnel_factors=[0.1, 0.2, 0.3, 0.4, 0.5])
 
@@ -447,11 +478,15 @@ def write_markdown(rep, figs, out: Path):
     s.append("## 4. Table 1 measured: the radius sweep\n")
     rows = [dict(r, paper_band=paper_band(r["R_over_L"])) for r in rep["radius_sweep"]]
     s.append("Scenes simulated *with* response at each R/L. Penetrations: true triangle collisions during the steps "
-             "(the cloth crossing itself although the particles were kept apart). Distortion: the median height of "
-             "the drape's upper layer above the table layer at the end, over L (the spheres hold layers 2R apart; a "
-             "real cloth lies at thickness ~0), and the maximum structural strain.\n")
-    s.append(md_table(rows, ["scene", "R_over_L", "paper_band", "penetrations", "false_alarms", "layer_gap_over_L",
-                             "max_strain"]))
+             "(the cloth crossing itself although the particles were kept apart); fell_through: particles of the "
+             "drape's falling layer that end below the table layer (of over_table above it). In `drape-staggered` "
+             "the falling particles land on the centres of the table's quads, the worst case of Fig. 9; in `drape` "
+             "each lands on a particle. Distortion: the median height of the falling layer above the table at the "
+             "end, over L (the spheres hold layers 2R apart where real cloth lies at ~0 thickness), and the maximum "
+             "structural strain.\n")
+    s.append(md_table(rows, ["scene", "R_over_L", "paper_band", "penetrations", "fell_through", "over_table",
+                             "false_alarms", "layer_gap_over_L", "max_strain"]))
+    s.append(sweep_verdict(rep["radius_sweep"]))
     s.append("\n![radius sweep](radius_sweep.png)\n\n*Figure: penetrations (left axis) and the artificial layer gap "
              "(right axis) against R/L; dotted lines are the paper's band edges 0.3, 0.4, 0.5.*\n")
     s.append("## 5. Timing (Fig. 12)\n")

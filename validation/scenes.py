@@ -52,16 +52,21 @@ def curtain(nx: int = 160, ny: int = 150, close_to: float = 0.6, close_steps: in
     return Cloth(x, nx, ny, L, pinned=pinned, drive=drive, **kw)
 
 
-def drape(nx: int = 16, ny: int = 24, fold_radius: float = 1.0, **kw) -> Cloth:
+def drape(nx: int = 16, ny: int = 24, fold_radius: float = 1.0, stagger: bool = False, **kw) -> Cloth:
+    """``stagger=True`` shifts the falling layer by half a cell in x and y, so its particles fall onto the
+    centres of the table layer's quads, the worst case of Fig. 9: they are L/sqrt(2) from the nearest
+    particles below, and only R >= (sqrt(2)/4) L stops them.  Unstaggered, each falls onto a particle.
+    """
     L = SPACING
     rho = fold_radius * L
     s = np.arange(ny) * L
-    s0 = (ny // 2) * L - np.pi * rho / 2
+    s0 = (ny // 2) * L - np.pi * rho / 2 + (L / 4 if stagger else 0.0)
     theta = np.clip((s - s0) / rho, 0.0, np.pi)
     y = np.where(s < s0, s, np.where(s <= s0 + np.pi * rho, s0 + rho * np.sin(theta), s0 - (s - s0 - np.pi * rho)))
     z = np.where(s < s0, 0.0, rho * (1 - np.cos(theta)))
     ix, iy = np.meshgrid(np.arange(nx), np.arange(ny))
-    x = np.stack([ix.ravel() * L, y[iy.ravel()], z[iy.ravel()]], axis=1)
+    shift = (L / 2) * theta / np.pi if stagger else np.zeros(ny)  # sheared in gradually through the fold
+    x = np.stack([ix.ravel() * L + shift[iy.ravel()], y[iy.ravel()], z[iy.ravel()]], axis=1)
     pinned = s[iy.ravel()] < s0  # the lower layer lies on a table
     cloth = Cloth(x, nx, ny, L, pinned=pinned, **kw)
     cloth.upper_layer = s[iy.ravel()] > s0 + np.pi * rho  # the part that falls onto the table layer
