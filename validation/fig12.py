@@ -71,12 +71,13 @@ def device_ms(record) -> float:
     return record["stage_ms"]["total"] - record["stage_ms"].get("upload", 0.0)
 
 
-def slopes(records) -> dict:
-    """Fitted log-log slope of ``device_ms`` against n, per method."""
+def slopes(records, stage: str | None = None) -> dict:
+    """Fitted log-log slope against n, per method, of ``device_ms`` or of one stage's time."""
     out = {}
     for method in sorted({r["method"] for r in records}):
         rs = [r for r in records if r["method"] == method]
-        out[method] = loglog_slope([r["n"] for r in rs], [device_ms(r) for r in rs])
+        ms = [device_ms(r) if stage is None else r["stage_ms"].get(stage, 0.0) for r in rs]
+        out[method] = loglog_slope([r["n"] for r in rs], ms)
     return out
 
 

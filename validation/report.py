@@ -262,6 +262,7 @@ def section_timing(cfg, out: Path):
     results.append(sim)
     for data in results:
         data["slopes"] = fig12.slopes(data["records"])
+        data["count_slopes"] = fig12.slopes(data["records"], stage="count")
     plt = _plt()
     figs = []
     for k, data in enumerate(results):
@@ -495,8 +496,15 @@ def write_markdown(rep, figs, out: Path):
         s.append(f"![timing]({name})\n\n*Figure: detection time per frame against n, {data['device']} ({kind}), "
                  f"{data['date']}, source: {data['source']}. Slopes of the log-log fit: "
                  + ", ".join(f"{k} {v:.2f}" for k, v in data["slopes"].items()) + ".*\n")
-    s.append("All-pairs passes do n(n-1)/2 tests, so once the GPU is full the time grows like n^2 (slope 2); the "
-             "paper's 'linear' holds only while n threads fit on the chip at once.\n")
+    for name, data in figs:
+        if not data["simulator"]:
+            ns = sorted({r["n"] for r in data["records"]})
+            s.append(f"On {data['device']} over n = {ns[0]}..{ns[-1]}, the count pass alone has log-log slope "
+                     + ", ".join(f"{k} {v:.2f}" for k, v in data["count_slopes"].items())
+                     + ". All-pairs passes do n(n-1)/2 tests, so a slope of 2 is where they end up once every lane "
+                     "of the GPU is busy; a slope near 1 or below means the chip still has idle lanes (or fixed "
+                     "launch and transfer costs dominate), which is the regime in which the paper's 'linear time' "
+                     "holds.\n")
     r = rep["real_frames"]
     s.append("## 6. Real frames (cloth-funnel, 9450 vertices)\n")
     if "skipped" in r:
