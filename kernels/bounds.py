@@ -1,7 +1,8 @@
 """Stage 1: per-particle swept-sphere AABBs (the paper's ``tex_ABmin`` / ``tex_ABmax``).
 
 A sphere of radius R whose centre moves linearly from x0 to x1 stays inside the
-box ``min(x0, x1) - R .. max(x0, x1) + R`` on every axis.  Two particles whose
+box ``min(x0, x1) - R .. max(x0, x1) + R`` on every axis.  R may differ per
+particle (``radius`` is an (n,) array; a single R is passed as a constant array).  Two particles whose
 boxes are disjoint cannot touch this step: that is all the culling there is.
 """
 
@@ -19,5 +20,5 @@ def swept_sphere_bounds(x0, x1, radius, lo, hi):
         for axis in range(3):
             a = x0[i, axis]
             b = x1[i, axis]
-            lo[i, axis] = min(a, b) - radius
-            hi[i, axis] = max(a, b) + radius
+            lo[i, axis] = min(a, b) - radius[i]
+            hi[i, axis] = max(a, b) + radius[i]

@@ -44,16 +44,16 @@ def owner_of_slot(offsets, n, s):
 
 
 @cuda.jit(device=True)
-def write_pair(x0, x1, contact_distance, i, j, s, pairs, toi):
+def write_pair(x0, x1, radius, i, j, s, pairs, toi):
     a = min(i, j)
     b = max(i, j)
     pairs[s, 0] = a
     pairs[s, 1] = b
-    toi[s] = swept_sphere_toi(x0, x1, a, b, contact_distance)
+    toi[s] = swept_sphere_toi(x0, x1, a, b, radius[a] + radius[b])
 
 
 @cuda.jit
-def emit_paper(lo, hi, x0, x1, contact_distance, excl_off, excl_nbr, offsets, balanced, pairs, toi, mismatch):
+def emit_paper(lo, hi, x0, x1, radius, excl_off, excl_nbr, offsets, balanced, pairs, toi, mismatch):
     s = cuda.grid(1)
     n = lo.shape[0]
     if s >= offsets[n]:
@@ -73,11 +73,11 @@ def emit_paper(lo, hi, x0, x1, contact_distance, excl_off, excl_nbr, offsets, ba
     if j < 0:
         mismatch[0] = 1  # pass 1 counted a hit that pass 2 cannot find: never silently
         return
-    write_pair(x0, x1, contact_distance, i, j, s, pairs, toi)
+    write_pair(x0, x1, radius, i, j, s, pairs, toi)
 
 
 @cuda.jit
-def emit_direct(lo, hi, x0, x1, contact_distance, excl_off, excl_nbr, offsets, pairs, toi, mismatch):
+def emit_direct(lo, hi, x0, x1, radius, excl_off, excl_nbr, offsets, pairs, toi, mismatch):
     i = cuda.grid(1)
     n = lo.shape[0]
     if i >= n:
@@ -90,7 +90,7 @@ def emit_direct(lo, hi, x0, x1, contact_distance, excl_off, excl_nbr, offsets, p
             if s >= end:
                 mismatch[0] = 1  # more hits than pass 1 counted: stop rather than overrun
                 return
-            write_pair(x0, x1, contact_distance, i, j, s, pairs, toi)
+            write_pair(x0, x1, radius, i, j, s, pairs, toi)
             s += 1
     if s != end:
         mismatch[0] = 1

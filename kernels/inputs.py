@@ -33,6 +33,25 @@ def as_radius(value, name: str = "radius") -> float:
     return r
 
 
+def as_radii(value, n: int):
+    """One radius (float) or one per particle ((n,) float64 array), each finite and > 0; else ValueError."""
+    try:
+        arr = np.asarray(value)
+    except Exception as exc:  # ragged lists
+        raise ValueError(f"radius must be a number or an ({n},) array of numbers: {exc}") from exc
+    if arr.ndim == 0:
+        return as_radius(value)
+    if arr.dtype.kind not in "iuf" or arr.shape != (n,):
+        raise ValueError(f"radius must be one positive finite number or an array of shape ({n},) of them, "
+                         f"got shape {arr.shape} and dtype {arr.dtype}")
+    arr = arr.astype(np.float64)
+    bad = ~np.isfinite(arr) | (arr <= 0)
+    if bad.any():
+        k = int(np.argmax(bad))
+        raise ValueError(f"radius must be positive and finite for every particle; radius[{k}] = {arr[k]!r}")
+    return arr
+
+
 def as_index_pairs(name: str, value, n: int) -> np.ndarray:
     """(e, 2) int64 pairs of indices in [0, n), or ValueError."""
     arr = np.asarray(value)

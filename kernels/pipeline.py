@@ -27,7 +27,7 @@ from ._backend import device_name
 from .bounds import TPB_BOUNDS, swept_sphere_bounds
 from .count import TPB_COUNT, count_balanced, count_unbalanced
 from .emit import TPB_EMIT, emit_direct, emit_paper
-from .inputs import as_index_pairs, as_points, as_radius, blocks_for, centred_float32, check_same_shape, exclusion_csr
+from .inputs import as_index_pairs, as_points, as_radii, blocks_for, centred_float32, check_same_shape, exclusion_csr
 from .scan import exclusive_scan
 from .timing import StageTimer
 
@@ -70,7 +70,8 @@ def detect(x0, x1, radius, method: str = "balanced", exclude=None, *,
            threads_per_block: int | None = None, keep_buffers: bool = False) -> DetectResult:
     """Particle self-collision detection over one linear step (Ji & Liu 2011).
 
-    x0, x1: (n, 3) start and end positions; radius: sphere radius R (> 0);
+    x0, x1: (n, 3) start and end positions; radius: sphere radius R (> 0), or one per
+    particle as an (n,) array (spheres i and j then touch at R_i + R_j);
     exclude: optional (e, 2) index pairs never reported (springs, for example), or an
     ``ExclusionTable`` built once for many calls.
     threads_per_block overrides every stage's block size (results do not depend on it).
@@ -81,8 +82,8 @@ def detect(x0, x1, radius, method: str = "balanced", exclude=None, *,
     x0 = as_points("x0", x0)
     x1 = as_points("x1", x1)
     check_same_shape("x0", x0, "x1", x1)
-    radius = as_radius(radius)
     n = x0.shape[0]
+    radius = as_radii(radius, n)
     if isinstance(exclude, ExclusionTable):
         if exclude.n != n:
             raise ValueError(f"exclude was prepared for {exclude.n} particles, got {n}")
@@ -97,20 +98,20 @@ def detect(x0, x1, radius, method: str = "balanced", exclude=None, *,
         return _empty_result(method)
 
     origin, x0f, x1f = centred_float32(x0, x1)
-    r32 = np.float32(radius)
+    r32 = np.ascontiguousarray(np.broadcast_to(radius, (n,)), dtype=np.float32)
     tpb = {k: int(threads_per_block or v) for k, v in
            (("bounds", TPB_BOUNDS), ("count", TPB_COUNT), ("emit", TPB_EMIT))}
 
     timer = StageTimer()
     timer.start()
-    d_x0, d_x1 = cuda.to_device(x0f), cuda.to_device(x1f)
+    d_x0, d_x1, d_r = cuda.to_device(x0f), cuda.to_device(x1f), cuda.to_device(r32)
     table = table or ExclusionTable(exclude, n)
     d_off, d_nbr = table.d_off, table.d_nbr
     timer.mark("upload")
 
     d_lo = cuda.device_array((n, 3), np.float32)
     d_hi = cuda.device_array((n, 3), np.float32)
-    swept_sphere_bounds[blocks_for(n, tpb["bounds"]), tpb["bounds"]](d_x0, d_x1, r32, d_lo, d_hi)
+    swept_sphere_bounds[blocks_for(n, tpb["bounds"]), tpb["bounds"]](d_x0, d_x1, d_r, d_lo, d_hi)
     timer.mark("bounds")
 
     d_counts = cuda.device_array(n, np.int32)
@@ -127,13 +128,12 @@ def detect(x0, x1, radius, method: str = "balanced", exclude=None, *,
     d_toi = cuda.device_array(max(m, 1), np.float32)
     d_mismatch = cuda.to_device(np.zeros(1, np.int32))
     if m > 0:
-        contact = np.float32(2.0) * r32
         if method == "balanced-direct":
             emit_direct[blocks_for(n, tpb["emit"]), tpb["emit"]](
-                d_lo, d_hi, d_x0, d_x1, contact, d_off, d_nbr, d_offsets, d_pairs, d_toi, d_mismatch)
+                d_lo, d_hi, d_x0, d_x1, d_r, d_off, d_nbr, d_offsets, d_pairs, d_toi, d_mismatch)
         else:
             emit_paper[blocks_for(m, tpb["emit"]), tpb["emit"]](
-                d_lo, d_hi, d_x0, d_x1, contact, d_off, d_nbr, d_offsets, method != "unbalanced", d_pairs, d_toi,
+                d_lo, d_hi, d_x0, d_x1, d_r, d_off, d_nbr, d_offsets, method != "unbalanced", d_pairs, d_toi,
                 d_mismatch)
     timer.mark("emit")
 

@@ -11,10 +11,22 @@ from __future__ import annotations
 import numpy as np
 
 
+def _per_row(radius):
+    """A scalar radius, or an (n,) array as an (n, 1) column that broadcasts over xyz."""
+    r = np.asarray(radius, np.float64)
+    return r[:, None] if r.ndim == 1 else r
+
+
 def swept_sphere_bounds(x0, x1, radius):
     x0 = np.asarray(x0, np.float64)
     x1 = np.asarray(x1, np.float64)
-    return np.minimum(x0, x1) - radius, np.maximum(x0, x1) + radius
+    return np.minimum(x0, x1) - _per_row(radius), np.maximum(x0, x1) + _per_row(radius)
+
+
+def contact_distance(radius, i, j):
+    """R_i + R_j for index arrays i, j (2R for a single radius)."""
+    r = np.asarray(radius, np.float64)
+    return r[i] + r[j] if r.ndim == 1 else np.full(np.shape(i), 2.0 * r)
 
 
 def aabb_gap(lo, hi, i, j):
@@ -83,7 +95,10 @@ def exclusive_scan(values) -> np.ndarray:
 
 
 def swept_sphere_toi(x0i, x1i, x0j, x1j, radius) -> np.ndarray:
-    """First t in [0, 1] with |d(t)| = 2R (0 if touching at t=0); inf if none. Vectorised."""
+    """First t in [0, 1] with |d(t)| = 2R (0 if touching at t=0); inf if none. Vectorised.
+
+    ``radius`` may be one value per row (then 2 * radius is that row's contact distance).
+    """
     d0 = np.asarray(x0i, np.float64) - np.asarray(x0j, np.float64)
     dv = (np.asarray(x1i, np.float64) - x0i) - (np.asarray(x1j, np.float64) - x0j)
     r = 2.0 * radius
@@ -117,7 +132,7 @@ def detect(x0, x1, radius, exclude=None):
     lo, hi = swept_sphere_bounds(x0, x1, radius)
     cand = candidate_pairs(lo, hi, exclude)
     i, j = cand[:, 0], cand[:, 1]
-    toi = swept_sphere_toi(x0[i], x1[i], x0[j], x1[j], radius)
+    toi = swept_sphere_toi(x0[i], x1[i], x0[j], x1[j], contact_distance(radius, i, j) / 2)
     hit = toi <= 1.0
     return cand, cand[hit], toi[hit]
 

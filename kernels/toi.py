@@ -57,7 +57,7 @@ def toi_from_relative(d0x, d0y, d0z, dvx, dvy, dvz, r):
 
 @cuda.jit(device=True)
 def swept_sphere_toi(x0, x1, i, j, r):
-    """Time of impact of particles i and j (rows of x0, x1); r is the contact distance 2R."""
+    """Time of impact of particles i and j (rows of x0, x1); r is the contact distance R_i + R_j."""
     d0x = x0[i, 0] - x0[j, 0]
     d0y = x0[i, 1] - x0[j, 1]
     d0z = x0[i, 2] - x0[j, 2]

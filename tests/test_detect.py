@@ -172,3 +172,25 @@ def test_prepared_exclusion_table(rng):
     assert_matches_reference(b, x0, x1, 0.05, pairs)
     with pytest.raises(ValueError, match="prepared for 45"):
         kernels.detect(x0[:40], x1[:40], 0.05, exclude=table)
+
+
+def test_per_particle_radii(rng):
+    n = 90
+    x0, x1 = random_motion(rng, n, box=sparse_box(n, per_50=0.4), step=0.05)
+    radii = rng.uniform(0.02, 0.08, n)
+    res = run_all(x0, x1, radii)
+    assert len(res.pairs) > 0
+    # a uniform array is the same as the scalar
+    same = kernels.detect(x0, x1, np.full(n, 0.05))
+    np.testing.assert_array_equal(same.pairs, kernels.detect(x0, x1, 0.05).pairs)
+
+
+@pytest.mark.parametrize("radius, message", [
+    (np.full(3, 0.1), r"shape \(4,\)"),
+    (np.array([0.1, 0.1, 0.0, 0.1]), r"radius\[2\]"),
+    (np.array([0.1, np.nan, 0.1, 0.1]), r"radius\[1\]"),
+    (np.full((4, 1), 0.1), "shape"),
+])
+def test_bad_per_particle_radii(radius, message):
+    with pytest.raises(ValueError, match=message):
+        kernels.detect(GOOD, GOOD + 0.1, radius)

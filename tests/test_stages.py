@@ -16,11 +16,12 @@ from conftest import random_motion, sparse_box
 @pytest.mark.parametrize("n", [1, 2, 3, 37, 130])
 def test_bounds(rng, n):
     x0, x1 = random_motion(rng, n, box=3.0, step=0.5)
-    r = rng.uniform(0.01, 0.2)
+    r = rng.uniform(0.01, 0.2, n)  # one radius per particle
     lo = cuda.device_array((n, 3), np.float32)
     hi = cuda.device_array((n, 3), np.float32)
     swept_sphere_bounds[blocks(n, 32), 32](cuda.to_device(x0.astype(np.float32)),
-                                           cuda.to_device(x1.astype(np.float32)), np.float32(r), lo, hi)
+                                           cuda.to_device(x1.astype(np.float32)),
+                                           cuda.to_device(r.astype(np.float32)), lo, hi)
     want_lo, want_hi = ref.swept_sphere_bounds(x0, x1, r)
     np.testing.assert_allclose(lo.copy_to_host(), want_lo, atol=1e-6)
     np.testing.assert_allclose(hi.copy_to_host(), want_hi, atol=1e-6)

@@ -73,7 +73,8 @@ def compare_with_reference(result, x0, x1, radius, exclude=None, rel_band: float
     if len(dp):
         i, j = dp[:, 0], dp[:, 1]
         near_box = np.abs(ref.aabb_gap(lo, hi, i, j)) <= band
-        near_sphere = np.abs(ref.min_distance(x0[i], x1[i], x0[j], x1[j]) - 2 * radius) <= band
+        contact = ref.contact_distance(radius, i, j)
+        near_sphere = np.abs(ref.min_distance(x0[i], x1[i], x0[j], x1[j]) - contact) <= band
         bad_p = dp[~(near_box | near_sphere)]
     else:
         bad_p = dp
@@ -90,7 +91,7 @@ def compare_with_reference(result, x0, x1, radius, exclude=None, rel_band: float
         d = (x0[i] - x0[j]) + t * ((x1[i] - x0[i]) - (x1[j] - x0[j]))
         # a grazing contact's root is ill-conditioned: accept any time at which the
         # spheres are within the band of touching
-        touching = np.abs(np.linalg.norm(d, axis=1) - 2 * radius) <= band
+        touching = np.abs(np.linalg.norm(d, axis=1) - ref.contact_distance(radius, i, j)) <= band
         started_overlapping = (toi[ip] == 0) & (result.toi[ir] == 0)
         bad = (err > toi_tol) & ~touching & ~started_overlapping
         bad_t = np.stack([i[bad], j[bad]], axis=1)

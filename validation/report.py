@@ -296,9 +296,12 @@ def section_real_frames(cfg):
     edges = ipctk.edges(faces.astype(np.int32)).astype(np.int64)
     edge_len = np.linalg.norm(x0[edges[:, 0]] - x0[edges[:, 1]], axis=1)
     median_l = float(np.median(edge_len))
-    local_l = np.zeros(len(x0))
+    local_l = np.zeros(len(x0))  # longest incident edge
     np.maximum.at(local_l, edges[:, 0], edge_len)
     np.maximum.at(local_l, edges[:, 1], edge_len)
+    degree = np.bincount(edges.ravel(), minlength=len(x0))
+    mean_l = (np.bincount(edges[:, 0], edge_len, len(x0)) + np.bincount(edges[:, 1], edge_len, len(x0))) \
+        / np.maximum(degree, 1)  # mean incident edge: the local L of a particle
     queries = {}
     for kind in ("vf", "ee"):
         pts, truth = gt.load_funnel_queries(FUNNEL, kind)
@@ -315,31 +318,41 @@ def section_real_frames(cfg):
     remap[keep] = np.arange(len(keep))
     exclude = edges[np.all(remap[edges] >= 0, axis=1)]
     records = []
-    for factor in tqdm(cfg["funnel_factors"], desc="real frames"):
-        radius = factor * median_l
+    runs = [(s, f) for s in ("global", "local") for f in cfg["funnel_factors"]]
+    for scheme, factor in tqdm(runs, desc="real frames"):
+        # global: one R = factor x the median edge; local: R_i = factor x particle i's mean incident edge
+        radius = factor * median_l if scheme == "global" else factor * mean_l[keep]
         res = kernels.detect(x0[keep], x1[keep], radius, exclude=remap[exclude])
         joined = set(map(tuple, keep[res.pairs].tolist()))
         vf_ids, vf_truth = queries["vf"]
         ee_ids, ee_truth = queries["ee"]
         vf_hit = np.array([joins(joined, [q[0]], q[1:]) for q in vf_ids])
         ee_hit = np.array([joins(joined, q[:2], q[2:]) for q in ee_ids])
-        records.append({"R_over_median_L": factor, "radius": radius,
+        records.append({"scheme": scheme, "R_over_L": factor,
+                        "radius": float(np.median(radius)),
                         "vf_caught": int((vf_hit & vf_truth).sum()), "vf_true": int(vf_truth.sum()),
                         "ee_caught": int((ee_hit & ee_truth).sum()), "ee_true": int(ee_truth.sum()),
                         "recall": float(((vf_hit & vf_truth).sum() + (ee_hit & ee_truth).sum())
                                         / (vf_truth.sum() + ee_truth.sum())),
                         "flagged_non_colliding_queries": int((vf_hit & ~vf_truth).sum() + (ee_hit & ~ee_truth).sum())})
     # what a *local* radius would need: per query, the radius (relative to the query's local edge length)
-    spans = []
+    # (pairs joined by a mesh edge are excluded from detection, so they cannot catch anything)
+    edge_set = set(map(tuple, np.sort(edges, axis=1).tolist()))
+    spans, only_neighbours = [], 0
     for kind in ("vf", "ee"):
         ids, truth = queries[kind]
         for q in ids[truth]:
             a, b = ([q[0]], q[1:]) if kind == "vf" else (q[:2], q[2:])
-            dmin = min(float(ref.min_distance(x0[i], x1[i], x0[j], x1[j])) for i in a for j in b)
-            spans.append(dmin / 2 / max(local_l[list(a) + list(b)].max(), 1e-12))
+            d = [float(ref.min_distance(x0[i], x1[i], x0[j], x1[j])) for i in a for j in b
+                 if i != j and (min(i, j), max(i, j)) not in edge_set]
+            if not d:
+                only_neighbours += 1
+                continue
+            spans.append(min(d) / 2 / max(local_l[list(a) + list(b)].max(), 1e-12))
     return {"median_edge_length": median_l, "edge_length_range": [float(edge_len.min()), float(edge_len.max())],
             "particles_used": int(len(keep)), "records": records,
-            "needed_R_over_local_L_quantiles": [float(v) for v in np.quantile(spans, [0.5, 0.9, 1.0])]}
+            "needed_R_over_local_L_quantiles": [float(v) for v in np.quantile(spans, [0.5, 0.9, 1.0])],
+            "collisions_joining_only_mesh_neighbours": only_neighbours}
 
 
 # ------------------------------------------------------------- the report -----------------------------------
@@ -511,15 +524,20 @@ def write_markdown(rep, figs, out: Path):
         s.append(r["skipped"] + "\n")
     else:
         s.append(f"Edge lengths run from {r['edge_length_range'][0]:.2g} to {r['edge_length_range'][1]:.2g} (median "
-                 f"{r['median_edge_length']:.4g}), so one global R is a compromise. R is taken as a multiple of the "
-                 f"*median* edge length; {r['particles_used']} particles were used (the neighbourhood of the queries "
-                 "when the simulator runs). Recall of the 27 + 107 exact collisions:\n")
-        s.append(md_table(r["records"], ["R_over_median_L", "radius", "vf_caught", "vf_true", "ee_caught", "ee_true",
-                                         "recall", "flagged_non_colliding_queries"]))
+                 f"{r['median_edge_length']:.4g}), so one global R is a compromise. Two ways of choosing R: "
+                 "*global*, one R = (R/L) x the median edge length; *local*, each particle's R_i = (R/L) x the mean "
+                 "length of its own edges (spheres i, j then touch at R_i + R_j). "
+                 f"{r['particles_used']} particles were used (when the simulator runs, the neighbourhood of the "
+                 "queries; column radius is the median R). Recall of the 27 + 107 exact collisions, and how many of "
+                 "the 221 near-contact queries that do *not* collide were flagged anyway:\n")
+        s.append(md_table(r["records"], ["scheme", "R_over_L", "radius", "vf_caught", "vf_true", "ee_caught",
+                                         "ee_true", "recall", "flagged_non_colliding_queries"]))
         qs = r["needed_R_over_local_L_quantiles"]
         s.append(f"\nWhat a local radius would need: for each true collision, half the closest approach of its "
-                 f"particles over the local (longest incident) edge length; median {qs[0]:.3g}, 90% {qs[1]:.3g}, max "
-                 f"{qs[2]:.3g}. Where this exceeds 0.5 no R <= L/2 catches it.\n")
+                 f"particles (pairs not joined by a mesh edge) over the local (longest incident) edge length: median "
+                 f"{qs[0]:.3g}, 90% {qs[1]:.3g}, max {qs[2]:.3g}; where this exceeds 0.5 no R <= L/2 catches it. "
+                 f"{r['collisions_joining_only_mesh_neighbours']} true collisions join only particles that are mesh "
+                 "neighbours, which the particle method excludes (springs), so no radius catches them.\n")
     (out / "report.md").write_text("\n".join(s))
 
 
