@@ -1,0 +1,51 @@
+"""Lesson 5: the scan, from counts to output slots (the paper's tex_Related, Fig. 6).
+
+What you will learn:
+* how an exclusive prefix sum turns per-thread hit counts into each thread's first
+  output slot, and the total m into the size of the output;
+* the relation table: for slot k, the owning primitive i and the rank B of the hit;
+* why the multi-block scan needs a second level (block totals) for any n.
+"""
+
+# %% [markdown]
+# Counts [2, 0, 3, 1] scan to offsets [0, 2, 2, 5] and total 6: thread 2 writes its
+# three pairs to slots 2, 3, 4.  The paper built this table on the CPU after reading
+# the counts back; here it stays on the device and the host reads one number, m.
+
+# %%
+import numpy as np
+from _common import Lesson, check
+
+from numba import cuda
+
+from kernels import reference as ref
+from kernels.scan import TPB_SCAN, exclusive_scan
+
+lesson = Lesson(__doc__, default_n=12)
+rng = np.random.default_rng(5)
+counts = rng.integers(0, 4, lesson.n).astype(np.int32)
+offsets = exclusive_scan(cuda.to_device(counts), lesson.n).copy_to_host()
+print("counts :", counts)
+print("offsets:", offsets[:-1], " m =", offsets[-1])
+check(np.array_equal(offsets, ref.exclusive_scan(counts)), "offsets equal the float64 reference")
+lesson.pause("build the relation table")
+
+# %% The relation table: slot -> (owner i, rank B)
+m = int(offsets[-1])
+owner = np.searchsorted(offsets, np.arange(m), side="right") - 1
+rank = np.arange(m) - offsets[owner]
+print(" slot k | owner i | rank B")
+for k in range(m):
+    print(f"  {k:5d} | {owner[k]:7d} | {rank[k]:6d}")
+check(np.array_equal(np.bincount(owner, minlength=lesson.n), counts), "each thread owns exactly its count of slots")
+lesson.pause("scan a size that needs several blocks")
+
+# %% Several levels: more elements than one block holds
+big = TPB_SCAN * 3 + 5
+values = rng.integers(0, 100, big).astype(np.int32)
+got = exclusive_scan(cuda.to_device(values), big).copy_to_host()
+check(np.array_equal(got, ref.exclusive_scan(values)), f"multi-block scan of {big} values ({TPB_SCAN} per block)")
+
+# %% [markdown]
+# Each block scans its part in shared memory, writes its total; the totals are
+# scanned the same way and added back.  Lesson 6 uses (owner, rank) to find pairs.

@@ -1,0 +1,58 @@
+"""Lesson 7: what a modern GPU removes: the direct emit, device-side totals, one read-back.
+
+What you will learn:
+* the direct emit: one thread per primitive writes all its pairs from its offset,
+  so no slot re-walks a prefix of the tests;
+* the host reads back one number (m) between the passes instead of every count;
+* how to compare methods fairly: same inputs, warm-up first, medians, ratios.
+"""
+
+# %% [markdown]
+# In the paper's emit, slot k re-tests up to (n-1)/2 partners to find one pair: for m
+# slots that is up to m (n-1)/2 extra tests.  The direct emit walks each primitive
+# once more, n (n-1)/2 tests in all, and writes every hit.
+
+# %%
+import numpy as np
+from _common import Lesson, check, plt
+
+import kernels
+from validation.fig12 import sheet_of
+
+lesson = Lesson(__doc__, default_n=60, gpu_n=24000)
+x0, x1, springs, _ = sheet_of(lesson.n)
+table = kernels.ExclusionTable(springs, len(x0))
+R = 0.004
+repeats = 3 if kernels.IS_SIMULATOR else 20
+medians = {}
+results = {}
+for method in kernels.METHODS:
+    kernels.detect(x0, x1, R, method=method, exclude=table)  # warm-up: compilation stays out of the numbers
+    runs = [kernels.detect(x0, x1, R, method=method, exclude=table) for _ in range(repeats)]
+    results[method] = runs[0]
+    medians[method] = {k: float(np.median([r.timings[k] for r in runs])) for k in runs[0].timings}
+    print(f"{method:>16}: " + "  ".join(f"{k} {v:.3f}" for k, v in medians[method].items() if k != "total"))
+base = results["balanced"]
+for method, r in results.items():
+    check(np.array_equal(r.pairs, base.pairs) and np.array_equal(r.toi, base.toi), f"{method} finds the same pairs")
+ratio = medians["balanced"]["emit"] / medians["balanced-direct"]["emit"]
+print(f"emit: paper's / direct = {ratio:.2f}x  ({kernels.device_name()})")
+
+# %% Stage times side by side
+p = plt()
+fig, ax = p.subplots(figsize=(6.5, 3.6))
+stages = ["bounds", "count", "scan", "read_total", "emit", "download"]
+for k, method in enumerate(kernels.METHODS):
+    ax.bar(np.arange(len(stages)) + 0.27 * (k - 1), [medians[method][s] for s in stages], width=0.27, label=method)
+ax.set_xticks(range(len(stages)), stages)
+ax.set_ylabel("median ms")
+kind = "CUDA simulator: CPU time, not GPU time" if kernels.IS_SIMULATOR else "GPU, CUDA events"
+ax.set_title(f"n = {len(x0)}, {kernels.device_name()} ({kind})", fontsize=9)
+ax.legend(fontsize=8)
+lesson.save(fig, "07_stage_times.png")
+
+# %% [markdown]
+# On an H200 at n = 24,000 the direct emit took 2.99 ms against 3.76 ms for the
+# paper's (figures/gpu_check_NVIDIA_H200.json); the scan was 0.009 ms and the single
+# read-back of m 0.13 ms.  In the simulator the bars measure Python threads, so read
+# the ratios only from a GPU run (`--n 24000`).
