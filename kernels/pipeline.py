@@ -27,11 +27,15 @@ from ._backend import device_name
 from .bounds import TPB_BOUNDS, swept_sphere_bounds
 from .count import TPB_COUNT, count_balanced, count_unbalanced
 from .emit import TPB_EMIT, emit_direct, emit_paper
+from .hierarchy import GridTree, colliding_set
 from .inputs import as_index_pairs, as_points, as_radii, blocks_for, centred_float32, check_same_shape, exclusion_csr
 from .scan import exclusive_scan
 from .timing import StageTimer
 
 METHODS: tuple[str, ...] = ("unbalanced", "balanced", "balanced-direct")
+# Methods that also need the cloth's grid topology (``grid=(nx, ny)``); kept out of
+# METHODS so that every name there works on any point cloud.
+TOPOLOGY_METHODS: tuple[str, ...] = ("hierarchy",)
 
 
 @dataclass
@@ -67,7 +71,8 @@ def _empty_result(method: str, buffers: dict | None = None) -> DetectResult:
 
 
 def detect(x0, x1, radius, method: str = "balanced", exclude=None, *,
-           threads_per_block: int | None = None, keep_buffers: bool = False) -> DetectResult:
+           threads_per_block: int | None = None, keep_buffers: bool = False, grid=None,
+           leaf_size: int = 4) -> DetectResult:
     """Particle self-collision detection over one linear step (Ji & Liu 2011).
 
     x0, x1: (n, 3) start and end positions; radius: sphere radius R (> 0), or one per
@@ -76,9 +81,12 @@ def detect(x0, x1, radius, method: str = "balanced", exclude=None, *,
     ``ExclusionTable`` built once for many calls.
     threads_per_block overrides every stage's block size (results do not depend on it).
     keep_buffers=True adds each stage's device output to ``result.buffers`` (for lessons).
+    method="hierarchy" culls with a quadtree over the cloth grid first (``kernels.hierarchy``):
+    it needs grid=(nx, ny) with the particles row-major (index = iy * nx + ix); leaf_size is
+    the side of the tree's leaf blocks (a power of two).
     """
-    if method not in METHODS:
-        raise ValueError(f"method must be one of {METHODS}, got {method!r}")
+    if method not in METHODS + TOPOLOGY_METHODS:
+        raise ValueError(f"method must be one of {METHODS + TOPOLOGY_METHODS}, got {method!r}")
     x0 = as_points("x0", x0)
     x1 = as_points("x1", x1)
     check_same_shape("x0", x0, "x1", x1)
@@ -94,6 +102,14 @@ def detect(x0, x1, radius, method: str = "balanced", exclude=None, *,
     if threads_per_block is not None and (int(threads_per_block) != threads_per_block or threads_per_block < 1
                                           or threads_per_block > 1024):
         raise ValueError(f"threads_per_block must be an integer in [1, 1024], got {threads_per_block!r}")
+    tree = None
+    if method == "hierarchy":
+        if grid is None:
+            raise ValueError("method 'hierarchy' needs the cloth's grid topology: pass grid=(nx, ny)")
+        nx, ny = (int(g) for g in grid)
+        if nx * ny != n:
+            raise ValueError(f"grid {nx} x {ny} = {nx * ny} particles, but x0 has {n}")
+        tree = GridTree(nx, ny, leaf_size)
     if n < 2:
         return _empty_result(method)
 
@@ -114,8 +130,27 @@ def detect(x0, x1, radius, method: str = "balanced", exclude=None, *,
     swept_sphere_bounds[blocks_for(n, tpb["bounds"]), tpb["bounds"]](d_x0, d_x1, d_r, d_lo, d_hi)
     timer.mark("bounds")
 
+    subset = None
+    if tree is not None:
+        # the balanced passes then run on the potentially colliding set only
+        subset = colliding_set(tree, d_lo, d_hi, d_off, d_nbr, timer)
+        keep = np.zeros(n, bool)
+        keep[subset] = True
+        inside = np.zeros(n, np.int64)
+        inside[subset] = np.arange(len(subset))
+        pairs = table.pairs[keep[table.pairs[:, 0]] & keep[table.pairs[:, 1]]]
+        n = len(subset)
+        table = ExclusionTable(inside[pairs], n)
+        d_off, d_nbr = table.d_off, table.d_nbr
+        d_x0, d_x1, d_r = (cuda.to_device(a[subset]) for a in (x0f, x1f, r32))
+        d_lo, d_hi = (cuda.to_device(a.copy_to_host()[subset]) for a in (d_lo, d_hi))
+        timer.mark("compact")
+        method_inner = "balanced-direct"
+    else:
+        method_inner = method
+
     d_counts = cuda.device_array(n, np.int32)
-    count = count_unbalanced if method == "unbalanced" else count_balanced
+    count = count_unbalanced if method_inner == "unbalanced" else count_balanced
     count[blocks_for(n, tpb["count"]), tpb["count"]](d_lo, d_hi, d_off, d_nbr, d_counts)
     timer.mark("count")
 
@@ -128,12 +163,12 @@ def detect(x0, x1, radius, method: str = "balanced", exclude=None, *,
     d_toi = cuda.device_array(max(m, 1), np.float32)
     d_mismatch = cuda.to_device(np.zeros(1, np.int32))
     if m > 0:
-        if method == "balanced-direct":
+        if method_inner == "balanced-direct":
             emit_direct[blocks_for(n, tpb["emit"]), tpb["emit"]](
                 d_lo, d_hi, d_x0, d_x1, d_r, d_off, d_nbr, d_offsets, d_pairs, d_toi, d_mismatch)
         else:
             emit_paper[blocks_for(m, tpb["emit"]), tpb["emit"]](
-                d_lo, d_hi, d_x0, d_x1, d_r, d_off, d_nbr, d_offsets, method != "unbalanced", d_pairs, d_toi,
+                d_lo, d_hi, d_x0, d_x1, d_r, d_off, d_nbr, d_offsets, method_inner != "unbalanced", d_pairs, d_toi,
                 d_mismatch)
     timer.mark("emit")
 
@@ -145,6 +180,8 @@ def detect(x0, x1, radius, method: str = "balanced", exclude=None, *,
         raise RuntimeError(f"detect({method}): the emit pass found a different number of hits than the count pass "
                            "(a kernel bug or a device fault); results discarded")
 
+    if subset is not None:
+        slots = subset[slots]  # subset is sorted, so i < j survives the mapping
     order = np.lexsort((slots[:, 1], slots[:, 0]))
     candidates = slots[order]
     cand_toi = slot_toi[order]
@@ -155,5 +192,5 @@ def detect(x0, x1, radius, method: str = "balanced", exclude=None, *,
     if keep_buffers:
         buffers = {"lo": d_lo.copy_to_host() + origin, "hi": d_hi.copy_to_host() + origin,
                    "counts": d_counts.copy_to_host(), "offsets": d_offsets.copy_to_host(),
-                   "slot_pairs": slots, "slot_toi": slot_toi, "origin": origin}
+                   "slot_pairs": slots, "slot_toi": slot_toi, "origin": origin, "subset": subset}
     return DetectResult(candidates, candidates[hit], cand_toi[hit], timer.result(), method, device_name(), buffers)

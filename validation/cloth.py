@@ -145,11 +145,15 @@ class Cloth:
         self.history.append(stats)
         return x0, x1
 
+    def _detect(self, x0, x1):
+        grid = {"grid": (self.nx, self.ny)} if self.method in kernels.TOPOLOGY_METHODS else {}
+        return kernels.detect(x0, x1, self.radius, method=self.method, exclude=self.exclusion, **grid)
+
     def _respond(self, x0, x1, stats):
         d = self._d
         d_x0 = cuda.to_device(x0.astype(np.float32))
         for _ in range(self.response_rounds):
-            res = kernels.detect(x0, x1, self.radius, method=self.method, exclude=self.exclusion)
+            res = self._detect(x0, x1)
             stats["rounds"] += 1
             stats["detect_ms"] += res.timings.get("total", 0.0)
             for key, ms in res.timings.items():
@@ -174,7 +178,7 @@ class Cloth:
             # started the step (zero motion), which was collision-free; repeat
             # while that uncovers new pairs.
             for _ in range(self.response_rounds):
-                res = kernels.detect(x0, x1, self.radius, method=self.method, exclude=self.exclusion)
+                res = self._detect(x0, x1)
                 stats["rounds"] += 1
                 if len(res.pairs) == 0:
                     break

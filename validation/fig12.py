@@ -28,7 +28,11 @@ from validation.grids import flat_grid, triangulate_grid
 
 
 def sheet_of(n: int, spacing: float = 0.01):
-    """A folded two-layer sheet with about n particles, plus its faces."""
+    """A folded two-layer sheet with about n particles, plus its faces.
+
+    The two layers are one row-major grid of nx x 2ny particles as far as topology
+    goes, which is what the hierarchy method needs.
+    """
     nx = max(2, int(round(np.sqrt(n / 2))))
     ny = max(2, int(round(n / 2 / nx)))
     x0, x1, springs = folded_sheet(nx, ny, spacing, gap=1.2 * spacing, fall=spacing)
@@ -37,15 +41,19 @@ def sheet_of(n: int, spacing: float = 0.01):
     return x0, x1, springs, faces
 
 
+
 def run(sizes, repeats: int, triangles_up_to: int):
     records = []
     for n_target in tqdm(sizes, desc="sizes"):
         x0, x1, springs, faces = sheet_of(n_target)
         n, radius = len(x0), 0.4 * 0.01
         table = kernels.ExclusionTable(springs, n)
-        for method in kernels.METHODS:
-            kernels.detect(x0, x1, radius, method=method, exclude=table)
-            runs = [kernels.detect(x0, x1, radius, method=method, exclude=table) for _ in range(repeats)]
+        nx = max(2, int(round(np.sqrt(n_target / 2))))
+        extra = {"hierarchy": dict(grid=(nx, n // nx))}
+        for method in kernels.METHODS + kernels.TOPOLOGY_METHODS:
+            kw = extra.get(method, {})
+            kernels.detect(x0, x1, radius, method=method, exclude=table, **kw)
+            runs = [kernels.detect(x0, x1, radius, method=method, exclude=table, **kw) for _ in range(repeats)]
             stage = {k: float(np.median([r.timings[k] for r in runs])) for k in runs[0].timings}
             records.append({"method": method, "n": n, "primitives": n, "stage_ms": stage,
                             "candidates": len(runs[0].candidates), "pairs": len(runs[0].pairs)})

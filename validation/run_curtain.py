@@ -27,7 +27,7 @@ def main(argv=None):
     ap.add_argument("--ny", type=int, default=None)
     ap.add_argument("--steps", type=int, default=300)
     ap.add_argument("--radius-over-L", type=float, default=0.4)
-    ap.add_argument("--method", choices=kernels.METHODS, default="balanced-direct")
+    ap.add_argument("--method", choices=kernels.METHODS + kernels.TOPOLOGY_METHODS, default="balanced-direct")
     ap.add_argument("--out", type=Path, default=Path("figures"))
     args = ap.parse_args(argv)
     print(kernels.backend_description())
