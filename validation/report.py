@@ -187,7 +187,8 @@ def sweep_verdict(records) -> str:
     for scene in sorted({r["scene"] for r in records}):
         rs = sorted([r for r in records if r["scene"] == scene], key=lambda r: r["R_over_L"])
         leaky = [r["R_over_L"] for r in rs if r.get("fell_through", r["penetrations"])]
-        tight = [r["R_over_L"] for r in rs if not r.get("fell_through", r["penetrations"])]
+        # "none from X on" must hold for every larger R too, so X is above the largest leaking R
+        tight = [r["R_over_L"] for r in rs if not leaky or r["R_over_L"] > max(leaky)]
         gap = [(r["R_over_L"], r.get("layer_gap_over_L")) for r in rs if r.get("layer_gap_over_L") is not None]
         text = f"*{scene}*: "
         text += (f"particles fell through the other layer at R/L <= {max(leaky):.3g}" if leaky
