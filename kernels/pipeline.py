@@ -61,8 +61,34 @@ class ExclusionTable:
     def __init__(self, pairs, n: int):
         self.n = int(n)
         self.pairs = as_index_pairs("exclude", pairs, max(self.n, 0))
-        off, nbr = exclusion_csr(self.pairs, max(self.n, 1))
-        self.d_off, self.d_nbr = cuda.to_device(off), cuda.to_device(nbr)
+        self.off, self.nbr = exclusion_csr(self.pairs, max(self.n, 1))
+        self.d_off, self.d_nbr = cuda.to_device(self.off), cuda.to_device(self.nbr)
+
+    @classmethod
+    def _from_csr(cls, off, nbr, n):
+        table = cls.__new__(cls)
+        table.n, table.off, table.nbr, table.pairs = n, off, nbr, None
+        table.d_off, table.d_nbr = cuda.to_device(off), cuda.to_device(nbr)
+        return table
+
+    def restricted(self, subset: np.ndarray) -> "ExclusionTable":
+        """The table of the particles ``subset`` (sorted), renumbered 0..len(subset)-1.
+
+        Straight from the CSR in O(entries), no sort: rows and partners keep their
+        order because renumbering a sorted subset is monotone.
+        """
+        keep = np.zeros(max(self.n, 1), bool)
+        keep[subset] = True
+        inside = np.cumsum(keep) - 1
+        lengths = np.diff(self.off)
+        rows = np.repeat(np.arange(len(lengths)), lengths)
+        nbr = self.nbr[: len(rows)]
+        sel = keep[rows] & keep[np.maximum(nbr, 0)]
+        counts = np.bincount(inside[rows[sel]], minlength=len(subset)) if len(subset) else np.zeros(0, np.int64)
+        off = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+        new_nbr = inside[nbr[sel]].astype(np.int32)
+        return ExclusionTable._from_csr(off if len(subset) else np.zeros(2, np.int64),
+                                        new_nbr if len(new_nbr) else np.full(1, -1, np.int32), len(subset))
 
 
 def _empty_result(method: str, buffers: dict | None = None) -> DetectResult:
@@ -134,13 +160,8 @@ def detect(x0, x1, radius, method: str = "balanced", exclude=None, *,
     if tree is not None:
         # the balanced passes then run on the potentially colliding set only
         subset = colliding_set(tree, d_lo, d_hi, d_off, d_nbr, timer)
-        keep = np.zeros(n, bool)
-        keep[subset] = True
-        inside = np.zeros(n, np.int64)
-        inside[subset] = np.arange(len(subset))
-        pairs = table.pairs[keep[table.pairs[:, 0]] & keep[table.pairs[:, 1]]]
         n = len(subset)
-        table = ExclusionTable(inside[pairs], n)
+        table = table.restricted(subset)
         d_off, d_nbr = table.d_off, table.d_nbr
         d_x0, d_x1, d_r = (cuda.to_device(a[subset]) for a in (x0f, x1f, r32))
         d_lo, d_hi = (cuda.to_device(a.copy_to_host()[subset]) for a in (d_lo, d_hi))

@@ -24,7 +24,7 @@ from numba import cuda
 from kernels import reference as ref
 from kernels.bounds import TPB_BOUNDS, swept_sphere_bounds
 from kernels.inputs import blocks_for
-from validation.report import CLAIMED, section_sqrt2
+from validation.worst_cases import CLAIMED, section_sqrt2
 
 lesson = Lesson(__doc__, default_n=9)
 rng = np.random.default_rng(2)
