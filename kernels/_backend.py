@@ -78,10 +78,11 @@ def _patch_simulator_shared_arrays() -> None:
     original = kernelapi.FakeCUDAShared.array
 
     def array(self, shape, dtype, alignment=None):
-        if shape == 0 or alignment is not None:
-            return original(self, shape, dtype, alignment)
         if isinstance(dtype, kernelapi.types.Type):
             dtype = kernelapi.numpy_support.as_dtype(dtype)
+        if shape == 0 or alignment is not None:
+            # dynamic shared memory; the simulator reads dtype.itemsize, so it needs a dtype instance
+            return original(self, shape, np.dtype(dtype), alignment)
         caller = sys._getframe(1)
         key = (caller.f_code.co_filename, caller.f_lineno)
         with lock:

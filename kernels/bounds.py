@@ -13,12 +13,18 @@ from numba import cuda
 TPB_BOUNDS = 128
 
 
+@cuda.jit(device=True, inline=True)
+def write_swept_bounds(x0, x1, radius, lo, hi, i):
+    """Row i of lo/hi; shared with the kernels that fuse other work into the bounds pass."""
+    for axis in range(3):
+        a = x0[i, axis]
+        b = x1[i, axis]
+        lo[i, axis] = min(a, b) - radius[i]
+        hi[i, axis] = max(a, b) + radius[i]
+
+
 @cuda.jit
 def swept_sphere_bounds(x0, x1, radius, lo, hi):
     i = cuda.grid(1)
     if i < x0.shape[0]:
-        for axis in range(3):
-            a = x0[i, axis]
-            b = x1[i, axis]
-            lo[i, axis] = min(a, b) - radius[i]
-            hi[i, axis] = max(a, b) + radius[i]
+        write_swept_bounds(x0, x1, radius, lo, hi, i)

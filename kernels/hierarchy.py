@@ -137,6 +137,31 @@ def flag_colliding(lo, hi, excl_off, excl_nbr, node_lo, node_hi, dims, offsets, 
                     depth += 1
 
 
+@cuda.jit
+def gather_values(src, idx, dst):
+    k = cuda.grid(1)
+    if k < idx.shape[0]:
+        dst[k] = src[idx[k]]
+
+
+@cuda.jit
+def gather_points(src, idx, dst):
+    k = cuda.grid(1)
+    if k < idx.shape[0]:
+        for a in range(3):
+            dst[k, a] = src[idx[k], a]
+
+
+def gather_rows(d_src, d_idx, count: int):
+    """``d_src[idx]`` on the device (the compaction of the flagged set); an empty array if count is 0."""
+    shape = (max(count, 1),) + tuple(d_src.shape[1:])
+    d_dst = cuda.device_array(shape, d_src.dtype)
+    if count:
+        kernel = gather_values if len(d_src.shape) == 1 else gather_points
+        kernel[(count + TPB_TREE - 1) // TPB_TREE, TPB_TREE](d_src, d_idx, d_dst)
+    return d_dst[:count]
+
+
 def colliding_set(tree: GridTree, d_lo, d_hi, d_off, d_nbr, timer=None) -> np.ndarray:
     """Sorted indices of the particles with at least one candidate partner."""
     n = d_lo.shape[0]

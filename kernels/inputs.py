@@ -23,6 +23,46 @@ def as_points(name: str, value) -> np.ndarray:
     return arr
 
 
+def is_device_array(value) -> bool:
+    """True for a Numba device array or anything exposing ``__cuda_array_interface__`` (CuPy, PyTorch, Warp)."""
+    from numba import cuda
+
+    if hasattr(cuda, "is_cuda_array"):
+        return cuda.is_cuda_array(value)
+    from numba.cuda.simulator.cudadrv.devicearray import FakeCUDAArray  # the simulator has no is_cuda_array
+
+    return isinstance(value, FakeCUDAArray)
+
+
+def _as_numba_view(value):
+    from numba import cuda
+
+    return cuda.as_cuda_array(value) if hasattr(cuda, "as_cuda_array") else value
+
+
+def as_device_points(name: str, value):
+    """An (n, 3) float32 C-contiguous device array as a Numba view (no copy), or ValueError.
+
+    Device inputs are not copied to the host, so they are not checked for NaN:
+    that stays the caller's part of the contract.
+    """
+    arr = _as_numba_view(value)
+    if arr.dtype != np.float32:
+        raise ValueError(f"device array {name} must be float32 (the kernels compute in float32), got {arr.dtype}")
+    if arr.ndim != 2 or arr.shape[1] != 3:
+        raise ValueError(f"device array {name} must have shape (n, 3), got {arr.shape}")
+    if not arr.is_c_contiguous():
+        raise ValueError(f"device array {name} must be C-contiguous")
+    return arr
+
+
+def as_device_radii(value, n: int):
+    arr = _as_numba_view(value)
+    if arr.dtype != np.float32 or arr.shape != (n,):
+        raise ValueError(f"a device radius array must be float32 of shape ({n},), got {arr.dtype} {arr.shape}")
+    return arr
+
+
 def as_radius(value, name: str = "radius") -> float:
     arr = np.asarray(value) if not isinstance(value, (list, tuple)) else np.asarray([])
     if arr.ndim != 0 or arr.dtype.kind not in "iuf":

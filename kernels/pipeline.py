@@ -3,17 +3,24 @@
     x0, x1 --bounds--> lo, hi --count--> counts --scan--> offsets, m --emit--> slots
     slots --host--> sorted candidates, pairs (toi <= 1) and their times of impact
 
-Methods (``METHODS``):
+Methods (``METHODS``), all with the same output:
 
-==================  ===================  ============================
-method              count pass           emit pass
-==================  ===================  ============================
-``unbalanced``      thread i: all j > i  paper's (one thread per slot)
-``balanced``        paper's Algorithm 1  paper's (one thread per slot)
-``balanced-direct`` paper's Algorithm 1  one thread per primitive
-==================  ===================  ============================
+===================  ==================================  ============================
+method               count pass                          emit pass
+===================  ==================================  ============================
+``unbalanced``       thread i: all j > i                 paper's (one thread per slot)
+``balanced``         paper's Algorithm 1                 paper's (one thread per slot)
+``balanced-direct``  paper's Algorithm 1                 one thread per primitive
+``balanced-tiled``   Algorithm 1, shared-memory tiles    direct, same tiles
+``spatial-hash``     27 cells of a uniform grid (O(n))   direct, same cells
+===================  ==================================  ============================
 
-All methods share the bounds buffer, so they return identical sets.
+``hierarchy`` (``TOPOLOGY_METHODS``) also needs the cloth grid.  All methods
+share the bounds computation, so they return identical sets.
+
+For a GPU simulation loop, ``detect`` takes device arrays (float32, already on
+the GPU) and with ``output="device"`` leaves its results there; a ``Workspace``
+keeps the device buffers from one call to the next.
 """
 
 from __future__ import annotations
@@ -23,16 +30,20 @@ from dataclasses import dataclass, field
 import numpy as np
 from numba import cuda
 
-from ._backend import device_name
+from ._backend import barrier_friendly_simulator, device_name
 from .bounds import TPB_BOUNDS, swept_sphere_bounds
 from .count import TPB_COUNT, count_balanced, count_unbalanced
+from .count_tiled import TPB_TILED, count_balanced_tiled, emit_balanced_tiled, tile_bytes
 from .emit import TPB_EMIT, emit_direct, emit_paper
-from .hierarchy import GridTree, colliding_set
-from .inputs import as_index_pairs, as_points, as_radii, blocks_for, centred_float32, check_same_shape, exclusion_csr
+from .hierarchy import GridTree, colliding_set, gather_rows
+from .inputs import (as_device_points, as_device_radii, as_index_pairs, as_points, as_radii, blocks_for,
+                     centred_float32, check_same_shape, exclusion_csr, is_device_array)
 from .scan import exclusive_scan
+from .spatial_hash import (TPB_HASH, bounds_and_cell_size, bucket_table_size, count_grid, emit_grid, hash_cells,
+                           scatter_to_buckets)
 from .timing import StageTimer
 
-METHODS: tuple[str, ...] = ("unbalanced", "balanced", "balanced-direct")
+METHODS: tuple[str, ...] = ("unbalanced", "balanced", "balanced-direct", "balanced-tiled", "spatial-hash")
 # Methods that also need the cloth's grid topology (``grid=(nx, ny)``); kept out of
 # METHODS so that every name there works on any point cloud.
 TOPOLOGY_METHODS: tuple[str, ...] = ("hierarchy",)
@@ -49,6 +60,73 @@ class DetectResult:
     method: str = "balanced"
     device: str = ""
     buffers: dict = field(default_factory=dict)  # stage buffers, if keep_buffers=True
+
+
+@dataclass
+class DeviceDetectResult:
+    """What ``detect(..., output="device")`` leaves on the GPU: every candidate slot, unsorted.
+
+    ``slots[s]`` is a candidate (i, j), i < j, and ``toi[s]`` its time of impact
+    (``inf`` when the swept spheres do not meet: a box overlap only).  The set is
+    the same as the host result's; the order depends on the method (and, for
+    ``spatial-hash``, on the order of atomics), so sort before comparing.  With a
+    ``Workspace`` the arrays live in it and the next call overwrites them.
+    """
+
+    slots: object  # (m, 2) int64 device array
+    toi: object  # (m,) float32 device array
+    m: int
+    timings: dict = field(default_factory=dict)
+    method: str = "balanced"
+    device: str = ""
+
+    def to_host(self) -> DetectResult:
+        """Copy down and sort into the host contract (candidates, pairs, toi)."""
+        slots = self.slots.copy_to_host() if self.m else np.zeros((0, 2), np.int64)
+        slot_toi = self.toi.copy_to_host().astype(np.float64) if self.m else np.zeros(0)
+        order = np.lexsort((slots[:, 1], slots[:, 0]))
+        hit = slot_toi[order] <= 1.0
+        return DetectResult(slots[order], slots[order][hit], slot_toi[order][hit], dict(self.timings), self.method,
+                            self.device)
+
+
+class Workspace:
+    """Device buffers kept from one ``detect`` call to the next, as a simulation loop would.
+
+    Without one every call allocates its buffers afresh (safe, slower).  With
+    one, buffers only grow, and device results (``output="device"``) stay
+    valid until the next call that uses the same workspace.
+    """
+
+    def __init__(self):
+        self._buffers: dict[str, object] = {}
+        self._radius_key = None
+
+    def array(self, name: str, shape, dtype):
+        shape = (int(shape),) if np.isscalar(shape) else tuple(int(s) for s in shape)
+        size = max(1, int(np.prod(shape)))
+        buf = self._buffers.get(name)
+        if buf is None or buf.dtype != np.dtype(dtype) or buf.size < size:
+            buf = self._buffers[name] = cuda.device_array(size, dtype)
+        return buf[:size].reshape(shape) if len(shape) > 1 else buf[:size]
+
+    def zeroed(self, name: str, size: int, dtype):
+        """A buffer that the kernels keep at zero between calls (allocated zeroed once)."""
+        buf = self._buffers.get(name)
+        if buf is None or buf.size < size:
+            buf = self._buffers[name] = cuda.to_device(np.zeros(size, dtype))
+        return buf
+
+    def radii(self, radius, n: int):
+        """Device radii; a scalar radius is uploaded once per (R, n), not every frame."""
+        key = (float(radius), n) if np.ndim(radius) == 0 else None
+        if key is not None and key == self._radius_key:
+            return self._buffers["radius"][:n]
+        r32 = np.ascontiguousarray(np.broadcast_to(radius, (n,)), dtype=np.float32)
+        d_r = self.array("radius", n, np.float32)
+        d_r.copy_to_device(r32)
+        self._radius_key = key
+        return d_r
 
 
 class ExclusionTable:
@@ -98,11 +176,14 @@ def _empty_result(method: str, buffers: dict | None = None) -> DetectResult:
 
 def detect(x0, x1, radius, method: str = "balanced", exclude=None, *,
            threads_per_block: int | None = None, keep_buffers: bool = False, grid=None,
-           leaf_size: int = 4) -> DetectResult:
+           leaf_size: int = 4, output: str = "host", workspace: Workspace | None = None):
     """Particle self-collision detection over one linear step (Ji & Liu 2011).
 
-    x0, x1: (n, 3) start and end positions; radius: sphere radius R (> 0), or one per
-    particle as an (n,) array (spheres i and j then touch at R_i + R_j);
+    x0, x1: (n, 3) start and end positions, numpy (any real dtype; checked, centred
+    and rounded to float32 here) or device arrays (float32, C-contiguous, used as
+    they are: the caller keeps coordinates near the origin and finite);
+    radius: sphere radius R (> 0), or one per particle as an (n,) array (spheres i and
+    j then touch at R_i + R_j); with device inputs it may also be an (n,) float32 device array.
     exclude: optional (e, 2) index pairs never reported (springs, for example), or an
     ``ExclusionTable`` built once for many calls.
     threads_per_block overrides every stage's block size (results do not depend on it).
@@ -110,14 +191,32 @@ def detect(x0, x1, radius, method: str = "balanced", exclude=None, *,
     method="hierarchy" culls with a quadtree over the cloth grid first (``kernels.hierarchy``):
     it needs grid=(nx, ny) with the particles row-major (index = iy * nx + ix); leaf_size is
     the side of the tree's leaf blocks (a power of two).
+    output="host" returns a sorted ``DetectResult``; output="device" a ``DeviceDetectResult``
+    whose arrays stay on the GPU.  workspace: reuse device buffers across calls.
     """
     if method not in METHODS + TOPOLOGY_METHODS:
         raise ValueError(f"method must be one of {METHODS + TOPOLOGY_METHODS}, got {method!r}")
-    x0 = as_points("x0", x0)
-    x1 = as_points("x1", x1)
-    check_same_shape("x0", x0, "x1", x1)
-    n = x0.shape[0]
-    radius = as_radii(radius, n)
+    if output not in ("host", "device"):
+        raise ValueError(f"output must be 'host' or 'device', got {output!r}")
+    on_device = is_device_array(x0) or is_device_array(x1)
+    if on_device:
+        d_x0 = as_device_points("x0", x0)
+        d_x1 = as_device_points("x1", x1)
+        if d_x0.shape != d_x1.shape:
+            raise ValueError(f"x0 and x1 must have the same shape, got {d_x0.shape} and {d_x1.shape}")
+        n = d_x0.shape[0]
+    else:
+        x0 = as_points("x0", x0)
+        x1 = as_points("x1", x1)
+        check_same_shape("x0", x0, "x1", x1)
+        n = x0.shape[0]
+    device_radius = is_device_array(radius)
+    if device_radius:
+        if not on_device:
+            raise ValueError("a device array radius needs device arrays x0 and x1 too")
+        d_r = as_device_radii(radius, n)
+    else:
+        radius = as_radii(radius, n)
     if isinstance(exclude, ExclusionTable):
         if exclude.n != n:
             raise ValueError(f"exclude was prepared for {exclude.n} particles, got {n}")
@@ -136,25 +235,36 @@ def detect(x0, x1, radius, method: str = "balanced", exclude=None, *,
         if nx * ny != n:
             raise ValueError(f"grid {nx} x {ny} = {nx * ny} particles, but x0 has {n}")
         tree = GridTree(nx, ny, leaf_size)
+    ws = workspace or Workspace()
     if n < 2:
+        if output == "device":
+            return DeviceDetectResult(ws.array("slots", (1, 2), np.int64)[:0], ws.array("toi", 1, np.float32)[:0],
+                                      0, {}, method, device_name())
         return _empty_result(method)
-
-    origin, x0f, x1f = centred_float32(x0, x1)
-    r32 = np.ascontiguousarray(np.broadcast_to(radius, (n,)), dtype=np.float32)
     tpb = {k: int(threads_per_block or v) for k, v in
-           (("bounds", TPB_BOUNDS), ("count", TPB_COUNT), ("emit", TPB_EMIT))}
+           (("bounds", TPB_BOUNDS), ("count", TPB_COUNT), ("emit", TPB_EMIT), ("tiled", TPB_TILED))}
 
     timer = StageTimer()
     timer.start()
-    d_x0, d_x1, d_r = cuda.to_device(x0f), cuda.to_device(x1f), cuda.to_device(r32)
+    origin = np.zeros(3)
+    if not on_device:
+        origin, x0f, x1f = centred_float32(x0, x1)
+        d_x0, d_x1 = ws.array("x0", (n, 3), np.float32), ws.array("x1", (n, 3), np.float32)
+        d_x0.copy_to_device(x0f)
+        d_x1.copy_to_device(x1f)
+    if not device_radius:
+        d_r = ws.radii(radius, n)
     table = table or ExclusionTable(exclude, n)
     d_off, d_nbr = table.d_off, table.d_nbr
     timer.mark("upload")
 
-    d_lo = cuda.device_array((n, 3), np.float32)
-    d_hi = cuda.device_array((n, 3), np.float32)
-    swept_sphere_bounds[blocks_for(n, tpb["bounds"]), tpb["bounds"]](d_x0, d_x1, d_r, d_lo, d_hi)
-    timer.mark("bounds")
+    d_lo = ws.array("lo", (n, 3), np.float32)
+    d_hi = ws.array("hi", (n, 3), np.float32)
+    if method == "spatial-hash":
+        hashed = _hash_frame(ws, d_x0, d_x1, d_r, d_lo, d_hi, tpb["count"], timer)
+    else:
+        swept_sphere_bounds[blocks_for(n, tpb["bounds"]), tpb["bounds"]](d_x0, d_x1, d_r, d_lo, d_hi)
+        timer.mark("bounds")
 
     subset = None
     if tree is not None:
@@ -163,46 +273,72 @@ def detect(x0, x1, radius, method: str = "balanced", exclude=None, *,
         n = len(subset)
         table = table.restricted(subset)
         d_off, d_nbr = table.d_off, table.d_nbr
-        d_x0, d_x1, d_r = (cuda.to_device(a[subset]) for a in (x0f, x1f, r32))
-        d_lo, d_hi = (cuda.to_device(a.copy_to_host()[subset]) for a in (d_lo, d_hi))
+        d_subset = cuda.to_device(subset.astype(np.int64)) if n else None
+        d_x0, d_x1, d_lo, d_hi, d_r = (gather_rows(a, d_subset, n) for a in (d_x0, d_x1, d_lo, d_hi, d_r))
         timer.mark("compact")
         method_inner = "balanced-direct"
     else:
         method_inner = method
+    d_unused_pairs = ws.array("unused_pairs", (1, 2), np.int64)
+    d_unused_toi = ws.array("unused_toi", 1, np.float32)
 
-    d_counts = cuda.device_array(n, np.int32)
-    count = count_unbalanced if method_inner == "unbalanced" else count_balanced
-    count[blocks_for(n, tpb["count"]), tpb["count"]](d_lo, d_hi, d_off, d_nbr, d_counts)
+    d_counts = ws.array("counts", max(n, 1), np.int32)
+    if n > 0:
+        if method_inner == "spatial-hash":
+            count_grid[blocks_for(n, tpb["count"]), tpb["count"]](
+                d_lo, d_hi, *hashed, d_off, d_nbr, d_x0, d_x1, d_r, d_unused_pairs, d_unused_toi, d_counts)
+        elif method_inner == "balanced-tiled":
+            with barrier_friendly_simulator():
+                count_balanced_tiled[blocks_for(n, tpb["tiled"]), tpb["tiled"], 0, tile_bytes(tpb["tiled"])](
+                    d_lo, d_hi, d_off, d_nbr, d_x0, d_x1, d_r, d_unused_pairs, d_unused_toi, d_counts)
+        else:
+            count = count_unbalanced if method_inner == "unbalanced" else count_balanced
+            count[blocks_for(n, tpb["count"]), tpb["count"]](d_lo, d_hi, d_off, d_nbr, d_counts)
     timer.mark("count")
 
-    d_offsets = exclusive_scan(d_counts, n)
+    d_offsets = exclusive_scan(d_counts[:n] if n else d_counts[:0], n, workspace=ws)
     timer.mark("scan")
     m = int(d_offsets[n:n + 1].copy_to_host()[0])  # the one scalar the host must know
     timer.mark("read_total")
 
-    d_pairs = cuda.device_array((max(m, 1), 2), np.int64)
-    d_toi = cuda.device_array(max(m, 1), np.float32)
-    d_mismatch = cuda.to_device(np.zeros(1, np.int32))
+    d_pairs = ws.array("slots", (max(m, 1), 2), np.int64)
+    d_toi = ws.array("toi", max(m, 1), np.float32)
+    d_mismatch = ws.array("mismatch", 1, np.int32)
+    d_mismatch.copy_to_device(np.zeros(1, np.int32))
     if m > 0:
         if method_inner == "balanced-direct":
             emit_direct[blocks_for(n, tpb["emit"]), tpb["emit"]](
                 d_lo, d_hi, d_x0, d_x1, d_r, d_off, d_nbr, d_offsets, d_pairs, d_toi, d_mismatch)
+        elif method_inner == "balanced-tiled":
+            with barrier_friendly_simulator():
+                emit_balanced_tiled[blocks_for(n, tpb["tiled"]), tpb["tiled"], 0, tile_bytes(tpb["tiled"])](
+                    d_lo, d_hi, d_off, d_nbr, d_x0, d_x1, d_r, d_offsets, d_pairs, d_toi, d_mismatch)
+        elif method_inner == "spatial-hash":
+            emit_grid[blocks_for(n, tpb["emit"]), tpb["emit"]](
+                d_lo, d_hi, *hashed, d_off, d_nbr, d_x0, d_x1, d_r, d_offsets, d_pairs, d_toi, d_mismatch)
         else:
             emit_paper[blocks_for(m, tpb["emit"]), tpb["emit"]](
                 d_lo, d_hi, d_x0, d_x1, d_r, d_off, d_nbr, d_offsets, method_inner != "unbalanced", d_pairs, d_toi,
                 d_mismatch)
     timer.mark("emit")
 
+    if output == "device" and subset is None:
+        mismatch = int(d_mismatch.copy_to_host()[0])
+        timer.mark("check")
+        _raise_on_mismatch(mismatch, method)
+        return DeviceDetectResult(d_pairs[:m], d_toi[:m], m, timer.result(), method, device_name())
+
     slots = d_pairs.copy_to_host()[:m]
     slot_toi = d_toi.copy_to_host()[:m].astype(np.float64)
     mismatch = int(d_mismatch.copy_to_host()[0])
     timer.mark("download")
-    if mismatch:
-        raise RuntimeError(f"detect({method}): the emit pass found a different number of hits than the count pass "
-                           "(a kernel bug or a device fault); results discarded")
+    _raise_on_mismatch(mismatch, method)
 
     if subset is not None:
         slots = subset[slots]  # subset is sorted, so i < j survives the mapping
+        if output == "device":  # the renumbered slots go back up
+            d_slots = cuda.to_device(slots) if m else d_pairs[:0]
+            return DeviceDetectResult(d_slots, d_toi[:m], m, timer.result(), method, device_name())
     order = np.lexsort((slots[:, 1], slots[:, 0]))
     candidates = slots[order]
     cand_toi = slot_toi[order]
@@ -212,6 +348,43 @@ def detect(x0, x1, radius, method: str = "balanced", exclude=None, *,
     buffers = {}
     if keep_buffers:
         buffers = {"lo": d_lo.copy_to_host() + origin, "hi": d_hi.copy_to_host() + origin,
-                   "counts": d_counts.copy_to_host(), "offsets": d_offsets.copy_to_host(),
+                   "counts": d_counts.copy_to_host()[:n], "offsets": d_offsets.copy_to_host(),
                    "slot_pairs": slots, "slot_toi": slot_toi, "origin": origin, "subset": subset}
     return DetectResult(candidates, candidates[hit], cand_toi[hit], timer.result(), method, device_name(), buffers)
+
+
+def _raise_on_mismatch(mismatch: int, method: str) -> None:
+    if mismatch:
+        raise RuntimeError(f"detect({method}): the emit pass found a different number of hits than the count pass "
+                           "(a kernel bug or a device fault); results discarded")
+
+
+def _hash_frame(ws: Workspace, d_x0, d_x1, d_r, d_lo, d_hi, tpb: int, timer: StageTimer):
+    """Stages 1-4 of ``spatial-hash``: boxes and cell size, cells, bucket starts, the counting sort.
+
+    Returns the arrays the count and emit passes take after lo, hi.
+    """
+    n = d_x0.shape[0]
+    n_buckets = bucket_table_size(n)
+    blocks = blocks_for(n, TPB_HASH)
+    d_block_max = ws.array("block_max", blocks, np.float64)
+    d_done = ws.zeroed("hash_done", 1, np.int32)
+    d_cell_size = ws.array("cell_size", 1, np.float64)
+    d_bucket_count = ws.array("bucket_count", n_buckets, np.int32)
+    with barrier_friendly_simulator():
+        bounds_and_cell_size[blocks, TPB_HASH](d_x0, d_x1, d_r, d_lo, d_hi, d_block_max, d_done, d_cell_size,
+                                               d_bucket_count)
+    timer.mark("bounds")
+    d_cells = ws.array("cells", (n, 3), np.int32)
+    d_bucket = ws.array("bucket", n, np.int32)
+    d_rank = ws.array("rank", n, np.int32)
+    hash_cells[blocks_for(n, tpb), tpb](d_lo, d_hi, d_cell_size, d_cells, d_bucket, d_rank, d_bucket_count)
+    timer.mark("hash")
+    d_bucket_start = exclusive_scan(d_bucket_count, n_buckets, workspace=ws, name="bucket_start")
+    timer.mark("bucket_scan")
+    d_sorted_id = ws.array("sorted_id", n, np.int32)
+    d_sorted_cells = ws.array("sorted_cells", (n, 3), np.int32)
+    scatter_to_buckets[blocks_for(n, tpb), tpb](d_bucket, d_rank, d_bucket_start, d_cells, d_sorted_id,
+                                               d_sorted_cells)
+    timer.mark("scatter")
+    return d_cells, d_bucket_start, d_sorted_id, d_sorted_cells

@@ -1,0 +1,173 @@
+"""The performance work: tiled count pass, spatial hash, device arrays in and out, the roofline harness.
+
+Every method also runs through ``test_detect.run_all`` (all of ``kernels.METHODS``);
+these tests aim at what is particular to each new piece.
+"""
+
+import numpy as np
+import pytest
+from numba import cuda
+
+import kernels
+from kernels import reference
+from kernels.roofline import TPB_PEAK, aabb_test_peak, peak_hits_reference
+from kernels.spatial_hash import CELL_LIMIT, bucket_table_size
+from validation.checks import assert_matches_reference
+from validation.grids import flat_grid, grid_springs
+
+from conftest import random_motion, sparse_box
+
+
+def same_result(a, b):
+    np.testing.assert_array_equal(a.candidates, b.candidates)
+    np.testing.assert_array_equal(a.pairs, b.pairs)
+    np.testing.assert_array_equal(a.toi, b.toi)
+
+
+@pytest.mark.parametrize("n, tpb", [(5, 4), (31, 8), (64, 32), (65, 32), (100, 7)])
+def test_tiled_partners_across_tile_edges(rng, n, tpb):
+    """Packed clouds, so that hits fall in the first, middle and last tile of many blocks."""
+    x0, x1 = random_motion(rng, n, box=sparse_box(n, per_50=0.25), step=0.03)
+    got = kernels.detect(x0, x1, 0.05, method="balanced-tiled", threads_per_block=tpb)
+    assert_matches_reference(got, x0, x1, 0.05)
+    same_result(got, kernels.detect(x0, x1, 0.05, method="balanced"))
+    assert len(got.candidates) > 0
+
+
+def test_tiled_exclusion(rng):
+    nx, ny = 7, 6
+    x0 = flat_grid(nx, ny, spacing=0.1) + rng.normal(0, 0.01, (nx * ny, 3))
+    x1 = x0 + rng.normal(0, 0.02, x0.shape)
+    springs = grid_springs(nx, ny)
+    got = kernels.detect(x0, x1, 0.06, method="balanced-tiled", exclude=springs, threads_per_block=16)
+    assert_matches_reference(got, x0, x1, 0.06, springs)
+
+
+def test_spatial_hash_one_fast_particle_coarsens_but_stays_exact(rng):
+    n = 60
+    x0, x1 = random_motion(rng, n, box=sparse_box(n, per_50=0.3), step=0.02)
+    x1[7] = x0[7] + [3.0, -2.0, 1.0]  # its box spans the scene: the cells become scene-sized
+    got = kernels.detect(x0, x1, 0.05, method="spatial-hash")
+    assert_matches_reference(got, x0, x1, 0.05)
+    same_result(got, kernels.detect(x0, x1, 0.05, method="balanced"))
+    assert np.any(got.candidates == 7)
+
+
+def test_spatial_hash_clamped_cells(rng):
+    """Boxes far smaller than the coordinates (cell index beyond 2^30): clamped cells, same answer."""
+    k = 12
+    centres = np.stack([rng.choice([-1.0, 1.0], k) * 2.0e4, rng.uniform(-1, 1, k), rng.uniform(-1, 1, k)], 1)
+    x0 = np.repeat(centres, 2, axis=0)  # each point twice: those pairs must be found
+    radius = 1e-6
+    assert np.abs(x0).max() / (4 * radius) > CELL_LIMIT
+    got = kernels.detect(x0, x0.copy(), radius, method="spatial-hash")
+    twins = {(2 * a, 2 * a + 1) for a in range(k)}
+    assert twins <= set(map(tuple, got.pairs.tolist()))
+    same_result(got, kernels.detect(x0, x0.copy(), radius, method="balanced"))
+
+
+def test_spatial_hash_bucket_collisions(rng):
+    """Far more cells than buckets' worth of spread: many cells share a bucket; no pair twice."""
+    n = 90
+    x0 = rng.uniform(-30, 30, (n, 3))
+    x0[1::3] = x0[::3] + rng.normal(0, 0.02, (n // 3, 3))  # close partners so that hits exist
+    x1 = x0 + rng.normal(0, 0.01, x0.shape)
+    assert bucket_table_size(n) < 1000
+    got = kernels.detect(x0, x1, 0.05, method="spatial-hash")
+    assert_matches_reference(got, x0, x1, 0.05)
+    assert len(np.unique(got.candidates, axis=0)) == len(got.candidates) > 0
+
+
+def close_result(got, host, x0, x1, radius):
+    """Device inputs are not centred, so times of impact differ from the host path's by rounding."""
+    assert_matches_reference(got, x0, x1, radius)
+    np.testing.assert_array_equal(got.candidates, host.candidates)
+    np.testing.assert_array_equal(got.pairs, host.pairs)
+    np.testing.assert_allclose(got.toi, host.toi, atol=1e-5)
+
+
+def test_device_inputs_and_outputs(rng):
+    n = 70
+    x0, x1 = random_motion(rng, n, box=sparse_box(n, per_50=0.4), step=0.05)
+    x0, x1 = x0.astype(np.float32), x1.astype(np.float32)  # near the origin: no centring needed
+    host = kernels.detect(x0, x1, 0.05)
+    d_x0, d_x1 = cuda.to_device(x0), cuda.to_device(x1)
+    ws = kernels.Workspace()
+    for method in kernels.METHODS:
+        got = kernels.detect(d_x0, d_x1, 0.05, method=method, workspace=ws)
+        close_result(got, host, x0, x1, 0.05)
+        dev = kernels.detect(d_x0, d_x1, 0.05, method=method, output="device", workspace=ws)
+        assert isinstance(dev, kernels.DeviceDetectResult) and dev.m == len(host.candidates)
+        close_result(dev.to_host(), host, x0, x1, 0.05)
+    radii = cuda.to_device(np.full(n, 0.05, np.float32))
+    close_result(kernels.detect(d_x0, d_x1, radii, method="spatial-hash"), host, x0, x1, 0.05)
+
+
+def test_workspace_reuse_across_sizes(rng):
+    ws = kernels.Workspace()
+    for n in (80, 23, 80, 2):
+        x0, x1 = random_motion(rng, n, box=sparse_box(n, per_50=0.4), step=0.05)
+        for method in ("balanced-tiled", "spatial-hash"):
+            got = kernels.detect(x0, x1, 0.05, method=method, workspace=ws)
+            fresh = kernels.detect(x0, x1, 0.05, method=method)
+            same_result(got, fresh)
+            assert_matches_reference(got, x0, x1, 0.05)
+
+
+def test_hierarchy_device_output(rng):
+    nx, ny = 9, 7
+    x0 = flat_grid(nx, ny, spacing=0.1)
+    x0[: nx * 3, 2] += 0.03  # a fold: the first rows hover over the sheet
+    x0[: nx * 3, :2] = x0[nx * 3: nx * 6, :2]
+    x1 = x0 + rng.normal(0, 0.005, x0.shape)
+    springs = grid_springs(nx, ny)
+    host = kernels.detect(x0, x1, 0.04, method="balanced", exclude=springs)
+    dev = kernels.detect(x0, x1, 0.04, method="hierarchy", exclude=springs, grid=(nx, ny), output="device")
+    same_result(dev.to_host(), host)
+    assert len(host.candidates) > 0
+
+
+@pytest.mark.parametrize("bad, message", [
+    (lambda a: cuda.to_device(a.astype(np.float64)), "float32"),
+    (lambda a: cuda.to_device(a[:, :2].copy()), "shape"),
+])
+def test_bad_device_input(bad, message):
+    a = np.random.default_rng(0).uniform(-1, 1, (10, 3)).astype(np.float32)
+    with pytest.raises(ValueError, match=message):
+        kernels.detect(bad(a), cuda.to_device(a), 0.1)
+
+
+def test_bad_output_and_device_radius_with_host_points():
+    a = np.random.default_rng(1).uniform(-1, 1, (10, 3))
+    with pytest.raises(ValueError, match="output"):
+        kernels.detect(a, a, 0.1, output="gpu")
+    with pytest.raises(ValueError, match="device arrays x0 and x1"):
+        kernels.detect(a, a, cuda.to_device(np.full(10, 0.1, np.float32)))
+
+
+def test_roofline_kernel_counts_what_numpy_counts(rng):
+    threads = TPB_PEAK + 37  # not a multiple of the block
+    lo = rng.uniform(-1, 1, (threads, 3))
+    boxes = np.concatenate([lo, lo + rng.uniform(0.1, 0.5, (threads, 3))], axis=1).astype(np.float32)
+    rounds = 7
+    hits = cuda.to_device(np.full(threads, -1, np.int64))
+    aabb_test_peak[(threads + TPB_PEAK - 1) // TPB_PEAK, TPB_PEAK](cuda.to_device(boxes), rounds, hits)
+    got = hits.copy_to_host()
+    want = peak_hits_reference(boxes, rounds)
+    np.testing.assert_array_equal(got, want)
+    assert 0 < want.sum() < 4 * rounds * threads  # some tests hit and some miss
+
+
+def test_reference_agrees_on_spatial_hash_scene_with_exclusions(rng):
+    """A crumpled sheet with springs excluded: the cloth case the spatial hash is for."""
+    nx, ny = 11, 9
+    x0 = flat_grid(nx, ny, spacing=0.1)
+    x0[:, 2] = 0.05 * np.sin(7 * x0[:, 0]) * np.cos(5 * x0[:, 1])
+    x0[: nx * 4, :2] = x0[nx * 4: nx * 8, :2] + 0.02
+    x0[: nx * 4, 2] += 0.06
+    x1 = x0 + rng.normal(0, 0.01, x0.shape)
+    springs = grid_springs(nx, ny)
+    got = kernels.detect(x0, x1, 0.04, method="spatial-hash", exclude=springs)
+    cand, pairs, toi = reference.detect(x0, x1, 0.04, springs)
+    assert len(pairs) > 0
+    assert_matches_reference(got, x0, x1, 0.04, springs)
