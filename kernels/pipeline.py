@@ -176,7 +176,8 @@ def _empty_result(method: str, buffers: dict | None = None) -> DetectResult:
 
 def detect(x0, x1, radius, method: str = "balanced", exclude=None, *,
            threads_per_block: int | None = None, keep_buffers: bool = False, grid=None,
-           leaf_size: int = 4, output: str = "host", workspace: Workspace | None = None):
+           leaf_size: int = 4, output: str = "host", workspace: Workspace | None = None,
+           stage_timing: bool = True):
     """Particle self-collision detection over one linear step (Ji & Liu 2011).
 
     x0, x1: (n, 3) start and end positions, numpy (any real dtype; checked, centred
@@ -193,6 +194,8 @@ def detect(x0, x1, radius, method: str = "balanced", exclude=None, *,
     the side of the tree's leaf blocks (a power of two).
     output="host" returns a sorted ``DetectResult``; output="device" a ``DeviceDetectResult``
     whose arrays stay on the GPU.  workspace: reuse device buffers across calls.
+    stage_timing=False records no per-stage events (``timings`` is then empty), for timing
+    the whole call from outside.
     """
     if method not in METHODS + TOPOLOGY_METHODS:
         raise ValueError(f"method must be one of {METHODS + TOPOLOGY_METHODS}, got {method!r}")
@@ -244,7 +247,7 @@ def detect(x0, x1, radius, method: str = "balanced", exclude=None, *,
     tpb = {k: int(threads_per_block or v) for k, v in
            (("bounds", TPB_BOUNDS), ("count", TPB_COUNT), ("emit", TPB_EMIT), ("tiled", TPB_TILED))}
 
-    timer = StageTimer()
+    timer = StageTimer(enabled=stage_timing)
     timer.start()
     origin = np.zeros(3)
     if not on_device:

@@ -57,20 +57,64 @@ def _excluded_keys(exclude, n):
 
 
 def candidate_pairs(lo, hi, exclude=None, chunk: int = 2048) -> np.ndarray:
-    """All (i < j) whose closed boxes overlap, minus excluded pairs, sorted."""
+    """All (i < j) whose closed boxes overlap, minus excluded pairs, sorted.
+
+    Brute force up to ``BRUTE_FORCE_UP_TO`` boxes; above, the same set through a
+    k-d tree (``_candidates_kdtree``), so that the checker scales to a million.
+    """
     n = len(lo)
-    found = []
-    for start in range(0, n, chunk):
-        rows = np.arange(start, min(start + chunk, n))
-        ok = np.all((lo[rows, None, :] <= hi[None, :, :]) & (lo[None, :, :] <= hi[rows, None, :]), axis=2)
-        ok &= np.arange(n)[None, :] > rows[:, None]
-        r, c = np.nonzero(ok)
-        found.append(np.stack([rows[r], c], axis=1))
-    pairs = np.concatenate(found) if found else np.zeros((0, 2), np.int64)
+    if n > BRUTE_FORCE_UP_TO:
+        pairs = _candidates_kdtree(lo, hi, chunk)
+    else:
+        pairs = _overlapping_rows(lo, hi, np.arange(n), chunk)
     pairs = pairs.astype(np.int64)
     keys = pairs[:, 0] * n + pairs[:, 1]
     pairs = pairs[~np.isin(keys, _excluded_keys(exclude, n))]
     return pairs[np.lexsort((pairs[:, 1], pairs[:, 0]))]
+
+
+BRUTE_FORCE_UP_TO = 6000
+
+
+def _overlapping_rows(lo, hi, rows, chunk):
+    """Overlapping pairs (i < j) with at least one end in ``rows``, each once."""
+    n = len(lo)
+    in_rows = np.zeros(n, bool)
+    in_rows[rows] = True
+    found = []
+    for start in range(0, len(rows), chunk):
+        r_idx = rows[start:start + chunk]
+        ok = np.all((lo[r_idx, None, :] <= hi[None, :, :]) & (lo[None, :, :] <= hi[r_idx, None, :]), axis=2)
+        # a pair inside rows is taken by its smaller index; a pair leaving rows by its row end
+        ok &= (np.arange(n)[None, :] > r_idx[:, None]) | ~in_rows[None, :]
+        r, c = np.nonzero(ok)
+        found.append(np.stack([r_idx[r], c], axis=1))
+    pairs = np.concatenate(found) if found else np.zeros((0, 2), np.int64)
+    return np.sort(pairs, axis=1) if len(pairs) else pairs.reshape(0, 2)
+
+
+def _candidates_kdtree(lo, hi, chunk):
+    """Exact overlap pairs in float64: boxes overlap iff their centres are within the sum of their
+    half-sides on every axis (a Chebyshev-metric ball query of radius 2 * the largest half-side
+    finds them all).  Boxes much larger than typical are tested by brute force, so that one fast
+    particle cannot make the query radius huge."""
+    from scipy.spatial import cKDTree
+
+    centre = 0.5 * (lo + hi)
+    half = 0.5 * (hi - lo)
+    big = half.max(axis=1) > 4.0 * np.median(half.max(axis=1))
+    small = np.flatnonzero(~big)
+    found = []
+    if len(small) > 1:
+        tree = cKDTree(centre[small])
+        reach = 2.0 * half[small].max()
+        cand = tree.query_pairs(reach * (1 + 1e-12), p=np.inf, output_type="ndarray")
+        i, j = small[cand[:, 0]], small[cand[:, 1]]
+        ok = np.all((lo[i] <= hi[j]) & (lo[j] <= hi[i]), axis=1)
+        found.append(np.sort(np.stack([i[ok], j[ok]], axis=1), axis=1))
+    if big.any():
+        found.append(_overlapping_rows(lo, hi, np.flatnonzero(big), chunk))
+    return np.concatenate(found) if found else np.zeros((0, 2), np.int64)
 
 
 def counts(lo, hi, balanced: bool, exclude=None) -> np.ndarray:

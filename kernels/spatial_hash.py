@@ -101,7 +101,7 @@ def bounds_and_cell_size(x0, x1, radius, lo, hi, block_max, done, cell_size, buc
     if tid == 0:
         block_max[cuda.blockIdx.x] = shared[0]
         cuda.threadfence()  # publish this block's maximum before taking a ticket
-        is_last[0] = cuda.atomic.add(done, 0, 1) == cuda.gridDim.x - 1
+        is_last[0] = 1 if cuda.atomic.add(done, 0, 1) == cuda.gridDim.x - 1 else 0
     cuda.syncthreads()
     if is_last[0]:
         side = 0.0

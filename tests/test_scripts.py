@@ -19,3 +19,20 @@ def run_module(*args, timeout=240):
 def test_demo():
     out = run_module("validation.demo")
     assert "simulator" in out and "colliding pairs" in out and "(all within the float32 band: True)" in out
+
+
+def test_bench_code_path(tmp_path):
+    """The benchmark in the simulator: every method checked and timed, CPU peers checked, a labelled file."""
+    import json
+
+    out = run_module("validation.bench", "--sizes", "60", "--peers", "ckdtree,ipctk,fcl,cupy", "--settle", "0",
+                     "--out", str(tmp_path))
+    assert "only proves the code path" in out
+    data = json.loads((tmp_path / "bench_simulator.json").read_text())
+    methods = {r["method"] for r in data["records"] if "method" in r}
+    assert methods == set(__import__("kernels").METHODS) | {"hierarchy"}
+    peer_recs = [r for r in data["records"] if "peer" in r]
+    assert {r["peer"] for r in peer_recs} == {"ckdtree", "ipctk", "fcl"} and all(r["agrees"] for r in peer_recs)
+    assert any(s.get("peer") == "cupy" for s in data["runs"][0]["skipped"])  # no CuPy here: said, not hidden
+    assert data["runs"][0]["simulator"] and data["runs"][0]["roofline"]["tests_per_s"] > 0
+    assert (tmp_path / "bench_simulator.png").exists() and not (tmp_path / "bench.json").exists()

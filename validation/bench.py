@@ -1,0 +1,364 @@
+"""Benchmark: every detection method and its peers on curtain frames from 4K to 1M particles (issue 5).
+
+    python -m validation.bench [--sizes 4000,24000,96000,384000,1000000] [--repeats 20]
+                               [--peers cupy,warp,ckdtree,ipctk,fcl] [--budget-s 45] [--out figures]
+
+On a GPU, per size: one frame of ``scenes.curtain(nx, ny)`` (R = 0.4 L, springs
+excluded) after ``--settle`` steps of closing the rail, so the folds move and
+touch.  Then, in this order:
+
+1. **validation before timing**: the spatial hash's result is checked against
+   the float64 reference (``validation.checks``; a k-d tree reference above 6K
+   particles), and every other method must return exactly the same slots;
+2. **per method**: per-stage medians of ``--repeats`` calls after two warm-ups
+   (CUDA events), ``device_ms`` (inputs already on the device, results left
+   there, a ``Workspace`` reused: what a GPU simulation loop pays; CUDA events
+   around the whole call, stage events off), ``total_ms`` (numpy in, sorted
+   numpy out, wall clock), and AABB tests per second for the all-pairs count
+   passes;
+3. **peers**, same frame, same check of their candidate count: CuPy brute force
+   and Warp's HashGrid on the GPU (wall clock after a synchronize), scipy's
+   cKDTree, ipctk's LBVH and FCL's dynamic AABB tree on the CPU;
+4. **the roofline**: the GPU's peak AABB-test rate (``kernels.roofline``), and a
+   block-size sweep of the tiled count pass.
+
+A method or peer whose predicted time for all its runs exceeds ``--budget-s``
+(from its last size, scaled by n^2 for all-pairs and by n otherwise) is skipped
+and the record says so.  Results: ``DIR/bench.json`` (records of other devices
+kept), ``DIR/bench_<device>.png`` and a table on stdout.  On a CPU-only
+machine it says so, runs the simulator at tiny sizes to prove the code path,
+and writes to ``DIR/bench_simulator.json`` instead, never beside GPU numbers.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import json
+import re
+import time
+from pathlib import Path
+
+import numpy as np
+from numba import cuda
+from tqdm import tqdm
+
+import kernels
+from kernels.inputs import centred_float32
+from kernels.roofline import TPB_PEAK, aabb_test_peak
+from validation import peers
+from validation.checks import assert_matches_reference
+from validation.scenes import curtain
+
+GPU_SIZES = (4000, 24000, 96000, 384000, 1000000)
+SIM_SIZES = (60, 150)
+SHAPES = {4000: (64, 63), 24000: (160, 150), 96000: (320, 300), 384000: (640, 600), 1000000: (1000, 1000)}
+ALL_PAIRS = ("unbalanced", "balanced", "balanced-direct", "balanced-tiled")
+METHODS = kernels.METHODS + kernels.TOPOLOGY_METHODS
+RADIUS_OVER_L = 0.4
+
+
+def shape_for(n: int) -> tuple[int, int]:
+    if n in SHAPES:
+        return SHAPES[n]
+    nx = max(2, int(round(np.sqrt(n * 16 / 15))))
+    return nx, max(2, n // nx)
+
+
+class Frame:
+    """One step of the curtain, centred and rounded to float32 as ``detect`` does, plus its topology."""
+
+    def __init__(self, n_target: int, settle: int):
+        nx, ny = shape_for(n_target)
+        cloth = curtain(nx, ny, collisions=False, radius_over_L=RADIUS_OVER_L)
+        for _ in range(settle):
+            cloth.step()
+        x0, x1 = cloth.step()
+        _, self.x0, self.x1 = centred_float32(x0, x1)
+        self.n, self.grid, self.radius = cloth.n, (nx, ny), cloth.radius
+        self.springs, self.faces, self.table = cloth.springs, cloth.faces, cloth.exclusion
+        self.keys = peers.spring_keys(self.springs, self.n)
+        self.d_x0, self.d_x1 = cuda.to_device(self.x0), cuda.to_device(self.x1)
+
+    def kwargs(self, method: str) -> dict:
+        return {"grid": self.grid} if method in kernels.TOPOLOGY_METHODS else {}
+
+
+def _event_ms(fn) -> float:
+    if kernels.IS_SIMULATOR:
+        t = time.perf_counter()
+        fn()
+        return (time.perf_counter() - t) * 1e3
+    start, stop = cuda.event(timing=True), cuda.event(timing=True)
+    start.record()
+    fn()
+    stop.record()
+    stop.synchronize()
+    return cuda.event_elapsed_time(start, stop)
+
+
+def _wall_ms(fn) -> float:
+    cuda.synchronize()
+    t = time.perf_counter()
+    fn()
+    cuda.synchronize()
+    return (time.perf_counter() - t) * 1e3
+
+
+def validate(frame: Frame, check_reference: bool) -> tuple[np.ndarray, dict]:
+    """The slots every method must return: the spatial hash's, checked against the float64 reference."""
+    res = kernels.detect(frame.x0, frame.x1, frame.radius, method="spatial-hash", exclude=frame.table)
+    summary = {"candidates": len(res.candidates), "pairs": len(res.pairs)}
+    if check_reference:
+        cmp = assert_matches_reference(res, frame.x0.astype(np.float64), frame.x1.astype(np.float64), frame.radius,
+                                       frame.springs)
+        summary["reference"] = cmp.summary()
+    return res, summary
+
+
+def time_method(frame: Frame, method: str, expected, repeats: int) -> dict:
+    ws = kernels.Workspace()
+    kw = dict(method=method, exclude=frame.table, workspace=ws, **frame.kwargs(method))
+    got = kernels.detect(frame.x0, frame.x1, frame.radius, **kw)
+    same = (np.array_equal(got.candidates, expected.candidates) and np.array_equal(got.toi, expected.toi))
+    if not same:
+        raise AssertionError(f"{method} at n={frame.n} differs from the validated result: "
+                             f"{len(got.candidates)} vs {len(expected.candidates)} candidates")
+    on_device = lambda **extra: kernels.detect(frame.d_x0, frame.d_x1, frame.radius, output="device",  # noqa: E731
+                                               **kw, **extra)
+    for _ in range(0 if kernels.IS_SIMULATOR else 2):  # warm-up: compilation and first-touch stay out
+        on_device()
+    stages = [on_device().timings for _ in range(repeats)]
+    stage_ms = {k: float(np.median([s[k] for s in stages])) for k in stages[0]}
+    device_ms = float(np.median([_event_ms(lambda: on_device(stage_timing=False)) for _ in range(repeats)]))
+    wall_device_ms = float(np.median([_wall_ms(lambda: on_device(stage_timing=False)) for _ in range(repeats)]))
+    total_ms = float(np.median([_wall_ms(lambda: kernels.detect(frame.x0, frame.x1, frame.radius, **kw,
+                                                                stage_timing=False))
+                                for _ in range(repeats)]))
+    n = frame.n
+    tests = n * (n - 1) / 2 if method in ALL_PAIRS else None
+    count_ms = stage_ms.get("count", 0.0)
+    return {"method": method, "n": n, "stage_ms": stage_ms, "device_ms": device_ms, "wall_device_ms": wall_device_ms,
+            "total_ms": total_ms, "count_tests": tests,
+            "tests_per_s": tests / (count_ms * 1e-3) if tests and count_ms > 0 else None,
+            "candidates": len(got.candidates), "pairs": len(got.pairs), "repeats": repeats}
+
+
+def run_peer(name: str, frame: Frame, expected_candidates: int, repeats: int) -> dict:
+    """Time one peer; its candidate count must match (plus overlapping springs where it cannot exclude)."""
+    n = frame.n
+    raw = expected_candidates + peers.overlapping_springs(frame.x0, frame.x1, frame.radius, frame.springs)
+    if name == "cupy":
+        import cupy as cp
+
+        d_keys = cp.asarray(frame.keys)
+        fn = lambda: int(peers.cupy_brute_force(frame.d_x0, frame.d_x1, frame.radius, d_keys)[0].shape[0])  # noqa
+        want, gpu = expected_candidates, True
+    elif name == "warp":
+        from validation.peers_warp import WarpHashGrid
+
+        grid = WarpHashGrid(frame.x0, frame.x1, frame.radius, frame.table.off, frame.table.nbr)
+        fn, want, gpu = grid.run, expected_candidates, True
+    elif name == "ckdtree":
+        fn = lambda: peers.ckdtree(frame.x0, frame.x1, frame.radius, frame.keys)  # noqa: E731
+        want, gpu = expected_candidates, False
+    elif name == "ipctk":
+        fn = lambda: peers.ipctk_lbvh(frame.x0, frame.x1, frame.radius, frame.faces)  # noqa: E731
+        want, gpu = raw, False
+    elif name == "fcl":
+        fn = lambda: peers.fcl_manager(frame.x0, frame.x1, frame.radius)  # noqa: E731
+        want, gpu = raw, False
+    else:
+        raise ValueError(f"unknown peer {name!r}")
+    found = fn()  # warm-up (Warp and CuPy compile here) and the check
+    times = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        fn()
+        if gpu:
+            cuda.synchronize()
+        times.append((time.perf_counter() - t) * 1e3)
+    ms = float(np.median(times))
+    return {"peer": name, "n": n, "total_ms": ms, "device_ms": ms if gpu else None, "on": "GPU" if gpu else "CPU",
+            "candidates": int(found), "expected": int(want), "agrees": int(found) == int(want),
+            "repeats": repeats, "timing": "wall clock after a synchronize" if gpu else "wall clock"}
+
+
+def roofline(repeats: int) -> dict:
+    """Peak AABB tests per second on register-resident data (``kernels.roofline``)."""
+    if kernels.IS_SIMULATOR:
+        threads, rounds = TPB_PEAK, 4
+    else:
+        threads, rounds = cuda.get_current_device().MULTIPROCESSOR_COUNT * 2048 * 2, 2048
+    rng = np.random.default_rng(0)
+    lo = rng.uniform(-1, 1, (threads, 3))
+    boxes = cuda.to_device(np.concatenate([lo, lo + rng.uniform(0.1, 0.5, (threads, 3))], 1).astype(np.float32))
+    hits = cuda.device_array(threads, np.int64)
+    blocks = (threads + TPB_PEAK - 1) // TPB_PEAK
+    launch = lambda: aabb_test_peak[blocks, TPB_PEAK](boxes, rounds, hits)  # noqa: E731
+    launch()
+    ms = float(np.median([_event_ms(launch) for _ in range(repeats)]))
+    tests = threads * rounds * 4
+    return {"threads": threads, "rounds": rounds, "tests": tests, "ms": ms, "tests_per_s": tests / (ms * 1e-3)}
+
+
+def block_sweep(frame: Frame, repeats: int, sizes=(64, 128, 256, 512, 1024)) -> list[dict]:
+    out = []
+    ws = kernels.Workspace()
+    for tpb in sizes:
+        call = lambda: kernels.detect(frame.d_x0, frame.d_x1, frame.radius, method="balanced-tiled",  # noqa: E731
+                                      exclude=frame.table, output="device", workspace=ws, threads_per_block=tpb)
+        call()
+        count = float(np.median([call().timings["count"] for _ in range(repeats)]))
+        n = frame.n
+        out.append({"n": n, "threads_per_block": tpb, "count_ms": count,
+                    "tests_per_s": n * (n - 1) / 2 / (count * 1e-3)})
+    return out
+
+
+def predicted_s(history: dict, key: str, n: int, runs: int) -> float:
+    """Seconds that ``runs`` calls at size n would take, from the last measured size."""
+    if key not in history:
+        return 0.0
+    n_prev, ms_prev, all_pairs = history[key]
+    return ms_prev * 1e-3 * runs * (n / n_prev) ** (2 if all_pairs else 1)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--sizes", default=None, help="comma-separated particle counts (default: 4K..1M on a GPU)")
+    ap.add_argument("--repeats", type=int, default=None, help="timed runs per method (default 20; 1 in the simulator)")
+    ap.add_argument("--peers", default="cupy,warp,ckdtree,ipctk,fcl")
+    ap.add_argument("--budget-s", type=float, default=45.0, help="skip what would take longer than this per size")
+    ap.add_argument("--settle", type=int, default=None, help="cloth steps before the frame (default 30; 2 in sim)")
+    ap.add_argument("--check-up-to", type=int, default=1_000_000, help="largest n checked against float64")
+    ap.add_argument("--out", type=Path, default=Path("figures"))
+    args = ap.parse_args(argv)
+    sim = kernels.IS_SIMULATOR
+    print(kernels.backend_description())
+    if sim:
+        print("validation.bench: no GPU, so this only proves the code path at tiny sizes in the simulator; "
+              "its times are Python's, not a GPU's")
+    sizes = [int(s) for s in args.sizes.split(",")] if args.sizes else list(SIM_SIZES if sim else GPU_SIZES)
+    repeats = args.repeats or (1 if sim else 20)
+    settle = args.settle if args.settle is not None else (2 if sim else 30)
+    peer_names = [p for p in args.peers.split(",") if p]
+    device = kernels.device_name()
+    date = datetime.date.today().isoformat()
+    records, skipped, history = [], [], {}
+    sweep = []
+    peak = roofline(max(3, repeats))
+    print(f"roofline: {peak['tests_per_s']:.3e} AABB tests/s ({peak['ms']:.3f} ms for {peak['tests']:.2e} tests)")
+    for n_target in tqdm(sizes, desc="sizes"):
+        frame = Frame(n_target, settle)
+        expected, summary = validate(frame, frame.n <= args.check_up_to)
+        print(f"n={frame.n}: {summary}")
+        for method in METHODS:
+            if predicted_s(history, method, frame.n, 3 * repeats + 4) > args.budget_s:
+                skipped.append({"method": method, "n": frame.n, "why": f"predicted over {args.budget_s:.0f} s "
+                                "for its runs at this size (all-pairs work grows as n^2)"})
+                continue
+            rec = time_method(frame, method, expected, repeats)
+            rec.update(device=device, date=date, scene=f"curtain {frame.grid[0]}x{frame.grid[1]}")
+            if rec["tests_per_s"]:
+                rec["roofline_fraction"] = rec["tests_per_s"] / peak["tests_per_s"]
+            records.append(rec)
+            history[method] = (frame.n, max(rec["total_ms"], rec["wall_device_ms"]), method in ALL_PAIRS)
+        for name in peer_names:
+            key = "peer:" + name
+            quadratic = name == "cupy"
+            peer_repeats = repeats if name in ("cupy", "warp") else max(3, min(repeats, 5))
+            if predicted_s(history, key, frame.n, peer_repeats + 1) > args.budget_s or (name == "fcl" and frame.n > 100_000):
+                skipped.append({"peer": name, "n": frame.n, "why": f"predicted over {args.budget_s:.0f} s"
+                                if name != "fcl" or frame.n <= 100_000 else "one Python object per particle"})
+                continue
+            try:
+                rec = run_peer(name, frame, len(expected.candidates), peer_repeats)
+            except Exception as exc:  # a peer that cannot run here is reported, not fatal
+                skipped.append({"peer": name, "n": frame.n, "why": f"{type(exc).__name__}: {exc}"[:300]})
+                continue
+            rec.update(device=device, date=date, scene=f"curtain {frame.grid[0]}x{frame.grid[1]}")
+            records.append(rec)
+            history[key] = (frame.n, rec["total_ms"], quadratic)
+        if frame.n in (24000, 96000) or (sim and n_target == sizes[-1]):
+            sweep += block_sweep(frame, repeats, sizes=(16, 32) if sim else (64, 128, 256, 512, 1024))
+    run = {"device": device, "date": date, "simulator": sim, "repeats": repeats, "settle_steps": settle,
+           "radius_over_L": RADIUS_OVER_L, "roofline": peak, "block_sweep": sweep, "skipped": skipped}
+    path = write(args.out, run, records, sim)
+    print(f"wrote {path}")
+    print(table(records))
+    for s in skipped:
+        print("skipped:", s)
+
+
+def write(out: Path, run: dict, records: list, sim: bool) -> Path:
+    """bench.json keeps one run per device (a new run of the same device replaces it); the simulator's its own file."""
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / ("bench_simulator.json" if sim else "bench.json")
+    data = json.loads(path.read_text()) if path.exists() and not sim else {"runs": [], "records": []}
+    data["runs"] = [r for r in data["runs"] if r["device"] != run["device"]] + [run]
+    data["records"] = [r for r in data["records"] if r["device"] != run["device"]] + records
+    path.write_text(json.dumps(data, indent=1))
+    plot(data, out, run["device"], sim)
+    return path
+
+
+def plot(data: dict, out: Path, device: str, sim: bool) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    recs = [r for r in data["records"] if r["device"] == device]
+    fig, axes = plt.subplots(1, 2, figsize=(13, 5))
+    ax = axes[0]
+    for name in sorted({r.get("method") or "peer:" + r["peer"] for r in recs}):
+        rs = sorted([r for r in recs if (r.get("method") or "peer:" + r["peer"]) == name], key=lambda r: r["n"])
+        ys = [r["device_ms"] if r.get("device_ms") is not None else r["total_ms"] for r in rs]
+        style = "--" if name.startswith("peer:") else "-"
+        ax.loglog([r["n"] for r in rs], ys, style, marker="o", label=name + (" (CPU)" if rs[0].get("on") == "CPU"
+                                                                           else ""))
+    ax.set_xlabel("particles n")
+    ax.set_ylabel("time per frame (ms): device_ms for methods and GPU peers, wall clock for CPU peers")
+    ax.set_title(f"Detection time per curtain frame ({'simulator: Python times' if sim else device})")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=7)
+    ax = axes[1]
+    methods = [r for r in recs if r.get("method")]
+    largest = max(r["n"] for r in methods) if methods else 0
+    at = [r for r in methods if r["n"] == largest]
+    stages = [s for s in ("bounds", "hash", "bucket_scan", "scatter", "refit", "traverse", "compact", "count", "scan",
+                          "read_total", "emit", "check") if any(s in r["stage_ms"] for r in at)]
+    bottom = np.zeros(len(at))
+    for s in stages:
+        v = np.array([r["stage_ms"].get(s, 0.0) for r in at])
+        ax.bar([r["method"] for r in at], v, bottom=bottom, label=s)
+        bottom += v
+    ax.set_yscale("log" if len(at) and bottom.max() / max(bottom.min(), 1e-9) > 50 else "linear")
+    ax.set_ylabel("ms (stacked stage medians, CUDA events)")
+    ax.set_title(f"Stages at n = {largest}")
+    ax.tick_params(axis="x", rotation=30)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    slug = "simulator" if sim else re.sub(r"[^A-Za-z0-9]+", "_", device).strip("_")
+    path = out / f"bench_{slug}.png"
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def table(records: list) -> str:
+    lines = ["| who | n | device_ms | total_ms | count ms | tests/s | roofline | candidates |", "|---" * 8 + "|"]
+    for r in sorted(records, key=lambda r: (r["n"], r.get("method") or "~" + r["peer"])):
+        who = r.get("method") or f"peer {r['peer']} ({r['on']})"
+        dev = f"{r['device_ms']:.3f}" if r.get("device_ms") is not None else "-"
+        count = f"{r['stage_ms'].get('count', 0):.3f}" if "stage_ms" in r else "-"
+        tps = f"{r['tests_per_s']:.2e}" if r.get("tests_per_s") else "-"
+        roof = f"{100 * r['roofline_fraction']:.0f}%" if r.get("roofline_fraction") else "-"
+        cand = str(r["candidates"]) + ("" if r.get("agrees", True) else f" (expected {r['expected']})")
+        lines.append(f"| {who} | {r['n']} | {dev} | {r['total_ms']:.3f} | {count} | {tps} | {roof} | {cand} |")
+    return "\n".join(lines)
+
+
+if __name__ == "__main__":
+    main()
