@@ -118,3 +118,24 @@ def list_partners(balanced, partners):
         k_max = num_partners_balanced(i, n) if balanced else num_partners_unbalanced(i, n)
         for k in range(partners.shape[1]):
             partners[i, k] = partner(i, k + 1, n) if k < k_max else -1
+
+
+# --- the same balanced pass on a compacted subset (method "hierarchy") ---------------------------
+# Row k of lo/hi is particle ids[k] of the cloth; the exclusion table stays in the cloth's numbering,
+# so the table never has to be rebuilt for the subset.
+
+@cuda.jit(device=True, inline=True)
+def is_candidate_mapped(lo, hi, ids, excl_off, excl_nbr, i, j):
+    return aabb_overlap(lo, hi, i, j) and not is_excluded(excl_off, excl_nbr, ids[i], ids[j])
+
+
+@cuda.jit
+def count_balanced_mapped(lo, hi, ids, excl_off, excl_nbr, counts):
+    i = cuda.grid(1)
+    n = lo.shape[0]
+    if i < n:
+        hits = 0
+        for k in range(1, num_partners_balanced(i, n) + 1):
+            if is_candidate_mapped(lo, hi, ids, excl_off, excl_nbr, i, partner(i, k, n)):
+                hits += 1
+        counts[i] = hits

@@ -23,7 +23,7 @@ from __future__ import annotations
 
 from numba import cuda
 
-from .count import is_candidate, num_partners_balanced, num_partners_unbalanced, partner
+from .count import is_candidate, is_candidate_mapped, num_partners_balanced, num_partners_unbalanced, partner
 from .toi import swept_sphere_toi
 
 TPB_EMIT = 128
@@ -91,6 +91,30 @@ def emit_direct(lo, hi, x0, x1, radius, excl_off, excl_nbr, offsets, pairs, toi,
                 mismatch[0] = 1  # more hits than pass 1 counted: stop rather than overrun
                 return
             write_pair(x0, x1, radius, i, j, s, pairs, toi)
+            s += 1
+    if s != end:
+        mismatch[0] = 1
+
+
+@cuda.jit
+def emit_direct_mapped(lo, hi, x0, x1, radius, ids, excl_off, excl_nbr, offsets, pairs, toi, mismatch):
+    """``emit_direct`` on a compacted subset: pairs are written in the cloth's numbering (ids is sorted,
+    so i < j survives the mapping)."""
+    i = cuda.grid(1)
+    n = lo.shape[0]
+    if i >= n:
+        return
+    s = offsets[i]
+    end = offsets[i + 1]
+    for k in range(1, num_partners_balanced(i, n) + 1):
+        j = partner(i, k, n)
+        if is_candidate_mapped(lo, hi, ids, excl_off, excl_nbr, i, j):
+            if s >= end:
+                mismatch[0] = 1
+                return
+            write_pair(x0, x1, radius, i, j, s, pairs, toi)
+            pairs[s, 0] = ids[pairs[s, 0]]
+            pairs[s, 1] = ids[pairs[s, 1]]
             s += 1
     if s != end:
         mismatch[0] = 1

@@ -25,6 +25,7 @@ import numpy as np
 from numba import cuda
 
 from .count import aabb_overlap, is_candidate
+from .scan import exclusive_scan
 
 TPB_TREE = 128
 STACK = 64  # 3 entries per level at most; 64 covers grids far beyond 2^20 x 2^20
@@ -152,18 +153,29 @@ def gather_points(src, idx, dst):
             dst[k, a] = src[idx[k], a]
 
 
-def gather_rows(d_src, d_idx, count: int):
-    """``d_src[idx]`` on the device (the compaction of the flagged set); an empty array if count is 0."""
+def gather_rows(d_src, d_idx, count: int, d_dst=None):
+    """``d_src[idx]`` on the device (the compaction of the flagged set) into d_dst (made if None)."""
     shape = (max(count, 1),) + tuple(d_src.shape[1:])
-    d_dst = cuda.device_array(shape, d_src.dtype)
+    if d_dst is None:
+        d_dst = cuda.device_array(shape, d_src.dtype)
     if count:
         kernel = gather_values if len(d_src.shape) == 1 else gather_points
         kernel[(count + TPB_TREE - 1) // TPB_TREE, TPB_TREE](d_src, d_idx, d_dst)
     return d_dst[:count]
 
 
-def colliding_set(tree: GridTree, d_lo, d_hi, d_off, d_nbr, timer=None) -> np.ndarray:
-    """Sorted indices of the particles with at least one candidate partner."""
+@cuda.jit
+def scatter_flagged(flags, offsets, ids):
+    i = cuda.grid(1)
+    if i < flags.shape[0] and flags[i]:
+        ids[offsets[i]] = i
+
+
+def colliding_set(tree: GridTree, d_lo, d_hi, d_off, d_nbr, timer=None, workspace=None):
+    """(device ids, count): the sorted indices of the particles with at least one candidate partner.
+
+    The compaction stays on the device (a scan over the flags, then a scatter); the host reads one number.
+    """
     n = d_lo.shape[0]
     node_lo = cuda.device_array((tree.n_nodes, 3), np.float32)
     node_hi = cuda.device_array((tree.n_nodes, 3), np.float32)
@@ -181,4 +193,8 @@ def colliding_set(tree: GridTree, d_lo, d_hi, d_off, d_nbr, timer=None) -> np.nd
                                                             flags)
     if timer:
         timer.mark("traverse")
-    return np.flatnonzero(flags.copy_to_host())
+    d_offsets = exclusive_scan(flags, n, workspace=workspace, name="flag_offsets")
+    count = int(d_offsets[n:n + 1].copy_to_host()[0])
+    d_ids = cuda.device_array(max(count, 1), np.int64)
+    scatter_flagged[(n + TPB_TREE - 1) // TPB_TREE, TPB_TREE](flags, d_offsets, d_ids)
+    return d_ids[:count], count

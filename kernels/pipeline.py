@@ -32,9 +32,9 @@ from numba import cuda
 
 from ._backend import barrier_friendly_simulator, device_name
 from .bounds import TPB_BOUNDS, swept_sphere_bounds
-from .count import TPB_COUNT, count_balanced, count_unbalanced
+from .count import TPB_COUNT, count_balanced, count_balanced_mapped, count_unbalanced
 from .count_tiled import TPB_TILED, count_balanced_tiled, emit_balanced_tiled, tile_bytes
-from .emit import TPB_EMIT, emit_direct, emit_paper
+from .emit import TPB_EMIT, emit_direct, emit_direct_mapped, emit_paper
 from .hierarchy import GridTree, colliding_set, gather_rows
 from .inputs import (as_device_points, as_device_radii, as_index_pairs, as_points, as_radii, blocks_for,
                      centred_float32, check_same_shape, exclusion_csr, is_device_array)
@@ -142,32 +142,6 @@ class ExclusionTable:
         self.off, self.nbr = exclusion_csr(self.pairs, max(self.n, 1))
         self.d_off, self.d_nbr = cuda.to_device(self.off), cuda.to_device(self.nbr)
 
-    @classmethod
-    def _from_csr(cls, off, nbr, n):
-        table = cls.__new__(cls)
-        table.n, table.off, table.nbr, table.pairs = n, off, nbr, None
-        table.d_off, table.d_nbr = cuda.to_device(off), cuda.to_device(nbr)
-        return table
-
-    def restricted(self, subset: np.ndarray) -> "ExclusionTable":
-        """The table of the particles ``subset`` (sorted), renumbered 0..len(subset)-1.
-
-        Straight from the CSR in O(entries), no sort: rows and partners keep their
-        order because renumbering a sorted subset is monotone.
-        """
-        keep = np.zeros(max(self.n, 1), bool)
-        keep[subset] = True
-        inside = np.cumsum(keep) - 1
-        lengths = np.diff(self.off)
-        rows = np.repeat(np.arange(len(lengths)), lengths)
-        nbr = self.nbr[: len(rows)]
-        sel = keep[rows] & keep[np.maximum(nbr, 0)]
-        counts = np.bincount(inside[rows[sel]], minlength=len(subset)) if len(subset) else np.zeros(0, np.int64)
-        off = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
-        new_nbr = inside[nbr[sel]].astype(np.int32)
-        return ExclusionTable._from_csr(off if len(subset) else np.zeros(2, np.int64),
-                                        new_nbr if len(new_nbr) else np.full(1, -1, np.int32), len(subset))
-
 
 def _empty_result(method: str, buffers: dict | None = None) -> DetectResult:
     return DetectResult(np.zeros((0, 2), np.int64), np.zeros((0, 2), np.int64), np.zeros(0, np.float64),
@@ -269,33 +243,32 @@ def detect(x0, x1, radius, method: str = "balanced", exclude=None, *,
         swept_sphere_bounds[blocks_for(n, tpb["bounds"]), tpb["bounds"]](d_x0, d_x1, d_r, d_lo, d_hi)
         timer.mark("bounds")
 
-    subset = None
+    d_ids = None
     if tree is not None:
-        # the balanced passes then run on the potentially colliding set only
-        subset = colliding_set(tree, d_lo, d_hi, d_off, d_nbr, timer)
-        n = len(subset)
-        table = table.restricted(subset)
-        d_off, d_nbr = table.d_off, table.d_nbr
-        d_subset = cuda.to_device(subset.astype(np.int64)) if n else None
-        d_x0, d_x1, d_lo, d_hi, d_r = (gather_rows(a, d_subset, n) for a in (d_x0, d_x1, d_lo, d_hi, d_r))
+        # the balanced passes then run on the potentially colliding set only, compacted on the device;
+        # the exclusion table keeps the cloth's numbering (the kernels map through d_ids)
+        d_ids, n = colliding_set(tree, d_lo, d_hi, d_off, d_nbr, timer, workspace=ws)
+        d_x0, d_x1, d_lo, d_hi = (gather_rows(a, d_ids, n, ws.array("sub_" + name, (max(n, 1), 3), np.float32))
+                                  for a, name in ((d_x0, "x0"), (d_x1, "x1"), (d_lo, "lo"), (d_hi, "hi")))
+        d_r = gather_rows(d_r, d_ids, n, ws.array("sub_r", max(n, 1), np.float32))
         timer.mark("compact")
-        method_inner = "balanced-direct"
-    else:
-        method_inner = method
     d_unused_pairs = ws.array("unused_pairs", (1, 2), np.int64)
     d_unused_toi = ws.array("unused_toi", 1, np.float32)
 
     d_counts = ws.array("counts", max(n, 1), np.int32)
     if n > 0:
-        if method_inner == "spatial-hash":
+        if method == "spatial-hash":
             count_grid[blocks_for(n, tpb["count"]), tpb["count"]](
                 d_lo, d_hi, *hashed, d_off, d_nbr, d_x0, d_x1, d_r, d_unused_pairs, d_unused_toi, d_counts)
-        elif method_inner == "balanced-tiled":
+        elif method == "hierarchy":
+            count_balanced_mapped[blocks_for(n, tpb["count"]), tpb["count"]](d_lo, d_hi, d_ids, d_off, d_nbr,
+                                                                              d_counts)
+        elif method == "balanced-tiled":
             with barrier_friendly_simulator():
                 count_balanced_tiled[blocks_for(n, tpb["tiled"]), tpb["tiled"], 0, tile_bytes(tpb["tiled"])](
                     d_lo, d_hi, d_off, d_nbr, d_x0, d_x1, d_r, d_unused_pairs, d_unused_toi, d_counts)
         else:
-            count = count_unbalanced if method_inner == "unbalanced" else count_balanced
+            count = count_unbalanced if method == "unbalanced" else count_balanced
             count[blocks_for(n, tpb["count"]), tpb["count"]](d_lo, d_hi, d_off, d_nbr, d_counts)
     timer.mark("count")
 
@@ -309,23 +282,26 @@ def detect(x0, x1, radius, method: str = "balanced", exclude=None, *,
     d_mismatch = ws.array("mismatch", 1, np.int32)
     d_mismatch.copy_to_device(np.zeros(1, np.int32))
     if m > 0:
-        if method_inner == "balanced-direct":
+        if method == "hierarchy":
+            emit_direct_mapped[blocks_for(n, tpb["emit"]), tpb["emit"]](
+                d_lo, d_hi, d_x0, d_x1, d_r, d_ids, d_off, d_nbr, d_offsets, d_pairs, d_toi, d_mismatch)
+        elif method == "balanced-direct":
             emit_direct[blocks_for(n, tpb["emit"]), tpb["emit"]](
                 d_lo, d_hi, d_x0, d_x1, d_r, d_off, d_nbr, d_offsets, d_pairs, d_toi, d_mismatch)
-        elif method_inner == "balanced-tiled":
+        elif method == "balanced-tiled":
             with barrier_friendly_simulator():
                 emit_balanced_tiled[blocks_for(n, tpb["tiled"]), tpb["tiled"], 0, tile_bytes(tpb["tiled"])](
                     d_lo, d_hi, d_off, d_nbr, d_x0, d_x1, d_r, d_offsets, d_pairs, d_toi, d_mismatch)
-        elif method_inner == "spatial-hash":
+        elif method == "spatial-hash":
             emit_grid[blocks_for(n, tpb["emit"]), tpb["emit"]](
                 d_lo, d_hi, *hashed, d_off, d_nbr, d_x0, d_x1, d_r, d_offsets, d_pairs, d_toi, d_mismatch)
         else:
             emit_paper[blocks_for(m, tpb["emit"]), tpb["emit"]](
-                d_lo, d_hi, d_x0, d_x1, d_r, d_off, d_nbr, d_offsets, method_inner != "unbalanced", d_pairs, d_toi,
+                d_lo, d_hi, d_x0, d_x1, d_r, d_off, d_nbr, d_offsets, method != "unbalanced", d_pairs, d_toi,
                 d_mismatch)
     timer.mark("emit")
 
-    if output == "device" and subset is None:
+    if output == "device":
         mismatch = int(d_mismatch.copy_to_host()[0])
         timer.mark("check")
         _raise_on_mismatch(mismatch, method)
@@ -337,11 +313,6 @@ def detect(x0, x1, radius, method: str = "balanced", exclude=None, *,
     timer.mark("download")
     _raise_on_mismatch(mismatch, method)
 
-    if subset is not None:
-        slots = subset[slots]  # subset is sorted, so i < j survives the mapping
-        if output == "device":  # the renumbered slots go back up
-            d_slots = cuda.to_device(slots) if m else d_pairs[:0]
-            return DeviceDetectResult(d_slots, d_toi[:m], m, timer.result(), method, device_name())
     order = np.lexsort((slots[:, 1], slots[:, 0]))
     candidates = slots[order]
     cand_toi = slot_toi[order]
@@ -352,7 +323,9 @@ def detect(x0, x1, radius, method: str = "balanced", exclude=None, *,
     if keep_buffers:
         buffers = {"lo": d_lo.copy_to_host() + origin, "hi": d_hi.copy_to_host() + origin,
                    "counts": d_counts.copy_to_host()[:n], "offsets": d_offsets.copy_to_host(),
-                   "slot_pairs": slots, "slot_toi": slot_toi, "origin": origin, "subset": subset}
+                   "slot_pairs": slots, "slot_toi": slot_toi, "origin": origin,
+                   "subset": d_ids.copy_to_host()[:n] if d_ids is not None and n else
+                   (np.zeros(0, np.int64) if d_ids is not None else None)}
     return DetectResult(candidates, candidates[hit], cand_toi[hit], timer.result(), method, device_name(), buffers)
 
 

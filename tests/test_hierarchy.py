@@ -63,18 +63,3 @@ def test_hierarchy_bad_input(kwargs, message):
     x = flat_grid(4, 3)
     with pytest.raises(ValueError, match=message):
         kernels.detect(x, x, 0.3, method="hierarchy", **kwargs)
-
-
-def test_restricted_exclusion_table(rng):
-    n = 40
-    pairs = rng.integers(0, n, (90, 2))
-    table = kernels.ExclusionTable(pairs, n)
-    subset = np.sort(rng.choice(n, 17, replace=False))
-    inside = {int(v): k for k, v in enumerate(subset)}
-    want = {(inside[a], inside[b]) for a, b in pairs.tolist() if a in inside and b in inside and a != b}
-    want |= {(b, a) for a, b in want}
-    sub = table.restricted(subset)
-    got = {(r, int(c)) for r in range(len(subset)) for c in sub.nbr[sub.off[r]:sub.off[r + 1]]}
-    assert got == want
-    empty = table.restricted(np.zeros(0, np.int64))
-    assert empty.n == 0

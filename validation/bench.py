@@ -347,6 +347,34 @@ def plot(data: dict, out: Path, device: str, sim: bool) -> Path:
     return path
 
 
+def summary(data: dict, device: str) -> str:
+    """A paragraph of what the run found, computed from its records (for the report and the README)."""
+    recs = [r for r in data["records"] if r["device"] == device]
+    run = next(r for r in data["runs"] if r["device"] == device)
+    methods = [r for r in recs if r.get("method")]
+    if not methods:
+        return "No benchmark records."
+    lines = []
+    for n in sorted({r["n"] for r in methods}):
+        at = [r for r in methods if r["n"] == n]
+        best = min(at, key=lambda r: r["device_ms"])
+        text = f"n = {n}: best `{best['method']}` at {best['device_ms']:.3f} ms device time ({best['total_ms']:.2f} ms numpy to numpy)"
+        for peer in ("cupy", "warp"):
+            p = next((r for r in recs if r.get("peer") == peer and r["n"] == n), None)
+            if p and p["device_ms"]:
+                text += f"; {p['device_ms'] / best['device_ms']:.1f}x faster than {peer}"
+        lines.append(text)
+    roof = run["roofline"]["tests_per_s"]
+    tiled = [r for r in methods if r["method"] == "balanced-tiled" and r.get("roofline_fraction")]
+    plain = [r for r in methods if r["method"] == "balanced" and r.get("roofline_fraction")]
+    if tiled:
+        top = max(tiled, key=lambda r: r["roofline_fraction"])
+        lines.append(f"AABB-test roofline {roof:.3g} tests/s; the tiled count pass reaches "
+                     f"{100 * top['roofline_fraction']:.0f}% of it (n = {top['n']})"
+                     + (f", the plain one {100 * max(r['roofline_fraction'] for r in plain):.0f}%" if plain else ""))
+    return "\n".join(f"- {line}" for line in lines)
+
+
 def table(records: list) -> str:
     lines = ["| who | n | device_ms | total_ms | count ms | tests/s | roofline | candidates |", "|---" * 8 + "|"]
     for r in sorted(records, key=lambda r: (r["n"], r.get("method") or "~" + r["peer"])):

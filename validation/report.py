@@ -15,6 +15,8 @@ import argparse
 import datetime
 import glob
 import json
+import re
+import shutil
 import platform
 import subprocess
 import time
@@ -430,6 +432,35 @@ def main(argv=None):
     print(f"wrote {args.out / 'report.md'} and report.json in {run['seconds']} s")
 
 
+def bench_markdown(out: Path) -> list[str]:
+    """Section 5b: the stored GPU benchmark (``python -m validation.bench``), if one was run."""
+    from validation import bench
+
+    path = ROOT / "figures" / "bench.json"
+    if not path.exists():
+        return ["### Beyond the paper: the benchmark\n", "No GPU benchmark is stored (`figures/bench.json`); "
+                "run `python -m validation.bench` on a GPU.\n"]
+    data = json.loads(path.read_text())
+    s = ["### Beyond the paper: the benchmark (`python -m validation.bench`)\n"]
+    for run in data["runs"]:
+        device = run["device"]
+        slug = re.sub(r"[^A-Za-z0-9]+", "_", device).strip("_")
+        png = ROOT / "figures" / f"bench_{slug}.png"
+        if png.exists() and out.resolve() != png.parent.resolve():
+            shutil.copy(png, out / png.name)
+        s.append(f"Stored run: {device}, {run['date']} (source `figures/bench.json`), curtain frames with R = "
+                 f"{run['radius_over_L']} L after {run['settle_steps']} steps, medians of {run['repeats']} runs.\n")
+        s.append(bench.summary(data, device) + "\n")
+        s.append(bench.table([r for r in data["records"] if r["device"] == device]) + "\n")
+        s.append(f"\n![benchmark]({png.name})\n\n*Figure: left, time per frame against n on {device} "
+                 "(device_ms: inputs on the GPU, results left there; dashed: peers); right, the stages at the "
+                 "largest n (CUDA-event medians).*\n")
+        if run["skipped"]:
+            s.append("Skipped: " + "; ".join(f"{k.get('method') or k.get('peer')} at n = {k['n']} ({k['why']})"
+                                             for k in run["skipped"]) + ".\n")
+    return s
+
+
 def write_markdown(rep, figs, out: Path):
     run, f = rep["run"], rep["fcl"]
     where = ("the CUDA SIMULATOR on the CPU at reduced sizes (no GPU was used; timings are not GPU timings)"
@@ -494,6 +525,7 @@ def write_markdown(rep, figs, out: Path):
                      "of the GPU is busy; a slope near 1 or below means the chip still has idle lanes (or fixed "
                      "launch and transfer costs dominate), which is the regime in which the paper's 'linear time' "
                      "holds.\n")
+    s.extend(bench_markdown(out))
     r = rep["real_frames"]
     s.append("## 6. Real frames (cloth-funnel, 9450 vertices)\n")
     if "skipped" in r:
