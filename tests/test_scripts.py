@@ -25,7 +25,7 @@ def test_bench_code_path(tmp_path):
     """The benchmark in the simulator: every method checked and timed, CPU peers checked, a labelled file."""
     import json
 
-    out = run_module("validation.bench", "--sizes", "60", "--peers", "ckdtree,ipctk,fcl,cupy", "--settle", "0",
+    out = run_module("validation.bench", "--sizes", "60", "--peers", "ckdtree,ipctk,fcl,cupy", "--scenes", "folded",
                      "--out", str(tmp_path))
     assert "only proves the code path" in out
     data = json.loads((tmp_path / "bench_simulator.json").read_text())
@@ -35,4 +35,5 @@ def test_bench_code_path(tmp_path):
     assert {r["peer"] for r in peer_recs} == {"ckdtree", "ipctk", "fcl"} and all(r["agrees"] for r in peer_recs)
     assert any(s.get("peer") == "cupy" for s in data["runs"][0]["skipped"])  # no CuPy here: said, not hidden
     assert data["runs"][0]["simulator"] and data["runs"][0]["roofline"]["tests_per_s"] > 0
+    assert all(r["candidates"] > 0 for r in data["records"])  # the folded sheet: every method found contacts
     assert (tmp_path / "bench_simulator.png").exists() and not (tmp_path / "bench.json").exists()

@@ -66,19 +66,39 @@ def shape_for(n: int) -> tuple[int, int]:
 
 
 class Frame:
-    """One step of the curtain, centred and rounded to float32 as ``detect`` does, plus its topology."""
+    """One frame, centred and rounded to float32 as ``detect`` does, plus its topology.
 
-    def __init__(self, n_target: int, settle: int):
-        nx, ny = shape_for(n_target)
-        cloth = curtain(nx, ny, collisions=False, radius_over_L=RADIUS_OVER_L)
-        for _ in range(settle):
-            cloth.step()
-        x0, x1 = cloth.step()
+    scene "curtain": a step of ``scenes.curtain(nx, ny)`` after ``settle`` steps of closing the rail (a
+    real frame: folds apart, so few candidates beyond the neighbours); scene "folded": the Fig. 12 sheet
+    (``fig12.sheet_of``), whose upper layer falls onto the lower one, so every particle has candidates.
+    """
+
+    def __init__(self, scene: str, n_target: int, settle: int):
+        if scene == "curtain":
+            nx, ny = shape_for(n_target)
+            cloth = curtain(nx, ny, collisions=False, radius_over_L=RADIUS_OVER_L)
+            for _ in range(settle):
+                cloth.step()
+            x0, x1 = cloth.step()
+            self.grid, self.radius = (nx, ny), cloth.radius
+            self.springs, self.faces = cloth.springs, cloth.faces
+        elif scene == "folded":
+            from validation.fig12 import sheet_of
+
+            x0, x1, self.springs, self.faces = sheet_of(n_target)
+            nx = max(2, int(round(np.sqrt(n_target / 2))))
+            self.grid, self.radius = (nx, len(x0) // nx), RADIUS_OVER_L * 0.01
+        else:
+            raise ValueError(f"unknown scene {scene!r}")
         _, self.x0, self.x1 = centred_float32(x0, x1)
-        self.n, self.grid, self.radius = cloth.n, (nx, ny), cloth.radius
-        self.springs, self.faces, self.table = cloth.springs, cloth.faces, cloth.exclusion
+        self.scene, self.n = scene, len(x0)
+        self.table = kernels.ExclusionTable(self.springs, self.n)
         self.keys = peers.spring_keys(self.springs, self.n)
         self.d_x0, self.d_x1 = cuda.to_device(self.x0), cuda.to_device(self.x1)
+
+    @property
+    def label(self) -> str:
+        return f"{self.scene} {self.grid[0]}x{self.grid[1]}"
 
     def kwargs(self, method: str) -> dict:
         return {"grid": self.grid} if method in kernels.TOPOLOGY_METHODS else {}
@@ -229,6 +249,7 @@ def main(argv=None):
     ap.add_argument("--sizes", default=None, help="comma-separated particle counts (default: 4K..1M on a GPU)")
     ap.add_argument("--repeats", type=int, default=None, help="timed runs per method (default 20; 1 in the simulator)")
     ap.add_argument("--peers", default="cupy,warp,ckdtree,ipctk,fcl")
+    ap.add_argument("--scenes", default="curtain,folded", help="curtain (sparse contact), folded (dense)")
     ap.add_argument("--budget-s", type=float, default=45.0, help="skip what would take longer than this per size")
     ap.add_argument("--settle", type=int, default=None, help="cloth steps before the frame (default 30; 2 in sim)")
     ap.add_argument("--check-up-to", type=int, default=1_000_000, help="largest n checked against float64")
@@ -247,42 +268,68 @@ def main(argv=None):
     date = datetime.date.today().isoformat()
     records, skipped, history = [], [], {}
     sweep = []
-    peak = roofline(max(3, repeats))
+    try:
+        peak = roofline(max(3, repeats))
+    except Exception as exc:
+        print(f"FAILED: roofline: {type(exc).__name__}: {exc}")
+        peak = {"tests_per_s": float("nan"), "ms": float("nan"), "tests": 0, "error": str(exc)[:300]}
     print(f"roofline: {peak['tests_per_s']:.3e} AABB tests/s ({peak['ms']:.3f} ms for {peak['tests']:.2e} tests)")
-    for n_target in tqdm(sizes, desc="sizes"):
-        frame = Frame(n_target, settle)
-        expected, summary = validate(frame, frame.n <= args.check_up_to)
-        print(f"n={frame.n}: {summary}")
+    jobs = [(scene, n) for scene in args.scenes.split(",") for n in sizes]
+    for scene, n_target in tqdm(jobs, desc="frames"):
+        frame = Frame(scene, n_target, settle)
+        try:
+            expected, summary = validate(frame, frame.n <= args.check_up_to)
+        except Exception as exc:
+            print(f"FAILED: validation of {frame.label}: {type(exc).__name__}: {exc}")
+            skipped.append({"method": "all", "scene": scene, "n": frame.n,
+                            "why": f"FAILED validation {type(exc).__name__}: {exc}"[:400]})
+            continue
+        print(f"{frame.label} (n={frame.n}): {summary}")
         for method in METHODS:
-            if predicted_s(history, method, frame.n, 3 * repeats + 4) > args.budget_s:
-                skipped.append({"method": method, "n": frame.n, "why": f"predicted over {args.budget_s:.0f} s "
-                                "for its runs at this size (all-pairs work grows as n^2)"})
+            key = (scene, method)
+            if predicted_s(history, key, frame.n, 3 * repeats + 4) > args.budget_s:
+                skipped.append({"method": method, "scene": scene, "n": frame.n,
+                                "why": f"predicted over {args.budget_s:.0f} s for its runs at this size "
+                                       "(all-pairs work grows as n^2)"})
                 continue
-            rec = time_method(frame, method, expected, repeats)
-            rec.update(device=device, date=date, scene=f"curtain {frame.grid[0]}x{frame.grid[1]}")
+            try:
+                rec = time_method(frame, method, expected, repeats)
+            except Exception as exc:  # recorded loudly, and the other methods still get measured
+                print(f"FAILED: {method} on {frame.label}: {type(exc).__name__}: {exc}")
+                skipped.append({"method": method, "scene": scene, "n": frame.n,
+                                "why": f"FAILED {type(exc).__name__}: {exc}"[:400]})
+                continue
+            rec.update(device=device, date=date, scene=scene, frame=frame.label)
             if rec["tests_per_s"]:
                 rec["roofline_fraction"] = rec["tests_per_s"] / peak["tests_per_s"]
             records.append(rec)
-            history[method] = (frame.n, max(rec["total_ms"], rec["wall_device_ms"]), method in ALL_PAIRS)
+            history[key] = (frame.n, max(rec["total_ms"], rec["wall_device_ms"]), method in ALL_PAIRS)
         for name in peer_names:
-            key = "peer:" + name
-            quadratic = name == "cupy"
+            key = (scene, "peer:" + name)
             peer_repeats = repeats if name in ("cupy", "warp") else max(3, min(repeats, 5))
-            if predicted_s(history, key, frame.n, peer_repeats + 1) > args.budget_s or (name == "fcl" and frame.n > 100_000):
-                skipped.append({"peer": name, "n": frame.n, "why": f"predicted over {args.budget_s:.0f} s"
-                                if name != "fcl" or frame.n <= 100_000 else "one Python object per particle"})
+            if name == "fcl" and frame.n > 100_000:
+                skipped.append({"peer": name, "scene": scene, "n": frame.n, "why": "one Python object per particle"})
+                continue
+            if predicted_s(history, key, frame.n, peer_repeats + 1) > args.budget_s:
+                skipped.append({"peer": name, "scene": scene, "n": frame.n,
+                                "why": f"predicted over {args.budget_s:.0f} s"})
                 continue
             try:
                 rec = run_peer(name, frame, len(expected.candidates), peer_repeats)
             except Exception as exc:  # a peer that cannot run here is reported, not fatal
-                skipped.append({"peer": name, "n": frame.n, "why": f"{type(exc).__name__}: {exc}"[:300]})
+                skipped.append({"peer": name, "scene": scene, "n": frame.n,
+                                "why": f"{type(exc).__name__}: {exc}"[:300]})
                 continue
-            rec.update(device=device, date=date, scene=f"curtain {frame.grid[0]}x{frame.grid[1]}")
+            rec.update(device=device, date=date, scene=scene, frame=frame.label)
             records.append(rec)
-            history[key] = (frame.n, rec["total_ms"], quadratic)
-        if frame.n in (24000, 96000) or (sim and n_target == sizes[-1]):
-            sweep += block_sweep(frame, repeats, sizes=(16, 32) if sim else (64, 128, 256, 512, 1024))
+            history[key] = (frame.n, rec["total_ms"], name == "cupy")
+        if scene == "curtain" and (frame.n in (24000, 96000) or (sim and n_target == sizes[-1])):
+            try:
+                sweep += block_sweep(frame, repeats, sizes=(16, 32) if sim else (64, 128, 256, 512, 1024))
+            except Exception as exc:
+                print(f"FAILED: block sweep at n={frame.n}: {type(exc).__name__}: {exc}")
     run = {"device": device, "date": date, "simulator": sim, "repeats": repeats, "settle_steps": settle,
+           "scenes": args.scenes.split(","),
            "radius_over_L": RADIUS_OVER_L, "roofline": peak, "block_sweep": sweep, "skipped": skipped}
     path = write(args.out, run, records, sim)
     print(f"wrote {path}")
@@ -303,88 +350,95 @@ def write(out: Path, run: dict, records: list, sim: bool) -> Path:
     return path
 
 
+def _who(r: dict) -> str:
+    return r.get("method") or "peer " + r["peer"] + (" (CPU)" if r.get("on") == "CPU" else "")
+
+
 def plot(data: dict, out: Path, device: str, sim: bool) -> Path:
+    """One row per scene: time per frame against n (methods solid, peers dashed), and the stages at 24K."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     recs = [r for r in data["records"] if r["device"] == device]
-    fig, axes = plt.subplots(1, 2, figsize=(13, 5))
-    ax = axes[0]
-    for name in sorted({r.get("method") or "peer:" + r["peer"] for r in recs}):
-        rs = sorted([r for r in recs if (r.get("method") or "peer:" + r["peer"]) == name], key=lambda r: r["n"])
-        ys = [r["device_ms"] if r.get("device_ms") is not None else r["total_ms"] for r in rs]
-        style = "--" if name.startswith("peer:") else "-"
-        ax.loglog([r["n"] for r in rs], ys, style, marker="o", label=name + (" (CPU)" if rs[0].get("on") == "CPU"
-                                                                           else ""))
-    ax.set_xlabel("particles n")
-    ax.set_ylabel("time per frame (ms): device_ms for methods and GPU peers, wall clock for CPU peers")
-    ax.set_title(f"Detection time per curtain frame ({'simulator: Python times' if sim else device})")
-    ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=7)
-    ax = axes[1]
-    methods = [r for r in recs if r.get("method")]
-    largest = max(r["n"] for r in methods) if methods else 0
-    at = [r for r in methods if r["n"] == largest]
-    stages = [s for s in ("bounds", "hash", "bucket_scan", "scatter", "refit", "traverse", "compact", "count", "scan",
-                          "read_total", "emit", "check") if any(s in r["stage_ms"] for r in at)]
-    bottom = np.zeros(len(at))
-    for s in stages:
-        v = np.array([r["stage_ms"].get(s, 0.0) for r in at])
-        ax.bar([r["method"] for r in at], v, bottom=bottom, label=s)
-        bottom += v
-    ax.set_yscale("log" if len(at) and bottom.max() / max(bottom.min(), 1e-9) > 50 else "linear")
-    ax.set_ylabel("ms (stacked stage medians, CUDA events)")
-    ax.set_title(f"Stages at n = {largest}")
-    ax.tick_params(axis="x", rotation=30)
-    ax.legend(fontsize=7)
+    scenes = sorted({r["scene"] for r in recs}) or ["curtain"]
+    fig, axes = plt.subplots(len(scenes), 2, figsize=(13, 4.6 * len(scenes)), squeeze=False)
+    where = "CUDA simulator: Python times, not GPU times" if sim else device
+    for row, scene in enumerate(scenes):
+        at_scene = [r for r in recs if r["scene"] == scene]
+        ax = axes[row, 0]
+        for name in sorted({_who(r) for r in at_scene}):
+            rs = sorted([r for r in at_scene if _who(r) == name], key=lambda r: r["n"])
+            ys = [r["device_ms"] if r.get("device_ms") is not None else r["total_ms"] for r in rs]
+            ax.loglog([r["n"] for r in rs], ys, "--" if name.startswith("peer") else "-", marker="o", label=name)
+        ax.set_xlabel("particles n")
+        ax.set_ylabel("ms per frame (device_ms; CPU peers: wall clock)")
+        ax.set_title(f"{scene} frames: detection time per frame ({where})", fontsize=9)
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=7)
+        ax = axes[row, 1]
+        methods = [r for r in at_scene if r.get("method")]
+        ns = sorted({r["n"] for r in methods})
+        n_bar = 24000 if 24000 in ns else (ns[-1] if ns else 0)
+        at = sorted([r for r in methods if r["n"] == n_bar], key=lambda r: r["method"])
+        stages = [k for k in ("upload", "bounds", "hash", "bucket_scan", "scatter", "refit", "traverse", "compact",
+                              "count", "scan", "read_total", "emit", "check") if any(k in r["stage_ms"] for r in at)]
+        bottom = np.zeros(len(at))
+        for k in stages:
+            v = np.array([r["stage_ms"].get(k, 0.0) for r in at])
+            ax.bar([r["method"] for r in at], v, bottom=bottom, label=k)
+            bottom += v
+        ax.set_ylabel("ms (stacked stage medians, CUDA events)")
+        ax.set_title(f"{scene}: where the time goes at n = {n_bar} (inputs on the device)", fontsize=9)
+        ax.tick_params(axis="x", rotation=25)
+        ax.legend(fontsize=7, ncol=2)
     fig.tight_layout()
     slug = "simulator" if sim else re.sub(r"[^A-Za-z0-9]+", "_", device).strip("_")
     path = out / f"bench_{slug}.png"
-    fig.savefig(path, dpi=110)
+    fig.savefig(path, dpi=100)
     plt.close(fig)
     return path
 
 
 def summary(data: dict, device: str) -> str:
-    """A paragraph of what the run found, computed from its records (for the report and the README)."""
+    """What the run found, computed from its records (for the report), one line per scene and size."""
     recs = [r for r in data["records"] if r["device"] == device]
     run = next(r for r in data["runs"] if r["device"] == device)
-    methods = [r for r in recs if r.get("method")]
-    if not methods:
-        return "No benchmark records."
     lines = []
-    for n in sorted({r["n"] for r in methods}):
-        at = [r for r in methods if r["n"] == n]
-        best = min(at, key=lambda r: r["device_ms"])
-        text = f"n = {n}: best `{best['method']}` at {best['device_ms']:.3f} ms device time ({best['total_ms']:.2f} ms numpy to numpy)"
-        for peer in ("cupy", "warp"):
-            p = next((r for r in recs if r.get("peer") == peer and r["n"] == n), None)
-            if p and p["device_ms"]:
-                text += f"; {p['device_ms'] / best['device_ms']:.1f}x faster than {peer}"
-        lines.append(text)
+    for scene in sorted({r["scene"] for r in recs}):
+        methods = [r for r in recs if r.get("method") and r["scene"] == scene]
+        for n in sorted({r["n"] for r in methods}):
+            at = [r for r in methods if r["n"] == n]
+            best = min(at, key=lambda r: r["device_ms"])
+            text = (f"{scene}, n = {n} ({at[0]['candidates']} candidates): best `{best['method']}`, "
+                    f"{best['device_ms']:.3f} ms device time, {best['total_ms']:.2f} ms numpy to numpy")
+            for peer in ("cupy", "warp"):
+                p = next((r for r in recs if r.get("peer") == peer and r["n"] == n and r["scene"] == scene), None)
+                if p and p["device_ms"]:
+                    text += f"; {p['device_ms'] / best['device_ms']:.1f}x faster than {peer} ({p['device_ms']:.2f} ms)"
+            lines.append(text)
     roof = run["roofline"]["tests_per_s"]
-    tiled = [r for r in methods if r["method"] == "balanced-tiled" and r.get("roofline_fraction")]
-    plain = [r for r in methods if r["method"] == "balanced" and r.get("roofline_fraction")]
-    if tiled:
-        top = max(tiled, key=lambda r: r["roofline_fraction"])
-        lines.append(f"AABB-test roofline {roof:.3g} tests/s; the tiled count pass reaches "
-                     f"{100 * top['roofline_fraction']:.0f}% of it (n = {top['n']})"
-                     + (f", the plain one {100 * max(r['roofline_fraction'] for r in plain):.0f}%" if plain else ""))
-    return "\n".join(f"- {line}" for line in lines)
+    for method in ("balanced", "balanced-tiled"):
+        fr = [r for r in recs if r.get("method") == method and r.get("roofline_fraction")]
+        if fr:
+            top = max(fr, key=lambda r: r["roofline_fraction"])
+            lines.append(f"`{method}` count pass: up to {100 * top['roofline_fraction']:.0f}% of the measured "
+                         f"AABB-test roofline ({roof:.3g} tests/s), {top['tests_per_s']:.3g} tests/s at n = {top['n']}")
+    return "\n".join(f"- {line}" for line in lines) if lines else "No benchmark records."
 
 
 def table(records: list) -> str:
-    lines = ["| who | n | device_ms | total_ms | count ms | tests/s | roofline | candidates |", "|---" * 8 + "|"]
-    for r in sorted(records, key=lambda r: (r["n"], r.get("method") or "~" + r["peer"])):
-        who = r.get("method") or f"peer {r['peer']} ({r['on']})"
+    lines = ["| scene | who | n | device_ms | total_ms | count ms | tests/s | roofline | candidates |",
+             "|---" * 9 + "|"]
+    for r in sorted(records, key=lambda r: (r["scene"], r["n"], r.get("method") or "~" + r["peer"])):
         dev = f"{r['device_ms']:.3f}" if r.get("device_ms") is not None else "-"
         count = f"{r['stage_ms'].get('count', 0):.3f}" if "stage_ms" in r else "-"
         tps = f"{r['tests_per_s']:.2e}" if r.get("tests_per_s") else "-"
         roof = f"{100 * r['roofline_fraction']:.0f}%" if r.get("roofline_fraction") else "-"
         cand = str(r["candidates"]) + ("" if r.get("agrees", True) else f" (expected {r['expected']})")
-        lines.append(f"| {who} | {r['n']} | {dev} | {r['total_ms']:.3f} | {count} | {tps} | {roof} | {cand} |")
+        lines.append(f"| {r['scene']} | {_who(r)} | {r['n']} | {dev} | {r['total_ms']:.3f} | {count} | {tps} | "
+                     f"{roof} | {cand} |")
     return "\n".join(lines)
 
 
