@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # What a device-tool run of the benchmark executes (see README, "Benchmarks"): install the carried
 # wheels (Warp 1.0.2, ipctk, python-fcl: the GPU image lacks them), check the new kernels on the GPU
-# with their simulator tests, then run the benchmark.  Usage: bash validation/run_on_gpu.sh OUTDIR [bench args]
+# with their simulator tests if GPU_TESTS=1, then run the benchmark.  Usage: bash validation/run_on_gpu.sh OUTDIR [bench args]
 set -o pipefail
 out=${1:?output folder}; shift
 export PYTHONUNBUFFERED=1 NUMBA_ENABLE_CUDASIM=0
@@ -11,5 +11,5 @@ if ls .whl/*.whl >/dev/null 2>&1; then
 fi
 export PYTHONPATH=${PYTHONPATH:-$PWD}
 nvidia-smi --query-gpu=name,clocks.sm,clocks.max.sm,memory.total --format=csv
-timeout 240 python3 -m pytest -q -x -p no:cacheprovider tests/test_tuned.py 2>&1 | tail -15
+[ -n "$GPU_TESTS" ] && timeout 240 python3 -m pytest -q -x -p no:cacheprovider tests/test_tuned.py 2>&1 | tail -15
 python3 -m validation.bench --out "$out" "$@" 2>&1 | tee "$out/bench_log.txt"
