@@ -1,6 +1,5 @@
 """The naive triangle workload and the exact triangle ground truth."""
 
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -10,7 +9,7 @@ from kernels import reference as ref
 from validation import ground_truth as gt
 from validation.grids import flat_grid, triangulate_grid
 
-FUNNEL = Path(__file__).resolve().parents[2] / "shared" / "data" / "cloth-funnel"
+FUNNEL = gt.FUNNEL_DIR
 
 
 def soup(rng, n_faces, box):
@@ -91,7 +90,7 @@ def test_ground_truth_against_fcl_translating_triangles(rng):
     assert 0 < hits < 40
 
 
-@pytest.mark.skipif(not FUNNEL.exists(), reason="../shared/data/cloth-funnel not present")
+@pytest.mark.skipif(not FUNNEL.exists(), reason="validation/data/cloth-funnel not present")
 @pytest.mark.parametrize("kind, collide, total", [("vf", 27, 92), ("ee", 107, 263)])
 def test_ground_truth_matches_exact_funnel_answers(kind, collide, total):
     got = gt.check_funnel_queries(FUNNEL, kind)
@@ -99,7 +98,7 @@ def test_ground_truth_matches_exact_funnel_answers(kind, collide, total):
     assert got["agree"] == total, got
 
 
-@pytest.mark.skipif(not FUNNEL.exists(), reason="../shared/data/cloth-funnel not present")
+@pytest.mark.skipif(not FUNNEL.exists(), reason="validation/data/cloth-funnel not present")
 def test_screening_tolerance_alone_reports_every_funnel_query():
     """Why the ground truth re-checks at 1e-8: at ipctk's usual 1e-6 every near-contact is a hit."""
     got = gt.check_funnel_queries(FUNNEL, "vf", tolerance=gt.SCREEN_TOLERANCE)

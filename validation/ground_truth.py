@@ -18,6 +18,7 @@ default, 0.8, answers early on purpose, for a simulator's step back).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 
 import ipctk
 import numpy as np
@@ -97,6 +98,9 @@ def triangle_collisions(x0, x1, faces, tolerance: float = EXACT_TOLERANCE) -> Tr
 
 
 # --- the shipped cloth-funnel queries --------------------------------------------------------------
+
+# a copy of the public data travels with the project (Apache-2.0, see its README), so the report runs standalone
+FUNNEL_DIR = Path(__file__).resolve().parent / "data" / "cloth-funnel"
 
 def load_funnel_queries(root, kind: str):
     """(points (q, 8, 3) float64, exact answers (q,) bool) of ``227vf`` or ``227ee``."""

@@ -33,7 +33,7 @@ from validation.frames import read_mesh
 from validation.worst_cases import CLAIMED, section_sqrt2
 
 ROOT = Path(__file__).resolve().parents[1]
-FUNNEL = ROOT.parent / "shared" / "data" / "cloth-funnel"
+FUNNEL = gt.FUNNEL_DIR
 
 
 def _plt():
