@@ -274,6 +274,11 @@ def main(argv=None):
         print(f"FAILED: roofline: {type(exc).__name__}: {exc}")
         peak = {"tests_per_s": float("nan"), "ms": float("nan"), "tests": 0, "error": str(exc)[:300]}
     print(f"roofline: {peak['tests_per_s']:.3e} AABB tests/s ({peak['ms']:.3f} ms for {peak['tests']:.2e} tests)")
+    def run_record():
+        return {"device": device, "date": date, "simulator": sim, "repeats": repeats, "settle_steps": settle,
+                "scenes": args.scenes.split(","), "radius_over_L": RADIUS_OVER_L, "roofline": peak,
+                "block_sweep": sweep, "skipped": skipped}
+
     jobs = [(scene, n) for scene in args.scenes.split(",") for n in sizes]
     for scene, n_target in tqdm(jobs, desc="frames"):
         frame = Frame(scene, n_target, settle)
@@ -328,17 +333,16 @@ def main(argv=None):
                 sweep += block_sweep(frame, repeats, sizes=(16, 32) if sim else (64, 128, 256, 512, 1024))
             except Exception as exc:
                 print(f"FAILED: block sweep at n={frame.n}: {type(exc).__name__}: {exc}")
-    run = {"device": device, "date": date, "simulator": sim, "repeats": repeats, "settle_steps": settle,
-           "scenes": args.scenes.split(","),
-           "radius_over_L": RADIUS_OVER_L, "roofline": peak, "block_sweep": sweep, "skipped": skipped}
-    path = write(args.out, run, records, sim)
+        write(args.out, run_record(), records, sim, with_plot=False)  # what is measured survives a cut-off run
+        del frame
+    path = write(args.out, run_record(), records, sim)
     print(f"wrote {path}")
     print(table(records))
     for s in skipped:
         print("skipped:", s)
 
 
-def write(out: Path, run: dict, records: list, sim: bool) -> Path:
+def write(out: Path, run: dict, records: list, sim: bool, with_plot: bool = True) -> Path:
     """bench.json keeps one run per device (a new run of the same device replaces it); the simulator's its own file."""
     out.mkdir(parents=True, exist_ok=True)
     path = out / ("bench_simulator.json" if sim else "bench.json")
@@ -346,7 +350,8 @@ def write(out: Path, run: dict, records: list, sim: bool) -> Path:
     data["runs"] = [r for r in data["runs"] if r["device"] != run["device"]] + [run]
     data["records"] = [r for r in data["records"] if r["device"] != run["device"]] + records
     path.write_text(json.dumps(data, indent=1))
-    plot(data, out, run["device"], sim)
+    if with_plot:
+        plot(data, out, run["device"], sim)
     return path
 
 

@@ -12,4 +12,4 @@ fi
 export PYTHONPATH=${PYTHONPATH:-$PWD}
 nvidia-smi --query-gpu=name,clocks.sm,clocks.max.sm,memory.total --format=csv
 [ -n "$GPU_TESTS" ] && timeout 240 python3 -m pytest -q -x -p no:cacheprovider tests/test_tuned.py 2>&1 | tail -15
-python3 -m validation.bench --out "$out" "$@" 2>&1 | tee "$out/bench_log.txt"
+timeout ${BENCH_TIMEOUT:-560} python3 -m validation.bench --out "$out" "$@" 2>&1 | tee "$out/bench_log.txt"
