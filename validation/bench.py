@@ -228,7 +228,11 @@ def block_sweep(frame: Frame, repeats: int, sizes=(64, 128, 256, 512, 1024)) -> 
     for tpb in sizes:
         call = lambda: kernels.detect(frame.d_x0, frame.d_x1, frame.radius, method="balanced-tiled",  # noqa: E731
                                       exclude=frame.table, output="device", workspace=ws, threads_per_block=tpb)
-        call()
+        try:
+            call()
+        except Exception as exc:  # e.g. a block too large for the kernel's registers
+            out.append({"n": frame.n, "threads_per_block": tpb, "error": f"{type(exc).__name__}: {exc}"[:200]})
+            continue
         count = float(np.median([call().timings["count"] for _ in range(repeats)]))
         n = frame.n
         out.append({"n": n, "threads_per_block": tpb, "count_ms": count,
