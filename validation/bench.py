@@ -254,6 +254,7 @@ def main(argv=None):
     ap.add_argument("--repeats", type=int, default=None, help="timed runs per method (default 20; 1 in the simulator)")
     ap.add_argument("--peers", default="cupy,warp,ckdtree,ipctk,fcl")
     ap.add_argument("--scenes", default="curtain,folded", help="curtain (sparse contact), folded (dense)")
+    ap.add_argument("--methods", default=",".join(METHODS), help="which of kernels' methods to time")
     ap.add_argument("--budget-s", type=float, default=45.0, help="skip what would take longer than this per size")
     ap.add_argument("--settle", type=int, default=None, help="cloth steps before the frame (default 30; 2 in sim)")
     ap.add_argument("--check-up-to", type=int, default=1_000_000, help="largest n checked against float64")
@@ -294,7 +295,7 @@ def main(argv=None):
                             "why": f"FAILED validation {type(exc).__name__}: {exc}"[:400]})
             continue
         print(f"{frame.label} (n={frame.n}): {summary}")
-        for method in METHODS:
+        for method in args.methods.split(","):
             key = (scene, method)
             if predicted_s(history, key, frame.n, 3 * repeats + 4) > args.budget_s:
                 skipped.append({"method": method, "scene": scene, "n": frame.n,

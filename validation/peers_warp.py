@@ -1,38 +1,22 @@
 """Peer: NVIDIA Warp's ``HashGrid`` neighbour query, written as a Warp user would (validation.bench).
 
+No ``from __future__ import annotations`` here: Warp reads the kernels' annotations as types, not strings.
 Imported only where ``warp`` is installed (the GPU runs carry the
 ``warp-lang==1.0.2`` wheel).  Per frame: swept boxes and their centres, the
 largest half-side (an atomic max, read back to size the query), the hash
 grid build, a count pass over each particle's neighbours (the same closed box
-test and spring exclusion as ``kernels``), Warp's scan, and an emit pass that
+test and spring exclusion as ``kernels``, written inline), Warp's scan, and an emit pass that
 writes the candidate pairs.  Warp's query returns the points in the cells
 around the query point; a pair of overlapping boxes has centres at most
 sqrt(3) * 2 * (largest half-side) apart, so that is the query radius.
 """
 
-from __future__ import annotations
 
 import numpy as np
 import warp as wp
 
 wp.config.quiet = True
 wp.init()
-
-
-@wp.func
-def excluded(off: wp.array(dtype=wp.int64), nbr: wp.array(dtype=wp.int32), i: int, j: int):
-    left = int(off[i])
-    right = int(off[i + 1])
-    while left < right:
-        mid = (left + right) // 2
-        v = int(nbr[mid])
-        if v == j:
-            return True
-        if v < j:
-            left = mid + 1
-        else:
-            right = mid
-    return False
 
 
 @wp.kernel
@@ -50,15 +34,6 @@ def boxes_kernel(x0: wp.array(dtype=wp.vec3), x1: wp.array(dtype=wp.vec3), r: fl
     wp.atomic_max(half_max, 0, 0.5 * wp.max(h[0] - l[0], wp.max(h[1] - l[1], h[2] - l[2])))
 
 
-@wp.func
-def overlap(lo: wp.array(dtype=wp.vec3), hi: wp.array(dtype=wp.vec3), i: int, j: int):
-    a = lo[i]
-    b = hi[i]
-    c = lo[j]
-    d = hi[j]
-    return a[0] <= d[0] and c[0] <= b[0] and a[1] <= d[1] and c[1] <= b[1] and a[2] <= d[2] and c[2] <= b[2]
-
-
 @wp.kernel
 def count_kernel(grid: wp.uint64, centre: wp.array(dtype=wp.vec3), lo: wp.array(dtype=wp.vec3),
                  hi: wp.array(dtype=wp.vec3), reach: float, off: wp.array(dtype=wp.int64),
@@ -67,13 +42,30 @@ def count_kernel(grid: wp.uint64, centre: wp.array(dtype=wp.vec3), lo: wp.array(
     i = wp.hash_grid_point_id(grid, tid)
     query = wp.hash_grid_query(grid, centre[i], reach)
     j = int(0)
-    c = int(0)
+    count = int(0)
     while wp.hash_grid_query_next(query, j):
         if j > i:
-            if overlap(lo, hi, i, j):
-                if not excluded(off, nbr, i, j):
-                    c += 1
-    counts[i] = c
+            a = lo[i]
+            b = hi[i]
+            c = lo[j]
+            d = hi[j]
+            if a[0] <= d[0] and c[0] <= b[0] and a[1] <= d[1] and c[1] <= b[1] and a[2] <= d[2] and c[2] <= b[2]:
+                left = int(off[i])
+                right = int(off[i + 1])
+                found = bool(False)
+                while left < right:
+                    mid = (left + right) // 2
+                    v = int(nbr[mid])
+                    if v == j:
+                        found = True
+                        left = right
+                    elif v < j:
+                        left = mid + 1
+                    else:
+                        right = mid
+                if not found:
+                    count += 1
+    counts[i] = count
 
 
 @wp.kernel
@@ -87,8 +79,25 @@ def emit_kernel(grid: wp.uint64, centre: wp.array(dtype=wp.vec3), lo: wp.array(d
     s = offsets[i]
     while wp.hash_grid_query_next(query, j):
         if j > i:
-            if overlap(lo, hi, i, j):
-                if not excluded(off, nbr, i, j):
+            a = lo[i]
+            b = hi[i]
+            c = lo[j]
+            d = hi[j]
+            if a[0] <= d[0] and c[0] <= b[0] and a[1] <= d[1] and c[1] <= b[1] and a[2] <= d[2] and c[2] <= b[2]:
+                left = int(off[i])
+                right = int(off[i + 1])
+                found = bool(False)
+                while left < right:
+                    mid = (left + right) // 2
+                    v = int(nbr[mid])
+                    if v == j:
+                        found = True
+                        left = right
+                    elif v < j:
+                        left = mid + 1
+                    else:
+                        right = mid
+                if not found:
                     pairs[s, 0] = i
                     pairs[s, 1] = j
                     s += 1
@@ -98,20 +107,20 @@ class WarpHashGrid:
     """Buffers and the grid are made once per frame size, as a Warp simulation would."""
 
     def __init__(self, x0: np.ndarray, x1: np.ndarray, radius: float, excl_off: np.ndarray, excl_nbr: np.ndarray,
-                 dims: int = 128):
+                 dims: int = 128, device: str = "cuda"):
         n = len(x0)
-        self.n, self.radius = n, float(radius)
-        self.x0 = wp.array(x0.astype(np.float32), dtype=wp.vec3, device="cuda")
-        self.x1 = wp.array(x1.astype(np.float32), dtype=wp.vec3, device="cuda")
-        self.lo = wp.empty(n, dtype=wp.vec3, device="cuda")
-        self.hi = wp.empty(n, dtype=wp.vec3, device="cuda")
-        self.centre = wp.empty(n, dtype=wp.vec3, device="cuda")
-        self.half_max = wp.zeros(1, dtype=float, device="cuda")
-        self.off = wp.array(excl_off.astype(np.int64), dtype=wp.int64, device="cuda")
-        self.nbr = wp.array(excl_nbr.astype(np.int32), dtype=wp.int32, device="cuda")
-        self.counts = wp.zeros(n, dtype=int, device="cuda")
-        self.offsets = wp.zeros(n, dtype=int, device="cuda")
-        self.grid = wp.HashGrid(dims, dims, dims, device="cuda")
+        self.n, self.radius, self.device = n, float(radius), device
+        self.x0 = wp.array(x0.astype(np.float32), dtype=wp.vec3, device=self.device)
+        self.x1 = wp.array(x1.astype(np.float32), dtype=wp.vec3, device=self.device)
+        self.lo = wp.empty(n, dtype=wp.vec3, device=self.device)
+        self.hi = wp.empty(n, dtype=wp.vec3, device=self.device)
+        self.centre = wp.empty(n, dtype=wp.vec3, device=self.device)
+        self.half_max = wp.zeros(1, dtype=float, device=self.device)
+        self.off = wp.array(excl_off.astype(np.int64), dtype=wp.int64, device=self.device)
+        self.nbr = wp.array(excl_nbr.astype(np.int32), dtype=wp.int32, device=self.device)
+        self.counts = wp.zeros(n, dtype=int, device=self.device)
+        self.offsets = wp.zeros(n, dtype=int, device=self.device)
+        self.grid = wp.HashGrid(dims, dims, dims, device=self.device)
 
     def run(self) -> int:
         """One frame; returns the number of candidate pairs (the pairs stay on the device)."""
@@ -125,7 +134,7 @@ class WarpHashGrid:
                                                self.counts])
         wp.utils.array_scan(self.counts, self.offsets, inclusive=False)
         last = self.offsets[n - 1:n].numpy()[0] + self.counts[n - 1:n].numpy()[0]
-        pairs = wp.empty((max(int(last), 1), 2), dtype=int, device="cuda")
+        pairs = wp.empty((max(int(last), 1), 2), dtype=int, device=self.device)
         wp.launch(emit_kernel, dim=n, inputs=[self.grid.id, self.centre, self.lo, self.hi, reach, self.off, self.nbr,
                                               self.offsets, pairs])
         wp.synchronize()

@@ -390,11 +390,17 @@ def main(argv=None):
            "simulator": kernels.IS_SIMULATOR, "quick": args.quick, "seed": seed, "commit": commit,
            "python": platform.python_version(), "config": {k: str(v) for k, v in cfg.items()}}
     report = {"run": run}
+    # report.json is rewritten after every section, so a run cut short keeps what it measured
+    save = lambda: (args.out / "report.json").write_text(json.dumps(report, indent=1, default=float))  # noqa
     report["fcl"], toi_diffs = section_fcl(cfg, rng)
+    save()
     report["sqrt2_over_4"] = section_sqrt2()
     report["triangle_truth"] = section_triangle_truth(cfg)
-    report["radius_sweep"] = section_radius_sweep(cfg)
+    save()
     report["real_frames"] = section_real_frames(cfg)
+    save()
+    report["radius_sweep"] = section_radius_sweep(cfg)
+    save()
     timing, figs = section_timing(cfg, args.out)
     report["timing"] = [{k: v for k, v in d.items() if k != "records"} | {"records": d["records"]} for d in timing]
     run["seconds"] = round(time.time() - t0, 1)
