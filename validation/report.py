@@ -399,10 +399,10 @@ def main(argv=None):
     save()
     report["real_frames"] = section_real_frames(cfg)
     save()
-    report["radius_sweep"] = section_radius_sweep(cfg)
-    save()
     timing, figs = section_timing(cfg, args.out)
     report["timing"] = [{k: v for k, v in d.items() if k != "records"} | {"records": d["records"]} for d in timing]
+    save()
+    report["radius_sweep"] = section_radius_sweep(cfg)
     run["seconds"] = round(time.time() - t0, 1)
 
     plt = _plt()
