@@ -390,7 +390,7 @@ def plot(data: dict, out: Path, device: str, sim: bool) -> Path:
         ax = axes[row, 1]
         methods = [r for r in at_scene if r.get("method")]
         ns = sorted({r["n"] for r in methods})
-        n_bar = 24000 if 24000 in ns else (ns[-1] if ns else 0)
+        n_bar = min(ns, key=lambda v: abs(np.log(v / 24000))) if ns else 0  # the curtain's size, or nearest
         at = sorted([r for r in methods if r["n"] == n_bar], key=lambda r: r["method"])
         stages = [k for k in ("upload", "bounds", "hash", "bucket_scan", "scatter", "refit", "traverse", "compact",
                               "count", "scan", "read_total", "emit", "check") if any(k in r["stage_ms"] for r in at)]
