@@ -100,6 +100,7 @@ class Workspace:
 
     def __init__(self):
         self._buffers: dict[str, object] = {}
+        self._views: dict[str, tuple] = {}
         self._radius_key = None
 
     def array(self, name: str, shape, dtype):
@@ -108,7 +109,12 @@ class Workspace:
         buf = self._buffers.get(name)
         if buf is None or buf.dtype != np.dtype(dtype) or buf.size < size:
             buf = self._buffers[name] = cuda.device_array(size, dtype)
-        return buf[:size].reshape(shape) if len(shape) > 1 else buf[:size]
+        # a device-array view costs tens of microseconds of Python to make; a frame makes dozens,
+        # so the same (buffer, shape) hands back the same view
+        cached = self._views.get(name)  # the latest view of each buffer only, so the cache stays small
+        if cached is None or cached[0] is not buf or cached[1] != shape:
+            cached = self._views[name] = (buf, shape, buf[:size].reshape(shape) if len(shape) > 1 else buf[:size])
+        return cached[2]
 
     def zeroed(self, name: str, size: int, dtype):
         """A buffer that the kernels keep at zero between calls (allocated zeroed once)."""
@@ -121,7 +127,7 @@ class Workspace:
         """Device radii; a scalar radius is uploaded once per (R, n), not every frame."""
         key = (float(radius), n) if np.ndim(radius) == 0 else None
         if key is not None and key == self._radius_key:
-            return self._buffers["radius"][:n]
+            return self.array("radius", n, np.float32)
         r32 = np.ascontiguousarray(np.broadcast_to(radius, (n,)), dtype=np.float32)
         d_r = self.array("radius", n, np.float32)
         d_r.copy_to_device(r32)
