@@ -25,6 +25,13 @@ that falls in its own range: every partner box is read from global memory once
 per block instead of once per thread.  The tile is the block size (dynamic
 shared memory, 24 bytes a thread), so the block size can be swept.
 
+Measured (NVIDIA H100, ``figures/bench.json``, 2026-12-13): v2 beats v1 at 24K
+particles (count 1.77 against 2.44 ms) but not at 96K (15.3 against 13.3 ms);
+both stay at 16-25% of the AABB-test roofline.  v1's partner loads are already
+coalesced (a warp reads 32 consecutive boxes for each k) and hit L1, so the tile
+saves little traffic and adds barriers; what would pay next is register
+blocking (each thread testing a loaded partner against several own boxes).
+
 ``emit_balanced_tiled`` is the direct emit (one thread per primitive, writing
 from its scan offset) with the same tiles.
 """
