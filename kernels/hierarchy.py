@@ -139,29 +139,17 @@ def flag_colliding(lo, hi, excl_off, excl_nbr, node_lo, node_hi, dims, offsets, 
 
 
 @cuda.jit
-def gather_values(src, idx, dst):
+def gather_particles(ids, x0, x1, lo, hi, radius, sub_x0, sub_x1, sub_lo, sub_hi, sub_radius):
+    """Row k of every per-particle array <- row ids[k]: the compaction of the flagged set, one launch."""
     k = cuda.grid(1)
-    if k < idx.shape[0]:
-        dst[k] = src[idx[k]]
-
-
-@cuda.jit
-def gather_points(src, idx, dst):
-    k = cuda.grid(1)
-    if k < idx.shape[0]:
+    if k < ids.shape[0]:
+        i = ids[k]
         for a in range(3):
-            dst[k, a] = src[idx[k], a]
-
-
-def gather_rows(d_src, d_idx, count: int, d_dst=None):
-    """``d_src[idx]`` on the device (the compaction of the flagged set) into d_dst (made if None)."""
-    shape = (max(count, 1),) + tuple(d_src.shape[1:])
-    if d_dst is None:
-        d_dst = cuda.device_array(shape, d_src.dtype)
-    if count:
-        kernel = gather_values if len(d_src.shape) == 1 else gather_points
-        kernel[(count + TPB_TREE - 1) // TPB_TREE, TPB_TREE](d_src, d_idx, d_dst)
-    return d_dst[:count]
+            sub_x0[k, a] = x0[i, a]
+            sub_x1[k, a] = x1[i, a]
+            sub_lo[k, a] = lo[i, a]
+            sub_hi[k, a] = hi[i, a]
+        sub_radius[k] = radius[i]
 
 
 @cuda.jit

@@ -35,7 +35,7 @@ from .bounds import TPB_BOUNDS, swept_sphere_bounds
 from .count import TPB_COUNT, count_balanced, count_balanced_mapped, count_unbalanced
 from .count_tiled import TPB_TILED, count_balanced_tiled, emit_balanced_tiled, tile_bytes
 from .emit import TPB_EMIT, emit_direct, emit_direct_mapped, emit_paper
-from .hierarchy import GridTree, colliding_set, gather_rows
+from .hierarchy import GridTree, colliding_set, gather_particles
 from .inputs import (as_device_points, as_device_radii, as_index_pairs, as_points, as_radii, blocks_for,
                      centred_float32, check_same_shape, exclusion_csr, is_device_array)
 from .scan import exclusive_scan
@@ -254,9 +254,11 @@ def detect(x0, x1, radius, method: str = "balanced", exclude=None, *,
         # the balanced passes then run on the potentially colliding set only, compacted on the device;
         # the exclusion table keeps the cloth's numbering (the kernels map through d_ids)
         d_ids, n = colliding_set(tree, d_lo, d_hi, d_off, d_nbr, timer, workspace=ws)
-        d_x0, d_x1, d_lo, d_hi = (gather_rows(a, d_ids, n, ws.array("sub_" + name, (max(n, 1), 3), np.float32))
-                                  for a, name in ((d_x0, "x0"), (d_x1, "x1"), (d_lo, "lo"), (d_hi, "hi")))
-        d_r = gather_rows(d_r, d_ids, n, ws.array("sub_r", max(n, 1), np.float32))
+        sub = [ws.array("sub_" + name, (max(n, 1), 3), np.float32) for name in ("x0", "x1", "lo", "hi")]
+        sub.append(ws.array("sub_r", max(n, 1), np.float32))
+        if n:
+            gather_particles[blocks_for(n, tpb["count"]), tpb["count"]](d_ids, d_x0, d_x1, d_lo, d_hi, d_r, *sub)
+        d_x0, d_x1, d_lo, d_hi, d_r = (a[:n] for a in sub)
         timer.mark("compact")
     d_unused_pairs = ws.array("unused_pairs", (1, 2), np.int64)
     d_unused_toi = ws.array("unused_toi", 1, np.float32)

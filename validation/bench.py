@@ -378,10 +378,13 @@ def plot(data: dict, out: Path, device: str, sim: bool) -> Path:
     for row, scene in enumerate(scenes):
         at_scene = [r for r in recs if r["scene"] == scene]
         ax = axes[row, 0]
-        for name in sorted({_who(r) for r in at_scene}):
+        colours = plt.get_cmap("tab20").colors
+        for k, name in enumerate(sorted({_who(r) for r in at_scene})):
             rs = sorted([r for r in at_scene if _who(r) == name], key=lambda r: r["n"])
             ys = [r["device_ms"] if r.get("device_ms") is not None else r["total_ms"] for r in rs]
-            ax.loglog([r["n"] for r in rs], ys, "--" if name.startswith("peer") else "-", marker="o", label=name)
+            peer = name.startswith("peer")
+            ax.loglog([r["n"] for r in rs], ys, "--" if peer else "-", marker="s" if peer else "o",
+                      color=colours[(2 * k) % 20 if k < 10 else (2 * k + 1) % 20], label=name)
         ax.set_xlabel("particles n")
         ax.set_ylabel("ms per frame (device_ms; CPU peers: wall clock)")
         ax.set_title(f"{scene} frames: detection time per frame ({where})", fontsize=9)
@@ -395,9 +398,9 @@ def plot(data: dict, out: Path, device: str, sim: bool) -> Path:
         stages = [k for k in ("upload", "bounds", "hash", "bucket_scan", "scatter", "refit", "traverse", "compact",
                               "count", "scan", "read_total", "emit", "check") if any(k in r["stage_ms"] for r in at)]
         bottom = np.zeros(len(at))
-        for k in stages:
+        for c, k in enumerate(stages):
             v = np.array([r["stage_ms"].get(k, 0.0) for r in at])
-            ax.bar([r["method"] for r in at], v, bottom=bottom, label=k)
+            ax.bar([r["method"] for r in at], v, bottom=bottom, label=k, color=plt.get_cmap("tab20").colors[c % 20])
             bottom += v
         ax.set_ylabel("ms (stacked stage medians, CUDA events)")
         ax.set_title(f"{scene}: where the time goes at n = {n_bar} (inputs on the device)", fontsize=9)
