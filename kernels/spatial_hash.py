@@ -75,6 +75,22 @@ def cell_coordinate(lo, hi, h):
     return np.int32(max(-CELL_LIMIT, min(CELL_LIMIT, k)))
 
 
+@cuda.jit(device=True)
+def block_maximum(shared, tid, value):
+    """Maximum of ``value`` over the block (tree reduction in ``shared``); every thread must call it."""
+    shared[tid] = value
+    cuda.syncthreads()
+    step = TPB_HASH // 2
+    while step > 0:
+        if tid < step:
+            shared[tid] = max(shared[tid], shared[tid + step])
+        cuda.syncthreads()
+        step //= 2
+    top = shared[0]
+    cuda.syncthreads()  # shared is reused by the next reduction
+    return top
+
+
 @cuda.jit
 def bounds_and_cell_size(x0, x1, radius, lo, hi, block_max, done, cell_size, bucket_count):
     """Stage 1 plus h = max box side (last-block reduction) plus zeroed bucket counts for ``hash_cells``."""
@@ -90,16 +106,9 @@ def bounds_and_cell_size(x0, x1, radius, lo, hi, block_max, done, cell_size, buc
             side = max(side, float64(hi[i, a]) - float64(lo[i, a]))
     for b in range(i, bucket_count.shape[0], cuda.gridsize(1)):
         bucket_count[b] = 0
-    shared[tid] = side
-    cuda.syncthreads()
-    step = TPB_HASH // 2
-    while step > 0:
-        if tid < step:
-            shared[tid] = max(shared[tid], shared[tid + step])
-        cuda.syncthreads()
-        step //= 2
+    top = block_maximum(shared, tid, side)
     if tid == 0:
-        block_max[cuda.blockIdx.x] = shared[0]
+        block_max[cuda.blockIdx.x] = top
         cuda.threadfence()  # publish this block's maximum before taking a ticket
         is_last[0] = 1 if cuda.atomic.add(done, 0, 1) == cuda.gridDim.x - 1 else 0
     cuda.syncthreads()
@@ -107,16 +116,9 @@ def bounds_and_cell_size(x0, x1, radius, lo, hi, block_max, done, cell_size, buc
         side = 0.0
         for b in range(tid, cuda.gridDim.x, TPB_HASH):
             side = max(side, block_max[b])
-        shared[tid] = side
-        cuda.syncthreads()
-        step = TPB_HASH // 2
-        while step > 0:
-            if tid < step:
-                shared[tid] = max(shared[tid], shared[tid + step])
-            cuda.syncthreads()
-            step //= 2
+        top = block_maximum(shared, tid, side)
         if tid == 0:
-            cell_size[0] = shared[0] * CELL_MARGIN
+            cell_size[0] = top * CELL_MARGIN
             done[0] = 0  # ready for the next frame
 
 

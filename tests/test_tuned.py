@@ -171,3 +171,21 @@ def test_reference_agrees_on_spatial_hash_scene_with_exclusions(rng):
     cand, pairs, toi = reference.detect(x0, x1, 0.04, springs)
     assert len(pairs) > 0
     assert_matches_reference(got, x0, x1, 0.04, springs)
+
+
+def test_warp_peer_matches_spatial_hash():
+    """The Warp HashGrid peer, where warp is installed (the GPU runs carry it), on Warp's CPU device."""
+    pytest.importorskip("warp")
+    from kernels.inputs import centred_float32
+    from validation.fig12 import sheet_of
+    from validation.peers_warp import WarpHashGrid
+
+    x0, x1, springs, _ = sheet_of(300)
+    _, a, b = centred_float32(x0, x1)
+    table = kernels.ExclusionTable(springs, len(a))
+    ours = kernels.detect(a, b, 0.004, method="spatial-hash", exclude=table)
+    grid = WarpHashGrid(a, b, 0.004, table.off, table.nbr, device="cpu")
+    m = grid.run()
+    got = grid.pairs.numpy()[:m]
+    np.testing.assert_array_equal(got[np.lexsort((got[:, 1], got[:, 0]))], ours.candidates)
+    assert m > 0

@@ -5,7 +5,7 @@ Imported only where ``warp`` is installed (the GPU runs carry the
 ``warp-lang==1.0.2`` wheel).  Per frame: swept boxes and their centres, the
 largest half-side (an atomic max, read back to size the query), the hash
 grid build, a count pass over each particle's neighbours (the same closed box
-test and spring exclusion as ``kernels``, written inline), Warp's scan, and an emit pass that
+test and spring exclusion as ``kernels``), Warp's scan, and an emit pass that
 writes the candidate pairs.  Warp's query returns the points in the cells
 around the query point; a pair of overlapping boxes has centres at most
 sqrt(3) * 2 * (largest half-side) apart, so that is the query radius.
@@ -17,6 +17,30 @@ import warp as wp
 
 wp.config.quiet = True
 wp.init()
+
+
+@wp.func
+def is_candidate(lo: wp.array(dtype=wp.vec3), hi: wp.array(dtype=wp.vec3), off: wp.array(dtype=wp.int64),
+                 nbr: wp.array(dtype=wp.int32), i: int, j: int):
+    """The closed box test, then a binary search of j among i's excluded partners (as kernels.count)."""
+    a = lo[i]
+    b = hi[i]
+    c = lo[j]
+    d = hi[j]
+    if not (a[0] <= d[0] and c[0] <= b[0] and a[1] <= d[1] and c[1] <= b[1] and a[2] <= d[2] and c[2] <= b[2]):
+        return False
+    left = int(off[i])
+    right = int(off[i + 1])
+    while left < right:
+        mid = (left + right) // 2
+        v = int(nbr[mid])
+        if v == j:
+            return False
+        if v < j:
+            left = mid + 1
+        else:
+            right = mid
+    return True
 
 
 @wp.kernel
@@ -44,27 +68,8 @@ def count_kernel(grid: wp.uint64, centre: wp.array(dtype=wp.vec3), lo: wp.array(
     j = int(0)
     count = int(0)
     while wp.hash_grid_query_next(query, j):
-        if j > i:
-            a = lo[i]
-            b = hi[i]
-            c = lo[j]
-            d = hi[j]
-            if a[0] <= d[0] and c[0] <= b[0] and a[1] <= d[1] and c[1] <= b[1] and a[2] <= d[2] and c[2] <= b[2]:
-                left = int(off[i])
-                right = int(off[i + 1])
-                found = bool(False)
-                while left < right:
-                    mid = (left + right) // 2
-                    v = int(nbr[mid])
-                    if v == j:
-                        found = True
-                        left = right
-                    elif v < j:
-                        left = mid + 1
-                    else:
-                        right = mid
-                if not found:
-                    count += 1
+        if j > i and is_candidate(lo, hi, off, nbr, i, j):
+            count += 1
     counts[i] = count
 
 
@@ -78,29 +83,10 @@ def emit_kernel(grid: wp.uint64, centre: wp.array(dtype=wp.vec3), lo: wp.array(d
     j = int(0)
     s = offsets[i]
     while wp.hash_grid_query_next(query, j):
-        if j > i:
-            a = lo[i]
-            b = hi[i]
-            c = lo[j]
-            d = hi[j]
-            if a[0] <= d[0] and c[0] <= b[0] and a[1] <= d[1] and c[1] <= b[1] and a[2] <= d[2] and c[2] <= b[2]:
-                left = int(off[i])
-                right = int(off[i + 1])
-                found = bool(False)
-                while left < right:
-                    mid = (left + right) // 2
-                    v = int(nbr[mid])
-                    if v == j:
-                        found = True
-                        left = right
-                    elif v < j:
-                        left = mid + 1
-                    else:
-                        right = mid
-                if not found:
-                    pairs[s, 0] = i
-                    pairs[s, 1] = j
-                    s += 1
+        if j > i and is_candidate(lo, hi, off, nbr, i, j):
+            pairs[s, 0] = i
+            pairs[s, 1] = j
+            s += 1
 
 
 class WarpHashGrid:
