@@ -93,3 +93,19 @@ def peak_hits_reference(boxes: np.ndarray, rounds: int) -> np.ndarray:
             q = (p + w).astype(np.float32)
             hits += np.all((lo <= q) & (p <= hi), axis=1)
     return hits
+
+
+# --- the other ceiling: what one launch costs from Python ---------------------------------------
+
+@cuda.jit
+def touch_one(a):
+    """Does (almost) nothing: timed back to back, it measures the cost of a launch itself."""
+    if cuda.grid(1) == 0:
+        a[0] = a[0]
+
+
+@cuda.jit
+def touch_twelve(a, b, c, d, e, f, g, h, i, j, k, m):
+    """The same with twelve array arguments, as many as the emit kernels take."""
+    if cuda.grid(1) == 0:
+        a[0] = b[0] + c[0] + d[0] + e[0] + f[0] + g[0] + h[0] + i[0] + j[0] + k[0] + m[0]

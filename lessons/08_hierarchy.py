@@ -24,7 +24,7 @@ import kernels
 from kernels.hierarchy import GridTree
 from validation import scenes
 
-lesson = Lesson(__doc__, default_n=6, gpu_n=64)
+lesson = Lesson(__doc__, default_n=4, gpu_n=64)
 cloth = scenes.drape(nx=lesson.n, ny=2 * lesson.n, collisions=False, dt=1 / 200)
 tree = GridTree(cloth.nx, cloth.ny, leaf_size=2)
 print(f"{cloth.nx} x {cloth.ny} grid: {len(tree.dims)} levels, sizes {tree.dims.tolist()}, {tree.n_nodes} nodes")

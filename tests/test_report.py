@@ -26,7 +26,11 @@ def test_report_quick(tmp_path):
     q = rep["sqrt2_over_4"]
     assert abs(q["edge_edge"] - 0.3536) < 2e-3 and abs(q["vertex_face"] - 0.3536) < 2e-3
     assert all({"scene", "R_over_L"} <= set(r) for r in rep["radius_sweep"])
+    assert "skipped" not in rep["real_frames"] and rep["real_frames"]["records"]  # the data travels with the repo
     md = (tmp_path / "report.md").read_text()
     assert "SIMULATOR" in md
+    assert "Beyond the paper: the benchmark" in md  # the stored GPU benchmark, named by device
+    if (ROOT / "figures" / "bench.json").exists():
+        assert "NVIDIA" in md.split("Beyond the paper")[1].split("## 6.")[0]
     for png in ("radius_sweep.png", "fcl_toi_diff.png"):
         assert (tmp_path / png).stat().st_size > 1000

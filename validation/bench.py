@@ -222,6 +222,21 @@ def roofline(repeats: int) -> dict:
     return {"threads": threads, "rounds": rounds, "tests": tests, "ms": ms, "tests_per_s": tests / (ms * 1e-3)}
 
 
+def launch_cost(launches: int = 200) -> dict:
+    """Microseconds per launch of a kernel that does nothing, with 1 and with 12 array arguments,
+    launched back to back (the GPU waits on the host: what is timed is the launch path itself)."""
+    from kernels.roofline import touch_one, touch_twelve
+
+    arrays = [cuda.to_device(np.ones(4, np.float32)) for _ in range(12)]
+    out = {}
+    for name, kernel, args in (("1_arg", touch_one, arrays[:1]), ("12_args", touch_twelve, arrays)):
+        kernel[1, 32](*args)
+        ms = float(np.median([_event_ms(lambda: [kernel[1, 32](*args) for _ in range(launches)])
+                              for _ in range(5)]))
+        out[name + "_us"] = 1e3 * ms / launches
+    return out
+
+
 def block_sweep(frame: Frame, repeats: int, sizes=(64, 128, 256, 512, 1024)) -> list[dict]:
     out = []
     ws = kernels.Workspace()
@@ -279,9 +294,12 @@ def main(argv=None):
         print(f"FAILED: roofline: {type(exc).__name__}: {exc}")
         peak = {"tests_per_s": float("nan"), "ms": float("nan"), "tests": 0, "error": str(exc)[:300]}
     print(f"roofline: {peak['tests_per_s']:.3e} AABB tests/s ({peak['ms']:.3f} ms for {peak['tests']:.2e} tests)")
+    launch = launch_cost(20 if sim else 200)
+    print(f"launch cost: {launch}")
     def run_record():
         return {"device": device, "date": date, "simulator": sim, "repeats": repeats, "settle_steps": settle,
                 "scenes": args.scenes.split(","), "radius_over_L": RADIUS_OVER_L, "roofline": peak,
+                "launch_cost": launch,
                 "block_sweep": sweep, "skipped": skipped}
 
     jobs = [(scene, n) for scene in args.scenes.split(",") for n in sizes]
@@ -438,6 +456,10 @@ def summary(data: dict, device: str) -> str:
             top = max(fr, key=lambda r: r["roofline_fraction"])
             lines.append(f"`{method}` count pass: up to {100 * top['roofline_fraction']:.0f}% of the measured "
                          f"AABB-test roofline ({roof:.3g} tests/s), {top['tests_per_s']:.3g} tests/s at n = {top['n']}")
+    if "launch_cost" in run:
+        lc = run["launch_cost"]
+        lines.append(f"one launch from Python costs {lc['1_arg_us']:.0f} us with one array argument and "
+                     f"{lc['12_args_us']:.0f} us with twelve (empty kernels back to back)")
     return "\n".join(f"- {line}" for line in lines) if lines else "No benchmark records."
 
 
