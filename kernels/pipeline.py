@@ -243,6 +243,7 @@ def detect(x0, x1, radius, method: str = "balanced", exclude=None, *,
 
     d_lo = ws.array("lo", (n, 3), np.float32)
     d_hi = ws.array("hi", (n, 3), np.float32)
+    hashed = None
     if method == "spatial-hash":
         hashed = _hash_frame(ws, d_x0, d_x1, d_r, d_lo, d_hi, tpb["count"], timer)
     else:
@@ -260,24 +261,11 @@ def detect(x0, x1, radius, method: str = "balanced", exclude=None, *,
             gather_particles[blocks_for(n, tpb["count"]), tpb["count"]](d_ids, d_x0, d_x1, d_lo, d_hi, d_r, *sub)
         d_x0, d_x1, d_lo, d_hi, d_r = (a[:n] for a in sub)
         timer.mark("compact")
-    d_unused_pairs = ws.array("unused_pairs", (1, 2), np.int64)
-    d_unused_toi = ws.array("unused_toi", 1, np.float32)
-
+    frame = _Frame(d_x0, d_x1, d_r, d_lo, d_hi, d_off, d_nbr, d_ids, hashed,
+                   ws.array("unused_pairs", (1, 2), np.int64), ws.array("unused_toi", 1, np.float32))
     d_counts = ws.array("counts", max(n, 1), np.int32)
     if n > 0:
-        if method == "spatial-hash":
-            count_grid[blocks_for(n, tpb["count"]), tpb["count"]](
-                d_lo, d_hi, *hashed, d_off, d_nbr, d_x0, d_x1, d_r, d_unused_pairs, d_unused_toi, d_counts)
-        elif method == "hierarchy":
-            count_balanced_mapped[blocks_for(n, tpb["count"]), tpb["count"]](d_lo, d_hi, d_ids, d_off, d_nbr,
-                                                                              d_counts)
-        elif method == "balanced-tiled":
-            with barrier_friendly_simulator():
-                count_balanced_tiled[blocks_for(n, tpb["tiled"]), tpb["tiled"], 0, tile_bytes(tpb["tiled"])](
-                    d_lo, d_hi, d_off, d_nbr, d_x0, d_x1, d_r, d_unused_pairs, d_unused_toi, d_counts)
-        else:
-            count = count_unbalanced if method == "unbalanced" else count_balanced
-            count[blocks_for(n, tpb["count"]), tpb["count"]](d_lo, d_hi, d_off, d_nbr, d_counts)
+        _count_pass(method, frame, n, tpb, d_counts)
     timer.mark("count")
 
     d_offsets = exclusive_scan(d_counts[:n] if n else d_counts[:0], n, workspace=ws)
@@ -290,23 +278,7 @@ def detect(x0, x1, radius, method: str = "balanced", exclude=None, *,
     d_mismatch = ws.array("mismatch", 1, np.int32)
     d_mismatch.copy_to_device(np.zeros(1, np.int32))
     if m > 0:
-        if method == "hierarchy":
-            emit_direct_mapped[blocks_for(n, tpb["emit"]), tpb["emit"]](
-                d_lo, d_hi, d_x0, d_x1, d_r, d_ids, d_off, d_nbr, d_offsets, d_pairs, d_toi, d_mismatch)
-        elif method == "balanced-direct":
-            emit_direct[blocks_for(n, tpb["emit"]), tpb["emit"]](
-                d_lo, d_hi, d_x0, d_x1, d_r, d_off, d_nbr, d_offsets, d_pairs, d_toi, d_mismatch)
-        elif method == "balanced-tiled":
-            with barrier_friendly_simulator():
-                emit_balanced_tiled[blocks_for(n, tpb["tiled"]), tpb["tiled"], 0, tile_bytes(tpb["tiled"])](
-                    d_lo, d_hi, d_off, d_nbr, d_x0, d_x1, d_r, d_offsets, d_pairs, d_toi, d_mismatch)
-        elif method == "spatial-hash":
-            emit_grid[blocks_for(n, tpb["emit"]), tpb["emit"]](
-                d_lo, d_hi, *hashed, d_off, d_nbr, d_x0, d_x1, d_r, d_offsets, d_pairs, d_toi, d_mismatch)
-        else:
-            emit_paper[blocks_for(m, tpb["emit"]), tpb["emit"]](
-                d_lo, d_hi, d_x0, d_x1, d_r, d_off, d_nbr, d_offsets, method != "unbalanced", d_pairs, d_toi,
-                d_mismatch)
+        _emit_pass(method, frame, n, m, tpb, d_offsets, d_pairs, d_toi, d_mismatch)
     timer.mark("emit")
 
     if output == "device":
@@ -335,6 +307,63 @@ def detect(x0, x1, radius, method: str = "balanced", exclude=None, *,
                    "subset": d_ids.copy_to_host()[:n] if d_ids is not None and n else
                    (np.zeros(0, np.int64) if d_ids is not None else None)}
     return DetectResult(candidates, candidates[hit], cand_toi[hit], timer.result(), method, device_name(), buffers)
+
+
+@dataclass
+class _Frame:
+    """The device arrays every count and emit pass reads (after compaction, for ``hierarchy``)."""
+
+    x0: object
+    x1: object
+    radius: object
+    lo: object
+    hi: object
+    excl_off: object
+    excl_nbr: object
+    ids: object  # hierarchy: row k is particle ids[k]; None otherwise
+    hashed: tuple | None  # spatial-hash: cells, bucket starts, sorted ids, sorted cells
+    unused_pairs: object  # the count passes of the one-walk kernels take the emit pass's outputs, unwritten
+    unused_toi: object
+
+
+def _count_pass(method: str, f: _Frame, n: int, tpb: dict, d_counts) -> None:
+    """Pass 1 of ``method``: d_counts[i] = candidates that primitive i owns."""
+    if method == "spatial-hash":
+        count_grid[blocks_for(n, tpb["count"]), tpb["count"]](
+            f.lo, f.hi, *f.hashed, f.excl_off, f.excl_nbr, f.x0, f.x1, f.radius, f.unused_pairs, f.unused_toi,
+            d_counts)
+    elif method == "hierarchy":
+        count_balanced_mapped[blocks_for(n, tpb["count"]), tpb["count"]](f.lo, f.hi, f.ids, f.excl_off, f.excl_nbr,
+                                                                          d_counts)
+    elif method == "balanced-tiled":
+        with barrier_friendly_simulator():
+            count_balanced_tiled[blocks_for(n, tpb["tiled"]), tpb["tiled"], 0, tile_bytes(tpb["tiled"])](
+                f.lo, f.hi, f.excl_off, f.excl_nbr, f.x0, f.x1, f.radius, f.unused_pairs, f.unused_toi, d_counts)
+    else:
+        count = count_unbalanced if method == "unbalanced" else count_balanced
+        count[blocks_for(n, tpb["count"]), tpb["count"]](f.lo, f.hi, f.excl_off, f.excl_nbr, d_counts)
+
+
+def _emit_pass(method: str, f: _Frame, n: int, m: int, tpb: dict, d_offsets, d_pairs, d_toi, d_mismatch) -> None:
+    """Pass 2 of ``method``: every slot's pair and time of impact; d_mismatch[0] = 1 if pass 1 disagrees."""
+    if method == "hierarchy":
+        emit_direct_mapped[blocks_for(n, tpb["emit"]), tpb["emit"]](
+            f.lo, f.hi, f.x0, f.x1, f.radius, f.ids, f.excl_off, f.excl_nbr, d_offsets, d_pairs, d_toi, d_mismatch)
+    elif method == "balanced-direct":
+        emit_direct[blocks_for(n, tpb["emit"]), tpb["emit"]](
+            f.lo, f.hi, f.x0, f.x1, f.radius, f.excl_off, f.excl_nbr, d_offsets, d_pairs, d_toi, d_mismatch)
+    elif method == "balanced-tiled":
+        with barrier_friendly_simulator():
+            emit_balanced_tiled[blocks_for(n, tpb["tiled"]), tpb["tiled"], 0, tile_bytes(tpb["tiled"])](
+                f.lo, f.hi, f.excl_off, f.excl_nbr, f.x0, f.x1, f.radius, d_offsets, d_pairs, d_toi, d_mismatch)
+    elif method == "spatial-hash":
+        emit_grid[blocks_for(n, tpb["emit"]), tpb["emit"]](
+            f.lo, f.hi, *f.hashed, f.excl_off, f.excl_nbr, f.x0, f.x1, f.radius, d_offsets, d_pairs, d_toi,
+            d_mismatch)
+    else:  # the paper's emit: one thread per slot
+        emit_paper[blocks_for(m, tpb["emit"]), tpb["emit"]](
+            f.lo, f.hi, f.x0, f.x1, f.radius, f.excl_off, f.excl_nbr, d_offsets, method != "unbalanced", d_pairs,
+            d_toi, d_mismatch)
 
 
 def _raise_on_mismatch(mismatch: int, method: str) -> None:
