@@ -120,12 +120,17 @@ def blocks_for(n: int, tpb: int) -> int:
 def centred_float32(x0: np.ndarray, x1: np.ndarray):
     """(origin, x0 - origin, x1 - origin) with the two shifted arrays as contiguous float32.
 
-    Collision detection is translation invariant, so centring the cloud on its
-    box before rounding keeps coordinates offset by 100 as precise as near 0.
+    Collision detection is translation invariant, so centring the cloud before
+    rounding keeps coordinates offset by 100 as precise as near 0.  Any origin
+    inside the cloud does that (every shifted coordinate is then at most the
+    cloud's extent), so it is the box centre of at most ~4096 sampled particles:
+    four reductions over a million rows would cost more than the whole GPU frame.
+    The subtraction is done in float64, then rounded once.
     """
-    origin = 0.5 * (np.minimum(x0.min(0), x1.min(0)) + np.maximum(x0.max(0), x1.max(0)))
-    return (origin, np.ascontiguousarray(x0 - origin, dtype=np.float32),
-            np.ascontiguousarray(x1 - origin, dtype=np.float32))
+    step = max(1, len(x0) // 4096)
+    sample = np.concatenate([x0[::step], x1[::step]])
+    origin = 0.5 * (sample.min(0) + sample.max(0))
+    return origin, (x0 - origin).astype(np.float32), (x1 - origin).astype(np.float32)
 
 
 def exclusion_csr(pairs: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
