@@ -36,5 +36,6 @@ def test_bench_code_path(tmp_path):
     assert any(s.get("peer") == "cupy" for s in data["runs"][0]["skipped"])  # no CuPy here: said, not hidden
     assert data["runs"][0]["simulator"] and data["runs"][0]["roofline"]["tests_per_s"] > 0
     assert data["runs"][0]["launch_cost"]["12_args_us"] > 0
+    assert {r["leaf_size"] for r in data["runs"][0]["leaf_sweep"]} == {1, 4}
     assert all(r["candidates"] > 0 for r in data["records"])  # the folded sheet: every method found contacts
     assert (tmp_path / "bench_simulator.png").exists() and not (tmp_path / "bench.json").exists()

@@ -19,8 +19,9 @@ touch.  Then, in this order:
 3. **peers**, same frame, same check of their candidate count: CuPy brute force
    and Warp's HashGrid on the GPU (wall clock after a synchronize), scipy's
    cKDTree, ipctk's LBVH and FCL's dynamic AABB tree on the CPU;
-4. **the roofline**: the GPU's peak AABB-test rate (``kernels.roofline``), and a
-   block-size sweep of the tiled count pass.
+4. **the roofline**: the GPU's peak AABB-test rate (``kernels.roofline``), the
+   cost of one launch, a block-size sweep of the tiled count pass and a
+   leaf-size sweep of the hierarchy (its depth parameter).
 
 A method or peer whose predicted time for all its runs exceeds ``--budget-s``
 (from its last size, scaled by n^2 for all-pairs and by n otherwise) is skipped
@@ -255,6 +256,20 @@ def block_sweep(frame: Frame, repeats: int, sizes=(64, 128, 256, 512, 1024)) -> 
     return out
 
 
+def leaf_sweep(frame: Frame, repeats: int, sizes=(1, 2, 4, 8, 16)) -> list[dict]:
+    """The hierarchy's depth parameter: device time per frame against the leaf block's side."""
+    out = []
+    ws = kernels.Workspace()
+    for leaf in sizes:
+        call = lambda: kernels.detect(frame.d_x0, frame.d_x1, frame.radius, method="hierarchy",  # noqa: E731
+                                      exclude=frame.table, grid=frame.grid, leaf_size=leaf, output="device",
+                                      workspace=ws, stage_timing=False)
+        call()
+        ms = float(np.median([_event_ms(call) for _ in range(repeats)]))
+        out.append({"scene": frame.scene, "n": frame.n, "leaf_size": leaf, "device_ms": ms})
+    return out
+
+
 def predicted_s(history: dict, key: str, n: int, runs: int) -> float:
     """Seconds that ``runs`` calls at size n would take, from the last measured size."""
     if key not in history:
@@ -287,7 +302,7 @@ def main(argv=None):
     device = kernels.device_name()
     date = datetime.date.today().isoformat()
     records, skipped, history = [], [], {}
-    sweep = []
+    sweep, leaves = [], []
     try:
         peak = roofline(max(3, repeats))
     except Exception as exc:
@@ -300,7 +315,7 @@ def main(argv=None):
         return {"device": device, "date": date, "simulator": sim, "repeats": repeats, "settle_steps": settle,
                 "scenes": args.scenes.split(","), "radius_over_L": RADIUS_OVER_L, "roofline": peak,
                 "launch_cost": launch,
-                "block_sweep": sweep, "skipped": skipped}
+                "block_sweep": sweep, "leaf_sweep": leaves, "skipped": skipped}
 
     jobs = [(scene, n) for scene in args.scenes.split(",") for n in sizes]
     for scene, n_target in tqdm(jobs, desc="frames"):
@@ -356,6 +371,11 @@ def main(argv=None):
                 sweep += block_sweep(frame, repeats, sizes=(16, 32) if sim else (64, 128, 256, 512, 1024))
             except Exception as exc:
                 print(f"FAILED: block sweep at n={frame.n}: {type(exc).__name__}: {exc}")
+        if "hierarchy" in args.methods.split(",") and (frame.n in (24000, 96000, 1000000) or sim):
+            try:
+                leaves += leaf_sweep(frame, repeats, sizes=(1, 4) if sim else (1, 2, 4, 8, 16))
+            except Exception as exc:
+                print(f"FAILED: leaf sweep at n={frame.n}: {type(exc).__name__}: {exc}")
         write(args.out, run_record(), records, sim, with_plot=False)  # what is measured survives a cut-off run
         del frame
     path = write(args.out, run_record(), records, sim)

@@ -8,6 +8,6 @@ python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --upg
 export PYTHONPATH=/tmp/site:$PWD
 mkdir -p "$out/b" "$out/r"
 timeout ${BENCH_TIMEOUT:-150} python3 -m validation.bench --sizes 24000,1000000 --scenes curtain \
-  --methods spatial-hash,balanced-tiled --peers warp,cupy --out "$out/b" 2>&1 | grep -v Warn | tail -12
+  --methods spatial-hash,balanced-tiled,hierarchy --peers warp,cupy --out "$out/b" 2>&1 | grep -v Warn | tail -12
 timeout ${REPORT_TIMEOUT:-330} python3 -m validation.report --out "$out/r" $REPORT_ARGS 2>&1 | grep -v -i warn | tail -8
 tar -cf "$out/all.tar" -C "$out" b r && rm -rf "$out/b" "$out/r"
