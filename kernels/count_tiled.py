@@ -15,6 +15,11 @@ v2    ``count_balanced_tiled`` (this module)      own box in registers; the bloc
                                                   memory (structure of arrays), read by
                                                   all its threads; the six comparisons
                                                   combined without branches
+v3    ``count_balanced_tiled_x2`` (this module)   register blocking: each thread owns two
+                                                  primitives a block apart and tests each
+                                                  partner it reads from the tile against
+                                                  both, so a shared-memory read serves
+                                                  two tests
 ====  ==========================================  =========================================
 
 Why tiles work for the balanced rule: thread i tests partners i + 1 .. i + K_i
@@ -31,6 +36,11 @@ both stay at 16-25% of the AABB-test roofline.  v1's partner loads are already
 coalesced (a warp reads 32 consecutive boxes for each k) and hit L1, so the tile
 saves little traffic and adds barriers; what would pay next is register
 blocking (each thread testing a loaded partner against several own boxes).
+
+v3 is not a method of ``detect`` (pass 2 would need the same blocking); it is
+checked against the reference counts in ``tests/test_tuned.py`` and timed
+beside v1 and v2 by ``validation.bench`` (``count_versions``).  It was written
+after the H100 run above and has not run on a GPU yet.
 
 ``emit_balanced_tiled`` is the direct emit (one thread per primitive, writing
 from its scan offset) with the same tiles.
@@ -134,3 +144,103 @@ def emit_balanced_tiled(lo, hi, excl_off, excl_nbr, x0, x1, radius, offsets, pai
     found = tiled_walk(lo, hi, excl_off, excl_nbr, x0, x1, radius, first, end, pairs, toi, True)
     if i < n and found != end - first:
         mismatch[0] = 1
+
+
+@cuda.jit(device=True, inline=True)
+def tile_range(i, k, base, size):
+    """The part [first, end) of the tile starting at partner position ``base`` that primitive i (k partners)
+    tests; (size, 0) when there is none, so that min/max over several ranges ignore it."""
+    first = max(0, i + 1 - base)
+    end = min(size, i + k + 1 - base)
+    if end <= first:
+        return size, 0
+    return first, end
+
+
+@cuda.jit
+def count_balanced_tiled_x2(lo, hi, excl_off, excl_nbr, counts):
+    """Pass 1, v3: thread t of block b owns primitives b * 2B + t and b * 2B + t + B (B = block size)."""
+    tile = cuda.shared.array(0, dtype=np.float32)
+    size = cuda.blockDim.x
+    tid = cuda.threadIdx.x
+    b0 = cuda.blockIdx.x * 2 * size
+    n = lo.shape[0]
+    i0 = b0 + tid
+    i1 = i0 + size
+    k0 = num_partners_balanced(i0, n) if i0 < n else 0
+    k1 = num_partners_balanced(i1, n) if i1 < n else 0
+    r0 = min(i0, n - 1)  # inactive owners read a valid row and test nothing (k = 0)
+    r1 = min(i1, n - 1)
+    ax, ay, az = lo[r0, 0], lo[r0, 1], lo[r0, 2]
+    bx, by, bz = hi[r0, 0], hi[r0, 1], hi[r0, 2]
+    cx, cy, cz = lo[r1, 0], lo[r1, 1], lo[r1, 2]
+    dx, dy, dz = hi[r1, 0], hi[r1, 1], hi[r1, 2]
+    k_max = num_partners_balanced(0, n)
+    reach = min(b0 + 2 * size, n) - 1 + k_max
+    hits0 = 0
+    hits1 = 0
+    base = b0 + 1
+    while base <= reach:
+        j = (base + tid) % n
+        tile[tid] = lo[j, 0]
+        tile[size + tid] = lo[j, 1]
+        tile[2 * size + tid] = lo[j, 2]
+        tile[3 * size + tid] = hi[j, 0]
+        tile[4 * size + tid] = hi[j, 1]
+        tile[5 * size + tid] = hi[j, 2]
+        cuda.syncthreads()
+        s0, e0 = tile_range(i0, k0, base, size)
+        s1, e1 = tile_range(i1, k1, base, size)
+        for e in range(min(s0, s1), max(e0, e1)):
+            plx = tile[e]
+            ply = tile[size + e]
+            plz = tile[2 * size + e]
+            phx = tile[3 * size + e]
+            phy = tile[4 * size + e]
+            phz = tile[5 * size + e]
+            if s0 <= e < e0:
+                if ((ax <= phx) & (plx <= bx) & (ay <= phy) & (ply <= by) & (az <= phz) & (plz <= bz)):
+                    j = base + e
+                    if j >= n:
+                        j -= n
+                    if not is_excluded(excl_off, excl_nbr, i0, j):
+                        hits0 += 1
+            if s1 <= e < e1:
+                if ((cx <= phx) & (plx <= dx) & (cy <= phy) & (ply <= dy) & (cz <= phz) & (plz <= dz)):
+                    j = base + e
+                    if j >= n:
+                        j -= n
+                    if not is_excluded(excl_off, excl_nbr, i1, j):
+                        hits1 += 1
+        cuda.syncthreads()
+        base += size
+    if i0 < n:
+        counts[i0] = hits0
+    if i1 < n:
+        counts[i1] = hits1
+
+
+def launch_count_version(version: str, d_lo, d_hi, d_off, d_nbr, d_counts, threads_per_block: int = TPB_TILED):
+    """Run pass 1 as v1, v2 or v3 on prepared boxes (the harness behind tests and ``validation.bench``)."""
+    from .count import count_balanced
+    from .inputs import blocks_for
+
+    n = d_lo.shape[0]
+    tpb = int(threads_per_block)
+    if version == "v1":
+        count_balanced[blocks_for(n, tpb), tpb](d_lo, d_hi, d_off, d_nbr, d_counts)
+    elif version == "v2":
+        if not _UNUSED:  # v2's one-walk kernel takes the emit pass's arguments; made once, never written
+            _UNUSED.extend([cuda.device_array(1, np.float32), cuda.device_array((1, 2), np.int64),
+                            cuda.device_array(1, np.float32)])
+        radius, pairs, toi = _UNUSED
+        count_balanced_tiled[blocks_for(n, tpb), tpb, 0, tile_bytes(tpb)](
+            d_lo, d_hi, d_off, d_nbr, d_lo, d_lo, radius, pairs, toi, d_counts)
+    elif version == "v3":
+        count_balanced_tiled_x2[blocks_for(n, 2 * tpb), tpb, 0, tile_bytes(tpb)](d_lo, d_hi, d_off, d_nbr, d_counts)
+    else:
+        raise ValueError(f"version must be v1, v2 or v3, got {version!r}")
+
+
+COUNT_VERSIONS = ("v1", "v2", "v3")
+_UNUSED: list = []

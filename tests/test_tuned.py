@@ -189,3 +189,23 @@ def test_warp_peer_matches_spatial_hash():
     got = grid.pairs.numpy()[:m]
     np.testing.assert_array_equal(got[np.lexsort((got[:, 1], got[:, 0]))], ours.candidates)
     assert m > 0
+
+
+@pytest.mark.parametrize("n, tpb", [(2, 4), (7, 4), (64, 16), (65, 16), (97, 8), (130, 32)])
+def test_count_versions_against_the_reference(rng, n, tpb):
+    """v1, v2 and v3 of pass 1 (kernels.count_tiled) give the float64 reference's balanced counts."""
+    from kernels.count_tiled import COUNT_VERSIONS, launch_count_version
+
+    x0, x1 = random_motion(rng, n, box=sparse_box(n, per_50=0.3), step=0.04)
+    springs = rng.integers(0, n, (n // 3, 2))
+    res = kernels.detect(x0, x1, 0.05, exclude=springs, keep_buffers=True)
+    lo = (res.buffers["lo"] - res.buffers["origin"]).astype(np.float32)
+    hi = (res.buffers["hi"] - res.buffers["origin"]).astype(np.float32)
+    table = kernels.ExclusionTable(springs, n)
+    want = res.buffers["counts"]
+    np.testing.assert_array_equal(want, reference.counts(lo.astype(np.float64), hi.astype(np.float64), True, springs))
+    for version in COUNT_VERSIONS:
+        d_counts = cuda.to_device(np.full(n, -1, np.int32))  # poisoned: every entry must be written
+        launch_count_version(version, cuda.to_device(lo), cuda.to_device(hi), table.d_off, table.d_nbr, d_counts, tpb)
+        np.testing.assert_array_equal(d_counts.copy_to_host(), want, err_msg=version)
+    assert n < 10 or want.sum() > 0

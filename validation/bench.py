@@ -20,7 +20,8 @@ touch.  Then, in this order:
    and Warp's HashGrid on the GPU (wall clock after a synchronize), scipy's
    cKDTree, ipctk's LBVH and FCL's dynamic AABB tree on the CPU;
 4. **the roofline**: the GPU's peak AABB-test rate (``kernels.roofline``), the
-   cost of one launch, a block-size sweep of the tiled count pass and a
+   cost of one launch, the count pass's versions v1-v3 on their own, a
+   block-size sweep of the tiled count pass and a
    leaf-size sweep of the hierarchy (its depth parameter).
 
 A method or peer whose predicted time for all its runs exceeds ``--budget-s``
@@ -256,6 +257,34 @@ def block_sweep(frame: Frame, repeats: int, sizes=(64, 128, 256, 512, 1024)) -> 
     return out
 
 
+def count_versions(frame: Frame, repeats: int, peak_tests_per_s: float) -> list[dict]:
+    """Pass 1 alone as v1, v2 and v3 (``kernels.count_tiled``), llm.c-style: each checked against v1's counts
+    (v1 is the validated ``balanced`` pass) before it is timed."""
+    from kernels.bounds import TPB_BOUNDS, swept_sphere_bounds
+    from kernels.count_tiled import COUNT_VERSIONS, launch_count_version
+    from kernels.inputs import blocks_for
+
+    n = frame.n
+    d_r = cuda.to_device(np.full(n, frame.radius, np.float32))
+    d_lo, d_hi = cuda.device_array((n, 3), np.float32), cuda.device_array((n, 3), np.float32)
+    swept_sphere_bounds[blocks_for(n, TPB_BOUNDS), TPB_BOUNDS](frame.d_x0, frame.d_x1, d_r, d_lo, d_hi)
+    off, nbr = frame.table.d_off, frame.table.d_nbr
+    outputs, out = {}, []
+    for version in COUNT_VERSIONS:
+        d_counts = cuda.to_device(np.full(n, -1, np.int32))
+        launch_count_version(version, d_lo, d_hi, off, nbr, d_counts)
+        outputs[version] = d_counts.copy_to_host()
+        if not np.array_equal(outputs[version], outputs["v1"]):
+            out.append({"version": version, "n": n, "error": "counts differ from v1: not timed"})
+            continue
+        ms = float(np.median([_event_ms(lambda: launch_count_version(version, d_lo, d_hi, off, nbr, d_counts))
+                              for _ in range(repeats)]))
+        tests = n * (n - 1) / 2
+        out.append({"version": version, "scene": frame.scene, "n": n, "count_ms": ms,
+                    "tests_per_s": tests / (ms * 1e-3), "roofline_fraction": tests / (ms * 1e-3) / peak_tests_per_s})
+    return out
+
+
 def leaf_sweep(frame: Frame, repeats: int, sizes=(1, 2, 4, 8, 16)) -> list[dict]:
     """The hierarchy's depth parameter: device time per frame against the leaf block's side."""
     out = []
@@ -302,7 +331,7 @@ def main(argv=None):
     device = kernels.device_name()
     date = datetime.date.today().isoformat()
     records, skipped, history = [], [], {}
-    sweep, leaves = [], []
+    sweep, leaves, versions = [], [], []
     try:
         peak = roofline(max(3, repeats))
     except Exception as exc:
@@ -315,7 +344,8 @@ def main(argv=None):
         return {"device": device, "date": date, "simulator": sim, "repeats": repeats, "settle_steps": settle,
                 "scenes": args.scenes.split(","), "radius_over_L": RADIUS_OVER_L, "roofline": peak,
                 "launch_cost": launch,
-                "block_sweep": sweep, "leaf_sweep": leaves, "skipped": skipped}
+                "block_sweep": sweep, "leaf_sweep": leaves, "count_versions": versions,
+                "skipped": skipped}
 
     jobs = [(scene, n) for scene in args.scenes.split(",") for n in sizes]
     for scene, n_target in tqdm(jobs, desc="frames"):
@@ -371,6 +401,11 @@ def main(argv=None):
                 sweep += block_sweep(frame, repeats, sizes=(16, 32) if sim else (64, 128, 256, 512, 1024))
             except Exception as exc:
                 print(f"FAILED: block sweep at n={frame.n}: {type(exc).__name__}: {exc}")
+        if (scene == "curtain" and frame.n in (24000, 96000, 384000)) or sim:
+            try:
+                versions += count_versions(frame, repeats, peak["tests_per_s"])
+            except Exception as exc:
+                print(f"FAILED: count versions at n={frame.n}: {type(exc).__name__}: {exc}")
         if "hierarchy" in args.methods.split(",") and (frame.n in (24000, 96000, 1000000) or sim):
             try:
                 leaves += leaf_sweep(frame, repeats, sizes=(1, 4) if sim else (1, 2, 4, 8, 16))
@@ -476,6 +511,10 @@ def summary(data: dict, device: str) -> str:
             top = max(fr, key=lambda r: r["roofline_fraction"])
             lines.append(f"`{method}` count pass: up to {100 * top['roofline_fraction']:.0f}% of the measured "
                          f"AABB-test roofline ({roof:.3g} tests/s), {top['tests_per_s']:.3g} tests/s at n = {top['n']}")
+    for v in run.get("count_versions", []):
+        if "error" not in v:
+            lines.append(f"count pass {v['version']} alone ({v['scene']}, n = {v['n']}): {v['count_ms']:.3f} ms, "
+                         f"{100 * v['roofline_fraction']:.0f}% of the roofline")
     if "launch_cost" in run:
         lc = run["launch_cost"]
         lines.append(f"one launch from Python costs {lc['1_arg_us']:.0f} us with one array argument and "
