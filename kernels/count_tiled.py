@@ -51,8 +51,9 @@ from __future__ import annotations
 import numpy as np
 from numba import cuda
 
-from .count import is_excluded, num_partners_balanced
+from .count import count_balanced, is_excluded, num_partners_balanced
 from .emit import write_pair
+from .inputs import blocks_for
 
 TPB_TILED = 128
 TILE_FIELDS = 6  # lo x, y, z, hi x, y, z
@@ -61,6 +62,20 @@ TILE_FIELDS = 6  # lo x, y, z, hi x, y, z
 def tile_bytes(threads_per_block: int) -> int:
     """Dynamic shared memory a tiled launch needs."""
     return TILE_FIELDS * threads_per_block * 4
+
+
+@cuda.jit(device=True)
+def load_tile(lo, hi, tile, base, tid, size, n):
+    """Thread tid stages partner position base + tid (wrapped) in the block's tile, structure of arrays;
+    returns once the whole tile is loaded."""
+    j = (base + tid) % n
+    tile[tid] = lo[j, 0]
+    tile[size + tid] = lo[j, 1]
+    tile[2 * size + tid] = lo[j, 2]
+    tile[3 * size + tid] = hi[j, 0]
+    tile[4 * size + tid] = hi[j, 1]
+    tile[5 * size + tid] = hi[j, 2]
+    cuda.syncthreads()
 
 
 @cuda.jit(device=True)
@@ -93,14 +108,7 @@ def tiled_walk(lo, hi, excl_off, excl_nbr, x0, x1, radius, first_slot, end_slot,
     overflow = False
     base = b0 + 1
     while base <= reach:
-        j = (base + tid) % n
-        tile[tid] = lo[j, 0]
-        tile[size + tid] = lo[j, 1]
-        tile[2 * size + tid] = lo[j, 2]
-        tile[3 * size + tid] = hi[j, 0]
-        tile[4 * size + tid] = hi[j, 1]
-        tile[5 * size + tid] = hi[j, 2]
-        cuda.syncthreads()
+        load_tile(lo, hi, tile, base, tid, size, n)
         if active and not overflow:
             e_first = max(0, i + 1 - base)
             e_end = min(size, i + k_i + 1 - base)
@@ -181,14 +189,7 @@ def count_balanced_tiled_x2(lo, hi, excl_off, excl_nbr, counts):
     hits1 = 0
     base = b0 + 1
     while base <= reach:
-        j = (base + tid) % n
-        tile[tid] = lo[j, 0]
-        tile[size + tid] = lo[j, 1]
-        tile[2 * size + tid] = lo[j, 2]
-        tile[3 * size + tid] = hi[j, 0]
-        tile[4 * size + tid] = hi[j, 1]
-        tile[5 * size + tid] = hi[j, 2]
-        cuda.syncthreads()
+        load_tile(lo, hi, tile, base, tid, size, n)
         s0, e0 = tile_range(i0, k0, base, size)
         s1, e1 = tile_range(i1, k1, base, size)
         for e in range(min(s0, s1), max(e0, e1)):
@@ -222,9 +223,6 @@ def count_balanced_tiled_x2(lo, hi, excl_off, excl_nbr, counts):
 
 def launch_count_version(version: str, d_lo, d_hi, d_off, d_nbr, d_counts, threads_per_block: int = TPB_TILED):
     """Run pass 1 as v1, v2 or v3 on prepared boxes (the harness behind tests and ``validation.bench``)."""
-    from .count import count_balanced
-    from .inputs import blocks_for
-
     n = d_lo.shape[0]
     tpb = int(threads_per_block)
     if version == "v1":

@@ -83,18 +83,18 @@ class Frame:
                 cloth.step()
             x0, x1 = cloth.step()
             self.grid, self.radius = (nx, ny), cloth.radius
-            self.springs, self.faces = cloth.springs, cloth.faces
+            self.springs, self.faces, self.table = cloth.springs, cloth.faces, cloth.exclusion
         elif scene == "folded":
             from validation.fig12 import sheet_of
 
             x0, x1, self.springs, self.faces = sheet_of(n_target)
             nx = max(2, int(round(np.sqrt(n_target / 2))))
             self.grid, self.radius = (nx, len(x0) // nx), RADIUS_OVER_L * 0.01
+            self.table = kernels.ExclusionTable(self.springs, len(x0))
         else:
             raise ValueError(f"unknown scene {scene!r}")
         _, self.x0, self.x1 = centred_float32(x0, x1)
         self.scene, self.n = scene, len(x0)
-        self.table = kernels.ExclusionTable(self.springs, self.n)
         self.keys = peers.spring_keys(self.springs, self.n)
         self.d_x0, self.d_x1 = cuda.to_device(self.x0), cuda.to_device(self.x1)
 
