@@ -52,7 +52,7 @@ import numpy as np
 from numba import cuda
 
 from .count import count_balanced, is_excluded, num_partners_balanced
-from .emit import write_pair
+from .emit import check_found, writable_end, write_pair
 from .inputs import blocks_for
 
 TPB_TILED = 128
@@ -144,14 +144,17 @@ def count_balanced_tiled(lo, hi, excl_off, excl_nbr, x0, x1, radius, unused_pair
 
 
 @cuda.jit
-def emit_balanced_tiled(lo, hi, excl_off, excl_nbr, x0, x1, radius, offsets, pairs, toi, mismatch):
+def emit_balanced_tiled(lo, hi, excl_off, excl_nbr, x0, x1, radius, offsets, pairs, toi, status):
     i = cuda.grid(1)
     n = lo.shape[0]
     first = offsets[min(i, n)]
-    end = offsets[min(i + 1, n)]
+    full_end = offsets[min(i + 1, n)]
+    end = full_end
+    if i < n:
+        end = writable_end(offsets, i, n, pairs, status)
     found = tiled_walk(lo, hi, excl_off, excl_nbr, x0, x1, radius, first, end, pairs, toi, True)
-    if i < n and found != end - first:
-        mismatch[0] = 1
+    if i < n:
+        check_found(status, found, first, full_end, end)
 
 
 @cuda.jit(device=True, inline=True)

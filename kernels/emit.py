@@ -14,7 +14,15 @@ Two versions, same output:
   write many outputs.
 
 Both check that they find exactly the hits pass 1 counted and raise a flag
-otherwise (on a GPU an overrun would silently corrupt memory).  Both then run the exact swept-sphere test (``swept_sphere_toi``) and write the
+otherwise (on a GPU an overrun would silently corrupt memory).
+
+The flags live in ``status``, three int64 entries every emit kernel shares:
+``status[STATUS_MISMATCH]`` = 1 if pass 2 disagrees with pass 1,
+``status[STATUS_OVERFLOW]`` = 1 if a slot lies past the output's capacity
+(``pairs.shape[0]``: a captured graph, ``kernels.frame_graph``, sizes its output
+before it knows m; those slots are then not written), and the direct emits'
+thread 0 writes ``status[STATUS_TOTAL]`` = m, so a caller that never read m
+before the emit learns it with the flags.  Both then run the exact swept-sphere test (``swept_sphere_toi``) and write the
 pair as (min, max) and its time of impact (``NO_CONTACT`` if the spheres never
 meet: the slot is an AABB candidate but not a collision).
 """
@@ -27,6 +35,30 @@ from .count import is_candidate, is_candidate_mapped, num_partners_balanced, num
 from .toi import swept_sphere_toi
 
 TPB_EMIT = 128
+STATUS_MISMATCH = 0
+STATUS_OVERFLOW = 1
+STATUS_TOTAL = 2
+STATUS_SIZE = 3
+
+
+@cuda.jit(device=True, inline=True)
+def writable_end(offsets, i, n, pairs, status):
+    """End of primitive i's slots clamped to the output's capacity (flagging an overflow); thread 0
+    also publishes the total m."""
+    if i == 0:
+        status[STATUS_TOTAL] = offsets[n]
+    end = offsets[i + 1]
+    if end > pairs.shape[0]:
+        status[STATUS_OVERFLOW] = 1
+        return pairs.shape[0]
+    return end
+
+
+@cuda.jit(device=True, inline=True)
+def check_found(status, found, first, end, capacity_end):
+    """Pass 2 found ``found`` hits for slots [first, end); a walk cut short by the capacity is not a mismatch."""
+    if end == capacity_end and found != end - first:
+        status[STATUS_MISMATCH] = 1
 
 
 @cuda.jit(device=True)
@@ -53,10 +85,16 @@ def write_pair(x0, x1, radius, i, j, s, pairs, toi):
 
 
 @cuda.jit
-def emit_paper(lo, hi, x0, x1, radius, excl_off, excl_nbr, offsets, balanced, pairs, toi, mismatch):
+def emit_paper(lo, hi, x0, x1, radius, excl_off, excl_nbr, offsets, balanced, pairs, toi, status):
+    """One thread per slot, so the caller launches offsets[n] threads: it has read m, and sized pairs to it."""
     s = cuda.grid(1)
     n = lo.shape[0]
+    if s == 0:
+        status[STATUS_TOTAL] = offsets[n]
     if s >= offsets[n]:
+        return
+    if s >= pairs.shape[0]:
+        status[STATUS_OVERFLOW] = 1
         return
     i = owner_of_slot(offsets, n, s)
     rank = s - offsets[i]
@@ -71,33 +109,35 @@ def emit_paper(lo, hi, x0, x1, radius, excl_off, excl_nbr, offsets, balanced, pa
                 break
             hits += 1
     if j < 0:
-        mismatch[0] = 1  # pass 1 counted a hit that pass 2 cannot find: never silently
+        status[STATUS_MISMATCH] = 1  # pass 1 counted a hit that pass 2 cannot find: never silently
         return
     write_pair(x0, x1, radius, i, j, s, pairs, toi)
 
 
 @cuda.jit
-def emit_direct(lo, hi, x0, x1, radius, excl_off, excl_nbr, offsets, pairs, toi, mismatch):
+def emit_direct(lo, hi, x0, x1, radius, excl_off, excl_nbr, offsets, pairs, toi, status):
     i = cuda.grid(1)
     n = lo.shape[0]
     if i >= n:
         return
     s = offsets[i]
-    end = offsets[i + 1]
+    first = s
+    full_end = offsets[i + 1]
+    end = writable_end(offsets, i, n, pairs, status)
     for k in range(1, num_partners_balanced(i, n) + 1):
         j = partner(i, k, n)
         if is_candidate(lo, hi, excl_off, excl_nbr, i, j):
             if s >= end:
-                mismatch[0] = 1  # more hits than pass 1 counted: stop rather than overrun
+                # more hits than pass 1 counted (or than the capacity holds): stop rather than overrun
+                check_found(status, s - first + 1, first, full_end, end)
                 return
             write_pair(x0, x1, radius, i, j, s, pairs, toi)
             s += 1
-    if s != end:
-        mismatch[0] = 1
+    check_found(status, s - first, first, full_end, end)
 
 
 @cuda.jit
-def emit_direct_mapped(lo, hi, x0, x1, radius, ids, excl_off, excl_nbr, offsets, pairs, toi, mismatch):
+def emit_direct_mapped(lo, hi, x0, x1, radius, ids, excl_off, excl_nbr, offsets, pairs, toi, status):
     """``emit_direct`` on a compacted subset: pairs are written in the cloth's numbering (ids is sorted,
     so i < j survives the mapping)."""
     i = cuda.grid(1)
@@ -105,16 +145,17 @@ def emit_direct_mapped(lo, hi, x0, x1, radius, ids, excl_off, excl_nbr, offsets,
     if i >= n:
         return
     s = offsets[i]
-    end = offsets[i + 1]
+    first = s
+    full_end = offsets[i + 1]
+    end = writable_end(offsets, i, n, pairs, status)
     for k in range(1, num_partners_balanced(i, n) + 1):
         j = partner(i, k, n)
         if is_candidate_mapped(lo, hi, ids, excl_off, excl_nbr, i, j):
             if s >= end:
-                mismatch[0] = 1
+                check_found(status, s - first + 1, first, full_end, end)
                 return
             write_pair(x0, x1, radius, i, j, s, pairs, toi)
             pairs[s, 0] = ids[pairs[s, 0]]
             pairs[s, 1] = ids[pairs[s, 1]]
             s += 1
-    if s != end:
-        mismatch[0] = 1
+    check_found(status, s - first, first, full_end, end)

@@ -34,7 +34,8 @@ from ._backend import barrier_friendly_simulator, device_name
 from .bounds import TPB_BOUNDS, swept_sphere_bounds
 from .count import TPB_COUNT, count_balanced, count_balanced_mapped, count_unbalanced
 from .count_tiled import TPB_TILED, count_balanced_tiled, emit_balanced_tiled, tile_bytes
-from .emit import TPB_EMIT, emit_direct, emit_direct_mapped, emit_paper
+from .emit import (STATUS_MISMATCH, STATUS_OVERFLOW, STATUS_SIZE, TPB_EMIT, emit_direct, emit_direct_mapped,
+                   emit_paper)
 from .hierarchy import GridTree, colliding_set, gather_particles
 from .inputs import (as_device_points, as_device_radii, as_index_pairs, as_points, as_radii, blocks_for,
                      centred_float32, check_same_shape, exclusion_csr, is_device_array)
@@ -115,6 +116,18 @@ class Workspace:
         if cached is None or cached[0] is not buf or cached[1] != shape:
             cached = self._views[name] = (buf, shape, buf[:size].reshape(shape) if len(shape) > 1 else buf[:size])
         return cached[2]
+
+    def status(self):
+        """The emit passes' flags (``kernels.emit``: mismatch, overflow, total) in mapped host memory, zeroed.
+
+        The kernels write it across the bus and the host reads it after a sync without a copy call.
+        Zeroing from the host is safe because every call ends synchronised.
+        """
+        buf = self._buffers.get("status")
+        if buf is None:
+            buf = self._buffers["status"] = cuda.mapped_array(STATUS_SIZE, np.int64)
+        buf[:] = 0
+        return buf
 
     def zeroed(self, name: str, size: int, dtype):
         """A buffer that the kernels keep at zero between calls (allocated zeroed once)."""
@@ -275,23 +288,21 @@ def detect(x0, x1, radius, method: str = "balanced", exclude=None, *,
 
     d_pairs = ws.array("slots", (max(m, 1), 2), np.int64)
     d_toi = ws.array("toi", max(m, 1), np.float32)
-    d_mismatch = ws.array("mismatch", 1, np.int32)
-    d_mismatch.copy_to_device(np.zeros(1, np.int32))
+    status = ws.status()
     if m > 0:
-        _emit_pass(method, frame, n, m, tpb, d_offsets, d_pairs, d_toi, d_mismatch)
+        _emit_pass(method, frame, n, m, tpb, d_offsets, d_pairs, d_toi, status)
     timer.mark("emit")
 
     if output == "device":
-        mismatch = int(d_mismatch.copy_to_host()[0])
+        cuda.synchronize()
         timer.mark("check")
-        _raise_on_mismatch(mismatch, method)
+        raise_on_bad_status(status, method)
         return DeviceDetectResult(d_pairs[:m], d_toi[:m], m, timer.result(), method, device_name())
 
     slots = d_pairs.copy_to_host()[:m]
     slot_toi = d_toi.copy_to_host()[:m].astype(np.float64)
-    mismatch = int(d_mismatch.copy_to_host()[0])
     timer.mark("download")
-    _raise_on_mismatch(mismatch, method)
+    raise_on_bad_status(status, method)
 
     order = np.lexsort((slots[:, 1], slots[:, 0]))
     candidates = slots[order]
@@ -326,53 +337,60 @@ class _Frame:
     unused_toi: object
 
 
-def _count_pass(method: str, f: _Frame, n: int, tpb: dict, d_counts) -> None:
+def _count_pass(method: str, f: _Frame, n: int, tpb: dict, d_counts, stream=0) -> None:
     """Pass 1 of ``method``: d_counts[i] = candidates that primitive i owns."""
     if method == "spatial-hash":
-        count_grid[blocks_for(n, tpb["count"]), tpb["count"]](
+        count_grid[blocks_for(n, tpb["count"]), tpb["count"], stream](
             f.lo, f.hi, *f.hashed, f.excl_off, f.excl_nbr, f.x0, f.x1, f.radius, f.unused_pairs, f.unused_toi,
             d_counts)
     elif method == "hierarchy":
-        count_balanced_mapped[blocks_for(n, tpb["count"]), tpb["count"]](f.lo, f.hi, f.ids, f.excl_off, f.excl_nbr,
+        count_balanced_mapped[blocks_for(n, tpb["count"]), tpb["count"], stream](f.lo, f.hi, f.ids, f.excl_off, f.excl_nbr,
                                                                           d_counts)
     elif method == "balanced-tiled":
         with barrier_friendly_simulator():
-            count_balanced_tiled[blocks_for(n, tpb["tiled"]), tpb["tiled"], 0, tile_bytes(tpb["tiled"])](
+            count_balanced_tiled[blocks_for(n, tpb["tiled"]), tpb["tiled"], stream, tile_bytes(tpb["tiled"])](
                 f.lo, f.hi, f.excl_off, f.excl_nbr, f.x0, f.x1, f.radius, f.unused_pairs, f.unused_toi, d_counts)
     else:
         count = count_unbalanced if method == "unbalanced" else count_balanced
-        count[blocks_for(n, tpb["count"]), tpb["count"]](f.lo, f.hi, f.excl_off, f.excl_nbr, d_counts)
+        count[blocks_for(n, tpb["count"]), tpb["count"], stream](f.lo, f.hi, f.excl_off, f.excl_nbr, d_counts)
 
 
-def _emit_pass(method: str, f: _Frame, n: int, m: int, tpb: dict, d_offsets, d_pairs, d_toi, d_mismatch) -> None:
-    """Pass 2 of ``method``: every slot's pair and time of impact; d_mismatch[0] = 1 if pass 1 disagrees."""
+def _emit_pass(method: str, f: _Frame, n: int, m: int, tpb: dict, d_offsets, d_pairs, d_toi, status,
+               stream=0) -> None:
+    """Pass 2 of ``method``: every slot's pair and time of impact, flags in ``status`` (``kernels.emit``).
+
+    m is only needed by the paper's emit (one thread per slot); the direct emits run one thread per primitive.
+    """
     if method == "hierarchy":
-        emit_direct_mapped[blocks_for(n, tpb["emit"]), tpb["emit"]](
-            f.lo, f.hi, f.x0, f.x1, f.radius, f.ids, f.excl_off, f.excl_nbr, d_offsets, d_pairs, d_toi, d_mismatch)
+        emit_direct_mapped[blocks_for(n, tpb["emit"]), tpb["emit"], stream](
+            f.lo, f.hi, f.x0, f.x1, f.radius, f.ids, f.excl_off, f.excl_nbr, d_offsets, d_pairs, d_toi, status)
     elif method == "balanced-direct":
-        emit_direct[blocks_for(n, tpb["emit"]), tpb["emit"]](
-            f.lo, f.hi, f.x0, f.x1, f.radius, f.excl_off, f.excl_nbr, d_offsets, d_pairs, d_toi, d_mismatch)
+        emit_direct[blocks_for(n, tpb["emit"]), tpb["emit"], stream](
+            f.lo, f.hi, f.x0, f.x1, f.radius, f.excl_off, f.excl_nbr, d_offsets, d_pairs, d_toi, status)
     elif method == "balanced-tiled":
         with barrier_friendly_simulator():
-            emit_balanced_tiled[blocks_for(n, tpb["tiled"]), tpb["tiled"], 0, tile_bytes(tpb["tiled"])](
-                f.lo, f.hi, f.excl_off, f.excl_nbr, f.x0, f.x1, f.radius, d_offsets, d_pairs, d_toi, d_mismatch)
+            emit_balanced_tiled[blocks_for(n, tpb["tiled"]), tpb["tiled"], stream, tile_bytes(tpb["tiled"])](
+                f.lo, f.hi, f.excl_off, f.excl_nbr, f.x0, f.x1, f.radius, d_offsets, d_pairs, d_toi, status)
     elif method == "spatial-hash":
-        emit_grid[blocks_for(n, tpb["emit"]), tpb["emit"]](
+        emit_grid[blocks_for(n, tpb["emit"]), tpb["emit"], stream](
             f.lo, f.hi, *f.hashed, f.excl_off, f.excl_nbr, f.x0, f.x1, f.radius, d_offsets, d_pairs, d_toi,
-            d_mismatch)
+            status)
     else:  # the paper's emit: one thread per slot
-        emit_paper[blocks_for(m, tpb["emit"]), tpb["emit"]](
+        emit_paper[blocks_for(m, tpb["emit"]), tpb["emit"], stream](
             f.lo, f.hi, f.x0, f.x1, f.radius, f.excl_off, f.excl_nbr, d_offsets, method != "unbalanced", d_pairs,
-            d_toi, d_mismatch)
+            d_toi, status)
 
 
-def _raise_on_mismatch(mismatch: int, method: str) -> None:
-    if mismatch:
+def raise_on_bad_status(status, method: str) -> None:
+    """Never return a result the emit pass flagged (call after a sync)."""
+    if status[STATUS_MISMATCH]:
         raise RuntimeError(f"detect({method}): the emit pass found a different number of hits than the count pass "
                            "(a kernel bug or a device fault); results discarded")
+    if status[STATUS_OVERFLOW]:
+        raise RuntimeError(f"detect({method}): more candidate slots than the output holds; results discarded")
 
 
-def _hash_frame(ws: Workspace, d_x0, d_x1, d_r, d_lo, d_hi, tpb: int, timer: StageTimer):
+def _hash_frame(ws: Workspace, d_x0, d_x1, d_r, d_lo, d_hi, tpb: int, timer: StageTimer, stream=0):
     """Stages 1-4 of ``spatial-hash``: boxes and cell size, cells, bucket starts, the counting sort.
 
     Returns the arrays the count and emit passes take after lo, hi.
@@ -385,19 +403,19 @@ def _hash_frame(ws: Workspace, d_x0, d_x1, d_r, d_lo, d_hi, tpb: int, timer: Sta
     d_cell_size = ws.array("cell_size", 1, np.float64)
     d_bucket_count = ws.array("bucket_count", n_buckets, np.int32)
     with barrier_friendly_simulator():
-        bounds_and_cell_size[blocks, TPB_HASH](d_x0, d_x1, d_r, d_lo, d_hi, d_block_max, d_done, d_cell_size,
+        bounds_and_cell_size[blocks, TPB_HASH, stream](d_x0, d_x1, d_r, d_lo, d_hi, d_block_max, d_done, d_cell_size,
                                                d_bucket_count)
     timer.mark("bounds")
     d_cells = ws.array("cells", (n, 3), np.int32)
     d_bucket = ws.array("bucket", n, np.int32)
     d_rank = ws.array("rank", n, np.int32)
-    hash_cells[blocks_for(n, tpb), tpb](d_lo, d_hi, d_cell_size, d_cells, d_bucket, d_rank, d_bucket_count)
+    hash_cells[blocks_for(n, tpb), tpb, stream](d_lo, d_hi, d_cell_size, d_cells, d_bucket, d_rank, d_bucket_count)
     timer.mark("hash")
-    d_bucket_start = exclusive_scan(d_bucket_count, n_buckets, workspace=ws, name="bucket_start")
+    d_bucket_start = exclusive_scan(d_bucket_count, n_buckets, workspace=ws, name="bucket_start", stream=stream)
     timer.mark("bucket_scan")
     d_sorted_id = ws.array("sorted_id", n, np.int32)
     d_sorted_cells = ws.array("sorted_cells", (n, 3), np.int32)
-    scatter_to_buckets[blocks_for(n, tpb), tpb](d_bucket, d_rank, d_bucket_start, d_cells, d_sorted_id,
+    scatter_to_buckets[blocks_for(n, tpb), tpb, stream](d_bucket, d_rank, d_bucket_start, d_cells, d_sorted_id,
                                                d_sorted_cells)
     timer.mark("scatter")
     return d_cells, d_bucket_start, d_sorted_id, d_sorted_cells

@@ -61,13 +61,14 @@ def add_block_offsets(out, block_offsets):
         out[g] += block_offsets[g // TPB_SCAN]
 
 
-def exclusive_scan(d_values, n_values, workspace=None, name: str = "offsets"):
+def exclusive_scan(d_values, n_values, workspace=None, name: str = "offsets", stream=0):
     """Device array of n_values + 1 int64 offsets; ``[-1]`` is the sum. No host round trip.
 
-    With a ``Workspace`` (``kernels.pipeline``) the buffers are reused between calls under ``name``.
+    With a ``Workspace`` (``kernels.pipeline``) the buffers are reused between calls under ``name``;
+    the launches go to ``stream`` (a graph under construction, for ``kernels.frame_graph``).
     """
     with barrier_friendly_simulator():
-        return _exclusive_scan(d_values, n_values, workspace, name)
+        return _exclusive_scan(d_values, n_values, workspace, name, stream)
 
 
 def _buffer(workspace, name, size, dtype):
@@ -76,13 +77,13 @@ def _buffer(workspace, name, size, dtype):
     return workspace.array(name, size, dtype)
 
 
-def _exclusive_scan(d_values, n_values, workspace, name):
+def _exclusive_scan(d_values, n_values, workspace, name, stream):
     d_out = _buffer(workspace, name, n_values + 1, np.int64)
     n_blocks = (n_values + 1 + TPB_SCAN - 1) // TPB_SCAN
     d_totals = _buffer(workspace, name + "/totals", n_blocks, np.int64)
-    scan_blocks[n_blocks, TPB_SCAN](d_values, n_values, d_out, d_totals)
+    scan_blocks[n_blocks, TPB_SCAN, stream](d_values, n_values, d_out, d_totals)
     if n_blocks > 1:
         # block b's offset is the exclusive scan of the totals before it
-        d_block_offsets = _exclusive_scan(d_totals, n_blocks, workspace, name + "/level")
-        add_block_offsets[n_blocks, TPB_SCAN](d_out, d_block_offsets)
+        d_block_offsets = _exclusive_scan(d_totals, n_blocks, workspace, name + "/level", stream)
+        add_block_offsets[n_blocks, TPB_SCAN, stream](d_out, d_block_offsets)
     return d_out

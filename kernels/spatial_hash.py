@@ -48,7 +48,7 @@ from numba import cuda, float64
 from ._backend import IS_SIMULATOR
 from .bounds import write_swept_bounds
 from .count import is_candidate
-from .emit import write_pair
+from .emit import check_found, writable_end, write_pair
 
 # block size of the fused bounds + reduction launch (a power of two: its shared buffer and tree are sized
 # by it); the simulator pays per barrier and per thread, so it gets small blocks
@@ -197,13 +197,14 @@ def count_grid(lo, hi, cells, bucket_start, sorted_id, sorted_cells, excl_off, e
 
 @cuda.jit
 def emit_grid(lo, hi, cells, bucket_start, sorted_id, sorted_cells, excl_off, excl_nbr, x0, x1, radius, offsets,
-              pairs, toi, mismatch):
+              pairs, toi, status):
     i = cuda.grid(1)
-    if i >= lo.shape[0]:
+    n = lo.shape[0]
+    if i >= n:
         return
     first = offsets[i]
-    end = offsets[i + 1]
+    full_end = offsets[i + 1]
+    end = writable_end(offsets, i, n, pairs, status)
     found = neighbour_hits(i, lo, hi, cells, bucket_start, sorted_id, sorted_cells, excl_off, excl_nbr,
                            x0, x1, radius, first, end, pairs, toi, True)
-    if found != end - first:
-        mismatch[0] = 1  # never silently: the caller discards the results
+    check_found(status, found, first, full_end, end)  # never silently: the caller discards the results

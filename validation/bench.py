@@ -16,10 +16,14 @@ touch.  Then, in this order:
    around the whole call, stage events off), ``total_ms`` (numpy in, sorted
    numpy out, wall clock), and AABB tests per second for the all-pairs count
    passes;
-3. **peers**, same frame, same check of their candidate count: CuPy brute force
+3. **captured frames**: the ``--graphs`` methods as one CUDA graph per frame
+   (``kernels.frame_graph.DetectGraph``), checked against ``detect`` first:
+   ``device_ms`` (events around ``run()``: replay, sync, read of m) and
+   ``replay_ms`` (back-to-back replays: the GPU's own time per frame);
+4. **peers**, same frame, same check of their candidate count: CuPy brute force
    and Warp's HashGrid on the GPU (wall clock after a synchronize), scipy's
    cKDTree, ipctk's LBVH and FCL's dynamic AABB tree on the CPU;
-4. **the roofline**: the GPU's peak AABB-test rate (``kernels.roofline``), the
+5. **the roofline**: the GPU's peak AABB-test rate (``kernels.roofline``), the
    cost of one launch, the count pass's versions v1-v3 on their own, a
    block-size sweep of the tiled count pass and a
    leaf-size sweep of the hierarchy (its depth parameter).
@@ -163,6 +167,52 @@ def time_method(frame: Frame, method: str, expected, repeats: int) -> dict:
     return {"method": method, "n": n, "stage_ms": stage_ms, "device_ms": device_ms, "wall_device_ms": wall_device_ms,
             "total_ms": total_ms, "count_tests": tests,
             "tests_per_s": tests / (count_ms * 1e-3) if tests and count_ms > 0 else None,
+            "candidates": len(got.candidates), "pairs": len(got.pairs), "repeats": repeats}
+
+
+def time_graph(frame: Frame, method: str, repeats: int) -> dict:
+    """``method`` captured as one CUDA graph per frame (``kernels.frame_graph``), checked against
+    ``detect`` on the same device inputs first.
+
+    device_ms: CUDA events around ``run()`` (graph launch, sync, read of m and the flags) on the graph's
+    stream, inputs already in its buffers: what a simulation loop pays.  replay_ms: back-to-back replays
+    with no sync between them, the GPU's own time for a frame (the floor the host overhead sits on).
+    """
+    from kernels.frame_graph import DetectGraph
+
+    graph = DetectGraph(frame.n, frame.radius, method, exclude=frame.table)
+    got = graph.run(frame.d_x0, frame.d_x1).to_host()
+    want = kernels.detect(frame.d_x0, frame.d_x1, frame.radius, method=method, exclude=frame.table,
+                          output="device").to_host()
+    if not (np.array_equal(got.candidates, want.candidates) and np.array_equal(got.toi, want.toi)):
+        raise AssertionError(f"{method} as a graph at n={frame.n} differs from detect: "
+                             f"{len(got.candidates)} vs {len(want.candidates)} candidates")
+    for _ in range(0 if kernels.IS_SIMULATOR else 3):
+        graph.run()
+
+    def events_ms(fn):
+        if kernels.IS_SIMULATOR:
+            return _wall_ms(fn)
+        start, stop = cuda.event(timing=True), cuda.event(timing=True)
+        start.record(stream=graph.stream)
+        fn()
+        stop.record(stream=graph.stream)
+        stop.synchronize()
+        return cuda.event_elapsed_time(start, stop)
+
+    device_ms = float(np.median([events_ms(graph.run) for _ in range(repeats)]))
+    wall_device_ms = float(np.median([_wall_ms(graph.run) for _ in range(repeats)]))
+    replay_ms = None
+    if graph.uses_graph:
+        k = 20
+        replay = lambda: [graph._graph.launch(graph._core_stream) for _ in range(k)]  # noqa: E731
+        replay_ms = float(np.median([events_ms(replay) for _ in range(max(3, repeats // 4))])) / k
+        graph.run()  # leave the buffers consistent with the flags
+    total_ms = float(np.median([_wall_ms(lambda: graph.run(frame.x0, frame.x1).to_host()) for _ in range(repeats)]))
+    return {"method": method + "+graph", "n": frame.n, "stage_ms": {"graph": device_ms}, "device_ms": device_ms,
+            "wall_device_ms": wall_device_ms, "replay_ms": replay_ms, "total_ms": total_ms,
+            "uses_graph": graph.uses_graph, "why_eager": graph.why_eager, "captures": graph.captures,
+            "capacity": graph.capacity, "count_tests": None, "tests_per_s": None,
             "candidates": len(got.candidates), "pairs": len(got.pairs), "repeats": repeats}
 
 
@@ -314,6 +364,8 @@ def main(argv=None):
     ap.add_argument("--peers", default="cupy,warp,ckdtree,ipctk,fcl")
     ap.add_argument("--scenes", default="curtain,folded", help="curtain (sparse contact), folded (dense)")
     ap.add_argument("--methods", default=",".join(METHODS), help="which of kernels' methods to time")
+    ap.add_argument("--graphs", default="spatial-hash,balanced-tiled",
+                    help="methods also timed as one captured CUDA graph per frame (kernels.frame_graph)")
     ap.add_argument("--budget-s", type=float, default=45.0, help="skip what would take longer than this per size")
     ap.add_argument("--settle", type=int, default=None, help="cloth steps before the frame (default 30; 2 in sim)")
     ap.add_argument("--check-up-to", type=int, default=1_000_000, help="largest n checked against float64")
@@ -375,6 +427,23 @@ def main(argv=None):
             rec.update(device=device, date=date, scene=scene, frame=frame.label)
             if rec["tests_per_s"]:
                 rec["roofline_fraction"] = rec["tests_per_s"] / peak["tests_per_s"]
+            records.append(rec)
+            history[key] = (frame.n, max(rec["total_ms"], rec["wall_device_ms"]), method in ALL_PAIRS)
+        for method in [m for m in args.graphs.split(",") if m]:
+            key = (scene, method + "+graph")
+            if max(predicted_s(history, (scene, method), frame.n, 3 * repeats + 4),
+                   predicted_s(history, key, frame.n, 3 * repeats + 4)) > args.budget_s:
+                skipped.append({"method": method + "+graph", "scene": scene, "n": frame.n,
+                                "why": f"predicted over {args.budget_s:.0f} s for its runs at this size"})
+                continue
+            try:
+                rec = time_graph(frame, method, repeats)
+            except Exception as exc:
+                print(f"FAILED: {method}+graph on {frame.label}: {type(exc).__name__}: {exc}")
+                skipped.append({"method": method + "+graph", "scene": scene, "n": frame.n,
+                                "why": f"FAILED {type(exc).__name__}: {exc}"[:400]})
+                continue
+            rec.update(device=device, date=date, scene=scene, frame=frame.label)
             records.append(rec)
             history[key] = (frame.n, max(rec["total_ms"], rec["wall_device_ms"]), method in ALL_PAIRS)
         for name in peer_names:
@@ -468,7 +537,7 @@ def plot(data: dict, out: Path, device: str, sim: bool) -> Path:
         ns = sorted({r["n"] for r in methods})
         n_bar = min(ns, key=lambda v: abs(np.log(v / 24000))) if ns else 0  # the curtain's size, or nearest
         at = sorted([r for r in methods if r["n"] == n_bar], key=lambda r: r["method"])
-        stages = [k for k in ("upload", "bounds", "hash", "bucket_scan", "scatter", "refit", "traverse", "compact",
+        stages = [k for k in ("graph", "upload", "bounds", "hash", "bucket_scan", "scatter", "refit", "traverse", "compact",
                               "count", "scan", "read_total", "emit", "check") if any(k in r["stage_ms"] for r in at)]
         bottom = np.zeros(len(at))
         for c, k in enumerate(stages):
@@ -515,6 +584,10 @@ def summary(data: dict, device: str) -> str:
         if "error" not in v:
             lines.append(f"count pass {v['version']} alone ({v['scene']}, n = {v['n']}): {v['count_ms']:.3f} ms, "
                          f"{100 * v['roofline_fraction']:.0f}% of the roofline")
+    for r in recs:
+        if r.get("method", "").endswith("+graph") and r.get("replay_ms"):
+            lines.append(f"`{r['method']}` ({r['scene']}, n = {r['n']}): {r['device_ms']:.3f} ms a frame with its "
+                         f"sync and read of m; {r['replay_ms']:.3f} ms of GPU time when replayed back to back")
     if "launch_cost" in run:
         lc = run["launch_cost"]
         lines.append(f"one launch from Python costs {lc['1_arg_us']:.0f} us with one array argument and "
@@ -527,7 +600,7 @@ def table(records: list) -> str:
              "|---" * 9 + "|"]
     for r in sorted(records, key=lambda r: (r["scene"], r["n"], r.get("method") or "~" + r["peer"])):
         dev = f"{r['device_ms']:.3f}" if r.get("device_ms") is not None else "-"
-        count = f"{r['stage_ms'].get('count', 0):.3f}" if "stage_ms" in r else "-"
+        count = f"{r['stage_ms']['count']:.3f}" if "count" in r.get("stage_ms", {}) else "-"
         tps = f"{r['tests_per_s']:.2e}" if r.get("tests_per_s") else "-"
         roof = f"{100 * r['roofline_fraction']:.0f}%" if r.get("roofline_fraction") else "-"
         cand = str(r["candidates"]) + ("" if r.get("agrees", True) else f" (expected {r['expected']})")

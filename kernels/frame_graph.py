@@ -1,0 +1,220 @@
+"""A whole detection frame as one CUDA graph: the cure for launch overhead at small n.
+
+``detect`` issues each stage from Python: ten to fifteen kernel launches, a few
+small copies, and one read of the total m in the middle (to size the output)
+before the emit pass can start.  Each launch through Numba costs host time
+(argument marshalling, then the driver call): on the H100 run of 2026-12-13 a
+stage that does a few microseconds of GPU work took 0.15-0.3 ms, and a 24K
+frame cost 2.6-2.9 ms that way however little there was to find.
+
+Napkin math for a 24K frame of the spatial hash: it reads and writes about
+24K x (24 + 24 + 12 + 12 + 8) bytes in its O(n) stages, about 2 MB, which an
+H100 moves in about 1 us; its walks do about 24K x 27 cell lookups.  The GPU
+work is tens of microseconds; the rest is host.
+
+``DetectGraph`` removes the host from the loop:
+
+1. the output is sized *before* the frame (``capacity`` slots, grown when a
+   frame needs more), so no stage waits for the host to read m;
+2. the emit pass writes m and two flags (overflow, mismatch) into a tiny
+   buffer in mapped host memory (``kernels.emit``), read after one sync
+   without a copy call;
+3. the first ``run`` launches every stage eagerly (compiling them and touching
+   every buffer), then records the same launches into a CUDA graph (stream
+   capture through ``cuda.core``'s ``GraphBuilder``, which Numba launches
+   into); every later ``run`` replays the graph: one launch call for the
+   whole frame.
+
+A frame that overflows the capacity is not returned: the capacity grows to
+fit m, the graph is captured again and the frame rerun (the inputs are still
+in the graph's own buffers).  The results are the same set as ``detect``'s
+(``tests/test_frame_graph.py``), on the same device buffers contract as
+``detect(..., output="device")``.
+
+Inputs live in the graph's own buffers, because a graph replays fixed
+pointers: a simulation loop writes its positions into ``graph.x0`` and
+``graph.x1`` (or passes arrays to ``run``, which copies them in).
+
+Only methods whose emit pass runs one thread per primitive can be captured
+(``GRAPH_METHODS``): the paper's emit needs m threads, a launch size only the
+host can choose, and ``hierarchy`` sizes its launches by the culled set.
+
+In the CUDA simulator there are no graphs: ``run`` launches the same stages
+eagerly (``why_eager`` says so), so the tests check everything but the
+capture itself, which ``tests/test_frame_graph.py`` checks on a GPU.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import cuda
+
+from ._backend import IS_SIMULATOR, device_name
+from .bounds import TPB_BOUNDS, swept_sphere_bounds
+from .count_tiled import TPB_TILED
+from .count import TPB_COUNT
+from .emit import STATUS_OVERFLOW, STATUS_TOTAL, TPB_EMIT
+from .inputs import as_device_points, as_points, as_radii, blocks_for, is_device_array
+from .pipeline import (DeviceDetectResult, ExclusionTable, Workspace, _count_pass, _emit_pass, _Frame, _hash_frame,
+                       raise_on_bad_status)
+from .scan import exclusive_scan
+from .timing import StageTimer
+
+GRAPH_METHODS: tuple[str, ...] = ("balanced-direct", "balanced-tiled", "spatial-hash")
+MIN_CAPACITY = 1024
+
+
+def _graph_api():
+    """cuda.core's Device and GraphBuilder, or the reason they cannot be used."""
+    if IS_SIMULATOR:
+        return None, "the CUDA simulator has no graphs"
+    try:
+        from cuda.core import Device
+    except ImportError as exc:  # older cuda-python: the experimental namespace
+        try:
+            from cuda.core.experimental import Device
+        except ImportError:
+            return None, f"cuda.core is not importable ({exc})"
+    if not hasattr(Device, "create_graph_builder"):
+        return None, "this cuda.core has no GraphBuilder"
+    return Device, ""
+
+
+class DetectGraph:
+    """``detect`` for a fixed particle count, captured once and replayed each frame.
+
+    n: particles; radius: scalar R or (n,) radii (numpy or float32 device array);
+    method: one of ``GRAPH_METHODS``; exclude: index pairs or an ``ExclusionTable``;
+    capacity: output slots to reserve at first (grown as needed; default max(1024, 2n));
+    use_graph=False launches eagerly every frame (for comparison).
+    """
+
+    def __init__(self, n: int, radius, method: str = "spatial-hash", exclude=None, *, capacity: int | None = None,
+                 threads_per_block: int | None = None, use_graph: bool = True):
+        if method not in GRAPH_METHODS:
+            raise ValueError(f"DetectGraph captures only {GRAPH_METHODS} (their emit runs one thread per primitive); "
+                             f"got {method!r}: use kernels.detect for it")
+        if int(n) != n or n < 2:
+            raise ValueError(f"n must be an integer >= 2, got {n!r}")
+        if capacity is not None and (int(capacity) != capacity or capacity < 1):
+            raise ValueError(f"capacity must be a positive integer, got {capacity!r}")
+        if threads_per_block is not None and (int(threads_per_block) != threads_per_block
+                                              or not 1 <= threads_per_block <= 1024):
+            raise ValueError(f"threads_per_block must be an integer in [1, 1024], got {threads_per_block!r}")
+        self.n = n = int(n)
+        self.method = method
+        self.table = exclude if isinstance(exclude, ExclusionTable) else ExclusionTable(
+            [] if exclude is None else exclude, n)
+        if self.table.n != n:
+            raise ValueError(f"exclude was prepared for {self.table.n} particles, got {n}")
+        self.ws = Workspace()
+        if is_device_array(radius):
+            from .inputs import as_device_radii
+
+            self.d_r = as_device_radii(radius, n)
+        else:
+            self.d_r = self.ws.radii(as_radii(radius, n), n)
+        self.x0 = self.ws.array("x0", (n, 3), np.float32)
+        self.x1 = self.ws.array("x1", (n, 3), np.float32)
+        self.capacity = int(capacity or max(MIN_CAPACITY, 2 * n))
+        self.tpb = {k: int(threads_per_block or v) for k, v in
+                    (("bounds", TPB_BOUNDS), ("count", TPB_COUNT), ("emit", TPB_EMIT), ("tiled", TPB_TILED))}
+        self._device_api, self.why_eager = _graph_api() if use_graph else (None, "use_graph=False")
+        self._graph = None
+        self.captures = 0  # how many times the frame was captured (1, plus one per capacity growth)
+        self._stream = cuda.stream() if IS_SIMULATOR or self._device_api is None else None
+        self._core_stream = None
+        if self._device_api is not None:
+            dev = self._device_api(cuda.get_current_device().id)
+            dev.set_current()
+            self._dev = dev
+            self._core_stream = dev.create_stream()
+            self._stream = cuda.external_stream(int(self._core_stream.handle))
+
+    @property
+    def stream(self):
+        """The (Numba) stream every frame runs on: record timing events on it."""
+        return self._stream
+
+    @property
+    def uses_graph(self) -> bool:
+        """Whether frames are replayed from a captured graph (after the first ``run``)."""
+        return self._graph is not None
+
+    # --- the frame, as launches only: no allocation after the first call, no host read -----------
+
+    def _launch_frame(self, stream) -> None:
+        n, ws, tpb, method = self.n, self.ws, self.tpb, self.method
+        off = StageTimer(enabled=False)
+        d_lo = ws.array("lo", (n, 3), np.float32)
+        d_hi = ws.array("hi", (n, 3), np.float32)
+        hashed = None
+        if method == "spatial-hash":
+            hashed = _hash_frame(ws, self.x0, self.x1, self.d_r, d_lo, d_hi, tpb["count"], off, stream=stream)
+        else:
+            swept_sphere_bounds[blocks_for(n, tpb["bounds"]), tpb["bounds"], stream](self.x0, self.x1, self.d_r,
+                                                                                     d_lo, d_hi)
+        frame = _Frame(self.x0, self.x1, self.d_r, d_lo, d_hi, self.table.d_off, self.table.d_nbr, None, hashed,
+                       ws.array("unused_pairs", (1, 2), np.int64), ws.array("unused_toi", 1, np.float32))
+        d_counts = ws.array("counts", n, np.int32)
+        _count_pass(method, frame, n, tpb, d_counts, stream=stream)
+        d_offsets = exclusive_scan(d_counts, n, workspace=ws, stream=stream)
+        self._slots = ws.array("slots", (self.capacity, 2), np.int64)
+        self._toi = ws.array("toi", self.capacity, np.float32)
+        _emit_pass(method, frame, n, 0, tpb, d_offsets, self._slots, self._toi, self._status, stream=stream)
+
+    def _capture(self) -> None:
+        builder = self._dev.create_graph_builder()
+        builder.begin_building("relaxed")
+        try:
+            self._launch_frame(builder)
+        finally:
+            built = builder.end_building()
+        self._graph = built.complete()
+        self._graph.upload(self._core_stream)
+        self.captures += 1
+
+    def _replay(self) -> None:
+        self._status = self.ws.status()
+        if self._graph is not None:
+            self._graph.launch(self._core_stream)
+        else:
+            self._launch_frame(self._stream)
+        self._stream.synchronize()
+
+    # --- the public step -------------------------------------------------------------------------
+
+    def run(self, x0=None, x1=None) -> DeviceDetectResult:
+        """Detect on the current contents of ``x0``/``x1`` (or copy the given arrays in first).
+
+        Returns a ``DeviceDetectResult`` whose arrays live in this object (the next run overwrites them).
+        """
+        for name, src, dst in (("x0", x0, self.x0), ("x1", x1, self.x1)):
+            if src is None:
+                continue
+            if is_device_array(src):
+                src = as_device_points(name, src)
+            else:
+                src = np.ascontiguousarray(as_points(name, src), dtype=np.float32)
+            if src.shape != (self.n, 3):
+                raise ValueError(f"{name} must have shape ({self.n}, 3), got {src.shape}")
+            dst.copy_to_device(src, stream=self._stream)
+        self._replay()
+        if self._status[STATUS_OVERFLOW]:
+            # not returned: grow to fit this frame with room to spare and rerun it eagerly (which allocates
+            # the bigger output outside any capture); the graph is captured again below
+            m = int(self._status[STATUS_TOTAL])
+            self.capacity = max(m + m // 4, 2 * self.capacity)
+            self._graph = None
+            self._status = self.ws.status()
+            self._launch_frame(self._stream)
+            self._stream.synchronize()
+        if self._graph is None and self._device_api is not None:
+            try:
+                self._capture()
+            except Exception as exc:  # keep working eagerly, and say why
+                self._device_api, self._graph = None, None
+                self.why_eager = f"capture failed: {type(exc).__name__}: {exc}"[:300]
+        m = int(self._status[STATUS_TOTAL])
+        raise_on_bad_status(self._status, self.method)
+        return DeviceDetectResult(self._slots[:m], self._toi[:m], m, {}, self.method, device_name())

@@ -1,0 +1,142 @@
+"""The captured frame (``kernels.frame_graph``) and the emit passes' status flags it relies on.
+
+In the simulator ``DetectGraph`` launches its stages eagerly (no graphs there), so these
+tests check the fixed-capacity pipeline, the overflow regrowth and the flags; the capture
+itself is checked on a GPU only.
+"""
+
+import numpy as np
+import pytest
+from numba import cuda
+
+import kernels
+from kernels.emit import STATUS_MISMATCH, STATUS_OVERFLOW, STATUS_SIZE, STATUS_TOTAL, emit_direct
+from kernels.frame_graph import GRAPH_METHODS, DetectGraph
+from kernels.inputs import blocks_for
+
+from conftest import random_motion, skip_on_cudasim, sparse_box
+
+
+def device_frame(rng, n, step=0.04):
+    x0, x1 = random_motion(rng, n, box=sparse_box(n, per_50=0.3), step=step)
+    return x0.astype(np.float32), x1.astype(np.float32)
+
+
+def detect_on_device(x0, x1, radius, method, exclude=None):
+    """What DetectGraph must match: detect on the same float32 device inputs (no centring)."""
+    return kernels.detect(cuda.to_device(x0), cuda.to_device(x1), radius, method=method, exclude=exclude,
+                          output="device").to_host()
+
+
+def assert_same(got, want):
+    np.testing.assert_array_equal(got.candidates, want.candidates)
+    np.testing.assert_array_equal(got.pairs, want.pairs)
+    np.testing.assert_array_equal(got.toi, want.toi)
+
+
+@pytest.mark.parametrize("method", GRAPH_METHODS)
+def test_graph_frames_match_detect_and_grow_past_the_capacity(rng, method):
+    n = int(rng.integers(70, 140)) | 1  # odd, and not a multiple of any block size
+    radius = rng.uniform(0.04, 0.06, n).astype(np.float32)
+    springs = np.stack([np.arange(0, n - 1, 3), np.arange(1, n, 3)], 1)
+    graph = DetectGraph(n, radius, method, exclude=springs, capacity=3)  # far too small: must grow
+    for frame in range(2):
+        x0, x1 = device_frame(rng, n)
+        want = detect_on_device(x0, x1, radius, "balanced", springs)
+        assert len(want.candidates) > 3 * (frame + 1), "the frame must overflow the first capacity"
+        got = graph.run(x0, x1)
+        assert got.m == len(want.candidates)
+        assert_same(got.to_host(), want)
+    assert graph.capacity >= len(want.candidates)
+
+
+def test_graph_reruns_on_its_own_buffers_and_takes_device_inputs(rng):
+    n = 101
+    x0, x1 = device_frame(rng, n)
+    graph = DetectGraph(n, 0.05, "spatial-hash")
+    first = graph.run(cuda.to_device(x0), cuda.to_device(x1)).to_host()
+    assert_same(first, detect_on_device(x0, x1, 0.05, "spatial-hash"))
+    # a simulation loop writes the next positions straight into the graph's inputs
+    x2 = (x1 + rng.normal(0, 0.03, x1.shape)).astype(np.float32)
+    graph.x0.copy_to_device(x1)
+    graph.x1.copy_to_device(x2)
+    assert_same(graph.run().to_host(), detect_on_device(x1, x2, 0.05, "spatial-hash"))
+
+
+def test_graph_rejects_what_it_cannot_capture(rng):
+    with pytest.raises(ValueError, match="captures only"):
+        DetectGraph(10, 0.1, "balanced")  # the paper's emit needs m threads: a host decision
+    with pytest.raises(ValueError, match="captures only"):
+        DetectGraph(10, 0.1, "hierarchy")
+    with pytest.raises(ValueError, match="n must be"):
+        DetectGraph(1, 0.1)
+    with pytest.raises(ValueError, match="capacity"):
+        DetectGraph(10, 0.1, capacity=0)
+    with pytest.raises(ValueError, match="prepared for"):
+        DetectGraph(10, 0.1, exclude=kernels.ExclusionTable([[0, 1]], 11))
+    graph = DetectGraph(10, 0.1)
+    with pytest.raises(ValueError, match=r"shape \(10, 3\)"):
+        graph.run(np.zeros((9, 3)), np.zeros((9, 3)))
+    with pytest.raises(ValueError, match="NaN or inf"):
+        graph.run(np.full((10, 3), np.nan), np.zeros((10, 3)))
+
+
+# --- the flags every emit pass shares -------------------------------------------------------------
+
+def _emit_direct_with(offsets, capacity, lo, hi, x0, x1, radius):
+    n = lo.shape[0]
+    status = cuda.mapped_array(STATUS_SIZE, np.int64)
+    status[:] = 0
+    pairs = cuda.to_device(np.full((capacity, 2), -7, np.int64))
+    toi = cuda.to_device(np.full(capacity, -7.0, np.float32))
+    off, nbr = kernels.ExclusionTable([], n).d_off, kernels.ExclusionTable([], n).d_nbr
+    emit_direct[blocks_for(n, 32), 32](cuda.to_device(lo), cuda.to_device(hi), cuda.to_device(x0),
+                                        cuda.to_device(x1), cuda.to_device(radius), off, nbr,
+                                        cuda.to_device(offsets), pairs, toi, status)
+    cuda.synchronize()
+    return np.array(status), pairs.copy_to_host(), toi.copy_to_host()
+
+
+def _stage_buffers(rng, n):
+    x0, x1 = device_frame(rng, n, step=0.03)
+    res = kernels.detect(cuda.to_device(x0), cuda.to_device(x1), 0.05, method="balanced", keep_buffers=True)
+    b = res.buffers
+    return b, x0, x1, np.full(n, 0.05, np.float32)
+
+
+def test_emit_flags_an_overflow_and_writes_only_what_fits(rng):
+    n = 97
+    b, x0, x1, r = _stage_buffers(rng, n)
+    m = int(b["offsets"][n])
+    assert m > 10
+    capacity = m // 2
+    status, pairs, _ = _emit_direct_with(b["offsets"], capacity, b["lo"].astype(np.float32),
+                                         b["hi"].astype(np.float32), x0, x1, r)
+    assert status[STATUS_OVERFLOW] == 1 and status[STATUS_MISMATCH] == 0 and status[STATUS_TOTAL] == m
+    np.testing.assert_array_equal(pairs, b["slot_pairs"][:capacity])  # nothing past the capacity was attempted
+
+
+def test_emit_flags_a_count_that_pass_two_cannot_find(rng):
+    n = 83
+    b, x0, x1, r = _stage_buffers(rng, n)
+    offsets = b["offsets"].copy()
+    owner = int(np.flatnonzero(np.diff(offsets) > 0)[0])
+    offsets[owner + 1:] += 1  # pass 1 "counted" one hit more for this primitive than exists
+    status, _, _ = _emit_direct_with(offsets, int(offsets[n]), b["lo"].astype(np.float32),
+                                     b["hi"].astype(np.float32), x0, x1, r)
+    assert status[STATUS_MISMATCH] == 1 and status[STATUS_OVERFLOW] == 0
+    with pytest.raises(RuntimeError, match="different number"):
+        kernels.pipeline.raise_on_bad_status(status, "balanced-direct")
+
+
+@skip_on_cudasim
+@pytest.mark.parametrize("method", GRAPH_METHODS)
+def test_graph_is_captured_and_replayed_on_a_gpu(rng, method):
+    n = 3001
+    x0, x1 = device_frame(rng, n)
+    graph = DetectGraph(n, 0.05, method, capacity=8)
+    for _ in range(3):
+        got = graph.run(x0, x1).to_host()
+    assert graph.uses_graph, graph.why_eager
+    assert graph.captures == 1  # after the first frame, which overflowed and grew first
+    assert_same(got, detect_on_device(x0, x1, 0.05, method))
