@@ -20,6 +20,12 @@ v3    ``count_balanced_tiled_x2`` (this module)   register blocking: each thread
                                                   partner it reads from the tile against
                                                   both, so a shared-memory read serves
                                                   two tests
+v4    ``count_balanced_tiled_x4`` (this module)   every thread of the block reads the same
+                                                  tile element at once (a broadcast, not
+                                                  32 addresses), and tests it against the
+                                                  four consecutive primitives it owns; a
+                                                  range test only in tiles that straddle
+                                                  an owner's range ends
 ====  ==========================================  =========================================
 
 Why tiles work for the balanced rule: thread i tests partners i + 1 .. i + K_i
@@ -37,10 +43,17 @@ coalesced (a warp reads 32 consecutive boxes for each k) and hit L1, so the tile
 saves little traffic and adds barriers; what would pay next is register
 blocking (each thread testing a loaded partner against several own boxes).
 
-v3 is not a method of ``detect`` (pass 2 would need the same blocking); it is
-checked against the reference counts in ``tests/test_tuned.py`` and timed
-beside v1 and v2 by ``validation.bench`` (``count_versions``).  It was written
-after the H100 run above and has not run on a GPU yet.
+v3 and v4 are not methods of ``detect`` (pass 2 would need the same blocking);
+they are checked against the reference counts in ``tests/test_tuned.py`` and
+timed beside v1 and v2 by ``validation.bench`` (``count_versions``).
+
+Napkin math for v4 (why broadcast plus four owners): the roofline's test is
+about 18 instructions (6 additions standing in for loads, 6 comparisons, 5 ands,
+1 add).  v2 issues 6 shared loads per test, each touching 32 addresses; an SM
+serves one such warp-wide load per clock against four arithmetic instructions,
+so its loads alone cost as much as the whole roofline test.  v4 issues the same
+6 loads for 4 tests, and each is a broadcast, so the loads fall to 1.5 per test
+and the comparisons dominate, as in the roofline.
 
 ``emit_balanced_tiled`` is the direct emit (one thread per primitive, writing
 from its scan offset) with the same tiles.
@@ -53,6 +66,7 @@ from numba import cuda
 
 from .count import count_balanced, is_excluded, num_partners_balanced
 from .emit import check_found, writable_end, write_pair
+from ._backend import barrier_friendly_simulator
 from .inputs import blocks_for
 
 TPB_TILED = 128
@@ -224,8 +238,106 @@ def count_balanced_tiled_x2(lo, hi, excl_off, excl_nbr, counts):
         counts[i1] = hits1
 
 
+OWNED_V4 = 4  # primitives per thread in v4
+
+
+@cuda.jit(device=True, inline=True)
+def owned_hit(ax, ay, az, bx, by, bz, plx, ply, plz, phx, phy, phz, i, k, p, j, excl_off, excl_nbr, check_range):
+    """1 if owned box (a, b) of primitive i (k partners) and tile box (pl, ph) at unwrapped partner position p
+    (index j) are a candidate pair, else 0.  check_range=False where the whole tile lies in i's range."""
+    d = p - i
+    in_range = True
+    if check_range:
+        in_range = (d >= 1) & (d <= k)
+    if in_range & (ax <= phx) & (plx <= bx) & (ay <= phy) & (ply <= by) & (az <= phz) & (plz <= bz):
+        if not is_excluded(excl_off, excl_nbr, i, j):
+            return 1
+    return 0
+
+
+@cuda.jit(device=True, inline=True)
+def whole_tile_in_range(i, k, base, size):
+    return (base >= i + 1) & (base + size - 1 <= i + k)
+
+
+@cuda.jit
+def count_balanced_tiled_x4(lo, hi, excl_off, excl_nbr, counts):
+    """Pass 1, v4: thread t of block b owns the four consecutive primitives b * 4B + 4t .. + 3, and every
+    thread of the block reads the same tile element at the same time (a shared-memory broadcast)."""
+    tile = cuda.shared.array(0, dtype=np.float32)
+    size = cuda.blockDim.x
+    tid = cuda.threadIdx.x
+    b0 = cuda.blockIdx.x * OWNED_V4 * size
+    n = lo.shape[0]
+    i0 = b0 + OWNED_V4 * tid
+    i1 = i0 + 1
+    i2 = i0 + 2
+    i3 = i0 + 3
+    # inactive owners read a valid row and own no partners (k = 0)
+    k0 = num_partners_balanced(i0, n) if i0 < n else 0
+    k1 = num_partners_balanced(i1, n) if i1 < n else 0
+    k2 = num_partners_balanced(i2, n) if i2 < n else 0
+    k3 = num_partners_balanced(i3, n) if i3 < n else 0
+    r = min(i0, n - 1)
+    a0x, a0y, a0z, b0x, b0y, b0z = lo[r, 0], lo[r, 1], lo[r, 2], hi[r, 0], hi[r, 1], hi[r, 2]
+    r = min(i1, n - 1)
+    a1x, a1y, a1z, b1x, b1y, b1z = lo[r, 0], lo[r, 1], lo[r, 2], hi[r, 0], hi[r, 1], hi[r, 2]
+    r = min(i2, n - 1)
+    a2x, a2y, a2z, b2x, b2y, b2z = lo[r, 0], lo[r, 1], lo[r, 2], hi[r, 0], hi[r, 1], hi[r, 2]
+    r = min(i3, n - 1)
+    a3x, a3y, a3z, b3x, b3y, b3z = lo[r, 0], lo[r, 1], lo[r, 2], hi[r, 0], hi[r, 1], hi[r, 2]
+    reach = min(b0 + OWNED_V4 * size, n) - 1 + num_partners_balanced(0, n)
+    h0 = 0
+    h1 = 0
+    h2 = 0
+    h3 = 0
+    base = b0 + 1
+    while base <= reach:
+        load_tile(lo, hi, tile, base, tid, size, n)
+        # the common case: the whole tile lies inside all four owners' partner ranges, so no range tests
+        full = (whole_tile_in_range(i0, k0, base, size) & whole_tile_in_range(i3, k3, base, size)
+                & whole_tile_in_range(i1, k1, base, size) & whole_tile_in_range(i2, k2, base, size))
+        for e in range(size):
+            plx = tile[e]
+            ply = tile[size + e]
+            plz = tile[2 * size + e]
+            phx = tile[3 * size + e]
+            phy = tile[4 * size + e]
+            phz = tile[5 * size + e]
+            p = base + e
+            j = p - n if p >= n else p
+            if full:
+                h0 += owned_hit(a0x, a0y, a0z, b0x, b0y, b0z, plx, ply, plz, phx, phy, phz, i0, k0, p, j,
+                                excl_off, excl_nbr, False)
+                h1 += owned_hit(a1x, a1y, a1z, b1x, b1y, b1z, plx, ply, plz, phx, phy, phz, i1, k1, p, j,
+                                excl_off, excl_nbr, False)
+                h2 += owned_hit(a2x, a2y, a2z, b2x, b2y, b2z, plx, ply, plz, phx, phy, phz, i2, k2, p, j,
+                                excl_off, excl_nbr, False)
+                h3 += owned_hit(a3x, a3y, a3z, b3x, b3y, b3z, plx, ply, plz, phx, phy, phz, i3, k3, p, j,
+                                excl_off, excl_nbr, False)
+            else:
+                h0 += owned_hit(a0x, a0y, a0z, b0x, b0y, b0z, plx, ply, plz, phx, phy, phz, i0, k0, p, j,
+                                excl_off, excl_nbr, True)
+                h1 += owned_hit(a1x, a1y, a1z, b1x, b1y, b1z, plx, ply, plz, phx, phy, phz, i1, k1, p, j,
+                                excl_off, excl_nbr, True)
+                h2 += owned_hit(a2x, a2y, a2z, b2x, b2y, b2z, plx, ply, plz, phx, phy, phz, i2, k2, p, j,
+                                excl_off, excl_nbr, True)
+                h3 += owned_hit(a3x, a3y, a3z, b3x, b3y, b3z, plx, ply, plz, phx, phy, phz, i3, k3, p, j,
+                                excl_off, excl_nbr, True)
+        cuda.syncthreads()
+        base += size
+    if i0 < n:
+        counts[i0] = h0
+    if i1 < n:
+        counts[i1] = h1
+    if i2 < n:
+        counts[i2] = h2
+    if i3 < n:
+        counts[i3] = h3
+
+
 def launch_count_version(version: str, d_lo, d_hi, d_off, d_nbr, d_counts, threads_per_block: int = TPB_TILED):
-    """Run pass 1 as v1, v2 or v3 on prepared boxes (the harness behind tests and ``validation.bench``)."""
+    """Run pass 1 as one of ``COUNT_VERSIONS`` on prepared boxes (the harness behind tests and ``validation.bench``)."""
     n = d_lo.shape[0]
     tpb = int(threads_per_block)
     if version == "v1":
@@ -239,9 +351,13 @@ def launch_count_version(version: str, d_lo, d_hi, d_off, d_nbr, d_counts, threa
             d_lo, d_hi, d_off, d_nbr, d_lo, d_lo, radius, pairs, toi, d_counts)
     elif version == "v3":
         count_balanced_tiled_x2[blocks_for(n, 2 * tpb), tpb, 0, tile_bytes(tpb)](d_lo, d_hi, d_off, d_nbr, d_counts)
+    elif version == "v4":
+        with barrier_friendly_simulator():
+            count_balanced_tiled_x4[blocks_for(n, OWNED_V4 * tpb), tpb, 0, tile_bytes(tpb)](d_lo, d_hi, d_off, d_nbr,
+                                                                                          d_counts)
     else:
-        raise ValueError(f"version must be v1, v2 or v3, got {version!r}")
+        raise ValueError(f"version must be one of {COUNT_VERSIONS}, got {version!r}")
 
 
-COUNT_VERSIONS = ("v1", "v2", "v3")
+COUNT_VERSIONS = ("v1", "v2", "v3", "v4")
 _UNUSED: list = []

@@ -31,7 +31,7 @@ print(f"{cloth.nx} x {cloth.ny} grid: {len(tree.dims)} levels, sizes {tree.dims.
 lesson.pause("step the drape until the layers meet")
 
 # %% The flagged set as the upper layer comes down
-rows = []
+rows, agreed = [], 0
 for step in range(24):
     x0, x1 = cloth.step()
     res = kernels.detect(x0, x1, cloth.radius, method="hierarchy", exclude=cloth.exclusion,
@@ -39,8 +39,10 @@ for step in range(24):
     base = kernels.detect(x0, x1, cloth.radius, exclude=cloth.exclusion)
     if not np.array_equal(res.candidates, base.candidates) or not np.array_equal(res.pairs, base.pairs):
         check(False, f"step {step}: hierarchy finds exactly the all-pairs result")
+    agreed += 1
     rows.append((step, len(res.buffers["subset"]), len(res.candidates)))
-check(True, "hierarchy found exactly the all-pairs candidates and pairs at every step")
+check(agreed == 24 and max(r[2] for r in rows) > 0, "hierarchy found exactly the all-pairs candidates and pairs "
+      "at every step, and the layers met (some step has candidates)")
 print(" step | flagged particles | candidate pairs")
 for step, flagged, cand in rows[::3]:
     print(f" {step:4d} | {flagged:17d} | {cand:15d}")

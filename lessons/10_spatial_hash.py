@@ -54,7 +54,7 @@ print(cmp.summary())
 paper = kernels.detect(x0, x1, radius, method="balanced", exclude=springs)
 check(np.array_equal(paper.candidates, res.candidates) and np.array_equal(paper.toi, res.toi),
       "the spatial hash finds exactly the balanced passes' candidates and times")
-check(True, "spatial hash matches the float64 reference and the paper's method")
+check(len(res.candidates) > 0, "the frame has candidates, so the comparisons above compared something")
 
 # %% Benchmark: time per frame against n, all-pairs against the grid
 sizes = [lesson.n // 4, lesson.n // 2, lesson.n] if kernels.IS_SIMULATOR else [2000, 8000, 24000, 96000]

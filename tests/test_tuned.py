@@ -193,7 +193,7 @@ def test_warp_peer_matches_spatial_hash():
 
 @pytest.mark.parametrize("n, tpb", [(2, 4), (7, 4), (64, 16), (65, 16), (97, 8), (130, 32)])
 def test_count_versions_against_the_reference(rng, n, tpb):
-    """v1, v2 and v3 of pass 1 (kernels.count_tiled) give the float64 reference's balanced counts."""
+    """Every version of pass 1 (kernels.count_tiled: v1-v4) gives the float64 reference's balanced counts."""
     from kernels.count_tiled import COUNT_VERSIONS, launch_count_version
 
     x0, x1 = random_motion(rng, n, box=sparse_box(n, per_50=0.3), step=0.04)
