@@ -82,7 +82,7 @@ want = kernels.detect(cuda.to_device(x0), cuda.to_device(x1), radius, method="sp
 got = res.to_host()
 check(res.m > 16, "the first frame overflowed the capacity it started with, so the regrowth ran")
 check(np.array_equal(got.candidates, want.candidates) and np.array_equal(got.toi, want.toi),
-      "the captured frame finds exactly detect's candidates and times of impact")
+      "DetectGraph's frame finds exactly detect's candidates and times of impact")
 second = graph.run(x1, x0).to_host()  # the motion reversed: the same boxes, so the same candidates
 check(np.array_equal(second.candidates, want.candidates), "a second frame on the graph's own buffers agrees")
 

@@ -30,13 +30,16 @@ def test_bench_code_path(tmp_path):
     assert "only proves the code path" in out
     data = json.loads((tmp_path / "bench_simulator.json").read_text())
     methods = {r["method"] for r in data["records"] if "method" in r}
-    assert methods == set(__import__("kernels").METHODS) | {"hierarchy"}
+    from kernels.frame_graph import GRAPH_METHODS
+
+    assert methods == set(__import__("kernels").METHODS) | {"hierarchy", "spatial-hash+graph", "balanced-tiled+graph"}
+    assert {"spatial-hash", "balanced-tiled"} <= set(GRAPH_METHODS)
     peer_recs = [r for r in data["records"] if "peer" in r]
     assert {r["peer"] for r in peer_recs} == {"ckdtree", "ipctk", "fcl"} and all(r["agrees"] for r in peer_recs)
     assert any(s.get("peer") == "cupy" for s in data["runs"][0]["skipped"])  # no CuPy here: said, not hidden
     assert data["runs"][0]["simulator"] and data["runs"][0]["roofline"]["tests_per_s"] > 0
     assert data["runs"][0]["launch_cost"]["12_args_us"] > 0
     assert {r["leaf_size"] for r in data["runs"][0]["leaf_sweep"]} == {1, 4}
-    assert [v["version"] for v in data["runs"][0]["count_versions"] if "error" not in v] == ["v1", "v2", "v3"]
+    assert [v["version"] for v in data["runs"][0]["count_versions"] if "error" not in v] == ["v1", "v2", "v3", "v4"]
     assert all(r["candidates"] > 0 for r in data["records"])  # the folded sheet: every method found contacts
     assert (tmp_path / "bench_simulator.png").exists() and not (tmp_path / "bench.json").exists()

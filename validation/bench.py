@@ -370,7 +370,17 @@ def main(argv=None):
     ap.add_argument("--settle", type=int, default=None, help="cloth steps before the frame (default 30; 2 in sim)")
     ap.add_argument("--check-up-to", type=int, default=1_000_000, help="largest n checked against float64")
     ap.add_argument("--out", type=Path, default=Path("figures"))
+    ap.add_argument("--merge", type=Path, default=None,
+                    help="merge the runs of another bench.json (a device call's) into --out's, then stop")
     args = ap.parse_args(argv)
+    if args.merge:
+        other = json.loads(args.merge.read_text())
+        for run in other["runs"]:
+            recs = [r for r in other["records"] if r["device"] == run["device"] and r.get("scene") in run["scenes"]]
+            path = write(args.out, run, recs, sim=False)
+            print(f"merged {len(recs)} records of {run['device']} ({', '.join(run['scenes'])}, {run['date']}) "
+                  f"into {path}")
+        return
     sim = kernels.IS_SIMULATOR
     print(kernels.backend_description())
     if sim:
@@ -490,12 +500,19 @@ def main(argv=None):
 
 
 def write(out: Path, run: dict, records: list, sim: bool, with_plot: bool = True) -> Path:
-    """bench.json keeps one run per device (a new run of the same device replaces it); the simulator's its own file."""
+    """bench.json keeps the latest run of each device and scene: a new run replaces that device's records of the
+    scenes it ran (so one device call may run the curtain and the next the folded sheet); the simulator writes
+    its own file.  Every record keeps its date."""
     out.mkdir(parents=True, exist_ok=True)
     path = out / ("bench_simulator.json" if sim else "bench.json")
     data = json.loads(path.read_text()) if path.exists() and not sim else {"runs": [], "records": []}
-    data["runs"] = [r for r in data["runs"] if r["device"] != run["device"]] + [run]
-    data["records"] = [r for r in data["records"] if r["device"] != run["device"]] + records
+    scenes = set(run["scenes"])
+    for old in data["runs"]:  # an older run of this device keeps only the scenes this one did not run
+        if old["device"] == run["device"]:
+            old["scenes"] = [sc for sc in old.get("scenes", []) if sc not in scenes]
+    data["runs"] = [r for r in data["runs"] if r["device"] != run["device"] or r["scenes"]] + [run]
+    data["records"] = [r for r in data["records"]
+                       if r["device"] != run["device"] or r.get("scene", "curtain") not in scenes] + records
     path.write_text(json.dumps(data, indent=1))
     if with_plot:
         plot(data, out, run["device"], sim)
@@ -559,7 +576,8 @@ def plot(data: dict, out: Path, device: str, sim: bool) -> Path:
 def summary(data: dict, device: str) -> str:
     """What the run found, computed from its records (for the report), one line per scene and size."""
     recs = [r for r in data["records"] if r["device"] == device]
-    run = next(r for r in data["runs"] if r["device"] == device)
+    runs = [r for r in data["runs"] if r["device"] == device]
+    run = runs[-1]  # the latest: its roofline and launch cost
     lines = []
     for scene in sorted({r["scene"] for r in recs}):
         methods = [r for r in recs if r.get("method") and r["scene"] == scene]
@@ -580,7 +598,7 @@ def summary(data: dict, device: str) -> str:
             top = max(fr, key=lambda r: r["roofline_fraction"])
             lines.append(f"`{method}` count pass: up to {100 * top['roofline_fraction']:.0f}% of the measured "
                          f"AABB-test roofline ({roof:.3g} tests/s), {top['tests_per_s']:.3g} tests/s at n = {top['n']}")
-    for v in run.get("count_versions", []):
+    for v in [v for r in runs for v in r.get("count_versions", [])]:
         if "error" not in v:
             lines.append(f"count pass {v['version']} alone ({v['scene']}, n = {v['n']}): {v['count_ms']:.3f} ms, "
                          f"{100 * v['roofline_fraction']:.0f}% of the roofline")

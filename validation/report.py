@@ -448,22 +448,25 @@ def bench_markdown(out: Path) -> list[str]:
                 "run `python -m validation.bench` on a GPU.\n"]
     data = json.loads(path.read_text())
     s = ["### Beyond the paper: the benchmark (`python -m validation.bench`)\n"]
-    for run in data["runs"]:
-        device = run["device"]
+    for device in dict.fromkeys(r["device"] for r in data["runs"]):
+        runs = [r for r in data["runs"] if r["device"] == device]
         slug = re.sub(r"[^A-Za-z0-9]+", "_", device).strip("_")
         png = ROOT / "figures" / f"bench_{slug}.png"
         if png.exists() and out.resolve() != png.parent.resolve():
             shutil.copy(png, out / png.name)
-        s.append(f"Stored run: {device}, {run['date']} (source `figures/bench.json`), curtain frames with R = "
-                 f"{run['radius_over_L']} L after {run['settle_steps']} steps, medians of {run['repeats']} runs.\n")
+        for run in runs:
+            s.append(f"Stored run: {device}, {run['date']} (source `figures/bench.json`), "
+                     f"{' and '.join(run['scenes'])} frames with R = {run['radius_over_L']} L after "
+                     f"{run['settle_steps']} steps, medians of {run['repeats']} runs.\n")
         s.append(bench.summary(data, device) + "\n")
         s.append(bench.table([r for r in data["records"] if r["device"] == device]) + "\n")
         s.append(f"\n![benchmark]({png.name})\n\n*Figure: left, time per frame against n on {device} "
                  "(device_ms: inputs on the GPU, results left there; dashed: peers); right, the stages at the "
-                 "largest n (CUDA-event medians).*\n")
-        if run["skipped"]:
+                 "size nearest 24K (CUDA-event medians).*\n")
+        skipped = [k for run in runs for k in run["skipped"]]
+        if skipped:
             s.append("Skipped: " + "; ".join(f"{k.get('method') or k.get('peer')} at n = {k['n']} ({k['why']})"
-                                             for k in run["skipped"]) + ".\n")
+                                             for k in skipped) + ".\n")
     return s
 
 
