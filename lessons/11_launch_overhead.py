@@ -32,11 +32,12 @@ from kernels.frame_graph import DetectGraph
 from kernels.roofline import touch_one, touch_twelve
 from validation.fig12 import sheet_of
 
-lesson = Lesson(__doc__, default_n=60, gpu_n=24000)
+lesson = Lesson(__doc__, default_n=40, gpu_n=24000)
 radius = 0.4 * 0.01
+REPEATS = 2 if kernels.IS_SIMULATOR else 20  # the simulator pays seconds a frame
 
 
-def ms_of(fn, repeats=5):
+def ms_of(fn, repeats=REPEATS):
     """Median wall time of fn() with the GPU idle before and after (what the caller waits)."""
     times = []
     for _ in range(repeats):
@@ -50,7 +51,7 @@ def ms_of(fn, repeats=5):
 
 # %% Step 1: the cost of a launch that does nothing
 arrays = [cuda.to_device(np.ones(4, np.float32)) for _ in range(12)]
-launches = 10 if kernels.IS_SIMULATOR else 200
+launches = 4 if kernels.IS_SIMULATOR else 200
 touch_one[1, 32](arrays[0])
 touch_twelve[1, 32](*arrays)
 one = ms_of(lambda: [touch_one[1, 32](arrays[0]) for _ in range(launches)]) / launches
