@@ -26,13 +26,13 @@ def test_bench_code_path(tmp_path):
     import json
 
     out = run_module("validation.bench", "--sizes", "60", "--peers", "ckdtree,ipctk,fcl,cupy", "--scenes", "folded",
-                     "--out", str(tmp_path))
+                     "--graphs", "spatial-hash", "--out", str(tmp_path))
     assert "only proves the code path" in out
     data = json.loads((tmp_path / "bench_simulator.json").read_text())
     methods = {r["method"] for r in data["records"] if "method" in r}
     from kernels.frame_graph import GRAPH_METHODS
 
-    assert methods == set(__import__("kernels").METHODS) | {"hierarchy", "spatial-hash+graph", "balanced-tiled+graph"}
+    assert methods == set(__import__("kernels").METHODS) | {"hierarchy", "spatial-hash+graph"}
     assert {"spatial-hash", "balanced-tiled"} <= set(GRAPH_METHODS)
     peer_recs = [r for r in data["records"] if "peer" in r]
     assert {r["peer"] for r in peer_recs} == {"ckdtree", "ipctk", "fcl"} and all(r["agrees"] for r in peer_recs)

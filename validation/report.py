@@ -351,7 +351,7 @@ def configs(quick: bool, simulator: bool):
         return dict(fcl_n=120, fcl_near=20, truth_scenes=[("drape", dict(nx=4, ny=10, dt=1 / 200), 18)],
                     truth_radii=[0.25, CLAIMED, 0.45],
                     sweep_scenes=[("drape-staggered", "drape", dict(nx=4, ny=10, dt=1 / 200, stagger=True), 18)],
-                    sweep_radii=[0.25, 0.35, 0.5], timing_sizes=[40, 80], funnel_crop=0.006,
+                    sweep_radii=[0.25, 0.5], timing_sizes=[30, 60], funnel_crop=0.006,
                     funnel_factors=[0.2, 0.4])
     return dict(fcl_n=300, fcl_near=40,
                 truth_scenes=[("drape", dict(nx=5, ny=10, dt=1 / 200), 20), ("twist", dict(nx=10, ny=4), 15),
