@@ -65,19 +65,19 @@ MIN_CAPACITY = 1024
 
 
 def _graph_api():
-    """cuda.core's Device and GraphBuilder, or the reason they cannot be used."""
+    """cuda.core's (Device, StreamOptions), or None and the reason they cannot be used."""
     if IS_SIMULATOR:
         return None, "the CUDA simulator has no graphs"
     try:
-        from cuda.core import Device
+        from cuda.core import Device, StreamOptions
     except ImportError as exc:  # older cuda-python: the experimental namespace
         try:
-            from cuda.core.experimental import Device
+            from cuda.core.experimental import Device, StreamOptions
         except ImportError:
             return None, f"cuda.core is not importable ({exc})"
     if not hasattr(Device, "create_graph_builder"):
         return None, "this cuda.core has no GraphBuilder"
-    return Device, ""
+    return (Device, StreamOptions), ""
 
 
 class DetectGraph:
@@ -125,10 +125,13 @@ class DetectGraph:
         self._stream = cuda.stream() if IS_SIMULATOR or self._device_api is None else None
         self._core_stream = None
         if self._device_api is not None:
-            dev = self._device_api(cuda.get_current_device().id)
+            device_type, stream_options = self._device_api
+            dev = device_type(cuda.get_current_device().id)
             dev.set_current()
             self._dev = dev
-            self._core_stream = dev.create_stream()
+            # a blocking stream: it waits for work queued before it on the default stream (a simulation
+            # step that wrote the positions there), as every Numba launch without a stream does
+            self._core_stream = dev.create_stream(options=stream_options(nonblocking=False))
             self._stream = cuda.external_stream(int(self._core_stream.handle))
 
     @property
