@@ -36,6 +36,8 @@ Measured (NVIDIA H100, ``figures/bench.json``, 2026-12-13): 5.6 ms a frame for a
 million-particle curtain and 4.6 ms for a million-particle folded sheet; but
 2.9 ms at 24K as well, because each of its ten launches costs about 0.15-0.3 ms
 of Python whatever the size (the ``hash`` stage: 0.295 ms at 24K, 0.288 ms at 1M).
+``kernels.frame_graph.DetectGraph`` runs the same stages as one captured CUDA
+graph per frame, which removes that per-launch cost (lesson 11).
 """
 
 from __future__ import annotations
