@@ -306,6 +306,8 @@ def count_balanced_tiled_x4(lo, hi, excl_off, excl_nbr, counts):
             phz = tile[5 * size + e]
             p = base + e
             j = p - n if p >= n else p
+            # the two branches differ only in the literal check_range: each inlines to its own loop body,
+            # so the common one carries no range test at all (a runtime flag would leave it in)
             if full:
                 h0 += owned_hit(a0x, a0y, a0z, b0x, b0y, b0z, plx, ply, plz, phx, phy, phz, i0, k0, p, j,
                                 excl_off, excl_nbr, False)
