@@ -392,6 +392,7 @@ def main(argv=None):
     peer_names = [p for p in args.peers.split(",") if p]
     device = kernels.device_name()
     date = datetime.date.today().isoformat()
+    started = datetime.datetime.now().isoformat(timespec="seconds")
     records, skipped, history = [], [], {}
     sweep, leaves, versions = [], [], []
     try:
@@ -403,7 +404,7 @@ def main(argv=None):
     launch = launch_cost(20 if sim else 200)
     print(f"launch cost: {launch}")
     def run_record():
-        return {"device": device, "date": date, "simulator": sim, "repeats": repeats, "settle_steps": settle,
+        return {"device": device, "date": date, "started": started, "simulator": sim, "repeats": repeats, "settle_steps": settle,
                 "scenes": args.scenes.split(","), "radius_over_L": RADIUS_OVER_L, "roofline": peak,
                 "launch_cost": launch,
                 "block_sweep": sweep, "leaf_sweep": leaves, "count_versions": versions,
@@ -499,20 +500,22 @@ def main(argv=None):
         print("skipped:", s)
 
 
+def _record_key(r: dict) -> tuple:
+    return r["device"], r.get("scene", "curtain"), _who(r), r["n"]
+
+
 def write(out: Path, run: dict, records: list, sim: bool, with_plot: bool = True) -> Path:
-    """bench.json keeps the latest run of each device and scene: a new run replaces that device's records of the
-    scenes it ran (so one device call may run the curtain and the next the folded sheet); the simulator writes
-    its own file.  Every record keeps its date."""
+    """bench.json keeps, per device, scene, method (or peer) and n, the latest record; every record keeps its
+    date, and every run (with its roofline, launch cost and sweeps) is kept, so a short device call that
+    re-times a few methods replaces only those.  The simulator writes its own file."""
     out.mkdir(parents=True, exist_ok=True)
     path = out / ("bench_simulator.json" if sim else "bench.json")
     data = json.loads(path.read_text()) if path.exists() and not sim else {"runs": [], "records": []}
-    scenes = set(run["scenes"])
-    for old in data["runs"]:  # an older run of this device keeps only the scenes this one did not run
-        if old["device"] == run["device"]:
-            old["scenes"] = [sc for sc in old.get("scenes", []) if sc not in scenes]
-    data["runs"] = [r for r in data["runs"] if r["device"] != run["device"] or r["scenes"]] + [run]
-    data["records"] = [r for r in data["records"]
-                       if r["device"] != run["device"] or r.get("scene", "curtain") not in scenes] + records
+    same_run = lambda r: r["device"] == run["device"] and r["date"] == run["date"] and r.get("scenes") == run.get(  # noqa
+        "scenes") and r.get("started") == run.get("started")
+    data["runs"] = [r for r in data["runs"] if not same_run(r)] + [run]
+    new = {_record_key(r) for r in records}
+    data["records"] = [r for r in data["records"] if _record_key(r) not in new] + records
     path.write_text(json.dumps(data, indent=1))
     if with_plot:
         plot(data, out, run["device"], sim)
@@ -598,7 +601,10 @@ def summary(data: dict, device: str) -> str:
             top = max(fr, key=lambda r: r["roofline_fraction"])
             lines.append(f"`{method}` count pass: up to {100 * top['roofline_fraction']:.0f}% of the measured "
                          f"AABB-test roofline ({roof:.3g} tests/s), {top['tests_per_s']:.3g} tests/s at n = {top['n']}")
-    for v in [v for r in runs for v in r.get("count_versions", [])]:
+    latest_versions = {}
+    for v in [v for r in runs for v in r.get("count_versions", [])]:  # runs are in order: later ones win
+        latest_versions[(v["version"], v.get("scene"), v["n"])] = v
+    for v in latest_versions.values():
         if "error" not in v:
             lines.append(f"count pass {v['version']} alone ({v['scene']}, n = {v['n']}): {v['count_ms']:.3f} ms, "
                          f"{100 * v['roofline_fraction']:.0f}% of the roofline")
@@ -614,8 +620,10 @@ def summary(data: dict, device: str) -> str:
 
 
 def table(records: list) -> str:
-    lines = ["| scene | who | n | device_ms | total_ms | count ms | tests/s | roofline | candidates |",
-             "|---" * 9 + "|"]
+    """Markdown table of the records; a date column when they come from more than one day's runs."""
+    dated = len({r.get("date") for r in records}) > 1
+    lines = ["| scene | who | n | device_ms | total_ms | count ms | tests/s | roofline | candidates |"
+             + (" date |" if dated else ""), "|---" * (10 if dated else 9) + "|"]
     for r in sorted(records, key=lambda r: (r["scene"], r["n"], r.get("method") or "~" + r["peer"])):
         dev = f"{r['device_ms']:.3f}" if r.get("device_ms") is not None else "-"
         count = f"{r['stage_ms']['count']:.3f}" if "count" in r.get("stage_ms", {}) else "-"
@@ -623,9 +631,8 @@ def table(records: list) -> str:
         roof = f"{100 * r['roofline_fraction']:.0f}%" if r.get("roofline_fraction") else "-"
         cand = str(r["candidates"]) + ("" if r.get("agrees", True) else f" (expected {r['expected']})")
         lines.append(f"| {r['scene']} | {_who(r)} | {r['n']} | {dev} | {r['total_ms']:.3f} | {count} | {tps} | "
-                     f"{roof} | {cand} |")
+                     f"{roof} | {cand} |" + (f" {r.get('date', '')} |" if dated else ""))
     return "\n".join(lines)
-
 
 if __name__ == "__main__":
     main()
