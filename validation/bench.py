@@ -435,7 +435,7 @@ def main(argv=None):
                 skipped.append({"method": method, "scene": scene, "n": frame.n,
                                 "why": f"FAILED {type(exc).__name__}: {exc}"[:400]})
                 continue
-            rec.update(device=device, date=date, scene=scene, frame=frame.label)
+            rec.update(device=device, date=date, started=started, scene=scene, frame=frame.label)
             if rec["tests_per_s"]:
                 rec["roofline_fraction"] = rec["tests_per_s"] / peak["tests_per_s"]
             records.append(rec)
@@ -454,7 +454,7 @@ def main(argv=None):
                 skipped.append({"method": method + "+graph", "scene": scene, "n": frame.n,
                                 "why": f"FAILED {type(exc).__name__}: {exc}"[:400]})
                 continue
-            rec.update(device=device, date=date, scene=scene, frame=frame.label)
+            rec.update(device=device, date=date, started=started, scene=scene, frame=frame.label)
             records.append(rec)
             history[key] = (frame.n, max(rec["total_ms"], rec["wall_device_ms"]), method in ALL_PAIRS)
         for name in peer_names:
@@ -473,7 +473,7 @@ def main(argv=None):
                 skipped.append({"peer": name, "scene": scene, "n": frame.n,
                                 "why": f"{type(exc).__name__}: {exc}"[:300]})
                 continue
-            rec.update(device=device, date=date, scene=scene, frame=frame.label)
+            rec.update(device=device, date=date, started=started, scene=scene, frame=frame.label)
             records.append(rec)
             history[key] = (frame.n, rec["total_ms"], name == "cupy")
         if scene == "curtain" and (frame.n in (24000, 96000) or (sim and n_target == sizes[-1])):
@@ -621,7 +621,8 @@ def summary(data: dict, device: str) -> str:
 
 def table(records: list) -> str:
     """Markdown table of the records; a date column when they come from more than one day's runs."""
-    dated = len({r.get("date") for r in records}) > 1
+    when = lambda r: r.get("started", r.get("date", ""))[:16].replace("T", " ")  # noqa: E731
+    dated = len({when(r) for r in records}) > 1
     lines = ["| scene | who | n | device_ms | total_ms | count ms | tests/s | roofline | candidates |"
              + (" date |" if dated else ""), "|---" * (10 if dated else 9) + "|"]
     for r in sorted(records, key=lambda r: (r["scene"], r["n"], r.get("method") or "~" + r["peer"])):
@@ -631,7 +632,7 @@ def table(records: list) -> str:
         roof = f"{100 * r['roofline_fraction']:.0f}%" if r.get("roofline_fraction") else "-"
         cand = str(r["candidates"]) + ("" if r.get("agrees", True) else f" (expected {r['expected']})")
         lines.append(f"| {r['scene']} | {_who(r)} | {r['n']} | {dev} | {r['total_ms']:.3f} | {count} | {tps} | "
-                     f"{roof} | {cand} |" + (f" {r.get('date', '')} |" if dated else ""))
+                     f"{roof} | {cand} |" + (f" {when(r)} |" if dated else ""))
     return "\n".join(lines)
 
 if __name__ == "__main__":
