@@ -31,8 +31,9 @@ print(f"{cloth.nx} x {cloth.ny} grid: {len(tree.dims)} levels, sizes {tree.dims.
 lesson.pause("step the drape until the layers meet")
 
 # %% The flagged set as the upper layer comes down
+STEPS = 18 if kernels.IS_SIMULATOR else 24  # the layers meet between steps 9 and 15
 rows, agreed = [], 0
-for step in range(24):
+for step in range(STEPS):
     x0, x1 = cloth.step()
     res = kernels.detect(x0, x1, cloth.radius, method="hierarchy", exclude=cloth.exclusion,
                          grid=(cloth.nx, cloth.ny), leaf_size=2, keep_buffers=True)
@@ -41,7 +42,7 @@ for step in range(24):
         check(False, f"step {step}: hierarchy finds exactly the all-pairs result")
     agreed += 1
     rows.append((step, len(res.buffers["subset"]), len(res.candidates)))
-check(agreed == 24 and max(r[2] for r in rows) > 0, "hierarchy found exactly the all-pairs candidates and pairs "
+check(agreed == STEPS and max(r[2] for r in rows) > 0, "hierarchy found exactly the all-pairs candidates and pairs "
       "at every step, and the layers met (some step has candidates)")
 print(" step | flagged particles | candidate pairs")
 for step, flagged, cand in rows[::3]:
