@@ -22,9 +22,11 @@ The flags live in ``status``, three int64 entries every emit kernel shares:
 (``pairs.shape[0]``: a captured graph, ``kernels.frame_graph``, sizes its output
 before it knows m; those slots are then not written), and the direct emits'
 thread 0 writes ``status[STATUS_TOTAL]`` = m, so a caller that never read m
-before the emit learns it with the flags.  Both then run the exact swept-sphere test (``swept_sphere_toi``) and write the
-pair as (min, max) and its time of impact (``NO_CONTACT`` if the spheres never
-meet: the slot is an AABB candidate but not a collision).
+before the emit learns it with the flags.
+
+Both run the exact swept-sphere test (``swept_sphere_toi``) and write the pair
+as (min, max) and its time of impact (``NO_CONTACT`` if the spheres never meet:
+the slot is an AABB candidate but not a collision).
 """
 
 from __future__ import annotations

@@ -50,13 +50,11 @@ import numpy as np
 from numba import cuda
 
 from ._backend import IS_SIMULATOR, device_name
-from .bounds import TPB_BOUNDS, swept_sphere_bounds
-from .count_tiled import TPB_TILED
-from .count import TPB_COUNT
-from .emit import STATUS_OVERFLOW, STATUS_TOTAL, TPB_EMIT
-from .inputs import as_device_points, as_points, as_radii, blocks_for, is_device_array
+from .bounds import swept_sphere_bounds
+from .emit import STATUS_OVERFLOW, STATUS_TOTAL
+from .inputs import as_device_points, as_device_radii, as_points, as_radii, blocks_for, is_device_array
 from .pipeline import (DeviceDetectResult, ExclusionTable, Workspace, _count_pass, _emit_pass, _Frame, _hash_frame,
-                       raise_on_bad_status)
+                       block_sizes, raise_on_bad_status)
 from .scan import exclusive_scan
 from .timing import StageTimer
 
@@ -98,9 +96,7 @@ class DetectGraph:
             raise ValueError(f"n must be an integer >= 2, got {n!r}")
         if capacity is not None and (int(capacity) != capacity or capacity < 1):
             raise ValueError(f"capacity must be a positive integer, got {capacity!r}")
-        if threads_per_block is not None and (int(threads_per_block) != threads_per_block
-                                              or not 1 <= threads_per_block <= 1024):
-            raise ValueError(f"threads_per_block must be an integer in [1, 1024], got {threads_per_block!r}")
+        self.tpb = block_sizes(threads_per_block)
         self.n = n = int(n)
         self.method = method
         self.table = exclude if isinstance(exclude, ExclusionTable) else ExclusionTable(
@@ -109,16 +105,12 @@ class DetectGraph:
             raise ValueError(f"exclude was prepared for {self.table.n} particles, got {n}")
         self.ws = Workspace()
         if is_device_array(radius):
-            from .inputs import as_device_radii
-
             self.d_r = as_device_radii(radius, n)
         else:
             self.d_r = self.ws.radii(as_radii(radius, n), n)
         self.x0 = self.ws.array("x0", (n, 3), np.float32)
         self.x1 = self.ws.array("x1", (n, 3), np.float32)
         self.capacity = int(capacity or max(MIN_CAPACITY, 2 * n))
-        self.tpb = {k: int(threads_per_block or v) for k, v in
-                    (("bounds", TPB_BOUNDS), ("count", TPB_COUNT), ("emit", TPB_EMIT), ("tiled", TPB_TILED))}
         self._device_api, self.why_eager = _graph_api() if use_graph else (None, "use_graph=False")
         self._graph = None
         self.captures = 0  # how many times the frame was captured (1, plus one per capacity growth)
@@ -209,9 +201,7 @@ class DetectGraph:
             m = int(self._status[STATUS_TOTAL])
             self.capacity = max(m + m // 4, 2 * self.capacity)
             self._graph = None
-            self._status = self.ws.status()
-            self._launch_frame(self._stream)
-            self._stream.synchronize()
+            self._replay()
         if self._graph is None and self._device_api is not None:
             try:
                 self._capture()

@@ -162,6 +162,15 @@ class ExclusionTable:
         self.d_off, self.d_nbr = cuda.to_device(self.off), cuda.to_device(self.nbr)
 
 
+def block_sizes(threads_per_block: int | None) -> dict[str, int]:
+    """Each stage's block size: the module defaults, or ``threads_per_block`` for all (checked)."""
+    if threads_per_block is not None and (int(threads_per_block) != threads_per_block or threads_per_block < 1
+                                          or threads_per_block > 1024):
+        raise ValueError(f"threads_per_block must be an integer in [1, 1024], got {threads_per_block!r}")
+    return {k: int(threads_per_block or v) for k, v in
+            (("bounds", TPB_BOUNDS), ("count", TPB_COUNT), ("emit", TPB_EMIT), ("tiled", TPB_TILED))}
+
+
 def _empty_result(method: str, buffers: dict | None = None) -> DetectResult:
     return DetectResult(np.zeros((0, 2), np.int64), np.zeros((0, 2), np.int64), np.zeros(0, np.float64),
                         {}, method, device_name(), buffers or {})
@@ -220,9 +229,7 @@ def detect(x0, x1, radius, method: str = "balanced", exclude=None, *,
     else:
         table = None
         exclude = as_index_pairs("exclude", [] if exclude is None else exclude, max(n, 0))
-    if threads_per_block is not None and (int(threads_per_block) != threads_per_block or threads_per_block < 1
-                                          or threads_per_block > 1024):
-        raise ValueError(f"threads_per_block must be an integer in [1, 1024], got {threads_per_block!r}")
+    tpb = block_sizes(threads_per_block)
     tree = None
     if method == "hierarchy":
         if grid is None:
@@ -237,8 +244,6 @@ def detect(x0, x1, radius, method: str = "balanced", exclude=None, *,
             return DeviceDetectResult(ws.array("slots", (1, 2), np.int64)[:0], ws.array("toi", 1, np.float32)[:0],
                                       0, {}, method, device_name())
         return _empty_result(method)
-    tpb = {k: int(threads_per_block or v) for k, v in
-           (("bounds", TPB_BOUNDS), ("count", TPB_COUNT), ("emit", TPB_EMIT), ("tiled", TPB_TILED))}
 
     timer = StageTimer(enabled=stage_timing)
     timer.start()
@@ -344,8 +349,8 @@ def _count_pass(method: str, f: _Frame, n: int, tpb: dict, d_counts, stream=0) -
             f.lo, f.hi, *f.hashed, f.excl_off, f.excl_nbr, f.x0, f.x1, f.radius, f.unused_pairs, f.unused_toi,
             d_counts)
     elif method == "hierarchy":
-        count_balanced_mapped[blocks_for(n, tpb["count"]), tpb["count"], stream](f.lo, f.hi, f.ids, f.excl_off, f.excl_nbr,
-                                                                          d_counts)
+        count_balanced_mapped[blocks_for(n, tpb["count"]), tpb["count"], stream](
+            f.lo, f.hi, f.ids, f.excl_off, f.excl_nbr, d_counts)
     elif method == "balanced-tiled":
         with barrier_friendly_simulator():
             count_balanced_tiled[blocks_for(n, tpb["tiled"]), tpb["tiled"], stream, tile_bytes(tpb["tiled"])](
@@ -403,8 +408,8 @@ def _hash_frame(ws: Workspace, d_x0, d_x1, d_r, d_lo, d_hi, tpb: int, timer: Sta
     d_cell_size = ws.array("cell_size", 1, np.float64)
     d_bucket_count = ws.array("bucket_count", n_buckets, np.int32)
     with barrier_friendly_simulator():
-        bounds_and_cell_size[blocks, TPB_HASH, stream](d_x0, d_x1, d_r, d_lo, d_hi, d_block_max, d_done, d_cell_size,
-                                               d_bucket_count)
+        bounds_and_cell_size[blocks, TPB_HASH, stream](d_x0, d_x1, d_r, d_lo, d_hi, d_block_max, d_done,
+                                                       d_cell_size, d_bucket_count)
     timer.mark("bounds")
     d_cells = ws.array("cells", (n, 3), np.int32)
     d_bucket = ws.array("bucket", n, np.int32)
@@ -416,6 +421,6 @@ def _hash_frame(ws: Workspace, d_x0, d_x1, d_r, d_lo, d_hi, tpb: int, timer: Sta
     d_sorted_id = ws.array("sorted_id", n, np.int32)
     d_sorted_cells = ws.array("sorted_cells", (n, 3), np.int32)
     scatter_to_buckets[blocks_for(n, tpb), tpb, stream](d_bucket, d_rank, d_bucket_start, d_cells, d_sorted_id,
-                                               d_sorted_cells)
+                                                       d_sorted_cells)
     timer.mark("scatter")
     return d_cells, d_bucket_start, d_sorted_id, d_sorted_cells

@@ -404,8 +404,8 @@ def main(argv=None):
     launch = launch_cost(20 if sim else 200)
     print(f"launch cost: {launch}")
     def run_record():
-        return {"device": device, "date": date, "started": started, "simulator": sim, "repeats": repeats, "settle_steps": settle,
-                "scenes": args.scenes.split(","), "radius_over_L": RADIUS_OVER_L, "roofline": peak,
+        return {"device": device, "date": date, "started": started, "simulator": sim, "repeats": repeats,
+                "settle_steps": settle, "scenes": args.scenes.split(","), "radius_over_L": RADIUS_OVER_L, "roofline": peak,
                 "launch_cost": launch,
                 "block_sweep": sweep, "leaf_sweep": leaves, "count_versions": versions,
                 "skipped": skipped}
@@ -421,42 +421,35 @@ def main(argv=None):
                             "why": f"FAILED validation {type(exc).__name__}: {exc}"[:400]})
             continue
         print(f"{frame.label} (n={frame.n}): {summary}")
-        for method in args.methods.split(","):
-            key = (scene, method)
-            if predicted_s(history, key, frame.n, 3 * repeats + 4) > args.budget_s:
-                skipped.append({"method": method, "scene": scene, "n": frame.n,
-                                "why": f"predicted over {args.budget_s:.0f} s for its runs at this size "
-                                       "(all-pairs work grows as n^2)"})
-                continue
+        def measure(label: str, predicted: float, why_skipped: str, fn, all_pairs: bool):
+            """Time one method (or captured method) unless predicted too slow; record it or say why not."""
+            if predicted > args.budget_s:
+                skipped.append({"method": label, "scene": scene, "n": frame.n, "why": why_skipped})
+                return
             try:
-                rec = time_method(frame, method, expected, repeats)
+                rec = fn()
             except Exception as exc:  # recorded loudly, and the other methods still get measured
-                print(f"FAILED: {method} on {frame.label}: {type(exc).__name__}: {exc}")
-                skipped.append({"method": method, "scene": scene, "n": frame.n,
+                print(f"FAILED: {label} on {frame.label}: {type(exc).__name__}: {exc}")
+                skipped.append({"method": label, "scene": scene, "n": frame.n,
                                 "why": f"FAILED {type(exc).__name__}: {exc}"[:400]})
-                continue
+                return
             rec.update(device=device, date=date, started=started, scene=scene, frame=frame.label)
             if rec["tests_per_s"]:
                 rec["roofline_fraction"] = rec["tests_per_s"] / peak["tests_per_s"]
             records.append(rec)
-            history[key] = (frame.n, max(rec["total_ms"], rec["wall_device_ms"]), method in ALL_PAIRS)
+            history[(scene, label)] = (frame.n, max(rec["total_ms"], rec["wall_device_ms"]), all_pairs)
+
+        runs = 3 * repeats + 4
+        for method in args.methods.split(","):
+            measure(method, predicted_s(history, (scene, method), frame.n, runs),
+                    f"predicted over {args.budget_s:.0f} s for its runs at this size (all-pairs work grows as n^2)",
+                    lambda: time_method(frame, method, expected, repeats), method in ALL_PAIRS)
         for method in [m for m in args.graphs.split(",") if m]:
-            key = (scene, method + "+graph")
-            if max(predicted_s(history, (scene, method), frame.n, 3 * repeats + 4),
-                   predicted_s(history, key, frame.n, 3 * repeats + 4)) > args.budget_s:
-                skipped.append({"method": method + "+graph", "scene": scene, "n": frame.n,
-                                "why": f"predicted over {args.budget_s:.0f} s for its runs at this size"})
-                continue
-            try:
-                rec = time_graph(frame, method, repeats)
-            except Exception as exc:
-                print(f"FAILED: {method}+graph on {frame.label}: {type(exc).__name__}: {exc}")
-                skipped.append({"method": method + "+graph", "scene": scene, "n": frame.n,
-                                "why": f"FAILED {type(exc).__name__}: {exc}"[:400]})
-                continue
-            rec.update(device=device, date=date, started=started, scene=scene, frame=frame.label)
-            records.append(rec)
-            history[key] = (frame.n, max(rec["total_ms"], rec["wall_device_ms"]), method in ALL_PAIRS)
+            label = method + "+graph"
+            measure(label, max(predicted_s(history, (scene, method), frame.n, runs),
+                               predicted_s(history, (scene, label), frame.n, runs)),
+                    f"predicted over {args.budget_s:.0f} s for its runs at this size",
+                    lambda: time_graph(frame, method, repeats), method in ALL_PAIRS)
         for name in peer_names:
             key = (scene, "peer:" + name)
             peer_repeats = repeats if name in ("cupy", "warp") else max(3, min(repeats, 5))
