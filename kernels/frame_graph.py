@@ -22,8 +22,9 @@ work is tens of microseconds; the rest is host.
 3. the first ``run`` launches every stage eagerly (compiling them and touching
    every buffer), then records the same launches into a CUDA graph (stream
    capture through ``cuda.core``'s ``GraphBuilder``, which Numba launches
-   into); every later ``run`` replays the graph: one launch call for the
-   whole frame.
+   into, or, where that fails, the driver's ``cuStreamBeginCapture`` on the
+   frame's own stream; ``capture_api`` says which); every later ``run``
+   replays the graph: one launch call for the whole frame.
 
 A frame that overflows the capacity is not returned: the capacity grows to
 fit m, the graph is captured again and the frame rerun (the inputs are still
@@ -78,6 +79,45 @@ def _graph_api():
     return (Device, StreamOptions), ""
 
 
+class _DriverGraph:
+    """A graph captured from a stream with the driver API (cuda.bindings), replayed with ``launch(stream)``."""
+
+    def __init__(self, exec_handle, graph_handle):
+        self._exec, self._graph = exec_handle, graph_handle
+
+    @staticmethod
+    def _check(result):
+        from cuda.bindings import driver
+        err, *rest = result
+        if err != driver.CUresult.CUDA_SUCCESS:
+            raise RuntimeError(f"CUDA driver error {err.name}")
+        return rest[0] if rest else None
+
+    @classmethod
+    def capture(cls, core_stream, launch_frame) -> "_DriverGraph":
+        from cuda.bindings import driver
+        handle = driver.CUstream(int(core_stream.handle))
+        # relaxed: Numba may query the context while the stream records, which global mode would forbid
+        cls._check(driver.cuStreamBeginCapture(handle, driver.CUstreamCaptureMode.CU_STREAM_CAPTURE_MODE_RELAXED))
+        try:
+            launch_frame()
+        finally:
+            graph = cls._check(driver.cuStreamEndCapture(handle))
+        return cls(cls._check(driver.cuGraphInstantiate(graph, 0)), graph)
+
+    def launch(self, core_stream) -> None:
+        from cuda.bindings import driver
+        self._check(driver.cuGraphLaunch(self._exec, driver.CUstream(int(core_stream.handle))))
+
+    def __del__(self):
+        try:
+            from cuda.bindings import driver
+            driver.cuGraphExecDestroy(self._exec)
+            driver.cuGraphDestroy(self._graph)
+        except Exception:  # interpreter shutdown: the context is going anyway
+            pass
+
+
 class DetectGraph:
     """``detect`` for a fixed particle count, captured once and replayed each frame.
 
@@ -114,6 +154,7 @@ class DetectGraph:
         self._device_api, self.why_eager = _graph_api() if use_graph else (None, "use_graph=False")
         self._graph = None
         self.captures = 0  # how many times the frame was captured (1, plus one per capacity growth)
+        self.capture_api = None  # which of the two capture routes worked (see _capture)
         self._stream = cuda.stream() if IS_SIMULATOR or self._device_api is None else None
         self._core_stream = None
         if self._device_api is not None:
@@ -159,15 +200,34 @@ class DetectGraph:
         _emit_pass(method, frame, n, 0, tpb, d_offsets, self._slots, self._toi, self._status, stream=stream)
 
     def _capture(self) -> None:
+        """Record the frame's launches into a graph: through cuda.core's GraphBuilder, or, if this cuda.core or
+        Numba cannot launch into a builder, by driver stream capture on the frame's own stream."""
+        errors = []
+        for api, capture in (("cuda.core GraphBuilder", self._capture_with_builder),
+                             ("driver stream capture", self._capture_with_driver)):
+            try:
+                self._graph = capture()
+            except Exception as exc:
+                errors.append(f"{api}: {type(exc).__name__}: {exc}"[:200])
+                continue
+            self.capture_api = api
+            self.captures += 1
+            return
+        raise RuntimeError("; ".join(errors))
+
+    def _capture_with_builder(self):
         builder = self._dev.create_graph_builder()
         builder.begin_building("relaxed")
         try:
             self._launch_frame(builder)
         finally:
             built = builder.end_building()
-        self._graph = built.complete()
-        self._graph.upload(self._core_stream)
-        self.captures += 1
+        graph = built.complete()
+        graph.upload(self._core_stream)
+        return graph
+
+    def _capture_with_driver(self):
+        return _DriverGraph.capture(self._core_stream, lambda: self._launch_frame(self._stream))
 
     def _replay(self) -> None:
         self._status = self.ws.status()

@@ -138,5 +138,22 @@ def test_graph_is_captured_and_replayed_on_a_gpu(rng, method):
     for _ in range(3):
         got = graph.run(x0, x1).to_host()
     assert graph.uses_graph, graph.why_eager
+    print(f"{method}: captured through {graph.capture_api}")
     assert graph.captures == 1  # after the first frame, which overflowed and grew first
     assert_same(got, detect_on_device(x0, x1, 0.05, method))
+
+
+@skip_on_cudasim
+def test_driver_capture_route_matches_detect_on_a_gpu(rng, monkeypatch):
+    """The fallback route (driver stream capture) on its own: the builder route is made to fail."""
+    def no_builder(self):
+        raise RuntimeError("builder route disabled by the test")
+    monkeypatch.setattr(DetectGraph, "_capture_with_builder", no_builder)
+    n = 2087
+    x0, x1 = device_frame(rng, n)
+    graph = DetectGraph(n, 0.05, "spatial-hash", capacity=8)
+    for _ in range(3):
+        got = graph.run(x0, x1).to_host()
+    assert graph.uses_graph, graph.why_eager
+    assert graph.capture_api == "driver stream capture"
+    assert_same(got, detect_on_device(x0, x1, 0.05, "spatial-hash"))

@@ -212,6 +212,7 @@ def time_graph(frame: Frame, method: str, repeats: int) -> dict:
     return {"method": method + "+graph", "n": frame.n, "stage_ms": {"graph": device_ms}, "device_ms": device_ms,
             "wall_device_ms": wall_device_ms, "replay_ms": replay_ms, "total_ms": total_ms,
             "uses_graph": graph.uses_graph, "why_eager": graph.why_eager, "captures": graph.captures,
+            "capture_api": graph.capture_api,
             "capacity": graph.capacity, "count_tests": None, "tests_per_s": None,
             "candidates": len(got.candidates), "pairs": len(got.pairs), "repeats": repeats}
 
