@@ -556,12 +556,15 @@ def plot(data: dict, out: Path, device: str, sim: bool) -> Path:
         bottom = np.zeros(len(at))
         for c, k in enumerate(stages):
             v = np.array([r["stage_ms"].get(k, 0.0) for r in at])
-            ax.bar([r["method"] for r in at], v, bottom=bottom, label=k, color=plt.get_cmap("tab20").colors[c % 20])
+            ax.bar([r["method"] for r in at], v, bottom=bottom, label="whole frame (one graph)" if k == "graph" else k,
+                   color=plt.get_cmap("tab20").colors[c % 20])
             bottom += v
         ax.set_ylabel("ms (stacked stage medians, CUDA events)")
         ax.set_title(f"{scene}: where the time goes at n = {n_bar} (inputs on the device)", fontsize=9)
-        ax.tick_params(axis="x", rotation=25)
-        ax.legend(fontsize=7, ncol=2)
+        plt.setp(ax.get_xticklabels(), rotation=30, ha="right")
+        if len(bottom):
+            ax.set_ylim(0, 1.6 * bottom.max())  # headroom: the legend sits above the bars, never on them
+        ax.legend(fontsize=7, ncol=3, loc="upper left")
     fig.tight_layout()
     slug = "simulator" if sim else re.sub(r"[^A-Za-z0-9]+", "_", device).strip("_")
     path = out / f"bench_{slug}.png"
