@@ -26,6 +26,11 @@ v4    ``count_balanced_tiled_x4`` (this module)   every thread of the block read
                                                   four consecutive primitives it owns; a
                                                   range test only in tiles that straddle
                                                   an owner's range ends
+v5    ``count_balanced_tiled_x4_aos``             v4 with the tile as rows of six floats
+      (this module)                               read through unsigned indices: one
+                                                  address per partner, no negative-index
+                                                  wrap; the partner's index computed only
+                                                  on a hit
 ====  ==========================================  =========================================
 
 Why tiles work for the balanced rule: thread i tests partners i + 1 .. i + K_i
@@ -36,16 +41,39 @@ that falls in its own range: every partner box is read from global memory once
 per block instead of once per thread.  The tile is the block size (dynamic
 shared memory, 24 bytes a thread), so the block size can be swept.
 
-Measured (NVIDIA H100, ``figures/bench.json``, 2026-12-13): v2 beats v1 at 24K
-particles (count 1.77 against 2.44 ms) but not at 96K (15.3 against 13.3 ms);
-both stay at 16-25% of the AABB-test roofline.  v1's partner loads are already
-coalesced (a warp reads 32 consecutive boxes for each k) and hit L1, so the tile
-saves little traffic and adds barriers; what would pay next is register
-blocking (each thread testing a loaded partner against several own boxes).
+Measured (``figures/bench.json``, 2026-12-13; count pass alone, curtain frames, fraction of the
+measured AABB-test roofline):
 
-v3 and v4 are not methods of ``detect`` (pass 2 would need the same blocking);
+=======  =====================  =====================  =====================
+version  H200, 24K              H200, 96K              H100, 384K (pass 1
+                                                       of ``detect``)
+=======  =====================  =====================  =====================
+v1       2.30 ms, 7%            13.3 ms, 19%           25%
+v2       1.64 ms, 10%           15.2 ms, 17%           skipped
+v3       2.17 ms, 7%            14.2 ms, 18%           not run
+v4       4.58 ms, 3.5%          12.7 ms, 20%           not run
+v5       not run                not run                not run
+=======  =====================  =====================  =====================
+
+v2's tile saves little: v1's partner loads are already coalesced (a warp reads 32
+consecutive boxes for each k) and hit L1.  v4 was predicted to reach 50% at 384K
+and reached 20% at 96K, no better than v1.  The PTX says why
+(``NUMBA_ENABLE_CUDASIM=0 python -m validation.ptx_inner_loop`` compiles for sm_90
+without a GPU):
+Numba wraps every *signed* index for Python's negative indexing, a shift, an and
+and an add in 64 bits per load, so v4 spends 51 instructions (39 of them 64-bit)
+loading each tile partner before it tests it against its four owners, as many as
+the four tests themselves (about 13 each).  v5 reads the tile through unsigned
+indices: 14 instructions (3 of them 64-bit) per partner, the six loads at fixed
+offsets from one address.  With four tests of about 13, a partner then costs
+about 66 PTX instructions for four tests, 16.5 a test against the roofline's 19.4,
+so v5 is predicted to be bound by its comparisons, as the roofline is: at least
+50% at 96K and above (the roofline has no branches; v5 branches once a test).
+
+v3-v5 are not methods of ``detect`` (pass 2 would need the same blocking);
 they are checked against the reference counts in ``tests/test_tuned.py`` and
-timed beside v1 and v2 by ``validation.bench`` (``count_versions``).
+timed beside v1 and v2 by ``validation.bench`` (``count_versions``); v5's
+instruction counts are checked on its PTX by the same tests.
 
 Napkin math for v4 (why broadcast plus four owners): the roofline's test is
 about 18 instructions (6 additions standing in for loads, 6 comparisons, 5 ands,
@@ -53,7 +81,8 @@ about 18 instructions (6 additions standing in for loads, 6 comparisons, 5 ands,
 serves one such warp-wide load per clock against four arithmetic instructions,
 so its loads alone cost as much as the whole roofline test.  v4 issues the same
 6 loads for 4 tests, and each is a broadcast, so the loads fall to 1.5 per test
-and the comparisons dominate, as in the roofline.
+and the comparisons dominate, as in the roofline.  What this missed is the
+address arithmetic around each load, which v5 removes.
 
 ``emit_balanced_tiled`` is the direct emit (one thread per primitive, writing
 from its scan offset) with the same tiles.
@@ -62,7 +91,7 @@ from its scan offset) with the same tiles.
 from __future__ import annotations
 
 import numpy as np
-from numba import cuda
+from numba import cuda, uint32
 
 from .count import count_balanced, is_excluded, num_partners_balanced
 from .emit import check_found, writable_end, write_pair
@@ -338,6 +367,116 @@ def count_balanced_tiled_x4(lo, hi, excl_off, excl_nbr, counts):
         counts[i3] = h3
 
 
+# --- v5: v4 with its index arithmetic cut down ------------------------------------------------------
+
+OWNED_V5 = 4  # primitives per thread in v5
+
+
+@cuda.jit(device=True, inline=True)
+def load_tile_aos(lo, hi, tile, base, tid, n):
+    """Thread tid stages partner position base + tid (wrapped) as the six floats tile[6 tid .. 6 tid + 5]."""
+    j = (base + tid) % n
+    q = uint32(TILE_FIELDS) * uint32(tid)
+    tile[q] = lo[j, 0]
+    tile[q + uint32(1)] = lo[j, 1]
+    tile[q + uint32(2)] = lo[j, 2]
+    tile[q + uint32(3)] = hi[j, 0]
+    tile[q + uint32(4)] = hi[j, 1]
+    tile[q + uint32(5)] = hi[j, 2]
+    cuda.syncthreads()
+
+
+@cuda.jit(device=True, inline=True)
+def owned_hit_at(ax, ay, az, bx, by, bz, plx, ply, plz, phx, phy, phz, i, k, p, n, excl_off, excl_nbr, check_range):
+    """``owned_hit``, but the partner's index is worked out from its unwrapped position p only on a hit."""
+    in_range = True
+    if check_range:
+        d = p - i
+        in_range = (d >= 1) & (d <= k)
+    if in_range & (ax <= phx) & (plx <= bx) & (ay <= phy) & (ply <= by) & (az <= phz) & (plz <= bz):
+        j = p - n if p >= n else p
+        if not is_excluded(excl_off, excl_nbr, i, j):
+            return 1
+    return 0
+
+
+@cuda.jit
+def count_balanced_tiled_x4_aos(lo, hi, excl_off, excl_nbr, counts):
+    """Pass 1, v5: v4's ownership and broadcasts, with the tile as rows of six floats read through unsigned
+    indices (one address a partner, the six loads at fixed offsets from it) and the partner's index
+    computed only on a hit."""
+    tile = cuda.shared.array(0, dtype=np.float32)
+    size = cuda.blockDim.x
+    tid = cuda.threadIdx.x
+    b0 = cuda.blockIdx.x * OWNED_V5 * size
+    n = lo.shape[0]
+    i0 = b0 + OWNED_V5 * tid
+    i1 = i0 + 1
+    i2 = i0 + 2
+    i3 = i0 + 3
+    k0 = num_partners_balanced(i0, n) if i0 < n else 0
+    k1 = num_partners_balanced(i1, n) if i1 < n else 0
+    k2 = num_partners_balanced(i2, n) if i2 < n else 0
+    k3 = num_partners_balanced(i3, n) if i3 < n else 0
+    r = min(i0, n - 1)
+    a0x, a0y, a0z, b0x, b0y, b0z = lo[r, 0], lo[r, 1], lo[r, 2], hi[r, 0], hi[r, 1], hi[r, 2]
+    r = min(i1, n - 1)
+    a1x, a1y, a1z, b1x, b1y, b1z = lo[r, 0], lo[r, 1], lo[r, 2], hi[r, 0], hi[r, 1], hi[r, 2]
+    r = min(i2, n - 1)
+    a2x, a2y, a2z, b2x, b2y, b2z = lo[r, 0], lo[r, 1], lo[r, 2], hi[r, 0], hi[r, 1], hi[r, 2]
+    r = min(i3, n - 1)
+    a3x, a3y, a3z, b3x, b3y, b3z = lo[r, 0], lo[r, 1], lo[r, 2], hi[r, 0], hi[r, 1], hi[r, 2]
+    reach = min(b0 + OWNED_V5 * size, n) - 1 + num_partners_balanced(0, n)
+    h0 = 0
+    h1 = 0
+    h2 = 0
+    h3 = 0
+    base = b0 + 1
+    while base <= reach:
+        load_tile_aos(lo, hi, tile, base, tid, n)
+        full = (whole_tile_in_range(i0, k0, base, size) & whole_tile_in_range(i3, k3, base, size)
+                & whole_tile_in_range(i1, k1, base, size) & whole_tile_in_range(i2, k2, base, size))
+        for e in range(size):
+            # an unsigned index: Numba wraps a signed one for Python's negative indexing (a shift, an and
+            # and an add in 64 bits per load), which cost v4 more instructions than its tests
+            q = uint32(TILE_FIELDS) * uint32(e)
+            plx = tile[q]
+            ply = tile[q + uint32(1)]
+            plz = tile[q + uint32(2)]
+            phx = tile[q + uint32(3)]
+            phy = tile[q + uint32(4)]
+            phz = tile[q + uint32(5)]
+            p = base + e
+            if full:
+                h0 += owned_hit_at(a0x, a0y, a0z, b0x, b0y, b0z, plx, ply, plz, phx, phy, phz, i0, k0, p, n,
+                                   excl_off, excl_nbr, False)
+                h1 += owned_hit_at(a1x, a1y, a1z, b1x, b1y, b1z, plx, ply, plz, phx, phy, phz, i1, k1, p, n,
+                                   excl_off, excl_nbr, False)
+                h2 += owned_hit_at(a2x, a2y, a2z, b2x, b2y, b2z, plx, ply, plz, phx, phy, phz, i2, k2, p, n,
+                                   excl_off, excl_nbr, False)
+                h3 += owned_hit_at(a3x, a3y, a3z, b3x, b3y, b3z, plx, ply, plz, phx, phy, phz, i3, k3, p, n,
+                                   excl_off, excl_nbr, False)
+            else:
+                h0 += owned_hit_at(a0x, a0y, a0z, b0x, b0y, b0z, plx, ply, plz, phx, phy, phz, i0, k0, p, n,
+                                   excl_off, excl_nbr, True)
+                h1 += owned_hit_at(a1x, a1y, a1z, b1x, b1y, b1z, plx, ply, plz, phx, phy, phz, i1, k1, p, n,
+                                   excl_off, excl_nbr, True)
+                h2 += owned_hit_at(a2x, a2y, a2z, b2x, b2y, b2z, plx, ply, plz, phx, phy, phz, i2, k2, p, n,
+                                   excl_off, excl_nbr, True)
+                h3 += owned_hit_at(a3x, a3y, a3z, b3x, b3y, b3z, plx, ply, plz, phx, phy, phz, i3, k3, p, n,
+                                   excl_off, excl_nbr, True)
+        cuda.syncthreads()
+        base += size
+    if i0 < n:
+        counts[i0] = h0
+    if i1 < n:
+        counts[i1] = h1
+    if i2 < n:
+        counts[i2] = h2
+    if i3 < n:
+        counts[i3] = h3
+
+
 def launch_count_version(version: str, d_lo, d_hi, d_off, d_nbr, d_counts, threads_per_block: int = TPB_TILED):
     """Run pass 1 as one of ``COUNT_VERSIONS`` on prepared boxes (the harness behind tests and ``validation.bench``)."""
     n = d_lo.shape[0]
@@ -357,9 +496,13 @@ def launch_count_version(version: str, d_lo, d_hi, d_off, d_nbr, d_counts, threa
         with barrier_friendly_simulator():
             count_balanced_tiled_x4[blocks_for(n, OWNED_V4 * tpb), tpb, 0, tile_bytes(tpb)](d_lo, d_hi, d_off, d_nbr,
                                                                                           d_counts)
+    elif version == "v5":
+        with barrier_friendly_simulator():
+            count_balanced_tiled_x4_aos[blocks_for(n, OWNED_V5 * tpb), tpb, 0, tile_bytes(tpb)](d_lo, d_hi, d_off,
+                                                                                              d_nbr, d_counts)
     else:
         raise ValueError(f"version must be one of {COUNT_VERSIONS}, got {version!r}")
 
 
-COUNT_VERSIONS = ("v1", "v2", "v3", "v4")
+COUNT_VERSIONS = ("v1", "v2", "v3", "v4", "v5")
 _UNUSED: list = []

@@ -174,7 +174,8 @@ def test_reference_agrees_on_spatial_hash_scene_with_exclusions(rng):
 
 
 def test_warp_peer_matches_spatial_hash():
-    """The Warp HashGrid peer, where warp is installed (the GPU runs carry it), on Warp's CPU device."""
+    """The Warp HashGrid peer, where warp is installed (the GPU runs carry it): on Warp's CUDA device where
+    there is a GPU (the device the benchmark times it on), else on Warp's CPU device."""
     pytest.importorskip("warp")
     from kernels.inputs import centred_float32
     from validation.fig12 import sheet_of
@@ -184,7 +185,7 @@ def test_warp_peer_matches_spatial_hash():
     _, a, b = centred_float32(x0, x1)
     table = kernels.ExclusionTable(springs, len(a))
     ours = kernels.detect(a, b, 0.004, method="spatial-hash", exclude=table)
-    grid = WarpHashGrid(a, b, 0.004, table.off, table.nbr, device="cpu")
+    grid = WarpHashGrid(a, b, 0.004, table.off, table.nbr, device="cpu" if kernels.IS_SIMULATOR else "cuda")
     m = grid.run()
     got = grid.pairs.numpy()[:m]
     np.testing.assert_array_equal(got[np.lexsort((got[:, 1], got[:, 0]))], ours.candidates)
@@ -209,3 +210,21 @@ def test_count_versions_against_the_reference(rng, n, tpb):
         launch_count_version(version, cuda.to_device(lo), cuda.to_device(hi), table.d_off, table.d_nbr, d_counts, tpb)
         np.testing.assert_array_equal(d_counts.copy_to_host(), want, err_msg=version)
     assert n < 10 or want.sum() > 0
+
+
+def test_v5_spends_few_instructions_on_loading_a_partner():
+    """v5's point, checked on the PTX itself (compiled for sm_90 without a GPU, in a fresh interpreter):
+    the six loads of a tile partner share one address, where v4 wraps every signed index in 64 bits."""
+    import json
+    import os
+    import subprocess
+    import sys
+    env = dict(os.environ, NUMBA_ENABLE_CUDASIM="0")
+    out = subprocess.run([sys.executable, "-m", "validation.ptx_inner_loop", "--json"], env=env, capture_output=True,
+                         text=True, timeout=240, cwd=os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+    assert out.returncode == 0, out.stderr[-2000:]
+    counts = json.loads(out.stdout.split("JSON ", 1)[1])
+    assert counts["v4"]["shared_loads"] == counts["v5"]["shared_loads"] == 6
+    assert counts["v5"]["instructions"] * 2 < counts["v4"]["instructions"]
+    assert counts["v5"]["wide"] <= 4 < counts["v4"]["wide"]
+    assert 12 < counts["roofline_per_test"] < 30

@@ -309,8 +309,8 @@ def block_sweep(frame: Frame, repeats: int, sizes=(64, 128, 256, 512, 1024)) -> 
 
 
 def count_versions(frame: Frame, repeats: int, peak_tests_per_s: float) -> list[dict]:
-    """Pass 1 alone as v1, v2 and v3 (``kernels.count_tiled``), llm.c-style: each checked against v1's counts
-    (v1 is the validated ``balanced`` pass) before it is timed."""
+    """Pass 1 alone as every version in ``kernels.count_tiled.COUNT_VERSIONS``, llm.c-style: each checked against
+    v1's counts (v1 is the validated ``balanced`` pass) before it is timed."""
     from kernels.bounds import TPB_BOUNDS, swept_sphere_bounds
     from kernels.count_tiled import COUNT_VERSIONS, launch_count_version
     from kernels.inputs import blocks_for

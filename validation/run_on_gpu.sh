@@ -15,5 +15,6 @@ if ls .whl/*.whl >/dev/null 2>&1; then
 fi
 export PYTHONPATH=${PYTHONPATH:-$PWD}
 nvidia-smi --query-gpu=name,clocks.sm,clocks.max.sm,memory.total --format=csv
-[ -n "$GPU_TESTS" ] && timeout ${TEST_TIMEOUT:-150} python3 -m pytest -q -x -p no:cacheprovider ${GPU_TEST_FILES:-tests/test_frame_graph.py tests/test_tuned.py} 2>&1 | tail -15
+[ -n "$GPU_TESTS" ] && timeout ${TEST_TIMEOUT:-150} python3 -m pytest -q -p no:cacheprovider -rfs --tb=line -W ignore \
+  ${GPU_TEST_FILES:-tests/test_frame_graph.py tests/test_tuned.py} 2>&1 | tail -25
 timeout ${BENCH_TIMEOUT:-560} python3 -m validation.bench --out "$out" "$@" 2>&1 | tee "$out/bench_log.txt"

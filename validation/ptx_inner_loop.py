@@ -1,0 +1,114 @@
+"""How many instructions the tiled count passes spend per partner before their first box test.
+
+    NUMBA_ENABLE_CUDASIM=0 python -m validation.ptx_inner_loop   (no GPU needed: it compiles PTX for sm_90)
+
+Reads the PTX Numba generates for the shared-memory count versions (``kernels/count_tiled.py``)
+and counts, in the loop over a tile's partners, the instructions from the loop's head to the first
+comparison: the loads of the partner's box and their address arithmetic.  v4 spends most of its
+instructions there, because Numba wraps every signed index for Python's negative indexing (a shift,
+an and and an add, all in 64 bits, per load); v5 reads the tile through unsigned indices, so the six
+loads share one address at fixed offsets.  Also prints the roofline kernel's instructions per test.
+
+PTX is not SASS (ptxas fuses and schedules further), but the counts show where a version's
+instructions go without a GPU, which is how v5 was written when no device machine could be had.
+
+Compiling without a GPU needs one trick: Numba asks the current device for its compute capability
+when it types a call to a device function; ``_compile_without_a_gpu`` answers (9, 0) for it.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import sys
+
+# the versions that load a partner's whole box before testing it (v2 interleaves its loads with the tests)
+KERNELS = {"v3": "count_balanced_tiled_x2", "v4": "count_balanced_tiled_x4", "v5": "count_balanced_tiled_x4_aos"}
+INSTRUCTION = re.compile(r"^\s+(@%p\d+\s+)?([a-z][a-z0-9._]*)")
+WIDE = re.compile(r"\.(s64|u64|b64)\b")
+
+
+def _compile_without_a_gpu():
+    if os.environ.get("NUMBA_ENABLE_CUDASIM") != "0":  # the simulator compiles nothing; kernels picks it without a GPU
+        raise RuntimeError("run it as NUMBA_ENABLE_CUDASIM=0 python -m validation.ptx_inner_loop (set before numba "
+                           "is imported: the simulator has no PTX)")
+    from numba import cuda  # noqa: F401  (imports numba.cuda.dispatcher)
+    dispatcher = sys.modules["numba.cuda.dispatcher"]
+    if not hasattr(dispatcher, "get_current_device"):
+        raise RuntimeError("this numba-cuda no longer looks up the device where expected; update the probe")
+
+    class Hopper:
+        compute_capability = (9, 0)
+
+    dispatcher.get_current_device = lambda: Hopper()
+
+
+def ptx_of(kernel_name: str, module: str = "kernels.count_tiled") -> str:
+    from numba import cuda, types
+    import importlib
+    kernel = getattr(importlib.import_module(module), kernel_name)
+    boxes = types.float32[:, :]
+    if module == "kernels.roofline":
+        sig = (boxes, types.int64, types.int64[:])
+    else:
+        sig = (boxes, boxes, types.int64[:], types.int32[:], types.int32[:])
+    ptx, _ = cuda.compile_ptx(kernel.py_func, sig, cc=(9, 0))
+    return ptx
+
+
+def instructions(lines: list[str]) -> list[str]:
+    out = []
+    for line in lines:
+        m = INSTRUCTION.match(line)
+        if m and not line.strip().startswith("//"):
+            out.append(line.strip())
+    return out
+
+
+def before_first_test(ptx: str) -> list[str]:
+    """The instructions from the head of the loop holding the first shared load to the first comparison."""
+    lines = ptx.splitlines()
+    first_load = next(k for k, line in enumerate(lines) if "ld.shared.f32" in line)
+    head = max(k for k in range(first_load) if lines[k].startswith("$L__BB"))
+    end = next(k for k in range(first_load, len(lines)) if "setp.gtu.f32" in lines[k] or "setp.le.f32" in lines[k])
+    return instructions(lines[head + 1:end])
+
+
+def per_test_in_roofline(ptx: str) -> float:
+    """The roofline's loop: instructions per box test (its tests are six comparisons each)."""
+    lines = ptx.splitlines()
+    first = next(k for k, line in enumerate(lines) if "setp.le.f32" in line)
+    head = max(k for k in range(first) if lines[k].startswith("$L__BB"))
+    label = lines[head].rstrip(":")
+    back = next(k for k in range(first, len(lines)) if re.search(r"bra\s+" + re.escape(label) + ";", lines[k]))
+    body = instructions(lines[head + 1:back + 1])
+    return len(body) / (sum("setp.le.f32" in i for i in body) / 6)
+
+
+def main(argv=None) -> dict:
+    import argparse
+    import json
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--json", action="store_true", help="print the counts as JSON only")
+    args = ap.parse_args(argv)
+    _compile_without_a_gpu()
+    result = {}
+    print("instructions per tile partner before its first box test (PTX, sm_90):")
+    print("| version | kernel | instructions | of them 64-bit | shared loads |")
+    print("|---|---|---|---|---|")
+    for version, name in KERNELS.items():
+        pre = before_first_test(ptx_of(name))
+        wide = sum(bool(WIDE.search(i)) for i in pre)
+        loads = sum("ld.shared" in i for i in pre)
+        result[version] = {"kernel": name, "instructions": len(pre), "wide": wide, "shared_loads": loads}
+        print(f"| {version} | `{name}` | {len(pre)} | {wide} | {loads} |")
+    roof = per_test_in_roofline(ptx_of("aabb_test_peak", "kernels.roofline"))
+    result["roofline_per_test"] = roof
+    print(f"roofline kernel: {roof:.1f} instructions per box test (6 of them additions standing in for loads)")
+    if args.json:
+        print("JSON " + json.dumps(result))
+    return result
+
+
+if __name__ == "__main__":
+    main()
