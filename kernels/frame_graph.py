@@ -12,6 +12,19 @@ Napkin math for a 24K frame of the spatial hash: it reads and writes about
 H100 moves in about 1 us; its walks do about 24K x 27 cell lookups.  The GPU
 work is tens of microseconds; the rest is host.
 
+Measured (NVIDIA H200, 2026-12-13, ``figures/bench.json``; the graph was
+captured through cuda.core's GraphBuilder): a 24K curtain frame of the spatial
+hash takes 0.341 ms with ``run()`` (its sync and the read of m included)
+against 2.00 ms launched eagerly, 5.9x; replayed back to back it costs 0.191 ms
+of GPU time.  At 1M, 3.44 ms against 5.08 ms.  So at 24K the host's share fell
+from 1.8 ms to 0.15 ms, and what is left is mostly the GPU's: 0.19 ms, several
+times the napkin math, spread over the frame's thirteen small kernels (each a
+few microseconds of launch latency and tail even inside a graph; the two
+multi-block scans take eight of them).  Fusing stages is the next step.  ``balanced-tiled``
+gains nothing from a graph on sparse frames: its direct emit re-walks all pairs
+whatever m is, where ``detect`` skips the emit when m = 0 (24K curtain: 3.21 ms
+captured against 2.25 ms eager).
+
 ``DetectGraph`` removes the host from the loop:
 
 1. the output is sized *before* the frame (``capacity`` slots, grown when a

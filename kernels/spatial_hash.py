@@ -37,7 +37,20 @@ million-particle curtain and 4.6 ms for a million-particle folded sheet; but
 2.9 ms at 24K as well, because each of its ten launches costs about 0.15-0.3 ms
 of Python whatever the size (the ``hash`` stage: 0.295 ms at 24K, 0.288 ms at 1M).
 ``kernels.frame_graph.DetectGraph`` runs the same stages as one captured CUDA
-graph per frame, which removes that per-launch cost (lesson 11).
+graph per frame, which removes that per-launch cost (lesson 11).  Measured on
+an NVIDIA H200 (2026-12-13), with inputs on the device:
+
+==================  ==============  ==============  =====================
+frame               eager           one graph       Warp ``HashGrid``
+==================  ==============  ==============  =====================
+curtain 24K         2.00 ms         0.341 ms        0.569 ms
+curtain 1M          5.08 ms         3.44 ms         6.25 ms
+folded 24K (dense)  2.61 ms         0.355 ms        0.582 ms
+folded 1M (dense)   3.19 ms         2.35 ms         7.01 ms
+==================  ==============  ==============  =====================
+
+Warp's query (``validation/peers_warp.py``) finds the same candidates; the
+graph's time includes its sync and the read of m.
 """
 
 from __future__ import annotations

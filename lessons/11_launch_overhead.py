@@ -121,3 +121,11 @@ lesson.save(fig, "11_launch_overhead.png")
 # ``python -m validation.bench`` times both on the benchmark frames (``+graph`` rows,
 # with ``replay_ms``: replays back to back, the GPU's own time per frame).  In the
 # simulator there are no graphs, so both lines measure the same Python launches.
+#
+# What the benchmark measured on an NVIDIA H200 (2026-12-13, ``figures/bench.json``):
+# an empty launch costs 38 us from Python with one array argument and 134 us with
+# twelve, so the eager 24K curtain frame took 2.00 ms, and as one graph 0.341 ms
+# (5.9x).  Of those 0.341 ms, 0.191 ms is GPU time: more than the napkin math's tens
+# of microseconds, because the frame is thirteen small kernels and each costs a few
+# microseconds of latency even inside a graph.  At 1M the two are 5.08 and 3.44 ms:
+# there the GPU's work is most of the frame, and the graph saves only the launches.
