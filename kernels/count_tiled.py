@@ -285,6 +285,28 @@ def owned_hit(ax, ay, az, bx, by, bz, plx, ply, plz, phx, phy, phz, i, k, p, j, 
 
 
 @cuda.jit(device=True, inline=True)
+def owner_box(lo, hi, i, n):
+    """(k, box) of owned primitive i: its partner count and its six bounds.  An owner past the end (i >= n)
+    reads a valid row and owns no partners (k = 0), so it tests nothing but still reaches every barrier."""
+    k = num_partners_balanced(i, n) if i < n else 0
+    r = min(i, n - 1)
+    return k, lo[r, 0], lo[r, 1], lo[r, 2], hi[r, 0], hi[r, 1], hi[r, 2]
+
+
+@cuda.jit(device=True, inline=True)
+def store_owned_counts(counts, i0, n, h0, h1, h2, h3):
+    """The counts of the four consecutive owners i0 .. i0 + 3 that exist."""
+    if i0 < n:
+        counts[i0] = h0
+    if i0 + 1 < n:
+        counts[i0 + 1] = h1
+    if i0 + 2 < n:
+        counts[i0 + 2] = h2
+    if i0 + 3 < n:
+        counts[i0 + 3] = h3
+
+
+@cuda.jit(device=True, inline=True)
 def whole_tile_in_range(i, k, base, size):
     return (base >= i + 1) & (base + size - 1 <= i + k)
 
@@ -302,19 +324,10 @@ def count_balanced_tiled_x4(lo, hi, excl_off, excl_nbr, counts):
     i1 = i0 + 1
     i2 = i0 + 2
     i3 = i0 + 3
-    # inactive owners read a valid row and own no partners (k = 0)
-    k0 = num_partners_balanced(i0, n) if i0 < n else 0
-    k1 = num_partners_balanced(i1, n) if i1 < n else 0
-    k2 = num_partners_balanced(i2, n) if i2 < n else 0
-    k3 = num_partners_balanced(i3, n) if i3 < n else 0
-    r = min(i0, n - 1)
-    a0x, a0y, a0z, b0x, b0y, b0z = lo[r, 0], lo[r, 1], lo[r, 2], hi[r, 0], hi[r, 1], hi[r, 2]
-    r = min(i1, n - 1)
-    a1x, a1y, a1z, b1x, b1y, b1z = lo[r, 0], lo[r, 1], lo[r, 2], hi[r, 0], hi[r, 1], hi[r, 2]
-    r = min(i2, n - 1)
-    a2x, a2y, a2z, b2x, b2y, b2z = lo[r, 0], lo[r, 1], lo[r, 2], hi[r, 0], hi[r, 1], hi[r, 2]
-    r = min(i3, n - 1)
-    a3x, a3y, a3z, b3x, b3y, b3z = lo[r, 0], lo[r, 1], lo[r, 2], hi[r, 0], hi[r, 1], hi[r, 2]
+    k0, a0x, a0y, a0z, b0x, b0y, b0z = owner_box(lo, hi, i0, n)
+    k1, a1x, a1y, a1z, b1x, b1y, b1z = owner_box(lo, hi, i1, n)
+    k2, a2x, a2y, a2z, b2x, b2y, b2z = owner_box(lo, hi, i2, n)
+    k3, a3x, a3y, a3z, b3x, b3y, b3z = owner_box(lo, hi, i3, n)
     reach = min(b0 + OWNED_V4 * size, n) - 1 + num_partners_balanced(0, n)
     h0 = 0
     h1 = 0
@@ -357,14 +370,7 @@ def count_balanced_tiled_x4(lo, hi, excl_off, excl_nbr, counts):
                                 excl_off, excl_nbr, True)
         cuda.syncthreads()
         base += size
-    if i0 < n:
-        counts[i0] = h0
-    if i1 < n:
-        counts[i1] = h1
-    if i2 < n:
-        counts[i2] = h2
-    if i3 < n:
-        counts[i3] = h3
+    store_owned_counts(counts, i0, n, h0, h1, h2, h3)
 
 
 # --- v5: v4 with its index arithmetic cut down ------------------------------------------------------
@@ -414,18 +420,10 @@ def count_balanced_tiled_x4_aos(lo, hi, excl_off, excl_nbr, counts):
     i1 = i0 + 1
     i2 = i0 + 2
     i3 = i0 + 3
-    k0 = num_partners_balanced(i0, n) if i0 < n else 0
-    k1 = num_partners_balanced(i1, n) if i1 < n else 0
-    k2 = num_partners_balanced(i2, n) if i2 < n else 0
-    k3 = num_partners_balanced(i3, n) if i3 < n else 0
-    r = min(i0, n - 1)
-    a0x, a0y, a0z, b0x, b0y, b0z = lo[r, 0], lo[r, 1], lo[r, 2], hi[r, 0], hi[r, 1], hi[r, 2]
-    r = min(i1, n - 1)
-    a1x, a1y, a1z, b1x, b1y, b1z = lo[r, 0], lo[r, 1], lo[r, 2], hi[r, 0], hi[r, 1], hi[r, 2]
-    r = min(i2, n - 1)
-    a2x, a2y, a2z, b2x, b2y, b2z = lo[r, 0], lo[r, 1], lo[r, 2], hi[r, 0], hi[r, 1], hi[r, 2]
-    r = min(i3, n - 1)
-    a3x, a3y, a3z, b3x, b3y, b3z = lo[r, 0], lo[r, 1], lo[r, 2], hi[r, 0], hi[r, 1], hi[r, 2]
+    k0, a0x, a0y, a0z, b0x, b0y, b0z = owner_box(lo, hi, i0, n)
+    k1, a1x, a1y, a1z, b1x, b1y, b1z = owner_box(lo, hi, i1, n)
+    k2, a2x, a2y, a2z, b2x, b2y, b2z = owner_box(lo, hi, i2, n)
+    k3, a3x, a3y, a3z, b3x, b3y, b3z = owner_box(lo, hi, i3, n)
     reach = min(b0 + OWNED_V5 * size, n) - 1 + num_partners_balanced(0, n)
     h0 = 0
     h1 = 0
@@ -467,14 +465,7 @@ def count_balanced_tiled_x4_aos(lo, hi, excl_off, excl_nbr, counts):
                                    excl_off, excl_nbr, True)
         cuda.syncthreads()
         base += size
-    if i0 < n:
-        counts[i0] = h0
-    if i1 < n:
-        counts[i1] = h1
-    if i2 < n:
-        counts[i2] = h2
-    if i3 < n:
-        counts[i3] = h3
+    store_owned_counts(counts, i0, n, h0, h1, h2, h3)
 
 
 def launch_count_version(version: str, d_lo, d_hi, d_off, d_nbr, d_counts, threads_per_block: int = TPB_TILED):

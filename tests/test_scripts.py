@@ -40,6 +40,9 @@ def test_bench_code_path(tmp_path):
     assert data["runs"][0]["simulator"] and data["runs"][0]["roofline"]["tests_per_s"] > 0
     assert data["runs"][0]["launch_cost"]["12_args_us"] > 0
     assert {r["leaf_size"] for r in data["runs"][0]["leaf_sweep"]} == {1, 4}
-    assert [v["version"] for v in data["runs"][0]["count_versions"] if "error" not in v] == ["v1", "v2", "v3", "v4"]
+    from kernels.count_tiled import COUNT_VERSIONS
+
+    assert COUNT_VERSIONS == ("v1", "v2", "v3", "v4", "v5")
+    assert [v["version"] for v in data["runs"][0]["count_versions"] if "error" not in v] == list(COUNT_VERSIONS)
     assert all(r["candidates"] > 0 for r in data["records"])  # the folded sheet: every method found contacts
     assert (tmp_path / "bench_simulator.png").exists() and not (tmp_path / "bench.json").exists()
