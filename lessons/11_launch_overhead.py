@@ -73,8 +73,8 @@ x0, x1 = x0.astype(np.float32), x1.astype(np.float32)
 table = kernels.ExclusionTable(springs, n)
 graph = DetectGraph(n, radius, "spatial-hash", exclude=table, capacity=16)
 res = graph.run(x0, x1)
-print(f"folded sheet, n = {n}: m = {res.m} candidate slots; capacity grew from 16 to {graph.capacity}; "
-      f"{'replayed from a CUDA graph' if graph.uses_graph else 'launched eagerly: ' + graph.why_eager}")
+how = f"replayed from a CUDA graph ({graph.capture_api})" if graph.uses_graph else "launched eagerly: " + graph.why_eager
+print(f"folded sheet, n = {n}: m = {res.m} candidate slots; capacity grew from 16 to {graph.capacity}; {how}")
 lesson.pause("check it against detect")
 
 # %% Correctness: the same slots and times as detect on the same inputs
@@ -123,7 +123,7 @@ lesson.save(fig, "11_launch_overhead.png")
 # simulator there are no graphs, so both lines measure the same Python launches.
 #
 # What the benchmark measured on an NVIDIA H200 (2026-12-13, ``figures/bench.json``):
-# an empty launch costs 38 us from Python with one array argument and 134 us with
+# an empty launch costs 30-38 us from Python with one array argument and 134 us with
 # twelve, so the eager 24K curtain frame took 2.00 ms, and as one graph 0.341 ms
 # (5.9x).  Of those 0.341 ms, 0.191 ms is GPU time: more than the napkin math's tens
 # of microseconds, because the frame is thirteen small kernels and each costs a few
