@@ -267,7 +267,7 @@ def count_balanced_tiled_x2(lo, hi, excl_off, excl_nbr, counts):
         counts[i1] = hits1
 
 
-OWNED_V4 = 4  # primitives per thread in v4
+OWNED_X4 = 4  # consecutive primitives a thread owns in v4 and v5 (owner_box, store_owned_counts: four)
 
 
 @cuda.jit(device=True, inline=True)
@@ -318,9 +318,9 @@ def count_balanced_tiled_x4(lo, hi, excl_off, excl_nbr, counts):
     tile = cuda.shared.array(0, dtype=np.float32)
     size = cuda.blockDim.x
     tid = cuda.threadIdx.x
-    b0 = cuda.blockIdx.x * OWNED_V4 * size
+    b0 = cuda.blockIdx.x * OWNED_X4 * size
     n = lo.shape[0]
-    i0 = b0 + OWNED_V4 * tid
+    i0 = b0 + OWNED_X4 * tid
     i1 = i0 + 1
     i2 = i0 + 2
     i3 = i0 + 3
@@ -328,7 +328,7 @@ def count_balanced_tiled_x4(lo, hi, excl_off, excl_nbr, counts):
     k1, a1x, a1y, a1z, b1x, b1y, b1z = owner_box(lo, hi, i1, n)
     k2, a2x, a2y, a2z, b2x, b2y, b2z = owner_box(lo, hi, i2, n)
     k3, a3x, a3y, a3z, b3x, b3y, b3z = owner_box(lo, hi, i3, n)
-    reach = min(b0 + OWNED_V4 * size, n) - 1 + num_partners_balanced(0, n)
+    reach = min(b0 + OWNED_X4 * size, n) - 1 + num_partners_balanced(0, n)
     h0 = 0
     h1 = 0
     h2 = 0
@@ -375,8 +375,6 @@ def count_balanced_tiled_x4(lo, hi, excl_off, excl_nbr, counts):
 
 # --- v5: v4 with its index arithmetic cut down ------------------------------------------------------
 
-OWNED_V5 = 4  # primitives per thread in v5
-
 
 @cuda.jit(device=True, inline=True)
 def load_tile_aos(lo, hi, tile, base, tid, n):
@@ -414,9 +412,9 @@ def count_balanced_tiled_x4_aos(lo, hi, excl_off, excl_nbr, counts):
     tile = cuda.shared.array(0, dtype=np.float32)
     size = cuda.blockDim.x
     tid = cuda.threadIdx.x
-    b0 = cuda.blockIdx.x * OWNED_V5 * size
+    b0 = cuda.blockIdx.x * OWNED_X4 * size
     n = lo.shape[0]
-    i0 = b0 + OWNED_V5 * tid
+    i0 = b0 + OWNED_X4 * tid
     i1 = i0 + 1
     i2 = i0 + 2
     i3 = i0 + 3
@@ -424,7 +422,7 @@ def count_balanced_tiled_x4_aos(lo, hi, excl_off, excl_nbr, counts):
     k1, a1x, a1y, a1z, b1x, b1y, b1z = owner_box(lo, hi, i1, n)
     k2, a2x, a2y, a2z, b2x, b2y, b2z = owner_box(lo, hi, i2, n)
     k3, a3x, a3y, a3z, b3x, b3y, b3z = owner_box(lo, hi, i3, n)
-    reach = min(b0 + OWNED_V5 * size, n) - 1 + num_partners_balanced(0, n)
+    reach = min(b0 + OWNED_X4 * size, n) - 1 + num_partners_balanced(0, n)
     h0 = 0
     h1 = 0
     h2 = 0
@@ -485,11 +483,11 @@ def launch_count_version(version: str, d_lo, d_hi, d_off, d_nbr, d_counts, threa
         count_balanced_tiled_x2[blocks_for(n, 2 * tpb), tpb, 0, tile_bytes(tpb)](d_lo, d_hi, d_off, d_nbr, d_counts)
     elif version == "v4":
         with barrier_friendly_simulator():
-            count_balanced_tiled_x4[blocks_for(n, OWNED_V4 * tpb), tpb, 0, tile_bytes(tpb)](d_lo, d_hi, d_off, d_nbr,
+            count_balanced_tiled_x4[blocks_for(n, OWNED_X4 * tpb), tpb, 0, tile_bytes(tpb)](d_lo, d_hi, d_off, d_nbr,
                                                                                           d_counts)
     elif version == "v5":
         with barrier_friendly_simulator():
-            count_balanced_tiled_x4_aos[blocks_for(n, OWNED_V5 * tpb), tpb, 0, tile_bytes(tpb)](d_lo, d_hi, d_off,
+            count_balanced_tiled_x4_aos[blocks_for(n, OWNED_X4 * tpb), tpb, 0, tile_bytes(tpb)](d_lo, d_hi, d_off,
                                                                                               d_nbr, d_counts)
     else:
         raise ValueError(f"version must be one of {COUNT_VERSIONS}, got {version!r}")

@@ -22,12 +22,6 @@ What you will learn:
 # partner's 6 loads, 6 comparisons, 5 ands, a select and an add.
 
 # %%
-import json
-import os
-import subprocess
-import sys
-from pathlib import Path
-
 import numpy as np
 from _common import Lesson, check, plt
 from numba import cuda
@@ -37,13 +31,13 @@ from kernels import reference
 from kernels.count_tiled import COUNT_VERSIONS, TPB_TILED, launch_count_version
 from validation.bench import _event_ms, roofline
 from validation.fig12 import sheet_of
+from validation.ptx_inner_loop import counts_from_a_fresh_interpreter
 
 lesson = Lesson(__doc__, default_n=97, gpu_n=4001)  # the check runs the float64 reference: O(n^2) on the CPU
 radius = 0.4 * 0.01
 REPEATS = 1 if kernels.IS_SIMULATOR else 20
 # the simulator runs a Python thread per CUDA thread and pays for each barrier: small blocks there
 TPB = 32 if kernels.IS_SIMULATOR else TPB_TILED
-ROOT = Path(__file__).resolve().parents[1]
 
 # %% Step 1: the ceiling
 peak = roofline(max(3, REPEATS))
@@ -74,11 +68,8 @@ lesson.pause("read the PTX")
 # ``validation.ptx_inner_loop`` compiles v3-v5 for sm_90 without a GPU and counts the
 # instructions each spends, per tile partner, before its first box test.  It runs in a
 # fresh interpreter because PTX needs the real compiler, not the simulator.
-probe = subprocess.run([sys.executable, "-m", "validation.ptx_inner_loop", "--json"], cwd=ROOT,
-                       env=dict(os.environ, NUMBA_ENABLE_CUDASIM="0"), capture_output=True, text=True, timeout=300)
-check(probe.returncode == 0, "the PTX probe ran" + ("" if probe.returncode == 0 else ": " + probe.stderr[-500:]))
-counts = json.loads(probe.stdout.split("JSON ", 1)[1])
-print(probe.stdout.split("JSON ", 1)[0])
+counts, table_text = counts_from_a_fresh_interpreter()
+print(table_text)
 # v4's 51 instructions for six loads: for ``tile[3 * size + e]`` with a signed e, Numba
 # emits the check Python's ``a[-1]`` needs (if the index is negative, add the length):
 # a shift, an and and an add, all in 64 bits, before every load.  v5 indexes with

@@ -194,7 +194,7 @@ def test_warp_peer_matches_spatial_hash():
 
 @pytest.mark.parametrize("n, tpb", [(2, 4), (7, 4), (64, 16), (65, 16), (97, 8), (130, 32)])
 def test_count_versions_against_the_reference(rng, n, tpb):
-    """Every version of pass 1 (kernels.count_tiled: v1-v4) gives the float64 reference's balanced counts."""
+    """Every version of pass 1 (kernels.count_tiled.COUNT_VERSIONS) gives the float64 reference's balanced counts."""
     from kernels.count_tiled import COUNT_VERSIONS, launch_count_version
 
     x0, x1 = random_motion(rng, n, box=sparse_box(n, per_50=0.3), step=0.04)
@@ -215,15 +215,9 @@ def test_count_versions_against_the_reference(rng, n, tpb):
 def test_v5_spends_few_instructions_on_loading_a_partner():
     """v5's point, checked on the PTX itself (compiled for sm_90 without a GPU, in a fresh interpreter):
     the six loads of a tile partner share one address, where v4 wraps every signed index in 64 bits."""
-    import json
-    import os
-    import subprocess
-    import sys
-    env = dict(os.environ, NUMBA_ENABLE_CUDASIM="0")
-    out = subprocess.run([sys.executable, "-m", "validation.ptx_inner_loop", "--json"], env=env, capture_output=True,
-                         text=True, timeout=240, cwd=os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-    assert out.returncode == 0, out.stderr[-2000:]
-    counts = json.loads(out.stdout.split("JSON ", 1)[1])
+    from validation.ptx_inner_loop import counts_from_a_fresh_interpreter
+
+    counts, _ = counts_from_a_fresh_interpreter(timeout_s=240)
     assert counts["v4"]["shared_loads"] == counts["v5"]["shared_loads"] == 6
     assert counts["v5"]["instructions"] * 2 < counts["v4"]["instructions"]
     assert counts["v5"]["wide"] <= 4 < counts["v4"]["wide"]

@@ -632,5 +632,6 @@ def table(records: list) -> str:
                      f"{roof} | {cand} |" + (f" {when(r)} |" if dated else ""))
     return "\n".join(lines)
 
+
 if __name__ == "__main__":
     main()

@@ -85,6 +85,21 @@ def per_test_in_roofline(ptx: str) -> float:
     return len(body) / (sum("setp.le.f32" in i for i in body) / 6)
 
 
+def counts_from_a_fresh_interpreter(timeout_s: float = 300) -> tuple[dict, str]:
+    """Run this probe in a new Python with the simulator off (PTX needs the real compiler, and a process that
+    imported Numba with the simulator on cannot switch); returns its counts and the table it printed."""
+    import json
+    import subprocess
+    from pathlib import Path
+    out = subprocess.run([sys.executable, "-m", "validation.ptx_inner_loop", "--json"],
+                         cwd=Path(__file__).resolve().parents[1], env=dict(os.environ, NUMBA_ENABLE_CUDASIM="0"),
+                         capture_output=True, text=True, timeout=timeout_s)
+    if out.returncode != 0:
+        raise RuntimeError(f"the PTX probe failed: {out.stderr[-2000:]}")
+    table, counts = out.stdout.split("JSON ", 1)
+    return json.loads(counts), table
+
+
 def main(argv=None) -> dict:
     import argparse
     import json
