@@ -5,8 +5,9 @@ GPU when the driver reports one, otherwise the CUDA simulator.
 """
 
 from ._backend import IS_SIMULATOR, backend_description, device_name  # noqa: F401  (must be first)
-from .pipeline import (METHODS, TOPOLOGY_METHODS, DetectResult, DeviceDetectResult, ExclusionTable,  # noqa: E402,F401
-                       Workspace, detect)
+from .detect import (GRAPH_METHODS, METHODS, TOPOLOGY_METHODS, DetectResult, DeviceDetectResult,  # noqa: E402,F401
+                     ExclusionTable, Workspace, detect)
 from .triangles import TriangleResult, detect_triangles  # noqa: E402,F401
 
-__all__ = ["detect", "DetectResult", "DeviceDetectResult", "Workspace", "ExclusionTable", "METHODS", "TOPOLOGY_METHODS", "detect_triangles", "TriangleResult", "IS_SIMULATOR", "device_name", "backend_description"]
+__all__ = ["detect", "DetectResult", "DeviceDetectResult", "Workspace", "ExclusionTable", "METHODS", "TOPOLOGY_METHODS",
+           "GRAPH_METHODS", "detect_triangles", "TriangleResult", "IS_SIMULATOR", "device_name", "backend_description"]

@@ -16,7 +16,7 @@ Two versions, same output:
 Both check that they find exactly the hits pass 1 counted and raise a flag
 otherwise (on a GPU an overrun would silently corrupt memory).
 
-The flags live in ``status``, three int64 entries every emit kernel shares:
+The flags live in the frame's ``status`` buffer (``kernels.status``):
 ``status[STATUS_MISMATCH]`` = 1 if pass 2 disagrees with pass 1,
 ``status[STATUS_OVERFLOW]`` = 1 if a slot lies past the output's capacity
 (``pairs.shape[0]``: a captured graph, ``kernels.frame_graph``, sizes its output
@@ -24,9 +24,10 @@ before it knows m; those slots are then not written), and the direct emits'
 thread 0 writes ``status[STATUS_TOTAL]`` = m, so a caller that never read m
 before the emit learns it with the flags.
 
-Both run the exact swept-sphere test (``swept_sphere_toi``) and write the pair
-as (min, max) and its time of impact (``NO_CONTACT`` if the spheres never meet:
-the slot is an AABB candidate but not a collision).
+Both run the swept-sphere test (``swept_sphere_toi``) with the pair's certified
+contact distance (R_i + R_j plus its float32 pad, ``kernels.precision``), and
+write the pair as (min, max) and its time of impact (``NO_CONTACT`` if the
+spheres never meet: the slot is an AABB candidate but not a collision).
 """
 
 from __future__ import annotations
@@ -34,13 +35,11 @@ from __future__ import annotations
 from numba import cuda
 
 from .count import is_candidate, is_candidate_mapped, num_partners_balanced, num_partners_unbalanced, partner
+from .precision import contact_distance_certified
+from .status import STATUS_MISMATCH, STATUS_OVERFLOW, STATUS_SIZE, STATUS_TOTAL  # noqa: F401  (re-exported)
 from .toi import swept_sphere_toi
 
 TPB_EMIT = 128
-STATUS_MISMATCH = 0
-STATUS_OVERFLOW = 1
-STATUS_TOTAL = 2
-STATUS_SIZE = 3
 
 
 @cuda.jit(device=True, inline=True)
@@ -83,7 +82,7 @@ def write_pair(x0, x1, radius, i, j, s, pairs, toi):
     b = max(i, j)
     pairs[s, 0] = a
     pairs[s, 1] = b
-    toi[s] = swept_sphere_toi(x0, x1, a, b, radius[a] + radius[b])
+    toi[s] = swept_sphere_toi(x0, x1, a, b, contact_distance_certified(x0, x1, radius, a, b))
 
 
 @cuda.jit

@@ -3,35 +3,23 @@
 ``detect`` issues each stage from Python: ten to fifteen kernel launches, a few
 small copies, and one read of the total m in the middle (to size the output)
 before the emit pass can start.  Each launch through Numba costs host time
-(argument marshalling, then the driver call): on the H100 run of 2026-12-13 a
-stage that does a few microseconds of GPU work took 0.15-0.3 ms, and a 24K
-frame cost 2.6-2.9 ms that way however little there was to find.
+(argument marshalling, then the driver call: tens to a hundred microseconds,
+``figures/PERF_NOTES.md`` has the measurements), whatever the GPU work.
 
 Napkin math for a 24K frame of the spatial hash: it reads and writes about
 24K x (24 + 24 + 12 + 12 + 8) bytes in its O(n) stages, about 2 MB, which an
 H100 moves in about 1 us; its walks do about 24K x 27 cell lookups.  The GPU
-work is tens of microseconds; the rest is host.
-
-Measured (NVIDIA H200, 2026-12-13, ``figures/bench.json``; the graph was
-captured through cuda.core's GraphBuilder): a 24K curtain frame of the spatial
-hash takes 0.341 ms with ``run()`` (its sync and the read of m included)
-against 2.00 ms launched eagerly, 5.9x; replayed back to back it costs 0.191 ms
-of GPU time.  At 1M, 3.44 ms against 5.08 ms.  So at 24K the host's share fell
-from 1.8 ms to 0.15 ms, and what is left is mostly the GPU's: 0.19 ms, several
-times the napkin math, spread over the frame's thirteen small kernels (each a
-few microseconds of launch latency and tail even inside a graph; the two
-multi-block scans take eight of them).  Fusing stages is the next step.  ``balanced-tiled``
-gains nothing from a graph on sparse frames: its direct emit re-walks all pairs
-whatever m is, where ``detect`` skips the emit when m = 0 (24K curtain: 3.21 ms
-captured against 2.25 ms eager).
+work is tens of microseconds; inside a graph each kernel still costs a few
+microseconds of latency, so the frame's floor is its number of kernels times
+that, and the rest of an eager frame is host.
 
 ``DetectGraph`` removes the host from the loop:
 
 1. the output is sized *before* the frame (``capacity`` slots, grown when a
    frame needs more), so no stage waits for the host to read m;
-2. the emit pass writes m and two flags (overflow, mismatch) into a tiny
-   buffer in mapped host memory (``kernels.emit``), read after one sync
-   without a copy call;
+2. the emit pass writes m and the flags (overflow, mismatch, bad input: see
+   ``kernels.status``) into a tiny buffer in mapped host memory, read after
+   one sync without a copy call;
 3. the first ``run`` launches every stage eagerly (compiling them and touching
    every buffer), then records the same launches into a CUDA graph (stream
    capture through ``cuda.core``'s ``GraphBuilder``, which Numba launches
@@ -47,11 +35,15 @@ in the graph's own buffers).  The results are the same set as ``detect``'s
 
 Inputs live in the graph's own buffers, because a graph replays fixed
 pointers: a simulation loop writes its positions into ``graph.x0`` and
-``graph.x1`` (or passes arrays to ``run``, which copies them in).
+``graph.x1`` (or passes arrays to ``run``, which loads them through the same
+input boundary as ``detect``: checked, centred on an origin kept from frame to
+frame, rounded once).  The frame itself is ``kernels.detect.launch_frame``, the
+same function ``detect`` runs, with a capacity instead of m.
 
-Only methods whose emit pass runs one thread per primitive can be captured
-(``GRAPH_METHODS``): the paper's emit needs m threads, a launch size only the
-host can choose, and ``hierarchy`` sizes its launches by the culled set.
+Only methods whose launch sizes depend on n alone can be captured
+(``GRAPH_METHODS``, from each method's ``graphable``): the paper's emit needs m
+threads, a launch size only the host can choose, and ``hierarchy`` sizes its
+launches by the culled set.
 
 In the CUDA simulator there are no graphs: ``run`` launches the same stages
 eagerly (``why_eager`` says so), so the tests check everything but the
@@ -64,15 +56,12 @@ import numpy as np
 from numba import cuda
 
 from ._backend import IS_SIMULATOR, device_name
-from .bounds import swept_sphere_bounds
-from .emit import STATUS_OVERFLOW, STATUS_TOTAL
-from .inputs import as_device_points, as_device_radii, as_points, as_radii, blocks_for, is_device_array
-from .pipeline import (DeviceDetectResult, ExclusionTable, Workspace, _count_pass, _emit_pass, _Frame, _hash_frame,
-                       block_sizes, raise_on_bad_status)
-from .scan import exclusive_scan
-from .timing import StageTimer
+from .detect import DeviceDetectResult, block_sizes, launch_frame
+from .frame import OriginTracker, frame_points, frame_radius
+from .methods import GRAPH_METHODS, Frame, get
+from .status import STATUS_OVERFLOW, STATUS_TOTAL, raise_on_bad_status
+from .workspace import ExclusionTable, Workspace
 
-GRAPH_METHODS: tuple[str, ...] = ("balanced-direct", "balanced-tiled", "spatial-hash")
 MIN_CAPACITY = 1024
 
 
@@ -138,31 +127,34 @@ class DetectGraph:
     method: one of ``GRAPH_METHODS``; exclude: index pairs or an ``ExclusionTable``;
     capacity: output slots to reserve at first (grown as needed; default max(1024, 2n));
     use_graph=False launches eagerly every frame (for comparison).
+
+    Host arrays given to ``run`` go through the same input boundary as ``detect``'s (checked,
+    centred, rounded once): the origin is kept from frame to frame while the bulk stays near it
+    (``kernels.frame.OriginTracker``), and each result carries the origin it used.  Device arrays
+    written into ``x0``/``x1`` are used as given and checked on the device.
     """
 
     def __init__(self, n: int, radius, method: str = "spatial-hash", exclude=None, *, capacity: int | None = None,
                  threads_per_block: int | None = None, use_graph: bool = True):
-        if method not in GRAPH_METHODS:
-            raise ValueError(f"DetectGraph captures only {GRAPH_METHODS} (their emit runs one thread per primitive); "
+        chosen = get(method)
+        if not chosen.graphable:
+            raise ValueError(f"DetectGraph captures only {GRAPH_METHODS} (their launch sizes depend on n alone); "
                              f"got {method!r}: use kernels.detect for it")
-        if int(n) != n or n < 2:
+        if isinstance(n, bool) or int(n) != n or n < 2:
             raise ValueError(f"n must be an integer >= 2, got {n!r}")
-        if capacity is not None and (int(capacity) != capacity or capacity < 1):
+        if capacity is not None and (isinstance(capacity, bool) or int(capacity) != capacity or capacity < 1):
             raise ValueError(f"capacity must be a positive integer, got {capacity!r}")
         self.tpb = block_sizes(threads_per_block)
         self.n = n = int(n)
         self.method = method
-        self.table = exclude if isinstance(exclude, ExclusionTable) else ExclusionTable(
-            [] if exclude is None else exclude, n)
-        if self.table.n != n:
-            raise ValueError(f"exclude was prepared for {self.table.n} particles, got {n}")
+        self._method = chosen
+        self.table = ExclusionTable.of(exclude, n)
         self.ws = Workspace()
-        if is_device_array(radius):
-            self.d_r = as_device_radii(radius, n)
-        else:
-            self.d_r = self.ws.radii(as_radii(radius, n), n)
+        self.d_r = frame_radius(radius, n, self.ws, on_device=True)
         self.x0 = self.ws.array("x0", (n, 3), np.float32)
         self.x1 = self.ws.array("x1", (n, 3), np.float32)
+        self.origin = np.zeros(3)  # of the coordinates now in x0 / x1
+        self._origins = OriginTracker()
         self.capacity = int(capacity or max(MIN_CAPACITY, 2 * n))
         self._device_api, self.why_eager = _graph_api() if use_graph else (None, "use_graph=False")
         self._graph = None
@@ -193,24 +185,10 @@ class DetectGraph:
     # --- the frame, as launches only: no allocation after the first call, no host read -----------
 
     def _launch_frame(self, stream) -> None:
-        n, ws, tpb, method = self.n, self.ws, self.tpb, self.method
-        off = StageTimer(enabled=False)
-        d_lo = ws.array("lo", (n, 3), np.float32)
-        d_hi = ws.array("hi", (n, 3), np.float32)
-        hashed = None
-        if method == "spatial-hash":
-            hashed = _hash_frame(ws, self.x0, self.x1, self.d_r, d_lo, d_hi, tpb["count"], off, stream=stream)
-        else:
-            swept_sphere_bounds[blocks_for(n, tpb["bounds"]), tpb["bounds"], stream](self.x0, self.x1, self.d_r,
-                                                                                     d_lo, d_hi)
-        frame = _Frame(self.x0, self.x1, self.d_r, d_lo, d_hi, self.table.d_off, self.table.d_nbr, None, hashed,
-                       ws.array("unused_pairs", (1, 2), np.int64), ws.array("unused_toi", 1, np.float32))
-        d_counts = ws.array("counts", n, np.int32)
-        _count_pass(method, frame, n, tpb, d_counts, stream=stream)
-        d_offsets = exclusive_scan(d_counts, n, workspace=ws, stream=stream)
-        self._slots = ws.array("slots", (self.capacity, 2), np.int64)
-        self._toi = ws.array("toi", self.capacity, np.float32)
-        _emit_pass(method, frame, n, 0, tpb, d_offsets, self._slots, self._toi, self._status, stream=stream)
+        frame = Frame(self.n, self.x0, self.x1, self.d_r, self.table.d_off, self.table.d_nbr, self._status, self.ws,
+                      self.tpb, stream=stream)
+        out = launch_frame(self._method, frame, capacity=self.capacity)
+        self._slots, self._toi = out.pairs, out.toi
 
     def _capture(self) -> None:
         """Record the frame's launches into a graph: through cuda.core's GraphBuilder, or, if this cuda.core or
@@ -252,21 +230,21 @@ class DetectGraph:
 
     # --- the public step -------------------------------------------------------------------------
 
+    def load(self, x0, x1) -> None:
+        """Copy a frame's positions into the graph's inputs through the input boundary (host arrays are checked
+        and centred on the graph's origin; device arrays are copied as given)."""
+        _, _, _, origin, _ = frame_points(x0, x1, self.ws, into=(self.x0, self.x1), n=self.n, origin=self._origins)
+        self.origin = origin
+
     def run(self, x0=None, x1=None) -> DeviceDetectResult:
-        """Detect on the current contents of ``x0``/``x1`` (or copy the given arrays in first).
+        """Detect on the current contents of ``x0``/``x1`` (or load the given arrays first).
 
         Returns a ``DeviceDetectResult`` whose arrays live in this object (the next run overwrites them).
         """
-        for name, src, dst in (("x0", x0, self.x0), ("x1", x1, self.x1)):
-            if src is None:
-                continue
-            if is_device_array(src):
-                src = as_device_points(name, src)
-            else:
-                src = np.ascontiguousarray(as_points(name, src), dtype=np.float32)
-            if src.shape != (self.n, 3):
-                raise ValueError(f"{name} must have shape ({self.n}, 3), got {src.shape}")
-            dst.copy_to_device(src, stream=self._stream)
+        if (x0 is None) != (x1 is None):
+            raise ValueError("run takes both x0 and x1, or neither (to detect on the graph's own buffers)")
+        if x0 is not None:
+            self.load(x0, x1)
         self._replay()
         if self._status[STATUS_OVERFLOW]:
             # not returned: grow to fit this frame with room to spare and rerun it eagerly (which allocates
@@ -283,4 +261,4 @@ class DetectGraph:
                 self.why_eager = f"capture failed: {type(exc).__name__}: {exc}"[:300]
         m = int(self._status[STATUS_TOTAL])
         raise_on_bad_status(self._status, self.method)
-        return DeviceDetectResult(self._slots[:m], self._toi[:m], m, {}, self.method, device_name())
+        return DeviceDetectResult(self._slots[:m], self._toi[:m], m, {}, self.method, device_name(), self.origin)

@@ -31,13 +31,39 @@ TPB_TREE = 128
 STACK = 64  # 3 entries per level at most; 64 covers grids far beyond 2^20 x 2^20
 
 
+def _is_integer(value) -> bool:
+    return isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_))
+
+
+def grid_shape(grid, n: int) -> tuple[int, int]:
+    """(nx, ny) of a cloth grid of n particles, or ValueError saying what is wrong with ``grid``."""
+    if grid is None:
+        raise ValueError("method 'hierarchy' needs the cloth's grid topology: pass grid=(nx, ny)")
+    try:
+        items = tuple(grid)
+    except TypeError:
+        raise ValueError(f"grid must be two positive integers (nx, ny), got {grid!r}") from None
+    if len(items) != 2 or not all(_is_integer(g) and g >= 1 for g in items):
+        raise ValueError(f"grid must be two positive integers (nx, ny), got {grid!r}")
+    nx, ny = (int(g) for g in items)
+    if nx * ny != n:
+        raise ValueError(f"grid {nx} x {ny} = {nx * ny} particles, but x0 has {n}")
+    return nx, ny
+
+
+def check_leaf_size(leaf_size) -> int:
+    if not _is_integer(leaf_size) or leaf_size < 1 or leaf_size & (leaf_size - 1):
+        raise ValueError(f"leaf_size must be a power of two >= 1, got {leaf_size!r}")
+    return int(leaf_size)
+
+
 class GridTree:
     """Level layout of the quadtree over an nx x ny grid: each level's size and offset in one node buffer."""
 
     def __init__(self, nx: int, ny: int, leaf_size: int = 4):
-        if leaf_size < 1 or leaf_size & (leaf_size - 1):
-            raise ValueError(f"leaf_size must be a power of two >= 1, got {leaf_size}")
-        self.nx, self.ny, self.leaf_size = int(nx), int(ny), int(leaf_size)
+        if not (_is_integer(nx) and _is_integer(ny) and nx >= 1 and ny >= 1):
+            raise ValueError(f"the grid must be at least 1 x 1 with integer sides, got {nx!r} x {ny!r}")
+        self.nx, self.ny, self.leaf_size = int(nx), int(ny), check_leaf_size(leaf_size)
         self.leaf_level = int(np.log2(leaf_size))
         dims = [(self.nx, self.ny)]
         while dims[-1] != (1, 1):

@@ -63,14 +63,20 @@ def as_device_radii(value, n: int):
     return arr
 
 
-def as_radius(value, name: str = "radius") -> float:
-    arr = np.asarray(value) if not isinstance(value, (list, tuple)) else np.asarray([])
+def as_number(name: str, value, *, positive: bool) -> float:
+    """One real finite number (> 0 if positive, else >= 0) as float, or ValueError naming ``name``."""
+    arr = np.asarray(value) if not isinstance(value, (list, tuple, str, bytes)) else np.asarray([])
     if arr.ndim != 0 or arr.dtype.kind not in "iuf":
-        raise ValueError(f"{name} must be one positive finite number, got {value!r}")
+        raise ValueError(f"{name} must be one {'positive' if positive else 'non-negative'} finite number, "
+                         f"got {value!r}")
     r = float(arr)
-    if not np.isfinite(r) or r <= 0.0:
-        raise ValueError(f"{name} must be a positive finite number, got {r!r}")
+    if not np.isfinite(r) or (r <= 0.0 if positive else r < 0.0):
+        raise ValueError(f"{name} must be a {'positive' if positive else 'non-negative'} finite number, got {r!r}")
     return r
+
+
+def as_radius(value, name: str = "radius") -> float:
+    return as_number(name, value, positive=True)
 
 
 def as_radii(value, n: int):
@@ -107,30 +113,9 @@ def as_index_pairs(name: str, value, n: int) -> np.ndarray:
     return arr
 
 
-def check_same_shape(a_name: str, a: np.ndarray, b_name: str, b: np.ndarray) -> None:
-    if a.shape != b.shape:
-        raise ValueError(f"{a_name} and {b_name} must have the same shape, got {a.shape} and {b.shape}")
-
-
 def blocks_for(n: int, tpb: int) -> int:
     """Blocks of ``tpb`` threads that cover n items (at least one: a launch of 0 blocks is an error)."""
     return max(1, (n + tpb - 1) // tpb)
-
-
-def centred_float32(x0: np.ndarray, x1: np.ndarray):
-    """(origin, x0 - origin, x1 - origin) with the two shifted arrays as contiguous float32.
-
-    Collision detection is translation invariant, so centring the cloud before
-    rounding keeps coordinates offset by 100 as precise as near 0.  Any origin
-    inside the cloud does that (every shifted coordinate is then at most the
-    cloud's extent), so it is the box centre of at most ~4096 sampled particles:
-    four reductions over a million rows would cost more than the whole GPU frame.
-    The subtraction is done in float64, then rounded once.
-    """
-    step = max(1, len(x0) // 4096)
-    sample = np.concatenate([x0[::step], x1[::step]])
-    origin = 0.5 * (sample.min(0) + sample.max(0))
-    return origin, (x0 - origin).astype(np.float32), (x1 - origin).astype(np.float32)
 
 
 def exclusion_csr(pairs: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:

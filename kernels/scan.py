@@ -64,7 +64,7 @@ def add_block_offsets(out, block_offsets):
 def exclusive_scan(d_values, n_values, workspace=None, name: str = "offsets", stream=0):
     """Device array of n_values + 1 int64 offsets; ``[-1]`` is the sum. No host round trip.
 
-    With a ``Workspace`` (``kernels.pipeline``) the buffers are reused between calls under ``name``;
+    With a ``Workspace`` (``kernels.workspace``) the buffers are reused between calls under ``name``;
     the launches go to ``stream`` (a graph under construction, for ``kernels.frame_graph``).
     """
     with barrier_friendly_simulator():

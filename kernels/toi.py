@@ -25,6 +25,8 @@ import math
 import numpy as np
 from numba import cuda
 
+from .precision import TOI_LIMIT
+
 NO_CONTACT = np.float32(np.inf)  # toi value meaning "the spheres do not meet in [0, 1]"
 _ZERO = np.float32(0.0)
 _ONE = np.float32(1.0)
@@ -50,9 +52,9 @@ def toi_from_relative(d0x, d0y, d0z, dvx, dvy, dvz, r):
     if disc < _ZERO:
         return NO_CONTACT  # closest approach stays outside r
     t = c / (-b + math.sqrt(disc))
-    if t > _ONE:
+    if t > TOI_LIMIT:
         return NO_CONTACT
-    return t
+    return min(t, _ONE)  # a root within the division's rounding past 1 is a contact at the step's end
 
 
 @cuda.jit(device=True)

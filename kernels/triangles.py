@@ -7,7 +7,10 @@ each a cubic root find, before anyone knows whether it collides.  Triangles
 that share a vertex always overlap and are skipped (adjacency).
 
 The passes reuse the particle pipeline's balanced split and scan, so the only
-new code is the primitive.
+new code is the primitive.  The points go through the same input boundary as
+``detect``'s (``kernels.frame``: checked, centred, rounded once), and the boxes
+are rounded outward by the same float32 bound (``kernels.precision``), so no
+pair float64 finds is lost.
 """
 
 from __future__ import annotations
@@ -18,15 +21,26 @@ from numba import cuda
 from .bounds import TPB_BOUNDS
 from .count import TPB_COUNT, aabb_overlap, num_partners_balanced, partner
 from .emit import TPB_EMIT
-from .inputs import as_points, blocks_for, centred_float32, check_same_shape
+from .frame import frame_points
+from .inputs import as_number, blocks_for
+from .precision import BOX_PAD
 from .scan import exclusive_scan
 from .timing import StageTimer
+from .workspace import Workspace
 
 
 @cuda.jit
 def swept_triangle_bounds(x0, x1, faces, thickness, lo, hi):
+    """Box of face f over both ends of the step, grown by thickness and rounded outward (``kernels.precision``:
+    the magnitude is the largest |coordinate| of its three vertices plus the thickness)."""
     f = cuda.grid(1)
     if f < faces.shape[0]:
+        magnitude = thickness
+        for c in range(3):
+            v = faces[f, c]
+            for axis in range(3):
+                magnitude = max(magnitude, max(abs(x0[v, axis]), abs(x1[v, axis])) + thickness)
+        reach = thickness + BOX_PAD * magnitude
         for axis in range(3):
             a = x0[faces[f, 0], axis]
             b = a
@@ -34,8 +48,8 @@ def swept_triangle_bounds(x0, x1, faces, thickness, lo, hi):
                 v = faces[f, c]
                 a = min(a, min(x0[v, axis], x1[v, axis]))
                 b = max(b, max(x0[v, axis], x1[v, axis]))
-            lo[f, axis] = a - thickness
-            hi[f, axis] = b + thickness
+            lo[f, axis] = a - reach
+            hi[f, axis] = b + reach
 
 
 @cuda.jit(device=True, inline=True)
@@ -101,21 +115,21 @@ def as_faces(faces, n_vertices: int) -> np.ndarray:
 
 
 def detect_triangles(x0, x1, faces, thickness: float = 0.0) -> TriangleResult:
-    """Face pairs (f < g, sorted) whose swept triangle AABBs (grown by thickness) overlap, skipping neighbours."""
-    x0 = as_points("x0", x0)
-    x1 = as_points("x1", x1)
-    check_same_shape("x0", x0, "x1", x1)
-    faces = as_faces(faces, len(x0))
-    thickness = float(thickness)
-    if not np.isfinite(thickness) or thickness < 0:
-        raise ValueError(f"thickness must be a finite number >= 0, got {thickness!r}")
+    """Face pairs (f < g, sorted) whose swept triangle AABBs (grown by thickness) overlap, skipping neighbours.
+
+    x0, x1: (n, 3) host vertex positions (checked, centred and rounded as ``detect`` does); faces: (f, 3)
+    vertex indices; thickness: a non-negative number added to every box.
+    """
+    thickness = as_number("thickness", thickness, positive=False)
+    timer = StageTimer()
+    timer.start()
+    n, d_x0, d_x1, _origin, on_device = frame_points(x0, x1, Workspace())
+    if on_device:
+        raise ValueError("detect_triangles takes host arrays x0 and x1 (numpy), not device arrays")
+    faces = as_faces(faces, n)
     nf = len(faces)
     if nf < 2:
         return TriangleResult(np.zeros((0, 2), np.int64), {})
-    _origin, x0f, x1f = centred_float32(x0, x1)
-    timer = StageTimer()
-    timer.start()
-    d_x0, d_x1 = cuda.to_device(x0f), cuda.to_device(x1f)
     d_faces = cuda.to_device(faces)
     timer.mark("upload")
     d_lo = cuda.device_array((nf, 3), np.float32)

@@ -24,6 +24,7 @@ from numba import cuda
 from kernels import reference as ref
 from kernels.bounds import TPB_BOUNDS, swept_sphere_bounds
 from kernels.inputs import blocks_for
+from kernels.status import new_status
 from validation.worst_cases import CLAIMED, section_sqrt2
 
 lesson = Lesson(__doc__, default_n=9)
@@ -38,11 +39,15 @@ lo = cuda.device_array((n, 3), np.float32)
 hi = cuda.device_array((n, 3), np.float32)
 swept_sphere_bounds[blocks_for(n, TPB_BOUNDS), TPB_BOUNDS](cuda.to_device(x0.astype(np.float32)),
                                                           cuda.to_device(x1.astype(np.float32)),
-                                                          cuda.to_device(R.astype(np.float32)), lo, hi)
+                                                          cuda.to_device(R.astype(np.float32)), lo, hi,
+                                                          new_status())
 want_lo, want_hi = ref.swept_sphere_bounds(x0, x1, R)
 print("tex_ABmin (first 3):\n", lo.copy_to_host()[:3], "\ntex_ABmax (first 3):\n", hi.copy_to_host()[:3])
-check(np.allclose(lo.copy_to_host(), want_lo, atol=1e-6) and np.allclose(hi.copy_to_host(), want_hi, atol=1e-6),
-      "boxes equal the float64 reference")
+# the device rounds each box outward by a few float32 ulps of the particle's magnitude (kernels.precision),
+# so that no overlap float64 sees can be lost: the boxes contain the reference's and exceed it by less than 1e-6
+grow_lo, grow_hi = want_lo - lo.copy_to_host(), hi.copy_to_host() - want_hi
+check(grow_lo.min() >= 0 and grow_hi.min() >= 0 and max(grow_lo.max(), grow_hi.max()) < 1e-6,
+      "boxes contain the float64 reference's, within 1e-6")
 lesson.pause("find the sqrt(2)/4 threshold")
 
 # %% The worst cases of Fig. 9, solved by bisection on the detector

@@ -78,8 +78,8 @@ print(f"folded sheet, n = {n}: m = {res.m} candidate slots; capacity grew from 1
 lesson.pause("check it against detect")
 
 # %% Correctness: the same slots and times as detect on the same inputs
-want = kernels.detect(cuda.to_device(x0), cuda.to_device(x1), radius, method="spatial-hash", exclude=table,
-                      output="device").to_host()
+# (both centre host arrays before rounding them to float32; given the graph's origin, detect rounds the same way)
+want = kernels.detect(x0, x1, radius, method="spatial-hash", exclude=table, origin=res.origin)
 got = res.to_host()
 check(res.m > 16, "the first frame overflowed the capacity it started with, so the regrowth ran")
 check(np.array_equal(got.candidates, want.candidates) and np.array_equal(got.toi, want.toi),

@@ -10,9 +10,12 @@ import pytest
 from numba import cuda
 
 import kernels
-from kernels.emit import STATUS_MISMATCH, STATUS_OVERFLOW, STATUS_SIZE, STATUS_TOTAL, emit_direct
+from kernels.emit import emit_direct
+from kernels.status import STATUS_MISMATCH, STATUS_OVERFLOW, STATUS_TOTAL, new_status, raise_on_bad_status
 from kernels.frame_graph import GRAPH_METHODS, DetectGraph
 from kernels.inputs import blocks_for
+
+from validation.checks import assert_matches_reference
 
 from conftest import random_motion, skip_on_cudasim, sparse_box
 
@@ -23,9 +26,14 @@ def device_frame(rng, n, step=0.04):
 
 
 def detect_on_device(x0, x1, radius, method, exclude=None):
-    """What DetectGraph must match: detect on the same float32 device inputs (no centring)."""
+    """What DetectGraph on device inputs must match: detect on the same float32 device inputs (used as given)."""
     return kernels.detect(cuda.to_device(x0), cuda.to_device(x1), radius, method=method, exclude=exclude,
                           output="device").to_host()
+
+
+def detect_like(got, x0, x1, radius, method, exclude=None):
+    """What DetectGraph on host inputs must match: detect on the same inputs, centred on the origin the graph used."""
+    return kernels.detect(x0, x1, radius, method=method, exclude=exclude, origin=got.origin)
 
 
 def assert_same(got, want):
@@ -42,11 +50,12 @@ def test_graph_frames_match_detect_and_grow_past_the_capacity(rng, method):
     graph = DetectGraph(n, radius, method, exclude=springs, capacity=3)  # far too small: must grow
     for frame in range(2):
         x0, x1 = device_frame(rng, n)
-        want = detect_on_device(x0, x1, radius, "balanced", springs)
-        assert len(want.candidates) > 3 * (frame + 1), "the frame must overflow the first capacity"
         got = graph.run(x0, x1)
+        want = detect_like(got, x0, x1, radius, "balanced", springs)
+        assert len(want.candidates) > 3 * (frame + 1), "the frame must overflow the first capacity"
         assert got.m == len(want.candidates)
         assert_same(got.to_host(), want)
+        assert_matches_reference(got.to_host(), x0, x1, radius, springs)
     assert graph.capacity >= len(want.candidates)
 
 
@@ -56,6 +65,7 @@ def test_graph_reruns_on_its_own_buffers_and_takes_device_inputs(rng):
     graph = DetectGraph(n, 0.05, "spatial-hash")
     first = graph.run(cuda.to_device(x0), cuda.to_device(x1)).to_host()
     assert_same(first, detect_on_device(x0, x1, 0.05, "spatial-hash"))
+    np.testing.assert_array_equal(first.origin, np.zeros(3))  # device inputs are used as given
     # a simulation loop writes the next positions straight into the graph's inputs
     x2 = (x1 + rng.normal(0, 0.03, x1.shape)).astype(np.float32)
     graph.x0.copy_to_device(x1)
@@ -79,14 +89,32 @@ def test_graph_rejects_what_it_cannot_capture(rng):
         graph.run(np.zeros((9, 3)), np.zeros((9, 3)))
     with pytest.raises(ValueError, match="NaN or inf"):
         graph.run(np.full((10, 3), np.nan), np.zeros((10, 3)))
+    with pytest.raises(ValueError, match="x0 is a device array but x1 is a host array"):
+        graph.run(cuda.to_device(np.zeros((10, 3), np.float32)), np.zeros((10, 3)))
+    with pytest.raises(ValueError, match="both x0 and x1"):
+        graph.run(np.zeros((10, 3)))
+
+
+@pytest.mark.parametrize("offset", [1e4, 1e5])
+def test_graph_centres_host_inputs_like_detect(rng, offset):
+    """Host arrays far from the origin: the graph centres them (as detect does), so nothing is missed or invented
+    beyond each pair's own bound, and the origin is kept for the next frame of the same bulk."""
+    n = 121
+    x0, x1 = random_motion(rng, n, box=sparse_box(n, per_50=0.3), step=0.04)
+    graph = DetectGraph(n, 0.05, "spatial-hash")
+    got = graph.run(x0 + offset, x1 + offset).to_host()
+    cmp = assert_matches_reference(got, x0 + offset, x1 + offset, 0.05)
+    assert np.abs(got.origin - offset).max() < 1.0 and cmp.n_candidates > 0
+    assert_same(got, kernels.detect(x0 + offset, x1 + offset, 0.05, origin=got.origin))  # the same floats
+    again = graph.run(x0 + offset + 0.01, x1 + offset + 0.01)
+    np.testing.assert_array_equal(again.origin, got.origin)
 
 
 # --- the flags every emit pass shares -------------------------------------------------------------
 
 def _emit_direct_with(offsets, capacity, lo, hi, x0, x1, radius):
     n = lo.shape[0]
-    status = cuda.mapped_array(STATUS_SIZE, np.int64)
-    status[:] = 0
+    status = new_status()
     pairs = cuda.to_device(np.full((capacity, 2), -7, np.int64))
     toi = cuda.to_device(np.full(capacity, -7.0, np.float32))
     off, nbr = kernels.ExclusionTable([], n).d_off, kernels.ExclusionTable([], n).d_nbr
@@ -126,7 +154,7 @@ def test_emit_flags_a_count_that_pass_two_cannot_find(rng):
                                      b["hi"].astype(np.float32), x0, x1, r)
     assert status[STATUS_MISMATCH] == 1 and status[STATUS_OVERFLOW] == 0
     with pytest.raises(RuntimeError, match="different number"):
-        kernels.pipeline.raise_on_bad_status(status, "balanced-direct")
+        raise_on_bad_status(status, "balanced-direct")
 
 
 @skip_on_cudasim
@@ -140,7 +168,8 @@ def test_graph_is_captured_and_replayed_on_a_gpu(rng, method):
     assert graph.uses_graph, graph.why_eager
     print(f"{method}: captured through {graph.capture_api}")
     assert graph.captures == 1  # after the first frame, which overflowed and grew first
-    assert_same(got, detect_on_device(x0, x1, 0.05, method))
+    assert_same(got, detect_like(got, x0, x1, 0.05, method))
+    assert_matches_reference(got, x0, x1, 0.05)
 
 
 @skip_on_cudasim
@@ -156,4 +185,4 @@ def test_driver_capture_route_matches_detect_on_a_gpu(rng, monkeypatch):
         got = graph.run(x0, x1).to_host()
     assert graph.uses_graph, graph.why_eager
     assert graph.capture_api == "driver stream capture"
-    assert_same(got, detect_on_device(x0, x1, 0.05, "spatial-hash"))
+    assert_same(got, detect_like(got, x0, x1, 0.05, "spatial-hash"))

@@ -18,7 +18,7 @@ def run_module(*args, timeout=240):
 
 def test_demo():
     out = run_module("validation.demo")
-    assert "simulator" in out and "colliding pairs" in out and "(all within the float32 band: True)" in out
+    assert "simulator" in out and "colliding pairs" in out and "(all within the certified bounds: True)" in out
 
 
 def test_bench_code_path(tmp_path):

@@ -43,14 +43,45 @@ def test_tiled_exclusion(rng):
     assert_matches_reference(got, x0, x1, 0.06, springs)
 
 
-def test_spatial_hash_one_fast_particle_coarsens_but_stays_exact(rng):
+def test_spatial_hash_one_fast_particle_goes_to_the_big_list(rng):
+    """A particle whose box spans the scene is tested against everyone directly; the cell stays the bulk's."""
     n = 60
     x0, x1 = random_motion(rng, n, box=sparse_box(n, per_50=0.3), step=0.02)
-    x1[7] = x0[7] + [3.0, -2.0, 1.0]  # its box spans the scene: the cells become scene-sized
-    got = kernels.detect(x0, x1, 0.05, method="spatial-hash")
+    calm = kernels.detect(x0, x1, 0.05, method="spatial-hash", keep_buffers=True)
+    x1[7] = x0[7] + [3.0, -2.0, 1.0]  # without the big list, the cells would become scene-sized
+    got = kernels.detect(x0, x1, 0.05, method="spatial-hash", keep_buffers=True)
     assert_matches_reference(got, x0, x1, 0.05)
     same_result(got, kernels.detect(x0, x1, 0.05, method="balanced"))
     assert np.any(got.candidates == 7)
+    assert got.buffers["big"] == 1 and calm.buffers["big"] == 0
+    assert got.buffers["cell_size"] <= 1.5 * calm.buffers["cell_size"]  # the walk's cost does not grow
+
+
+def test_spatial_hash_many_big_boxes_meet_each_other(rng):
+    """Several fast particles crossing the scene: big-big pairs are found once, by the lower index."""
+    n = 50
+    x0, x1 = random_motion(rng, n, box=sparse_box(n, per_50=0.3), step=0.02)
+    fast = [3, 17, 18, 40]
+    x1[fast] = x0[fast] + rng.normal(0, 2.0, (len(fast), 3))
+    x1[18] = x0[17] + (x1[17] - x0[17]) + 0.01  # 17 and 18 travel side by side: a big-big contact
+    x0[18] = x0[17] + 0.01
+    got = kernels.detect(x0, x1, 0.05, method="spatial-hash", keep_buffers=True)
+    assert got.buffers["big"] >= 2
+    assert [17, 18] in got.pairs.tolist()
+    assert_matches_reference(got, x0, x1, 0.05)
+    same_result(got, kernels.detect(x0, x1, 0.05, method="balanced"))
+
+
+def test_spatial_hash_counters_are_reset_inside_the_frame(rng):
+    """A frame cut short leaves its counters wherever it stopped; the next frame must not inherit them."""
+    n = 70
+    x0, x1 = random_motion(rng, n, box=sparse_box(n, per_50=0.3), step=0.03)
+    ws = kernels.Workspace()
+    want = kernels.detect(x0, x1, 0.05, method="spatial-hash", workspace=ws)
+    for name in ("hash_counters", "hash_bin_count"):  # what an aborted frame would leave behind
+        buf = ws.array(name, 2 if name == "hash_counters" else 256, np.int32)
+        buf.copy_to_device(np.full(buf.shape, 5, np.int32))
+    same_result(kernels.detect(x0, x1, 0.05, method="spatial-hash", workspace=ws), want)
 
 
 def test_spatial_hash_clamped_cells(rng):
@@ -79,11 +110,11 @@ def test_spatial_hash_bucket_collisions(rng):
 
 
 def close_result(got, host, x0, x1, radius):
-    """Device inputs are not centred, so times of impact differ from the host path's by rounding."""
+    """Device inputs are used as given (origin zero), host inputs centred on their robust centre: different
+    roundings, so each is checked against float64 within its own bounds rather than against the other."""
     assert_matches_reference(got, x0, x1, radius)
-    np.testing.assert_array_equal(got.candidates, host.candidates)
-    np.testing.assert_array_equal(got.pairs, host.pairs)
-    np.testing.assert_allclose(got.toi, host.toi, atol=1e-5)
+    assert_matches_reference(host, x0, x1, radius)
+    np.testing.assert_array_equal(got.origin, np.zeros(3))
 
 
 def test_device_inputs_and_outputs(rng):
@@ -97,7 +128,7 @@ def test_device_inputs_and_outputs(rng):
         got = kernels.detect(d_x0, d_x1, 0.05, method=method, workspace=ws)
         close_result(got, host, x0, x1, 0.05)
         dev = kernels.detect(d_x0, d_x1, 0.05, method=method, output="device", workspace=ws)
-        assert isinstance(dev, kernels.DeviceDetectResult) and dev.m == len(host.candidates)
+        assert isinstance(dev, kernels.DeviceDetectResult) and dev.m == len(got.candidates)
         close_result(dev.to_host(), host, x0, x1, 0.05)
     radii = cuda.to_device(np.full(n, 0.05, np.float32))
     close_result(kernels.detect(d_x0, d_x1, radii, method="spatial-hash"), host, x0, x1, 0.05)
@@ -177,7 +208,7 @@ def test_warp_peer_matches_spatial_hash():
     """The Warp HashGrid peer, where warp is installed (the GPU runs carry it): on Warp's CUDA device where
     there is a GPU (the device the benchmark times it on), else on Warp's CPU device."""
     pytest.importorskip("warp")
-    from kernels.inputs import centred_float32
+    from kernels.frame import centred_float32
     from validation.fig12 import sheet_of
     from validation.peers_warp import WarpHashGrid
 
@@ -200,8 +231,7 @@ def test_count_versions_against_the_reference(rng, n, tpb):
     x0, x1 = random_motion(rng, n, box=sparse_box(n, per_50=0.3), step=0.04)
     springs = rng.integers(0, n, (n // 3, 2))
     res = kernels.detect(x0, x1, 0.05, exclude=springs, keep_buffers=True)
-    lo = (res.buffers["lo"] - res.buffers["origin"]).astype(np.float32)
-    hi = (res.buffers["hi"] - res.buffers["origin"]).astype(np.float32)
+    lo, hi = res.buffers["lo_f32"], res.buffers["hi_f32"]
     table = kernels.ExclusionTable(springs, n)
     want = res.buffers["counts"]
     np.testing.assert_array_equal(want, reference.counts(lo.astype(np.float64), hi.astype(np.float64), True, springs))

@@ -50,7 +50,7 @@ from numba import cuda
 from tqdm import tqdm
 
 import kernels
-from kernels.inputs import centred_float32
+from kernels.frame import centred_float32
 from kernels.roofline import TPB_PEAK, aabb_test_peak
 from validation import peers
 from validation.checks import assert_matches_reference
@@ -314,11 +314,13 @@ def count_versions(frame: Frame, repeats: int, peak_tests_per_s: float) -> list[
     from kernels.bounds import TPB_BOUNDS, swept_sphere_bounds
     from kernels.count_tiled import COUNT_VERSIONS, launch_count_version
     from kernels.inputs import blocks_for
+    from kernels.status import new_status
 
     n = frame.n
     d_r = cuda.to_device(np.full(n, frame.radius, np.float32))
     d_lo, d_hi = cuda.device_array((n, 3), np.float32), cuda.device_array((n, 3), np.float32)
-    swept_sphere_bounds[blocks_for(n, TPB_BOUNDS), TPB_BOUNDS](frame.d_x0, frame.d_x1, d_r, d_lo, d_hi)
+    swept_sphere_bounds[blocks_for(n, TPB_BOUNDS), TPB_BOUNDS](frame.d_x0, frame.d_x1, d_r, d_lo, d_hi,
+                                                              new_status())
     off, nbr = frame.table.d_off, frame.table.d_nbr
     outputs, out = {}, []
     for version in COUNT_VERSIONS:

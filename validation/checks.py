@@ -1,39 +1,63 @@
 """The one checker every test, lesson and GPU run uses to compare ``detect`` with the float64 reference.
 
-The device computes in float32, the reference in float64, so a pair whose boxes
-(or spheres) miss or touch by less than a rounding error may legitimately land
-on either side.  Such pairs are *ambiguous* and allowed to differ; any other
-difference is a bug.  The band is a few float32 ulps of the scene's size, far
-below any physically meaningful distance.
+The device computes in float32 and rounds every comparison outward by its own error bound
+(``kernels.precision``), so it promises, pair by pair:
+
+* **no miss**: every candidate and every colliding pair float64 finds is reported;
+* **extras only within their bound**: an extra candidate's float64 boxes are at most
+  ``box_bound(M_i, M_j)`` apart; an extra colliding pair comes within ``contact_bound(M_i, M_j)``
+  of touching; excluded pairs never appear;
+* **the first time of impact, never late**: ``t_dev <= t_ref + TOI_SLACK`` and
+  ``t_dev >= t_ref' - TOI_SLACK``, where ``t_ref'`` is the first contact of the same spheres
+  inflated by the pair's contact bound (a later root, such as the exit time, is rejected);
+* with ``keep_buffers`` results, **boxes that contain the exact box** and exceed it by at most
+  the per-particle bound.
+
+``M_i`` is the particle's magnitude measured from the origin the result says it used
+(``result.origin``), so a result computed on uncentred coordinates but labelled as centred
+breaks its own, tighter bounds.  Every bound depends on the pair's own particles only: a far
+outlier widens its own pairs' bounds and nobody else's.  Any difference outside these bounds
+is reported as bad and ``assert_matches_reference`` raises.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from fractions import Fraction
 
 import numpy as np
 
+from kernels import precision
 from kernels import reference as ref
 
 
 @dataclass
 class Comparison:
-    n_candidates: int
+    n_candidates: int  # the float64 reference's
     n_pairs: int
-    candidate_diffs: int  # all differences, ambiguous or not
-    pair_diffs: int
-    bad_candidates: np.ndarray  # differences outside the ambiguity band: must be empty
+    extra_candidates: int  # reported beyond the reference, each within its pair's bound
+    extra_pairs: int
+    missed_candidates: np.ndarray  # reference candidates the result lacks: must be empty
+    missed_pairs: np.ndarray
+    bad_candidates: np.ndarray  # extras beyond their bound (or excluded pairs): must be empty
     bad_pairs: np.ndarray
-    max_toi_error: float
-    bad_toi: np.ndarray
+    late_toi: np.ndarray  # pairs whose time of impact comes after the first root: must be empty
+    early_toi: np.ndarray  # pairs whose time comes before the inflated spheres' first contact: must be empty
+    max_toi_error: float  # max |toi - toi_ref| over the pairs both found (earliness is allowed within bounds)
+    bad_boxes: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))  # particles whose box breaks its bound
 
     @property
     def ok(self) -> bool:
-        return len(self.bad_candidates) == 0 and len(self.bad_pairs) == 0 and len(self.bad_toi) == 0
+        return not any(len(a) for a in (self.missed_candidates, self.missed_pairs, self.bad_candidates,
+                                        self.bad_pairs, self.late_toi, self.early_toi, self.bad_boxes))
 
     def summary(self) -> str:
-        return (f"{self.n_candidates} candidates, {self.n_pairs} pairs; differences: {self.candidate_diffs} "
-                f"candidates, {self.pair_diffs} pairs (all within the float32 band: {self.ok}); "
+        return (f"{self.n_candidates} candidates, {self.n_pairs} pairs (float64); extras within their float32 "
+                f"bounds: {self.extra_candidates} candidates, {self.extra_pairs} pairs; missed "
+                f"{len(self.missed_candidates)} candidates, {len(self.missed_pairs)} pairs; outside the bounds: "
+                f"{len(self.bad_candidates)} candidates, {len(self.bad_pairs)} pairs, {len(self.late_toi)} late and "
+                f"{len(self.early_toi)} early times, "
+                f"{len(self.bad_boxes)} boxes (all within the certified bounds: {self.ok}); "
                 f"max |toi - toi_ref| = {self.max_toi_error:.2e}")
 
 
@@ -41,71 +65,140 @@ def _keys(pairs, n):
     return pairs[:, 0].astype(np.int64) * n + pairs[:, 1]
 
 
-def _sym_diff(a, b, n):
-    ka, kb = _keys(a, n), _keys(b, n)
-    d = np.setxor1d(ka, kb)
-    return np.stack([d // n, d % n], axis=1) if len(d) else np.zeros((0, 2), np.int64)
+def _pairs_of(keys, n):
+    return np.stack([keys // n, keys % n], axis=1) if len(keys) else np.zeros((0, 2), np.int64)
 
 
-def scene_scale(x0, x1) -> float:
-    pts = np.concatenate([x0, x1])
-    return float(max(1.0, np.abs(pts - pts.mean(0)).max()))
+def _check_contract(name, arr, n):
+    if len(arr) and (np.any(arr[:, 0] >= arr[:, 1]) or np.any(arr < 0) or np.any(arr >= n)
+                     or len(np.unique(_keys(arr, n))) != len(arr)):
+        raise AssertionError(f"{name} must be unique pairs (i, j) with 0 <= i < j < n")
+    if len(arr) > 1 and np.any(np.diff(_keys(arr, n)) <= 0):
+        raise AssertionError(f"{name} must be sorted lexicographically")
 
 
-def compare_with_reference(result, x0, x1, radius, exclude=None, rel_band: float = 1e-5,
-                           toi_tol: float = 1e-4) -> Comparison:
+# --- the time of impact against the first root, decided without solving the quadratic -------------
+# f(t) = |d0 + t dv|^2 - r^2 is convex, so "the spheres touch at some t in [0, tau]" holds exactly when
+# f is <= 0 at the minimiser of f over [0, tau].  Evaluated in float64, confirmed in exact rational
+# arithmetic where float64 cannot tell the sign.
+
+def _touch_by_float(d0, dv, r, tau):
+    a = np.sum(dv * dv, axis=1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t_star = np.where(a > 0, -np.sum(d0 * dv, axis=1) / a, 0.0)
+    t = np.clip(t_star, 0.0, np.maximum(tau, 0.0))
+    d = d0 + t[:, None] * dv
+    f = np.sum(d * d, axis=1) - r * r
+    scale = np.sum(d0 * d0, axis=1) + a + r * r
+    return f <= 0, np.abs(f) <= 1e-9 * scale  # (answer, whether float64 is unsure)
+
+
+def _touch_exactly(d0, dv, r, tau) -> bool:
+    d0 = [Fraction(float(v)) for v in d0]
+    dv = [Fraction(float(v)) for v in dv]
+    tau = max(Fraction(float(tau)), Fraction(0))
+    a = sum(v * v for v in dv)
+    t = Fraction(0) if a == 0 else min(max(-sum(p * v for p, v in zip(d0, dv)) / a, Fraction(0)), tau)
+    return sum((p + t * v) ** 2 for p, v in zip(d0, dv)) <= Fraction(float(r)) ** 2
+
+
+def spheres_touch_by(d0, dv, r, tau) -> np.ndarray:
+    """Per row: do spheres at relative position d0 + t dv with contact distance r touch for some t in [0, tau]?"""
+    answer, unsure = _touch_by_float(d0, dv, r, tau)
+    for k in np.flatnonzero(unsure):
+        answer[k] = _touch_exactly(d0[k], dv[k], r[k], tau[k])
+    return answer
+
+
+def _relative(x0, x1, i, j):
+    d0 = x0[i] - x0[j]
+    return d0, (x1[i] - x0[i]) - (x1[j] - x0[j])
+
+
+def compare_with_reference(result, x0, x1, radius, exclude=None) -> Comparison:
+    """Result of ``detect`` (host contract) against the float64 reference, pair by pair (see the module docstring)."""
     x0 = np.asarray(x0, np.float64)
     x1 = np.asarray(x1, np.float64)
     n = len(x0)
     cand, pairs, toi = ref.detect(x0, x1, radius, exclude)
-    band = rel_band * scene_scale(x0, x1) if n else 0.0
-
-    for name, arr in (("candidates", result.candidates), ("pairs", result.pairs)):
-        if len(arr) and (np.any(arr[:, 0] >= arr[:, 1]) or len(np.unique(_keys(arr, n))) != len(arr)):
-            raise AssertionError(f"{name} must be unique pairs with i < j")
-        if len(arr) > 1 and np.any(np.diff(_keys(arr, n)) <= 0):
-            raise AssertionError(f"{name} must be sorted lexicographically")
-
-    lo, hi = ref.swept_sphere_bounds(x0, x1, radius)
-    dc = _sym_diff(result.candidates, cand, n)
-    bad_c = dc[np.abs(ref.aabb_gap(lo, hi, dc[:, 0], dc[:, 1])) > band] if len(dc) else dc
-    dp = _sym_diff(result.pairs, pairs, n)
-    if len(dp):
-        i, j = dp[:, 0], dp[:, 1]
-        near_box = np.abs(ref.aabb_gap(lo, hi, i, j)) <= band
-        contact = ref.contact_distance(radius, i, j)
-        near_sphere = np.abs(ref.min_distance(x0[i], x1[i], x0[j], x1[j]) - contact) <= band
-        bad_p = dp[~(near_box | near_sphere)]
-    else:
-        bad_p = dp
-
-    # times of impact on the pairs both found
-    kr, kp = _keys(result.pairs, n), _keys(pairs, n)
-    common, ir, ip = np.intersect1d(kr, kp, return_indices=True)
-    max_err, bad_t = 0.0, np.zeros((0, 2), np.int64)
-    if len(common):
-        err = np.abs(result.toi[ir] - toi[ip])
-        max_err = float(err.max())
-        i, j = common // n, common % n
-        t = result.toi[ir][:, None]
-        d = (x0[i] - x0[j]) + t * ((x1[i] - x0[i]) - (x1[j] - x0[j]))
-        # a grazing contact's root is ill-conditioned: accept any time at which the
-        # spheres are within the band of touching
-        touching = np.abs(np.linalg.norm(d, axis=1) - ref.contact_distance(radius, i, j)) <= band
-        started_overlapping = (toi[ip] == 0) & (result.toi[ir] == 0)
-        bad = (err > toi_tol) & ~touching & ~started_overlapping
-        bad_t = np.stack([i[bad], j[bad]], axis=1)
-    if len(result.toi) and (np.any(result.toi < 0) or np.any(result.toi > 1)):
+    _check_contract("candidates", result.candidates, max(n, 1))
+    _check_contract("pairs", result.pairs, max(n, 1))
+    if len(result.toi) != len(result.pairs):
+        raise AssertionError("toi must hold one time per pair")
+    if len(result.toi) and (np.any(~(result.toi >= 0)) or np.any(~(result.toi <= 1))):
         raise AssertionError("toi must lie in [0, 1]")
-    return Comparison(len(cand), len(pairs), len(dc), len(dp), bad_c, bad_p, max_err, bad_t)
+    if len(result.pairs) and not np.all(np.isin(_keys(result.pairs, n), _keys(result.candidates, n))):
+        raise AssertionError("every colliding pair must also be a candidate")
+    origin = np.asarray(getattr(result, "origin", np.zeros(3)), np.float64)
+    mag = precision.magnitudes(x0 - origin, x1 - origin, radius)
+    lo, hi = ref.swept_sphere_bounds(x0, x1, radius)
+
+    # candidates: none missed; extras within the box bound; nothing excluded
+    kr, kc = _keys(result.candidates, n), _keys(cand, n)
+    missed_c = _pairs_of(np.setdiff1d(kc, kr), n)
+    extra_c = _pairs_of(np.setdiff1d(kr, kc), n)
+    i, j = extra_c[:, 0], extra_c[:, 1]
+    excluded = np.isin(_keys(extra_c, n), ref._excluded_keys(exclude, n)) if len(extra_c) else np.zeros(0, bool)
+    beyond = ref.aabb_gap(lo, hi, i, j) > precision.box_bound(mag[i], mag[j]) if len(extra_c) else excluded
+    bad_c = extra_c[excluded | beyond]
+
+    # colliding pairs: none missed; an extra comes within its contact bound of touching
+    kp, kpr = _keys(result.pairs, n), _keys(pairs, n)
+    missed_p = _pairs_of(np.setdiff1d(kpr, kp), n)
+    extra_p = _pairs_of(np.setdiff1d(kp, kpr), n)
+    bad_p = extra_p
+    if len(extra_p):
+        i, j = extra_p[:, 0], extra_p[:, 1]
+        d0, dv = _relative(x0, x1, i, j)
+        reach = ref.contact_distance(radius, i, j) + precision.contact_bound(mag[i], mag[j])
+        bad_p = extra_p[~spheres_touch_by(d0, dv, reach, np.ones(len(i)))]
+
+    # times of impact, on every reported pair: not after the first root, not before the inflated spheres touch
+    late = early = np.zeros((0, 2), np.int64)
+    max_err = 0.0
+    if len(result.pairs):
+        i, j = result.pairs[:, 0], result.pairs[:, 1]
+        d0, dv = _relative(x0, x1, i, j)
+        t = np.asarray(result.toi, np.float64)
+        contact = ref.contact_distance(radius, i, j)
+        # late: float64's spheres already touched before t - slack
+        late = result.pairs[spheres_touch_by(d0, dv, contact, t - precision.TOI_SLACK)
+                            & (t - precision.TOI_SLACK > 0)]
+        # early: even the inflated spheres have not touched by t + slack
+        inflated = contact + precision.contact_bound(mag[i], mag[j])
+        early = result.pairs[~spheres_touch_by(d0, dv, inflated, np.minimum(t + precision.TOI_SLACK, 1.0))]
+        common, ir, ip = np.intersect1d(kp, kpr, return_indices=True)
+        if len(common):
+            max_err = float(np.max(np.abs(t[ir] - toi[ip])))
+    bad_boxes = np.zeros(0, np.int64)
+    buffers = getattr(result, "buffers", None) or {}
+    if "lo_f32" in buffers and buffers.get("subset") is None:
+        bad_boxes = check_boxes(buffers["lo_f32"], buffers["hi_f32"], x0, x1, radius, origin)
+    return Comparison(len(cand), len(pairs), len(extra_c) - len(bad_c), len(extra_p) - len(bad_p), missed_c,
+                      missed_p, bad_c, bad_p, late, early, max_err, bad_boxes)
 
 
-def assert_matches_reference(result, x0, x1, radius, exclude=None, **kw) -> Comparison:
-    cmp = compare_with_reference(result, x0, x1, radius, exclude, **kw)
+def check_boxes(lo_dev, hi_dev, x0, x1, radius, origin) -> np.ndarray:
+    """Particles whose device box (float32, centred on ``origin``) fails to contain the exact box, or exceeds it
+    by more than half the pair bound of ``kernels.precision`` (the derived 12u M, plus slack)."""
+    y0, y1 = np.asarray(x0, np.float64) - origin, np.asarray(x1, np.float64) - origin
+    lo, hi = ref.swept_sphere_bounds(y0, y1, radius)
+    allowed = (precision.box_bound(precision.magnitudes(y0, y1, radius), 0.0))[:, None]
+    lo_dev, hi_dev = np.asarray(lo_dev, np.float64), np.asarray(hi_dev, np.float64)
+    bad = (lo_dev > lo) | (hi_dev < hi) | (lo - lo_dev > allowed) | (hi_dev - hi > allowed)
+    return np.flatnonzero(bad.any(axis=1))
+
+
+def assert_matches_reference(result, x0, x1, radius, exclude=None) -> Comparison:
+    cmp = compare_with_reference(result, x0, x1, radius, exclude)
     if not cmp.ok:
         raise AssertionError(
             f"detect({result.method}) disagrees with the float64 reference: {cmp.summary()}\n"
-            f"  candidates outside the band: {cmp.bad_candidates[:10].tolist()}\n"
-            f"  pairs outside the band: {cmp.bad_pairs[:10].tolist()}\n"
-            f"  toi outside tolerance: {cmp.bad_toi[:10].tolist()}")
+            f"  missed candidates: {cmp.missed_candidates[:10].tolist()}\n"
+            f"  missed pairs: {cmp.missed_pairs[:10].tolist()}\n"
+            f"  candidates beyond their bound: {cmp.bad_candidates[:10].tolist()}\n"
+            f"  pairs beyond their bound: {cmp.bad_pairs[:10].tolist()}\n"
+            f"  late times of impact: {cmp.late_toi[:10].tolist()}\n"
+            f"  early times of impact: {cmp.early_toi[:10].tolist()}\n"
+            f"  boxes beyond their bound: {cmp.bad_boxes[:10].tolist()}")
     return cmp

@@ -26,13 +26,21 @@ import numpy as np
 from numba import cuda
 
 import kernels
+from kernels.methods import get as get_method
 from kernels.cloth import STRAIN_RELAX, TPB_CLOTH, spring_forces, strain_limit, symplectic_euler, velocity_from_positions
-from kernels.inputs import blocks_for
+from kernels.inputs import as_number, as_points, blocks_for
 from kernels.response import TPB_RESPONSE, accumulate_corrections, apply_corrections
 
 from .grids import triangulate_grid
 
 STRUCTURAL, SHEAR, BEND = 0, 1, 2
+
+
+def check_grid_side(name: str, value) -> int:
+    """A cloth grid side: an integer >= 2 (a grid of one row or column has no quads, so no triangles)."""
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 2:
+        raise ValueError(f"{name} must be an integer >= 2 (a cloth grid needs at least 2 x 2 particles), got {value!r}")
+    return int(value)
 
 
 def grid_spring_table(nx: int, ny: int, spacing: float):
@@ -60,11 +68,21 @@ class Cloth:
                  stretch_limit: float = 0.1, limit_iterations: int = 8, response_rounds: int = 3,
                  drive: Callable[[int, float], np.ndarray] | None = None, drag: float = 0.002,
                  method: str = "balanced-direct"):
-        x = np.asarray(x, np.float64)
+        check_grid_side("nx", nx)
+        check_grid_side("ny", ny)
+        x = as_points("x", x)
         if x.shape != (nx * ny, 3):
             raise ValueError(f"x must have shape ({nx * ny}, 3) for a {nx} x {ny} grid, got {x.shape}")
-        if not 0.0 < radius_over_L <= 0.5:
+        rest_length = as_number("rest_length", rest_length, positive=True)
+        dt = as_number("dt", dt, positive=True)
+        stretch_limit = as_number("stretch_limit", stretch_limit, positive=False)
+        drag = as_number("drag", drag, positive=False)
+        if not 0.0 < as_number("radius_over_L", radius_over_L, positive=True) <= 0.5:
             raise ValueError(f"radius_over_L must lie in (0, 0.5] (the paper's R <= L/2), got {radius_over_L}")
+        for name, value, least in (("limit_iterations", limit_iterations, 0), ("response_rounds", response_rounds, 1)):
+            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < least:
+                raise ValueError(f"{name} must be an integer >= {least}, got {value!r}")
+        get_method(method)  # ValueError naming the choices
         self.nx, self.ny, self.n = nx, ny, nx * ny
         self.rest_length = float(rest_length)
         self.radius = radius_over_L * self.rest_length

@@ -27,9 +27,18 @@ def load_frame(path):
 
 
 def export_mesh(path, x, faces) -> Path:
-    """Write positions x (n, 3) and triangles to path; the suffix picks the format."""
+    """Write positions x (n, 3) and triangles to path; the suffix picks the format.
+
+    The points and faces are checked first (finite (n, 3) points, (f, 3) integer faces indexing them): a
+    viewer given an out-of-range index shows garbage or crashes, far from the cause.
+    """
+    from kernels.inputs import as_points
+    from kernels.triangles import as_faces
+
+    points = as_points("x", x)
+    faces = as_faces(faces, len(points)).astype(np.int64)
     path = Path(path)
-    meshio.write(path, meshio.Mesh(np.asarray(x, np.float64), [("triangle", np.asarray(faces, np.int64))]))
+    meshio.write(path, meshio.Mesh(points, [("triangle", faces)]))
     return path
 
 

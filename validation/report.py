@@ -26,6 +26,7 @@ import numpy as np
 from tqdm import tqdm
 
 import kernels
+from kernels import precision
 from kernels import reference as ref
 from validation import ground_truth as gt
 from validation import scenes
@@ -66,40 +67,43 @@ def section_fcl(cfg, rng):
     x1 = x0 + rng.normal(0, 0.08, (n, 3))
     radius = 0.05
     res = kernels.detect(x0, x1, radius)
-    queries = [(i, j, "candidate") for i, j in res.candidates]
-    # near misses and near hits: pairs built to pass at 2R (1 +- 1e-3)
+    # each query: the two particles' motions, our verdict and time, and our certified float32 bound for the pair
+    mag = precision.magnitudes(x0 - res.origin, x1 - res.origin, radius)
+    ours = {tuple(p): t for p, t in zip(res.pairs.tolist(), res.toi)}
+    queries = [(x0[i], x1[i], x0[j], x1[j], (i, j) in ours, ours.get((i, j)),
+                precision.contact_bound(mag[i], mag[j]), "candidate") for i, j in res.candidates.tolist()]
+    # near misses and near hits: pairs built to pass at 2R (1 +- 1e-3), each in a frame of its own (so that its
+    # float32 bound is its own size's, not that of a scene spread over all of them)
     for k in range(cfg["fcl_near"]):
         d = rng.normal(size=3)
         d /= np.linalg.norm(d)
         side = np.cross(d, rng.normal(size=3))
         side /= np.linalg.norm(side)
         closest = 2 * radius * (1 + (1e-3 if k % 2 else -1e-3))
-        p0 = np.array([5.0 + 3 * k, 0, 0]) - d
-        q0 = np.array([5.0 + 3 * k, 0, 0]) + closest * side
-        x0 = np.vstack([x0, p0, q0])
-        x1 = np.vstack([x1, p0 + 2 * d, q0])
-        queries.append((len(x0) - 2, len(x0) - 1, "near"))
-    res = kernels.detect(x0, x1, radius)
-    ours = {tuple(p): t for p, t in zip(res.pairs.tolist(), res.toi)}
+        p0, q0 = -d, closest * side
+        a0, a1 = np.stack([p0, q0]), np.stack([p0 + 2 * d, q0])
+        near = kernels.detect(a0, a1, radius)
+        m = precision.magnitudes(a0 - near.origin, a1 - near.origin, radius)
+        queries.append((p0, p0 + 2 * d, q0, q0, len(near.pairs) == 1, near.toi[0] if len(near.pairs) else None,
+                        precision.contact_bound(m[0], m[1]), "near"))
     rows = {"compared": 0, "agree": 0, "misses": 0, "extras": 0, "max_toi_diff": 0.0, "explained": []}
     diffs = []
-    cand = set(map(tuple, res.candidates.tolist()))
-    for i, j, kind in tqdm(queries, desc="fcl", mininterval=2):
-        key = (min(i, j), max(i, j))
-        hit_f, t_f = fcl_toi(x0[i], x1[i], x0[j], x1[j], radius)
-        hit_o = key in ours
+    for k, (p0, p1, q0, q1, hit_o, t_o, bound, kind) in enumerate(tqdm(queries, desc="fcl", mininterval=2)):
+        hit_f, t_f = fcl_toi(p0, p1, q0, q1, radius)
         rows["compared"] += 1
         if hit_f == hit_o:
             rows["agree"] += 1
             if hit_o:
-                diffs.append(ours[key] - t_f)
+                diffs.append(t_o - t_f)
             continue
-        dmin = float(ref.min_distance(x0[i], x1[i], x0[j], x1[j]))
-        why = ("contact only at t = 1 (FCL reports no collision there)" if hit_o and ours[key] > 1 - 1e-4
+        dmin = float(ref.min_distance(p0, p1, q0, q1))
+        why = ("contact only at t = 1 (FCL reports no collision there)" if hit_o and t_o > 1 - 1e-4
+               else f"closest approach {dmin:.9f} within our float32 bound {bound:.2g} of 2R = {2 * radius} (a "
+                    "certified extra)" if hit_o and dmin - 2 * radius <= bound
                else f"closest approach {dmin:.9f} within 1e-5 of 2R = {2 * radius}" if abs(dmin - 2 * radius) < 1e-5
                else "UNEXPLAINED")
         rows["misses" if hit_f else "extras"] += 1
-        rows["explained"].append({"pair": key, "fcl": hit_f, "ours": hit_o, "why": why, "in_candidates": key in cand})
+        rows["explained"].append({"query": k, "kind": kind, "fcl": hit_f, "ours": hit_o, "why": why})
     rows["max_toi_diff"] = float(np.max(np.abs(diffs))) if diffs else 0.0
     rows["toi_diff_quantiles"] = [float(q) for q in np.quantile(diffs, [0, 0.5, 1])] if diffs else []
     rows["unexplained"] = sum(e["why"] == "UNEXPLAINED" for e in rows["explained"])
@@ -487,7 +491,7 @@ def write_markdown(rep, figs, out: Path):
              f"**{f['unexplained']}**. FCL stops conservative advancement at a fixed 1e-4 tolerance, so its times "
              "are early by up to about 1e-4 of the step; it reports a contact exactly at t = 1 as no collision.\n")
     if f["explained"]:
-        s.append(md_table(f["explained"], ["pair", "fcl", "ours", "why"]))
+        s.append(md_table(f["explained"], ["query", "kind", "fcl", "ours", "why"]))
     s.append("\n![toi differences](fcl_toi_diff.png)\n\n*Figure: time of impact, ours minus FCL, over the pairs both "
              "report (units of 1e-4 of the step).*\n")
     q = rep["sqrt2_over_4"]

@@ -16,7 +16,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from .cloth import Cloth
+from kernels.inputs import as_number
+
+from .cloth import Cloth, check_grid_side
 
 SPACING = 0.01  # rest length L of a structural spring, metres
 
@@ -33,6 +35,11 @@ def _folded_polyline(count: int, spacing: float, amplitude: float, wavelength: f
 
 
 def curtain(nx: int = 160, ny: int = 150, close_to: float = 0.6, close_steps: int = 100, **kw) -> Cloth:
+    check_grid_side("nx", nx), check_grid_side("ny", ny)
+    if not 0.0 < as_number("close_to", close_to, positive=True) <= 1.0:
+        raise ValueError(f"close_to must lie in (0, 1] (the rail's final width over its first), got {close_to!r}")
+    if isinstance(close_steps, bool) or not isinstance(close_steps, (int, np.integer)) or close_steps < 1:
+        raise ValueError(f"close_steps must be an integer >= 1, got {close_steps!r}")
     L = SPACING
     fx, fy = _folded_polyline(nx, L, amplitude=3 * L, wavelength=16 * L)
     fx = fx - fx.mean()
@@ -57,8 +64,9 @@ def drape(nx: int = 16, ny: int = 24, fold_radius: float = 1.0, stagger: bool = 
     centres of the table layer's quads, the worst case of Fig. 9: they are L/sqrt(2) from the nearest
     particles below, and only R >= (sqrt(2)/4) L stops them.  Unstaggered, each falls onto a particle.
     """
+    check_grid_side("nx", nx), check_grid_side("ny", ny)
+    rho = as_number("fold_radius", fold_radius, positive=True) * SPACING
     L = SPACING
-    rho = fold_radius * L
     s = np.arange(ny) * L
     s0 = (ny // 2) * L - np.pi * rho / 2 + (L / 4 if stagger else 0.0)
     theta = np.clip((s - s0) / rho, 0.0, np.pi)
@@ -74,6 +82,10 @@ def drape(nx: int = 16, ny: int = 24, fold_radius: float = 1.0, stagger: bool = 
 
 
 def twist(nx: int = 40, ny: int = 10, turns_per_second: float = 0.5, slack: float = 0.3, **kw) -> Cloth:
+    check_grid_side("nx", nx), check_grid_side("ny", ny)
+    as_number("turns_per_second", turns_per_second, positive=False)
+    if not 0.0 <= as_number("slack", slack, positive=False) < 1.0:
+        raise ValueError(f"slack must lie in [0, 1), got {slack!r}")
     L = SPACING
     ix, iy = np.meshgrid(np.arange(nx), np.arange(ny))
     x = np.stack([ix.ravel() * L, (iy.ravel() - (ny - 1) / 2) * L, np.zeros(nx * ny)], axis=1)

@@ -1,0 +1,223 @@
+"""``detect``: one frame of particle self-collision detection, through the one frame path.
+
+    arrays --kernels.frame--> FrameInput --method.prepare--> boxes (+ structures)
+           --method.count--> counts --scan--> offsets, m --method.emit--> slots (pair, toi)
+           --status flags checked--> DetectResult (host, sorted) or DeviceDetectResult (left on the GPU)
+
+Every method (``kernels.methods``: one file each) fills in the same three hooks, and
+``launch_frame`` is the only code that calls them: ``detect`` calls it eagerly (reading m
+before the emit, so the output is sized exactly), ``kernels.frame_graph.DetectGraph`` captures
+the same call as a CUDA graph (with a capacity fixed ahead instead of m).
+
+Methods (``METHODS``), all with the same output:
+
+===================  ==================================  ============================
+method               count pass                          emit pass
+===================  ==================================  ============================
+``unbalanced``       thread i: all j > i                 paper's (one thread per slot)
+``balanced``         paper's Algorithm 1                 paper's (one thread per slot)
+``balanced-direct``  paper's Algorithm 1                 one thread per primitive
+``balanced-tiled``   Algorithm 1, shared-memory tiles    direct, same tiles
+``spatial-hash``     27 cells of a uniform grid (O(n))   direct, same cells
+===================  ==================================  ============================
+
+``hierarchy`` (``TOPOLOGY_METHODS``) also needs the cloth grid.  All methods
+share the bounds computation, so they return identical sets.
+
+Precision: the kernels compute in float32 and round every comparison outward by its own error
+bound (``kernels.precision``), so no method misses a pair that float64 finds; ``result.origin``
+records what was subtracted from host coordinates before rounding.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ._backend import device_name
+from .bounds import TPB_BOUNDS
+from .count import TPB_COUNT
+from .count_tiled import TPB_TILED
+from .emit import TPB_EMIT
+from .frame import frame_input
+from .hierarchy import check_leaf_size, grid_shape
+from .methods import GRAPH_METHODS, METHODS, TOPOLOGY_METHODS, Frame, get  # noqa: F401  (re-exported)
+from .scan import exclusive_scan
+from .status import raise_on_bad_status
+from .timing import StageTimer
+from .workspace import ExclusionTable, Workspace  # noqa: F401  (re-exported)
+
+
+@dataclass
+class DetectResult:
+    """What ``detect`` found.  Index pairs are (i, j) with i < j, sorted, unique."""
+
+    candidates: np.ndarray  # (c, 2) int64: swept AABBs overlap (closed, rounded outward), after exclusion
+    pairs: np.ndarray  # (m, 2) int64: swept spheres come within R_i + R_j (+ the float32 pad) for some t in [0, 1]
+    toi: np.ndarray  # (m,) float64: first contact time of each row of pairs (never later than float64's)
+    timings: dict = field(default_factory=dict)  # per-stage milliseconds
+    method: str = "balanced"
+    device: str = ""
+    buffers: dict = field(default_factory=dict)  # stage buffers, if keep_buffers=True
+    origin: np.ndarray = field(default_factory=lambda: np.zeros(3))  # subtracted from host inputs before rounding
+
+
+@dataclass
+class DeviceDetectResult:
+    """What ``detect(..., output="device")`` leaves on the GPU: every candidate slot, unsorted.
+
+    ``slots[s]`` is a candidate (i, j), i < j, and ``toi[s]`` its time of impact
+    (``inf`` when the swept spheres do not meet: a box overlap only).  The set is
+    the same as the host result's; the order depends on the method (and, for
+    ``spatial-hash``, on the order of atomics), so sort before comparing.  With a
+    ``Workspace`` the arrays live in it and the next call overwrites them.
+    """
+
+    slots: object  # (m, 2) int64 device array
+    toi: object  # (m,) float32 device array
+    m: int
+    timings: dict = field(default_factory=dict)
+    method: str = "balanced"
+    device: str = ""
+    origin: np.ndarray = field(default_factory=lambda: np.zeros(3))
+
+    def to_host(self) -> DetectResult:
+        """Copy down and sort into the host contract (candidates, pairs, toi)."""
+        slots = self.slots.copy_to_host() if self.m else np.zeros((0, 2), np.int64)
+        slot_toi = self.toi.copy_to_host().astype(np.float64) if self.m else np.zeros(0)
+        return sorted_result(slots, slot_toi, dict(self.timings), self.method, self.device, self.origin)
+
+
+def sorted_result(slots, slot_toi, timings, method, device, origin, buffers=None) -> DetectResult:
+    """The host contract from raw slots: candidates sorted, pairs those with a time of impact in [0, 1]."""
+    order = np.lexsort((slots[:, 1], slots[:, 0]))
+    candidates, cand_toi = slots[order], slot_toi[order]
+    hit = cand_toi <= 1.0
+    return DetectResult(candidates, candidates[hit], cand_toi[hit], timings, method, device, buffers or {}, origin)
+
+
+def block_sizes(threads_per_block: int | None) -> dict[str, int]:
+    """Each stage's block size: the module defaults, or ``threads_per_block`` for all (checked)."""
+    if threads_per_block is not None and (isinstance(threads_per_block, bool) or int(threads_per_block) !=
+                                          threads_per_block or not 1 <= threads_per_block <= 1024):
+        raise ValueError(f"threads_per_block must be an integer in [1, 1024], got {threads_per_block!r}")
+    return {k: int(threads_per_block or v) for k, v in
+            (("bounds", TPB_BOUNDS), ("count", TPB_COUNT), ("emit", TPB_EMIT), ("tiled", TPB_TILED))}
+
+
+@dataclass
+class Launched:
+    """What ``launch_frame`` leaves on the device (and m, if it was read)."""
+
+    counts: object
+    offsets: object
+    pairs: object
+    toi: object
+    m: int | None
+
+
+def launch_frame(method, frame: Frame, capacity: int | None = None) -> Launched:
+    """The frame's stages, in order, on ``frame.stream``: the one place the method hooks are called.
+
+    capacity=None: read m after the scan and size the output to it (eager frames).  An integer: output
+    slots fixed ahead and nothing read back (a captured graph; the emit flags an overflow and writes m
+    into the status buffer).
+    """
+    ws, timer = frame.ws, frame.timer
+    method.prepare(frame)
+    n = frame.n
+    counts = ws.array("counts", max(n, 1), np.int32)
+    if n:
+        method.count(frame, counts)
+    timer.mark("count")
+    offsets = exclusive_scan(counts[:n] if n else counts[:0], n, workspace=ws, stream=frame.stream)
+    timer.mark("scan")
+    m = None
+    if capacity is None:
+        m = int(offsets[n:n + 1].copy_to_host()[0])  # the one scalar the host must know
+        capacity = m
+        timer.mark("read_total")
+    pairs = ws.array("slots", (max(capacity, 1), 2), np.int64)
+    toi = ws.array("toi", max(capacity, 1), np.float32)
+    if n:
+        method.emit(frame, offsets, m, pairs, toi)
+    timer.mark("emit")
+    return Launched(counts, offsets, pairs, toi, m)
+
+
+def detect(x0, x1, radius, method: str = "balanced", exclude=None, *,
+           threads_per_block: int | None = None, keep_buffers: bool = False, grid=None,
+           leaf_size: int = 4, output: str = "host", workspace: Workspace | None = None,
+           stage_timing: bool = True, origin=None):
+    """Particle self-collision detection over one linear step (Ji & Liu 2011).
+
+    x0, x1: (n, 3) start and end positions, numpy (any real dtype; checked, centred on a robust
+    centre and rounded to float32 here) or device arrays (float32, C-contiguous, used as given and
+    checked on the device: a NaN, a bad radius or an overflow raises ValueError after the frame);
+    radius: sphere radius R (> 0), or one per particle as an (n,) array (spheres i and
+    j then touch at R_i + R_j); with device inputs it may also be an (n,) float32 device array.
+    exclude: optional (e, 2) index pairs never reported (springs, for example), or an
+    ``ExclusionTable`` built once for many calls.
+    threads_per_block overrides every stage's block size (results do not depend on it).
+    keep_buffers=True adds each stage's device output to ``result.buffers`` (for lessons).
+    method="hierarchy" culls with a quadtree over the cloth grid first (``kernels.hierarchy``):
+    it needs grid=(nx, ny) with the particles row-major (index = iy * nx + ix); leaf_size is
+    the side of the tree's leaf blocks (a power of two).
+    output="host" returns a sorted ``DetectResult``; output="device" a ``DeviceDetectResult``
+    whose arrays stay on the GPU.  workspace: reuse device buffers across calls.
+    stage_timing=False records no per-stage events (``timings`` is then empty), for timing
+    the whole call from outside.  origin: the point subtracted from host inputs before rounding
+    (default: this frame's robust centre, ``kernels.frame``).
+    """
+    chosen = get(method)
+    if output not in ("host", "device"):
+        raise ValueError(f"output must be 'host' or 'device', got {output!r}")
+    tpb = block_sizes(threads_per_block)
+    leaf_size = check_leaf_size(leaf_size)
+    ws = workspace or Workspace()
+    timer = StageTimer(enabled=stage_timing)
+    timer.start()
+    inp = frame_input(x0, x1, radius, exclude, ws, origin=origin)
+    shape = grid_shape(grid, inp.n) if chosen.needs_grid else None
+    timer.mark("upload")
+    if inp.n < 2:
+        if output == "device":
+            return DeviceDetectResult(ws.array("slots", (1, 2), np.int64)[:0], ws.array("toi", 1, np.float32)[:0],
+                                      0, {}, method, device_name(), inp.origin)
+        return DetectResult(np.zeros((0, 2), np.int64), np.zeros((0, 2), np.int64), np.zeros(0), {}, method,
+                            device_name(), origin=inp.origin)
+
+    status = ws.status()
+    frame = Frame(inp.n, inp.x0, inp.x1, inp.radius, inp.table.d_off, inp.table.d_nbr, status, ws, tpb,
+                  timer=timer, grid=shape, leaf_size=leaf_size)
+    out = launch_frame(chosen, frame, capacity=None)
+    m = out.m
+    if output == "device":
+        from numba import cuda
+
+        cuda.synchronize()
+        timer.mark("check")
+        raise_on_bad_status(status, method)
+        return DeviceDetectResult(out.pairs[:m], out.toi[:m], m, timer.result(), method, device_name(), inp.origin)
+
+    slots = out.pairs.copy_to_host()[:m]
+    slot_toi = out.toi.copy_to_host()[:m].astype(np.float64)
+    timer.mark("download")
+    raise_on_bad_status(status, method)
+    buffers = None
+    if keep_buffers:
+        n = frame.n
+        buffers = {"lo": frame.lo.copy_to_host() + inp.origin, "hi": frame.hi.copy_to_host() + inp.origin,
+                   "lo_f32": frame.lo.copy_to_host(), "hi_f32": frame.hi.copy_to_host(),
+                   "counts": out.counts.copy_to_host()[:n], "offsets": out.offsets.copy_to_host(),
+                   "slot_pairs": slots, "slot_toi": slot_toi, "origin": inp.origin,
+                   "subset": (frame.ids.copy_to_host()[:n] if n else np.zeros(0, np.int64))
+                   if frame.ids is not None else None}
+        if chosen.name == "spatial-hash":
+            buffers["cell_size"] = float(frame.extra["grid"].copy_to_host()[0])
+            buffers["big"] = int(frame.extra["walk"][-1].copy_to_host()[1])
+    result = sorted_result(slots, slot_toi, {}, method, device_name(), inp.origin, buffers)
+    timer.mark("host_sort")
+    result.timings = timer.result()
+    return result

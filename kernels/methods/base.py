@@ -1,0 +1,86 @@
+"""What every method shares: the device state of one frame (``Frame``) and the hooks a method fills in (``Method``).
+
+A method is one file in this package that exports ``METHOD``, an instance of a ``Method`` subclass
+with three hooks, called in this order by the one driver of a frame (``kernels.detect.launch_frame``):
+
+1. ``prepare(frame)``: stage 1 (the swept boxes, always through ``kernels.bounds``'s device
+   function, so every method sees the same boxes) and whatever structure the method needs
+   (a hash grid, a tree, a compacted subset);
+2. ``count(frame, counts)``: pass 1, ``counts[i]`` = the candidates primitive i owns;
+3. ``emit(frame, offsets, m, pairs, toi)``: pass 2, every slot's pair and time of impact, flags in
+   ``frame.status``.  ``m`` is the total when the driver read it (eager frames) and ``None`` inside
+   a captured graph, where only launch sizes that depend on n alone are possible.
+
+``graphable`` says whether the frame can be captured as a CUDA graph (``kernels.frame_graph``):
+every launch size must be fixed by n, and nothing may be read back mid-frame.  ``needs_grid``: the
+method needs the cloth's grid topology (``grid=(nx, ny)``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..inputs import blocks_for
+from ..timing import StageTimer
+
+
+@dataclass
+class Frame:
+    """One frame on the device, after the input boundary (``kernels.frame``)."""
+
+    n: int
+    x0: object  # (n, 3) float32 device arrays (centred host inputs, or device inputs as given)
+    x1: object
+    radius: object  # (n,) float32
+    excl_off: object  # exclusion table, CSR on the device
+    excl_nbr: object
+    status: object  # the frame's flags (``kernels.status``), mapped host memory
+    ws: object  # ``Workspace``: every buffer the hooks allocate comes from here (a graph replays fixed pointers)
+    tpb: dict  # block size per stage (``kernels.detect.block_sizes``)
+    stream: object = 0
+    timer: StageTimer = field(default_factory=lambda: StageTimer(enabled=False))
+    grid: tuple | None = None  # (nx, ny) for methods that need the cloth's topology
+    leaf_size: int = 4
+    lo: object = None  # (n, 3) float32 swept boxes, written by prepare
+    hi: object = None
+    ids: object = None  # hierarchy: row k of every per-particle array is particle ids[k]; None otherwise
+    extra: dict = field(default_factory=dict)  # the method's own device structures, for its count and emit
+
+    def launch(self, kernel, threads: int, tpb: int, *args, shared: int = 0):
+        """kernel over ``threads`` threads in blocks of ``tpb``, on the frame's stream."""
+        kernel[blocks_for(threads, tpb), tpb, self.stream, shared](*args)
+
+    def boxes(self):
+        """The frame's box buffers (lo, hi), allocated in the workspace."""
+        self.lo = self.ws.array("lo", (self.n, 3), np.float32)
+        self.hi = self.ws.array("hi", (self.n, 3), np.float32)
+        return self.lo, self.hi
+
+
+class Method:
+    """A detection method: three hooks over a ``Frame`` (see the module docstring)."""
+
+    name: str = ""
+    order: int = 100  # position in ``kernels.METHODS`` (the lessons' order: simplest first)
+    graphable: bool = True
+    needs_grid: bool = False
+    summary: str = ""  # one line for tables: what its count and emit passes do
+
+    def prepare(self, frame: Frame) -> None:
+        from ..bounds import swept_sphere_bounds
+
+        lo, hi = frame.boxes()
+        frame.launch(swept_sphere_bounds, frame.n, frame.tpb["bounds"], frame.x0, frame.x1, frame.radius, lo, hi,
+                     frame.status)
+        frame.timer.mark("bounds")
+
+    def count(self, frame: Frame, counts) -> None:
+        raise NotImplementedError
+
+    def emit(self, frame: Frame, offsets, m, pairs, toi) -> None:
+        raise NotImplementedError
+
+    def __repr__(self):
+        return f"<method {self.name!r}>"
