@@ -67,21 +67,25 @@ check(np.abs(median).max() < 1.0, "the median stays with the bulk")
 lesson.pause("see what plain float32 does to near-touching pairs")
 
 # %% Plain float32 misses pairs: the same kernels with the pads taken out
+# (the simulator reads the pads as module constants each time a kernel runs, so they can be set to zero here;
+# a GPU compiles them into its kernels, so on a GPU this comparison is left to the simulator)
 plain_misses, certified_misses, extras = 0, 0, 0
 saved = kernels.bounds.BOX_PAD, precision.CONTACT_PAD
 for trial in range(3):
     x0, x1 = near_touching_cloud(lesson.n)
-    kernels.bounds.BOX_PAD, precision.CONTACT_PAD = np.float32(0.0), np.float32(0.0)
-    try:
-        plain = compare_with_reference(kernels.detect(x0, x1, R), x0, x1, R)
-    finally:
-        kernels.bounds.BOX_PAD, precision.CONTACT_PAD = saved
+    if kernels.IS_SIMULATOR:
+        kernels.bounds.BOX_PAD, precision.CONTACT_PAD = np.float32(0.0), np.float32(0.0)
+        try:
+            plain = compare_with_reference(kernels.detect(x0, x1, R), x0, x1, R)
+        finally:
+            kernels.bounds.BOX_PAD, precision.CONTACT_PAD = saved
+        plain_misses += len(plain.missed_pairs) + len(plain.late_toi)
     certified = compare_with_reference(kernels.detect(x0, x1, R), x0, x1, R)
-    plain_misses += len(plain.missed_pairs) + len(plain.late_toi)
     certified_misses += len(certified.missed_pairs) + len(certified.missed_candidates) + len(certified.late_toi)
     extras += certified.extra_pairs
     if trial == 0:
-        print("plain float32:", plain.summary())
+        if kernels.IS_SIMULATOR:
+            print("plain float32:", plain.summary())
         print("certified:    ", certified.summary())
 print(f"over 3 clouds of {lesson.n // 2} near-touching pairs: plain float32 missed or was late on {plain_misses}, "
       f"the certified kernels on {certified_misses}, reporting {extras} extra pairs within their bounds")
@@ -89,7 +93,8 @@ if kernels.IS_SIMULATOR:
     print("(the simulator computes some steps in float64, e.g. math.sqrt, so plain float32 misses fewer pairs here "
           "than on a GPU)")
 check(certified_misses == 0, "the certified kernels miss nothing float64 finds")
-check(plain_misses > 0, "without the pads the same scenes lose pairs: the checker can fail, and did")
+if kernels.IS_SIMULATOR:
+    check(plain_misses > 0, "without the pads the same scenes lose pairs: the checker can fail, and did")
 lesson.pause("see what the bounds cost")
 
 # %% What the bounds cost, and the plot

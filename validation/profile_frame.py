@@ -1,0 +1,147 @@
+"""Per-node GPU time of a captured detection frame, measured by Nsight Compute (``ncu``) on a GPU.
+
+    python -m validation.profile_frame [--sizes 24000,1000000] [--method spatial-hash] [--frames 5] [--out DIR]
+
+Runs itself under ``ncu --metrics gpu__time_duration.sum`` (one metric: one pass, so each kernel is
+timed as it runs, replayed from the frame's CUDA graph node by node), then reads ncu's CSV and writes,
+per size, each kernel's median duration over ``--frames`` frames in launch order:
+``DIR/profile_<device>.json`` and a Markdown table on stdout (``figures/PERF_NOTES.md`` keeps one).
+The frames are the Fig. 12 folded sheet (every particle in contact), checked against ``detect`` first.
+Needs a GPU and ``ncu`` on the PATH; it says so and exits 2 otherwise.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import datetime
+import io
+import json
+import os
+import re
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+
+UNITS = {"nsecond": 1e-3, "ns": 1e-3, "usecond": 1.0, "us": 1.0, "msecond": 1e3, "ms": 1e3, "second": 1e6}
+
+
+def _sizes(text: str) -> list[int]:
+    try:
+        sizes = [int(s) for s in text.split(",")]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"sizes must be comma-separated integers, got {text!r}") from None
+    if not sizes or min(sizes) < 8:
+        raise argparse.ArgumentTypeError(f"every size must be at least 8 particles, got {text!r}")
+    return sizes
+
+
+def run_frames(sizes, method: str, frames: int) -> None:
+    """The profiled process: a few captured frames per size, each preceded by a marker kernel."""
+    import kernels
+    from kernels.frame_graph import DetectGraph
+    from kernels.roofline import touch_one
+    from numba import cuda
+    from validation.fig12 import sheet_of
+
+    marker = cuda.to_device(np.zeros(4, np.float32))
+    for n_target in sizes:
+        x0, x1, springs, _ = sheet_of(n_target)
+        table = kernels.ExclusionTable(springs, len(x0))
+        graph = DetectGraph(len(x0), 0.004, method, exclude=table)
+        got = graph.run(x0, x1).to_host()
+        want = kernels.detect(x0, x1, 0.004, method=method, exclude=table, origin=got.origin)
+        if not np.array_equal(got.candidates, want.candidates):
+            raise SystemExit(f"the captured frame differs from detect at n = {len(x0)}: not profiled")
+        graph.run()
+        for _ in range(frames):
+            touch_one[1, 32](marker)  # a kernel whose name separates the frames in ncu's list
+            graph.run()
+        cuda.synchronize()
+        print(f"profiled n = {len(x0)}: {len(got.candidates)} candidates, graph: {graph.uses_graph}", flush=True)
+
+
+def short_name(kernel: str) -> str:
+    """numba's mangled names hold the Python name: cudapy::kernels::spatial_hash::hash_cells[abi:...]"""
+    m = re.search(r"(\w+)\$?\d*\[abi|(\w+)(?:\$\d+)?\(|::(\w+)\[", kernel)
+    names = re.findall(r"[A-Za-z_][A-Za-z0-9_]{3,}", kernel)
+    if m:
+        return next(g for g in m.groups() if g)
+    return names[-1] if names else kernel
+
+
+def table(records) -> str:
+    lines = []
+    for rec in records:
+        lines.append(f"\n{rec['method']}, folded sheet, n = {rec['n']} ({rec['device']}, {rec['date'][:10]}): "
+                     f"{rec['kernels']} kernels, {rec['total_us']:.1f} us of kernel time (medians of "
+                     f"{rec['frames']} frames)\n")
+        lines.append("| # | kernel | grid x block | us |\n| --- | --- | --- | --- |")
+        for k, node in enumerate(rec["nodes"]):
+            lines.append(f"| {k} | `{node['kernel']}` | {node['launch']} | {node['us']:.1f} |")
+    return "\n".join(lines)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--sizes", type=_sizes, default=[24000, 1000000], help="comma-separated particle counts")
+    ap.add_argument("--method", default="spatial-hash", help="a graphable method (kernels.GRAPH_METHODS)")
+    ap.add_argument("--frames", type=int, default=5, choices=range(1, 101), metavar="N", help="frames per size")
+    ap.add_argument("--out", type=Path, default=Path("out"), help="folder for profile_<device>.json")
+    ap.add_argument("--inner", action="store_true", help=argparse.SUPPRESS)
+    args = ap.parse_args(argv)
+    if args.inner:
+        return run_frames(args.sizes, args.method, args.frames)
+    import kernels
+
+    if args.method not in kernels.GRAPH_METHODS:
+        ap.error(f"--method must be one of {kernels.GRAPH_METHODS}, got {args.method!r}")
+    if kernels.IS_SIMULATOR or shutil.which("ncu") is None:
+        print("profile_frame needs a CUDA GPU and Nsight Compute's ncu on the PATH "
+              f"({kernels.backend_description()}; ncu: {shutil.which('ncu')})", file=sys.stderr)
+        return 2
+    cmd = ["ncu", "--csv", "--metrics", "gpu__time_duration.sum", "--print-units", "base",
+           "--graph-profiling", "node", sys.executable, "-m", "validation.profile_frame", "--inner",
+           "--sizes", ",".join(map(str, args.sizes)), "--method", args.method, "--frames", str(args.frames)]
+    proc = subprocess.run(cmd, capture_output=True, text=True, env=dict(os.environ, NUMBA_ENABLE_CUDASIM="0"))
+    if proc.returncode != 0:
+        print(proc.stdout[-3000:], proc.stderr[-3000:], file=sys.stderr)
+        return proc.returncode
+    text = proc.stdout[proc.stdout.find('"ID"'):]
+    rows = [r for r in csv.DictReader(io.StringIO(text)) if r.get("Metric Name") == "gpu__time_duration.sum"]
+    frames, frame = [], None
+    for r in rows:
+        name = short_name(r["Kernel Name"])
+        us = float(r["Metric Value"].replace(",", "")) * UNITS.get(r["Metric Unit"], 1.0)
+        launch = f"{r.get('Grid Size', '?')} x {r.get('Block Size', '?')}"
+        if name == "touch_one":
+            frame = []
+            frames.append(frame)
+        elif frame is not None:
+            frame.append((name, launch, us))
+    date = datetime.datetime.now().isoformat(timespec="seconds")
+    records = []
+    for k, n in enumerate(args.sizes):
+        mine = frames[k * args.frames:(k + 1) * args.frames]
+        if not mine or not mine[0]:
+            continue
+        nodes = [{"kernel": name, "launch": launch, "us": float(np.median([f[i][2] for f in mine]))}
+                 for i, (name, launch, _) in enumerate(mine[0])]
+        records.append({"device": kernels.device_name(), "date": date, "method": args.method, "n": n,
+                        "frames": len(mine), "kernels": len(nodes), "total_us": sum(x["us"] for x in nodes),
+                        "nodes": nodes})
+    args.out.mkdir(parents=True, exist_ok=True)
+    slug = re.sub(r"[^A-Za-z0-9]+", "_", kernels.device_name()).strip("_")
+    path = args.out / f"profile_{slug}.json"
+    old = json.loads(path.read_text()) if path.exists() else []
+    path.write_text(json.dumps(old + records, indent=1))
+    print(table(records))
+    print(f"wrote {path}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
