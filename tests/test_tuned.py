@@ -62,11 +62,13 @@ def test_spatial_hash_many_big_boxes_meet_each_other(rng):
     n = 50
     x0, x1 = random_motion(rng, n, box=sparse_box(n, per_50=0.3), step=0.02)
     fast = [3, 17, 18, 40]
-    x1[fast] = x0[fast] + rng.normal(0, 2.0, (len(fast), 3))
+    direction = rng.normal(0, 1.0, (len(fast), 3))
+    # at least 3 units along some axis: more than eight times the bulk's box side, so all four are big
+    x1[fast] = x0[fast] + 3.0 * direction / np.abs(direction).max(axis=1, keepdims=True)
     x1[18] = x0[17] + (x1[17] - x0[17]) + 0.01  # 17 and 18 travel side by side: a big-big contact
     x0[18] = x0[17] + 0.01
     got = kernels.detect(x0, x1, 0.05, method="spatial-hash", keep_buffers=True)
-    assert got.buffers["big"] >= 2
+    assert got.buffers["big"] == 4
     assert [17, 18] in got.pairs.tolist()
     assert_matches_reference(got, x0, x1, 0.05)
     same_result(got, kernels.detect(x0, x1, 0.05, method="balanced"))
