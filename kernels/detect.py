@@ -44,7 +44,7 @@ from .frame import frame_input
 from .hierarchy import check_leaf_size, grid_shape
 from .methods import GRAPH_METHODS, METHODS, TOPOLOGY_METHODS, Frame, get  # noqa: F401  (re-exported)
 from .scan import exclusive_scan
-from .status import raise_on_bad_status
+from .status import INPUT_FLAGS, STATUS_OVERFLOW, STATUS_TOTAL, raise_on_bad_status
 from .timing import StageTimer
 from .workspace import ExclusionTable, Workspace  # noqa: F401  (re-exported)
 
@@ -117,17 +117,33 @@ class Launched:
     m: int | None
 
 
+MIN_CAPACITY = 1024  # output slots a frame of fixed capacity starts with, at least (grown on overflow)
+
+
+def output(ws, capacity: int):
+    """The frame's output slots (pairs, toi) for ``capacity`` slots, from the workspace."""
+    return ws.array("slots", (max(capacity, 1), 2), np.int64), ws.array("toi", max(capacity, 1), np.float32)
+
+
 def launch_frame(method, frame: Frame, capacity: int | None = None) -> Launched:
     """The frame's stages, in order, on ``frame.stream``: the one place the method hooks are called.
 
-    capacity=None: read m after the scan and size the output to it (eager frames).  An integer: output
-    slots fixed ahead and nothing read back (a captured graph; the emit flags an overflow and writes m
-    into the status buffer).
+    capacity=None: read m after the scan and size the output to it (only for methods whose emit needs m).
+    An integer: output slots fixed ahead and nothing read back (eager frames of every other method, and
+    captured graphs): the emit flags an overflow and writes m into the status buffer.
     """
     ws, timer = frame.ws, frame.timer
+    if capacity is None and not method.emit_needs_m:
+        raise ValueError(f"method {method.name!r} writes into an output of fixed capacity: pass one")
     method.prepare(frame)
     n = frame.n
     counts = ws.array("counts", max(n, 1), np.int32)
+    if method.fused:
+        offsets = ws.array("offsets", n + 1, np.int64)
+        pairs, toi = output(ws, capacity)
+        method.count_scan_emit(frame, counts, offsets, pairs, toi)
+        timer.mark("walk")
+        return Launched(counts, offsets, pairs, toi, None)
     if n:
         method.count(frame, counts)
     timer.mark("count")
@@ -138,12 +154,34 @@ def launch_frame(method, frame: Frame, capacity: int | None = None) -> Launched:
         m = int(offsets[n:n + 1].copy_to_host()[0])  # the one scalar the host must know
         capacity = m
         timer.mark("read_total")
-    pairs = ws.array("slots", (max(capacity, 1), 2), np.int64)
-    toi = ws.array("toi", max(capacity, 1), np.float32)
+    pairs, toi = output(ws, capacity)
     if n:
         method.emit(frame, offsets, m, pairs, toi)
     timer.mark("emit")
     return Launched(counts, offsets, pairs, toi, m)
+
+
+def run_eager(method, build_frame, ws) -> tuple[Launched, int, Frame]:
+    """One eager frame to completion: (what it launched, m, the frame).  Methods that write into a fixed
+    capacity get the workspace's (``ws.capacity``), grown and rerun when a frame overflows it."""
+    from numba import cuda
+
+    if method.emit_needs_m:
+        frame = build_frame()
+        out = launch_frame(method, frame, None)
+        cuda.synchronize()
+        return out, out.m, frame
+    while True:
+        frame = build_frame()
+        capacity = ws.capacity or max(MIN_CAPACITY, 2 * frame.n)
+        out = launch_frame(method, frame, capacity)
+        cuda.synchronize()
+        status = frame.status
+        if not status[STATUS_OVERFLOW] or any(status[f] for f in INPUT_FLAGS):
+            ws.capacity = capacity
+            return out, int(status[STATUS_TOTAL]), frame
+        m = int(status[STATUS_TOTAL])
+        ws.capacity = max(m + m // 4, 2 * capacity)  # this frame again, with room to spare
 
 
 def detect(x0, x1, radius, method: str = "balanced", exclude=None, *,
@@ -188,23 +226,21 @@ def detect(x0, x1, radius, method: str = "balanced", exclude=None, *,
         return DetectResult(np.zeros((0, 2), np.int64), np.zeros((0, 2), np.int64), np.zeros(0), {}, method,
                             device_name(), origin=inp.origin)
 
-    status = ws.status()
-    frame = Frame(inp.n, inp.x0, inp.x1, inp.radius, inp.table.d_off, inp.table.d_nbr, status, ws, tpb,
-                  timer=timer, grid=shape, leaf_size=leaf_size)
-    out = launch_frame(chosen, frame, capacity=None)
-    m = out.m
-    if output == "device":
-        from numba import cuda
+    def build_frame():
+        return Frame(inp.n, inp.x0, inp.x1, inp.radius, inp.table.d_off, inp.table.d_nbr, ws.status(), ws, tpb,
+                     timer=timer, grid=shape, leaf_size=leaf_size)
 
-        cuda.synchronize()
+    out, m, frame = run_eager(chosen, build_frame, ws)
+    status = frame.status
+    if output == "device":
         timer.mark("check")
         raise_on_bad_status(status, method)
         return DeviceDetectResult(out.pairs[:m], out.toi[:m], m, timer.result(), method, device_name(), inp.origin)
 
-    slots = out.pairs.copy_to_host()[:m]
-    slot_toi = out.toi.copy_to_host()[:m].astype(np.float64)
-    timer.mark("download")
     raise_on_bad_status(status, method)
+    slots = out.pairs[:m].copy_to_host() if m else np.zeros((0, 2), np.int64)
+    slot_toi = out.toi[:m].copy_to_host().astype(np.float64) if m else np.zeros(0)
+    timer.mark("download")
     buffers = None
     if keep_buffers:
         n = frame.n
@@ -216,7 +252,7 @@ def detect(x0, x1, radius, method: str = "balanced", exclude=None, *,
                    if frame.ids is not None else None}
         if chosen.name == "spatial-hash":
             buffers["cell_size"] = float(frame.extra["grid"].copy_to_host()[0])
-            buffers["big"] = int(frame.extra["walk"][-1].copy_to_host()[1])
+            buffers["big"] = int(frame.extra["counters"].copy_to_host()[1])
     result = sorted_result(slots, slot_toi, {}, method, device_name(), inp.origin, buffers)
     timer.mark("host_sort")
     result.timings = timer.result()

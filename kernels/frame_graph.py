@@ -56,13 +56,11 @@ import numpy as np
 from numba import cuda
 
 from ._backend import IS_SIMULATOR, device_name
-from .detect import DeviceDetectResult, block_sizes, launch_frame
+from .detect import MIN_CAPACITY, DeviceDetectResult, block_sizes, launch_frame
 from .frame import OriginTracker, frame_points, frame_radius
 from .methods import GRAPH_METHODS, Frame, get
 from .status import STATUS_OVERFLOW, STATUS_TOTAL, raise_on_bad_status
 from .workspace import ExclusionTable, Workspace
-
-MIN_CAPACITY = 1024
 
 
 def _graph_api():

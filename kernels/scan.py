@@ -1,16 +1,35 @@
 """Stage 3: exclusive prefix sum of the counts, on the device, for any n.
 
 ``offsets[i]`` is the first output slot of primitive i and ``offsets[n]`` is the
-total m, so the host reads back one number to size the output (the paper read
+total m, so the host needs at most one number to size the output (the paper read
 the whole count buffer back instead).
 
-Classic three-phase multi-block scan:
+Two versions, the same output:
 
-1. ``scan_blocks``: each block scans its TPB_SCAN elements in shared memory
-   (Hillis-Steele, log2(TPB) steps) and writes its block total;
-2. the block totals are scanned by the same routine, recursively, until they fit
-   in one block;
-3. ``add_block_offsets`` adds each block's scanned total to its elements.
+====  ==========================  ===============================================================
+ver.  function                    what it does
+====  ==========================  ===============================================================
+v1    ``exclusive_scan_levels``   the classic three-phase multi-block scan (the one lesson 5
+                                  teaches): each block scans its TPB_SCAN elements in shared
+                                  memory (Hillis-Steele, log2(TPB) steps) and writes its total;
+                                  the totals are scanned by the same routine, recursively, until
+                                  they fit in one block; ``add_block_offsets`` adds each block's
+                                  scanned total back.  2 log_TPB(n) - 1 launches: 5 for 64K
+                                  values, 8 above 16M.
+v2    ``exclusive_scan``          single pass with decoupled look-back (Merrill & Garland 2016):
+                                  one launch.  Each block takes the next tile (2048 values on a
+                                  GPU) by an atomic ticket, so tiles are started in order; it
+                                  scans its tile, publishes its aggregate, then walks back over
+                                  its predecessors' published aggregates until it meets an
+                                  inclusive prefix, and publishes its own.  No block waits on a
+                                  block that has not started, so it cannot deadlock.
+====  ==========================  ===============================================================
+
+Napkin math for v2: a scan of n int32 reads 4n and writes 8n bytes, 12 MB at a million, about
+4 us on an H100; v1 adds a launch per level and a second pass over the output.  The look-back
+state (one int64 per tile, and the ticket) must be zero when a scan starts: ``exclusive_scan``
+zeroes it with a one-block launch of its own unless the caller says it already did
+(``state_zeroed=True``: the spatial hash's frame zeroes every counter it uses in its first kernel).
 """
 
 from __future__ import annotations
@@ -23,7 +42,13 @@ from ._backend import IS_SIMULATOR, barrier_friendly_simulator
 # The simulator runs a Python thread per CUDA thread and pays for every barrier,
 # so it gets smaller blocks; results do not depend on the block size.
 TPB_SCAN = 64 if IS_SIMULATOR else 256
+ITEMS_PER_THREAD = 2 if IS_SIMULATOR else 8  # v2: values per thread; a tile is TPB_SCAN * ITEMS_PER_THREAD
+TILE = TPB_SCAN * ITEMS_PER_THREAD
+# a tile's published state, one int64: (value << 2) | flag
+FLAG_NONE, FLAG_AGGREGATE, FLAG_PREFIX = 0, 1, 2
 
+
+# --- v1: three phases, recursive ------------------------------------------------------------------------
 
 @cuda.jit
 def scan_blocks(values, n_values, out, block_totals):
@@ -61,29 +86,141 @@ def add_block_offsets(out, block_offsets):
         out[g] += block_offsets[g // TPB_SCAN]
 
 
-def exclusive_scan(d_values, n_values, workspace=None, name: str = "offsets", stream=0):
-    """Device array of n_values + 1 int64 offsets; ``[-1]`` is the sum. No host round trip.
-
-    With a ``Workspace`` (``kernels.workspace``) the buffers are reused between calls under ``name``;
-    the launches go to ``stream`` (a graph under construction, for ``kernels.frame_graph``).
-    """
-    with barrier_friendly_simulator():
-        return _exclusive_scan(d_values, n_values, workspace, name, stream)
-
-
 def _buffer(workspace, name, size, dtype):
     if workspace is None:
         return cuda.device_array(size, dtype=dtype)
     return workspace.array(name, size, dtype)
 
 
-def _exclusive_scan(d_values, n_values, workspace, name, stream):
+def exclusive_scan_levels(d_values, n_values, workspace=None, name: str = "offsets", stream=0):
+    """v1: device array of n_values + 1 int64 offsets; ``[-1]`` is the sum. No host round trip."""
+    with barrier_friendly_simulator():
+        return _scan_levels(d_values, n_values, workspace, name, stream)
+
+
+def _scan_levels(d_values, n_values, workspace, name, stream):
     d_out = _buffer(workspace, name, n_values + 1, np.int64)
     n_blocks = (n_values + 1 + TPB_SCAN - 1) // TPB_SCAN
     d_totals = _buffer(workspace, name + "/totals", n_blocks, np.int64)
     scan_blocks[n_blocks, TPB_SCAN, stream](d_values, n_values, d_out, d_totals)
     if n_blocks > 1:
         # block b's offset is the exclusive scan of the totals before it
-        d_block_offsets = _exclusive_scan(d_totals, n_blocks, workspace, name + "/level", stream)
+        d_block_offsets = _scan_levels(d_totals, n_blocks, workspace, name + "/level", stream)
         add_block_offsets[n_blocks, TPB_SCAN, stream](d_out, d_block_offsets)
+    return d_out
+
+
+# --- v2: one pass, decoupled look-back -------------------------------------------------------------------
+
+@cuda.jit(device=True)
+def block_exclusive_scan(shared, tid, value):
+    """Exclusive scan of one int64 per thread over the block (Hillis-Steele in ``shared``, TPB_SCAN long);
+    returns (this thread's exclusive prefix, the block's total).  Every thread must call it."""
+    shared[tid] = value
+    cuda.syncthreads()
+    step = 1
+    while step < cuda.blockDim.x:
+        add = shared[tid - step] if tid >= step else 0
+        cuda.syncthreads()
+        shared[tid] += add
+        cuda.syncthreads()
+        step *= 2
+    inclusive = shared[tid]
+    total = shared[cuda.blockDim.x - 1]
+    cuda.syncthreads()  # shared is reused by the caller
+    return inclusive - value, total
+
+
+@cuda.jit(device=True)
+def tile_prefix(tiles, tile, aggregate):
+    """Publish tile's aggregate, look back to the nearest inclusive prefix, publish this tile's; returns the
+    exclusive prefix of the tile.  One thread per block calls it.
+
+    States only grow (none < aggregate < prefix in their encoding), so publishing is an atomic max and reading
+    an atomic max with 0, which sees the latest value without a cache in between.
+    """
+    if tile == 0:
+        cuda.atomic.max(tiles, 0, (aggregate << 2) | FLAG_PREFIX)
+        return np.int64(0)
+    cuda.atomic.max(tiles, tile, (aggregate << 2) | FLAG_AGGREGATE)
+    exclusive = np.int64(0)
+    p = tile - 1
+    while True:
+        state = cuda.atomic.max(tiles, p, 0)
+        flag = state & 3
+        if flag == FLAG_NONE:
+            continue  # that block has started (its ticket is lower) but not yet published: wait for it
+        exclusive += state >> 2
+        if flag == FLAG_PREFIX:
+            break
+        p -= 1
+    cuda.atomic.max(tiles, tile, ((exclusive + aggregate) << 2) | FLAG_PREFIX)
+    return exclusive
+
+
+@cuda.jit
+def scan_single_pass(values, n_values, out, tiles, ticket):
+    """v2: ``out[0:n_values + 1]`` = exclusive scan of ``values`` padded with one zero (``out[n_values]`` = total).
+
+    ``tiles`` (one int64 per tile) and ``ticket`` (int32) must be zero at launch."""
+    shared = cuda.shared.array(TPB_SCAN, dtype=np.int64)
+    tile_of_block = cuda.shared.array(1, dtype=np.int32)
+    carry = cuda.shared.array(1, dtype=np.int64)
+    tid = cuda.threadIdx.x
+    if tid == 0:
+        tile_of_block[0] = cuda.atomic.add(ticket, 0, 1)  # tiles start in ticket order, whatever the scheduler does
+    cuda.syncthreads()
+    tile = tile_of_block[0]
+    first = tile * TILE + tid * ITEMS_PER_THREAD
+    mine = np.int64(0)
+    for k in range(ITEMS_PER_THREAD):
+        g = first + k
+        if g < n_values:
+            mine += values[g]
+    before, total = block_exclusive_scan(shared, tid, mine)
+    if tid == 0:
+        carry[0] = tile_prefix(tiles, tile, total)
+    cuda.syncthreads()
+    running = carry[0] + before
+    for k in range(ITEMS_PER_THREAD):
+        g = first + k
+        if g <= n_values:
+            out[g] = running
+            if g < n_values:
+                running += values[g]
+
+
+@cuda.jit
+def zero_scan_state(tiles, ticket):
+    for t in range(cuda.grid(1), tiles.shape[0], cuda.gridsize(1)):
+        tiles[t] = 0
+    if cuda.grid(1) == 0:
+        ticket[0] = 0
+
+
+def scan_tiles(n_values: int) -> int:
+    """Tiles of v2 for n_values (plus the padding zero)."""
+    return (n_values + 1 + TILE - 1) // TILE
+
+
+def scan_state(workspace, name: str, n_values: int):
+    """(tiles, ticket): v2's look-back state for a scan called ``name``, from the workspace."""
+    return (_buffer(workspace, name + "/tiles", scan_tiles(n_values), np.int64),
+            _buffer(workspace, name + "/ticket", 1, np.int32))
+
+
+def exclusive_scan(d_values, n_values, workspace=None, name: str = "offsets", stream=0, state_zeroed=False):
+    """v2: device array of n_values + 1 int64 offsets; ``[-1]`` is the sum.  One launch (two unless
+    ``state_zeroed``: the caller zeroed ``scan_state(workspace, name, n_values)`` already), no host round trip.
+
+    With a ``Workspace`` (``kernels.workspace``) the buffers are reused between calls under ``name``;
+    the launches go to ``stream`` (a graph under construction, for ``kernels.frame_graph``).
+    """
+    d_out = _buffer(workspace, name, n_values + 1, np.int64)
+    tiles, ticket = scan_state(workspace, name, n_values)
+    with barrier_friendly_simulator():
+        if not state_zeroed:
+            zero_scan_state[max(1, min(64, (tiles.shape[0] + 255) // 256)), 256 if not IS_SIMULATOR else 32,
+                            stream](tiles, ticket)
+        scan_single_pass[tiles.shape[0], TPB_SCAN, stream](d_values, n_values, d_out, tiles, ticket)
     return d_out

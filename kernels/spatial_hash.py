@@ -4,26 +4,31 @@ The paper's passes test all n(n - 1) / 2 pairs; with n threads that is linear
 time only while the GPU has n idle lanes.  Cloth particles only ever meet
 particles a few cells away, so this method tests only those:
 
-0. ``reset_frame_counters``: the frame's own counters start at zero (so a frame
-   cut short before, by an error, leaves nothing behind for the next);
+0. ``reset_frame_counters``: the frame's counters and both scans' look-back
+   state start at zero (so a frame cut short before, by an error, leaves
+   nothing behind for the next);
 1. ``bounds_and_cell_size`` (one launch): the swept boxes, exactly as stage 1,
-   and a histogram of their sides by power of two.  The last block to finish
-   finds the median side's bin; boxes more than ``BIG_BIN_GAP`` bins above it
-   (at least 4x the median side) are *big*, and the cell size h is the largest
-   side of the others;
+   and a histogram of their sides by power of two (with each bin's largest
+   side as a fixed-point integer: integer maxima are native atomics).  The last
+   block to finish finds the median side's bin; boxes more than
+   ``BIG_BIN_GAP`` bins above it (at least 4x the median side) are *big*, and
+   the cell size h is the largest side of the others;
 2. ``hash_cells``: a small box's centre c falls in cell floor(c / h); the cell
    is hashed into one of T buckets (T a power of two, about 2n), and one atomic
    increment both counts the bucket and gives the particle its rank inside it.
    A big box goes to the big list instead;
-3. stage 3's scan turns bucket counts into bucket starts;
+3. stage 3's single-pass scan turns bucket counts into bucket starts;
 4. ``scatter_to_buckets``: particle i goes to slot ``start[bucket] + rank``
-   (a counting sort, no comparison sort needed);
-5. ``count_grid`` then ``emit_grid``: each small particle visits the 27 cells
-   around its own and tests the partners j > i found there; then *every*
-   particle tests the big list (a small particle owns all its pairs with big
-   ones, a big one its pairs with bigger-indexed big ones).  The same closed box
-   test and exclusion table as the other methods; stage 3's scan and the usual
-   emit contract follow, so the output is the same set of slots.
+   (a counting sort, no comparison sort needed), with its cell and its box, so
+   that a walk reads a bucket's entries from consecutive memory;
+5. ``walk_scan_emit`` (passes 1, 3 and 2 in one launch): each small particle
+   visits the 27 cells around its own and tests the partners j > i found
+   there; then *every* particle tests the big list (a small particle owns all
+   its pairs with big ones, a big one its pairs with bigger-indexed big ones).
+   The walk remembers its first hits; the block scans its counts, looks back
+   for its tiles' prefix (``kernels.scan``), and writes the remembered pairs
+   from that offset.  The same closed box test and exclusions as the other
+   methods, the same emit contract, so the output is the same set of slots.
 
 Why it is exact.  Two small boxes that overlap have centres at most
 (w_i + w_j) / 2 <= h apart on every axis, so their cells differ by at most one
@@ -42,10 +47,13 @@ split, the cell follows the bulk, and the b big boxes cost n x b extra box
 tests, the same for every thread (a balanced pass of its own).  The threshold
 is relative to the median, so at most half the boxes can ever be big.
 
-Napkin math: a frame reads and writes about n x 120 bytes in its O(n) stages
-and does about 27 n cell lookups; on a GPU that is microseconds of work for
-24K particles, so a frame's time is the launches' (``kernels.frame_graph``
-captures them as one CUDA graph).
+Napkin math: a frame reads and writes about n x 150 bytes in its O(n) stages
+(150 MB at a million: about 50 us at 3 TB/s) and does about 27 n cell lookups.  The walk is the costly part: each lookup is a dependent load
+(bucket start, then the entries), so a walk is latency-bound, which is why it
+runs once (its hits remembered for the emit) rather than once to count and once
+to write, reads sorted boxes from consecutive memory, and keeps a particle's own
+box and excluded partners in registers.  Six launches a frame, captured as one
+CUDA graph by ``kernels.frame_graph``.
 """
 
 from __future__ import annotations
@@ -57,12 +65,20 @@ from numba import cuda, float64
 
 from ._backend import IS_SIMULATOR
 from .bounds import write_swept_bounds
-from .count import is_candidate
-from .emit import check_found, writable_end, write_pair
+from .count import is_excluded
+from .emit import check_found, write_pair
+from .scan import block_exclusive_scan, tile_prefix
+from .status import STATUS_OVERFLOW, STATUS_TOTAL
 
 # block size of the fused bounds + histogram launch; the simulator pays per barrier and per thread,
 # so it gets small blocks
 TPB_HASH = 32 if IS_SIMULATOR else 128
+TPB_WALK = 32 if IS_SIMULATOR else 128  # the fused walk + scan + emit launch (its shared scan buffer is this long)
+CACHED_HITS = 16  # hits a walk remembers for its emit; a particle with more walks again (never on a cloth so far)
+EXCL_LOCAL = 16  # excluded partners kept in registers (a cloth particle has 12 springs)
+WALK_COUNT, WALK_WRITE = 0, 1
+CODE_SCALE = float(1 << 24)  # a side's fixed-point fraction within its power-of-two bin
+CODE_LIMIT = 1 << 25
 CELL_LIMIT = 1 << 30
 CELL_MARGIN = 1.0 + 1e-6
 # large odd constants (Teschner et al. 2003) spread neighbouring cells over the buckets
@@ -118,28 +134,96 @@ def side_bin(side):
     return min(SIDE_BINS - 1, max(0, int(math.floor(math.log2(side))) + SIDE_BIN_ZERO))
 
 
+@cuda.jit(device=True, inline=True)
+def side_code(side, b):
+    """A box side as an integer that orders like the side within its bin: ceil((side / 2^e - 1) 2^24),
+    e = b - SIDE_BIN_ZERO.  Integer maxima are native atomics; ``code_side`` decodes to a value >= side."""
+    if not side > 0.0:
+        return 0
+    frac = side / math.ldexp(1.0, b - SIDE_BIN_ZERO) - 1.0
+    return min(CODE_LIMIT, max(0, int(math.ceil(frac * CODE_SCALE))))
+
+
+@cuda.jit(device=True, inline=True)
+def code_side(code, b):
+    return math.ldexp(1.0, b - SIDE_BIN_ZERO) * (1.0 + code / CODE_SCALE)
+
+
 @cuda.jit
-def reset_frame_counters(counters, bin_count, bin_max):
-    """One block: the frame's counters to zero, before anything uses them."""
-    for b in range(cuda.threadIdx.x, SIDE_BINS, cuda.blockDim.x):
+def reset_frame_counters(counters, bin_count, bin_code, scan_tiles_a, scan_ticket_a, scan_tiles_b, scan_ticket_b):
+    """The frame's counters and both scans' look-back state to zero, before anything uses them."""
+    g = cuda.grid(1)
+    stride = cuda.gridsize(1)
+    for b in range(g, SIDE_BINS, stride):
         bin_count[b] = 0
-        bin_max[b] = 0.0
-    if cuda.threadIdx.x == 0:
+        bin_code[b] = 0
+    for t in range(g, scan_tiles_a.shape[0], stride):
+        scan_tiles_a[t] = 0
+    for t in range(g, scan_tiles_b.shape[0], stride):
+        scan_tiles_b[t] = 0
+    if g == 0:
         for c in range(counters.shape[0]):
             counters[c] = 0
+        scan_ticket_a[0] = 0
+        scan_ticket_b[0] = 0
+
+
+@cuda.jit(device=True)
+def block_maximum(shared, tid, value):
+    """Maximum of ``value`` over the block (tree reduction in ``shared``; blockDim a power of two)."""
+    shared[tid] = value
+    cuda.syncthreads()
+    step = cuda.blockDim.x // 2
+    while step > 0:
+        if tid < step:
+            shared[tid] = max(shared[tid], shared[tid + step])
+        cuda.syncthreads()
+        step //= 2
+    top = shared[0]
+    cuda.syncthreads()  # shared is reused by the next reduction
+    return top
+
+
+@cuda.jit(device=True)
+def median_bin_and_cell(bin_count, bin_code, n, shared_i, shared_f, tid):
+    """Last block: (first big bin, cell size h) from the global histogram, all threads sharing the work
+    (each owns SIDE_BINS / blockDim consecutive bins).  Every thread of the block must call it."""
+    per = SIDE_BINS // cuda.blockDim.x
+    mine = np.int64(0)
+    for k in range(per):
+        mine += bin_count[tid * per + k]
+    before, _ = block_exclusive_scan(shared_i, tid, mine)
+    half = (n + 1) // 2  # the median's rank: the bin where the running count first reaches it
+    seen = before
+    for k in range(per):
+        b = tid * per + k
+        if seen < half <= seen + bin_count[b]:
+            shared_i[0] = b  # exactly one thread finds it
+        seen += bin_count[b]
+    cuda.syncthreads()
+    big_bin = shared_i[0] + BIG_BIN_GAP + 1
+    cuda.syncthreads()
+    h = 0.0
+    for k in range(per):
+        b = tid * per + k
+        if b < big_bin and bin_count[b] > 0:
+            h = max(h, code_side(bin_code[b], b))
+    return big_bin, block_maximum(shared_f, tid, h)
 
 
 @cuda.jit
-def bounds_and_cell_size(x0, x1, radius, lo, hi, status, counters, bin_count, bin_max, grid, bucket_count):
+def bounds_and_cell_size(x0, x1, radius, lo, hi, status, counters, bin_count, bin_code, grid, bucket_count):
     """Stage 1, the side histogram, and (last block) the big-box threshold and the cell size h; also zeroes the
     bucket counts that ``hash_cells`` increments."""
     block_count = cuda.shared.array(SIDE_BINS, dtype=np.int32)
-    block_max = cuda.shared.array(SIDE_BINS, dtype=np.float64)
+    block_code = cuda.shared.array(SIDE_BINS, dtype=np.int32)
+    shared_i = cuda.shared.array(TPB_HASH, dtype=np.int64)
+    shared_f = cuda.shared.array(TPB_HASH, dtype=np.float64)
     is_last = cuda.shared.array(1, dtype=np.int32)
     tid = cuda.threadIdx.x
     for b in range(tid, SIDE_BINS, cuda.blockDim.x):
         block_count[b] = 0
-        block_max[b] = 0.0
+        block_code[b] = 0
     cuda.syncthreads()
     i = cuda.grid(1)
     n = x0.shape[0]
@@ -148,36 +232,25 @@ def bounds_and_cell_size(x0, x1, radius, lo, hi, status, counters, bin_count, bi
         side = box_side(lo, hi, i)
         b = side_bin(side)
         cuda.atomic.add(block_count, b, 1)
-        cuda.atomic.max(block_max, b, side)
+        cuda.atomic.max(block_code, b, side_code(side, b))
     for b in range(i, bucket_count.shape[0], cuda.gridsize(1)):
         bucket_count[b] = 0
     cuda.syncthreads()
     for b in range(tid, SIDE_BINS, cuda.blockDim.x):
         if block_count[b] > 0:  # a block's boxes fill a few bins: a few global atomics per block
             cuda.atomic.add(bin_count, b, block_count[b])
-            cuda.atomic.max(bin_max, b, block_max[b])
+            cuda.atomic.max(bin_code, b, block_code[b])
     cuda.threadfence()  # publish this block's bins before taking a ticket
     cuda.syncthreads()
     if tid == 0:
         is_last[0] = 1 if cuda.atomic.add(counters, COUNTER_DONE, 1) == cuda.gridDim.x - 1 else 0
     cuda.syncthreads()
-    if is_last[0] and tid == 0:
+    if is_last[0]:
         cuda.threadfence()
-        # the median side's bin, then the first bin of big boxes and the largest side below it
-        half = (n + 1) // 2
-        seen = 0
-        median_bin = 0
-        for b in range(SIDE_BINS):
-            seen += bin_count[b]
-            if seen >= half:
-                median_bin = b
-                break
-        big_bin = median_bin + BIG_BIN_GAP + 1
-        h = 0.0
-        for b in range(min(big_bin, SIDE_BINS)):
-            h = max(h, bin_max[b])
-        grid[GRID_CELL] = h * CELL_MARGIN if h > 0.0 else 1.0
-        grid[GRID_BIG_BIN] = big_bin
+        big_bin, h = median_bin_and_cell(bin_count, bin_code, n, shared_i, shared_f, tid)
+        if tid == 0:
+            grid[GRID_CELL] = h * CELL_MARGIN if h > 0.0 else 1.0
+            grid[GRID_BIG_BIN] = big_bin
 
 
 @cuda.jit
@@ -199,7 +272,9 @@ def hash_cells(lo, hi, grid, cells, bucket, rank, bucket_count, big_ids, counter
 
 
 @cuda.jit
-def scatter_to_buckets(bucket, rank, bucket_start, cells, sorted_id, sorted_cells):
+def scatter_to_buckets(bucket, rank, bucket_start, cells, lo, hi, sorted_id, sorted_cells, sorted_boxes):
+    """The counting sort: each small particle's id, cell and box to its slot, so a walk reads a bucket's
+    entries from consecutive memory."""
     i = cuda.grid(1)
     if i >= bucket.shape[0] or bucket[i] < 0:
         return
@@ -207,26 +282,59 @@ def scatter_to_buckets(bucket, rank, bucket_start, cells, sorted_id, sorted_cell
     sorted_id[slot] = i
     for a in range(3):
         sorted_cells[slot, a] = cells[i, a]
+        sorted_boxes[slot, a] = lo[i, a]
+        sorted_boxes[slot, 3 + a] = hi[i, a]
+
+
+# --- the walk ----------------------------------------------------------------------------------------------
+
+@cuda.jit(device=True, inline=True)
+def box_meets(lx, ly, lz, hx, hy, hz, ox, oy, oz, px, py, pz):
+    """Closed box test of (l, h) against (o, p): the same comparisons as ``count.aabb_overlap``."""
+    return lx <= px and ox <= hx and ly <= py and oy <= hy and lz <= pz and oz <= hz
 
 
 @cuda.jit(device=True, inline=True)
-def record_hit(write, x0, x1, radius, i, j, slot, end_slot, pairs, toi):
-    """With write, the pair's slot (False if it would pass end_slot: the count pass disagreed)."""
-    if write:
-        if slot >= end_slot:
-            return False
-        write_pair(x0, x1, radius, i, j, slot, pairs, toi)
+def excluded_local(excl_local, n_local, excl_off, excl_nbr, i, j):
+    """Is (i, j) excluded?  i's excluded partners sit in registers when there are at most EXCL_LOCAL of them
+    (a cloth particle has twelve springs); a longer list is searched in the CSR table."""
+    if n_local <= EXCL_LOCAL:
+        for k in range(n_local):
+            if excl_local[k] == j:
+                return True
+        return False
+    return is_excluded(excl_off, excl_nbr, i, j)
+
+
+@cuda.jit(device=True, inline=True)
+def record_hit(mode, x0, x1, radius, i, j, hits, cache, first_slot, end_slot, pairs, toi):
+    """Mode WALK_COUNT: remember j in the cache (the first CACHED_HITS of them); WALK_WRITE: write the slot
+    (False if it would pass end_slot: the count disagreed)."""
+    if mode == WALK_COUNT:
+        if hits < CACHED_HITS:
+            cache[hits] = j
+        return True
+    slot = first_slot + hits
+    if slot >= end_slot:
+        return False
+    write_pair(x0, x1, radius, i, j, slot, pairs, toi)
     return True
 
 
 @cuda.jit(device=True)
-def neighbour_hits(i, lo, hi, cells, bucket_start, sorted_id, sorted_cells, bucket, big_ids, counters,
-                   excl_off, excl_nbr, x0, x1, radius, first_slot, end_slot, pairs, toi, write):
-    """Candidates i owns: (i, j > i) in the 27 cells around a small i's, then i against the big list;
-    with write, their slots from first_slot on.
+def neighbour_hits(i, lo, hi, cells, bucket_start, sorted_id, sorted_cells, sorted_boxes, bucket, big_ids, counters,
+                   excl_off, excl_nbr, excl_local, n_local, x0, x1, radius, first_slot, end_slot, pairs, toi, cache,
+                   mode):
+    """Candidates i owns: (i, j > i) in the 27 cells around a small i's, then i against the big list.
 
-    Returns the number found, or -1 if writing would pass end_slot (the count pass disagreed).
+    Returns the number found (and, by mode, caches or writes them), or -1 if writing would pass end_slot.
     """
+    lx = lo[i, 0]
+    ly = lo[i, 1]
+    lz = lo[i, 2]
+    hx = hi[i, 0]
+    hy = hi[i, 1]
+    hz = hi[i, 2]
     hits = 0
     small = bucket[i] >= 0
     if small:
@@ -245,42 +353,84 @@ def neighbour_hits(i, lo, hi, cells, bucket_start, sorted_id, sorted_cells, buck
                     b = bucket_of(qx, qy, qz, mask)
                     for q in range(bucket_start[b], bucket_start[b + 1]):
                         j = sorted_id[q]
+                        # own cell first (two cells may share a bucket), then the box, then the exclusions
                         if (j > i and sorted_cells[q, 0] == qx and sorted_cells[q, 1] == qy
-                                and sorted_cells[q, 2] == qz and is_candidate(lo, hi, excl_off, excl_nbr, i, j)):
-                            if not record_hit(write, x0, x1, radius, i, j, first_slot + hits, end_slot, pairs, toi):
+                                and sorted_cells[q, 2] == qz
+                                and box_meets(lx, ly, lz, hx, hy, hz, sorted_boxes[q, 0], sorted_boxes[q, 1],
+                                              sorted_boxes[q, 2], sorted_boxes[q, 3], sorted_boxes[q, 4],
+                                              sorted_boxes[q, 5])
+                                and not excluded_local(excl_local, n_local, excl_off, excl_nbr, i, j)):
+                            if not record_hit(mode, x0, x1, radius, i, j, hits, cache, first_slot, end_slot, pairs,
+                                              toi):
                                 return -1
                             hits += 1
     for q in range(counters[COUNTER_BIG]):
         j = big_ids[q]
         # a small particle owns its pairs with every big one; a big one those with bigger-indexed big ones
-        if j != i and (small or j > i) and is_candidate(lo, hi, excl_off, excl_nbr, i, j):
-            if not record_hit(write, x0, x1, radius, i, j, first_slot + hits, end_slot, pairs, toi):
+        if (j != i and (small or j > i)
+                and box_meets(lx, ly, lz, hx, hy, hz, lo[j, 0], lo[j, 1], lo[j, 2], hi[j, 0], hi[j, 1], hi[j, 2])
+                and not excluded_local(excl_local, n_local, excl_off, excl_nbr, i, j)):
+            if not record_hit(mode, x0, x1, radius, i, j, hits, cache, first_slot, end_slot, pairs, toi):
                 return -1
             hits += 1
     return hits
 
 
 @cuda.jit
-def count_grid(lo, hi, cells, bucket_start, sorted_id, sorted_cells, bucket, big_ids, counters, excl_off, excl_nbr,
-               x0, x1, radius, unused_pairs, unused_toi, counts):
-    """Pass 1.  The emit pass's arguments are passed too (never written: write is False) so that
-    both passes compile the one ``neighbour_hits`` walk with the same types."""
-    i = cuda.grid(1)
-    if i < lo.shape[0]:
-        counts[i] = neighbour_hits(i, lo, hi, cells, bucket_start, sorted_id, sorted_cells, bucket, big_ids, counters,
-                                   excl_off, excl_nbr, x0, x1, radius, 0, 0, unused_pairs, unused_toi, False)
+def walk_scan_emit(lo, hi, cells, bucket_start, sorted_id, sorted_cells, sorted_boxes, bucket, big_ids, counters,
+                   excl_off, excl_nbr, x0, x1, radius, counts, offsets, pairs, toi, status, tiles, ticket):
+    """Passes 1, 3 and 2 in one launch: walk once (counting, remembering the first hits), scan the counts with
+    a decoupled look-back (``kernels.scan``), then write the slots from the remembered hits.
 
-
-@cuda.jit
-def emit_grid(lo, hi, cells, bucket_start, sorted_id, sorted_cells, bucket, big_ids, counters, excl_off, excl_nbr,
-              x0, x1, radius, offsets, pairs, toi, status):
-    i = cuda.grid(1)
+    Tiles are taken in ticket order, so the look-back only ever waits on a block that has started.  The
+    counts and offsets are written too (for lessons and checks).  Slots past the output's capacity are not
+    written (overflow flag); the last particle's thread publishes m.  ``tiles`` and ``ticket`` must be zero.
+    """
+    shared = cuda.shared.array(TPB_WALK, dtype=np.int64)
+    tile_of_block = cuda.shared.array(1, dtype=np.int32)
+    carry = cuda.shared.array(1, dtype=np.int64)
+    tid = cuda.threadIdx.x
+    if tid == 0:
+        tile_of_block[0] = cuda.atomic.add(ticket, 0, 1)
+    cuda.syncthreads()
+    tile = tile_of_block[0]
+    i = tile * cuda.blockDim.x + tid
     n = lo.shape[0]
+    cache = cuda.local.array(CACHED_HITS, dtype=np.int32)
+    excl_local = cuda.local.array(EXCL_LOCAL, dtype=np.int32)
+    hits = 0
+    n_local = 0
+    if i < n:
+        start = excl_off[i]
+        n_local = excl_off[i + 1] - start
+        if n_local <= EXCL_LOCAL:
+            for k in range(n_local):
+                excl_local[k] = excl_nbr[start + k]
+        hits = neighbour_hits(i, lo, hi, cells, bucket_start, sorted_id, sorted_cells, sorted_boxes, bucket, big_ids,
+                              counters, excl_off, excl_nbr, excl_local, n_local, x0, x1, radius, 0, 0, pairs, toi,
+                              cache, WALK_COUNT)
+    before, total = block_exclusive_scan(shared, tid, hits)
+    if tid == 0:
+        carry[0] = tile_prefix(tiles, tile, total)
+    cuda.syncthreads()
     if i >= n:
         return
-    first = offsets[i]
-    full_end = offsets[i + 1]
-    end = writable_end(offsets, i, n, pairs, status)
-    found = neighbour_hits(i, lo, hi, cells, bucket_start, sorted_id, sorted_cells, bucket, big_ids, counters,
-                           excl_off, excl_nbr, x0, x1, radius, first, end, pairs, toi, True)
-    check_found(status, found, first, full_end, end)  # never silently: the caller discards the results
+    first = carry[0] + before
+    end = first + hits
+    counts[i] = hits
+    offsets[i] = first
+    if i == n - 1:
+        offsets[n] = end
+        status[STATUS_TOTAL] = end
+    capacity = pairs.shape[0]
+    if end > capacity:
+        status[STATUS_OVERFLOW] = 1
+    if hits <= CACHED_HITS:
+        for k in range(hits):
+            if first + k < capacity:
+                write_pair(x0, x1, radius, i, cache[k], first + k, pairs, toi)
+    else:  # more hits than the cache holds (rare on cloth): walk again, writing
+        found = neighbour_hits(i, lo, hi, cells, bucket_start, sorted_id, sorted_cells, sorted_boxes, bucket,
+                               big_ids, counters, excl_off, excl_nbr, excl_local, n_local, x0, x1, radius, first,
+                               min(end, capacity), pairs, toi, cache, WALK_WRITE)
+        check_found(status, found, first, end, min(end, capacity))

@@ -21,6 +21,7 @@ class Workspace:
         self._buffers: dict[str, object] = {}
         self._views: dict[str, tuple] = {}
         self._radius_key = None
+        self.capacity: int | None = None  # output slots of the last frame of fixed capacity (grown on overflow)
 
     def array(self, name: str, shape, dtype):
         shape = (int(shape),) if np.isscalar(shape) else tuple(int(s) for s in shape)

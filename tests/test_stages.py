@@ -8,7 +8,8 @@ from kernels import reference as ref
 from kernels.bounds import swept_sphere_bounds
 from kernels.count import count_balanced, count_unbalanced, list_partners, work_per_thread
 from kernels.inputs import blocks_for as blocks, exclusion_csr
-from kernels.scan import TPB_SCAN, exclusive_scan
+from kernels.scan import TILE, TPB_SCAN, exclusive_scan, exclusive_scan_levels, scan_state
+from kernels.workspace import Workspace
 from kernels.status import new_status
 from validation.checks import check_boxes
 
@@ -75,9 +76,23 @@ def test_counts(rng, n, balanced):
     np.testing.assert_array_equal(counts.copy_to_host(), want)
 
 
-@pytest.mark.parametrize("n", [1, 2, TPB_SCAN - 1, TPB_SCAN, TPB_SCAN + 1, 3 * TPB_SCAN + 17,
+@pytest.mark.parametrize("n", [1, 2, TPB_SCAN - 1, TPB_SCAN, TPB_SCAN + 1, TILE - 1, TILE, 3 * TILE + 17,
                                TPB_SCAN * TPB_SCAN + 3])
-def test_scan(rng, n):
+@pytest.mark.parametrize("version", ["levels", "single-pass"])
+def test_scan(rng, n, version):
     values = rng.integers(0, 1000, n).astype(np.int32)
-    got = exclusive_scan(cuda.to_device(values), n).copy_to_host()
+    scan = exclusive_scan if version == "single-pass" else exclusive_scan_levels
+    got = scan(cuda.to_device(values), n).copy_to_host()
     np.testing.assert_array_equal(got, ref.exclusive_scan(values))
+
+
+def test_single_pass_scan_reuses_its_state(rng):
+    """The look-back state is zeroed by every call (or by the caller who says so): a workspace reused across
+    sizes, and a state left dirty on purpose, still give the reference."""
+    ws = Workspace()
+    for n in (5 * TILE + 3, 17, 2 * TILE):
+        values = rng.integers(0, 50, n).astype(np.int32)
+        tiles, ticket = scan_state(ws, "offsets", n)
+        tiles.copy_to_device(np.full(tiles.shape, 7 << 2 | 2, np.int64))  # a dirty prefix everywhere
+        got = exclusive_scan(cuda.to_device(values), n, workspace=ws).copy_to_host()
+        np.testing.assert_array_equal(got, ref.exclusive_scan(values))

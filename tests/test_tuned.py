@@ -254,3 +254,31 @@ def test_v5_spends_few_instructions_on_loading_a_partner():
     assert counts["v5"]["instructions"] * 2 < counts["v4"]["instructions"]
     assert counts["v5"]["wide"] <= 4 < counts["v4"]["wide"]
     assert 12 < counts["roofline_per_test"] < 30
+
+
+def test_spatial_hash_particles_with_more_hits_than_the_walk_remembers(rng):
+    """A clump of 40 particles in one place: the first ones own over 16 pairs each, more than the fused walk
+    caches, so they walk again to write; the slots still match the paper's passes."""
+    from kernels.spatial_hash import CACHED_HITS
+
+    clump = rng.normal(0, 0.01, (40, 3))
+    rest, rest1 = random_motion(rng, 30, box=sparse_box(30, per_50=0.3), step=0.02)
+    x0 = np.vstack([clump, rest + 1.0])
+    x1 = np.vstack([clump + rng.normal(0, 0.005, clump.shape), rest1 + 1.0])
+    got = kernels.detect(x0, x1, 0.05, method="spatial-hash", keep_buffers=True)
+    assert got.buffers["counts"].max() > CACHED_HITS
+    same_result(got, kernels.detect(x0, x1, 0.05, method="balanced"))
+    assert_matches_reference(got, x0, x1, 0.05)
+
+
+@pytest.mark.parametrize("method", ["balanced-direct", "spatial-hash"])
+def test_eager_frames_grow_their_capacity(rng, method):
+    """Eager frames of fixed-capacity methods write into the workspace's capacity; one that overflows is run
+    again with room to spare, never returned short."""
+    n = 90
+    x0, x1 = random_motion(rng, n, box=sparse_box(n, per_50=0.3), step=0.05)
+    ws = kernels.Workspace()
+    ws.capacity = 3
+    got = kernels.detect(x0, x1, 0.05, method=method, workspace=ws)
+    assert len(got.candidates) > 3 and ws.capacity >= len(got.candidates)
+    same_result(got, kernels.detect(x0, x1, 0.05, method="balanced"))

@@ -11,6 +11,7 @@ class Balanced(Method):
     name = "balanced"
     order = 1
     graphable = False  # its emit needs m threads: a launch size only the host can choose, after reading m
+    emit_needs_m = True
     summary = "the paper's Algorithm 1 (Fig. 4) | the paper's (Algorithm 2), one thread per slot"
     count_kernel = staticmethod(count_balanced)
     balanced = True

@@ -17,8 +17,6 @@ class BalancedDirect(Method):
                      frame.excl_nbr, counts)
 
     def emit(self, frame, offsets, m, pairs, toi):
-        if m == 0:
-            return  # an eager frame with nothing to write; a graph (m None) always emits: it writes m
         frame.launch(emit_direct, frame.n, frame.tpb["emit"], frame.lo, frame.hi, frame.x0, frame.x1, frame.radius,
                      frame.excl_off, frame.excl_nbr, offsets, pairs, toi, frame.status)
 

@@ -23,8 +23,6 @@ class BalancedTiled(Method):
                          frame.x0, frame.x1, frame.radius, unused_pairs, unused_toi, counts, shared=tile_bytes(tpb))
 
     def emit(self, frame, offsets, m, pairs, toi):
-        if m == 0:
-            return
         tpb = frame.tpb["tiled"]
         with barrier_friendly_simulator():
             frame.launch(emit_balanced_tiled, frame.n, tpb, frame.lo, frame.hi, frame.excl_off, frame.excl_nbr,

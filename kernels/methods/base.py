@@ -11,9 +11,15 @@ with three hooks, called in this order by the one driver of a frame (``kernels.d
    ``frame.status``.  ``m`` is the total when the driver read it (eager frames) and ``None`` inside
    a captured graph, where only launch sizes that depend on n alone are possible.
 
+A method whose walk can count, scan and emit in one launch sets ``fused`` and implements
+``count_scan_emit(frame, counts, offsets, pairs, toi)`` instead of the last two hooks (it writes the
+counts and offsets too, so lessons and checks see the same buffers).
+
 ``graphable`` says whether the frame can be captured as a CUDA graph (``kernels.frame_graph``):
-every launch size must be fixed by n, and nothing may be read back mid-frame.  ``needs_grid``: the
-method needs the cloth's grid topology (``grid=(nx, ny)``).
+every launch size must be fixed by n, and nothing may be read back mid-frame.  ``emit_needs_m``: the
+emit's launch size is m (the paper's one thread per slot), so the driver must read m first; every
+other method writes into an output of fixed capacity and reports m (and any overflow) through the
+status flags.  ``needs_grid``: the method needs the cloth's grid topology (``grid=(nx, ny)``).
 """
 
 from __future__ import annotations
@@ -65,6 +71,8 @@ class Method:
     name: str = ""
     order: int = 100  # position in ``kernels.METHODS`` (the lessons' order: simplest first)
     graphable: bool = True
+    emit_needs_m: bool = False
+    fused: bool = False
     needs_grid: bool = False
     summary: str = ""  # one line for tables: what its count and emit passes do
 
@@ -80,6 +88,9 @@ class Method:
         raise NotImplementedError
 
     def emit(self, frame: Frame, offsets, m, pairs, toi) -> None:
+        raise NotImplementedError
+
+    def count_scan_emit(self, frame: Frame, counts, offsets, pairs, toi) -> None:
         raise NotImplementedError
 
     def __repr__(self):

@@ -52,9 +52,8 @@ class Hierarchy(Method):
                      frame.excl_off, frame.excl_nbr, counts)
 
     def emit(self, frame, offsets, m, pairs, toi):
-        if m:
-            frame.launch(emit_direct_mapped, frame.n, frame.tpb["emit"], frame.lo, frame.hi, frame.x0, frame.x1,
-                         frame.radius, frame.ids, frame.excl_off, frame.excl_nbr, offsets, pairs, toi, frame.status)
+        frame.launch(emit_direct_mapped, frame.n, frame.tpb["emit"], frame.lo, frame.hi, frame.x0, frame.x1,
+                     frame.radius, frame.ids, frame.excl_off, frame.excl_nbr, offsets, pairs, toi, frame.status)
 
 
 METHOD = Hierarchy()

@@ -1,6 +1,7 @@
 """``spatial-hash``: beyond the paper: a uniform grid sized by the bulk's boxes, big boxes on a list of their own.
 
-The kernels and why the method is exact are in ``kernels.spatial_hash``; this file only runs them.
+The kernels and why the method is exact are in ``kernels.spatial_hash``; this file only runs them: five
+launches to build the grid, then one that walks, scans and emits (``fused``).
 """
 
 from __future__ import annotations
@@ -8,16 +9,18 @@ from __future__ import annotations
 import numpy as np
 
 from .._backend import barrier_friendly_simulator
-from ..scan import exclusive_scan
-from ..spatial_hash import (SIDE_BINS, TPB_HASH, bounds_and_cell_size, bucket_table_size, count_grid, emit_grid,
-                            hash_cells, reset_frame_counters, scatter_to_buckets)
+from ..scan import exclusive_scan, scan_state
+from ..spatial_hash import (SIDE_BINS, TPB_HASH, TPB_WALK, bounds_and_cell_size, bucket_table_size, hash_cells,
+                            reset_frame_counters, scatter_to_buckets, walk_scan_emit)
 from .base import Method
 
 
 class SpatialHash(Method):
     name = "spatial-hash"
     order = 4
-    summary = "27 cells of a uniform grid (cell = largest box side of the bulk), big boxes against all | direct, same"
+    fused = True
+    summary = ("27 cells of a uniform grid (cell = largest box side of the bulk), big boxes against all | "
+               "in the same launch as the count and its scan")
 
     def prepare(self, frame):
         n, ws = frame.n, frame.ws
@@ -25,13 +28,17 @@ class SpatialHash(Method):
         n_buckets = bucket_table_size(n)
         counters = ws.array("hash_counters", 2, np.int32)
         bin_count = ws.array("hash_bin_count", SIDE_BINS, np.int32)
-        bin_max = ws.array("hash_bin_max", SIDE_BINS, np.float64)
+        bin_code = ws.array("hash_bin_code", SIDE_BINS, np.int32)
         grid = ws.array("hash_grid", 2, np.float64)
         bucket_count = ws.array("bucket_count", n_buckets, np.int32)
-        frame.launch(reset_frame_counters, 1, 64, counters, bin_count, bin_max)
+        bucket_tiles, bucket_ticket = scan_state(ws, "bucket_start", n_buckets)
+        walk_tiles = ws.array("walk/tiles", (n + TPB_WALK - 1) // TPB_WALK, np.int64)
+        walk_ticket = ws.array("walk/ticket", 1, np.int32)
+        frame.launch(reset_frame_counters, 4 * 256, 256, counters, bin_count, bin_code, bucket_tiles, bucket_ticket,
+                     walk_tiles, walk_ticket)
         with barrier_friendly_simulator():
             frame.launch(bounds_and_cell_size, n, TPB_HASH, frame.x0, frame.x1, frame.radius, lo, hi, frame.status,
-                         counters, bin_count, bin_max, grid, bucket_count)
+                         counters, bin_count, bin_code, grid, bucket_count)
         frame.timer.mark("bounds")
         cells = ws.array("cells", (n, 3), np.int32)
         bucket = ws.array("bucket", n, np.int32)
@@ -40,28 +47,23 @@ class SpatialHash(Method):
         frame.launch(hash_cells, n, frame.tpb["count"], lo, hi, grid, cells, bucket, rank, bucket_count, big_ids,
                      counters)
         frame.timer.mark("hash")
-        bucket_start = exclusive_scan(bucket_count, n_buckets, workspace=ws, name="bucket_start", stream=frame.stream)
+        bucket_start = exclusive_scan(bucket_count, n_buckets, workspace=ws, name="bucket_start", stream=frame.stream,
+                                      state_zeroed=True)
         frame.timer.mark("bucket_scan")
         sorted_id = ws.array("sorted_id", n, np.int32)
         sorted_cells = ws.array("sorted_cells", (n, 3), np.int32)
-        frame.launch(scatter_to_buckets, n, frame.tpb["count"], bucket, rank, bucket_start, cells, sorted_id,
-                     sorted_cells)
+        sorted_boxes = ws.array("sorted_boxes", (n, 6), np.float32)
+        frame.launch(scatter_to_buckets, n, frame.tpb["count"], bucket, rank, bucket_start, cells, lo, hi, sorted_id,
+                     sorted_cells, sorted_boxes)
         frame.timer.mark("scatter")
-        frame.extra = dict(walk=(cells, bucket_start, sorted_id, sorted_cells, bucket, big_ids, counters), grid=grid)
+        frame.extra = dict(walk=(cells, bucket_start, sorted_id, sorted_cells, sorted_boxes, bucket, big_ids, counters),
+                           grid=grid, counters=counters, scan=(walk_tiles, walk_ticket))
 
-    def count(self, frame, counts):
-        unused_pairs, unused_toi = frame.ws.array("unused_pairs", (1, 2), np.int64), frame.ws.array("unused_toi", 1,
-                                                                                                     np.float32)
-        frame.launch(count_grid, frame.n, frame.tpb["count"], frame.lo, frame.hi, *frame.extra["walk"],
-                     frame.excl_off, frame.excl_nbr, frame.x0, frame.x1, frame.radius, unused_pairs, unused_toi,
-                     counts)
-
-    def emit(self, frame, offsets, m, pairs, toi):
-        if m == 0:
-            return
-        frame.launch(emit_grid, frame.n, frame.tpb["emit"], frame.lo, frame.hi, *frame.extra["walk"],
-                     frame.excl_off, frame.excl_nbr, frame.x0, frame.x1, frame.radius, offsets, pairs, toi,
-                     frame.status)
+    def count_scan_emit(self, frame, counts, offsets, pairs, toi):
+        with barrier_friendly_simulator():
+            frame.launch(walk_scan_emit, frame.n, TPB_WALK, frame.lo, frame.hi, *frame.extra["walk"], frame.excl_off,
+                         frame.excl_nbr, frame.x0, frame.x1, frame.radius, counts, offsets, pairs, toi, frame.status,
+                         *frame.extra["scan"])
 
 
 METHOD = SpatialHash()

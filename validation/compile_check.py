@@ -1,0 +1,87 @@
+"""Compile every kernel the detection methods launch for a real GPU (sm_90 PTX), without a GPU.
+
+    NUMBA_ENABLE_CUDASIM=0 python -m validation.compile_check
+
+The simulator runs kernels as Python, so it accepts code a GPU compiler rejects (an atomic on a type the
+hardware lacks, a math function libdevice does not have, a type that does not unify).  GPU time is
+scarce, so this compiles each kernel for compute capability 9.0 from argument types like the ones the
+methods pass (``numba.typeof`` of small host arrays: C-contiguous, as device arrays are), and exits 1
+naming the kernels that fail.  ``tests/test_compile.py`` runs it in a fresh interpreter.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+
+
+def cases():
+    import numpy as np
+
+    from kernels import bounds, count, count_tiled, emit, hierarchy, scan, spatial_hash as sh, toi, triangles
+
+    f32 = lambda *s: np.zeros(s, np.float32)  # noqa: E731
+    f64 = lambda *s: np.zeros(s, np.float64)  # noqa: E731
+    i8 = lambda *s: np.zeros(s, np.int8)  # noqa: E731
+    i32 = lambda *s: np.zeros(s, np.int32)  # noqa: E731
+    i64 = lambda *s: np.zeros(s, np.int64)  # noqa: E731
+    box, pts, rad, status = f32(4, 3), f32(4, 3), f32(4), i64(7)
+    csr = (i64(5), i32(1))
+    out = (i64(3, 2), f32(3))
+    walk = (i32(4, 3), i64(9), i32(4), i32(4, 3), f32(4, 6), i32(4), i32(4), i32(2))
+    return {
+        bounds.swept_sphere_bounds: (pts, pts, rad, box, box, status),
+        count.count_unbalanced: (box, box, *csr, i32(4)),
+        count.count_balanced: (box, box, *csr, i32(4)),
+        count.count_balanced_mapped: (box, box, i64(4), *csr, i32(4)),
+        emit.emit_paper: (box, box, pts, pts, rad, *csr, i64(5), True, *out, status),
+        emit.emit_direct: (box, box, pts, pts, rad, *csr, i64(5), *out, status),
+        emit.emit_direct_mapped: (box, box, pts, pts, rad, i64(4), *csr, i64(5), *out, status),
+        count_tiled.count_balanced_tiled: (box, box, *csr, pts, pts, rad, *out, i32(4)),
+        count_tiled.emit_balanced_tiled: (box, box, *csr, pts, pts, rad, i64(5), *out, status),
+        scan.scan_blocks: (i32(4), 4, i64(5), i64(1)),
+        scan.add_block_offsets: (i64(5), i64(1)),
+        scan.scan_single_pass: (i32(4), 4, i64(5), i64(1), i32(1)),
+        scan.zero_scan_state: (i64(1), i32(1)),
+        sh.reset_frame_counters: (i32(2), i32(256), i32(256), i64(1), i32(1), i64(1), i32(1)),
+        sh.bounds_and_cell_size: (pts, pts, rad, box, box, status, i32(2), i32(256), i32(256), f64(2), i32(8)),
+        sh.hash_cells: (box, box, f64(2), i32(4, 3), i32(4), i32(4), i32(8), i32(4), i32(2)),
+        sh.scatter_to_buckets: (i32(4), i32(4), i64(9), i32(4, 3), box, box, i32(4), i32(4, 3), f32(4, 6)),
+        sh.walk_scan_emit: (box, box, *walk, *csr, pts, pts, rad, i32(4), i64(5), *out, status, i64(1), i32(1)),
+        hierarchy.flag_colliding: (box, box, *csr, box, box, i64(3, 2), i64(4), 1, 0, 1, i8(4)),
+        hierarchy.refit_level: (box, box, i64(3, 2), i64(4), 1),
+        hierarchy.scatter_flagged: (i8(4), i64(5), i64(4)),
+        triangles.swept_triangle_bounds: (pts, pts, i32(2, 3), np.float32(0.1), f32(2, 3), f32(2, 3)),
+        toi.toi_kernel: (f32(4, 3), f32(4, 3), np.float32(0.1), f32(4)),
+    }
+
+
+def main() -> int:
+    from validation.ptx_inner_loop import _compile_without_a_gpu
+
+    try:
+        _compile_without_a_gpu()
+    except RuntimeError as exc:
+        print(exc, file=sys.stderr)
+        return 2
+    import numba
+    from numba import cuda
+
+    failed = []
+    for kernel, args in cases().items():
+        name = kernel.py_func.__name__
+        t = time.perf_counter()
+        try:
+            cuda.compile_ptx(kernel.py_func, tuple(numba.typeof(a) for a in args), cc=(9, 0))
+        except Exception as exc:  # report every kernel, not just the first
+            failed.append(name)
+            print(f"FAILED {name}: {type(exc).__name__}: {str(exc).splitlines()[0][:300]}")
+            continue
+        print(f"ok {name} ({time.perf_counter() - t:.1f} s)")
+    print(f"{len(failed)} of {len(cases())} kernels failed to compile for sm_90" if failed else
+          f"all {len(cases())} kernels compile for sm_90")
+    return 1 if failed else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
