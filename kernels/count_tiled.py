@@ -31,6 +31,10 @@ v5    ``count_balanced_tiled_x4_aos``             v4 with the tile as rows of si
                                                   address per partner, no negative-index
                                                   wrap; the partner's index computed only
                                                   on a hit
+v6    ``count_balanced_tiled_x4_split``           v5 with each owner block's tiles split
+      (this module)                               over several blocks (a 2D grid; partial
+                                                  counts added atomically), so that mid-
+                                                  size frames fill the GPU
 ====  ==========================================  =========================================
 
 Why tiles work for the balanced rule: thread i tests partners i + 1 .. i + K_i
@@ -41,23 +45,12 @@ that falls in its own range: every partner box is read from global memory once
 per block instead of once per thread.  The tile is the block size (dynamic
 shared memory, 24 bytes a thread), so the block size can be swept.
 
-Measured (``figures/bench.json``, 2026-12-13; count pass alone, curtain frames, fraction of the
-measured AABB-test roofline):
-
-=======  =====================  =====================  =====================
-version  H200, 24K              H200, 96K              H100, 384K (pass 1
-                                                       of ``detect``)
-=======  =====================  =====================  =====================
-v1       2.30 ms, 7%            13.3 ms, 19%           25%
-v2       1.64 ms, 10%           15.2 ms, 17%           skipped
-v3       2.17 ms, 7%            14.2 ms, 18%           not run
-v4       4.58 ms, 3.5%          12.7 ms, 20%           not run
-v5       not run                not run                not run
-=======  =====================  =====================  =====================
+What each version was predicted to do and did is in ``figures/PERF_NOTES.md`` (measurements live there,
+with their device and date, not here).  In short:
 
 v2's tile saves little: v1's partner loads are already coalesced (a warp reads 32
-consecutive boxes for each k) and hit L1.  v4 was predicted to reach 50% at 384K
-and reached 20% at 96K, no better than v1.  The PTX says why
+consecutive boxes for each k) and hit L1.  v4 was predicted to reach half the roofline
+and did no better than v1.  The PTX says why
 (``NUMBA_ENABLE_CUDASIM=0 python -m validation.ptx_inner_loop`` compiles for sm_90
 without a GPU):
 Numba wraps every *signed* index for Python's negative indexing, a shift, an and
@@ -67,13 +60,20 @@ the four tests themselves (about 13 each).  v5 reads the tile through unsigned
 indices: 14 instructions (3 of them 64-bit) per partner, the six loads at fixed
 offsets from one address.  With four tests of about 13, a partner then costs
 about 66 PTX instructions for four tests, 16.5 a test against the roofline's 19.4,
-so v5 is predicted to be bound by its comparisons, as the roofline is: at least
-50% at 96K and above (the roofline has no branches; v5 branches once a test).
+so v5 is predicted to be bound by its comparisons, as the roofline is (the roofline
+has no branches; v5 branches once a test), once the GPU is full.
 
-v3-v5 are not methods of ``detect`` (pass 2 would need the same blocking);
+v6 is v5 for frames too small to fill the GPU: with four owners a thread and 128
+threads a block, 96K particles make 188 blocks for 132 SMs, one or two blocks (four to
+eight warps) an SM, too few to hide the latency of shared memory and of the loop.  v6
+splits each owner block's tiles into S shares on a second grid axis (S chosen so that
+the grid holds about eight blocks an SM) and adds the partial counts with atomics: the
+same loads and tests per tile, S times the warps.
+
+v3-v6 are not methods of ``detect`` (pass 2 would need the same blocking);
 they are checked against the reference counts in ``tests/test_tuned.py`` and
-timed beside v1 and v2 by ``validation.bench`` (``count_versions``); v5's
-instruction counts are checked on its PTX by the same tests.
+timed beside v1 and v2 by ``validation.bench`` (``count_versions``), after the
+same check; v5's instruction counts are checked on its PTX by the same tests.
 
 Napkin math for v4 (why broadcast plus four owners): the roofline's test is
 about 18 instructions (6 additions standing in for loads, 6 comparisons, 5 ands,
@@ -95,7 +95,7 @@ from numba import cuda, uint32
 
 from .count import count_balanced, is_excluded, num_partners_balanced
 from .emit import check_found, writable_end, write_pair
-from ._backend import barrier_friendly_simulator
+from ._backend import IS_SIMULATOR, barrier_friendly_simulator
 from .inputs import blocks_for
 
 TPB_TILED = 128
@@ -466,6 +466,113 @@ def count_balanced_tiled_x4_aos(lo, hi, excl_off, excl_nbr, counts):
     store_owned_counts(counts, i0, n, h0, h1, h2, h3)
 
 
+# --- v6: v5 with each owner block's partner range split across several blocks -----------------------------
+
+
+@cuda.jit
+def count_balanced_tiled_x4_split(lo, hi, excl_off, excl_nbr, counts):
+    """Pass 1, v6: v5's inner loop, but block (b, s) of a 2D grid takes only the s-th of gridDim.y equal
+    shares of owner block b's tiles and adds its four owners' partial counts atomically (counts start at
+    zero: ``zero_counts`` first).  At 96K particles v5 has 188 blocks for 132 SMs, too few warps to hide the
+    shared-memory latency; v6 multiplies the blocks by the split without changing any thread's work per
+    tile."""
+    tile = cuda.shared.array(0, dtype=np.float32)
+    size = cuda.blockDim.x
+    tid = cuda.threadIdx.x
+    b0 = cuda.blockIdx.x * OWNED_X4 * size
+    n = lo.shape[0]
+    i0 = b0 + OWNED_X4 * tid
+    i1 = i0 + 1
+    i2 = i0 + 2
+    i3 = i0 + 3
+    k0, a0x, a0y, a0z, b0x, b0y, b0z = owner_box(lo, hi, i0, n)
+    k1, a1x, a1y, a1z, b1x, b1y, b1z = owner_box(lo, hi, i1, n)
+    k2, a2x, a2y, a2z, b2x, b2y, b2z = owner_box(lo, hi, i2, n)
+    k3, a3x, a3y, a3z, b3x, b3y, b3z = owner_box(lo, hi, i3, n)
+    reach = min(b0 + OWNED_X4 * size, n) - 1 + num_partners_balanced(0, n)
+    tiles = (reach - b0 + size - 1) // size  # tiles from b0 + 1 to reach
+    share = (tiles + cuda.gridDim.y - 1) // cuda.gridDim.y
+    first_tile = cuda.blockIdx.y * share
+    h0 = 0
+    h1 = 0
+    h2 = 0
+    h3 = 0
+    base = b0 + 1 + first_tile * size
+    end = min(reach, b0 + (first_tile + share) * size)
+    while base <= end:
+        load_tile_aos(lo, hi, tile, base, tid, n)
+        full = (whole_tile_in_range(i0, k0, base, size) & whole_tile_in_range(i3, k3, base, size)
+                & whole_tile_in_range(i1, k1, base, size) & whole_tile_in_range(i2, k2, base, size))
+        for e in range(size):
+            q = uint32(TILE_FIELDS) * uint32(e)
+            plx = tile[q]
+            ply = tile[q + uint32(1)]
+            plz = tile[q + uint32(2)]
+            phx = tile[q + uint32(3)]
+            phy = tile[q + uint32(4)]
+            phz = tile[q + uint32(5)]
+            p = base + e
+            if full:
+                h0 += owned_hit_at(a0x, a0y, a0z, b0x, b0y, b0z, plx, ply, plz, phx, phy, phz, i0, k0, p, n,
+                                   excl_off, excl_nbr, False)
+                h1 += owned_hit_at(a1x, a1y, a1z, b1x, b1y, b1z, plx, ply, plz, phx, phy, phz, i1, k1, p, n,
+                                   excl_off, excl_nbr, False)
+                h2 += owned_hit_at(a2x, a2y, a2z, b2x, b2y, b2z, plx, ply, plz, phx, phy, phz, i2, k2, p, n,
+                                   excl_off, excl_nbr, False)
+                h3 += owned_hit_at(a3x, a3y, a3z, b3x, b3y, b3z, plx, ply, plz, phx, phy, phz, i3, k3, p, n,
+                                   excl_off, excl_nbr, False)
+            else:
+                h0 += owned_hit_at(a0x, a0y, a0z, b0x, b0y, b0z, plx, ply, plz, phx, phy, phz, i0, k0, p, n,
+                                   excl_off, excl_nbr, True)
+                h1 += owned_hit_at(a1x, a1y, a1z, b1x, b1y, b1z, plx, ply, plz, phx, phy, phz, i1, k1, p, n,
+                                   excl_off, excl_nbr, True)
+                h2 += owned_hit_at(a2x, a2y, a2z, b2x, b2y, b2z, plx, ply, plz, phx, phy, phz, i2, k2, p, n,
+                                   excl_off, excl_nbr, True)
+                h3 += owned_hit_at(a3x, a3y, a3z, b3x, b3y, b3z, plx, ply, plz, phx, phy, phz, i3, k3, p, n,
+                                   excl_off, excl_nbr, True)
+        cuda.syncthreads()
+        base += size
+    add_owned_counts(counts, i0, n, h0, h1, h2, h3)
+
+
+@cuda.jit(device=True, inline=True)
+def add_owned_counts(counts, i0, n, h0, h1, h2, h3):
+    """v6's partial counts of the four owners, added (a split's share); zeros are not added."""
+    if i0 < n and h0:
+        cuda.atomic.add(counts, i0, h0)
+    if i0 + 1 < n and h1:
+        cuda.atomic.add(counts, i0 + 1, h1)
+    if i0 + 2 < n and h2:
+        cuda.atomic.add(counts, i0 + 2, h2)
+    if i0 + 3 < n and h3:
+        cuda.atomic.add(counts, i0 + 3, h3)
+
+
+@cuda.jit
+def zero_counts(counts):
+    i = cuda.grid(1)
+    if i < counts.shape[0]:
+        counts[i] = 0
+
+
+# blocks v6 aims for: enough to keep every SM's warp slots busy (8 resident blocks of 128 threads per SM)
+SPLIT_TARGET_BLOCKS_PER_SM = 8
+
+
+def split_of(n: int, threads_per_block: int) -> int:
+    """How many shares v6 splits each owner block's tiles into, for this GPU (2 in the simulator)."""
+    owner_blocks = blocks_for(n, OWNED_X4 * threads_per_block)
+    if IS_SIMULATOR:
+        return 2
+    sms = cuda.get_current_device().MULTIPROCESSOR_COUNT
+    tiles = max(1, (num_partners_balanced_host(n) + OWNED_X4 * threads_per_block) // threads_per_block)
+    return int(max(1, min(tiles, (SPLIT_TARGET_BLOCKS_PER_SM * sms + owner_blocks - 1) // owner_blocks)))
+
+
+def num_partners_balanced_host(n: int) -> int:
+    return (n - 1) // 2 + (1 if n % 2 == 0 else 0)
+
+
 def launch_count_version(version: str, d_lo, d_hi, d_off, d_nbr, d_counts, threads_per_block: int = TPB_TILED):
     """Run pass 1 as one of ``COUNT_VERSIONS`` on prepared boxes (the harness behind tests and ``validation.bench``)."""
     n = d_lo.shape[0]
@@ -489,9 +596,14 @@ def launch_count_version(version: str, d_lo, d_hi, d_off, d_nbr, d_counts, threa
         with barrier_friendly_simulator():
             count_balanced_tiled_x4_aos[blocks_for(n, OWNED_X4 * tpb), tpb, 0, tile_bytes(tpb)](d_lo, d_hi, d_off,
                                                                                               d_nbr, d_counts)
+    elif version == "v6":
+        zero_counts[blocks_for(n, 256), 256](d_counts)
+        with barrier_friendly_simulator():
+            count_balanced_tiled_x4_split[(blocks_for(n, OWNED_X4 * tpb), split_of(n, tpb)), tpb, 0, tile_bytes(tpb)](
+                d_lo, d_hi, d_off, d_nbr, d_counts)
     else:
         raise ValueError(f"version must be one of {COUNT_VERSIONS}, got {version!r}")
 
 
-COUNT_VERSIONS = ("v1", "v2", "v3", "v4", "v5")
+COUNT_VERSIONS = ("v1", "v2", "v3", "v4", "v5", "v6")
 _UNUSED: list = []

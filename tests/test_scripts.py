@@ -42,7 +42,7 @@ def test_bench_code_path(tmp_path):
     assert {r["leaf_size"] for r in data["runs"][0]["leaf_sweep"]} == {1, 4}
     from kernels.count_tiled import COUNT_VERSIONS
 
-    assert COUNT_VERSIONS == ("v1", "v2", "v3", "v4", "v5")
+    assert COUNT_VERSIONS == ("v1", "v2", "v3", "v4", "v5", "v6")
     assert [v["version"] for v in data["runs"][0]["count_versions"] if "error" not in v] == list(COUNT_VERSIONS)
     assert all(r["candidates"] > 0 for r in data["records"])  # the folded sheet: every method found contacts
     assert (tmp_path / "bench_simulator.png").exists() and not (tmp_path / "bench.json").exists()

@@ -212,17 +212,24 @@ def test_warp_peer_matches_spatial_hash():
     pytest.importorskip("warp")
     from kernels.frame import centred_float32
     from validation.fig12 import sheet_of
-    from validation.peers_warp import WarpHashGrid
+    from validation.peers_warp import WarpBvh, WarpHashGrid
 
     x0, x1, springs, _ = sheet_of(300)
     _, a, b = centred_float32(x0, x1)
     table = kernels.ExclusionTable(springs, len(a))
     ours = kernels.detect(a, b, 0.004, method="spatial-hash", exclude=table)
-    grid = WarpHashGrid(a, b, 0.004, table.off, table.nbr, device="cpu" if kernels.IS_SIMULATOR else "cuda")
-    m = grid.run()
-    got = grid.pairs.numpy()[:m]
-    np.testing.assert_array_equal(got[np.lexsort((got[:, 1], got[:, 0]))], ours.candidates)
-    assert m > 0
+    device = "cpu" if kernels.IS_SIMULATOR else "cuda"
+    for peer in (WarpHashGrid, WarpBvh):
+        grid = peer(a, b, 0.004, table.off, table.nbr, device=device)
+        m = grid.run()
+        got = grid.pairs.numpy()[:m]
+        np.testing.assert_array_equal(got[np.lexsort((got[:, 1], got[:, 0]))], ours.candidates, err_msg=peer.__name__)
+        assert m > 0
+        if device == "cuda":  # the captured frame, measured as DetectGraph is: the same pairs
+            grid.capture(capacity=2 * m)
+            assert grid.replay() == m
+            got = grid.pairs.numpy()[:m]
+            np.testing.assert_array_equal(got[np.lexsort((got[:, 1], got[:, 0]))], ours.candidates)
 
 
 @pytest.mark.parametrize("n, tpb", [(2, 4), (7, 4), (64, 16), (65, 16), (97, 8), (130, 32)])
