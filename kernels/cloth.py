@@ -1,13 +1,29 @@
-"""Mass-spring cloth kernels: spring forces, symplectic Euler, strain limiting (one thread per particle).
+"""Mass-spring cloth kernels: spring forces, integration, strain limiting, the step's own bookkeeping.
 
 Forces are *gathered* (particle i loops over its own springs in a CSR table)
 rather than scattered with atomics: every spring is visited twice, but the
 result is deterministic and needs no float atomics.
 
-Explicit integration with stiff springs needs tiny steps; instead the springs
-are moderately stiff and a few Jacobi iterations of strain limiting (Provot
-1995) clamp each limited spring to within ``limit`` of its rest length, which is
-what keeps a collision from slipping between two stretched-apart particles.
+Explicit integration with stiff springs needs tiny steps; instead the springs are moderately
+stiff and strain limiting (Provot 1995) clamps each limited spring to within ``limit`` of its rest
+length, which is what keeps a collision from slipping between two stretched-apart particles.  Two
+kinds of constraint, both projections of positions:
+
+* ``strain_limit_color``: Gauss-Seidel over the structural and shear springs of one colour.  A grid's
+  springs fall into eight colours (along x, along y and the two diagonals, each split by the parity
+  of its first particle's column or row) such that no particle has two springs of one colour, so a
+  colour's springs can be projected in parallel without atomics, each moving its two ends by their
+  inverse-mass shares, and each colour sees the previous ones' result.  A sweep is eight launches;
+  it converges several times faster per sweep than a Jacobi sweep over all springs;
+* ``tether_limit``: each free particle stays within (1 + limit) times its rest distance along the
+  grid from its nearest pinned particle (a long-range attachment, Kim et al. 2012).  Gauss-Seidel
+  still needs a sweep per row for a constraint to travel down a hanging curtain; the tether bounds
+  the stretch of the whole column in one launch.
+
+``predict`` keeps the start state and integrates (symplectic Euler), ``commit`` turns the step's
+end into the next state, ``max_strain`` measures the largest structural strain.  All kernels here
+are grid-stride loops (``kernels.inputs.stride_launch``): a thread per item on a GPU, one small
+block in the simulator.
 """
 
 from __future__ import annotations
@@ -17,107 +33,134 @@ import math
 from numba import cuda
 
 TPB_CLOTH = 128
+STRAIN_SCALE = 1e6  # strain as an integer (millionths) for an atomic maximum
+# the limiters aim a little inside the scene's limit, so that what the contact rounds move back (they come last)
+# stays within it
+STRAIN_AIM = 0.8
 
 
 @cuda.jit
 def spring_forces(x, v, spr_off, spr_nbr, spr_rest, spr_k, spr_damp, f):
-    i = cuda.grid(1)
-    if i >= x.shape[0]:
-        return
-    fx = 0.0
-    fy = 0.0
-    fz = 0.0
-    for e in range(spr_off[i], spr_off[i + 1]):
-        j = spr_nbr[e]
-        dx = x[j, 0] - x[i, 0]
-        dy = x[j, 1] - x[i, 1]
-        dz = x[j, 2] - x[i, 2]
-        length = math.sqrt(dx * dx + dy * dy + dz * dz)
-        if length > 0.0:
-            dx /= length
-            dy /= length
-            dz /= length
-            closing = (v[j, 0] - v[i, 0]) * dx + (v[j, 1] - v[i, 1]) * dy + (v[j, 2] - v[i, 2]) * dz
-            mag = spr_k[e] * (length - spr_rest[e]) + spr_damp[e] * closing
-            fx += mag * dx
-            fy += mag * dy
-            fz += mag * dz
-    f[i, 0] = fx
-    f[i, 1] = fy
-    f[i, 2] = fz
-
-
-@cuda.jit
-def symplectic_euler(x, v, f, inv_mass, gx, gy, gz, dt, drag, x_new, v_new):
-    """v += dt (f/m + g), damped by ``drag`` per step; x_new = x + dt v.  Pinned (inv_mass 0) stay put."""
-    i = cuda.grid(1)
-    if i >= x.shape[0]:
-        return
-    w = inv_mass[i]
-    if w == 0.0:
-        for a in range(3):
-            v_new[i, a] = 0.0
-            x_new[i, a] = x[i, a]
-        return
-    keep = 1.0 - drag
-    vx = (v[i, 0] + dt * (f[i, 0] * w + gx)) * keep
-    vy = (v[i, 1] + dt * (f[i, 1] * w + gy)) * keep
-    vz = (v[i, 2] + dt * (f[i, 2] * w + gz)) * keep
-    v_new[i, 0] = vx
-    v_new[i, 1] = vy
-    v_new[i, 2] = vz
-    x_new[i, 0] = x[i, 0] + dt * vx
-    x_new[i, 1] = x[i, 1] + dt * vy
-    x_new[i, 2] = x[i, 2] + dt * vz
-
-
-# Jacobi over-relaxation factor: each particle moves by RELAX / (its number of
-# limited springs) times the sum of its springs' corrections.  Dividing by the
-# fixed degree, not by the number of springs that happen to be violated, keeps
-# the update continuous in x (a spring crossing its limit by one ulp changes
-# nothing), so float32 on the device tracks a float64 reference.
-STRAIN_RELAX = 2.0
-
-
-@cuda.jit
-def strain_limit(x_in, spr_off, spr_nbr, spr_rest, spr_limit, inv_mass, x_out):
-    """One Jacobi sweep pulling limited springs back inside [1 - l, 1 + l] x rest length."""
-    i = cuda.grid(1)
-    if i >= x_in.shape[0]:
-        return
-    wi = inv_mass[i]
-    cx = 0.0
-    cy = 0.0
-    cz = 0.0
-    degree = 0
-    if wi > 0.0:
+    for i in range(cuda.grid(1), x.shape[0], cuda.gridsize(1)):
+        fx = 0.0
+        fy = 0.0
+        fz = 0.0
         for e in range(spr_off[i], spr_off[i + 1]):
-            lim = spr_limit[e]
-            if lim <= 0.0:
-                continue
-            degree += 1
             j = spr_nbr[e]
-            wj = inv_mass[j]
-            dx = x_in[j, 0] - x_in[i, 0]
-            dy = x_in[j, 1] - x_in[i, 1]
-            dz = x_in[j, 2] - x_in[i, 2]
+            dx = x[j, 0] - x[i, 0]
+            dy = x[j, 1] - x[i, 1]
+            dz = x[j, 2] - x[i, 2]
             length = math.sqrt(dx * dx + dy * dy + dz * dz)
-            rest = spr_rest[e]
-            target = min(max(length, rest * (1.0 - lim)), rest * (1.0 + lim))
             if length > 0.0:
-                share = wi / (wi + wj) * (length - target) / length
-                cx += share * dx
-                cy += share * dy
-                cz += share * dz
-    scale = STRAIN_RELAX / degree if degree > 0 else 0.0
-    x_out[i, 0] = x_in[i, 0] + scale * cx
-    x_out[i, 1] = x_in[i, 1] + scale * cy
-    x_out[i, 2] = x_in[i, 2] + scale * cz
+                dx /= length
+                dy /= length
+                dz /= length
+                closing = (v[j, 0] - v[i, 0]) * dx + (v[j, 1] - v[i, 1]) * dy + (v[j, 2] - v[i, 2]) * dz
+                mag = spr_k[e] * (length - spr_rest[e]) + spr_damp[e] * closing
+                fx += mag * dx
+                fy += mag * dy
+                fz += mag * dz
+        f[i, 0] = fx
+        f[i, 1] = fy
+        f[i, 2] = fz
 
 
 @cuda.jit
-def velocity_from_positions(x0, x1, inv_dt, v):
-    i = cuda.grid(1)
-    if i < x0.shape[0]:
+def predict(x, v, f, inv_mass, gx, gy, gz, dt, drag, group, rest, drive, x0, v0, x1):
+    """The start of a step in one launch: keep the start state (x0, v0: the step can be redone), integrate
+    (symplectic Euler: v += dt (f/m + g), damped by ``drag``; x1 = x + dt v), and set driven particles to
+    their targets.
+
+    ``group[i]`` >= 0 names particle i's drive; ``drive[g]`` is that group's affine map this step (3 x 4, in the
+    cloth's centred coordinates), applied to the particle's rest position ``rest[i]``.  Pinned particles with
+    no drive (inv_mass 0, group -1) stay put."""
+    for i in range(cuda.grid(1), x.shape[0], cuda.gridsize(1)):
+        for a in range(3):
+            x0[i, a] = x[i, a]
+            v0[i, a] = v[i, a]
+        g = group[i]
+        w = inv_mass[i]
+        if g >= 0:
+            for a in range(3):
+                x1[i, a] = (drive[g, a, 0] * rest[i, 0] + drive[g, a, 1] * rest[i, 1] + drive[g, a, 2] * rest[i, 2]
+                            + drive[g, a, 3])
+        elif w == 0.0:
+            for a in range(3):
+                x1[i, a] = x[i, a]
+        else:
+            keep = 1.0 - drag
+            for a in range(3):
+                grav = gx if a == 0 else (gy if a == 1 else gz)
+                x1[i, a] = x[i, a] + dt * ((v[i, a] + dt * (f[i, a] * w + grav)) * keep)
+
+
+@cuda.jit
+def strain_limit_color(x, springs, rest, limit, inv_mass):
+    """Project every spring of one colour (no particle twice) into [1 - l, 1 + l] x rest, in place."""
+    for e in range(cuda.grid(1), springs.shape[0], cuda.gridsize(1)):
+        a = springs[e, 0]
+        b = springs[e, 1]
+        wa = inv_mass[a]
+        wb = inv_mass[b]
+        w = wa + wb
+        if w == 0.0:
+            continue
+        dx = x[b, 0] - x[a, 0]
+        dy = x[b, 1] - x[a, 1]
+        dz = x[b, 2] - x[a, 2]
+        length = math.sqrt(dx * dx + dy * dy + dz * dz)
+        if length == 0.0:
+            continue
+        r = rest[e]
+        lim = limit[e]
+        target = min(max(length, r * (1.0 - lim)), r * (1.0 + lim))
+        if target == length:
+            continue
+        s = (length - target) / (length * w)
+        x[a, 0] += wa * s * dx
+        x[a, 1] += wa * s * dy
+        x[a, 2] += wa * s * dz
+        x[b, 0] -= wb * s * dx
+        x[b, 1] -= wb * s * dy
+        x[b, 2] -= wb * s * dz
+
+
+@cuda.jit
+def tether_limit(x, anchor, length, limit):
+    """Free particle i stays within length[i] (1 + limit) of its pinned anchor (anchor[i] < 0: none), in place."""
+    for i in range(cuda.grid(1), x.shape[0], cuda.gridsize(1)):
+        p = anchor[i]
+        if p < 0:
+            continue
+        dx = x[i, 0] - x[p, 0]
+        dy = x[i, 1] - x[p, 1]
+        dz = x[i, 2] - x[p, 2]
+        d = math.sqrt(dx * dx + dy * dy + dz * dz)
+        reach = length[i] * (1.0 + limit)
+        if d > reach:
+            s = reach / d
+            x[i, 0] = x[p, 0] + s * dx
+            x[i, 1] = x[p, 1] + s * dy
+            x[i, 2] = x[p, 2] + s * dz
+
+
+@cuda.jit
+def commit(x0, x1, inv_dt, x, v):
+    """End of a step: the velocity is the step's displacement over dt; the end positions become the state."""
+    for i in range(cuda.grid(1), x0.shape[0], cuda.gridsize(1)):
         for a in range(3):
             v[i, a] = (x1[i, a] - x0[i, a]) * inv_dt
+            x[i, a] = x1[i, a]
+
+
+@cuda.jit
+def max_strain(x, springs, rest, stats, slot):
+    """stats[slot] = max over the given springs of |length / rest - 1|, in millionths (an integer atomic maximum)."""
+    for e in range(cuda.grid(1), springs.shape[0], cuda.gridsize(1)):
+        a = springs[e, 0]
+        b = springs[e, 1]
+        dx = x[a, 0] - x[b, 0]
+        dy = x[a, 1] - x[b, 1]
+        dz = x[a, 2] - x[b, 2]
+        strain = abs(math.sqrt(dx * dx + dy * dy + dz * dz) / rest[e] - 1.0)
+        cuda.atomic.max(stats, slot, int(min(strain, 1e6) * STRAIN_SCALE))

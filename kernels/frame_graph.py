@@ -53,69 +53,14 @@ capture itself, which ``tests/test_frame_graph.py`` checks on a GPU.
 from __future__ import annotations
 
 import numpy as np
-from numba import cuda
 
-from ._backend import IS_SIMULATOR, device_name
+from ._backend import device_name
 from .detect import MIN_CAPACITY, DeviceDetectResult, block_sizes, launch_frame
 from .frame import OriginTracker, frame_points, frame_radius
 from .methods import GRAPH_METHODS, Frame, get
-from .status import STATUS_OVERFLOW, STATUS_TOTAL, raise_on_bad_status
+from .capture import Captured
+from .status import INPUT_FLAGS, STATUS_OVERFLOW, STATUS_TOTAL, raise_on_bad_status
 from .workspace import ExclusionTable, Workspace
-
-
-def _graph_api():
-    """cuda.core's (Device, StreamOptions), or None and the reason they cannot be used."""
-    if IS_SIMULATOR:
-        return None, "the CUDA simulator has no graphs"
-    try:
-        from cuda.core import Device, StreamOptions
-    except ImportError as exc:  # older cuda-python: the experimental namespace
-        try:
-            from cuda.core.experimental import Device, StreamOptions
-        except ImportError:
-            return None, f"cuda.core is not importable ({exc})"
-    if not hasattr(Device, "create_graph_builder"):
-        return None, "this cuda.core has no GraphBuilder"
-    return (Device, StreamOptions), ""
-
-
-class _DriverGraph:
-    """A graph captured from a stream with the driver API (cuda.bindings), replayed with ``launch(stream)``."""
-
-    def __init__(self, exec_handle, graph_handle):
-        self._exec, self._graph = exec_handle, graph_handle
-
-    @staticmethod
-    def _check(result):
-        from cuda.bindings import driver
-        err, *rest = result
-        if err != driver.CUresult.CUDA_SUCCESS:
-            raise RuntimeError(f"CUDA driver error {err.name}")
-        return rest[0] if rest else None
-
-    @classmethod
-    def capture(cls, core_stream, launch_frame) -> "_DriverGraph":
-        from cuda.bindings import driver
-        handle = driver.CUstream(int(core_stream.handle))
-        # relaxed: Numba may query the context while the stream records, which global mode would forbid
-        cls._check(driver.cuStreamBeginCapture(handle, driver.CUstreamCaptureMode.CU_STREAM_CAPTURE_MODE_RELAXED))
-        try:
-            launch_frame()
-        finally:
-            graph = cls._check(driver.cuStreamEndCapture(handle))
-        return cls(cls._check(driver.cuGraphInstantiate(graph, 0)), graph)
-
-    def launch(self, core_stream) -> None:
-        from cuda.bindings import driver
-        self._check(driver.cuGraphLaunch(self._exec, driver.CUstream(int(core_stream.handle))))
-
-    def __del__(self):
-        try:
-            from cuda.bindings import driver
-            driver.cuGraphExecDestroy(self._exec)
-            driver.cuGraphDestroy(self._graph)
-        except Exception:  # interpreter shutdown: the context is going anyway
-            pass
 
 
 class DetectGraph:
@@ -154,79 +99,37 @@ class DetectGraph:
         self.origin = np.zeros(3)  # of the coordinates now in x0 / x1
         self._origins = OriginTracker()
         self.capacity = int(capacity or max(MIN_CAPACITY, 2 * n))
-        self._device_api, self.why_eager = _graph_api() if use_graph else (None, "use_graph=False")
-        self._graph = None
-        self.captures = 0  # how many times the frame was captured (1, plus one per capacity growth)
-        self.capture_api = None  # which of the two capture routes worked (see _capture)
-        self._stream = cuda.stream() if IS_SIMULATOR or self._device_api is None else None
-        self._core_stream = None
-        if self._device_api is not None:
-            device_type, stream_options = self._device_api
-            dev = device_type(cuda.get_current_device().id)
-            dev.set_current()
-            self._dev = dev
-            # a blocking stream: it waits for work queued before it on the default stream (a simulation
-            # step that wrote the positions there), as every Numba launch without a stream does
-            self._core_stream = dev.create_stream(options=stream_options(nonblocking=False))
-            self._stream = cuda.external_stream(int(self._core_stream.handle))
+        self._status = self.ws.status()  # mapped host memory: its pointer is what the graph records
+        self.captured = Captured(self._launch_frame, use_graph=use_graph)
 
     @property
     def stream(self):
         """The (Numba) stream every frame runs on: record timing events on it."""
-        return self._stream
+        return self.captured.stream
 
     @property
     def uses_graph(self) -> bool:
         """Whether frames are replayed from a captured graph (after the first ``run``)."""
-        return self._graph is not None
+        return self.captured.uses_graph
 
-    # --- the frame, as launches only: no allocation after the first call, no host read -----------
+    @property
+    def why_eager(self) -> str:
+        return self.captured.why_eager
+
+    @property
+    def capture_api(self):
+        return self.captured.capture_api
+
+    @property
+    def captures(self) -> int:
+        return self.captured.captures
 
     def _launch_frame(self, stream) -> None:
+        """The frame, as launches only: no allocation after the first call, no host read."""
         frame = Frame(self.n, self.x0, self.x1, self.d_r, self.table.d_off, self.table.d_nbr, self._status, self.ws,
                       self.tpb, stream=stream)
         out = launch_frame(self._method, frame, capacity=self.capacity)
         self._slots, self._toi = out.pairs, out.toi
-
-    def _capture(self) -> None:
-        """Record the frame's launches into a graph: through cuda.core's GraphBuilder, or, if this cuda.core or
-        Numba cannot launch into a builder, by driver stream capture on the frame's own stream."""
-        errors = []
-        for api, capture in (("cuda.core GraphBuilder", self._capture_with_builder),
-                             ("driver stream capture", self._capture_with_driver)):
-            try:
-                self._graph = capture()
-            except Exception as exc:
-                errors.append(f"{api}: {type(exc).__name__}: {exc}"[:200])
-                continue
-            self.capture_api = api
-            self.captures += 1
-            return
-        raise RuntimeError("; ".join(errors))
-
-    def _capture_with_builder(self):
-        builder = self._dev.create_graph_builder()
-        builder.begin_building("relaxed")
-        try:
-            self._launch_frame(builder)
-        finally:
-            built = builder.end_building()
-        graph = built.complete()
-        graph.upload(self._core_stream)
-        return graph
-
-    def _capture_with_driver(self):
-        return _DriverGraph.capture(self._core_stream, lambda: self._launch_frame(self._stream))
-
-    def _replay(self) -> None:
-        self._status = self.ws.status()
-        if self._graph is not None:
-            self._graph.launch(self._core_stream)
-        else:
-            self._launch_frame(self._stream)
-        self._stream.synchronize()
-
-    # --- the public step -------------------------------------------------------------------------
 
     def load(self, x0, x1) -> None:
         """Copy a frame's positions into the graph's inputs through the input boundary (host arrays are checked
@@ -243,20 +146,16 @@ class DetectGraph:
             raise ValueError("run takes both x0 and x1, or neither (to detect on the graph's own buffers)")
         if x0 is not None:
             self.load(x0, x1)
-        self._replay()
-        if self._status[STATUS_OVERFLOW]:
-            # not returned: grow to fit this frame with room to spare and rerun it eagerly (which allocates
-            # the bigger output outside any capture); the graph is captured again below
+        self._status[:] = 0
+        self.captured.run()
+        if self._status[STATUS_OVERFLOW] and not any(self._status[f] for f in INPUT_FLAGS):
+            # not returned: grow to fit this frame with room to spare and run it again eagerly (which allocates
+            # the bigger output outside any capture); the graph is recorded again then
             m = int(self._status[STATUS_TOTAL])
             self.capacity = max(m + m // 4, 2 * self.capacity)
-            self._graph = None
-            self._replay()
-        if self._graph is None and self._device_api is not None:
-            try:
-                self._capture()
-            except Exception as exc:  # keep working eagerly, and say why
-                self._device_api, self._graph = None, None
-                self.why_eager = f"capture failed: {type(exc).__name__}: {exc}"[:300]
+            self.captured.invalidate()
+            self._status[:] = 0
+            self.captured.run()
         m = int(self._status[STATUS_TOTAL])
         raise_on_bad_status(self._status, self.method)
         return DeviceDetectResult(self._slots[:m], self._toi[:m], m, {}, self.method, device_name(), self.origin)

@@ -118,6 +118,22 @@ def blocks_for(n: int, tpb: int) -> int:
     return max(1, (n + tpb - 1) // tpb)
 
 
+# The simulator runs a Python thread per CUDA thread, about half a millisecond each, so kernels written
+# as grid-stride loops (any launch size covers all items) get one small block there: the same kernel,
+# the same items, a launch size that costs a millisecond instead of tens.
+SIMULATOR_STRIDE_THREADS = 2
+
+
+def stride_launch(kernel, items: int, tpb: int, stream, *args) -> None:
+    """Launch a grid-stride kernel over ``items``: a thread an item on a GPU, one small block in the simulator."""
+    from ._backend import IS_SIMULATOR
+
+    if IS_SIMULATOR:
+        kernel[1, SIMULATOR_STRIDE_THREADS, stream](*args)
+    else:
+        kernel[blocks_for(items, tpb), tpb, stream](*args)
+
+
 def exclusion_csr(pairs: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
     """Symmetric CSR table of excluded partners: row i = sorted unique partners of i."""
     pairs = pairs[pairs[:, 0] != pairs[:, 1]]

@@ -1,71 +1,235 @@
-"""Collision response for the pairs ``detect`` reports: a position correction at the time of impact.
+"""Collision response: inelastic contact at the time of impact, solved as position projections on the candidates.
 
-For a pair (i, j) that touches at time t with contact normal n (from j to i at
-time t), the part of their relative motion along n that is left after t, if it
-closes the gap, is removed, and a pair that already overlapped at the start is
-pushed apart to the contact distance 2R.  The correction is shared by inverse
-mass; a particle with several contacts moves by the *average* of its corrections
-(Jacobi, as in position-based dynamics), which keeps stacked contacts stable.
+For a candidate pair (i, j) with relative start position p0 and end position p1 (so relative motion
+dv = p1 - p0 over the step), the spheres first touch at the time t at which |p0 + t dv| reaches the
+contact distance r (``kernels.toi``).  An inelastic impact removes the approaching part of the
+relative velocity along the contact normal n = (p0 + t dv) / r for the rest of the step, so the end
+position moves by ``-(1 - t) (dv . n) n``: the pair then slides on each other instead of passing
+through.  The move is shared by inverse mass.  A pair whose end positions are still closer than r
+(rounding, or a second contact) is pushed apart to r along its end direction.
 
-What it does not guarantee: one round can push a particle into a third one, so
-the driver re-runs detection and response for a few rounds; friction is ignored
-(tangential motion is kept); and only particles are kept apart, so a fast
-particle can still cross a triangle between spheres when R is small (that is
-exactly what the radius sweep measures).
+Each particle may sit in several contacts.  All projections of a round are computed from the same
+positions (Jacobi) and accumulated per particle as a small least-squares system (``apply_projection``):
+with one contact that is the contact's correction; with several it satisfies all of them where they
+agree, where a plain average (position-based dynamics' usual choice) would close only a fraction of a
+resting particle's pocket per round.  The cloth step (``validation.cloth``) interleaves these rounds
+with strain-limiting sweeps, so that neither undoes the other, and runs a fixed number of them on a
+candidate list detected once per step with an inflated radius; a pair that began the step closer than
+r is moved apart along its start direction, at most ``SEPARATE_PER_STEP`` r a step.
+
+The contact distance carries a small safety factor (``CONTACT_SAFETY``): projecting to exactly r would
+leave pairs at r that the certified detection (which inflates r by its own float32 pad, see
+``kernels.precision``) still reports.
+
+What it does not guarantee on its own: a projection can push a particle into a third one the
+candidate list does not hold; the cloth step therefore detects again after the rounds (exactly, with
+R), and a particle still colliding then keeps its start position for the step (the fail-safe).
 """
 
 from __future__ import annotations
 
 import math
 
+import numpy as np
 from numba import cuda
 
+from .toi import NO_CONTACT, toi_from_relative
+
 TPB_RESPONSE = 128
+# project to r (1 + this): clear of the detection's float32 pad (a few 1e-6 r) and of what the strain sweep that
+# follows a round moves back (a fraction of a percent of r)
+CONTACT_SAFETY = 1e-2
+SEPARATE_PER_STEP = 0.1  # a pair that began the step overlapping is moved apart by at most this times r a step
+LEAST_SQUARES_EPS = 1e-2
 
 
-@cuda.jit
-def accumulate_corrections(x0, x1, pairs, toi, inv_mass, contact_distance, dx, hits):
-    k = cuda.grid(1)
-    if k >= pairs.shape[0]:
-        return
-    i = pairs[k, 0]
-    j = pairs[k, 1]
+@cuda.jit(device=True, inline=True)
+def add_contact(normal_sum, rhs, p, share, cx, cy, cz):
+    """Particle p must move by ``share * c`` along c's direction: n n^T into its normal matrix, share |c| n into
+    its right-hand side (the least-squares system ``apply_projection`` solves)."""
+    c = math.sqrt(cx * cx + cy * cy + cz * cz)
+    nx = cx / c
+    ny = cy / c
+    nz = cz / c
+    cuda.atomic.add(normal_sum, (p, 0), nx * nx)
+    cuda.atomic.add(normal_sum, (p, 1), ny * ny)
+    cuda.atomic.add(normal_sum, (p, 2), nz * nz)
+    cuda.atomic.add(normal_sum, (p, 3), nx * ny)
+    cuda.atomic.add(normal_sum, (p, 4), nx * nz)
+    cuda.atomic.add(normal_sum, (p, 5), ny * nz)
+    m = share * c
+    cuda.atomic.add(rhs, (p, 0), m * nx)
+    cuda.atomic.add(rhs, (p, 1), m * ny)
+    cuda.atomic.add(rhs, (p, 2), m * nz)
+
+
+@cuda.jit(device=True, inline=True)
+def push(normal_sum, rhs, inv_mass, i, j, px, py, pz):
+    """The relative correction p of (i - j), shared by inverse mass between the two particles' systems."""
     wi = inv_mass[i]
     wj = inv_mass[j]
     w = wi + wj
     if w == 0.0:
         return
-    t = toi[k]
-    nx = (x0[i, 0] + t * (x1[i, 0] - x0[i, 0])) - (x0[j, 0] + t * (x1[j, 0] - x0[j, 0]))
-    ny = (x0[i, 1] + t * (x1[i, 1] - x0[i, 1])) - (x0[j, 1] + t * (x1[j, 1] - x0[j, 1]))
-    nz = (x0[i, 2] + t * (x1[i, 2] - x0[i, 2])) - (x0[j, 2] + t * (x1[j, 2] - x0[j, 2]))
-    dist = math.sqrt(nx * nx + ny * ny + nz * nz)
-    if dist == 0.0:
-        return  # coincident centres: no normal to push along
-    nx /= dist
-    ny /= dist
-    nz /= dist
-    closing = ((x1[i, 0] - x0[i, 0]) - (x1[j, 0] - x0[j, 0])) * nx \
-        + ((x1[i, 1] - x0[i, 1]) - (x1[j, 1] - x0[j, 1])) * ny \
-        + ((x1[i, 2] - x0[i, 2]) - (x1[j, 2] - x0[j, 2])) * nz
-    push = -min((1.0 - t) * closing, 0.0) + max(contact_distance - dist, 0.0)
-    if push <= 0.0:
-        return
-    si = push * wi / w
-    sj = push * wj / w
-    cuda.atomic.add(dx, (i, 0), si * nx)
-    cuda.atomic.add(dx, (i, 1), si * ny)
-    cuda.atomic.add(dx, (i, 2), si * nz)
-    cuda.atomic.add(dx, (j, 0), -sj * nx)
-    cuda.atomic.add(dx, (j, 1), -sj * ny)
-    cuda.atomic.add(dx, (j, 2), -sj * nz)
-    cuda.atomic.add(hits, i, 1)
-    cuda.atomic.add(hits, j, 1)
+    if wi > 0.0:
+        add_contact(normal_sum, rhs, i, wi / w, px, py, pz)
+    if wj > 0.0:
+        add_contact(normal_sum, rhs, j, wj / w, -px, -py, -pz)
 
 
 @cuda.jit
-def apply_corrections(x1, dx, hits):
-    i = cuda.grid(1)
-    if i < x1.shape[0] and hits[i] > 0:
+def project_contacts(x0, x1, pairs, m_of, inv_mass, radius, normal_sum, rhs):
+    """One projection of every candidate slot k < m (m = ``m_of[m_of.shape[0] - 1]``: the scan's total, read
+    on the device, so a captured step needs no host read)."""
+    for k in range(cuda.grid(1), min(m_of[m_of.shape[0] - 1], pairs.shape[0]), cuda.gridsize(1)):
+        project_pair(x0, x1, pairs, inv_mass, radius, normal_sum, rhs, k)
+
+
+@cuda.jit(device=True, inline=True)
+def project_pair(x0, x1, pairs, inv_mass, radius, normal_sum, rhs, k):
+    i = pairs[k, 0]
+    j = pairs[k, 1]
+    r = (radius[i] + radius[j]) * (1.0 + CONTACT_SAFETY)
+    p0x = x0[i, 0] - x0[j, 0]
+    p0y = x0[i, 1] - x0[j, 1]
+    p0z = x0[i, 2] - x0[j, 2]
+    p1x = x1[i, 0] - x1[j, 0]
+    p1y = x1[i, 1] - x1[j, 1]
+    p1z = x1[i, 2] - x1[j, 2]
+    dvx = p1x - p0x
+    dvy = p1y - p0y
+    dvz = p1z - p0z
+    d0 = math.sqrt(p0x * p0x + p0y * p0y + p0z * p0z)
+    if d0 < r:
+        # within the contact shell at the start (or overlapping): contact at t = 0 along the start direction.
+        # Removing the motion's approaching part along that fixed normal keeps p(t) . n, and so |p(t)|, from
+        # falling below d0 anywhere on the step's straight path
+        t = np.float32(0.0)
+        if d0 == 0.0:
+            return  # coincident: no direction to separate along
+        nx = p0x / d0
+        ny = p0y / d0
+        nz = p0z / d0
+    else:
+        t = toi_from_relative(p0x, p0y, p0z, dvx, dvy, dvz, r)
+        nx = (p0x + t * dvx) / r
+        ny = (p0y + t * dvy) / r
+        nz = (p0z + t * dvz) / r
+    cx = 0.0
+    cy = 0.0
+    cz = 0.0
+    if t != NO_CONTACT:
+        closing = dvx * nx + dvy * ny + dvz * nz
+        if closing < 0.0:
+            s = -(1.0 - t) * closing
+            cx = s * nx
+            cy = s * ny
+            cz = s * nz
+    ex = p1x + cx
+    ey = p1y + cy
+    ez = p1z + cz
+    if d0 < r:
+        # began within the shell: out along the fixed start normal, to r, or by SEPARATE_PER_STEP r this step
+        along = ex * nx + ey * ny + ez * nz
+        goal = min(r, d0 + SEPARATE_PER_STEP * r)
+        if along < goal:
+            cx += (goal - along) * nx
+            cy += (goal - along) * ny
+            cz += (goal - along) * nz
+    else:
+        d1 = math.sqrt(ex * ex + ey * ey + ez * ez)
+        if 0.0 < d1 < r:  # still overlapping at the end: out to the contact distance along the end direction
+            s = (r - d1) / d1
+            cx += s * ex
+            cy += s * ey
+            cz += s * ez
+    if cx != 0.0 or cy != 0.0 or cz != 0.0:
+        push(normal_sum, rhs, inv_mass, i, j, cx, cy, cz)
+
+
+@cuda.jit
+def apply_projection(x1, normal_sum, rhs):
+    """Each particle moves by the least-squares solution of its contacts, (A + eps I) d = b with A = sum n n^T,
+    b = sum (share |c|) n; then the accumulators back to zero for the next round.
+
+    With one contact this is the contact's own correction; with several it satisfies them all where they
+    agree (a particle resting in a pocket of four spheres goes straight up), which a plain average of the
+    corrections does only a little per round.  eps keeps A invertible (one or two contacts are rank one
+    or two) and damps each correction by about eps."""
+    for i in range(cuda.grid(1), x1.shape[0], cuda.gridsize(1)):
+        a00 = normal_sum[i, 0] + LEAST_SQUARES_EPS
+        if a00 == LEAST_SQUARES_EPS:
+            continue  # no contact this round (the diagonal of a touched particle's sum is positive)
+        a11 = normal_sum[i, 1] + LEAST_SQUARES_EPS
+        a22 = normal_sum[i, 2] + LEAST_SQUARES_EPS
+        a01 = normal_sum[i, 3]
+        a02 = normal_sum[i, 4]
+        a12 = normal_sum[i, 5]
+        b0 = rhs[i, 0]
+        b1 = rhs[i, 1]
+        b2 = rhs[i, 2]
+        # the symmetric 3 x 3 solve by the adjugate (A + eps I is positive definite)
+        c00 = a11 * a22 - a12 * a12
+        c01 = a02 * a12 - a01 * a22
+        c02 = a01 * a12 - a02 * a11
+        c11 = a00 * a22 - a02 * a02
+        c12 = a01 * a02 - a00 * a12
+        c22 = a00 * a11 - a01 * a01
+        det = a00 * c00 + a01 * c01 + a02 * c02
+        if det > 0.0:
+            x1[i, 0] += (c00 * b0 + c01 * b1 + c02 * b2) / det
+            x1[i, 1] += (c01 * b0 + c11 * b1 + c12 * b2) / det
+            x1[i, 2] += (c02 * b0 + c12 * b1 + c22 * b2) / det
+        for c in range(6):
+            normal_sum[i, c] = 0.0
+        for c in range(3):
+            rhs[i, c] = 0.0
+
+
+@cuda.jit
+def freeze_colliding(x0, pairs, toi, m_of, inv_mass, radius, frozen):
+    """Fail-safe: mark both particles of every slot that still collides (toi <= 1) after the rounds, among the
+    pairs that were apart at the start (pairs that began the step overlapping are being separated by the
+    rounds, a step at a time)."""
+    for k in range(cuda.grid(1), min(m_of[m_of.shape[0] - 1], pairs.shape[0]), cuda.gridsize(1)):
+        if toi[k] <= 1.0:
+            i = pairs[k, 0]
+            j = pairs[k, 1]
+            r = radius[i] + radius[j]
+            d0 = 0.0
+            for a in range(3):
+                d0 += (x0[i, a] - x0[j, a]) ** 2
+            if d0 >= r * r:
+                if inv_mass[i] > 0.0:
+                    frozen[i] = 1
+                if inv_mass[j] > 0.0:
+                    frozen[j] = 1
+
+
+@cuda.jit
+def apply_freeze(x0, x1, frozen, stats, slot):
+    """Frozen particles keep their start position (zero motion was collision-free); counts them in stats."""
+    for i in range(cuda.grid(1), x1.shape[0], cuda.gridsize(1)):
+        if frozen[i]:
+            for a in range(3):
+                x1[i, a] = x0[i, a]
+            frozen[i] = 0
+            cuda.atomic.add(stats, slot, 1)
+
+
+@cuda.jit
+def count_end_overlaps(x0, x1, pairs, m_of, radius, stats, slot):
+    """Pairs among the candidates that were apart at the start and overlap at the end (must stay 0)."""
+    for k in range(cuda.grid(1), min(m_of[m_of.shape[0] - 1], pairs.shape[0]), cuda.gridsize(1)):
+        i = pairs[k, 0]
+        j = pairs[k, 1]
+        r = radius[i] + radius[j]
+        d0 = 0.0
+        d1 = 0.0
         for a in range(3):
-            x1[i, a] += dx[i, a] / hits[i]
+            u = x0[i, a] - x0[j, a]
+            w = x1[i, a] - x1[j, a]
+            d0 += u * u
+            d1 += w * w
+        if d0 >= r * r and d1 < r * r:
+            cuda.atomic.add(stats, slot, 1)

@@ -38,11 +38,12 @@ import numpy as np
 from numba import cuda
 
 from ._backend import IS_SIMULATOR, barrier_friendly_simulator
+from .inputs import stride_launch
 
 # The simulator runs a Python thread per CUDA thread and pays for every barrier,
 # so it gets smaller blocks; results do not depend on the block size.
-TPB_SCAN = 64 if IS_SIMULATOR else 256
-ITEMS_PER_THREAD = 2 if IS_SIMULATOR else 8  # v2: values per thread; a tile is TPB_SCAN * ITEMS_PER_THREAD
+TPB_SCAN = 16 if IS_SIMULATOR else 256
+ITEMS_PER_THREAD = 4 if IS_SIMULATOR else 8  # v2: values per thread; a tile is TPB_SCAN * ITEMS_PER_THREAD
 TILE = TPB_SCAN * ITEMS_PER_THREAD
 # a tile's published state, one int64: (value << 2) | flag
 FLAG_NONE, FLAG_AGGREGATE, FLAG_PREFIX = 0, 1, 2
@@ -220,7 +221,6 @@ def exclusive_scan(d_values, n_values, workspace=None, name: str = "offsets", st
     tiles, ticket = scan_state(workspace, name, n_values)
     with barrier_friendly_simulator():
         if not state_zeroed:
-            zero_scan_state[max(1, min(64, (tiles.shape[0] + 255) // 256)), 256 if not IS_SIMULATOR else 32,
-                            stream](tiles, ticket)
+            stride_launch(zero_scan_state, min(tiles.shape[0], 64 * 256), 256, stream, tiles, ticket)
         scan_single_pass[tiles.shape[0], TPB_SCAN, stream](d_values, n_values, d_out, tiles, ticket)
     return d_out

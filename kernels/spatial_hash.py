@@ -256,34 +256,32 @@ def bounds_and_cell_size(x0, x1, radius, lo, hi, status, counters, bin_count, bi
 @cuda.jit
 def hash_cells(lo, hi, grid, cells, bucket, rank, bucket_count, big_ids, counters):
     """Small boxes: cell, bucket and rank in the bucket; big boxes: a slot in the big list (bucket -1)."""
-    i = cuda.grid(1)
-    if i >= lo.shape[0]:
-        return
-    if side_bin(box_side(lo, hi, i)) >= grid[GRID_BIG_BIN]:
-        big_ids[cuda.atomic.add(counters, COUNTER_BIG, 1)] = i
-        bucket[i] = -1
-        return
     h = grid[GRID_CELL]
-    for a in range(3):
-        cells[i, a] = cell_coordinate(lo[i, a], hi[i, a], h)
-    b = bucket_of(cells[i, 0], cells[i, 1], cells[i, 2], bucket_count.shape[0] - 1)
-    bucket[i] = b
-    rank[i] = cuda.atomic.add(bucket_count, b, 1)  # the old value: this particle's place in its bucket
+    for i in range(cuda.grid(1), lo.shape[0], cuda.gridsize(1)):
+        if side_bin(box_side(lo, hi, i)) >= grid[GRID_BIG_BIN]:
+            big_ids[cuda.atomic.add(counters, COUNTER_BIG, 1)] = i
+            bucket[i] = -1
+            continue
+        for a in range(3):
+            cells[i, a] = cell_coordinate(lo[i, a], hi[i, a], h)
+        b = bucket_of(cells[i, 0], cells[i, 1], cells[i, 2], bucket_count.shape[0] - 1)
+        bucket[i] = b
+        rank[i] = cuda.atomic.add(bucket_count, b, 1)  # the old value: this particle's place in its bucket
 
 
 @cuda.jit
 def scatter_to_buckets(bucket, rank, bucket_start, cells, lo, hi, sorted_id, sorted_cells, sorted_boxes):
     """The counting sort: each small particle's id, cell and box to its slot, so a walk reads a bucket's
     entries from consecutive memory."""
-    i = cuda.grid(1)
-    if i >= bucket.shape[0] or bucket[i] < 0:
-        return
-    slot = bucket_start[bucket[i]] + rank[i]
-    sorted_id[slot] = i
-    for a in range(3):
-        sorted_cells[slot, a] = cells[i, a]
-        sorted_boxes[slot, a] = lo[i, a]
-        sorted_boxes[slot, 3 + a] = hi[i, a]
+    for i in range(cuda.grid(1), bucket.shape[0], cuda.gridsize(1)):
+        if bucket[i] < 0:
+            continue
+        slot = bucket_start[bucket[i]] + rank[i]
+        sorted_id[slot] = i
+        for a in range(3):
+            sorted_cells[slot, a] = cells[i, a]
+            sorted_boxes[slot, a] = lo[i, a]
+            sorted_boxes[slot, 3 + a] = hi[i, a]
 
 
 # --- the walk ----------------------------------------------------------------------------------------------

@@ -1,16 +1,21 @@
-"""Lesson 9: putting it together: a curtain with detection and response, per-stage times, a picture.
+"""Lesson 9: putting it together: a curtain with detection and response, one captured step, its guarantees.
 
 What you will learn:
-* a mass-spring cloth step: forces, symplectic Euler, strain limiting;
-* detection (``kernels.detect``) and response at the time of impact, each step;
-* where the time of a step goes.
+* a mass-spring cloth step: forces, symplectic Euler, strain limiting (Gauss-Seidel by spring colour, and
+  tethers to the rail);
+* detection (the same frame ``DetectGraph`` captures) and an inelastic response at the time of impact,
+  interleaved with strain limiting for a fixed number of rounds, then an exact check;
+* what the step guarantees, measured on the device every step: no freeze, no overlap, strain within 10%;
+* what a step costs.
 """
 
 # %% [markdown]
-# Each step predicts x1, then detect finds the particle pairs whose swept spheres meet
-# during x0 -> x1 and the response moves them apart at their time of impact.  The
-# paper's curtain (Fig. 7) is 160 x 150 = 24,000 particles: use `--n 160` on a GPU
-# (n is the curtain's width; its height is 15/16 of it).
+# Each step predicts x1, limits the strain, detects the candidate pairs (with a radius grown by half, so
+# that what the response moves stays among them), then alternates a strain sweep and a contact round a
+# dozen times, the contacts last.  A last, exact detection checks the result: a pair that still collides
+# keeps its start position (the fail-safe).  The whole step is one CUDA graph on a GPU.  The paper's
+# curtain (Fig. 7) is 160 x 150 = 24,000 particles: use `--n 160` on a GPU (n is the curtain's width; its
+# height is 15/16 of it).  `python -m validation.run_curtain` runs it for 300 steps and draws an animation.
 
 # %%
 import numpy as np
@@ -26,24 +31,26 @@ steps = 8 if kernels.IS_SIMULATOR else 200
 cloth = scenes.curtain(nx=nx, ny=ny, close_steps=max(steps // 2, 1))
 print(f"curtain {nx} x {ny} = {cloth.n} particles, R = 0.4 L, {steps} steps")
 for _ in range(steps):
-    x0, x1 = cloth.step()
+    cloth.step(read_back=False)
 check(np.all(np.isfinite(cloth.x)), "the cloth stays finite")
-lesson.pause("look at the timings")
+lesson.pause("look at the guarantees and the timings")
 
-# %% Where the time goes
-hist = cloth.history[1:]
-stage_ms = {}
-for h in hist:
-    for k, v in h["detect_stage_ms"].items():
-        stage_ms.setdefault(k, []).append(v)
-print("median per step, ms:", {k: round(float(np.median(v)), 3) for k, v in stage_ms.items()})
-print(f"median step {np.median([h['step_ms'] for h in hist]):.1f} ms, detection rounds "
-      f"{np.median([h['rounds'] for h in hist]):.0f}, pairs per step max {max(h['pairs'] for h in cloth.history)}")
+# %% The step's guarantees and its cost
+hist = cloth.history
+print(f"largest structural strain {100 * max(h['max_strain'] for h in hist):.1f}% (limit "
+      f"{100 * cloth.stretch_limit:.0f}%), fail-safe freezes after step 10: {sum(h['frozen'] for h in hist[10:])}, "
+      f"end-of-step overlaps: {sum(h['end_overlaps'] for h in hist)}, pairs per step up to "
+      f"{max(h['pairs'] for h in hist)}")
+check(max(h["max_strain"] for h in hist) <= cloth.stretch_limit, "strain stays within the limit")
+check(sum(h["end_overlaps"] for h in hist) == 0, "no pair that was apart ends a step overlapping")
+where = "simulator: CPU time, not GPU time" if kernels.IS_SIMULATOR else kernels.device_name()
+print(f"median step {np.median([h['step_ms'] for h in hist[1:]]):.1f} ms ({where}; "
+      f"{'one CUDA graph' if cloth.captured.uses_graph else 'launched eagerly: ' + cloth.captured.why_eager})")
 cloth.render(lesson.args.out / "09_curtain.png", title=f"curtain, {cloth.n} particles, step {cloth.step_index} "
              f"({kernels.device_name()})")
 print(f"saved {lesson.args.out / '09_curtain.png'}")
 
 # %% [markdown]
-# On an H200 (figures/curtain_run_NVIDIA_H200.json) a 24,000-particle step took 32 ms
-# median, 14 ms of it detection (count 5.0, emit 5.9 ms over two rounds).  The
-# all-pairs passes dominate; the performance issue replaces them with a hierarchy.
+# What the GPU measured for the 24,000-particle curtain over 300 steps is in `figures/PERF_NOTES.md` (time
+# per step) and in `figures/curtain_*.json` with its animation; the same run at a million particles shows
+# that a step's cost grows with n, not n^2: the detection inside is the spatial hash.

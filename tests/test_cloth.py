@@ -29,26 +29,96 @@ def test_sheared_quad_picks_short_diagonal():
     assert all({1, 2} <= set(f) for f in faces.tolist())
 
 
-def test_cloth_step_matches_float64(rng):
-    nx, ny = 7, 5
-    x = flat_grid(nx, ny, 0.01) + rng.normal(0, 0.001, (nx * ny, 3))
-    pinned = np.zeros(nx * ny, bool)
-    pinned[:nx] = True
-    cloth = Cloth(x, nx, ny, 0.01, pinned=pinned, collisions=False)
-    for _ in range(3):
-        x_prev, v_prev = cloth.x.copy(), cloth.v.copy()
-        _, x1 = cloth.step()
-        want = cloth.reference_step(x_prev, v_prev)
-        np.testing.assert_allclose(x1, want, atol=2e-6)  # float32 device vs float64
-        assert np.abs(x1 - x_prev).max() > 1e-5  # it moved
-        cloth.v = (x1 - x_prev) / cloth.dt
+SMALL = {"curtain": dict(nx=9, ny=7), "drape": dict(nx=4, ny=10, dt=1 / 200), "twist": dict(nx=9, ny=4)}
+
+
+def below_table(cloth, x=None) -> int:
+    """Particles of the drape's falling layer that end below the table layer, over it."""
+    x = cloth.x if x is None else x
+    table = x[cloth.pinned]
+    over = (x[:, 1] >= table[:, 1].min()) & (x[:, 1] <= table[:, 1].max())
+    return int((cloth.upper_layer & over & (x[:, 2] < 0)).sum())
+
+
+@pytest.mark.parametrize("name", ["curtain", "drape", "twist"])
+def test_cloth_step_on_the_device_matches_float64(rng, name):
+    """The device step (forces, drive, strain sweeps, detection, contact rounds, check, fail-safe) against its
+    float64 numpy twin, from the same state, with contacts in play (the drape after its layer has landed)."""
+    cloth = scenes.SCENES[name](**SMALL[name])
+    cloth.set_state(cloth.x + rng.normal(0, 1e-4, cloth.x.shape))  # not a symmetric rest state
+    warm = 12 if name == "drape" else 2
+    for _ in range(warm):
+        cloth.step(read_back=False)
+    for _ in range(2):
+        x, v = cloth.x.copy(), cloth.v.copy()
+        want, stats = cloth.reference_step(x, v)
+        _, got = cloth.step()
+        np.testing.assert_allclose(got, want, atol=2e-5, rtol=0)  # float32 device vs float64, a few rounds deep
+        assert cloth.history[-1]["frozen"] == stats["frozen"]
+        assert abs(cloth.history[-1]["max_strain"] - stats["max_strain"]) < 1e-3
+        assert np.abs(got - x).max() > 1e-6  # it moved
+    if name == "drape":
+        assert cloth.history[-1]["pairs"] > 0  # contacts were in play in the compared steps
+
+
+@pytest.mark.parametrize("name, steps, scene", [
+    ("drape", 40, dict(nx=6, ny=12, dt=1 / 200)),
+    ("curtain", 120, dict(nx=16, ny=12, close_to=0.3, close_steps=60)),  # its folds meet from step ~90
+    ("twist", 100, dict(nx=16, ny=5, turns_per_second=3.0, slack=0.5)),  # the strip wraps on itself from ~40
+])
+def test_the_step_keeps_its_guarantees_over_many_steps(name, steps, scene):
+    """On the float64 twin of the step (the device step matches it, above): after the first 10 steps no
+    fail-safe freeze, never an end-of-step overlap of a pair that was apart, structural strain within 10%."""
+    cloth = scenes.SCENES[name](**scene)
+    x, v = cloth.x.copy(), cloth.v.copy()
+    history = []
+    for _ in range(steps):
+        x1, stats = cloth.reference_step(x, v)
+        v, x = (x1 - x) / cloth.dt, x1
+        cloth.step_index += 1
+        history.append(stats)
+    assert sum(h["frozen"] for h in history[10:]) == 0
+    assert sum(h["end_overlaps"] for h in history) == 0
+    assert max(h["max_strain"] for h in history) <= cloth.stretch_limit
+    assert sum(h["pairs"] for h in history) > 0  # the scene collides: the guarantees were exercised
+    if name == "drape":
+        assert below_table(cloth, x) == 0
+
+
+def test_the_guarantees_hold_on_the_device():
+    """The same guarantees read from the device step's own statistics (a drape landing on its table)."""
+    cloth = scenes.drape(**SMALL["drape"])
+    for _ in range(18):
+        cloth.step(read_back=False)
+    h = cloth.history
+    assert sum(s["pairs"] for s in h) > 0
+    assert sum(s["frozen"] for s in h[10:]) == 0 and sum(s["end_overlaps"] for s in h) == 0
+    assert max(s["max_strain"] for s in h) <= cloth.stretch_limit
+    assert below_table(cloth) == 0
+
+
+def test_a_step_that_overflows_its_capacity_is_redone(rng):
+    """A capacity far too small: the step is undone from its kept start, the output grown, the step run again;
+    the result is the step a roomy cloth takes."""
+    roomy = scenes.drape(**SMALL["drape"])
+    tight = scenes.drape(**SMALL["drape"])
+    for _ in range(12):
+        roomy.step(read_back=False)
+        tight.step(read_back=False)
+    tight.capacity = 2
+    tight.captured.invalidate()
+    _, a = roomy.step()
+    _, b = tight.step()
+    assert tight.capacity > 2 and roomy.history[-1]["candidates"] > 2
+    np.testing.assert_allclose(b, a, atol=1e-6)
 
 
 def test_strain_limit_holds(rng):
     cloth = scenes.drape(nx=6, ny=10, collisions=False)
     for _ in range(15):
-        cloth.step()
-    assert np.abs(cloth.strain()).max() < 0.15
+        cloth.step(read_back=False)
+    assert max(h["max_strain"] for h in cloth.history) <= cloth.stretch_limit
+    assert np.abs(cloth.strain()[~cloth.pinned[cloth.springs[cloth.spring_kind == 0][:, 0]]]).max() <= 0.1 + 1e-6
 
 
 @pytest.mark.parametrize("name", ["curtain", "drape", "twist"])
@@ -70,11 +140,9 @@ def test_response_prevents_pass_through():
     below = {}
     for collisions in (False, True):
         cloth = scenes.drape(nx=4, ny=10, collisions=collisions, dt=1 / 200)
-        for _ in range(24):
-            cloth.step()
-        table = cloth.x[cloth.pinned]
-        over_table = (cloth.x[:, 1] >= table[:, 1].min()) & (cloth.x[:, 1] <= table[:, 1].max())
-        below[collisions] = int((cloth.upper_layer & over_table & (cloth.x[:, 2] < 0)).sum())
+        for _ in range(18):
+            cloth.step(read_back=False)
+        below[collisions] = below_table(cloth)
         if collisions:
             assert sum(h["pairs"] for h in cloth.history) > 0
     assert below[False] >= cloth.upper_layer.sum() // 2  # most of it fell through the table layer

@@ -12,6 +12,7 @@ from numba import cuda
 import kernels
 from kernels.emit import emit_direct
 from kernels.status import STATUS_MISMATCH, STATUS_OVERFLOW, STATUS_TOTAL, new_status, raise_on_bad_status
+from kernels.capture import Captured
 from kernels.frame_graph import GRAPH_METHODS, DetectGraph
 from kernels.inputs import blocks_for
 
@@ -177,7 +178,7 @@ def test_driver_capture_route_matches_detect_on_a_gpu(rng, monkeypatch):
     """The fallback route (driver stream capture) on its own: the builder route is made to fail."""
     def no_builder(self):
         raise RuntimeError("builder route disabled by the test")
-    monkeypatch.setattr(DetectGraph, "_capture_with_builder", no_builder)
+    monkeypatch.setattr(Captured, "_capture_with_builder", no_builder)
     n = 2087
     x0, x1 = device_frame(rng, n)
     graph = DetectGraph(n, 0.05, "spatial-hash", capacity=8)

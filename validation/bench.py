@@ -205,7 +205,7 @@ def time_graph(frame: Frame, method: str, repeats: int) -> dict:
     replay_ms = None
     if graph.uses_graph:
         k = 20
-        replay = lambda: [graph._graph.launch(graph._core_stream) for _ in range(k)]  # noqa: E731
+        replay = lambda: graph.captured.replay_only(k)  # noqa: E731
         replay_ms = float(np.median([events_ms(replay) for _ in range(max(3, repeats // 4))])) / k
         graph.run()  # leave the buffers consistent with the flags
     total_ms = float(np.median([_wall_ms(lambda: graph.run(frame.x0, frame.x1).to_host()) for _ in range(repeats)]))

@@ -1,20 +1,35 @@
-"""A mass-spring cloth on a regular grid, stepped by the Numba CUDA kernels in ``kernels.cloth``.
+"""A mass-spring cloth on a regular grid, stepped on the device as one captured sequence of kernels.
 
-Driver in the style of Warp's examples: ``step()`` advances one time step and
-returns that step's ``(x0, x1)``; ``render()`` draws it.  Each step:
+Driver in the style of Warp's examples: ``step()`` advances one time step; ``render()`` draws it.
+The state (positions, velocities, drive targets, pinned particles) lives on the device, in
+coordinates centred once on the cloth's robust centre (``kernels.frame``), so the detection inside
+the step takes them as given.  Each step, in order:
 
-1. spring forces (structural, shear, bend) and symplectic Euler give a
-   predicted end position x1 (driven particles, e.g. a moving rail, are set to
-   their targets);
-2. a few Jacobi sweeps of strain limiting keep structural and shear springs
-   within 10% of rest length (the paper needs springs that do not over-stretch,
-   or collisions slip between particles);
-3. with collisions on, ``kernels.detect`` finds the particle pairs whose swept
-   spheres meet during (x0 -> x1), and ``kernels.response`` corrects x1 at the
-   time of impact; detection and response repeat for a few rounds, and
-   particles still colliding after the last round keep their start position for
-   this step (a fail-safe in the spirit of Bridson et al. 2002);
-4. the velocity is the step's displacement over dt.
+1. ``predict``: keep the start state, spring forces and symplectic Euler give the end positions x1;
+   driven particles go to their targets (an affine map per drive group, written by the host into
+   mapped memory before the step);
+2. ``limit_iterations`` sweeps of strain limiting (``kernels.cloth``: Gauss-Seidel over eight colours
+   of structural and shear springs, then the tethers to the pinned particles) keep springs within
+   ``stretch_limit`` of their rest length;
+3. detection (``kernels.detect.launch_frame``, the frame ``DetectGraph`` captures) with a radius
+   grown by ``candidate_margin``: the pairs whose spheres could meet during the step, even after the
+   response has moved them a little;
+4. ``response_rounds`` rounds of: one strain sweep, then inelastic contact projections over those
+   candidates (``kernels.response``: the approaching motion after the time of impact removed, each
+   particle's contacts solved together), so that contact and strain limit converge together
+   instead of undoing each other, the contacts last;
+5. detection again, exactly (radius R): a pair that was apart at the start and still collides is
+   unconverged; its particles keep their start position for this step (the fail-safe, which should be
+   rare: ``history`` counts it);
+6. the end-of-step overlaps (pairs apart at the start and overlapping at the end: must be 0) and the
+   largest structural strain (springs with a free end) are measured on the device; ``commit`` makes
+   x1 the new state.
+
+On a GPU the whole step is one CUDA graph (``kernels.capture.Captured``); in the CUDA simulator the
+same launches run eagerly.  The host reads back only what it is asked for: ``x`` and ``v`` copy on
+demand, ``step()`` returns the step's two ends only if ``read_back`` is true (the default), and the
+statistics come through one small buffer of mapped memory.  A step whose detection overflows its
+output capacity is undone (from the kept start state), the capacity grown, and the step run again.
 """
 
 from __future__ import annotations
@@ -26,14 +41,24 @@ import numpy as np
 from numba import cuda
 
 import kernels
+from kernels.capture import Captured
+from kernels.cloth import (STRAIN_AIM, STRAIN_SCALE, TPB_CLOTH, commit, max_strain, predict, spring_forces,
+                           strain_limit_color, tether_limit)
+from kernels.detect import block_sizes, launch_frame
+from kernels.frame import robust_centre
+from kernels.inputs import as_number, as_points, stride_launch
+from kernels.methods import Frame
 from kernels.methods import get as get_method
-from kernels.cloth import STRAIN_RELAX, TPB_CLOTH, spring_forces, strain_limit, symplectic_euler, velocity_from_positions
-from kernels.inputs import as_number, as_points, blocks_for
-from kernels.response import TPB_RESPONSE, accumulate_corrections, apply_corrections
+from kernels.response import (TPB_RESPONSE, apply_freeze, apply_projection, count_end_overlaps, freeze_colliding,
+                              project_contacts)
+from scipy import ndimage
+from kernels.status import INPUT_FLAGS, STATUS_OVERFLOW, STATUS_TOTAL, new_status, raise_on_bad_status
 
 from .grids import triangulate_grid
 
 STRUCTURAL, SHEAR, BEND = 0, 1, 2
+# the step's statistics, one int64 each, in mapped memory
+STAT_FROZEN, STAT_OVERLAPS, STAT_STRAIN, STAT_SIZE = 0, 1, 2, 4
 
 
 def check_grid_side(name: str, value) -> int:
@@ -60,38 +85,86 @@ def grid_spring_table(nx: int, ny: int, spacing: float):
     return np.concatenate(springs).astype(np.int64), np.concatenate(kind), np.concatenate(rest)
 
 
+def spring_colours(nx: int, ny: int, spacing: float):
+    """The structural and shear springs of a row-major grid in eight colours, no particle twice in a colour:
+    [(springs (k, 2), rest (k,)), ...] (along x, along y, the two diagonals; each by the parity of its first
+    particle's column, or row for springs along y)."""
+    idx = np.arange(nx * ny).reshape(ny, nx)
+    colours = []
+    for parity in (0, 1):
+        colours.append((idx[:, parity:-1:2], idx[:, parity + 1::2], spacing))
+        colours.append((idx[parity:-1:2, :], idx[parity + 1::2, :], spacing))
+    for parity in (0, 1):
+        colours.append((idx[:-1, parity:-1:2], idx[1:, parity + 1::2], spacing * np.sqrt(2)))
+        colours.append((idx[:-1, parity + 1::2], idx[1:, parity:-1:2], spacing * np.sqrt(2)))
+    return [(np.stack([a.ravel(), b.ravel()], 1).astype(np.int64), np.full(a.size, rest)) for a, b, rest in colours]
+
+
+def tethers(pinned: np.ndarray, nx: int, ny: int, spacing: float):
+    """(anchor (n,) int, length (n,)): each free particle's nearest pinned particle along the rest grid and the
+    rest distance to it (-1 and 0 where there is none, or for pinned particles)."""
+    n = nx * ny
+    if not pinned.any():
+        return np.full(n, -1, np.int64), np.zeros(n)
+    grid = ~pinned.reshape(ny, nx)
+    dist, (iy, ix) = ndimage.distance_transform_edt(grid, return_indices=True)
+    anchor = (iy * nx + ix).ravel().astype(np.int64)
+    anchor[pinned] = -1
+    return anchor, dist.ravel() * spacing
+
+
+def _count(name: str, value, least: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < least:
+        raise ValueError(f"{name} must be an integer >= {least}, got {value!r}")
+    return int(value)
+
+
 class Cloth:
-    """Grid cloth. ``x`` (n, 3) initial positions, row-major nx x ny; rest spacing ``rest_length``."""
+    """Grid cloth. ``x`` (n, 3) initial positions, row-major nx x ny; rest spacing ``rest_length``.
+
+    ``pinned`` (n,) bool: particles that do not move by themselves; ``drive_groups`` (n,) int: for pinned
+    particles that follow a drive, its group (-1 for none), and ``drive(step, dt)`` returns one affine map
+    (G, 3, 4) per group, in world coordinates, applied to the particles' initial positions.
+    """
 
     def __init__(self, x, nx: int, ny: int, rest_length: float, pinned=None, dt: float = 1 / 400,
                  radius_over_L: float = 0.4, collisions: bool = True, gravity=(0.0, 0.0, -9.81),
-                 stretch_limit: float = 0.1, limit_iterations: int = 8, response_rounds: int = 3,
-                 drive: Callable[[int, float], np.ndarray] | None = None, drag: float = 0.002,
-                 method: str = "balanced-direct"):
+                 stretch_limit: float = 0.1, limit_iterations: int = 4, response_rounds: int = 12,
+                 drive: Callable[[int, float], np.ndarray] | None = None, drive_groups=None, drag: float = 0.002,
+                 method: str = "spatial-hash", candidate_margin: float = 0.5, use_graph: bool = True):
         check_grid_side("nx", nx)
         check_grid_side("ny", ny)
         x = as_points("x", x)
         if x.shape != (nx * ny, 3):
             raise ValueError(f"x must have shape ({nx * ny}, 3) for a {nx} x {ny} grid, got {x.shape}")
-        rest_length = as_number("rest_length", rest_length, positive=True)
-        dt = as_number("dt", dt, positive=True)
-        stretch_limit = as_number("stretch_limit", stretch_limit, positive=False)
-        drag = as_number("drag", drag, positive=False)
+        self.rest_length = as_number("rest_length", rest_length, positive=True)
+        self.dt = as_number("dt", dt, positive=True)
+        self.stretch_limit = as_number("stretch_limit", stretch_limit, positive=False)
+        self.drag = as_number("drag", drag, positive=False)
+        self.candidate_margin = as_number("candidate_margin", candidate_margin, positive=False)
         if not 0.0 < as_number("radius_over_L", radius_over_L, positive=True) <= 0.5:
             raise ValueError(f"radius_over_L must lie in (0, 0.5] (the paper's R <= L/2), got {radius_over_L}")
-        for name, value, least in (("limit_iterations", limit_iterations, 0), ("response_rounds", response_rounds, 1)):
-            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < least:
-                raise ValueError(f"{name} must be an integer >= {least}, got {value!r}")
-        get_method(method)  # ValueError naming the choices
-        self.nx, self.ny, self.n = nx, ny, nx * ny
-        self.rest_length = float(rest_length)
-        self.radius = radius_over_L * self.rest_length
-        self.collisions, self.dt, self.drive, self.method = collisions, float(dt), drive, method
-        self.gravity, self.drag = tuple(float(g) for g in gravity), float(drag)
-        self.limit_iterations, self.response_rounds = limit_iterations, response_rounds
+        self.limit_iterations = _count("limit_iterations", limit_iterations, 0)
+        self.response_rounds = _count("response_rounds", response_rounds, 1)
+        self._method = get_method(method)
+        if not self._method.graphable:
+            raise ValueError(f"the cloth step detects with a capturable method ({kernels.GRAPH_METHODS}), "
+                             f"got {method!r}")
+        self.method = method
+        self.nx, self.ny, self.n = int(nx), int(ny), int(nx * ny)
+        self.collisions, self.drive = bool(collisions), drive
+        self.gravity = tuple(float(g) for g in gravity)
+        n = self.n
         self.faces = triangulate_grid(x, nx, ny)
         self.springs, self.spring_kind, spring_rest = grid_spring_table(nx, ny, self.rest_length)
-        self.pinned = np.zeros(self.n, bool) if pinned is None else np.asarray(pinned, bool).copy()
+        self.pinned = np.zeros(n, bool) if pinned is None else np.asarray(pinned, bool).copy()
+        if self.pinned.shape != (n,):
+            raise ValueError(f"pinned must have shape ({n},), got {self.pinned.shape}")
+        groups = np.full(n, -1, np.int32) if drive_groups is None else np.asarray(drive_groups, np.int32)
+        if groups.shape != (n,) or (drive is None and np.any(groups >= 0)) or np.any(groups[~self.pinned] >= 0):
+            raise ValueError("drive_groups must be (n,) ints, >= 0 only for pinned particles and only with a drive")
+        self.drive_groups = groups
+        self.n_groups = int(groups.max()) + 1 if np.any(groups >= 0) else 0
         inv_mass = np.where(self.pinned, 0.0, 1.0)
 
         # Stiffness for a stable explicit step: the stiffest particle sees about
@@ -100,149 +173,191 @@ class Cloth:
         k = (0.5 / self.dt) ** 2 / 6.4
         k_of_kind = np.array([k, 0.5 * k, 0.1 * k])[self.spring_kind]
         damp = 0.05 * 2.0 * np.sqrt(k_of_kind)
-        limit = np.where(self.spring_kind == BEND, 0.0, stretch_limit)
+        limit = np.where(self.spring_kind == BEND, 0.0, self.stretch_limit)
         both = np.concatenate([self.springs, self.springs[:, ::-1]])
         order = np.lexsort((both[:, 1], both[:, 0]))
         rows = both[order, 0]
         per_edge = lambda a: np.concatenate([a, a])[order].astype(np.float32)  # noqa: E731
-        off = np.zeros(self.n + 1, np.int64)
+        off = np.zeros(n + 1, np.int64)
         np.add.at(off, rows + 1, 1)
         np.cumsum(off, out=off)
-        self._host = dict(k=k_of_kind, damp=damp, rest=spring_rest, limit=limit, inv_mass=inv_mass,
-                          stretch_limit=stretch_limit)
+        self._host = dict(k=k_of_kind, damp=damp, rest=spring_rest, limit=limit, inv_mass=inv_mass)
+        structural = self.springs[self.spring_kind == STRUCTURAL]
+        structural = structural[~(self.pinned[structural[:, 0]] & self.pinned[structural[:, 1]])]  # a free end
+        self.colours = spring_colours(nx, ny, self.rest_length)
+        self.anchor, self.tether_length = tethers(self.pinned, nx, ny, self.rest_length)
+        # every coordinate on the device is relative to one origin, chosen once: the detection inside the step
+        # takes the device arrays as given, so they must already be centred
+        self.origin = robust_centre(x, x)
         self._d = dict(off=cuda.to_device(off), nbr=cuda.to_device(both[order, 1].astype(np.int32)),
                        rest=cuda.to_device(per_edge(spring_rest)), k=cuda.to_device(per_edge(k_of_kind)),
                        damp=cuda.to_device(per_edge(damp)), limit=cuda.to_device(per_edge(limit)),
-                       inv_mass=cuda.to_device(inv_mass.astype(np.float32)))
-        self.exclusion = kernels.ExclusionTable(self.springs, self.n)
-        self.x = x.copy()
-        self.v = np.zeros_like(self.x)
-        self._d_x = cuda.to_device(self.x.astype(np.float32))
-        self._d_v = cuda.to_device(self.v.astype(np.float32))
+                       inv_mass=cuda.to_device(inv_mass.astype(np.float32)),
+                       structural=cuda.to_device(structural.astype(np.int32)),
+                       structural_rest=cuda.to_device(np.full(len(structural), self.rest_length, np.float32)),
+                       group=cuda.to_device(groups), rest_pos=cuda.to_device((x - self.origin).astype(np.float32)),
+                       anchor=cuda.to_device(self.anchor.astype(np.int32)),
+                       tether=cuda.to_device(self.tether_length.astype(np.float32)),
+                       colours=[(cuda.to_device(p.astype(np.int32)), cuda.to_device(r.astype(np.float32)),
+                                 cuda.to_device(np.full(len(p), self.stretch_limit * STRAIN_AIM, np.float32)))
+                                for p, r in self.colours if len(p)])
+        f32 = lambda: cuda.device_array((n, 3), np.float32)  # noqa: E731
+        self._x, self._v = cuda.to_device((x - self.origin).astype(np.float32)), cuda.to_device(np.zeros((n, 3),
+                                                                                                      np.float32))
+        self._x0, self._v0, self._x1, self._f = f32(), f32(), f32(), f32()
+        self._normal = cuda.to_device(np.zeros((n, 6), np.float32))  # the contact rounds' accumulators
+        self._rhs = cuda.to_device(np.zeros((n, 3), np.float32))
+        self._frozen = cuda.to_device(np.zeros(n, np.int8))
+        self._drive = cuda.mapped_array((max(self.n_groups, 1), 3, 4), np.float32)
+        self._drive[:] = 0.0
+        self.stats = cuda.mapped_array(STAT_SIZE, np.int64)
+        self._status_candidates, self._status_verify = new_status(), new_status()
+        self.exclusion = kernels.ExclusionTable(self.springs, n)
+        self.ws = kernels.Workspace()
+        self.capacity = 2 * n + 64
+        self.tpb = block_sizes(None)
+        self.radius = radius_over_L * self.rest_length  # sets the device radii (a property)
+        self.captured = Captured(self._launch_step, use_graph=use_graph)
         self.step_index = 0
         self.history: list[dict] = []
+        self._host_cache = {}
 
-    def step(self, dt: float | None = None):
-        """Advance one step; returns (x0, x1) of the step as float64 (n, 3) arrays."""
-        dt = self.dt if dt is None else float(dt)
-        d, n = self._d, self.n
-        t_start = time.perf_counter()
-        x0 = self.x.copy()
-        d_f = cuda.device_array((n, 3), np.float32)
-        d_x1 = cuda.device_array((n, 3), np.float32)
-        d_v1 = cuda.device_array((n, 3), np.float32)
-        grid = blocks_for(n, TPB_CLOTH)
-        spring_forces[grid, TPB_CLOTH](self._d_x, self._d_v, d["off"], d["nbr"], d["rest"], d["k"], d["damp"], d_f)
-        gx, gy, gz = (np.float32(g) for g in self.gravity)
-        symplectic_euler[grid, TPB_CLOTH](self._d_x, self._d_v, d_f, d["inv_mass"], gx, gy, gz, np.float32(dt),
-                                          np.float32(self.drag), d_x1, d_v1)
-        if self.drive is not None:
-            x1 = d_x1.copy_to_host()
-            x1[self.pinned] = self.drive(self.step_index + 1, dt)
-            d_x1 = cuda.to_device(x1)
-        d_tmp = cuda.device_array_like(d_x1)
-        for _ in range(self.limit_iterations):
-            strain_limit[grid, TPB_CLOTH](d_x1, d["off"], d["nbr"], d["rest"], d["limit"], d["inv_mass"], d_tmp)
-            d_x1, d_tmp = d_tmp, d_x1
-        x1 = d_x1.copy_to_host().astype(np.float64)
-        # the device holds float32; keep pinned particles exact on the host side
-        if self.drive is None:
-            x1[self.pinned] = x0[self.pinned]
-        else:
-            x1[self.pinned] = self.drive(self.step_index + 1, dt)
-        stats = {"step": self.step_index, "pairs": 0, "rounds": 0, "detect_ms": 0.0, "detect_stage_ms": {}}
-        if self.collisions:
-            x1 = self._respond(x0, x1, stats)
-        d_x1 = cuda.to_device(x1.astype(np.float32))
-        velocity_from_positions[grid, TPB_CLOTH](cuda.to_device(x0.astype(np.float32)), d_x1, np.float32(1.0 / dt),
-                                                 self._d_v)
-        self._d_x = d_x1
-        self.x = x1
-        self.step_index += 1
-        stats["step_ms"] = (time.perf_counter() - t_start) * 1e3
-        self.history.append(stats)
-        return x0, x1
+    # --- state the caller may ask for ----------------------------------------------------------------------
 
-    def _detect(self, x0, x1):
-        grid = {"grid": (self.nx, self.ny)} if self.method in kernels.TOPOLOGY_METHODS else {}
-        return kernels.detect(x0, x1, self.radius, method=self.method, exclude=self.exclusion, **grid)
+    @property
+    def radius(self) -> float:
+        return self._radius
 
-    def _respond(self, x0, x1, stats):
+    @radius.setter
+    def radius(self, value: float) -> None:
+        """R; beyond the paper's L/2 only on purpose (the radius sweep goes there to show the distortion)."""
+        self._radius = as_number("radius", value, positive=True)
+        self._d["r"] = cuda.to_device(np.full(self.n, self._radius, np.float32))
+        self._d["r_candidates"] = cuda.to_device(np.full(self.n, self._radius * (1 + self.candidate_margin),
+                                                         np.float32))
+        if hasattr(self, "captured"):
+            self.captured.invalidate()  # the radii live in new buffers: record the step again
+
+    @property
+    def x(self) -> np.ndarray:
+        """Current positions (n, 3) float64, in world coordinates (a copy from the device, made once per step)."""
+        if "x" not in self._host_cache:
+            self._host_cache["x"] = self._x.copy_to_host().astype(np.float64) + self.origin
+        return self._host_cache["x"]
+
+    @property
+    def v(self) -> np.ndarray:
+        if "v" not in self._host_cache:
+            self._host_cache["v"] = self._v.copy_to_host().astype(np.float64)
+        return self._host_cache["v"]
+
+    def set_state(self, x=None, v=None) -> None:
+        """Overwrite positions and/or velocities (world coordinates, float64)."""
+        if x is not None:
+            self._x.copy_to_device((as_points("x", x) - self.origin).astype(np.float32))
+        if v is not None:
+            self._v.copy_to_device(as_points("v", v).astype(np.float32))
+        self._host_cache.clear()
+
+    # --- the step ----------------------------------------------------------------------------------------
+
+    def _strain_sweeps(self, stream, x1, sweeps: int) -> None:
+        """Strain-limiting sweeps on x1, in place: the eight spring colours, then the tethers."""
         d = self._d
-        d_x0 = cuda.to_device(x0.astype(np.float32))
-        for _ in range(self.response_rounds):
-            res = self._detect(x0, x1)
-            stats["rounds"] += 1
-            stats["detect_ms"] += res.timings.get("total", 0.0)
-            for key, ms in res.timings.items():
-                stats["detect_stage_ms"][key] = stats["detect_stage_ms"].get(key, 0.0) + ms
-            if stats["rounds"] == 1:
-                stats["pairs"] = len(res.pairs)
-            if len(res.pairs) == 0:
-                break
-            d_x1 = cuda.to_device(x1.astype(np.float32))
-            d_dx = cuda.to_device(np.zeros((self.n, 3), np.float32))
-            d_hits = cuda.to_device(np.zeros(self.n, np.int32))
-            m = len(res.pairs)
-            accumulate_corrections[blocks_for(m, TPB_RESPONSE), TPB_RESPONSE](
-                d_x0, d_x1, cuda.to_device(res.pairs), cuda.to_device(res.toi.astype(np.float32)),
-                d["inv_mass"], np.float32(2.0 * self.radius), d_dx, d_hits)
-            apply_corrections[blocks_for(self.n, TPB_RESPONSE), TPB_RESPONSE](d_x1, d_dx, d_hits)
-            moved = d_x1.copy_to_host().astype(np.float64)
-            moved[self.pinned] = x1[self.pinned]
-            x1 = moved
-        else:
-            # Fail-safe: pairs still colliding after every round stop where they
-            # started the step (zero motion), which was collision-free; repeat
-            # while that uncovers new pairs.
+        for _ in range(sweeps):
+            for springs, rest, limit in d["colours"]:
+                stride_launch(strain_limit_color, springs.shape[0], TPB_CLOTH, stream, x1, springs, rest, limit,
+                              d["inv_mass"])
+            stride_launch(tether_limit, self.n, TPB_CLOTH, stream, x1, d["anchor"], d["tether"],
+                          np.float32(self.stretch_limit * STRAIN_AIM))
+
+    def _detect(self, stream, x1, radius, status):
+        frame = Frame(self.n, self._x0, x1, radius, self.exclusion.d_off, self.exclusion.d_nbr, status, self.ws,
+                      self.tpb, stream=stream)
+        return launch_frame(self._method, frame, capacity=self.capacity)
+
+    def _launch_step(self, stream) -> None:
+        """The whole step as launches on ``stream`` (no allocation after the first call, no host read)."""
+        d, n, x1 = self._d, self.n, self._x1
+        gx, gy, gz = (np.float32(g) for g in self.gravity)
+        stride_launch(spring_forces, n, TPB_CLOTH, stream, self._x, self._v, d["off"], d["nbr"], d["rest"], d["k"],
+                      d["damp"], self._f)
+        stride_launch(predict, n, TPB_CLOTH, stream, self._x, self._v, self._f, d["inv_mass"], gx, gy, gz,
+                      np.float32(self.dt), np.float32(self.drag), d["group"], d["rest_pos"], self._drive, self._x0,
+                      self._v0, x1)
+        self._strain_sweeps(stream, x1, self.limit_iterations)
+        if self.collisions:
+            found = self._detect(stream, x1, d["r_candidates"], self._status_candidates)
             for _ in range(self.response_rounds):
-                res = self._detect(x0, x1)
-                stats["rounds"] += 1
-                if len(res.pairs) == 0:
-                    break
-                stuck = np.unique(res.pairs)
-                x1[stuck] = x0[stuck]
-                stats["frozen"] = stats.get("frozen", 0) + len(stuck)
-        return x1
+                self._strain_sweeps(stream, x1, 1)
+                stride_launch(project_contacts, self.capacity, TPB_RESPONSE, stream, self._x0, x1, found.pairs,
+                              found.offsets, d["inv_mass"], d["r"], self._normal, self._rhs)
+                stride_launch(apply_projection, n, TPB_CLOTH, stream, x1, self._normal, self._rhs)
+            check = self._detect(stream, x1, d["r"], self._status_verify)
+            stride_launch(freeze_colliding, self.capacity, TPB_RESPONSE, stream, self._x0, check.pairs, check.toi,
+                          check.offsets, d["inv_mass"], d["r"], self._frozen)
+            stride_launch(apply_freeze, n, TPB_CLOTH, stream, self._x0, x1, self._frozen, self.stats, STAT_FROZEN)
+            stride_launch(count_end_overlaps, self.capacity, TPB_RESPONSE, stream, self._x0, x1, check.pairs,
+                          check.offsets, d["r"], self.stats, STAT_OVERLAPS)
+        stride_launch(max_strain, d["structural"].shape[0], TPB_CLOTH, stream, x1, d["structural"],
+                      d["structural_rest"], self.stats, STAT_STRAIN)
+        stride_launch(commit, n, TPB_CLOTH, stream, self._x0, x1, np.float32(1.0 / self.dt), self._x, self._v)
+
+    def _write_drive(self, step: int, dt: float) -> None:
+        """This step's affine map per drive group, moved into the cloth's centred coordinates, to mapped memory."""
+        if self.drive is None or self.n_groups == 0:
+            return
+        maps = np.asarray(self.drive(step, dt), np.float64).reshape(self.n_groups, 3, 4)
+        a, b = maps[:, :, :3], maps[:, :, 3]
+        # world: y = A x + b.  Centred (c = origin): y - c = A (x_c + c) + b - c
+        self._drive[:] = np.concatenate([a, (a @ self.origin + b - self.origin)[:, :, None]], axis=2)
+
+    def step(self, dt: float | None = None, read_back: bool = True):
+        """Advance one step; returns (x0, x1) of the step as float64 (n, 3) world arrays if ``read_back``."""
+        if dt is not None and as_number("dt", dt, positive=True) != self.dt:
+            self.dt = float(dt)
+            self.captured.invalidate()  # dt is recorded in the launches
+        t_start = time.perf_counter()
+        self._write_drive(self.step_index + 1, self.dt)
+        while True:
+            self.stats[:] = 0
+            self._status_candidates[:] = 0
+            self._status_verify[:] = 0
+            self.captured.run()
+            statuses = (self._status_candidates, self._status_verify) if self.collisions else ()
+            for status in statuses:
+                raise_on_bad_status_except_overflow(status, self.method)
+            overflow = [int(s[STATUS_TOTAL]) for s in statuses if s[STATUS_OVERFLOW]]
+            if not overflow:
+                break
+            # undo the step from the kept start state, grow the output, record the step again, and redo it
+            self._x.copy_to_device(self._x0)
+            self._v.copy_to_device(self._v0)
+            self.capacity = max(max(overflow) + max(overflow) // 4, 2 * self.capacity)
+            self.captured.invalidate()
+        stats = {"step": self.step_index, "candidates": int(self._status_candidates[STATUS_TOTAL]),
+                 "pairs": int(self._status_verify[STATUS_TOTAL]) if self.collisions else 0,
+                 "frozen": int(self.stats[STAT_FROZEN]), "end_overlaps": int(self.stats[STAT_OVERLAPS]),
+                 "max_strain": float(self.stats[STAT_STRAIN]) / STRAIN_SCALE,
+                 "step_ms": (time.perf_counter() - t_start) * 1e3}
+        self.step_index += 1
+        self.history.append(stats)
+        self._host_cache.clear()
+        if read_back:
+            x0 = self._x0.copy_to_host().astype(np.float64) + self.origin
+            return x0, self.x
+        return None
+
+    # --- checks -------------------------------------------------------------------------------------------
 
     def reference_step(self, x, v, dt: float | None = None):
-        """Float64 numpy version of the predicted step (forces, integration, strain limiting, no collisions).
+        """Float64 numpy twin of ``step`` from state (x, v) (world coordinates): the same forces, integration,
+        drive, strain sweeps, candidates (``kernels.reference``, radius grown by the margin), contact rounds,
+        exact check and fail-safe.  Returns (x1, stats) with stats like ``history``'s."""
+        from validation import cloth_reference
 
-        Drive targets are not applied: compare on scenes without a drive, or on the free particles.
-        """
-        dt = self.dt if dt is None else float(dt)
-        h = self._host
-        a, b = self.springs[:, 0], self.springs[:, 1]
-        d = x[b] - x[a]
-        length = np.linalg.norm(d, axis=1)
-        u = d / length[:, None]
-        closing = np.sum((v[b] - v[a]) * u, axis=1)
-        mag = h["k"] * (length - h["rest"]) + h["damp"] * closing
-        f = np.zeros_like(x)
-        np.add.at(f, a, mag[:, None] * u)
-        np.add.at(f, b, -mag[:, None] * u)
-        w = h["inv_mass"][:, None]
-        v1 = (v + dt * (f * w + np.array(self.gravity))) * (1.0 - self.drag) * (w > 0)
-        x1 = x + dt * v1
-        lim = h["limit"]
-        limited = lim > 0
-        wa, wb = h["inv_mass"][a], h["inv_mass"][b]
-        degree = np.zeros(len(x1))
-        np.add.at(degree, a, limited)
-        np.add.at(degree, b, limited)
-        step_scale = np.where(degree > 0, STRAIN_RELAX / np.maximum(degree, 1), 0.0)[:, None]
-        share_a = np.where(limited & (wa > 0), wa / np.maximum(wa + wb, 1e-300), 0.0)
-        share_b = np.where(limited & (wb > 0), wb / np.maximum(wa + wb, 1e-300), 0.0)
-        for _ in range(self.limit_iterations):
-            d = x1[b] - x1[a]
-            length = np.linalg.norm(d, axis=1)
-            target = np.clip(length, h["rest"] * (1 - lim), h["rest"] * (1 + lim))
-            excess = np.where(length > 0, (length - target) / np.where(length > 0, length, 1.0), 0.0)
-            corr = np.zeros_like(x1)
-            np.add.at(corr, a, (share_a * excess)[:, None] * d)
-            np.add.at(corr, b, -(share_b * excess)[:, None] * d)
-            x1 = x1 + step_scale * corr
-        return x1
+        return cloth_reference.step(self, np.asarray(x, np.float64), np.asarray(v, np.float64),
+                                    self.dt if dt is None else float(dt))
 
     def strain(self, x=None) -> np.ndarray:
         """Per-spring relative stretch (length / rest - 1) of structural springs."""
@@ -261,14 +376,24 @@ class Cloth:
         if own:
             fig = plt.figure(figsize=(6, 5))
             ax = fig.add_subplot(projection="3d")
-        ax.plot_trisurf(self.x[:, 0], self.x[:, 1], self.x[:, 2], triangles=self.faces, cmap="viridis",
+        x = self.x
+        ax.plot_trisurf(x[:, 0], x[:, 1], x[:, 2], triangles=self.faces, cmap="viridis",
                         linewidth=0.1, edgecolor="k", antialiased=True)
         ax.set_xlabel("x (m)")
         ax.set_ylabel("y (m)")
         ax.set_zlabel("z (m)")
         ax.set_title(title or f"{self.n} particles, step {self.step_index}")
-        ax.set_box_aspect(np.ptp(self.x, axis=0) + 1e-9)
+        ax.set_box_aspect(np.ptp(x, axis=0) + 1e-9)
         if own and path is not None:
             fig.savefig(path, dpi=110, bbox_inches="tight")
             plt.close(fig)
         return ax
+
+
+def raise_on_bad_status_except_overflow(status, method: str) -> None:
+    """The detection's flags inside a step: bad input and a mismatch raise; an overflow is the step's to redo."""
+    if status[STATUS_OVERFLOW] and not any(status[f] for f in INPUT_FLAGS):
+        return
+    raise_on_bad_status(status, method)
+
+

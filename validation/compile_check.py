@@ -18,7 +18,7 @@ import time
 def cases():
     import numpy as np
 
-    from kernels import bounds, count, count_tiled, emit, hierarchy, scan, spatial_hash as sh, toi, triangles
+    from kernels import bounds, cloth, count, count_tiled, emit, hierarchy, response, scan, spatial_hash as sh, toi, triangles
 
     f32 = lambda *s: np.zeros(s, np.float32)  # noqa: E731
     f64 = lambda *s: np.zeros(s, np.float64)  # noqa: E731
@@ -56,6 +56,18 @@ def cases():
         hierarchy.scatter_flagged: (i8(4), i64(5), i64(4)),
         triangles.swept_triangle_bounds: (pts, pts, i32(2, 3), np.float32(0.1), f32(2, 3), f32(2, 3)),
         toi.toi_kernel: (f32(4, 3), f32(4, 3), np.float32(0.1), f32(4)),
+        cloth.spring_forces: (pts, pts, i64(5), i32(8), f32(8), f32(8), f32(8), pts),
+        cloth.predict: (pts, pts, pts, rad, np.float32(0), np.float32(0), np.float32(-9.8), np.float32(1e-3),
+                        np.float32(0.002), i32(4), pts, f32(1, 3, 4), pts, pts, pts),
+        cloth.strain_limit_color: (pts, i32(2, 2), f32(2), f32(2), rad),
+        cloth.tether_limit: (pts, i32(4), f32(4), np.float32(0.1)),
+        cloth.commit: (pts, pts, np.float32(400.0), pts, pts),
+        cloth.max_strain: (pts, i32(2, 2), f32(2), i64(4), 2),
+        response.project_contacts: (pts, pts, i64(3, 2), i64(5), rad, rad, f32(4, 6), pts),
+        response.apply_projection: (pts, f32(4, 6), pts),
+        response.freeze_colliding: (pts, i64(3, 2), f32(3), i64(5), rad, rad, i8(4)),
+        response.apply_freeze: (pts, pts, i8(4), i64(4), 0),
+        response.count_end_overlaps: (pts, pts, i64(3, 2), i64(5), rad, i64(4), 1),
     }
 
 

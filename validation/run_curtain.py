@@ -1,9 +1,19 @@
-"""Run a cloth scene with detection and response on, report time per step and per detection stage.
+"""Run a cloth scene with detection and response on: time per step, the step's guarantees, an animation.
 
-    python -m validation.run_curtain [--scene curtain] [--nx 160 --ny 150] [--steps 300] [--out DIR]
+    python -m validation.run_curtain [--scene curtain] [--nx 160 --ny 150] [--steps 300] [--frames 30]
+                                     [--mesh-every 0] [--out out/curtain]
 
-Writes ``DIR/<scene>_run.json`` (device, date, sizes, medians) and a picture of
-the last frame, ``DIR/<scene>_final.png``.
+Every step runs on the device as one captured sequence (``validation.cloth``); the host reads the step's
+statistics from mapped memory and copies positions back only for the frames it draws.  Writes into
+``--out`` (an ignored folder by default):
+
+* ``<scene>_<n>_<device>.json``: device, date, sizes, the median step time over the steps after the
+  first five (compilation and capture), and the guarantees over the whole run: the largest structural
+  strain, fail-safe freezes after step 10, end-of-step overlaps, plus pairs per step;
+* ``<scene>_<n>_<device>_steps.png``: per step, the strain, the colliding pairs and the frozen particles;
+* ``<scene>_<n>_<device>.gif``: the animation (``--frames`` frames, drawn from a grid subsampled to
+  about 80 x 80 so that a million particles still draw), and ``..._final.png``, its last frame;
+* with ``--mesh-every K``: a PLY mesh of the full cloth every K steps (meshio; any viewer opens them).
 """
 
 from __future__ import annotations
@@ -11,6 +21,7 @@ from __future__ import annotations
 import argparse
 import datetime
 import json
+import re
 from pathlib import Path
 
 import numpy as np
@@ -18,42 +29,150 @@ from tqdm import tqdm
 
 import kernels
 from validation import scenes
+from validation.frames import export_mesh
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a positive integer, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be a positive integer, got {text!r}")
+    return value
+
+
+def _non_negative_int(text: str) -> int:
+    return 0 if text.strip() == "0" else _positive_int(text)
+
+
+def _grid_side(text: str) -> int:
+    value = _positive_int(text)
+    if value < 2:
+        raise argparse.ArgumentTypeError(f"a grid side must be at least 2, got {text!r}")
+    return value
+
+
+def _radius(text: str) -> float:
+    value = float(text)
+    if not 0.0 < value <= 0.5:
+        raise argparse.ArgumentTypeError(f"R/L must lie in (0, 0.5], got {text!r}")
+    return value
+
+
+def subsampled(cloth, target: int = 80):
+    """(row-major particle ids, faces) of the cloth's grid subsampled to about target x target."""
+    sx, sy = max(1, cloth.nx // target), max(1, cloth.ny // target)
+    ix, iy = np.arange(0, cloth.nx, sx), np.arange(0, cloth.ny, sy)
+    ids = (iy[:, None] * cloth.nx + ix[None, :]).ravel()
+    from validation.grids import flat_grid, triangulate_grid
+
+    return ids, triangulate_grid(flat_grid(len(ix), len(iy)), len(ix), len(iy))
+
+
+def draw(ax, x, faces, title):
+    ax.clear()
+    ax.plot_trisurf(x[:, 0], x[:, 1], x[:, 2], triangles=faces, cmap="viridis", linewidth=0.05, edgecolor="k")
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.set_zlabel("z (m)")
+    ax.set_title(title, fontsize=9)
+    ax.set_box_aspect(np.ptp(x, axis=0) + 1e-9)
+
+
+def plot_steps(history, path: Path, title: str) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    steps = [h["step"] for h in history]
+    fig, axes = plt.subplots(3, 1, figsize=(7, 6.5), sharex=True)
+    axes[0].plot(steps, [100 * h["max_strain"] for h in history], label="largest structural strain")
+    axes[0].axhline(10, color="gray", ls=":", label="the limit (10%)")
+    axes[0].set_ylabel("strain (%)")
+    axes[1].plot(steps, [h["pairs"] for h in history], color="C1", label="candidates of the exact check")
+    axes[1].set_ylabel("pairs")
+    axes[2].plot(steps, [h["frozen"] for h in history], color="C3", label="frozen by the fail-safe")
+    axes[2].plot(steps, [h["end_overlaps"] for h in history], color="C2", ls="--", label="end-of-step overlaps")
+    axes[2].set_ylabel("particles / pairs")
+    axes[2].set_xlabel("step")
+    for ax in axes:
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0))
+    fig.suptitle(title, fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100, bbox_inches="tight")
+    plt.close(fig)
+    return path
 
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--scene", choices=sorted(scenes.SCENES), default="curtain")
-    ap.add_argument("--nx", type=int, default=None)
-    ap.add_argument("--ny", type=int, default=None)
-    ap.add_argument("--steps", type=int, default=300)
-    ap.add_argument("--radius-over-L", type=float, default=0.4)
-    ap.add_argument("--method", choices=kernels.METHODS + kernels.TOPOLOGY_METHODS, default="balanced-direct")
-    ap.add_argument("--out", type=Path, default=Path("figures"))
+    ap.add_argument("--nx", type=_grid_side, default=None, help="grid width (default: the scene's; 160 for the curtain)")
+    ap.add_argument("--ny", type=_grid_side, default=None, help="grid height (default: the scene's)")
+    ap.add_argument("--steps", type=_positive_int, default=300, help="time steps (default 300)")
+    ap.add_argument("--radius-over-L", type=_radius, default=0.4, help="R / L, in (0, 0.5] (default 0.4)")
+    ap.add_argument("--method", choices=kernels.GRAPH_METHODS, default="spatial-hash", help="detection method")
+    ap.add_argument("--frames", type=_non_negative_int, default=30, help="animation frames (0: no animation)")
+    ap.add_argument("--mesh-every", type=_non_negative_int, default=0, help="write a PLY mesh every K steps (0: none)")
+    ap.add_argument("--out", type=Path, default=Path("out") / "curtain", help="output folder (default out/curtain)")
     args = ap.parse_args(argv)
+    if args.out.exists() and not args.out.is_dir():
+        ap.error(f"--out {args.out} exists and is not a folder")
     print(kernels.backend_description())
     size = {k: v for k, v in (("nx", args.nx), ("ny", args.ny)) if v is not None}
     cloth = scenes.SCENES[args.scene](radius_over_L=args.radius_over_L, method=args.method, **size)
-    for _ in tqdm(range(args.steps), desc=f"{args.scene} n={cloth.n}", mininterval=2.0):
-        cloth.step()
-    hist = cloth.history[min(5, len(cloth.history) - 1):]  # the first steps include compilation
-    stages = sorted({k for h in hist for k in h["detect_stage_ms"]})
-    per_stage = {s: float(np.median([h["detect_stage_ms"].get(s, 0.0) for h in hist])) for s in stages}
-    out = {"device": kernels.device_name(), "date": datetime.date.today().isoformat(), "simulator": kernels.IS_SIMULATOR,
-           "scene": args.scene, "n": cloth.n, "steps": args.steps, "method": args.method,
-           "radius_over_L": args.radius_over_L,
-           "step_ms_median": float(np.median([h["step_ms"] for h in hist])),
-           "detect_ms_median_per_step": float(np.median([h["detect_ms"] for h in hist])),
-           "detect_rounds_median": float(np.median([h["rounds"] for h in hist])),
-           "pairs_median": float(np.median([h["pairs"] for h in hist])),
-           "pairs_max": int(max(h["pairs"] for h in cloth.history)),
-           "frozen_total": int(sum(h.get("frozen", 0) for h in cloth.history)),
-           "detect_stage_ms_median_per_step": per_stage,
-           "max_strain": float(np.abs(cloth.strain()).max())}
     args.out.mkdir(parents=True, exist_ok=True)
-    (args.out / f"{args.scene}_run.json").write_text(json.dumps(out, indent=1))
-    cloth.render(args.out / f"{args.scene}_final.png",
-                 title=f"{args.scene}, {cloth.n} particles, step {cloth.step_index} ({out['device']})")
+    slug = re.sub(r"[^A-Za-z0-9]+", "_", kernels.device_name()).strip("_")
+    stem = f"{args.scene}_{cloth.n}_{slug}"
+    frames_at = set(np.linspace(0, args.steps - 1, args.frames).round().astype(int).tolist()) if args.frames else set()
+    ids, faces = subsampled(cloth)
+    frames = []
+    for k in tqdm(range(args.steps), desc=f"{args.scene} n={cloth.n}", mininterval=2.0):
+        cloth.step(read_back=False)
+        if k in frames_at:
+            frames.append((cloth.step_index, cloth.x[ids].copy()))
+        if args.mesh_every and (k + 1) % args.mesh_every == 0:
+            export_mesh(args.out / f"{stem}_step{cloth.step_index:04d}.ply", cloth.x, cloth.faces)
+    hist = cloth.history
+    timed = hist[min(5, len(hist) - 1):]  # the first steps include compilation and the capture
+    out = {"device": kernels.device_name(), "date": datetime.datetime.now().isoformat(timespec="seconds"),
+           "simulator": kernels.IS_SIMULATOR, "scene": args.scene, "nx": cloth.nx, "ny": cloth.ny, "n": cloth.n,
+           "steps": args.steps, "method": args.method, "radius_over_L": args.radius_over_L,
+           "uses_graph": cloth.captured.uses_graph, "why_eager": cloth.captured.why_eager,
+           "step_ms_median": float(np.median([h["step_ms"] for h in timed])),
+           "step_ms_p90": float(np.percentile([h["step_ms"] for h in timed], 90)),
+           "max_strain": float(max(h["max_strain"] for h in hist)),
+           "frozen_after_step_10": int(sum(h["frozen"] for h in hist[10:])),
+           "frozen_total": int(sum(h["frozen"] for h in hist)),
+           "end_overlaps_total": int(sum(h["end_overlaps"] for h in hist)),
+           "pairs_median": float(np.median([h["pairs"] for h in hist])),
+           "pairs_max": int(max(h["pairs"] for h in hist)), "capacity": cloth.capacity,
+           "stretch_limit": cloth.stretch_limit, "response_rounds": cloth.response_rounds,
+           "limit_iterations": cloth.limit_iterations}
+    (args.out / f"{stem}.json").write_text(json.dumps(out, indent=1))
+    where = "CUDA simulator, CPU times" if kernels.IS_SIMULATOR else kernels.device_name()
+    plot_steps(hist, args.out / f"{stem}_steps.png", f"{args.scene}, {cloth.n} particles, R = {args.radius_over_L} L "
+               f"({where}): a step's guarantees")
+    if frames:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+        from matplotlib.animation import FuncAnimation, PillowWriter
+
+        fig = plt.figure(figsize=(5.5, 4.6))
+        ax = fig.add_subplot(projection="3d")
+        label = lambda s: f"{args.scene}, {cloth.n} particles, step {s} ({where})"  # noqa: E731
+        anim = FuncAnimation(fig, lambda f: draw(ax, frames[f][1], faces, label(frames[f][0])), frames=len(frames))
+        anim.save(args.out / f"{stem}.gif", writer=PillowWriter(fps=6))
+        draw(ax, frames[-1][1], faces, label(frames[-1][0]))
+        fig.savefig(args.out / f"{stem}_final.png", dpi=110, bbox_inches="tight")
+        plt.close(fig)
     print(json.dumps(out, indent=1))
+    print(f"wrote {args.out / stem}.json and its pictures")
 
 
 if __name__ == "__main__":

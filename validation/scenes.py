@@ -46,17 +46,13 @@ def curtain(nx: int = 160, ny: int = 150, close_to: float = 0.6, close_steps: in
     ix, iy = np.meshgrid(np.arange(nx), np.arange(ny))
     x = np.stack([fx[ix.ravel()], fy[ix.ravel()], -(ny - 1 - iy.ravel()) * L], axis=1)
     pinned = iy.ravel() == ny - 1  # the top row hangs on the rail
-    rail = x[pinned].copy()
 
     def drive(step: int, dt: float) -> np.ndarray:
+        """The rail closes: x scaled towards the curtain's middle (x = 0) over close_steps steps."""
         squeeze = 1.0 - (1.0 - close_to) * min(step / close_steps, 1.0)
-        out = rail.copy()
-        out[:, 0] *= squeeze
-        return out
+        return np.array([[[squeeze, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0]]], np.float64)
 
-    # a long hanging column needs many Jacobi sweeps for the limit to reach the top rows
-    kw.setdefault("limit_iterations", 40)
-    return Cloth(x, nx, ny, L, pinned=pinned, drive=drive, **kw)
+    return Cloth(x, nx, ny, L, pinned=pinned, drive=drive, drive_groups=np.where(pinned, 0, -1), **kw)
 
 
 def drape(nx: int = 16, ny: int = 24, fold_radius: float = 1.0, stagger: bool = False, **kw) -> Cloth:
@@ -91,23 +87,20 @@ def twist(nx: int = 40, ny: int = 10, turns_per_second: float = 0.5, slack: floa
     x = np.stack([ix.ravel() * L, (iy.ravel() - (ny - 1) / 2) * L, np.zeros(nx * ny)], axis=1)
     left, right = ix.ravel() == 0, ix.ravel() == nx - 1
     pinned = left | right
-    ends = x[pinned].copy()
-    turning = right[pinned]
     width = (nx - 1) * L
     kw.setdefault("gravity", (0.0, 0.0, -1.0))  # mostly the twist, a little sag
 
     def drive(step: int, dt: float) -> np.ndarray:
+        """Group 0, the left end, stays; group 1, the right end, turns about x and moves in (the strip buckles)."""
         t = step * dt
         angle = 2 * np.pi * turns_per_second * t
         c, s_ = np.cos(angle), np.sin(angle)
-        out = ends.copy()
-        y, z = ends[turning, 1], ends[turning, 2]
-        out[turning, 1] = c * y - s_ * z
-        out[turning, 2] = s_ * y + c * z
-        out[turning, 0] = width * (1.0 - slack * min(t * turns_per_second, 1.0))  # let the strip buckle
-        return out
+        end_x = width * (1.0 - slack * min(t * turns_per_second, 1.0))
+        return np.array([[[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0]],
+                         [[0, 0, 0, end_x], [0, c, -s_, 0], [0, s_, c, 0]]], np.float64)
 
-    return Cloth(x, nx, ny, L, pinned=pinned, drive=drive, **kw)
+    return Cloth(x, nx, ny, L, pinned=pinned, drive=drive, drive_groups=np.where(right, 1, np.where(left, 0, -1)),
+                 **kw)
 
 
 SCENES = {"curtain": curtain, "drape": drape, "twist": twist}

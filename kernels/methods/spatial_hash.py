@@ -9,6 +9,7 @@ from __future__ import annotations
 import numpy as np
 
 from .._backend import barrier_friendly_simulator
+from ..inputs import stride_launch
 from ..scan import exclusive_scan, scan_state
 from ..spatial_hash import (SIDE_BINS, TPB_HASH, TPB_WALK, bounds_and_cell_size, bucket_table_size, hash_cells,
                             reset_frame_counters, scatter_to_buckets, walk_scan_emit)
@@ -34,8 +35,8 @@ class SpatialHash(Method):
         bucket_tiles, bucket_ticket = scan_state(ws, "bucket_start", n_buckets)
         walk_tiles = ws.array("walk/tiles", (n + TPB_WALK - 1) // TPB_WALK, np.int64)
         walk_ticket = ws.array("walk/ticket", 1, np.int32)
-        frame.launch(reset_frame_counters, 4 * 256, 256, counters, bin_count, bin_code, bucket_tiles, bucket_ticket,
-                     walk_tiles, walk_ticket)
+        stride_launch(reset_frame_counters, 4 * 256, 256, frame.stream, counters, bin_count, bin_code, bucket_tiles,
+                      bucket_ticket, walk_tiles, walk_ticket)
         with barrier_friendly_simulator():
             frame.launch(bounds_and_cell_size, n, TPB_HASH, frame.x0, frame.x1, frame.radius, lo, hi, frame.status,
                          counters, bin_count, bin_code, grid, bucket_count)
@@ -44,8 +45,8 @@ class SpatialHash(Method):
         bucket = ws.array("bucket", n, np.int32)
         rank = ws.array("rank", n, np.int32)
         big_ids = ws.array("big_ids", n, np.int32)
-        frame.launch(hash_cells, n, frame.tpb["count"], lo, hi, grid, cells, bucket, rank, bucket_count, big_ids,
-                     counters)
+        stride_launch(hash_cells, n, frame.tpb["count"], frame.stream, lo, hi, grid, cells, bucket, rank, bucket_count,
+                      big_ids, counters)
         frame.timer.mark("hash")
         bucket_start = exclusive_scan(bucket_count, n_buckets, workspace=ws, name="bucket_start", stream=frame.stream,
                                       state_zeroed=True)
@@ -53,8 +54,8 @@ class SpatialHash(Method):
         sorted_id = ws.array("sorted_id", n, np.int32)
         sorted_cells = ws.array("sorted_cells", (n, 3), np.int32)
         sorted_boxes = ws.array("sorted_boxes", (n, 6), np.float32)
-        frame.launch(scatter_to_buckets, n, frame.tpb["count"], bucket, rank, bucket_start, cells, lo, hi, sorted_id,
-                     sorted_cells, sorted_boxes)
+        stride_launch(scatter_to_buckets, n, frame.tpb["count"], frame.stream, bucket, rank, bucket_start, cells, lo,
+                      hi, sorted_id, sorted_cells, sorted_boxes)
         frame.timer.mark("scatter")
         frame.extra = dict(walk=(cells, bucket_start, sorted_id, sorted_cells, sorted_boxes, bucket, big_ids, counters),
                            grid=grid, counters=counters, scan=(walk_tiles, walk_ticket))

@@ -1,0 +1,136 @@
+"""The cloth step in float64 numpy, for checking ``validation.cloth.Cloth.step`` (the device's float32 step).
+
+The same sequence as the device (see ``validation.cloth``): forces and symplectic Euler, the drive, the
+strain-limiting sweeps (the same eight spring colours in the same order, then the tethers), candidates
+from ``kernels.reference`` with the radius grown by the margin, the contact rounds (one strain sweep,
+then the same inelastic projection as ``kernels.response`` with each particle's contacts solved together
+by least squares), the exact check, the fail-safe and the end-of-step overlaps.  Whole-array numpy.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from kernels import reference as ref
+from kernels.cloth import STRAIN_AIM
+from kernels.response import CONTACT_SAFETY, LEAST_SQUARES_EPS, SEPARATE_PER_STEP
+
+
+def strain_sweep(cloth, x1: np.ndarray) -> np.ndarray:
+    """One sweep: every colour of springs projected in turn (Gauss-Seidel), then the tethers."""
+    x1 = x1.copy()
+    w = cloth._host["inv_mass"]
+    lim = cloth.stretch_limit * STRAIN_AIM
+    for springs, rest in cloth.colours:
+        a, b = springs[:, 0], springs[:, 1]
+        wa, wb = w[a], w[b]
+        ws = wa + wb
+        d = x1[b] - x1[a]
+        length = np.linalg.norm(d, axis=1)
+        target = np.clip(length, rest * (1 - lim), rest * (1 + lim))
+        ok = (ws > 0) & (length > 0)
+        s = np.where(ok, (length - target) / np.where(ok, length * ws, 1.0), 0.0)[:, None] * d
+        x1[a] += wa[:, None] * s
+        x1[b] -= wb[:, None] * s
+    free = cloth.anchor >= 0
+    if free.any():
+        i, p = np.flatnonzero(free), cloth.anchor[free]
+        d = x1[i] - x1[p]
+        dist = np.linalg.norm(d, axis=1)
+        reach = cloth.tether_length[free] * (1 + lim)
+        over = dist > reach
+        x1[i[over]] = x1[p[over]] + d[over] * (reach[over] / dist[over])[:, None]
+    return x1
+
+
+def project(cloth, x0: np.ndarray, x1: np.ndarray, pairs: np.ndarray) -> np.ndarray:
+    """One round of inelastic projections over the candidate pairs, each particle's contacts solved together."""
+    if len(pairs) == 0:
+        return x1
+    w = cloth._host["inv_mass"]
+    i, j = pairs[:, 0], pairs[:, 1]
+    r = 2 * cloth.radius * (1 + CONTACT_SAFETY)
+    p0, p1 = x0[i] - x0[j], x1[i] - x1[j]
+    dv = p1 - p0
+    d0 = np.linalg.norm(p0, axis=1)
+    shell = d0 < r  # began within r: contact at t = 0 along the start direction
+    t = np.where(shell, 0.0, ref.swept_sphere_toi(x0[i], x1[i], x0[j], x1[j], r / 2))
+    t_hit = np.where(np.isfinite(t), t, 0.0)
+    n = np.where(shell[:, None], p0 / np.where(d0 > 0, d0, 1)[:, None], (p0 + t_hit[:, None] * dv) / r)
+    closing = np.sum(dv * n, axis=1)
+    corr = np.zeros_like(p0)
+    inelastic = np.isfinite(t) & (closing < 0) & (d0 > 0)
+    corr[inelastic] = (-(1 - t_hit) * closing)[inelastic, None] * n[inelastic]
+    e = p1 + corr
+    along = np.sum(e * n, axis=1)
+    goal = np.minimum(r, d0 + SEPARATE_PER_STEP * r)
+    out = shell & (d0 > 0) & (along < goal)
+    corr[out] += (goal - along)[out, None] * n[out]
+    e = p1 + corr
+    de = np.linalg.norm(e, axis=1)
+    still = ~shell & (de > 0) & (de < r)
+    corr[still] += ((r - de) / np.where(still, de, 1))[still, None] * e[still]
+    c = np.linalg.norm(corr, axis=1)
+    act = (c > 0) & ((w[i] + w[j]) > 0)
+    i, j, corr, c = i[act], j[act], corr[act], c[act]
+    unit = corr / c[:, None]
+    normal = np.zeros((len(x1), 3, 3))
+    rhs = np.zeros((len(x1), 3))
+    for p, sign, share in ((i, 1.0, w[i] / (w[i] + w[j])), (j, -1.0, w[j] / (w[i] + w[j]))):
+        keep = share > 0
+        np.add.at(normal, p[keep], np.einsum("ka,kb->kab", unit[keep], unit[keep]))
+        np.add.at(rhs, p[keep], (sign * share * c)[keep, None] * unit[keep])
+    touched = np.flatnonzero(np.trace(normal, axis1=1, axis2=2) > 0)
+    out = x1.copy()
+    if len(touched):
+        out[touched] += np.linalg.solve(normal[touched] + LEAST_SQUARES_EPS * np.eye(3), rhs[touched][..., None])[..., 0]
+    return out
+
+
+def step(cloth, x: np.ndarray, v: np.ndarray, dt: float):
+    """(x1, stats) of one step of ``cloth`` from (x, v), in float64 (see the module docstring)."""
+    h = cloth._host
+    a, b = cloth.springs[:, 0], cloth.springs[:, 1]
+    d = x[b] - x[a]
+    length = np.linalg.norm(d, axis=1)
+    u = d / length[:, None]
+    closing = np.sum((v[b] - v[a]) * u, axis=1)
+    mag = h["k"] * (length - h["rest"]) + h["damp"] * closing
+    f = np.zeros_like(x)
+    np.add.at(f, a, mag[:, None] * u)
+    np.add.at(f, b, -mag[:, None] * u)
+    w = h["inv_mass"][:, None]
+    v1 = (v + dt * (f * w + np.array(cloth.gravity))) * (1.0 - cloth.drag) * (w > 0)
+    x1 = x + dt * v1
+    driven = cloth.drive_groups >= 0
+    if cloth.drive is not None and driven.any():
+        maps = np.asarray(cloth.drive(cloth.step_index + 1, dt), np.float64).reshape(cloth.n_groups, 3, 4)
+        rest = cloth._d["rest_pos"].copy_to_host().astype(np.float64) + cloth.origin
+        g = cloth.drive_groups[driven]
+        x1[driven] = np.einsum("kab,kb->ka", maps[g, :, :3], rest[driven]) + maps[g, :, 3]
+    for _ in range(cloth.limit_iterations):
+        x1 = strain_sweep(cloth, x1)
+    stats = {"candidates": 0, "pairs": 0, "frozen": 0, "end_overlaps": 0}
+    if cloth.collisions:
+        lo, hi = ref.swept_sphere_bounds(x, x1, cloth.radius * (1 + cloth.candidate_margin))
+        candidates = ref.candidate_pairs(lo, hi, cloth.springs)
+        stats["candidates"] = len(candidates)
+        for _ in range(cloth.response_rounds):
+            x1 = project(cloth, x, strain_sweep(cloth, x1), candidates)
+        cand, pairs, _ = ref.detect(x, x1, cloth.radius, cloth.springs)
+        stats["pairs"] = len(cand)
+        # the fail-safe is for pairs that were apart at the start and meet during the step
+        apart = np.linalg.norm(x[pairs[:, 0]] - x[pairs[:, 1]], axis=1) >= 2 * cloth.radius
+        stuck = np.unique(pairs[apart])
+        stuck = stuck[h["inv_mass"][stuck] > 0]
+        x1[stuck] = x[stuck]
+        stats["frozen"] = len(stuck)
+        if len(cand):
+            i, j = cand[:, 0], cand[:, 1]
+            r = 2 * cloth.radius
+            stats["end_overlaps"] = int(np.sum((np.linalg.norm(x[i] - x[j], axis=1) >= r)
+                                               & (np.linalg.norm(x1[i] - x1[j], axis=1) < r)))
+    s = cloth.springs[cloth.spring_kind == 0]
+    s = s[~(cloth.pinned[s[:, 0]] & cloth.pinned[s[:, 1]])]
+    stats["max_strain"] = float(np.abs(np.linalg.norm(x1[s[:, 0]] - x1[s[:, 1]], axis=1) / cloth.rest_length - 1).max())
+    return x1, stats
