@@ -43,7 +43,8 @@ p = plt()
 fig, ax = p.subplots(figsize=(6.5, 3.6))
 stages = ["bounds", "count", "scan", "read_total", "emit", "download"]
 for k, method in enumerate(kernels.METHODS):
-    ax.bar(np.arange(len(stages)) + 0.27 * (k - 1), [medians[method][s] for s in stages], width=0.27, label=method)
+    ax.bar(np.arange(len(stages)) + 0.27 * (k - 1), [medians.get(method, {}).get(s, 0.0) for s in stages], width=0.27,
+           label=method)
 ax.set_xticks(range(len(stages)), stages)
 ax.set_ylabel("median ms")
 kind = "CUDA simulator: CPU time, not GPU time" if kernels.IS_SIMULATOR else "GPU, CUDA events"
@@ -52,7 +53,9 @@ ax.legend(fontsize=8)
 lesson.save(fig, "07_stage_times.png")
 
 # %% [markdown]
-# On an H200 at n = 24,000 the direct emit took 2.99 ms against 3.76 ms for the
-# paper's (figures/gpu_check_NVIDIA_H200.json); the scan was 0.009 ms and the single
-# read-back of m 0.13 ms.  In the simulator the bars measure Python threads, so read
-# the ratios only from a GPU run (`--n 24000`).
+# The paper's emit needs m before it can launch (one thread per slot), so its frame stops for one
+# read of m (`read_total`).  The direct emit runs one thread per primitive: it writes into an output
+# of fixed capacity and reports m, and any overflow, through the frame's status flags, so its frame
+# never stops mid-way (a frame that overflows runs again with a larger output).  In the simulator the
+# bars measure Python threads, so read the ratios only from a GPU run (`--n 24000`); the measured
+# GPU numbers are in `figures/PERF_NOTES.md`.

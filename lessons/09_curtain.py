@@ -28,7 +28,9 @@ lesson = Lesson(__doc__, default_n=10, gpu_n=160)
 nx = lesson.n
 ny = max(4, nx * 15 // 16)
 steps = 8 if kernels.IS_SIMULATOR else 200
-cloth = scenes.curtain(nx=nx, ny=ny, close_steps=max(steps // 2, 1))
+# in the simulator the rail closes over 2 x the steps run (a rail closed in a handful of steps yanks the cloth
+# faster than any limiter can follow); on a GPU over half of them
+cloth = scenes.curtain(nx=nx, ny=ny, close_steps=2 * steps if kernels.IS_SIMULATOR else max(steps // 2, 1))
 print(f"curtain {nx} x {ny} = {cloth.n} particles, R = 0.4 L, {steps} steps")
 for _ in range(steps):
     cloth.step(read_back=False)

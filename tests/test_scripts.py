@@ -26,7 +26,7 @@ def test_bench_code_path(tmp_path):
     import json
 
     out = run_module("validation.bench", "--sizes", "60", "--peers", "ckdtree,ipctk,fcl,cupy", "--scenes", "folded",
-                     "--graphs", "spatial-hash", "--out", str(tmp_path))
+                     "--graphs", "spatial-hash", "--sweeps", "versions,leaves,blocks", "--out", str(tmp_path))
     assert "only proves the code path" in out
     data = json.loads((tmp_path / "bench_simulator.json").read_text())
     methods = {r["method"] for r in data["records"] if "method" in r}

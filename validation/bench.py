@@ -56,7 +56,9 @@ from validation import peers
 from validation.checks import assert_matches_reference
 from validation.scenes import curtain
 
-GPU_SIZES = (4000, 24000, 96000, 384000, 1000000)
+GPU_SIZES = (24000, 96000, 1000000)  # the main table; 4K and 384K by --sizes
+VERSION_SIZES = (96000, 384000)  # the count pass's versions alone, on folded sheets (--sweeps versions)
+PEERS = ("cupy", "warp", "warp+graph", "warp-bvh", "warp-bvh+graph", "ckdtree", "ipctk", "fcl")
 SIM_SIZES = (60, 150)
 SHAPES = {4000: (64, 63), 24000: (160, 150), 96000: (320, 300), 384000: (640, 600), 1000000: (1000, 1000)}
 ALL_PAIRS = ("unbalanced", "balanced", "balanced-direct", "balanced-tiled")
@@ -227,11 +229,18 @@ def run_peer(name: str, frame: Frame, expected_candidates: int, repeats: int) ->
         d_keys = cp.asarray(frame.keys)
         fn = lambda: int(peers.cupy_brute_force(frame.d_x0, frame.d_x1, frame.radius, d_keys)[0].shape[0])  # noqa
         want, gpu = expected_candidates, True
-    elif name == "warp":
-        from validation.peers_warp import WarpHashGrid
+    elif name.startswith("warp"):
+        from validation.peers_warp import WarpBvh, WarpHashGrid
 
-        grid = WarpHashGrid(frame.x0, frame.x1, frame.radius, frame.table.off, frame.table.nbr)
-        fn, want, gpu = grid.run, expected_candidates, True
+        peer = (WarpBvh if name.startswith("warp-bvh") else WarpHashGrid)(frame.x0, frame.x1, frame.radius,
+                                                                           frame.table.off, frame.table.nbr)
+        want, gpu = expected_candidates, True
+        if name.endswith("+graph"):  # captured as one CUDA graph, reach and capacity fixed ahead, as DetectGraph
+            m = peer.run()
+            peer.capture(capacity=max(1024, 2 * m))
+            fn = peer.replay
+        else:
+            fn = peer.run
     elif name == "ckdtree":
         fn = lambda: peers.ckdtree(frame.x0, frame.x1, frame.radius, frame.keys)  # noqa: E731
         want, gpu = expected_candidates, False
@@ -364,10 +373,14 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sizes", default=None, help="comma-separated particle counts (default: 4K..1M on a GPU)")
     ap.add_argument("--repeats", type=int, default=None, help="timed runs per method (default 20; 1 in the simulator)")
-    ap.add_argument("--peers", default="cupy,warp,ckdtree,ipctk,fcl")
+    ap.add_argument("--peers", default=",".join(p for p in PEERS if p != "fcl"),
+                    help=f"comma-separated peers from {','.join(PEERS)} (+graph: captured as one CUDA graph)")
+    ap.add_argument("--sweeps", default="versions",
+                    help="extra measurements: versions (the count pass's versions alone at 96K and 384K), blocks "
+                         "(block sizes of the tiled count), leaves (the hierarchy's leaf size); 'none' for none")
     ap.add_argument("--scenes", default="curtain,folded", help="curtain (sparse contact), folded (dense)")
     ap.add_argument("--methods", default=",".join(METHODS), help="which of kernels' methods to time")
-    ap.add_argument("--graphs", default="spatial-hash,balanced-tiled",
+    ap.add_argument("--graphs", default="spatial-hash,balanced-direct",
                     help="methods also timed as one captured CUDA graph per frame (kernels.frame_graph)")
     ap.add_argument("--budget-s", type=float, default=45.0, help="skip what would take longer than this per size")
     ap.add_argument("--settle", type=int, default=None, help="cloth steps before the frame (default 30; 2 in sim)")
@@ -393,6 +406,7 @@ def main(argv=None):
     repeats = args.repeats or (1 if sim else 20)
     settle = args.settle if args.settle is not None else (2 if sim else 30)
     peer_names = [p for p in args.peers.split(",") if p]
+    sweeps = set(args.sweeps.split(",")) - {"none", ""}
     device = kernels.device_name()
     date = datetime.date.today().isoformat()
     started = datetime.datetime.now().isoformat(timespec="seconds")
@@ -455,7 +469,7 @@ def main(argv=None):
                     lambda: time_graph(frame, method, repeats), method in ALL_PAIRS)
         for name in peer_names:
             key = (scene, "peer:" + name)
-            peer_repeats = repeats if name in ("cupy", "warp") else max(3, min(repeats, 5))
+            peer_repeats = repeats if name == "cupy" or name.startswith("warp") else max(3, min(repeats, 5))
             if name == "fcl" and frame.n > 100_000:
                 skipped.append({"peer": name, "scene": scene, "n": frame.n, "why": "one Python object per particle"})
                 continue
@@ -472,23 +486,30 @@ def main(argv=None):
             rec.update(device=device, date=date, started=started, scene=scene, frame=frame.label)
             records.append(rec)
             history[key] = (frame.n, rec["total_ms"], name == "cupy")
-        if scene == "curtain" and (frame.n in (24000, 96000) or (sim and n_target == sizes[-1])):
+        if "blocks" in sweeps and scene == "curtain" and (frame.n in (24000, 96000) or (sim and n_target == sizes[-1])):
             try:
                 sweep += block_sweep(frame, repeats, sizes=(16, 32) if sim else (64, 128, 256, 512, 1024))
             except Exception as exc:
                 print(f"FAILED: block sweep at n={frame.n}: {type(exc).__name__}: {exc}")
-        if (scene == "curtain" and frame.n in (24000, 96000, 384000)) or sim:
+        if "versions" in sweeps and sim:
             try:
                 versions += count_versions(frame, repeats, peak["tests_per_s"])
             except Exception as exc:
                 print(f"FAILED: count versions at n={frame.n}: {type(exc).__name__}: {exc}")
-        if "hierarchy" in args.methods.split(",") and (frame.n in (24000, 96000, 1000000) or sim):
+        if "leaves" in sweeps and "hierarchy" in args.methods.split(",") and (frame.n in (24000, 96000, 1000000)
+                                                                                 or sim):
             try:
                 leaves += leaf_sweep(frame, repeats, sizes=(1, 4) if sim else (1, 2, 4, 8, 16))
             except Exception as exc:
                 print(f"FAILED: leaf sweep at n={frame.n}: {type(exc).__name__}: {exc}")
         write(args.out, run_record(), records, sim, with_plot=False)  # what is measured survives a cut-off run
         del frame
+    if "versions" in sweeps and not sim:  # the count pass alone at the sizes its targets name, on folded sheets
+        for n_target in VERSION_SIZES:
+            try:
+                versions += count_versions(Frame("folded", n_target, settle), repeats, peak["tests_per_s"])
+            except Exception as exc:
+                print(f"FAILED: count versions at n={n_target}: {type(exc).__name__}: {exc}")
     path = write(args.out, run_record(), records, sim)
     print(f"wrote {path}")
     print(table(records))
