@@ -63,7 +63,6 @@ class DetectResult:
     origin: np.ndarray = field(default_factory=lambda: np.zeros(3))  # subtracted from host inputs before rounding
 
 
-@dataclass
 class DeviceDetectResult:
     """What ``detect(..., output="device")`` leaves on the GPU: every candidate slot, unsorted.
 
@@ -72,15 +71,34 @@ class DeviceDetectResult:
     the same as the host result's; the order depends on the method (and, for
     ``spatial-hash``, on the order of atomics), so sort before comparing.  With a
     ``Workspace`` the arrays live in it and the next call overwrites them.
+
+    ``all_slots`` / ``all_toi`` are the whole output buffers (their first m rows hold the result);
+    ``slots`` and ``toi`` are those rows as views, made on first use: a simulation loop that hands the
+    buffers and m to its next kernel never pays for the views (tens of microseconds of Python each).
     """
 
-    slots: object  # (m, 2) int64 device array
-    toi: object  # (m,) float32 device array
-    m: int
-    timings: dict = field(default_factory=dict)
-    method: str = "balanced"
-    device: str = ""
-    origin: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    def __init__(self, all_slots, all_toi, m: int, timings=None, method: str = "balanced", device: str = "",
+                 origin=None):
+        self.all_slots, self.all_toi, self.m = all_slots, all_toi, int(m)
+        self.timings = timings or {}
+        self.method, self.device = method, device
+        self.origin = np.zeros(3) if origin is None else origin
+        self._views = None
+
+    def _view(self):
+        if self._views is None:
+            self._views = (self.all_slots[:self.m], self.all_toi[:self.m])
+        return self._views
+
+    @property
+    def slots(self):
+        """(m, 2) int64 device array of the candidate slots."""
+        return self._view()[0]
+
+    @property
+    def toi(self):
+        """(m,) float32 device array of their times of impact."""
+        return self._view()[1]
 
     def to_host(self) -> DetectResult:
         """Copy down and sort into the host contract (candidates, pairs, toi)."""
@@ -221,8 +239,8 @@ def detect(x0, x1, radius, method: str = "balanced", exclude=None, *,
     timer.mark("upload")
     if inp.n < 2:
         if output == "device":
-            return DeviceDetectResult(ws.array("slots", (1, 2), np.int64)[:0], ws.array("toi", 1, np.float32)[:0],
-                                      0, {}, method, device_name(), inp.origin)
+            return DeviceDetectResult(ws.array("slots", (1, 2), np.int64), ws.array("toi", 1, np.float32), 0, {},
+                                      method, device_name(), inp.origin)
         return DetectResult(np.zeros((0, 2), np.int64), np.zeros((0, 2), np.int64), np.zeros(0), {}, method,
                             device_name(), origin=inp.origin)
 
@@ -235,7 +253,7 @@ def detect(x0, x1, radius, method: str = "balanced", exclude=None, *,
     if output == "device":
         timer.mark("check")
         raise_on_bad_status(status, method)
-        return DeviceDetectResult(out.pairs[:m], out.toi[:m], m, timer.result(), method, device_name(), inp.origin)
+        return DeviceDetectResult(out.pairs, out.toi, m, timer.result(), method, device_name(), inp.origin)
 
     raise_on_bad_status(status, method)
     slots = out.pairs[:m].copy_to_host() if m else np.zeros((0, 2), np.int64)

@@ -59,7 +59,7 @@ from .detect import MIN_CAPACITY, DeviceDetectResult, block_sizes, launch_frame
 from .frame import OriginTracker, frame_points, frame_radius
 from .methods import GRAPH_METHODS, Frame, get
 from .capture import Captured
-from .status import INPUT_FLAGS, STATUS_OVERFLOW, STATUS_TOTAL, raise_on_bad_status
+from .status import INPUT_FLAGS, STATUS_OVERFLOW, STATUS_TOTAL, host_view, raise_on_bad_status
 from .workspace import ExclusionTable, Workspace
 
 
@@ -100,7 +100,9 @@ class DetectGraph:
         self._origins = OriginTracker()
         self.capacity = int(capacity or max(MIN_CAPACITY, 2 * n))
         self._status = self.ws.status()  # mapped host memory: its pointer is what the graph records
+        self._flags = host_view(self._status)  # the same memory, read as numpy
         self.captured = Captured(self._launch_frame, use_graph=use_graph)
+        self._device_name = device_name()  # asked once: a frame's result carries it
 
     @property
     def stream(self):
@@ -146,16 +148,17 @@ class DetectGraph:
             raise ValueError("run takes both x0 and x1, or neither (to detect on the graph's own buffers)")
         if x0 is not None:
             self.load(x0, x1)
-        self._status[:] = 0
+        flags = self._flags
+        flags[:] = 0
         self.captured.run()
-        if self._status[STATUS_OVERFLOW] and not any(self._status[f] for f in INPUT_FLAGS):
+        if flags[STATUS_OVERFLOW] and not any(flags[f] for f in INPUT_FLAGS):
             # not returned: grow to fit this frame with room to spare and run it again eagerly (which allocates
             # the bigger output outside any capture); the graph is recorded again then
-            m = int(self._status[STATUS_TOTAL])
+            m = int(flags[STATUS_TOTAL])
             self.capacity = max(m + m // 4, 2 * self.capacity)
             self.captured.invalidate()
-            self._status[:] = 0
+            flags[:] = 0
             self.captured.run()
-        m = int(self._status[STATUS_TOTAL])
-        raise_on_bad_status(self._status, self.method)
-        return DeviceDetectResult(self._slots[:m], self._toi[:m], m, {}, self.method, device_name(), self.origin)
+        m = int(flags[STATUS_TOTAL])
+        raise_on_bad_status(flags, self.method)
+        return DeviceDetectResult(self._slots, self._toi, m, {}, self.method, self._device_name, self.origin)

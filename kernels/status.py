@@ -47,6 +47,12 @@ def new_status():
     return buf
 
 
+def host_view(status):
+    """A plain numpy view of mapped host memory: the host's reads then cost what numpy's do, not a device array's
+    indexing (the kernels still get the mapped array itself, for its device pointer)."""
+    return status.view(np.ndarray) if isinstance(status, np.ndarray) else status
+
+
 def raise_on_bad_status(status, method: str) -> None:
     """Never return a result the kernels flagged (call after the frame's sync).
 

@@ -52,7 +52,7 @@ from kernels.methods import get as get_method
 from kernels.response import (TPB_RESPONSE, apply_freeze, apply_projection, count_end_overlaps, freeze_colliding,
                               project_contacts)
 from scipy import ndimage
-from kernels.status import INPUT_FLAGS, STATUS_OVERFLOW, STATUS_TOTAL, new_status, raise_on_bad_status
+from kernels.status import INPUT_FLAGS, STATUS_OVERFLOW, STATUS_TOTAL, host_view, new_status, raise_on_bad_status
 
 from .grids import triangulate_grid
 
@@ -210,8 +210,11 @@ class Cloth:
         self._frozen = cuda.to_device(np.zeros(n, np.int8))
         self._drive = cuda.mapped_array((max(self.n_groups, 1), 3, 4), np.float32)
         self._drive[:] = 0.0
-        self.stats = cuda.mapped_array(STAT_SIZE, np.int64)
+        self._stats_mapped = cuda.mapped_array(STAT_SIZE, np.int64)
         self._status_candidates, self._status_verify = new_status(), new_status()
+        # the same mapped memory as numpy views: what the host reads each step
+        self._stats = host_view(self._stats_mapped)
+        self._flags = (host_view(self._status_candidates), host_view(self._status_verify))
         self.exclusion = kernels.ExclusionTable(self.springs, n)
         self.ws = kernels.Workspace()
         self.capacity = 2 * n + 64
@@ -296,11 +299,11 @@ class Cloth:
             check = self._detect(stream, x1, d["r"], self._status_verify)
             stride_launch(freeze_colliding, self.capacity, TPB_RESPONSE, stream, self._x0, check.pairs, check.toi,
                           check.offsets, d["inv_mass"], d["r"], self._frozen)
-            stride_launch(apply_freeze, n, TPB_CLOTH, stream, self._x0, x1, self._frozen, self.stats, STAT_FROZEN)
+            stride_launch(apply_freeze, n, TPB_CLOTH, stream, self._x0, x1, self._frozen, self._stats_mapped, STAT_FROZEN)
             stride_launch(count_end_overlaps, self.capacity, TPB_RESPONSE, stream, self._x0, x1, check.pairs,
-                          check.offsets, d["r"], self.stats, STAT_OVERLAPS)
+                          check.offsets, d["r"], self._stats_mapped, STAT_OVERLAPS)
         stride_launch(max_strain, d["structural"].shape[0], TPB_CLOTH, stream, x1, d["structural"],
-                      d["structural_rest"], self.stats, STAT_STRAIN)
+                      d["structural_rest"], self._stats_mapped, STAT_STRAIN)
         stride_launch(commit, n, TPB_CLOTH, stream, self._x0, x1, np.float32(1.0 / self.dt), self._x, self._v)
 
     def _write_drive(self, step: int, dt: float) -> None:
@@ -319,12 +322,13 @@ class Cloth:
             self.captured.invalidate()  # dt is recorded in the launches
         t_start = time.perf_counter()
         self._write_drive(self.step_index + 1, self.dt)
+        candidates, verify = self._flags
+        statuses = (candidates, verify) if self.collisions else ()
         while True:
-            self.stats[:] = 0
-            self._status_candidates[:] = 0
-            self._status_verify[:] = 0
+            self._stats[:] = 0
+            candidates[:] = 0
+            verify[:] = 0
             self.captured.run()
-            statuses = (self._status_candidates, self._status_verify) if self.collisions else ()
             for status in statuses:
                 raise_on_bad_status_except_overflow(status, self.method)
             overflow = [int(s[STATUS_TOTAL]) for s in statuses if s[STATUS_OVERFLOW]]
@@ -335,10 +339,10 @@ class Cloth:
             self._v.copy_to_device(self._v0)
             self.capacity = max(max(overflow) + max(overflow) // 4, 2 * self.capacity)
             self.captured.invalidate()
-        stats = {"step": self.step_index, "candidates": int(self._status_candidates[STATUS_TOTAL]),
-                 "pairs": int(self._status_verify[STATUS_TOTAL]) if self.collisions else 0,
-                 "frozen": int(self.stats[STAT_FROZEN]), "end_overlaps": int(self.stats[STAT_OVERLAPS]),
-                 "max_strain": float(self.stats[STAT_STRAIN]) / STRAIN_SCALE,
+        stats = {"step": self.step_index, "candidates": int(candidates[STATUS_TOTAL]),
+                 "pairs": int(verify[STATUS_TOTAL]) if self.collisions else 0,
+                 "frozen": int(self._stats[STAT_FROZEN]), "end_overlaps": int(self._stats[STAT_OVERLAPS]),
+                 "max_strain": float(self._stats[STAT_STRAIN]) / STRAIN_SCALE,
                  "step_ms": (time.perf_counter() - t_start) * 1e3}
         self.step_index += 1
         self.history.append(stats)
