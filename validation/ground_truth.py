@@ -13,6 +13,16 @@ screened at 1e-6 first and only its hits are re-run at ``tolerance``.
 
 ``conservative_rescaling=1.0`` makes the reported time the root itself (ipctk's
 default, 0.8, answers early on purpose, for a simulator's step back).
+
+Why a distance filter before the CCD: the broad phase hands back every pair of
+elements whose swept boxes overlap, which on a cloth is mostly the second ring of
+mesh neighbours (a 24K curtain: about 200K candidates a step, each a Python call).
+A candidate can only collide if its elements came within their combined motion of
+each other at the start of the step, and again at its end (every point of a
+linearly moving element moves at most as far as its farthest vertex), so the
+exact static distances at t = 0 and t = 1, computed for all candidates at once,
+discard the far ones without changing the answer (``prefilter=False`` runs every
+candidate; a test checks the two agree).
 """
 
 from __future__ import annotations
@@ -60,35 +70,101 @@ def edge_edge_ccd(a0, b0, c0, d0, a1, b1, c1, d1, tolerance: float = EXACT_TOLER
     return bool(hit), float(toi)
 
 
-def triangle_collisions(x0, x1, faces, tolerance: float = EXACT_TOLERANCE) -> TriangleCollisions:
-    """True vertex-face and edge-edge collisions of the triangle mesh moving linearly x0 -> x1."""
+def _dot(a, b):
+    return np.einsum("ij,ij->i", a, b)
+
+
+def point_segment_distance(p, a, b) -> np.ndarray:
+    """Distances from points p to segments ab, row by row ((k, 3) arrays)."""
+    ab = b - a
+    t = np.clip(_dot(p - a, ab) / np.maximum(_dot(ab, ab), 1e-300), 0.0, 1.0)
+    return np.linalg.norm(p - (a + t[:, None] * ab), axis=1)
+
+
+def point_triangle_distance(p, a, b, c) -> np.ndarray:
+    """Distances from points p to triangles abc, row by row: to the plane where p projects inside the
+    triangle, else to the nearest of its three edges."""
+    n = np.cross(b - a, c - a)
+    area2 = np.linalg.norm(n, axis=1)
+    unit = n / np.maximum(area2, 1e-300)[:, None]
+    height = _dot(p - a, unit)
+    q = p - height[:, None] * unit  # p projected onto the plane
+    inside = ((_dot(np.cross(b - a, q - a), n) >= 0) & (_dot(np.cross(c - b, q - b), n) >= 0)
+              & (_dot(np.cross(a - c, q - c), n) >= 0) & (area2 > 0))
+    to_edges = np.minimum(np.minimum(point_segment_distance(p, a, b), point_segment_distance(p, b, c)),
+                          point_segment_distance(p, c, a))
+    return np.where(inside, np.abs(height), to_edges)
+
+
+def segment_segment_distance(p1, q1, p2, q2) -> np.ndarray:
+    """Distances between segments p1q1 and p2q2, row by row (the clamped closest points of Ericson,
+    Real-Time Collision Detection, 5.1.9; parallel segments take s = 0 and clamp t)."""
+    d1, d2, r = q1 - p1, q2 - p2, p1 - p2
+    a, e, f = _dot(d1, d1), _dot(d2, d2), _dot(d2, r)
+    c, b = _dot(d1, r), _dot(d1, d2)
+    denom = a * e - b * b
+    s = np.where(denom > 1e-14 * a * e, np.clip((b * f - c * e) / np.where(denom > 0, denom, 1.0), 0.0, 1.0), 0.0)
+    t = (b * s + f) / np.maximum(e, 1e-300)
+    s = np.where(t < 0, np.clip(-c / np.maximum(a, 1e-300), 0.0, 1.0),
+                 np.where(t > 1, np.clip((b - c) / np.maximum(a, 1e-300), 0.0, 1.0), s))
+    t = np.clip(t, 0.0, 1.0)
+    return np.linalg.norm((p1 + s[:, None] * d1) - (p2 + t[:, None] * d2), axis=1)
+
+
+def _motion(x0, x1, ids) -> np.ndarray:
+    """The farthest any of the given vertices (rows of ``ids``) moves during the step."""
+    return np.linalg.norm(x1[ids] - x0[ids], axis=2).max(axis=1)
+
+
+def triangle_collisions(x0, x1, faces, tolerance: float = EXACT_TOLERANCE, prefilter: bool = True
+                        ) -> TriangleCollisions:
+    """True vertex-face and edge-edge collisions of the triangle mesh moving linearly x0 -> x1.
+
+    prefilter: skip the CCD of candidates whose elements stay farther apart than their motion allows
+    to close (see the module docstring); the answer is the same either way.
+    """
     x0 = np.asfortranarray(x0, np.float64)
     x1 = np.asfortranarray(x1, np.float64)
     faces = np.asarray(faces, np.int64)
     edges = ipctk.edges(np.asfortranarray(faces, np.int32)).astype(np.int64)
     bp = ipctk.LBVH()
     bp.build(x0, x1, np.asfortranarray(edges, np.int32), np.asfortranarray(faces, np.int32), 0.0)
+    # what the distance filter keeps on top of the exact reach: far above Tight Inclusion's error
+    margin = 1e-4 * float(np.ptp(np.concatenate([x0, x1]), axis=0).max()) + 1e-12
 
-    vf, vf_t = [], []
     cands = bp.detect_face_vertex_candidates()
-    for c in cands:
-        v, f = c.vertex_id, c.face_id
+    n_vf = len(cands)
+    vf_ids = np.array([(c.vertex_id, c.face_id) for c in cands], np.int64).reshape(-1, 2)
+    tri = faces[vf_ids[:, 1]]
+    keep = np.all(tri != vf_ids[:, :1], axis=1)  # a face touches its own vertices
+    if prefilter and keep.any():
+        v, tri_k = vf_ids[keep, 0], tri[keep]
+        reach = _motion(x0, x1, v[:, None]) + _motion(x0, x1, tri_k) + margin
+        near = np.ones(len(v), bool)
+        for x in (x0, x1):
+            near &= point_triangle_distance(x[v], x[tri_k[:, 0]], x[tri_k[:, 1]], x[tri_k[:, 2]]) <= reach
+        keep[np.flatnonzero(keep)[~near]] = False
+    vf, vf_t = [], []
+    for v, f in vf_ids[keep]:
         a, b, cc = faces[f]
-        if v in (a, b, cc):
-            continue
         hit, t = vertex_face_ccd(x0[v], x0[a], x0[b], x0[cc], x1[v], x1[a], x1[b], x1[cc], tolerance)
         if hit:
             vf.append((v, f))
             vf_t.append(t)
-    n_vf = len(cands)
 
-    ee, ee_t = [], []
     cands = bp.detect_edge_edge_candidates()
-    for c in cands:
-        e, g = sorted((c.edge0_id, c.edge1_id))
-        (a, b), (cc, d) = edges[e], edges[g]
-        if len({a, b, cc, d}) < 4:
-            continue
+    ee_ids = np.sort(np.array([(c.edge0_id, c.edge1_id) for c in cands], np.int64).reshape(-1, 2), axis=1)
+    quad = np.concatenate([edges[ee_ids[:, 0]], edges[ee_ids[:, 1]]], axis=1)
+    keep = np.all(quad[:, :2, None] != quad[:, None, 2:], axis=(1, 2))  # edges sharing a vertex always touch
+    if prefilter and keep.any():
+        q = quad[keep]
+        reach = _motion(x0, x1, q[:, :2]) + _motion(x0, x1, q[:, 2:]) + margin
+        near = np.ones(len(q), bool)
+        for x in (x0, x1):
+            near &= segment_segment_distance(x[q[:, 0]], x[q[:, 1]], x[q[:, 2]], x[q[:, 3]]) <= reach
+        keep[np.flatnonzero(keep)[~near]] = False
+    ee, ee_t = [], []
+    for (e, g), (a, b, cc, d) in zip(ee_ids[keep], quad[keep]):
         hit, t = edge_edge_ccd(x0[a], x0[b], x0[cc], x0[d], x1[a], x1[b], x1[cc], x1[d], tolerance)
         if hit:
             ee.append((e, g))
