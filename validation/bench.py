@@ -521,56 +521,62 @@ def _who(r: dict) -> str:
 
 
 def plot(data: dict, out: Path, device: str, sim: bool) -> Path:
-    """One row per scene: time per frame against n (methods solid, peers dashed), and the stages at 24K."""
-    import matplotlib
+    """Writes ``figure()`` to ``DIR/bench_<device>.png`` (``bench_simulator.png`` in the simulator)."""
+    from validation.report_figures import save
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    slug = "simulator" if sim else re.sub(r"[^A-Za-z0-9]+", "_", device).strip("_")
+    return save(figure(data, device, sim), out / f"bench_{slug}.png")
 
+
+def figure(data: dict, device: str, sim: bool):
+    """One row per scene: time per frame against n (methods solid, peers dashed), and the stages at 24K.
+    Legends sit under their panels, off the data."""
+    from validation.report_figures import plain_numbers, pyplot
+
+    plt = pyplot()
     recs = [r for r in data["records"] if r["device"] == device]
     scenes = sorted({r["scene"] for r in recs}) or ["curtain"]
-    fig, axes = plt.subplots(len(scenes), 2, figsize=(13, 4.6 * len(scenes)), squeeze=False)
+    fig, axes = plt.subplots(len(scenes), 2, figsize=(13, 6.2 * len(scenes)), squeeze=False, layout="constrained")
     where = "CUDA simulator: Python times, not GPU times" if sim else device
+    colours = plt.get_cmap("tab20").colors
     for row, scene in enumerate(scenes):
         at_scene = [r for r in recs if r["scene"] == scene]
         ax = axes[row, 0]
-        colours = plt.get_cmap("tab20").colors
         for k, name in enumerate(sorted({_who(r) for r in at_scene})):
             rs = sorted([r for r in at_scene if _who(r) == name], key=lambda r: r["n"])
             ys = [r["device_ms"] if r.get("device_ms") is not None else r["total_ms"] for r in rs]
             peer = name.startswith("peer")
-            ax.loglog([r["n"] for r in rs], ys, "--" if peer else "-", marker="s" if peer else "o",
-                      color=colours[(2 * k) % 20 if k < 10 else (2 * k + 1) % 20], label=name)
+            ax.plot([r["n"] for r in rs], ys, "--" if peer else "-", marker="s" if peer else "o",
+                    color=colours[(2 * k) % 20 if k < 10 else (2 * k + 1) % 20], label=name)
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        plain_numbers(ax.xaxis)
+        plain_numbers(ax.yaxis)
         ax.set_xlabel("particles n")
         ax.set_ylabel("ms per frame (device_ms; CPU peers: wall clock)")
         ax.set_title(f"{scene} frames: detection time per frame ({where})", fontsize=9)
         ax.grid(True, which="both", alpha=0.3)
-        ax.legend(fontsize=7)
+        ax.legend(fontsize=7, ncol=3, loc="upper center", bbox_to_anchor=(0.5, -0.12))
         ax = axes[row, 1]
         methods = [r for r in at_scene if r.get("method")]
         ns = sorted({r["n"] for r in methods})
         n_bar = min(ns, key=lambda v: abs(np.log(v / 24000))) if ns else 0  # the curtain's size, or nearest
         at = sorted([r for r in methods if r["n"] == n_bar], key=lambda r: r["method"])
-        stages = [k for k in ("graph", "upload", "bounds", "hash", "bucket_scan", "scatter", "refit", "traverse", "compact",
-                              "count", "scan", "read_total", "emit", "check") if any(k in r["stage_ms"] for r in at)]
+        stages = [k for k in ("graph", "upload", "bounds", "hash", "bucket_scan", "scatter", "refit", "traverse",
+                              "compact", "count", "scan", "read_total", "emit", "check")
+                  if any(k in r["stage_ms"] for r in at)]
         bottom = np.zeros(len(at))
         for c, k in enumerate(stages):
             v = np.array([r["stage_ms"].get(k, 0.0) for r in at])
             ax.bar([r["method"] for r in at], v, bottom=bottom, label="whole frame (one graph)" if k == "graph" else k,
-                   color=plt.get_cmap("tab20").colors[c % 20])
+                   color=colours[c % 20])
             bottom += v
+        ax.set_xlabel("method")
         ax.set_ylabel("ms (stacked stage medians, CUDA events)")
         ax.set_title(f"{scene}: where the time goes at n = {n_bar} (inputs on the device)", fontsize=9)
         plt.setp(ax.get_xticklabels(), rotation=30, ha="right")
-        if len(bottom):
-            ax.set_ylim(0, 1.6 * bottom.max())  # headroom: the legend sits above the bars, never on them
-        ax.legend(fontsize=7, ncol=3, loc="upper left")
-    fig.tight_layout()
-    slug = "simulator" if sim else re.sub(r"[^A-Za-z0-9]+", "_", device).strip("_")
-    path = out / f"bench_{slug}.png"
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
-    return path
+        ax.legend(fontsize=7, ncol=5, loc="upper center", bbox_to_anchor=(0.5, -0.3))
+    return fig
 
 
 def summary(data: dict, device: str) -> str:

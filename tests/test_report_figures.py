@@ -1,0 +1,115 @@
+"""Every figure the report and the benchmark write, drawn from small made-up records through the same
+functions, has the axes it meant to draw: labelled axes, every line in a legend, legends off the data,
+one title, plain numbers on log axes."""
+
+import numpy as np
+import pytest
+
+from validation import report_figures as rf
+
+
+def legend_texts(fig) -> set:
+    legends = list(fig.legends) + [ax.get_legend() for ax in fig.axes if ax.get_legend()]
+    return {t.get_text() for leg in legends for t in leg.get_texts()}, legends
+
+
+def assert_readable(fig, n_axes: int):
+    fig.canvas.draw()
+    axes = [ax for ax in fig.axes]
+    assert len(axes) == n_axes, f"{len(axes)} axes, meant {n_axes}"
+    texts, legends = legend_texts(fig)
+    assert legends, "no legend"
+    renderer = fig.canvas.get_renderer()
+    titles = [fig._suptitle.get_text()] if fig._suptitle else []
+    for ax in axes:
+        assert ax.get_xlabel() and ax.get_ylabel(), f"unlabelled axes: {ax.get_title()!r}"
+        if ax.get_title():
+            titles.append(ax.get_title())
+        labelled = list(ax.lines) + [c for c in ax.collections if not c.get_label().startswith("_")]
+        for artist in labelled:
+            label = artist.get_label()
+            assert label and not label.startswith("_"), f"an unlabelled line in {ax.get_title()!r}"
+            assert label in texts, f"{label!r} is not in a legend"
+        for axis, scale in ((ax.xaxis, ax.get_xscale()), (ax.yaxis, ax.get_yscale())):
+            if scale in ("log", "symlog"):
+                shown = [t.get_text() for t in axis.get_ticklabels() if t.get_text()]
+                assert shown and not any("^" in t or "$" in t for t in shown), f"log axis labels {shown}"
+        box = ax.get_window_extent(renderer)
+        for leg in legends:
+            assert not box.overlaps(leg.get_window_extent(renderer)), "a legend sits on the data"
+    assert titles and len(set(titles)) == len(titles), f"duplicated titles {titles}"
+
+
+def a_sweep(layered=True):
+    recs = []
+    for scene, base in (("drape-staggered", 130), ("drape", 40), ("curtain", 900)):
+        for r in (0.25, 0.3, 0.35, 0.4, 0.5):
+            rec = {"scene": scene, "R_over_L": r, "penetrations": max(0, int(base * (0.42 - r) * 10))}
+            if layered and scene != "curtain":
+                rec["layer_gap_over_L"] = 2 * r - 0.1
+            recs.append(rec)
+    return recs
+
+
+@pytest.mark.parametrize("layered", [True, False])
+def test_radius_sweep_figure(layered):
+    assert_readable(rf.radius_sweep_figure(a_sweep(layered)), 2 if layered else 1)
+
+
+def a_timing(simulator):
+    recs = [{"method": m, "n": n, "stage_ms": {"total": k * n / 1e3 + 2, "upload": 0.5}}
+            for k, m in enumerate(("balanced", "unbalanced", "triangles"), 1) for n in (1000, 4000, 16000)]
+    return {"device": "made-up GPU", "date": "today", "simulator": simulator, "records": recs}
+
+
+@pytest.mark.parametrize("simulator", [True, False])
+def test_timing_figure(simulator):
+    assert_readable(rf.timing_figure(a_timing(simulator)), 1)
+
+
+def test_toi_diff_figure():
+    assert_readable(rf.toi_diff_figure(np.random.default_rng(1).uniform(0, 1e-4, 50)), 1)
+
+
+def test_the_check_rejects_a_bad_figure():
+    """The checker fails a figure with an unlabelled line, a legend on the data, or a 10^k axis."""
+    plt = rf.pyplot()
+    fig, ax = plt.subplots()
+    ax.plot([1, 2], [1, 2], label="a")
+    ax.plot([1, 2], [2, 1])
+    ax.legend()
+    ax.set_xlabel("x")
+    ax.set_ylabel("y")
+    with pytest.raises(AssertionError, match="unlabelled line"):
+        assert_readable(fig, 1)
+    fig, ax = plt.subplots()
+    ax.plot([1, 2], [1, 2], label="a")
+    ax.set_xlabel("x")
+    ax.set_ylabel("y")
+    ax.legend(loc="center")
+    with pytest.raises(AssertionError, match="sits on the data"):
+        assert_readable(fig, 1)
+    fig, ax = plt.subplots(layout="constrained")
+    ax.loglog([1, 1e4], [1, 1e4], label="a")
+    ax.set_xlabel("x")
+    ax.set_ylabel("y")
+    fig.legend(loc="outside right upper")
+    with pytest.raises(AssertionError, match="log axis labels"):
+        assert_readable(fig, 1)
+
+
+def test_bench_figure():
+    from validation import bench
+
+    recs = []
+    for scene in ("curtain", "folded"):
+        for n in (4000, 24000, 96000):
+            for m in ("balanced", "spatial-hash", "spatial-hash+graph"):
+                stage = {"graph": 0.3} if m.endswith("graph") else {"bounds": 0.2, "count": n / 1e4, "emit": 0.3}
+                recs.append({"device": "GPU X", "scene": scene, "n": n, "method": m, "device_ms": n / 1e4,
+                             "total_ms": n / 5e3, "stage_ms": stage})
+            recs.append({"device": "GPU X", "scene": scene, "n": n, "peer": "warp", "on": "GPU", "device_ms": n / 2e4,
+                         "total_ms": n / 2e4})
+            recs.append({"device": "GPU X", "scene": scene, "n": n, "peer": "ipctk", "on": "CPU", "device_ms": None,
+                         "total_ms": n / 1e3})
+    assert_readable(bench.figure({"records": recs, "runs": []}, "GPU X", sim=False), 4)
