@@ -1,14 +1,18 @@
-"""Every runnable script exits 0 under the simulator, run as a user would run it (a subprocess)."""
+"""Every runnable script exits 0 under the simulator, run as a user would run it (a subprocess), and refuses
+bad arguments before doing any work (argparse's one line and exit status 2)."""
 
+import importlib
 import os
 import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def run_module(*args, timeout=240):
+def run_module(*args, timeout=600):  # the slowest, the bench's code path, takes about 30 s on 2 idle cores
     env = dict(os.environ, NUMBA_ENABLE_CUDASIM="1", PYTHONPATH=str(ROOT))
     proc = subprocess.run([sys.executable, "-m", *args], cwd=ROOT, env=env, capture_output=True, text=True,
                           timeout=timeout, stdin=subprocess.DEVNULL)
@@ -46,3 +50,37 @@ def test_bench_code_path(tmp_path):
     assert [v["version"] for v in data["runs"][0]["count_versions"] if "error" not in v] == list(COUNT_VERSIONS)
     assert all(r["candidates"] > 0 for r in data["records"])  # the folded sheet: every method found contacts
     assert (tmp_path / "bench_simulator.png").exists() and not (tmp_path / "bench.json").exists()
+
+
+REFUSED = [
+    ("bench", ["--sizes", "0"], "--sizes"), ("bench", ["--sizes", "-5"], "--sizes"),
+    ("bench", ["--sizes", "4000,x"], "--sizes"), ("bench", ["--methods", "bogus"], "--methods"),
+    ("bench", ["--peers", "cupy,nobody"], "--peers"), ("bench", ["--scenes", "moon"], "--scenes"),
+    ("bench", ["--graphs", "balanced"], "--graphs"), ("bench", ["--repeats", "0"], "--repeats"),
+    ("bench", ["--budget-s", "-1"], "--budget-s"), ("bench", ["--settle", "-2"], "--settle"),
+    ("bench", ["--merge", "no/such/file.json"], "--merge"), ("bench", ["--out", "{file}"], "--out"),
+    ("demo", ["--nx", "1"], "--nx"), ("demo", ["--ny", "-5"], "--ny"), ("demo", ["--radius-over-L", "0.7"], "--radius"),
+    ("demo", ["--radius-over-L", "nan"], "--radius"),
+    ("fig12", ["--sizes", "0"], "--sizes"), ("fig12", ["--repeats", "0"], "--repeats"), ("fig12", ["--out", "{file}"], "--out"),
+    ("gpu_check", ["--nx", "0"], "--nx"), ("gpu_check", ["--repeats", "-1"], "--repeats"),
+    ("gpu_check", ["--radius-over-L", "0"], "--radius"), ("gpu_check", ["--out", "{file}"], "--out"),
+    ("run_curtain", ["--steps", "0"], "--steps"), ("run_curtain", ["--nx", "1"], "--nx"),
+    ("run_curtain", ["--radius-over-L", "2"], "--radius"), ("run_curtain", ["--out", "{file}"], "--out"),
+    ("ptx_inner_loop", ["--bogus"], "unrecognized"),
+    ("ptx_inner_loop", [], "NUMBA_ENABLE_CUDASIM=0"),  # the simulator is on here: said in one line, no traceback
+]
+
+
+@pytest.mark.parametrize("module,args,says", REFUSED, ids=[f"{m} {' '.join(a)}" for m, a, _ in REFUSED])
+def test_refuses_bad_arguments(module, args, says, tmp_path, capsys, monkeypatch):
+    """In this process (the modules are imported once): main() must stop in argument parsing, before any work."""
+    a_file = tmp_path / "a_file"
+    a_file.write_text("x")
+    monkeypatch.chdir(tmp_path)  # a run that got past parsing would write here, not into the checkout
+    main = importlib.import_module(f"validation.{module}").main
+    with pytest.raises(SystemExit) as stop:
+        main([a.replace("{file}", str(a_file)) for a in args])
+    assert stop.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err and "error:" in err[-1] and says in err[-1], err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a_file"]

@@ -60,6 +60,7 @@ GPU_SIZES = (4000, 24000, 96000, 384000, 1000000)
 SIM_SIZES = (60, 150)
 SHAPES = {4000: (64, 63), 24000: (160, 150), 96000: (320, 300), 384000: (640, 600), 1000000: (1000, 1000)}
 ALL_PAIRS = ("unbalanced", "balanced", "balanced-direct", "balanced-tiled")
+PEERS = ("cupy", "warp", "ckdtree", "ipctk", "fcl")
 METHODS = kernels.METHODS + kernels.TOPOLOGY_METHODS
 RADIUS_OVER_L = 0.4
 
@@ -359,21 +360,36 @@ def predicted_s(history: dict, key: str, n: int, runs: int) -> float:
 
 
 def main(argv=None):
+    from kernels.frame_graph import GRAPH_METHODS
+
+    from validation import cli
+
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--sizes", default=None, help="comma-separated particle counts (default: 4K..1M on a GPU)")
-    ap.add_argument("--repeats", type=int, default=None, help="timed runs per method (default 20; 1 in the simulator)")
-    ap.add_argument("--peers", default="cupy,warp,ckdtree,ipctk,fcl")
-    ap.add_argument("--scenes", default="curtain,folded", help="curtain (sparse contact), folded (dense)")
-    ap.add_argument("--methods", default=",".join(METHODS), help="which of kernels' methods to time")
+    ap.add_argument("--sizes", default=None, type=cli.as_text(cli.int_list(minimum=4)),
+                    help="comma-separated particle counts, each at least 4 (default: 4K..1M on a GPU)")
+    ap.add_argument("--repeats", type=cli.positive_int, default=None,
+                    help="timed runs per method (default 20; 1 in the simulator)")
+    ap.add_argument("--peers", default="cupy,warp,ckdtree,ipctk,fcl", type=cli.as_text(cli.choice_list(PEERS, True)),
+                    help=f"comma-separated, of {', '.join(PEERS)} ('' for none)")
+    ap.add_argument("--scenes", default="curtain,folded", type=cli.as_text(cli.choice_list(("curtain", "folded"))),
+                    help="curtain (sparse contact), folded (dense)")
+    ap.add_argument("--methods", default=",".join(METHODS), type=cli.as_text(cli.choice_list(METHODS)),
+                    help=f"which of kernels' methods to time, of {', '.join(METHODS)}")
     ap.add_argument("--graphs", default="spatial-hash,balanced-tiled",
-                    help="methods also timed as one captured CUDA graph per frame (kernels.frame_graph)")
-    ap.add_argument("--budget-s", type=float, default=45.0, help="skip what would take longer than this per size")
-    ap.add_argument("--settle", type=int, default=None, help="cloth steps before the frame (default 30; 2 in sim)")
-    ap.add_argument("--check-up-to", type=int, default=1_000_000, help="largest n checked against float64")
+                    type=cli.as_text(cli.choice_list(GRAPH_METHODS, allow_empty=True)),
+                    help="methods also timed as one captured CUDA graph per frame (kernels.frame_graph), of "
+                         f"{', '.join(GRAPH_METHODS)} ('' for none)")
+    ap.add_argument("--budget-s", type=cli.positive_float, default=45.0,
+                    help="skip what would take longer than this per size")
+    ap.add_argument("--settle", type=cli.nonnegative_int, default=None,
+                    help="cloth steps before the frame (default 30; 2 in sim)")
+    ap.add_argument("--check-up-to", type=cli.nonnegative_int, default=1_000_000,
+                    help="largest n checked against float64")
     ap.add_argument("--out", type=Path, default=Path("figures"))
-    ap.add_argument("--merge", type=Path, default=None,
+    ap.add_argument("--merge", type=cli.existing_file, default=None,
                     help="merge the runs of another bench.json (a device call's) into --out's, then stop")
     args = ap.parse_args(argv)
+    cli.check_output_folder(ap, args.out)
     if args.merge:
         other = json.loads(args.merge.read_text())
         for run in other["runs"]:

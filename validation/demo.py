@@ -14,6 +14,7 @@ import argparse
 import numpy as np
 
 import kernels
+from validation import cli
 from validation.checks import assert_matches_reference
 from validation.grids import flat_grid, grid_springs
 
@@ -30,10 +31,11 @@ def folded_sheet(nx: int, ny: int, spacing: float = 0.1, gap: float = 0.12, fall
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--nx", type=int, default=7)
-    ap.add_argument("--ny", type=int, default=5)
+    ap.add_argument("--nx", type=cli.grid_side, default=7, help="particles along x (at least 2)")
+    ap.add_argument("--ny", type=cli.grid_side, default=5, help="particles along y (at least 2)")
     ap.add_argument("--method", choices=kernels.METHODS, default="balanced")
-    ap.add_argument("--radius-over-L", type=float, default=0.4, help="sphere radius R as a fraction of the spacing L")
+    ap.add_argument("--radius-over-L", type=cli.radius_over_L, default=0.4,
+                    help="sphere radius R as a fraction of the spacing L, in (0, 0.5]")
     args = ap.parse_args(argv)
     print(kernels.backend_description())
 

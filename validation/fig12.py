@@ -23,6 +23,7 @@ import numpy as np
 from tqdm import tqdm
 
 import kernels
+from validation import cli
 from validation.demo import folded_sheet
 from validation.grids import flat_grid, triangulate_grid
 
@@ -91,11 +92,14 @@ def slopes(records, stage: str | None = None) -> dict:
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--sizes", default="1000,2000,4000,8000,16000,24000,48000")
-    ap.add_argument("--repeats", type=int, default=10)
-    ap.add_argument("--triangles-up-to", type=int, default=24000)
+    ap.add_argument("--sizes", default="1000,2000,4000,8000,16000,24000,48000", type=cli.as_text(cli.int_list(8)),
+                    help="comma-separated particle counts, each at least 8")
+    ap.add_argument("--repeats", type=cli.positive_int, default=10)
+    ap.add_argument("--triangles-up-to", type=cli.nonnegative_int, default=24000,
+                    help="time the triangle workload up to this n")
     ap.add_argument("--out", type=Path, default=Path("figures"))
     args = ap.parse_args(argv)
+    cli.check_output_folder(ap, args.out)
     print(kernels.backend_description())
     sizes = [int(s) for s in args.sizes.split(",")]
     records = run(sizes, args.repeats, args.triangles_up_to)

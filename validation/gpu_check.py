@@ -20,18 +20,20 @@ from pathlib import Path
 import numpy as np
 
 import kernels
+from validation import cli
 from validation.checks import assert_matches_reference
 from validation.demo import folded_sheet
 
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--nx", type=int, default=160)
-    ap.add_argument("--ny", type=int, default=75)
-    ap.add_argument("--repeats", type=int, default=20)
-    ap.add_argument("--radius-over-L", type=float, default=0.4)
+    ap.add_argument("--nx", type=cli.grid_side, default=160)
+    ap.add_argument("--ny", type=cli.grid_side, default=75)
+    ap.add_argument("--repeats", type=cli.positive_int, default=20)
+    ap.add_argument("--radius-over-L", type=cli.radius_over_L, default=0.4, help="R / L, in (0, 0.5]")
     ap.add_argument("--out", type=Path, default=Path("figures"))
     args = ap.parse_args(argv)
+    cli.check_output_folder(ap, args.out)
     print(kernels.backend_description())
     spacing = 0.01
     x0, x1, springs = folded_sheet(args.nx, args.ny, spacing, gap=1.2 * spacing, fall=spacing)

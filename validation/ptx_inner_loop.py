@@ -106,7 +106,10 @@ def main(argv=None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--json", action="store_true", help="print the counts as JSON only")
     args = ap.parse_args(argv)
-    _compile_without_a_gpu()
+    try:
+        _compile_without_a_gpu()
+    except RuntimeError as exc:  # the wrong environment: one line, argparse's exit status
+        ap.error(str(exc))
     result = {}
     print("instructions per tile partner before its first box test (PTX, sm_90):")
     print("| version | kernel | instructions | of them 64-bit | shared loads |")

@@ -17,19 +17,20 @@ import numpy as np
 from tqdm import tqdm
 
 import kernels
-from validation import scenes
+from validation import cli, scenes
 
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--scene", choices=sorted(scenes.SCENES), default="curtain")
-    ap.add_argument("--nx", type=int, default=None)
-    ap.add_argument("--ny", type=int, default=None)
-    ap.add_argument("--steps", type=int, default=300)
-    ap.add_argument("--radius-over-L", type=float, default=0.4)
+    ap.add_argument("--nx", type=cli.grid_side, default=None)
+    ap.add_argument("--ny", type=cli.grid_side, default=None)
+    ap.add_argument("--steps", type=cli.positive_int, default=300)
+    ap.add_argument("--radius-over-L", type=cli.radius_over_L, default=0.4, help="R / L, in (0, 0.5]")
     ap.add_argument("--method", choices=kernels.METHODS + kernels.TOPOLOGY_METHODS, default="balanced-direct")
     ap.add_argument("--out", type=Path, default=Path("figures"))
     args = ap.parse_args(argv)
+    cli.check_output_folder(ap, args.out)
     print(kernels.backend_description())
     size = {k: v for k, v in (("nx", args.nx), ("ny", args.ny)) if v is not None}
     cloth = scenes.SCENES[args.scene](radius_over_L=args.radius_over_L, method=args.method, **size)
