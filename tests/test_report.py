@@ -1,36 +1,132 @@
-"""The validation report runs end to end in quick mode (simulator) and writes what it promises."""
+"""The validation report: its quick run end to end (simulator), its command line, and its text helpers."""
 
 import json
 import os
+import re
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
+ENV = dict(os.environ, NUMBA_ENABLE_CUDASIM="1", PYTHONPATH=str(ROOT))
+
+
+def report(*args, timeout):
+    return subprocess.run([sys.executable, "-m", "validation.report", *args], cwd=ROOT, env=ENV, capture_output=True,
+                          text=True, timeout=timeout, stdin=subprocess.DEVNULL)
+
+
+def git_status():
+    return subprocess.run(["git", "status", "--porcelain"], cwd=ROOT, capture_output=True, text=True).stdout
+
+
+def headings(md: str) -> set:
+    from validation.report import anchor
+
+    return {anchor(h) for h in re.findall(r"^#+ (.+)$", md, flags=re.M)}
 
 
 @pytest.mark.slow
 def test_report_quick(tmp_path):
-    env = dict(os.environ, NUMBA_ENABLE_CUDASIM="1", PYTHONPATH=str(ROOT))
-    proc = subprocess.run([sys.executable, "-m", "validation.report", "--quick", "--out", str(tmp_path)], cwd=ROOT,
-                          env=env, capture_output=True, text=True, timeout=600, stdin=subprocess.DEVNULL)
+    before = git_status()
+    # about 45 s on 2 busy cores (two worker processes); the timeout leaves ten times that
+    proc = report("--quick", "--out", str(tmp_path), timeout=900)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    assert git_status() == before  # the run wrote only into --out
     rep = json.loads((tmp_path / "report.json").read_text())
-    for key in ("fcl", "triangle_truth", "radius_sweep", "sqrt2_over_4", "timing", "real_frames"):
-        assert key in rep
-    assert rep["run"]["simulator"] is True
+    for key in ("verdicts", "fcl", "sqrt2_over_4", "triangle_truth", "radius_sweep", "work_per_thread", "timing",
+                "real_frames"):
+        assert key in rep, key
+    assert rep["run"]["simulator"] is True and rep["run"]["seed"] == 2011
+    from validation import verdicts as V
+
+    assert rep["verdicts"] and all(set(v) == {"claim", "measured", "verdict", "section"} and v["verdict"] in V.VERDICTS
+                                   for v in rep["verdicts"])
     f = rep["fcl"]
     assert f["compared"] > 0 and f["agree"] + f["misses"] + f["extras"] == f["compared"] and f["unexplained"] == 0
     q = rep["sqrt2_over_4"]
     assert abs(q["edge_edge"] - 0.3536) < 2e-3 and abs(q["vertex_face"] - 0.3536) < 2e-3
-    assert all({"scene", "R_over_L"} <= set(r) for r in rep["radius_sweep"])
+    assert abs(q["hypotenuse_edge_edge"] - 0.5) < 2e-3
+    # every row informative: each scene of Sections 3 and 4 really collided
+    assert all(r["vf_true"] + r["ee_true"] > 0 for r in rep["triangle_truth"])
+    assert all(V.had_contact(r) for r in rep["radius_sweep"])
     assert "skipped" not in rep["real_frames"] and rep["real_frames"]["records"]  # the data travels with the repo
     md = (tmp_path / "report.md").read_text()
     assert "SIMULATOR" in md
-    assert "Beyond the paper: the benchmark" in md  # the stored GPU benchmark, named by device
+    first_section = re.search(r"^## (.+)$", md, flags=re.M).group(1)
+    assert first_section == "Verdicts" and md.index("| claim of the paper |") < md.index("## 1.")
+    assert md.count("**Result:") >= len(rep["verdicts"])  # every verdict closes its section
+    for target in re.findall(r"\]\((#[^)]+)\)", md):
+        assert target in headings(md), f"broken link {target}"
+    for png in re.findall(r"!\[[^\]]*\]\(([^)]+\.png)\)", md):
+        assert (tmp_path / png).stat().st_size > 1000, png
+    assert "Beyond the paper: the benchmark" in md
     if (ROOT / "figures" / "bench.json").exists():
         assert "NVIDIA" in md.split("Beyond the paper")[1].split("## 6.")[0]
-    for png in ("radius_sweep.png", "fcl_toi_diff.png"):
-        assert (tmp_path / png).stat().st_size > 1000
+
+
+def test_report_refuses_bad_arguments_at_once(tmp_path):
+    a_file = tmp_path / "a_file"
+    a_file.write_text("x")
+    cases = [["--out", str(a_file)], ["--out", str(a_file / "below")], ["--seed", "many"], ["--jobs", "0"],
+             ["--config", "huge"]]
+    if Path("/sys").is_dir():
+        cases.append(["--out", "/sys/no-report-here"])  # read-only, even for root
+    for args in cases:
+        t = time.perf_counter()
+        proc = report(*args, timeout=120)  # each refusal takes well under a second
+        elapsed = time.perf_counter() - t
+        assert proc.returncode == 2, (args, proc.stdout, proc.stderr)
+        assert "Traceback" not in proc.stderr and proc.stderr.strip().splitlines()[-1].startswith("python -m "), args
+        assert elapsed < 60, (args, elapsed)
+    assert not list(tmp_path.glob("**/report.json"))
+
+
+def test_report_help_and_plan():
+    proc = report("--help", timeout=120)
+    assert proc.returncode == 0
+    for flag in ("--quick", "--out", "--seed", "--config", "--jobs", "--plan", "out/report/", "2011", "figures"):
+        assert flag in proc.stdout, flag
+    proc = report("--plan", "--config", "gpu", timeout=300)  # imports the kernels, runs nothing
+    assert proc.returncode == 0 and "total, wall clock" in proc.stdout and "24000" in proc.stdout, proc.stderr[-2000:]
+
+
+def test_anchor_and_skip_lines():
+    from validation import report
+
+    assert report.anchor(report.S_SQRT2) == "#2-the-sqrt24-threshold-fig-9"
+    skipped = [{"method": "balanced", "n": 384000, "why": "too slow"}, {"method": "balanced", "n": 1000000, "why": "too slow"},
+               {"peer": "warp", "n": 4000, "why": "RuntimeError: no"}, {"peer": "warp", "n": 24000, "why": "RuntimeError: no"},
+               {"peer": "warp", "n": 96000, "why": "RuntimeError: no"}]
+    lines = report.skip_lines(skipped)
+    assert lines == ["- RuntimeError: no: 3 items (peer warp at n = 4000, 24000, 96000)",
+                     "- too slow: 2 items (balanced at n = 384000, 1000000)"]
+    runs = [{"date": "d", "scenes": ["curtain"], "radius_over_L": 0.4, "settle_steps": 30, "repeats": 20},
+            {"date": "d", "scenes": ["folded"], "radius_over_L": 0.4, "settle_steps": 30, "repeats": 20}]
+    assert report.bench_runs_line(runs, "GPU").count("Stored runs") == 1 and "2 runs: curtain and folded" in \
+        report.bench_runs_line(runs, "GPU")
+
+
+def test_classify_collisions_counts_own_and_neighbour_catches():
+    """A made-up step: one VF collision caught by its own particles, one EE caught only by a neighbour, one
+    spring-joined; the check fails when nothing is reported."""
+    import numpy as np
+
+    from validation.report import classify_collisions, one_ring
+
+    class Truth:
+        vf = np.array([[0, 0]])
+        ee = np.array([[0, 1], [0, 2]])
+        edges = np.array([[4, 5], [6, 7], [5, 8]])
+
+    faces = np.array([[1, 2, 3], [4, 5, 9], [6, 7, 10]])
+    ring = one_ring(faces, 11)
+    springs = {(5, 8)}
+    got = classify_collisions([[0, 1], [9, 10]], Truth, faces, springs, ring)
+    assert got["far_true"] == 2 and got["far_caught_own"] == 1 and got["far_caught_patch"] == 2
+    assert got["false_alarms"] == 0 and got["reported"] == 2
+    none = classify_collisions(np.zeros((0, 2)), Truth, faces, springs, ring)
+    assert none["far_caught_own"] == 0 and none["far_caught_patch"] == 0

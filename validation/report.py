@@ -1,12 +1,17 @@
 """The validation report: does the particle method do what Ji & Liu (2011) claim?
 
-    python -m validation.report [--quick] [--out figures]
+    python -m validation.report [--quick] [--out DIR] [--seed N] [--jobs N] [--config NAME] [--plan]
 
-On a CUDA GPU it runs the full sizes; without one the same kernels run in the
-CUDA simulator at reduced sizes (the report says so at the top).  ``--quick``
-is the smallest meaningful version (a few minutes on 2 CPU cores).  Writes
-``report.md`` (tables, figures, a paragraph per section), ``report.json``
-(machine-readable) and PNG figures into ``--out``.
+It opens with a table of verdicts (each claim of the paper, what this run measured, holds / holds in
+part / does not hold, and the section with the numbers); every section then ends with a sentence
+computed from its numbers.  Writes ``report.md``, ``report.json`` (the same numbers; ``verdicts`` is
+the table) and the figures into ``--out``, by default ``out/report/``, which git ignores; the
+reference copy committed in ``figures/`` is rewritten only on purpose, with ``--out figures``.
+
+On a CUDA GPU it runs the full-size configuration (the paper's 24K curtain in the radius sweep);
+without one the same kernels run in the CUDA simulator at reduced sizes where every scene still
+collides, and the report says so at the top.  Every size, step count and radius is in
+``validation/report_config.py``; ``--plan`` prints what a run will do and how long it should take.
 """
 
 from __future__ import annotations
@@ -15,37 +20,54 @@ import argparse
 import datetime
 import glob
 import json
+import os
+import platform
 import re
 import shutil
-import platform
 import subprocess
+import sys
 import time
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-from tqdm import tqdm
 
-import kernels
-from kernels import reference as ref
-from validation import ground_truth as gt
-from validation import scenes
-from validation.frames import read_mesh
-from validation.worst_cases import CLAIMED, section_sqrt2
+from validation import cli
+from validation import report_config as rc
+from validation import verdicts as V
 
 ROOT = Path(__file__).resolve().parents[1]
-FUNNEL = gt.FUNNEL_DIR
+DEFAULT_OUT = ROOT / "out" / "report"  # untracked (.gitignore): a run never dirties the checkout
+DEFAULT_SEED = 2011  # the paper's year; --seed varies it (the random cloud of Section 1 is the only random input)
+
+S_VERDICTS = "Verdicts"
+S_FCL = "1. Agreement with FCL (swept spheres)"
+S_SQRT2 = "2. The sqrt(2)/4 threshold (Fig. 9)"
+S_TRUTH = "3. Triangle truth: what the particles catch"
+S_SWEEP = "4. Table 1 measured: the radius sweep"
+S_TIMING = "5. Time per frame (Fig. 12), balanced work, particles against triangles"
+S_REAL = "6. Real frames (cloth-funnel, 9450 vertices)"
+S_APPENDIX = "Appendix: the stored benchmark in full"
 
 
-def _plt():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
+def anchor(heading: str) -> str:
+    """The link target GitHub gives a heading: lower case, punctuation dropped, spaces to hyphens."""
+    return "#" + re.sub(r"[^\w\- ]", "", heading.lower()).replace(" ", "-")
 
 
-# ---------------------------------------------------------------- 1. FCL ------------------------------------
+def link(heading: str) -> str:
+    return f"[Section {heading.split('.')[0]}]({anchor(heading)})" if heading[0].isdigit() else \
+        f"[{heading}]({anchor(heading)})"
+
+
+# ---------------------------------------------------------------- the tasks ---------------------------------
+# Module-level functions of plain arguments, so that worker processes can run them; ``tick(k)`` reports k
+# units of progress (None in a worker process, where only the finished task is counted).
+
+def _tick(tick, k=1):
+    if tick is not None:
+        tick(k)
+
 
 def fcl_toi(p0, p1, q0, q1, radius):
     import fcl
@@ -60,15 +82,18 @@ def fcl_toi(p0, p1, q0, q1, radius):
     return bool(res.is_collide), float(res.time_of_contact)
 
 
-def section_fcl(cfg, rng):
-    n = cfg["fcl_n"]
+def fcl_task(n: int, near: int, seed: int, tick=None):
+    """Every AABB candidate of a random cloud, plus pairs built to pass at 2R (1 +- 1e-3), against FCL."""
+    import kernels
+    from kernels import reference as ref
+
+    rng = np.random.default_rng(seed)
     x0 = rng.uniform(-1, 1, (n, 3)) * (n / 200) ** (1 / 3)
     x1 = x0 + rng.normal(0, 0.08, (n, 3))
     radius = 0.05
     res = kernels.detect(x0, x1, radius)
-    queries = [(i, j, "candidate") for i, j in res.candidates]
-    # near misses and near hits: pairs built to pass at 2R (1 +- 1e-3)
-    for k in range(cfg["fcl_near"]):
+    queries = [(i, j) for i, j in res.candidates]
+    for k in range(near):
         d = rng.normal(size=3)
         d /= np.linalg.norm(d)
         side = np.cross(d, rng.normal(size=3))
@@ -78,13 +103,12 @@ def section_fcl(cfg, rng):
         q0 = np.array([5.0 + 3 * k, 0, 0]) + closest * side
         x0 = np.vstack([x0, p0, q0])
         x1 = np.vstack([x1, p0 + 2 * d, q0])
-        queries.append((len(x0) - 2, len(x0) - 1, "near"))
+        queries.append((len(x0) - 2, len(x0) - 1))
     res = kernels.detect(x0, x1, radius)
     ours = {tuple(p): t for p, t in zip(res.pairs.tolist(), res.toi)}
-    rows = {"compared": 0, "agree": 0, "misses": 0, "extras": 0, "max_toi_diff": 0.0, "explained": []}
+    rows = {"compared": 0, "agree": 0, "misses": 0, "extras": 0, "explained": [], "near_pairs": near}
     diffs = []
-    cand = set(map(tuple, res.candidates.tolist()))
-    for i, j, kind in tqdm(queries, desc="fcl", mininterval=2):
+    for i, j in queries:
         key = (min(i, j), max(i, j))
         hit_f, t_f = fcl_toi(x0[i], x1[i], x0[j], x1[j], radius)
         hit_o = key in ours
@@ -99,178 +123,156 @@ def section_fcl(cfg, rng):
                else f"closest approach {dmin:.9f} within 1e-5 of 2R = {2 * radius}" if abs(dmin - 2 * radius) < 1e-5
                else "UNEXPLAINED")
         rows["misses" if hit_f else "extras"] += 1
-        rows["explained"].append({"pair": key, "fcl": hit_f, "ours": hit_o, "why": why, "in_candidates": key in cand})
+        rows["explained"].append({"pair": key, "fcl": hit_f, "ours": hit_o, "why": why})
     rows["max_toi_diff"] = float(np.max(np.abs(diffs))) if diffs else 0.0
     rows["toi_diff_quantiles"] = [float(q) for q in np.quantile(diffs, [0, 0.5, 1])] if diffs else []
     rows["unexplained"] = sum(e["why"] == "UNEXPLAINED" for e in rows["explained"])
-    return rows, diffs
+    _tick(tick)
+    return rows, [float(d) for d in diffs]
 
 
-# ------------------------------------------------- shared: how the particle method sees triangle truth -----
+def worst_case_task(case: str, iters: int, tick=None) -> float:
+    from validation.worst_cases import smallest_radius_of
 
-def joins(joined: set, side_a, side_b) -> bool:
-    """Does some reported pair (a set of sorted tuples) join a particle of side_a to one of side_b?"""
-    return any((min(a, b), max(a, b)) in joined for a in side_a for b in side_b)
+    value = smallest_radius_of(case, iters)
+    _tick(tick)
+    return value
 
 
-def truth_recall(pairs, truth, faces):
-    """Fractions of true VF / EE collisions caught by reported particle pairs, and false alarms."""
-    joined = set(map(tuple, np.sort(np.asarray(pairs).reshape(-1, 2), axis=1).tolist()))
-    vf = [joins(joined, [v], faces[f]) for v, f in truth.vf]
-    ee = [joins(joined, truth.edges[e], truth.edges[g]) for e, g in truth.ee]
+def one_ring(faces, n: int) -> list[set]:
+    """Each particle with its mesh neighbours: the patch of cloth its sphere stands for."""
+    ring = [{i} for i in range(n)]
+    for f in np.asarray(faces).tolist():
+        for a in f:
+            ring[a].update(f)
+    return ring
+
+
+def _pairs_between(side_a, side_b) -> set:
+    return {(min(a, b), max(a, b)) for a in side_a for b in side_b if a != b}
+
+
+def classify_collisions(pairs, truth, faces, springs: set, ring: list[set]) -> dict:
+    """How the reported particle pairs see one step's true triangle collisions.
+
+    far: collisions between elements none of whose particles a spring joins (the method never reports
+    spring partners, so the others it cannot see by design); caught_own: a reported pair joins the
+    colliding elements' own particles (Fig. 9's argument); caught_patch: a reported pair joins their 1-ring
+    neighbourhoods; false alarms: reported pairs that join the neighbourhoods of no true collision.
+    """
+    joined = set(map(tuple, np.sort(np.asarray(pairs, np.int64).reshape(-1, 2), axis=1).tolist()))
+    sides = [([int(v)], faces[f].tolist()) for v, f in truth.vf] + [(truth.edges[e].tolist(), truth.edges[g].tolist())
+                                                                  for e, g in truth.ee]
+    out = {"vf_true": len(truth.vf), "ee_true": len(truth.ee), "far_true": 0, "far_caught_own": 0,
+           "far_caught_patch": 0}
     explained = set()
-    for v, f in truth.vf:
-        explained |= {(min(v, w), max(v, w)) for w in faces[f]}
-    for e, g in truth.ee:
-        explained |= {(min(a, b), max(a, b)) for a in truth.edges[e] for b in truth.edges[g]}
-    false_alarms = len(joined - explained)
-    return {"vf_true": len(vf), "vf_caught": int(sum(vf)), "ee_true": len(ee), "ee_caught": int(sum(ee)),
-            "recall": float((sum(vf) + sum(ee)) / max(1, len(vf) + len(ee))),
-            "reported": len(joined), "false_alarms": false_alarms}
+    for side_a, side_b in sides:
+        own = _pairs_between(side_a, side_b)
+        near = _pairs_between(set().union(*(ring[i] for i in side_a)), set().union(*(ring[i] for i in side_b)))
+        explained |= near
+        if own & springs:
+            continue
+        out["far_true"] += 1
+        out["far_caught_own"] += bool(own & joined)
+        out["far_caught_patch"] += bool(near & joined)
+    out["reported"] = len(joined)
+    out["false_alarms"] = len(joined - explained)
+    return out
 
 
-def scene_frames(name, size, steps):
-    """Frames of a scene run WITHOUT response, so that the cloth really passes through itself."""
-    cloth = scenes.SCENES[name](collisions=False, **size)
-    frames = [cloth.step() for _ in range(steps)]
-    return cloth, frames
+def truth_task(run: rc.SceneRun, radii, tick=None) -> list[dict]:
+    """Section 3: the scene stepped WITHOUT response, so that the cloth really passes through itself; per radius,
+    how the particle pairs see the exact triangle truth of every step."""
+    import kernels
+    from validation import ground_truth as gt
+    from validation import scenes
 
-
-def section_triangle_truth(cfg):
+    cloth = scenes.SCENES[run.scene](collisions=False, **run.size)
+    springs = set(map(tuple, np.sort(cloth.springs, axis=1).tolist()))
+    ring = one_ring(cloth.faces, cloth.n)
+    frames, truths = [], []
+    for _ in range(run.steps):
+        a, b = cloth.step()
+        frames.append((a, b))
+        truths.append(gt.triangle_collisions(a, b, cloth.faces))
+        _tick(tick)
     records = []
-    for name, size, steps in tqdm(cfg["truth_scenes"], desc="triangle truth"):
-        cloth, frames = scene_frames(name, size, steps)
-        truths = [gt.triangle_collisions(a, b, cloth.faces) for a, b in frames]
-        for r_over_l in cfg["truth_radii"]:
-            agg = {}
-            for (a, b), truth in zip(frames, truths):
-                res = kernels.detect(a, b, r_over_l * cloth.rest_length, exclude=cloth.exclusion)
-                for k, v in truth_recall(res.pairs, truth, cloth.faces).items():
-                    agg[k] = agg.get(k, 0) + v
-            agg["recall"] = (agg["vf_caught"] + agg["ee_caught"]) / max(1, agg["vf_true"] + agg["ee_true"])
-            records.append({"scene": name, "n": cloth.n, "steps": steps, "R_over_L": r_over_l, **agg})
+    for r_over_l in radii:
+        agg: dict = {}
+        for (a, b), truth in zip(frames, truths):
+            res = kernels.detect(a, b, r_over_l * cloth.rest_length, exclude=cloth.exclusion)
+            for k, v in classify_collisions(res.pairs, truth, cloth.faces, springs, ring).items():
+                agg[k] = agg.get(k, 0) + v
+            _tick(tick)
+        records.append({"scene": run.label, "n": cloth.n, "steps": run.steps, "R_over_L": float(r_over_l), **agg,
+                        "spring_joined": agg["vf_true"] + agg["ee_true"] - agg["far_true"]})
     return records
 
 
-# ------------------------------------------------------------- 3. radius sweep (Table 1) --------------------
+def sweep_task(run: rc.SceneRun, r_over_l: float, tick=None) -> dict:
+    """Section 4: one scene stepped WITH response at one R/L; the true triangle collisions that got through."""
+    from validation import ground_truth as gt
+    from validation import scenes
 
-def section_radius_sweep(cfg):
-    records = []
-    for label, name, size, steps in cfg["sweep_scenes"]:
-        for r_over_l in tqdm(cfg["sweep_radii"], desc=f"radius sweep {label}"):
-            cloth = scenes.SCENES[name](radius_over_L=min(r_over_l, 0.5), **size)
-            if r_over_l > 0.5:  # the paper's R <= L/2 is a bound of Cloth; go past it here on purpose
-                cloth.radius = r_over_l * cloth.rest_length
-            penetrations = 0
-            false_alarms = 0
-            for _ in range(steps):
-                a, b = cloth.step()
-                truth = gt.triangle_collisions(a, b, cloth.faces)
-                penetrations += len(truth.vf) + len(truth.ee)
-                res = kernels.detect(a, b, cloth.radius, exclude=cloth.exclusion)
-                false_alarms += truth_recall(res.pairs, truth, cloth.faces)["false_alarms"]
-            rec = {"scene": label, "R_over_L": float(r_over_l), "n": cloth.n, "steps": steps,
-                   "penetrations": penetrations, "false_alarms": false_alarms,
-                   "max_strain": float(np.abs(cloth.strain()).max())}
-            if hasattr(cloth, "upper_layer"):
-                table = cloth.x[cloth.pinned]
-                over = cloth.upper_layer & np.all((cloth.x[:, :2] >= table[:, :2].min(0))
-                                                  & (cloth.x[:, :2] <= table[:, :2].max(0)), axis=1)
-                rec["fell_through"] = int((over & (cloth.x[:, 2] < 0)).sum())
-                rec["over_table"] = int(over.sum())
-                rec["layer_gap_over_L"] = float(np.median(cloth.x[over, 2]) / cloth.rest_length) if over.any() else None
-            records.append(rec)
-    return records
+    cloth = scenes.SCENES[run.scene](radius_over_L=r_over_l, **run.size)
+    penetrations = 0
+    for _ in range(run.steps):
+        a, b = cloth.step()
+        truth = gt.triangle_collisions(a, b, cloth.faces)
+        penetrations += len(truth.vf) + len(truth.ee)
+        _tick(tick)
+    rec = {"scene": run.label, "R_over_L": float(r_over_l), "n": cloth.n, "steps": run.steps,
+           "penetrations": penetrations, "detected_pairs": int(sum(h.get("pairs", 0) for h in cloth.history)),
+           "max_strain": float(np.abs(cloth.strain()).max())}
+    if hasattr(cloth, "upper_layer"):
+        table = cloth.x[cloth.pinned]
+        over = cloth.upper_layer & np.all((cloth.x[:, :2] >= table[:, :2].min(0))
+                                          & (cloth.x[:, :2] <= table[:, :2].max(0)), axis=1)
+        rec["fell_through"] = int((over & (cloth.x[:, 2] < 0)).sum())
+        rec["over_table"] = int(over.sum())
+        rec["layer_gap_over_L"] = float(np.median(cloth.x[over, 2]) / cloth.rest_length) if over.any() else None
+    return rec
 
 
-def sweep_verdict(records) -> str:
-    """One paragraph comparing the measured sweep with the paper's four bands, from the numbers alone."""
-    lines = []
-    for scene in sorted({r["scene"] for r in records}):
-        rs = sorted([r for r in records if r["scene"] == scene], key=lambda r: r["R_over_L"])
-        leaky = [r["R_over_L"] for r in rs if r.get("fell_through", r["penetrations"])]
-        # "none from X on" must hold for every larger R too, so X is above the largest leaking R
-        tight = [r["R_over_L"] for r in rs if not leaky or r["R_over_L"] > max(leaky)]
-        gap = [(r["R_over_L"], r.get("layer_gap_over_L")) for r in rs if r.get("layer_gap_over_L") is not None]
-        text = f"*{scene}*: "
-        text += (f"particles fell through the other layer at R/L <= {max(leaky):.3g}" if leaky
-                 else "no particle fell through at any R/L")
-        if tight:
-            text += f"; none did from R/L = {min(tight):.3g} on"
-        if gap:
-            text += (f"; the resting gap between layers grows from {gap[0][1]:.2f} L to {gap[-1][1]:.2f} L "
-                     f"(2R/L would be {2 * gap[0][0]:.2f} to {2 * gap[-1][0]:.2f})")
-        lines.append(text + ".")
-    return ("\n**Measured against Table 1.** " + " ".join(lines) + " (A negative gap means the layer ended below "
-            "the table.) The paper puts 'a little penetration' below 0.3 L, 'good' from 0.3 L and distortion from "
-            f"0.4 L; geometry (Section 2) says the worst-case layering leaks below sqrt(2)/4 = {CLAIMED:.3f} L. Compare "
-            "the first leak-free R/L above with both; the distortion measured here, the resting gap, follows 2R and "
-            "has no sharp band edge.\n")
+def work_task(sizes, tick=None) -> list[dict]:
+    """Section 5: the tests each thread of the count pass does, measured on the kernels: with every particle at
+    one point every box overlaps every other, so a thread's count is the number of pairs it tested."""
+    import kernels
+
+    out = []
+    for n in sizes:
+        x = np.zeros((n, 3))
+        rec = {"n": n, "pairs": n * (n - 1) // 2}
+        for method in ("unbalanced", "balanced"):
+            counts = kernels.detect(x, x, 0.1, method=method, keep_buffers=True).buffers["counts"]
+            rec[method] = {"max": int(counts.max()), "min": int(counts.min()), "total": int(counts.sum())}
+        out.append(rec)
+        _tick(tick)
+    return out
 
 
-def paper_band(r):
-    if r >= 0.5:
-        return "severe distortion"
-    if r >= 0.4:
-        return "local distortion"
-    if r >= 0.3:
-        return "good"
-    return "a little penetration"
-
-
-# 4. sqrt(2)/4: validation/worst_cases.py (no ipctk there, so lessons can use it on any machine)
-
-# ------------------------------------------------------------- 5. timing (Fig. 12) --------------------------
-
-def section_timing(cfg, out: Path):
+def timing_task(sizes, repeats: int, triangles_up_to: int, tick=None) -> list[dict]:
     from validation import fig12
 
-    results = []
-    for path in sorted(glob.glob(str(ROOT / "figures" / "fig12_*.json"))):
-        data = json.loads(Path(path).read_text())
-        if not data.get("simulator"):
-            data["source"] = str(Path(path).relative_to(ROOT))
-            results.append(data)
-    if kernels.IS_SIMULATOR:
-        sim = {"device": kernels.device_name(), "date": datetime.date.today().isoformat(), "simulator": True,
-               "records": fig12.run(cfg["timing_sizes"], 2, 10**9), "source": "this run"}
-    else:
-        sim = {"device": kernels.device_name(), "date": datetime.date.today().isoformat(), "simulator": False,
-               "records": fig12.run(cfg["timing_sizes"], 10, 24000), "source": "this run"}
-    results.append(sim)
-    for data in results:
-        data["slopes"] = fig12.slopes(data["records"])
-        data["count_slopes"] = fig12.slopes(data["records"], stage="count")
-    plt = _plt()
-    figs = []
-    for k, data in enumerate(results):
-        fig, ax = plt.subplots(figsize=(6.4, 4.2))
-        for method in sorted({r["method"] for r in data["records"]}):
-            rs = sorted([r for r in data["records"] if r["method"] == method], key=lambda r: r["n"])
-            ax.loglog([r["n"] for r in rs], [fig12.device_ms(r) for r in rs],
-                      "o-", label=f"{method} (slope {data['slopes'][method]:.2f})")
-        kind = "CUDA SIMULATOR on the CPU, not GPU times" if data["simulator"] else "GPU"
-        ax.set_title(f"Detection time per frame: {data['device']} ({kind}), {data['date']}", fontsize=9)
-        ax.set_xlabel("particles n (triangles: about 2n faces)")
-        ax.set_ylabel("time per frame, ms (excluding upload)")
-        ax.grid(True, which="both", alpha=0.3)
-        ax.legend(fontsize=8)
-        name = f"fig12_{k}_{'sim' if data['simulator'] else 'gpu'}.png"
-        fig.savefig(out / name, dpi=110, bbox_inches="tight")
-        plt.close(fig)
-        figs.append((name, data))
-    return results, figs
+    records = fig12.run(list(sizes), repeats, triangles_up_to)
+    _tick(tick)
+    return records
 
 
-# ------------------------------------------------------------- 6. real frames ------------------------------
-
-def section_real_frames(cfg):
-    if not FUNNEL.exists():
-        return {"skipped": f"{FUNNEL} not found"}
-    x0, faces = read_mesh(FUNNEL / "frames" / "227.ply")
-    x1, _ = read_mesh(FUNNEL / "frames" / "228.ply")
+def real_frames_task(crop, factors, tick=None) -> dict:
+    """Section 6: the shipped cloth-funnel frames and their exact answers; one global R against a local one."""
     import ipctk
 
+    import kernels
+    from kernels import reference as ref
+    from validation import ground_truth as gt
+    from validation.frames import read_mesh
+
+    funnel = gt.FUNNEL_DIR
+    if not funnel.exists():
+        return {"skipped": f"{funnel} not found"}
+    x0, faces = read_mesh(funnel / "frames" / "227.ply")
+    x1, _ = read_mesh(funnel / "frames" / "228.ply")
     edges = ipctk.edges(faces.astype(np.int32)).astype(np.int64)
     edge_len = np.linalg.norm(x0[edges[:, 0]] - x0[edges[:, 1]], axis=1)
     median_l = float(np.median(edge_len))
@@ -282,13 +284,13 @@ def section_real_frames(cfg):
         / np.maximum(degree, 1)  # mean incident edge: the local L of a particle
     queries = {}
     for kind in ("vf", "ee"):
-        pts, truth = gt.load_funnel_queries(FUNNEL, kind)
+        pts, truth = gt.load_funnel_queries(funnel, kind)
         ids = np.array([[int(np.argmin(np.linalg.norm(x0 - p, axis=1))) for p in q[:4]] for q in pts])
         queries[kind] = (ids, truth)
     involved = np.unique(np.concatenate([q[0].ravel() for q in queries.values()]))
-    if cfg["funnel_crop"]:
+    if crop:
         # the simulator cannot run all-pairs over 9450 particles: keep a neighbourhood of the queries
-        near = np.min(np.linalg.norm(x0[:, None, :] - x0[None, involved, :], axis=2), axis=1) <= cfg["funnel_crop"]
+        near = np.min(np.linalg.norm(x0[:, None, :] - x0[None, involved, :], axis=2), axis=1) <= crop
         keep = np.flatnonzero(near)
     else:
         keep = np.arange(len(x0))
@@ -296,25 +298,26 @@ def section_real_frames(cfg):
     remap[keep] = np.arange(len(keep))
     exclude = edges[np.all(remap[edges] >= 0, axis=1)]
     records = []
-    runs = [(s, f) for s in ("global", "local") for f in cfg["funnel_factors"]]
-    for scheme, factor in tqdm(runs, desc="real frames"):
-        # global: one R = factor x the median edge; local: R_i = factor x particle i's mean incident edge
-        radius = factor * median_l if scheme == "global" else factor * mean_l[keep]
-        res = kernels.detect(x0[keep], x1[keep], radius, exclude=remap[exclude])
-        joined = set(map(tuple, keep[res.pairs].tolist()))
-        vf_ids, vf_truth = queries["vf"]
-        ee_ids, ee_truth = queries["ee"]
-        vf_hit = np.array([joins(joined, [q[0]], q[1:]) for q in vf_ids])
-        ee_hit = np.array([joins(joined, q[:2], q[2:]) for q in ee_ids])
-        records.append({"scheme": scheme, "R_over_L": factor,
-                        "radius": float(np.median(radius)),
-                        "vf_caught": int((vf_hit & vf_truth).sum()), "vf_true": int(vf_truth.sum()),
-                        "ee_caught": int((ee_hit & ee_truth).sum()), "ee_true": int(ee_truth.sum()),
-                        "recall": float(((vf_hit & vf_truth).sum() + (ee_hit & ee_truth).sum())
-                                        / (vf_truth.sum() + ee_truth.sum())),
-                        "flagged_non_colliding_queries": int((vf_hit & ~vf_truth).sum() + (ee_hit & ~ee_truth).sum())})
-    # what a *local* radius would need: per query, the radius (relative to the query's local edge length)
-    # (pairs joined by a mesh edge are excluded from detection, so they cannot catch anything)
+    for scheme in ("global", "local"):
+        for factor in factors:
+            # global: one R = factor x the median edge; local: R_i = factor x particle i's mean incident edge
+            radius = factor * median_l if scheme == "global" else factor * mean_l[keep]
+            res = kernels.detect(x0[keep], x1[keep], radius, exclude=remap[exclude])
+            joined = set(map(tuple, keep[res.pairs].tolist()))
+            vf_ids, vf_truth = queries["vf"]
+            ee_ids, ee_truth = queries["ee"]
+            vf_hit = np.array([bool(_pairs_between([q[0]], q[1:]) & joined) for q in vf_ids.tolist()])
+            ee_hit = np.array([bool(_pairs_between(q[:2], q[2:]) & joined) for q in ee_ids.tolist()])
+            caught = int((vf_hit & vf_truth).sum() + (ee_hit & ee_truth).sum())
+            records.append({"scheme": scheme, "R_over_L": factor, "radius": float(np.median(radius)),
+                            "vf_caught": int((vf_hit & vf_truth).sum()), "vf_true": int(vf_truth.sum()),
+                            "ee_caught": int((ee_hit & ee_truth).sum()), "ee_true": int(ee_truth.sum()),
+                            "recall": caught / int(vf_truth.sum() + ee_truth.sum()),
+                            "flagged_non_colliding_queries": int((vf_hit & ~vf_truth).sum()
+                                                                 + (ee_hit & ~ee_truth).sum())})
+            _tick(tick)
+    # what a *local* radius would need: per true collision, half the closest approach of its particles over
+    # the local edge length (pairs joined by a mesh edge are excluded from detection, so they catch nothing)
     edge_set = set(map(tuple, np.sort(edges, axis=1).tolist()))
     spans, only_neighbours = [], 0
     for kind in ("vf", "ee"):
@@ -327,235 +330,611 @@ def section_real_frames(cfg):
                 only_neighbours += 1
                 continue
             spans.append(min(d) / 2 / max(local_l[list(a) + list(b)].max(), 1e-12))
+    n_queries = {k: int(len(v[1])) for k, v in queries.items()}
     return {"median_edge_length": median_l, "edge_length_range": [float(edge_len.min()), float(edge_len.max())],
-            "particles_used": int(len(keep)), "records": records,
+            "particles_used": int(len(keep)), "records": records, "queries": n_queries,
             "needed_R_over_local_L_quantiles": [float(v) for v in np.quantile(spans, [0.5, 0.9, 1.0])],
             "collisions_joining_only_mesh_neighbours": only_neighbours}
 
 
-# ------------------------------------------------------------- the report -----------------------------------
+# ---------------------------------------------------------------- running them ------------------------------
 
-def configs(quick: bool, simulator: bool):
-    if not simulator and not quick:
-        return dict(fcl_n=4000, fcl_near=200,
-                    truth_scenes=[("curtain", dict(nx=60, ny=50), 20), ("drape", dict(nx=16, ny=24), 40),
-                                  ("twist", dict(nx=40, ny=10), 60)],
-                    truth_radii=[0.2, 0.25, 0.3, CLAIMED, 0.4, 0.45, 0.5],
-                    sweep_scenes=[("drape-staggered", "drape", dict(nx=16, ny=24, stagger=True), 60),
-                                  ("drape", "drape", dict(nx=16, ny=24), 60),
-                                  ("twist", "twist", dict(nx=40, ny=10), 120)],
-                    sweep_radii=list(np.round(np.arange(0.2, 0.5501, 0.025), 3)),
-                    timing_sizes=[1000, 2000, 4000, 8000, 16000, 24000], funnel_crop=None,
-                    funnel_factors=[0.1, 0.2, 0.3, 0.4, 0.5, 1.0])
-    if quick:
-        return dict(fcl_n=120, fcl_near=20, truth_scenes=[("drape", dict(nx=4, ny=10, dt=1 / 200), 18)],
-                    truth_radii=[0.25, CLAIMED, 0.45],
-                    sweep_scenes=[("drape-staggered", "drape", dict(nx=4, ny=10, dt=1 / 200, stagger=True), 18)],
-                    sweep_radii=[0.25, 0.5], timing_sizes=[30, 60], funnel_crop=0.006,
-                    funnel_factors=[0.2, 0.4])
-    return dict(fcl_n=300, fcl_near=40,
-                truth_scenes=[("drape", dict(nx=5, ny=10, dt=1 / 200), 20), ("twist", dict(nx=10, ny=4), 15),
-                              ("curtain", dict(nx=8, ny=6), 6)],
-                truth_radii=[0.25, 0.3, CLAIMED, 0.4, 0.5],
-                sweep_scenes=[("drape-staggered", "drape", dict(nx=5, ny=10, dt=1 / 200, stagger=True), 22),
-                              ("drape", "drape", dict(nx=5, ny=10, dt=1 / 200), 22)],
-                sweep_radii=[0.2, 0.25, 0.3, 0.35, 0.4, 0.45, 0.5, 0.55], timing_sizes=[40, 80, 160],
-                funnel_crop=0.01, funnel_factors=[0.1, 0.2, 0.3, 0.4, 0.5])
+@dataclass
+class Task:
+    key: tuple
+    fn: object
+    kwargs: dict
+    est_s: float  # from the configuration's costs: orders the work and drives the progress bar
+    units: int = 1  # how many tick()s the task reports when it runs in this process
+    result: object = field(default=None, repr=False)
 
 
-def md_table(rows, cols):
-    head = "| " + " | ".join(cols) + " |\n| " + " | ".join("---" for _ in cols) + " |\n"
-    fmt = lambda v: f"{v:.4g}" if isinstance(v, float) else str(v)  # noqa: E731
-    return head + "".join("| " + " | ".join(fmt(r.get(c, "")) for c in cols) + " |\n" for r in rows)
+def build_tasks(cfg: rc.ReportConfig, seed: int, timing_in_pool: bool) -> list[Task]:
+    c = cfg.costs
+    tasks = [Task(("fcl",), fcl_task, dict(n=cfg.fcl_n, near=cfg.fcl_near, seed=seed),
+                  (2 * c.detect(cfg.fcl_n) + 2.0 * cfg.fcl_n) / 1e3)]
+    tasks += [Task(("worst", case), worst_case_task, dict(case=case, iters=cfg.bisection_iters),
+                   cfg.bisection_iters * c.detect(4) / 1e3)
+              for case in ("edge_edge", "vertex_face", "hypotenuse_edge_edge")]
+    tasks += [Task(("truth", run.label), truth_task, dict(run=run, radii=cfg.truth_radii),
+                   rc.truth_run_ms(cfg, run) / 1e3, run.steps * (1 + len(cfg.truth_radii)))
+              for run in cfg.truth_scenes]
+    tasks += [Task(("sweep", run.label, r), sweep_task, dict(run=run, r_over_l=r), rc.sweep_run_ms(cfg, run) / 1e3,
+                   run.steps) for run in cfg.sweep_scenes for r in cfg.sweep_radii]
+    tasks.append(Task(("work",), work_task, dict(sizes=cfg.work_sizes), 4 * c.detect(max(cfg.work_sizes)) / 1e3,
+                      len(cfg.work_sizes)))
+    tasks.append(Task(("real",), real_frames_task, dict(crop=cfg.funnel_crop, factors=cfg.funnel_factors),
+                      (2 * len(cfg.funnel_factors) * c.detect(9450 if cfg.funnel_crop is None else 250) + 5000) / 1e3,
+                      2 * len(cfg.funnel_factors)))
+    if timing_in_pool:
+        tasks.append(timing_task_of(cfg))
+    return sorted(tasks, key=lambda t: -t.est_s)  # longest first: the workers finish together
+
+
+def timing_task_of(cfg: rc.ReportConfig) -> Task:
+    est = rc.timing_ms(cfg) / 1e3
+    return Task(("timing",), timing_task, dict(sizes=cfg.timing_sizes, repeats=cfg.timing_repeats,
+                                               triangles_up_to=cfg.triangles_up_to), est)
+
+
+def _quiet_worker():
+    import warnings
+
+    warnings.filterwarnings("ignore")  # the simulator's per-launch warnings would drown the progress bar
+
+
+def run_tasks(tasks: list[Task], jobs: int, on_done=None) -> None:
+    """Run every task, in this process (jobs = 1) or in ``jobs`` worker processes, with one progress bar whose
+    remaining time comes from the tasks' estimated costs; ``on_done(task)`` after each one finishes."""
+    from tqdm import tqdm
+
+    total = sum(t.est_s for t in tasks)
+    bar = tqdm(total=total, desc="report", unit="s of work", mininterval=1.0, smoothing=0.1,
+               bar_format="{desc}{percentage:3.0f}%|{bar}| {n:.0f}/{total:.0f} estimated s [{elapsed}<{remaining}]")
+    try:
+        if jobs <= 1:
+            for t in tasks:
+                bar.set_description(f"report: {' '.join(map(str, t.key[:2]))}")
+                step = t.est_s / max(t.units, 1)
+                done = [0.0]
+
+                def tick(k=1, step=step, done=done):
+                    done[0] += k * step
+                    bar.update(k * step)
+                t.result = t.fn(**t.kwargs, tick=tick)
+                bar.update(max(0.0, t.est_s - done[0]))
+                if on_done:
+                    on_done(t)
+            return
+        import multiprocessing
+        from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+
+        # tqdm reads TQDM_DISABLE when a process imports it: the workers (spawned on demand, while this is set)
+        # draw no bars of their own, this process (which imported tqdm above) keeps its bar
+        os.environ["TQDM_DISABLE"] = "1"
+        try:
+            with ProcessPoolExecutor(max_workers=jobs, mp_context=multiprocessing.get_context("spawn"),
+                                     initializer=_quiet_worker) as pool:
+                pending = {pool.submit(t.fn, **t.kwargs): t for t in tasks}
+                while pending:
+                    done, _ = wait(pending, return_when=FIRST_COMPLETED)
+                    for fut in done:
+                        t = pending.pop(fut)
+                        t.result = fut.result()  # a failed task fails the run, with its traceback
+                        bar.update(t.est_s)
+                        bar.set_description(f"report ({len(pending)} tasks left)")
+                        if on_done:
+                            on_done(t)
+        finally:
+            del os.environ["TQDM_DISABLE"]
+    finally:
+        bar.close()
+
+
+# ---------------------------------------------------------------- the report ---------------------------------
+
+def parse_args(argv=None) -> argparse.Namespace:
+    ap = argparse.ArgumentParser(
+        prog="python -m validation.report", description=__doc__.split("\n\n")[0],
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog="configurations (sizes, steps, radii, per-step costs): validation/report_config.py\n"
+               f"  {', '.join(rc.CONFIGS)}; the default is 'gpu' on a CUDA GPU, 'simulator' without one\n"
+               "  (with --quick: their '-quick' versions)")
+    ap.add_argument("--quick", action="store_true",
+                    help="the smallest meaningful run (about a minute on 2 CPU cores in the simulator)")
+    ap.add_argument("--out", type=Path, default=DEFAULT_OUT,
+                    help="folder for report.md, report.json and the figures (default: out/report/, untracked; "
+                         "--out figures rewrites the committed reference report)")
+    ap.add_argument("--seed", type=int, default=DEFAULT_SEED,
+                    help=f"seed of the random cloud compared with FCL, the run's one random input (default {DEFAULT_SEED})")
+    ap.add_argument("--config", choices=tuple(rc.CONFIGS), default=None,
+                    help="run this configuration instead of the device's default")
+    ap.add_argument("--jobs", type=cli.positive_int, default=None,
+                    help="worker processes for the scenes, worst cases and frames (default: the CPU count, at most 8; "
+                         "1 runs everything in this process)")
+    ap.add_argument("--plan", action="store_true",
+                    help="print what the configuration runs and its estimated duration, then stop (runs nothing)")
+    args = ap.parse_args(argv)
+    if not args.plan:
+        cli.check_output_folder(ap, args.out)
+    return args
+
+
+def default_jobs() -> int:
+    return max(1, min(os.cpu_count() or 1, 8))
+
+
+def print_plan(cfg: rc.ReportConfig, jobs: int) -> None:
+    print(f"configuration '{cfg.name}' (validation/report_config.py), {jobs} worker process(es):")
+    for run in cfg.truth_scenes:
+        print(f"  triangle truth: {run.label} {run.size} (n = {run.n}), {run.steps} steps, R/L "
+              f"{[round(r, 4) for r in cfg.truth_radii]}")
+    for run in cfg.sweep_scenes:
+        print(f"  radius sweep:   {run.label} {run.size} (n = {run.n}), {run.steps} steps at each R/L of "
+              f"{[round(r, 4) for r in cfg.sweep_radii]}")
+    print(f"  Fig. 12 sizes {list(cfg.timing_sizes)}, {cfg.timing_repeats} repeats; FCL {cfg.fcl_n} particles")
+    print("estimated from the per-step costs in report_config.COSTS:")
+    for stage, s in rc.plan(cfg, jobs, timing_alone=not cfg.name.startswith("simulator")):
+        print(f"  {stage:<52} {s:6.0f} s")
+
+
+def git_commit() -> str:
+    try:
+        head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True)
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=ROOT,
+                               capture_output=True, text=True)
+    except OSError:
+        return "unknown"
+    commit = head.stdout.strip() or "unknown"
+    return commit + (" with uncommitted changes" if dirty.stdout.strip() else "")
+
+
+def stored_timings(simulator_run: dict | None) -> list[dict]:
+    """Fig. 12 sweeps: the stored GPU runs (figures/fig12_<device>.json), then this run's."""
+    out = []
+    for path in sorted(glob.glob(str(ROOT / "figures" / "fig12_*.json"))):
+        data = json.loads(Path(path).read_text())
+        if not data.get("simulator"):
+            data["source"] = f"stored run `{Path(path).relative_to(ROOT)}`"
+            out.append(data)
+    if simulator_run:
+        out.append(simulator_run)
+    return out
+
+
+def latest_gpu_timing(timing: list[dict]) -> dict | None:
+    gpu = [d for d in timing if not d["simulator"]]
+    this_run = [d for d in gpu if d["source"] == "this run"]
+    return (this_run or sorted(gpu, key=lambda d: d["date"]))[-1] if gpu else None
+
+
+def workload(records) -> dict | None:
+    """Candidates of the particles and of the triangles on the largest frame this run timed both on."""
+    both = sorted({r["n"] for r in records if r["method"] == "balanced"}
+                  & {r["n"] for r in records if r["method"] == "triangles"})
+    if not both:
+        return None
+    n = both[-1]
+    part = next(r for r in records if r["method"] == "balanced" and r["n"] == n)
+    tri = next(r for r in records if r["method"] == "triangles" and r["n"] == n)
+    return {"n": n, "candidates": part["candidates"], "triangle_candidates": tri["candidates"],
+            "faces": tri["primitives"]}
+
+
+def contact_rows(records, has_contact):
+    """(rows to show, scenes left out because they never touched themselves)."""
+    scenes = dict.fromkeys(r["scene"] for r in records)
+    silent = [s for s in scenes if not any(has_contact(r) for r in records if r["scene"] == s)]
+    return [r for r in records if r["scene"] not in silent], silent
+
+
+def compute_verdicts(rep: dict) -> list[V.Verdict]:
+    gpu = latest_gpu_timing(rep["timing"])
+    sweep, _ = contact_rows(rep["radius_sweep"], V.had_contact)
+    truth, _ = contact_rows(rep["triangle_truth"], lambda r: r["vf_true"] + r["ee_true"] > 0)
+    this_run = next((d for d in rep["timing"] if d["source"] == "this run"), None)
+    return ([V.fcl_agreement(rep["fcl"], S_FCL), V.fig9_threshold(rep["sqrt2_over_4"], S_SQRT2),
+             V.no_collision_missed(truth, S_TRUTH)]
+            + [V.table1_band(sweep, band, S_SWEEP) for band in V.TABLE1]
+            + [V.linear_time(gpu, S_TIMING), V.balanced_work(rep["work_per_thread"], gpu, S_TIMING),
+               V.particles_vs_triangles(workload(this_run["records"]) if this_run else None, gpu, S_TIMING)])
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--quick", action="store_true", help="smallest meaningful version (minutes on 2 CPU cores)")
-    ap.add_argument("--out", type=Path, default=ROOT / "figures")
-    ap.add_argument("--seed", type=int, default=None)
-    args = ap.parse_args(argv)
-    args.out.mkdir(parents=True, exist_ok=True)
-    seed = args.seed if args.seed is not None else int(np.random.SeedSequence().entropy % 2**32)
-    rng = np.random.default_rng(seed)
-    cfg = configs(args.quick, kernels.IS_SIMULATOR)
+    args = parse_args(argv)
+    jobs = args.jobs or default_jobs()
+    import kernels
+
+    if args.plan:
+        print_plan(rc.CONFIGS[args.config or rc.default_name(kernels.IS_SIMULATOR, args.quick)], jobs)
+        return
+
+    out = args.out
+    cfg = rc.CONFIGS[args.config or rc.default_name(kernels.IS_SIMULATOR, args.quick)]
     print(kernels.backend_description())
+    print_plan(cfg, jobs)
     t0 = time.time()
-    try:
-        commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True,
-                                text=True).stdout.strip() or "unknown"
-    except OSError:
-        commit = "unknown"
     run = {"date": datetime.datetime.now().isoformat(timespec="seconds"), "device": kernels.device_name(),
-           "simulator": kernels.IS_SIMULATOR, "quick": args.quick, "seed": seed, "commit": commit,
-           "python": platform.python_version(), "config": {k: str(v) for k, v in cfg.items()}}
-    report = {"run": run}
-    # report.json is rewritten after every section, so a run cut short keeps what it measured
-    save = lambda: (args.out / "report.json").write_text(json.dumps(report, indent=1, default=float))  # noqa
-    report["fcl"], toi_diffs = section_fcl(cfg, rng)
-    save()
-    report["sqrt2_over_4"] = section_sqrt2()
-    report["triangle_truth"] = section_triangle_truth(cfg)
-    save()
-    report["real_frames"] = section_real_frames(cfg)
-    save()
-    timing, figs = section_timing(cfg, args.out)
-    report["timing"] = [{k: v for k, v in d.items() if k != "records"} | {"records": d["records"]} for d in timing]
-    save()
-    report["radius_sweep"] = section_radius_sweep(cfg)
+           "simulator": kernels.IS_SIMULATOR, "config": cfg.name, "quick": args.quick, "seed": args.seed,
+           "jobs": jobs, "commit": git_commit(), "python": platform.python_version(),
+           "command": "python -m validation.report " + " ".join(sys.argv[1:] if argv is None else argv)}
+    report: dict = {"run": run}
+    timing_in_pool = kernels.IS_SIMULATOR  # a GPU's timings must not share the device with other work
+    tasks = build_tasks(cfg, args.seed, timing_in_pool)
+
+    def save(_task=None):  # report.json after every task, so a run cut short keeps what it measured
+        partial = {"run": run, "finished": [list(t.key) for t in tasks if t.result is not None]}
+        (out / "report.json").write_text(json.dumps(partial | collect(tasks, partial_ok=True), indent=1,
+                                                    default=float))
+    run_tasks(tasks, jobs, on_done=save)
+    if not timing_in_pool:
+        timing = timing_task_of(cfg)
+        run_tasks([timing], 1)
+        tasks.append(timing)
+    report |= collect(tasks)
+    sim = {"device": kernels.device_name(), "date": datetime.date.today().isoformat(),
+           "simulator": kernels.IS_SIMULATOR, "records": report.pop("timing_records"), "source": "this run"}
+    report["timing"] = stored_timings(sim)
+    for data in report["timing"]:
+        data["slopes"] = {m: V.loglog_slope(*_ns_ms(data["records"], m)) for m in _methods(data["records"])}
+    report["verdicts"] = [v.as_record() for v in compute_verdicts(report)]
     run["seconds"] = round(time.time() - t0, 1)
-
-    plt = _plt()
-    if toi_diffs:
-        fig, ax = plt.subplots(figsize=(5.5, 3.4))
-        ax.hist(np.asarray(toi_diffs) * 1e4, bins=30)
-        ax.set_xlabel("toi(ours) - toi(FCL)  [x 1e-4 of the step]")
-        ax.set_ylabel("pairs")
-        ax.set_title("Swept-sphere time of impact: particle kernels vs FCL", fontsize=9)
-        fig.savefig(args.out / "fcl_toi_diff.png", dpi=110, bbox_inches="tight")
-        plt.close(fig)
-    sweep = report["radius_sweep"]
-    fig, ax = plt.subplots(figsize=(6, 3.8))
-    for name in sorted({r["scene"] for r in sweep}):
-        rs = [r for r in sweep if r["scene"] == name]
-        ax.plot([r["R_over_L"] for r in rs], [r["penetrations"] for r in rs], "o-", label=f"{name}: penetrations")
-        if rs[0].get("layer_gap_over_L") is not None:
-            ax2 = ax.twinx()
-            ax2.plot([r["R_over_L"] for r in rs], [r["layer_gap_over_L"] for r in rs], "s--", color="C3",
-                     label=f"{name}: layer gap / L")
-            ax2.set_ylabel("gap between layers at rest / L (distortion)", color="C3")
-    for edge in (0.3, 0.4, 0.5):
-        ax.axvline(edge, color="gray", lw=0.8, ls=":")
-    ax.set_xlabel("R / L")
-    ax.set_ylabel("true triangle collisions (penetrations), all steps")
-    ax.set_title("Table 1 measured: penetrations and distortion against R/L (dotted: the paper's bands)", fontsize=8)
-    ax.legend(fontsize=7, loc="upper center")
-    fig.savefig(args.out / "radius_sweep.png", dpi=110, bbox_inches="tight")
-    plt.close(fig)
-
-    (args.out / "report.json").write_text(json.dumps(report, indent=1, default=float))
-    write_markdown(report, figs, args.out)
-    print(f"wrote {args.out / 'report.md'} and report.json in {run['seconds']} s")
+    figures = write_figures(report, out)
+    (out / "report.json").write_text(json.dumps(report, indent=1, default=float))
+    (out / "report.md").write_text(markdown(report, figures, out, cfg))
+    print(f"wrote {out / 'report.md'}, report.json and {len(figures)} figures in {run['seconds']} s")
 
 
-def bench_markdown(out: Path) -> list[str]:
-    """Section 5b: the stored GPU benchmark (``python -m validation.bench``), if one was run."""
-    from validation import bench
-
-    path = ROOT / "figures" / "bench.json"
-    if not path.exists():
-        return ["### Beyond the paper: the benchmark\n", "No GPU benchmark is stored (`figures/bench.json`); "
-                "run `python -m validation.bench` on a GPU.\n"]
-    data = json.loads(path.read_text())
-    s = ["### Beyond the paper: the benchmark (`python -m validation.bench`)\n"]
-    for device in dict.fromkeys(r["device"] for r in data["runs"]):
-        runs = [r for r in data["runs"] if r["device"] == device]
-        slug = re.sub(r"[^A-Za-z0-9]+", "_", device).strip("_")
-        png = ROOT / "figures" / f"bench_{slug}.png"
-        if png.exists() and out.resolve() != png.parent.resolve():
-            shutil.copy(png, out / png.name)
-        for run in runs:
-            s.append(f"Stored run: {device}, {run['date']} (source `figures/bench.json`), "
-                     f"{' and '.join(run['scenes'])} frames with R = {run['radius_over_L']} L after "
-                     f"{run['settle_steps']} steps, medians of {run['repeats']} runs.\n")
-        s.append(bench.summary(data, device) + "\n")
-        s.append(bench.table([r for r in data["records"] if r["device"] == device]) + "\n")
-        s.append(f"\n![benchmark]({png.name})\n\n*Figure: left, time per frame against n on {device} "
-                 "(device_ms: inputs on the GPU, results left there; dashed: peers); right, the stages at the "
-                 "size nearest 24K (CUDA-event medians).*\n")
-        skipped = [k for run in runs for k in run["skipped"]]
-        if skipped:
-            s.append("Skipped: " + "; ".join(f"{k.get('method') or k.get('peer')} at n = {k['n']} ({k['why']})"
-                                             for k in skipped) + ".\n")
-    return s
+def _methods(records):
+    return sorted({r["method"] for r in records})
 
 
-def write_markdown(rep, figs, out: Path):
-    run, f = rep["run"], rep["fcl"]
-    where = ("the CUDA SIMULATOR on the CPU at reduced sizes (no GPU was used; timings are not GPU timings)"
+def _ns_ms(records, method):
+    rs = sorted((r for r in records if r["method"] == method), key=lambda r: r["n"])
+    return [r["n"] for r in rs], [V.frame_ms(r) for r in rs]
+
+
+def collect(tasks: list[Task], partial_ok: bool = False) -> dict:
+    """The sections' numbers from the finished tasks."""
+    res = {t.key: t.result for t in tasks if t.result is not None}
+    out = {}
+    if ("fcl",) in res:
+        out["fcl"], out["fcl_toi_diffs"] = res[("fcl",)]
+    worst = {k[1]: v for k, v in res.items() if k[0] == "worst"}
+    if len(worst) == 3 or not partial_ok:
+        out["sqrt2_over_4"] = {**worst, "claimed": round(V.CLAIMED, 4)}
+    out["triangle_truth"] = [r for t in tasks if t.key[0] == "truth" and t.result for r in t.result]
+    out["radius_sweep"] = sorted((t.result for t in tasks if t.key[0] == "sweep" and t.result),
+                                 key=lambda r: (r["scene"], r["R_over_L"]))
+    if ("work",) in res:
+        out["work_per_thread"] = res[("work",)]
+    if ("real",) in res:
+        out["real_frames"] = res[("real",)]
+    if ("timing",) in res:
+        out["timing_records"] = res[("timing",)]
+    return out
+
+
+# ---------------------------------------------------------------- figures and text --------------------------
+
+def write_figures(rep: dict, out: Path) -> dict:
+    from validation import report_figures as rf
+
+    figs = {}
+    if rep.get("fcl_toi_diffs"):
+        figs["fcl"] = rf.save(rf.toi_diff_figure(rep["fcl_toi_diffs"]), out / "fcl_toi_diff.png").name
+    sweep, _ = contact_rows(rep["radius_sweep"], V.had_contact)
+    if sweep:
+        figs["sweep"] = rf.save(rf.radius_sweep_figure(sweep), out / "radius_sweep.png").name
+    for k, data in enumerate(rep["timing"]):
+        name = "fig12_this_run.png" if data["source"] == "this run" else f"fig12_{_slug(data['device'])}_stored.png"
+        figs[("timing", k)] = rf.save(rf.timing_figure(data), out / name).name
+    return figs
+
+
+def md_table(rows, cols, headers=None) -> str:
+    headers = headers or cols
+    head = "| " + " | ".join(headers) + " |\n| " + " | ".join("---" for _ in cols) + " |\n"
+    fmt = lambda v: f"{v:.4g}" if isinstance(v, float) else "-" if v is None else str(v)  # noqa: E731
+    return head + "".join("| " + " | ".join(fmt(r.get(c)) for c in cols) + " |\n" for r in rows)
+
+
+def verdict_table(verdicts) -> str:
+    rows = [{"claim": v["claim"], "measured": v["measured"], "verdict": f"**{v['verdict']}**",
+             "section": link(v["section"])} for v in verdicts]
+    return md_table(rows, ["claim", "measured", "verdict", "section"],
+                    ["claim of the paper", "what this run measured", "verdict", "section"])
+
+
+def _sentences(verdicts, section) -> list[str]:
+    return [V.Verdict(**v).sentence() + "\n" for v in verdicts if v["section"] == section]
+
+
+def markdown(rep: dict, figs: dict, out: Path, cfg: rc.ReportConfig) -> str:
+    run = rep["run"]
+    where = ("the CUDA SIMULATOR on the CPU at reduced sizes (no GPU was used; its timings are not GPU timings)"
              if run["simulator"] else f"the GPU {run['device']}")
-    s = [f"# Validation report: particle-based self-collision detection (Ji & Liu 2011)\n",
-         f"**Run:** {run['date']}, commit `{run['commit']}`, seed {run['seed']}, {'quick' if run['quick'] else 'full'} "
-         f"mode, on {where}; {run.get('seconds', '?')} s. Every number below comes from this run unless a table "
-         "names another source.\n"]
-    s.append("## 1. Agreement with FCL continuous collision (swept spheres)\n")
-    s.append(f"Every AABB candidate of a random cloud, plus {run['config']['fcl_near']} "
-             f"constructed near misses/near hits at 2R(1 +- 1e-3), was sent to FCL (two `fcl.Sphere`, translation, "
-             "conservative advancement). "
-             f"Compared {f['compared']}, agree {f['agree']}, misses {f['misses']} (FCL hit, we did not), extras "
-             f"{f['extras']}; max |toi difference| {f['max_toi_diff']:.2e}; unexplained disagreements: "
-             f"**{f['unexplained']}**. FCL stops conservative advancement at a fixed 1e-4 tolerance, so its times "
-             "are early by up to about 1e-4 of the step; it reports a contact exactly at t = 1 as no collision.\n")
+    verdicts = rep["verdicts"]
+    counts = {k: sum(v["verdict"] == k for v in verdicts) for k in V.VERDICTS}
+    s = ["# Validation report: particle-based self-collision detection (Ji & Liu 2011)\n",
+         f"**Run:** {run['date']}, commit `{run['commit']}`, configuration `{run['config']}` "
+         f"(`validation/report_config.py`), seed {run['seed']}, on {where}; {run['seconds']} s with "
+         f"{run['jobs']} worker process(es). Command: `{run['command'].strip()}`. Every number below comes from "
+         "this run unless a table or figure names a stored run.\n",
+         f"## {S_VERDICTS}\n",
+         f"{len(verdicts)} claims: " + ", ".join(f"{counts[k]} {k}" for k in V.VERDICTS if counts[k]) + ".\n",
+         verdict_table(verdicts)]
+
+    f = rep["fcl"]
+    s.append(f"## {S_FCL}\n")
+    s.append(f"Every AABB candidate of a random cloud (seed {run['seed']}), plus {f['near_pairs']} pairs built to "
+             "pass each other at 2R(1 +- 1e-3), went to FCL (two `fcl.Sphere`, translation, conservative "
+             "advancement). FCL stops conservative advancement at a fixed 1e-4 tolerance, so its times are early "
+             "by up to about 1e-4 of the step, and it reports a contact exactly at t = 1 as no collision.\n")
+    s.append(md_table([f], ["compared", "agree", "misses", "extras", "unexplained", "max_toi_diff"],
+                      ["pairs compared", "agree", "FCL hit, we did not", "we hit, FCL did not", "unexplained",
+                       "largest toi difference"]))
     if f["explained"]:
-        s.append(md_table(f["explained"], ["pair", "fcl", "ours", "why"]))
-    s.append("\n![toi differences](fcl_toi_diff.png)\n\n*Figure: time of impact, ours minus FCL, over the pairs both "
-             "report (units of 1e-4 of the step).*\n")
+        s.append("\nThe differences, each with its reason:\n\n" + md_table(f["explained"], ["pair", "fcl", "ours", "why"]))
+    if "fcl" in figs:
+        s.append(f"\n![toi differences]({figs['fcl']})\n\n*Figure: time of impact, ours minus FCL's, over the "
+                 "pairs both report, in units of FCL's 1e-4 tolerance.*\n")
+    s += _sentences(verdicts, S_FCL)
+
     q = rep["sqrt2_over_4"]
-    s.append("## 2. The sqrt(2)/4 claim (Fig. 9)\n")
-    s.append(f"Orthogonal worst cases on a grid of spacing L, solved for the smallest R/L at which the particle "
-             f"spheres meet (bisection on `kernels.detect`): edge-edge **{q['edge_edge']:.4f}**, vertex-face "
-             f"**{q['vertex_face']:.4f}**, claimed {q['claimed']}. In both cases the nearest particles are L/sqrt(2) "
-             "apart at the crossing, so 2R >= L/sqrt(2): the claim holds, and is tight.\n")
-    s.append("## 3. Triangle truth: what the particles catch\n")
-    s.append("Scenes run *without* response so that the cloth really passes through itself; true vertex-face (VF) and "
-             "edge-edge (EE) collisions from the exact ground truth (ipctk Tight Inclusion at 1e-8, which matches all "
-             "355 exact answers of the cloth-funnel queries). A VF (v, f) is caught if a reported pair joins v to a "
-             "vertex of f; an EE if a pair joins an endpoint of each edge. False alarms: reported pairs that join no "
-             "two sides of any true collision (a strict measure: near-contacts the paper counts as collisions on "
-             "purpose, Fig. 10, land here).\n")
-    s.append(md_table(rep["triangle_truth"], ["scene", "n", "steps", "R_over_L", "vf_true", "vf_caught", "ee_true",
-                                              "ee_caught", "recall", "reported", "false_alarms"]))
-    s.append("## 4. Table 1 measured: the radius sweep\n")
-    rows = [dict(r, paper_band=paper_band(r["R_over_L"])) for r in rep["radius_sweep"]]
-    s.append("Scenes simulated *with* response at each R/L. Penetrations: true triangle collisions during the steps "
-             "(the cloth crossing itself although the particles were kept apart); fell_through: particles of the "
-             "drape's falling layer that end below the table layer (of over_table above it). In `drape-staggered` "
-             "the falling particles land on the centres of the table's quads, the worst case of Fig. 9; in `drape` "
-             "each lands on a particle. Distortion: the median height of the falling layer above the table at the "
-             "end, over L (the spheres hold layers 2R apart where real cloth lies at ~0 thickness), and the maximum "
-             "structural strain.\n")
-    s.append(md_table(rows, ["scene", "R_over_L", "paper_band", "penetrations", "fell_through", "over_table",
-                             "false_alarms", "layer_gap_over_L", "max_strain"]))
-    s.append(sweep_verdict(rep["radius_sweep"]))
-    s.append("\n![radius sweep](radius_sweep.png)\n\n*Figure: penetrations (left axis) and the artificial layer gap "
-             "(right axis) against R/L; dotted lines are the paper's band edges 0.3, 0.4, 0.5.*\n")
-    s.append("## 5. Timing (Fig. 12)\n")
-    for name, data in figs:
-        kind = "simulator (CPU, not GPU times)" if data["simulator"] else "GPU"
-        s.append(f"![timing]({name})\n\n*Figure: detection time per frame against n, {data['device']} ({kind}), "
-                 f"{data['date']}, source: {data['source']}. Slopes of the log-log fit: "
-                 + ", ".join(f"{k} {v:.2f}" for k, v in data["slopes"].items()) + ".*\n")
-    for name, data in figs:
-        if not data["simulator"]:
-            ns = sorted({r["n"] for r in data["records"]})
-            s.append(f"On {data['device']} over n = {ns[0]}..{ns[-1]}, the count pass alone has log-log slope "
-                     + ", ".join(f"{k} {v:.2f}" for k, v in data["count_slopes"].items())
-                     + ". All-pairs passes do n(n-1)/2 tests, so a slope of 2 is where they end up once every lane "
-                     "of the GPU is busy; a slope near 1 or below means the chip still has idle lanes (or fixed "
-                     "launch and transfer costs dominate), which is the regime in which the paper's 'linear time' "
-                     "holds.\n")
-    s.extend(bench_markdown(out))
+    s.append(f"## {S_SQRT2}\n")
+    s.append("The orthogonal worst cases on a grid of spacing L, solved for the smallest R/L at which the particle "
+             "spheres meet (bisection on `kernels.detect`, only the colliding elements' own four particles "
+             "present):\n")
+    s.append(md_table([{"case": "edge-edge (Fig. 9a): grid edges crossing at their midpoints", "R": q["edge_edge"]},
+                       {"case": "vertex-face (Fig. 9b): a vertex through a triangle's hypotenuse midpoint",
+                        "R": q["vertex_face"]},
+                       {"case": "two hypotenuses (length sqrt(2) L) crossing at their midpoints",
+                        "R": q["hypotenuse_edge_edge"]}], ["case", "R"], ["worst case", "smallest catching R/L"]))
+    s.append(f"\nClaimed: sqrt(2)/4 = {q['claimed']}. In the first two the nearest particles are L/sqrt(2) apart at "
+             "the crossing. The third is a case Fig. 9 does not draw: the shorter-diagonal split makes hypotenuses "
+             "of length sqrt(2) L, whose own endpoints are L apart when two of them cross, so they need R = L/2; in "
+             "a mesh that crossing point is a cell's centre, L/sqrt(2) from the cell's other two corners, so "
+             "neighbouring particles can catch it from sqrt(2)/4 on. Section 3 counts both ways on real "
+             "cloth.\n")
+    s += _sentences(verdicts, S_SQRT2)
+
+    s.append(f"## {S_TRUTH}\n")
+    truth, silent = contact_rows(rep["triangle_truth"], lambda r: r["vf_true"] + r["ee_true"] > 0)
+    s.append("Scenes run *without* response, so that the cloth really passes through itself; the true vertex-face "
+             "(VF) and edge-edge (EE) collisions of every step come from the exact ground truth (ipctk Tight "
+             "Inclusion at 1e-8, which matches all 355 exact answers of the cloth-funnel queries). *Spring-joined*: "
+             "collisions between elements some of whose particles a spring joins; the method never reports spring "
+             "partners, so it cannot see these by design (tight folds). Of the others, *own* counts those a reported "
+             "pair catches between the colliding elements' own particles (Fig. 9's argument), *1-ring* those it "
+             "catches between their mesh neighbourhoods (the patches the spheres stand for, where a response "
+             "acts). *False alarms*: reported pairs that join the neighbourhoods of no true collision (Fig. 10's "
+             "false positives, which the paper treats as collisions on purpose).\n")
+    s.append(md_table(truth, ["scene", "n", "steps", "R_over_L", "vf_true", "ee_true", "spring_joined", "far_true",
+                              "far_caught_own", "far_caught_patch", "reported", "false_alarms"],
+                      ["scene", "n", "steps", "R/L", "true VF", "true EE", "spring-joined", "the others",
+                       "caught: own", "caught: 1-ring", "reported pairs", "false alarms"]))
+    if silent:
+        s.append(f"\nLeft out: {', '.join(silent)} never crossed itself in its steps at this size.\n")
+    s.append("\n" + truth_summary(truth) + "\n")
+    s += _sentences(verdicts, S_TRUTH)
+
+    s.append(f"## {S_SWEEP}\n")
+    sweep, silent = contact_rows(rep["radius_sweep"], V.had_contact)
+    rows = [dict(r, band=V.paper_band(r["R_over_L"]).effect) for r in sweep]
+    s.append("Scenes simulated *with* response at each R/L. *Penetrations*: true triangle collisions during the "
+             "run (the cloth crossing itself although the particles were kept apart); *detected pairs*: what "
+             "detection reported over the run (the contact the response handled); *fell through*: particles of "
+             "the drape's falling layer that end below the table layer (of *over table* above it). In "
+             "`drape-staggered` the falling particles land on the centres of the table's quads, the worst case of "
+             "Fig. 9; in `drape` each lands on a particle. *Distortion*: the median height of the falling layer "
+             "above the table at the end, over L (the spheres hold layers about 2R apart where real cloth lies at "
+             "about 0), and the largest structural strain. The paper's distortion is visual; the gap is the "
+             "measurable part of it.\n")
+    s.append(md_table(rows, ["scene", "n", "steps", "R_over_L", "band", "penetrations", "detected_pairs",
+                             "fell_through", "over_table", "layer_gap_over_L", "max_strain"],
+                      ["scene", "n", "steps", "R/L", "paper's band", "penetrations", "detected pairs",
+                       "fell through", "over table", "layer gap / L", "max strain"]))
+    notes = [cfg.sweep_left_out] if cfg.sweep_left_out else []
+    if silent:
+        notes.append(f"{', '.join(silent)} never touched itself in its steps at this size, so it is left out.")
+    if notes:
+        s.append("\n" + " ".join(notes) + "\n")
+    clean = [(sc, V.first_clean_radius(sweep, sc)) for sc in dict.fromkeys(r["scene"] for r in sweep)]
+    s.append("\nFree of penetration from: " + "; ".join(
+        f"{sc} R/L = {r:.3g}" if r is not None else f"{sc} never, up to R/L = "
+        f"{max(x['R_over_L'] for x in sweep if x['scene'] == sc):.3g}" for sc, r in clean)
+        + f" (sqrt(2)/4 = {V.CLAIMED:.3f}; the paper's 'good' band starts at 0.3).\n")
+    if "sweep" in figs:
+        s.append(f"\n![radius sweep]({figs['sweep']})\n\n*Figure: left, penetrations against R/L (response on; "
+                 "symmetric log scale, 0 at the bottom); right, the resting gap between the drape's layers against "
+                 "2R/L; dotted: the paper's band edges, dashed: sqrt(2)/4.*\n")
+    s.append("\n")
+    s += _sentences(verdicts, S_SWEEP)
+
+    s.append(f"## {S_TIMING}\n")
+    for k, data in enumerate(rep["timing"]):
+        kind = "CPU times, not GPU times" if data["simulator"] else "GPU"
+        s.append(f"![timing]({figs[('timing', k)]})\n\n*Figure: detection time per frame against n, {data['device']} "
+                 f"({kind}), {data['date']}, source: {data['source']}; Fig. 12's folded sheet, R = 0.4 L. Log-log "
+                 "slopes: " + ", ".join(f"{m} {v:.2f}" for m, v in data["slopes"].items()) + ".*\n")
+    w = rep["work_per_thread"]
+    s.append("Work per thread of the count pass, measured on the kernels (every box overlapping every other, so a "
+             "thread's count is the number of pairs it tested):\n")
+    s.append(md_table([{"n": r["n"], "pairs": r["pairs"], **{f"{m}_{k}": r[m][k] for m in ("unbalanced", "balanced")
+                                                             for k in ("max", "min", "total")}} for r in w],
+                      ["n", "pairs", "unbalanced_max", "unbalanced_min", "unbalanced_total", "balanced_max",
+                       "balanced_min", "balanced_total"],
+                      ["n", "pairs n(n-1)/2", "unbalanced: busiest thread", "idlest", "all tests",
+                       "balanced: busiest", "idlest", "all tests"]))
+    s.append("\nAll-pairs passes do n(n-1)/2 tests, so once every lane of a GPU is busy their time grows as n^2 "
+             "(slope 2); a slope near 1 or below means the chip still has idle lanes, or fixed launch costs "
+             "dominate, which is the regime of the paper's 'linear time'.\n\n")
+    s += _sentences(verdicts, S_TIMING)
+    s += bench_summary()
+
     r = rep["real_frames"]
-    s.append("## 6. Real frames (cloth-funnel, 9450 vertices)\n")
+    s.append(f"## {S_REAL}\n")
     if "skipped" in r:
         s.append(r["skipped"] + "\n")
     else:
+        nq = r["queries"]
+        n_true = r["records"][0]["vf_true"] + r["records"][0]["ee_true"]
         s.append(f"Edge lengths run from {r['edge_length_range'][0]:.2g} to {r['edge_length_range'][1]:.2g} (median "
                  f"{r['median_edge_length']:.4g}), so one global R is a compromise. Two ways of choosing R: "
                  "*global*, one R = (R/L) x the median edge length; *local*, each particle's R_i = (R/L) x the mean "
                  "length of its own edges (spheres i, j then touch at R_i + R_j). "
-                 f"{r['particles_used']} particles were used (when the simulator runs, the neighbourhood of the "
-                 "queries; column radius is the median R). Recall of the 27 + 107 exact collisions, and how many of "
-                 "the 221 near-contact queries that do *not* collide were flagged anyway:\n")
+                 f"{r['particles_used']} particles were used ({'the neighbourhood of the queries, for the simulator' if r['particles_used'] < 9450 else 'all of them'}; "
+                 f"column radius is the median R). Recall of the {n_true} exact collisions among the "
+                 f"{nq['vf']} + {nq['ee']} queries, and how many of the {nq['vf'] + nq['ee'] - n_true} queries that do "
+                 "*not* collide were flagged anyway:\n")
         s.append(md_table(r["records"], ["scheme", "R_over_L", "radius", "vf_caught", "vf_true", "ee_caught",
-                                         "ee_true", "recall", "flagged_non_colliding_queries"]))
-        qs = r["needed_R_over_local_L_quantiles"]
-        s.append(f"\nWhat a local radius would need: for each true collision, half the closest approach of its "
-                 f"particles (pairs not joined by a mesh edge) over the local (longest incident) edge length: median "
-                 f"{qs[0]:.3g}, 90% {qs[1]:.3g}, max {qs[2]:.3g}; where this exceeds 0.5 no R <= L/2 catches it. "
-                 f"{r['collisions_joining_only_mesh_neighbours']} true collisions join only particles that are mesh "
-                 "neighbours, which the particle method excludes (springs), so no radius catches them.\n")
-    (out / "report.md").write_text("\n".join(s))
+                                         "ee_true", "recall", "flagged_non_colliding_queries"],
+                          ["scheme", "R/L", "radius", "VF caught", "VF true", "EE caught", "EE true", "recall",
+                           "non-colliding flagged"]))
+        s.append("\n" + real_frames_summary(r) + "\n")
+    s.append(f"## {S_APPENDIX}\n")
+    s += bench_appendix(out)
+    return "\n".join(s)
+
+
+def truth_summary(truth) -> str:
+    """Section 3's closing numbers: how recall moves with R/L, per scene."""
+    parts = []
+    for scene in dict.fromkeys(r["scene"] for r in truth):
+        rs = sorted((r for r in truth if r["scene"] == scene), key=lambda r: r["R_over_L"])
+        lo, hi = rs[0], rs[-1]
+        parts.append(f"*{scene}*: own particles catch {lo['far_caught_own']} of {lo['far_true']} at R/L "
+                     f"{lo['R_over_L']:.3g} and {hi['far_caught_own']} at {hi['R_over_L']:.3g}, 1-ring "
+                     f"{lo['far_caught_patch']} and {hi['far_caught_patch']}; {lo['spring_joined']} of "
+                     f"{lo['vf_true'] + lo['ee_true']} collisions are spring-joined")
+    return "Measured: " + "; ".join(parts) + "."
+
+
+def real_frames_summary(r) -> str:
+    recs = r["records"]
+    best = {sch: max((x for x in recs if x["scheme"] == sch), key=lambda x: x["recall"]) for sch in ("global", "local")}
+    q = r["needed_R_over_local_L_quantiles"]
+    n_false = r["queries"]["vf"] + r["queries"]["ee"] - (recs[0]["vf_true"] + recs[0]["ee_true"])
+    text = ("**Result:** " + "; ".join(
+        f"a {sch} R catches at most {100 * b['recall']:.0f}% of the exact collisions (at R/L = {b['R_over_L']:g}), "
+        f"flagging {b['flagged_non_colliding_queries']} of the {n_false} non-colliding queries" for sch, b in best.items())
+        + f". Half the collisions need a local R/L (over the longest incident edge) above {q[0]:.3f}, the "
+        f"hardest {q[2]:.3f}")
+    text += (", beyond the paper's R <= L/2" if q[2] > 0.5 + 1e-3 else ", within the paper's R <= L/2")
+    if r["collisions_joining_only_mesh_neighbours"]:
+        text += (f"; {r['collisions_joining_only_mesh_neighbours']} join only mesh neighbours, which the method "
+                 "excludes")
+    return text + "."
+
+
+# ---------------------------------------------------------------- the stored benchmark ----------------------
+
+def _bench_data():
+    path = ROOT / "figures" / "bench.json"
+    return json.loads(path.read_text()) if path.exists() else None
+
+
+def _slug(device: str) -> str:
+    return re.sub(r"[^A-Za-z0-9]+", "_", device).strip("_")
+
+
+def bench_runs_line(runs, device: str) -> str:
+    """One sentence for a device's stored runs (several runs of one day in one line)."""
+    parts = []
+    for date in dict.fromkeys(r["date"] for r in runs):
+        day = [r for r in runs if r["date"] == date]
+        scenes = " and ".join(dict.fromkeys(s for r in day for s in r["scenes"]))
+        parts.append(f"{date} ({len(day)} run{'s' if len(day) > 1 else ''}: {scenes} frames)")
+    r = runs[-1]
+    return (f"Stored runs on {device}: {'; '.join(parts)}, R = {r['radius_over_L']} L after {r['settle_steps']} "
+            f"settling steps, medians of {r['repeats']} runs (source `figures/bench.json`).")
+
+
+def bench_summary_rows(recs) -> list[dict]:
+    """One row per frame: the best method and the peers a reader compares it with."""
+    rows = []
+    for scene in sorted({r["scene"] for r in recs}):
+        methods = [r for r in recs if r.get("method") and r["scene"] == scene]
+        for n in sorted({r["n"] for r in methods}):
+            at = [r for r in methods if r["n"] == n]
+            best = min(at, key=lambda r: r["device_ms"])
+            peer = lambda name: next((p["device_ms"] for p in recs if p.get("peer") == name and p["n"] == n  # noqa
+                                      and p["scene"] == scene and p.get("device_ms")), None)
+            eager = next((r["device_ms"] for r in at if r["method"] == "spatial-hash"), None)
+            rows.append({"frame": f"{scene} {n}", "candidates": at[0]["candidates"], "best": f"`{best['method']}`",
+                         "best_ms": best["device_ms"], "eager": eager, "warp": peer("warp"), "cupy": peer("cupy")})
+    return rows
+
+
+def skip_lines(skipped) -> list[str]:
+    """Each distinct reason once, with how many items it hit and which."""
+    groups: dict[str, dict[str, list]] = {}
+    for k in skipped:
+        who = k.get("method") or "peer " + k.get("peer", "?")
+        groups.setdefault(k["why"], {}).setdefault(who, []).append(k["n"])
+    lines = []
+    for why, items in sorted(groups.items(), key=lambda kv: -sum(len(v) for v in kv[1].values())):
+        hit = sum(len(v) for v in items.values())
+        lines.append(f"- {why}: {hit} item{'s' if hit > 1 else ''} ("
+                     + "; ".join(f"{who} at n = {', '.join(map(str, sorted(ns)))}" for who, ns in items.items()) + ")")
+    return lines
+
+
+def bench_summary() -> list[str]:
+    """Section 5b: a short table per device of the stored GPU benchmark; its full tables are in the appendix."""
+    data = _bench_data()
+    s = ["### Beyond the paper: the benchmark (`python -m validation.bench`)\n"]
+    if data is None:
+        return s + ["No GPU benchmark is stored (`figures/bench.json`); run `python -m validation.bench` on a GPU.\n"]
+    for device in dict.fromkeys(r["device"] for r in data["runs"]):
+        runs = [r for r in data["runs"] if r["device"] == device]
+        recs = [r for r in data["records"] if r["device"] == device]
+        s.append(bench_runs_line(runs, device) + " Times are device_ms: inputs on the GPU, results left there.\n")
+        s.append(md_table(bench_summary_rows(recs), ["frame", "candidates", "best", "best_ms", "eager", "warp", "cupy"],
+                          ["frame, n", "candidates", "fastest", "its ms", "eager `spatial-hash` ms",
+                           "Warp `HashGrid` ms", "CuPy brute force ms"]))
+        fractions = [r for r in recs if r.get("roofline_fraction")]
+        lines = []
+        if fractions:
+            top = max(fractions, key=lambda r: r["roofline_fraction"])
+            lines.append(f"the all-pairs count passes reach at most {100 * top['roofline_fraction']:.0f}% of the "
+                         f"measured AABB-test roofline (`{top['method']}`, {top['scene']} n = {top['n']})")
+        if "launch_cost" in runs[-1]:
+            lc = runs[-1]["launch_cost"]
+            lines.append(f"one launch from Python costs {lc['1_arg_us']:.0f} us with one array argument, "
+                         f"{lc['12_args_us']:.0f} us with twelve")
+        skipped = [k for r in runs for k in r["skipped"]]
+        if skipped:
+            lines.append(f"{len(skipped)} measurements were skipped for {len(skip_lines(skipped))} reasons "
+                         f"([appendix]({anchor(S_APPENDIX)}))")
+        if lines:
+            s.append("\nOn " + device + ": " + "; ".join(lines) + ".\n")
+    return s
+
+
+def bench_appendix(out: Path) -> list[str]:
+    from validation import bench
+
+    data = _bench_data()
+    if data is None:
+        return ["No stored benchmark.\n"]
+    s = []
+    for device in dict.fromkeys(r["device"] for r in data["runs"]):
+        runs = [r for r in data["runs"] if r["device"] == device]
+        png = ROOT / "figures" / f"bench_{_slug(device)}.png"
+        s.append(f"### {device}\n")
+        s.append(bench.summary(data, device) + "\n")
+        if png.exists():
+            if out.resolve() != png.parent.resolve():
+                shutil.copy(png, out / png.name)
+            s.append(f"\n![benchmark on {device}]({png.name})\n\n*Figure: left, time per frame against n on {device} "
+                     "(device_ms; dashed: peers); right, the stages at the size nearest 24K (CUDA-event medians).*\n")
+        s.append(bench.table([r for r in data["records"] if r["device"] == device]) + "\n")
+        skipped = [k for r in runs for k in r["skipped"]]
+        if skipped:
+            s.append("\nSkipped, each reason once:\n\n" + "\n".join(skip_lines(skipped)) + "\n")
+    return s
 
 
 if __name__ == "__main__":
