@@ -85,6 +85,7 @@ def fcl_toi(p0, p1, q0, q1, radius):
 def fcl_task(n: int, near: int, seed: int, tick=None):
     """Every AABB candidate of a random cloud, plus pairs built to pass at 2R (1 +- 1e-3), against FCL."""
     import kernels
+    from kernels import precision
     from kernels import reference as ref
 
     rng = np.random.default_rng(seed)
@@ -92,38 +93,43 @@ def fcl_task(n: int, near: int, seed: int, tick=None):
     x1 = x0 + rng.normal(0, 0.08, (n, 3))
     radius = 0.05
     res = kernels.detect(x0, x1, radius)
-    queries = [(i, j) for i, j in res.candidates]
+    # each query: the two particles' motions, our verdict and time, and our certified float32 bound for the pair
+    mag = precision.magnitudes(x0 - res.origin, x1 - res.origin, radius)
+    ours = {tuple(p): t for p, t in zip(res.pairs.tolist(), res.toi)}
+    queries = [(x0[i], x1[i], x0[j], x1[j], (i, j) in ours, ours.get((i, j)),
+                precision.contact_bound(mag[i], mag[j]), "candidate") for i, j in res.candidates.tolist()]
+    # near misses and near hits: pairs built to pass at 2R (1 +- 1e-3), each in a frame of its own (so that its
+    # float32 bound is its own size's, not that of a scene spread over all of them)
     for k in range(near):
         d = rng.normal(size=3)
         d /= np.linalg.norm(d)
         side = np.cross(d, rng.normal(size=3))
         side /= np.linalg.norm(side)
         closest = 2 * radius * (1 + (1e-3 if k % 2 else -1e-3))
-        p0 = np.array([5.0 + 3 * k, 0, 0]) - d
-        q0 = np.array([5.0 + 3 * k, 0, 0]) + closest * side
-        x0 = np.vstack([x0, p0, q0])
-        x1 = np.vstack([x1, p0 + 2 * d, q0])
-        queries.append((len(x0) - 2, len(x0) - 1))
-    res = kernels.detect(x0, x1, radius)
-    ours = {tuple(p): t for p, t in zip(res.pairs.tolist(), res.toi)}
+        p0, q0 = -d, closest * side
+        a0, a1 = np.stack([p0, q0]), np.stack([p0 + 2 * d, q0])
+        pair = kernels.detect(a0, a1, radius)
+        m = precision.magnitudes(a0 - pair.origin, a1 - pair.origin, radius)
+        queries.append((p0, p0 + 2 * d, q0, q0, len(pair.pairs) == 1, pair.toi[0] if len(pair.pairs) else None,
+                        precision.contact_bound(m[0], m[1]), "near"))
     rows = {"compared": 0, "agree": 0, "misses": 0, "extras": 0, "explained": [], "near_pairs": near}
     diffs = []
-    for i, j in queries:
-        key = (min(i, j), max(i, j))
-        hit_f, t_f = fcl_toi(x0[i], x1[i], x0[j], x1[j], radius)
-        hit_o = key in ours
+    for k, (p0, p1, q0, q1, hit_o, t_o, bound, kind) in enumerate(queries):
+        hit_f, t_f = fcl_toi(p0, p1, q0, q1, radius)
         rows["compared"] += 1
         if hit_f == hit_o:
             rows["agree"] += 1
             if hit_o:
-                diffs.append(ours[key] - t_f)
+                diffs.append(t_o - t_f)
             continue
-        dmin = float(ref.min_distance(x0[i], x1[i], x0[j], x1[j]))
-        why = ("contact only at t = 1 (FCL reports no collision there)" if hit_o and ours[key] > 1 - 1e-4
+        dmin = float(ref.min_distance(p0, p1, q0, q1))
+        why = ("contact only at t = 1 (FCL reports no collision there)" if hit_o and t_o > 1 - 1e-4
+               else f"closest approach {dmin:.9f} within our float32 bound {bound:.2g} of 2R = {2 * radius} (a "
+                    "certified extra)" if hit_o and dmin - 2 * radius <= bound
                else f"closest approach {dmin:.9f} within 1e-5 of 2R = {2 * radius}" if abs(dmin - 2 * radius) < 1e-5
                else "UNEXPLAINED")
         rows["misses" if hit_f else "extras"] += 1
-        rows["explained"].append({"pair": key, "fcl": hit_f, "ours": hit_o, "why": why})
+        rows["explained"].append({"query": k, "kind": kind, "fcl": hit_f, "ours": hit_o, "why": why})
     rows["max_toi_diff"] = float(np.max(np.abs(diffs))) if diffs else 0.0
     rows["toi_diff_quantiles"] = [float(q) for q in np.quantile(diffs, [0, 0.5, 1])] if diffs else []
     rows["unexplained"] = sum(e["why"] == "UNEXPLAINED" for e in rows["explained"])
@@ -675,7 +681,7 @@ def markdown(rep: dict, figs: dict, out: Path, cfg: rc.ReportConfig) -> str:
                       ["pairs compared", "agree", "FCL hit, we did not", "we hit, FCL did not", "unexplained",
                        "largest toi difference"]))
     if f["explained"]:
-        s.append("\nThe differences, each with its reason:\n\n" + md_table(f["explained"], ["pair", "fcl", "ours", "why"]))
+        s.append("\nThe differences, each with its reason:\n\n" + md_table(f["explained"], ["query", "kind", "fcl", "ours", "why"]))
     if "fcl" in figs:
         s.append(f"\n![toi differences]({figs['fcl']})\n\n*Figure: time of impact, ours minus FCL's, over the "
                  "pairs both report, in units of FCL's 1e-4 tolerance.*\n")
