@@ -52,8 +52,10 @@ def test_filter_changes_no_answer(rng):
         fast = gt.triangle_collisions(x0, x1, faces)
         full = gt.triangle_collisions(x0, x1, faces, prefilter=False)
         assert len(full.vf) > 10 and len(full.ee) > 10  # the scene really crosses itself
-        assert fast.vf.tolist() == full.vf.tolist() and fast.ee.tolist() == full.ee.tolist()
-        assert np.array_equal(fast.vf_toi, full.vf_toi) and np.array_equal(fast.ee_toi, full.ee_toi)
+        # ipctk's parallel broad phase hands candidates back in no fixed order: compare {pair: toi}
+        as_dict = lambda pairs, toi: dict(zip(map(tuple, pairs.tolist()), toi.tolist()))  # noqa: E731
+        assert as_dict(fast.vf, fast.vf_toi) == as_dict(full.vf, full.vf_toi)
+        assert as_dict(fast.ee, fast.ee_toi) == as_dict(full.ee, full.ee_toi)
 
 
 def test_a_filter_that_drops_too_much_is_caught(rng, monkeypatch):

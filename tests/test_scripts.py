@@ -66,6 +66,10 @@ REFUSED = [
     ("gpu_check", ["--radius-over-L", "0"], "--radius"), ("gpu_check", ["--out", "{file}"], "--out"),
     ("run_curtain", ["--steps", "0"], "--steps"), ("run_curtain", ["--nx", "1"], "--nx"),
     ("run_curtain", ["--radius-over-L", "2"], "--radius"), ("run_curtain", ["--out", "{file}"], "--out"),
+    ("fast_particle", ["--sizes", "0"], "--sizes"), ("fast_particle", ["--repeats", "0"], "--repeats"),
+    ("fast_particle", ["--out", "{file}"], "--out"),
+    ("profile_frame", ["--frames", "0"], "--frames"), ("profile_frame", ["--method", "bogus"], "--method"),
+    ("profile_frame", ["--out", "{file}"], "--out"),
     ("ptx_inner_loop", ["--bogus"], "unrecognized"),
     ("ptx_inner_loop", [], "NUMBA_ENABLE_CUDASIM=0"),  # the simulator is on here: said in one line, no traceback
 ]
@@ -82,5 +86,5 @@ def test_refuses_bad_arguments(module, args, says, tmp_path, capsys, monkeypatch
         main([a.replace("{file}", str(a_file)) for a in args])
     assert stop.value.code == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert err and "error:" in err[-1] and says in err[-1], err
+    assert err and "error:" in err[-1] and says in err[-1] and len(err[-1]) < 300, err
     assert sorted(p.name for p in tmp_path.iterdir()) == ["a_file"]

@@ -27,6 +27,7 @@ from numba import cuda
 import kernels
 from kernels.frame import centred_float32
 from kernels.frame_graph import DetectGraph
+from validation import cli
 from validation.checks import assert_matches_reference
 from validation.fig12 import sheet_of
 
@@ -104,12 +105,11 @@ def main(argv=None):
     ap.add_argument("--sizes", type=_positive_sizes, default=None,
                     help="comma-separated particle counts (default 24000,1000000 on a GPU, 200,600 in the simulator)")
     ap.add_argument("--move", type=_positive, default=1000.0, help="how far the one particle moves, in spring lengths")
-    ap.add_argument("--repeats", type=int, default=20, choices=range(1, 1001), metavar="N", help="timed runs per frame")
+    ap.add_argument("--repeats", type=cli.int_between(1, 1000), default=20, metavar="N", help="timed runs per frame")
     ap.add_argument("--no-check", action="store_true", help="skip the float64 check (it dominates at 1M on a CPU)")
     ap.add_argument("--out", type=Path, default=Path("out"), help="folder for fast_particle_<device>.json")
     args = ap.parse_args(argv)
-    if args.out.exists() and not args.out.is_dir():
-        ap.error(f"--out {args.out} exists and is not a folder")
+    cli.check_output_folder(ap, args.out)
     print(kernels.backend_description())
     sizes = args.sizes or ([200, 600] if kernels.IS_SIMULATOR else [24000, 1000000])
     records = []

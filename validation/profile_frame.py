@@ -26,6 +26,8 @@ from pathlib import Path
 
 import numpy as np
 
+from validation import cli
+
 UNITS = {"nsecond": 1e-3, "ns": 1e-3, "usecond": 1.0, "us": 1.0, "msecond": 1e3, "ms": 1e3, "second": 1e6}
 
 
@@ -89,7 +91,7 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sizes", type=_sizes, default=[24000, 1000000], help="comma-separated particle counts")
     ap.add_argument("--method", default="spatial-hash", help="a graphable method (kernels.GRAPH_METHODS)")
-    ap.add_argument("--frames", type=int, default=5, choices=range(1, 101), metavar="N", help="frames per size")
+    ap.add_argument("--frames", type=cli.int_between(1, 100), default=5, metavar="N", help="frames per size")
     ap.add_argument("--out", type=Path, default=Path("out"), help="folder for profile_<device>.json")
     ap.add_argument("--inner", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
@@ -99,6 +101,7 @@ def main(argv=None):
 
     if args.method not in kernels.GRAPH_METHODS:
         ap.error(f"--method must be one of {kernels.GRAPH_METHODS}, got {args.method!r}")
+    cli.check_output_folder(ap, args.out)
     if kernels.IS_SIMULATOR or shutil.which("ncu") is None:
         print("profile_frame needs a CUDA GPU and Nsight Compute's ncu on the PATH "
               f"({kernels.backend_description()}; ncu: {shutil.which('ncu')})", file=sys.stderr)
