@@ -38,6 +38,10 @@ def assert_readable(fig, n_axes: int):
         for leg in legends:
             assert not box.overlaps(leg.get_window_extent(renderer)), "a legend sits on the data"
     assert titles and len(set(titles)) == len(titles), f"duplicated titles {titles}"
+    page = fig.bbox
+    for text in ([fig._suptitle] if fig._suptitle else []) + [ax.title for ax in axes]:
+        box = text.get_window_extent(renderer)
+        assert box.x0 >= page.x0 - 1 and box.x1 <= page.x1 + 1, f"title {text.get_text()!r} runs off the figure"
 
 
 def a_sweep(layered=True):
@@ -59,7 +63,8 @@ def test_radius_sweep_figure(layered):
 def a_timing(simulator):
     recs = [{"method": m, "n": n, "stage_ms": {"total": k * n / 1e3 + 2, "upload": 0.5}}
             for k, m in enumerate(("balanced", "unbalanced", "triangles"), 1) for n in (1000, 4000, 16000)]
-    return {"device": "made-up GPU", "date": "today", "simulator": simulator, "records": recs}
+    device = "CUDA simulator (CPU)" if simulator else "NVIDIA H100 80GB HBM3"
+    return {"device": device, "date": "2026-12-14", "simulator": simulator, "records": recs}
 
 
 @pytest.mark.parametrize("simulator", [True, False])
@@ -72,7 +77,8 @@ def test_toi_diff_figure():
 
 
 def test_the_check_rejects_a_bad_figure():
-    """The checker fails a figure with an unlabelled line, a legend on the data, or a 10^k axis."""
+    """The checker fails a figure with an unlabelled line, a legend on the data, a 10^k axis, or a title
+    wider than the figure."""
     plt = rf.pyplot()
     fig, ax = plt.subplots()
     ax.plot([1, 2], [1, 2], label="a")
@@ -95,6 +101,14 @@ def test_the_check_rejects_a_bad_figure():
     ax.set_ylabel("y")
     fig.legend(loc="outside right upper")
     with pytest.raises(AssertionError, match="log axis labels"):
+        assert_readable(fig, 1)
+    fig, ax = plt.subplots(figsize=(3, 2), layout="constrained")
+    ax.plot([1, 2], [1, 2], label="a")
+    ax.set_xlabel("x")
+    ax.set_ylabel("y")
+    ax.set_title("a title far too long for a figure three inches wide, which runs off both of its sides")
+    fig.legend(loc="outside right upper")
+    with pytest.raises(AssertionError, match="runs off"):
         assert_readable(fig, 1)
 
 

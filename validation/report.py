@@ -565,7 +565,8 @@ def main(argv=None):
            "jobs": jobs, "commit": git_commit(), "python": platform.python_version(),
            "command": "python -m validation.report " + " ".join(sys.argv[1:] if argv is None else argv)}
     report: dict = {"run": run}
-    timing_in_pool = kernels.IS_SIMULATOR  # a GPU's timings must not share the device with other work
+    # a GPU's timings must not share the device with other work; the simulator's mean nothing, so they may
+    timing_in_pool = kernels.IS_SIMULATOR and jobs > 1
     tasks = build_tasks(cfg, args.seed, timing_in_pool)
 
     def save(_task=None):  # report.json after every task, so a run cut short keeps what it measured
@@ -641,7 +642,9 @@ def write_figures(rep: dict, out: Path) -> dict:
 def md_table(rows, cols, headers=None) -> str:
     headers = headers or cols
     head = "| " + " | ".join(headers) + " |\n| " + " | ".join("---" for _ in cols) + " |\n"
-    fmt = lambda v: f"{v:.4g}" if isinstance(v, float) else "-" if v is None else str(v)  # noqa: E731
+    def fmt(v) -> str:
+        text = f"{v:.4g}" if isinstance(v, float) else "-" if v is None else str(v)
+        return text.replace("|", "\\|")  # a bare | would end the cell
     return head + "".join("| " + " | ".join(fmt(r.get(c)) for c in cols) + " |\n" for r in rows)
 
 

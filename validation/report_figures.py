@@ -127,8 +127,10 @@ def timing_figure(data: dict):
     ax.set_yscale("log")
     plain_numbers(ax.xaxis)
     plain_numbers(ax.yaxis)
-    kind = "CUDA simulator on the CPU: not GPU times" if data["simulator"] else "GPU"
-    ax.set_title(f"Detection time per frame: {data['device']} ({kind}), {data['date']}", fontsize=9)
+    title = f"Detection time per frame: {data['device']}, {data['date']}"
+    if data["simulator"]:
+        title += "\n(CPU times of the simulated kernels, not GPU times)"
+    ax.set_title(title, fontsize=9)
     ax.set_xlabel("particles n (the triangle workload: about 2n faces)")
     ax.set_ylabel("ms per frame (upload excluded)")
     ax.grid(True, which="both", alpha=0.3)

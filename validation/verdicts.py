@@ -68,7 +68,7 @@ def fcl_agreement(fcl: dict, section: str) -> Verdict:
         return Verdict(claim, "no pair was compared", UNMEASURED, section)
     explained = fcl["misses"] + fcl["extras"] - fcl["unexplained"]
     measured = (f"{fcl['agree']} of {fcl['compared']} pairs agree, {explained} differences explained by FCL's "
-                f"documented limits, {fcl['unexplained']} unexplained; largest |toi difference| "
+                f"documented limits, {fcl['unexplained']} unexplained; largest toi difference "
                 f"{fcl['max_toi_diff']:.2g} (FCL's own tolerance 1e-4)")
     if fcl["unexplained"]:
         return Verdict(claim, measured, FAILS, section)
