@@ -356,22 +356,18 @@ class Task:
 
 
 def build_tasks(cfg: rc.ReportConfig, seed: int, timing_in_pool: bool) -> list[Task]:
-    c = cfg.costs
-    tasks = [Task(("fcl",), fcl_task, dict(n=cfg.fcl_n, near=cfg.fcl_near, seed=seed),
-                  (2 * c.detect(cfg.fcl_n) + 2.0 * cfg.fcl_n) / 1e3)]
+    """Every task of a run, each with its estimate from ``report_config`` (the plan's numbers)."""
+    tasks = [Task(("fcl",), fcl_task, dict(n=cfg.fcl_n, near=cfg.fcl_near, seed=seed), rc.fcl_ms(cfg) / 1e3)]
     tasks += [Task(("worst", case), worst_case_task, dict(case=case, iters=cfg.bisection_iters),
-                   cfg.bisection_iters * c.detect(4) / 1e3)
-              for case in ("edge_edge", "vertex_face", "hypotenuse_edge_edge")]
+                   rc.worst_case_ms(cfg) / 1e3) for case in ("edge_edge", "vertex_face", "hypotenuse_edge_edge")]
     tasks += [Task(("truth", run.label), truth_task, dict(run=run, radii=cfg.truth_radii),
                    rc.truth_run_ms(cfg, run) / 1e3, run.steps * (1 + len(cfg.truth_radii)))
               for run in cfg.truth_scenes]
     tasks += [Task(("sweep", run.label, r), sweep_task, dict(run=run, r_over_l=r), rc.sweep_run_ms(cfg, run) / 1e3,
                    run.steps) for run in cfg.sweep_scenes for r in cfg.sweep_radii]
-    tasks.append(Task(("work",), work_task, dict(sizes=cfg.work_sizes), 4 * c.detect(max(cfg.work_sizes)) / 1e3,
-                      len(cfg.work_sizes)))
+    tasks.append(Task(("work",), work_task, dict(sizes=cfg.work_sizes), rc.work_ms(cfg) / 1e3, len(cfg.work_sizes)))
     tasks.append(Task(("real",), real_frames_task, dict(crop=cfg.funnel_crop, factors=cfg.funnel_factors),
-                      (2 * len(cfg.funnel_factors) * c.detect(9450 if cfg.funnel_crop is None else 250) + 5000) / 1e3,
-                      2 * len(cfg.funnel_factors)))
+                      rc.real_frames_ms(cfg) / 1e3, 2 * len(cfg.funnel_factors)))
     if timing_in_pool:
         tasks.append(timing_task_of(cfg))
     return sorted(tasks, key=lambda t: -t.est_s)  # longest first: the workers finish together
@@ -466,11 +462,16 @@ def parse_args(argv=None) -> argparse.Namespace:
     return args
 
 
+def timing_shares_workers(simulator: bool, jobs: int) -> bool:
+    """A GPU's timings must not share the device with other work; the simulator's mean nothing, so they may."""
+    return simulator and jobs > 1
+
+
 def default_jobs() -> int:
     return max(1, min(os.cpu_count() or 1, 8))
 
 
-def print_plan(cfg: rc.ReportConfig, jobs: int) -> None:
+def print_plan(cfg: rc.ReportConfig, jobs: int, simulator: bool) -> None:
     print(f"configuration '{cfg.name}' (validation/report_config.py), {jobs} worker process(es):")
     for run in cfg.truth_scenes:
         print(f"  triangle truth: {run.label} {run.size} (n = {run.n}), {run.steps} steps, R/L "
@@ -480,7 +481,7 @@ def print_plan(cfg: rc.ReportConfig, jobs: int) -> None:
               f"{[round(r, 4) for r in cfg.sweep_radii]}")
     print(f"  Fig. 12 sizes {list(cfg.timing_sizes)}, {cfg.timing_repeats} repeats; FCL {cfg.fcl_n} particles")
     print("estimated from the per-step costs in report_config.COSTS:")
-    for stage, s in rc.plan(cfg, jobs, timing_alone=not cfg.name.startswith("simulator")):
+    for stage, s in rc.plan(cfg, jobs, timing_alone=not timing_shares_workers(simulator, jobs)):
         print(f"  {stage:<52} {s:6.0f} s")
 
 
@@ -552,21 +553,21 @@ def main(argv=None):
     import kernels
 
     if args.plan:
-        print_plan(rc.CONFIGS[args.config or rc.default_name(kernels.IS_SIMULATOR, args.quick)], jobs)
+        print_plan(rc.CONFIGS[args.config or rc.default_name(kernels.IS_SIMULATOR, args.quick)], jobs,
+                   kernels.IS_SIMULATOR)
         return
 
     out = args.out
     cfg = rc.CONFIGS[args.config or rc.default_name(kernels.IS_SIMULATOR, args.quick)]
     print(kernels.backend_description())
-    print_plan(cfg, jobs)
+    print_plan(cfg, jobs, kernels.IS_SIMULATOR)
     t0 = time.time()
     run = {"date": datetime.datetime.now().isoformat(timespec="seconds"), "device": kernels.device_name(),
            "simulator": kernels.IS_SIMULATOR, "config": cfg.name, "quick": args.quick, "seed": args.seed,
            "jobs": jobs, "commit": git_commit(), "python": platform.python_version(),
            "command": "python -m validation.report " + " ".join(sys.argv[1:] if argv is None else argv)}
     report: dict = {"run": run}
-    # a GPU's timings must not share the device with other work; the simulator's mean nothing, so they may
-    timing_in_pool = kernels.IS_SIMULATOR and jobs > 1
+    timing_in_pool = timing_shares_workers(kernels.IS_SIMULATOR, jobs)
     tasks = build_tasks(cfg, args.seed, timing_in_pool)
 
     def save(_task=None):  # report.json after every task, so a run cut short keeps what it measured

@@ -157,6 +157,8 @@ def default_name(simulator: bool, quick: bool) -> str:
 
 # ------------------------------------------------------------------ the plan ------------------------------
 
+# Every estimate the plan prints and the progress bars use comes from these, one per kind of task.
+
 def truth_run_ms(cfg: ReportConfig, run: SceneRun) -> float:
     c = cfg.costs
     return run.steps * (c.step(run.n, response=False) + c.truth(run.n) + len(cfg.truth_radii) * c.detect(run.n))
@@ -168,6 +170,24 @@ def sweep_run_ms(cfg: ReportConfig, run: SceneRun) -> float:
     return run.steps * (c.step(run.n) + c.truth(run.n))
 
 
+def worst_case_ms(cfg: ReportConfig) -> float:
+    """One of Section 2's bisections (four particles)."""
+    return cfg.bisection_iters * cfg.costs.detect(4)
+
+
+def fcl_ms(cfg: ReportConfig) -> float:
+    return 2 * cfg.costs.detect(cfg.fcl_n) + 2.0 * cfg.fcl_n  # FCL itself: about 2 ms a query on the CPU
+
+
+def work_ms(cfg: ReportConfig) -> float:
+    return 4 * cfg.costs.detect(max(cfg.work_sizes))
+
+
+def real_frames_ms(cfg: ReportConfig) -> float:
+    n = 9450 if cfg.funnel_crop is None else 250
+    return 2 * len(cfg.funnel_factors) * cfg.costs.detect(n) + 5000  # loading and matching the queries: ~5 s
+
+
 def timing_ms(cfg: ReportConfig) -> float:
     """The Fig. 12 sweep: eight methods (and the triangles), a warm-up and the repeats, at every size."""
     return sum(8 * (cfg.timing_repeats + 1) * cfg.costs.detect(n) for n in cfg.timing_sizes)
@@ -176,14 +196,12 @@ def timing_ms(cfg: ReportConfig) -> float:
 def plan(cfg: ReportConfig, jobs: int, timing_alone: bool) -> list[tuple[str, float]]:
     """(stage, estimated seconds) of a run: the stages share ``jobs`` worker processes, the Fig. 12 timing runs
     on its own afterwards when ``timing_alone`` (on a GPU, so that nothing else shares the device)."""
-    c = cfg.costs
     tasks = {"triangle truth (Section 3)": [truth_run_ms(cfg, r) for r in cfg.truth_scenes],
              "radius sweep (Section 4)": [sweep_run_ms(cfg, r) for r in cfg.sweep_scenes for _ in cfg.sweep_radii],
-             "worst cases (Section 2)": [cfg.bisection_iters * c.detect(4)] * 3,
-             "FCL (Section 1)": [2 * c.detect(cfg.fcl_n) + 2.0 * cfg.fcl_n],
-             "work per thread (Section 5)": [4 * c.detect(max(cfg.work_sizes))],
-             "real frames (Section 6)": [2 * len(cfg.funnel_factors) * c.detect(9450 if cfg.funnel_crop is None
-                                                                                else 250) + 5000]}
+             "worst cases (Section 2)": [worst_case_ms(cfg)] * 3,
+             "FCL (Section 1)": [fcl_ms(cfg)],
+             "work per thread (Section 5)": [work_ms(cfg)],
+             "real frames (Section 6)": [real_frames_ms(cfg)]}
     alone = timing_ms(cfg) / 1e3 if timing_alone else 0.0
     if not timing_alone:
         tasks["Fig. 12 timing (Section 5)"] = [timing_ms(cfg)]
@@ -193,5 +211,6 @@ def plan(cfg: ReportConfig, jobs: int, timing_alone: bool) -> list[tuple[str, fl
     shared = max(longest, sum(s for _, s in rows) / max(jobs, 1))
     if timing_alone:
         rows.append(("Fig. 12 timing (Section 5, alone on the device)", alone))
-    return rows + [("start-up", c.fixed_s),
-                   (f"total, wall clock, with {jobs} worker process{'es' if jobs > 1 else ''}", shared + alone + c.fixed_s)]
+    return rows + [("start-up", cfg.costs.fixed_s),
+                   (f"total, wall clock, with {jobs} worker process{'es' if jobs > 1 else ''}",
+                    shared + alone + cfg.costs.fixed_s)]
