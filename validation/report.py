@@ -672,7 +672,9 @@ def markdown(rep: dict, figs: dict, out: Path, cfg: rc.ReportConfig) -> str:
          f"{run['jobs']} worker process(es). Command: `{run['command'].strip()}`. Every number below comes from "
          "this run unless a table or figure names a stored run.\n",
          f"## {S_VERDICTS}\n",
-         f"{len(verdicts)} claims: " + ", ".join(f"{counts[k]} {k}" for k in V.VERDICTS if counts[k]) + ".\n",
+         f"{len(verdicts)} claims: " + ", ".join(f"{counts[k]} {k}" for k in V.VERDICTS if counts[k]) + ". Each "
+         "verdict is a small rule over the section's numbers, its thresholds named in `validation/verdicts.py`; "
+         "'holds in part' says which part does not.\n",
          verdict_table(verdicts)]
 
     f = rep["fcl"]
