@@ -312,7 +312,9 @@ def balanced_work(work: list[dict], timing: dict | None, section: str) -> Verdic
     t_b, t_u = count_b[list(n_b).index(n)], count_u[list(n_u).index(n)]
     measured += (f"; on {timing['device']} ({timing['source']}) the count pass takes {t_b:.3g} ms balanced, "
                  f"{t_u:.3g} ms unbalanced at n = {int(n)} ({t_u / t_b:.2f}x)")
-    return Verdict(claim, measured, HOLDS if t_u >= FASTER * t_b else PARTLY, section)
+    if t_u < FASTER * t_b:
+        return Verdict(claim, measured + ": balanced, but not faster", PARTLY, section)
+    return Verdict(claim, measured, HOLDS, section)
 
 
 def particles_vs_triangles(workload: dict | None, timing: dict | None, section: str) -> Verdict:
@@ -347,4 +349,6 @@ def particles_vs_triangles(workload: dict | None, timing: dict | None, section: 
         return Verdict(claim, measured, FAILS, section)
     if time_ratio is None:
         return Verdict(claim, measured + "; no GPU timing", PARTLY, section)
-    return Verdict(claim, measured, HOLDS if time_ratio >= FASTER else PARTLY, section)
+    if time_ratio < FASTER:
+        return Verdict(claim, measured + ": fewer tests, but no faster", PARTLY, section)
+    return Verdict(claim, measured, HOLDS, section)
