@@ -95,7 +95,7 @@ class ReportConfig:
 # The scene settings below were checked to collide within their steps (Sections 3 and 4 need contact).
 _SIM_DRAPE = dict(nx=5, ny=10, dt=1 / 200)  # the falling half lands on the table by step 13
 _SIM_TWIST = dict(nx=12, ny=4, turns_per_second=10, dt=1 / 200)  # crosses itself from step 10 on
-_SIM_CURTAIN = dict(nx=24, ny=3, close_to=0.25, close_steps=10, dt=1 / 200, limit_iterations=8)  # from step 14
+_SIM_CURTAIN = dict(nx=24, ny=3, close_to=0.25, close_steps=10, dt=1 / 200)  # from step 14
 
 SIMULATOR = ReportConfig(
     name="simulator", costs=COSTS["simulator"], fcl_n=200, fcl_near=30, bisection_iters=24,
