@@ -353,6 +353,7 @@ class Task:
     est_s: float  # from the configuration's costs: orders the work and drives the progress bar
     units: int = 1  # how many tick()s the task reports when it runs in this process
     result: object = field(default=None, repr=False)
+    seconds: float | None = None  # measured: what report_config.COSTS should predict
 
 
 def build_tasks(cfg: rc.ReportConfig, seed: int, timing_in_pool: bool) -> list[Task]:
@@ -379,6 +380,13 @@ def timing_task_of(cfg: rc.ReportConfig) -> Task:
                                                triangles_up_to=cfg.triangles_up_to), est)
 
 
+def _timed(fn, kwargs):
+    """Run one task in a worker process; (result, its seconds), for report.json's task_seconds."""
+    t = time.perf_counter()
+    result = fn(**kwargs)
+    return result, time.perf_counter() - t
+
+
 def _quiet_worker():
     import warnings
 
@@ -403,7 +411,9 @@ def run_tasks(tasks: list[Task], jobs: int, on_done=None) -> None:
                 def tick(k=1, step=step, done=done):
                     done[0] += k * step
                     bar.update(k * step)
+                start = time.perf_counter()
                 t.result = t.fn(**t.kwargs, tick=tick)
+                t.seconds = time.perf_counter() - start
                 bar.update(max(0.0, t.est_s - done[0]))
                 if on_done:
                     on_done(t)
@@ -417,12 +427,12 @@ def run_tasks(tasks: list[Task], jobs: int, on_done=None) -> None:
         try:
             with ProcessPoolExecutor(max_workers=jobs, mp_context=multiprocessing.get_context("spawn"),
                                      initializer=_quiet_worker) as pool:
-                pending = {pool.submit(t.fn, **t.kwargs): t for t in tasks}
+                pending = {pool.submit(_timed, t.fn, t.kwargs): t for t in tasks}
                 while pending:
                     done, _ = wait(pending, return_when=FIRST_COMPLETED)
                     for fut in done:
                         t = pending.pop(fut)
-                        t.result = fut.result()  # a failed task fails the run, with its traceback
+                        t.result, t.seconds = fut.result()  # a failed task fails the run, with its traceback
                         bar.update(t.est_s)
                         bar.set_description(f"report ({len(pending)} tasks left)")
                         if on_done:
@@ -587,6 +597,9 @@ def main(argv=None):
         data["slopes"] = {m: V.loglog_slope(*_ns_ms(data["records"], m)) for m in _methods(data["records"])}
     report["verdicts"] = [v.as_record() for v in compute_verdicts(report)]
     run["seconds"] = round(time.time() - t0, 1)
+    # measured against estimated, per task: what to plug into report_config.COSTS for this machine
+    run["task_seconds"] = [{"task": " ".join(map(str, t.key)), "estimated": round(t.est_s, 1),
+                            "measured": round(t.seconds, 1)} for t in tasks if t.seconds is not None]
     figures = write_figures(report, out)
     (out / "report.json").write_text(json.dumps(report, indent=1, default=float))
     (out / "report.md").write_text(markdown(report, figures, out, cfg))

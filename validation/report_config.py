@@ -62,7 +62,7 @@ class Costs:
 
 COSTS = {
     # CUDA simulator, one core of a 2-core CPU: every launch runs its threads as Python threads
-    "simulator": Costs(step_ms=900, free_step_ms=220, step_ms_per_1k=3000, detect_ms=110, detect_ms_per_1k=600,
+    "simulator": Costs(step_ms=800, free_step_ms=120, step_ms_per_1k=3000, detect_ms=150, detect_ms_per_1k=600,
                        truth_ms_per_1k=100, fixed_s=15),
     # one H100: the cloth step is launch-bound Python (about 30 ms a step at 24K with response); the
     # truth is ipctk on the CPU (about 0.75 s a step at 24K after its distance filter); start-up includes
@@ -94,13 +94,13 @@ class ReportConfig:
 
 # The scene settings below were checked to collide within their steps (Sections 3 and 4 need contact).
 _SIM_DRAPE = dict(nx=5, ny=10, dt=1 / 200)  # the falling half lands on the table by step 13
-_SIM_TWIST = dict(nx=12, ny=4, turns_per_second=10, dt=1 / 200)  # crosses itself from step 10 on
-_SIM_CURTAIN = dict(nx=24, ny=3, close_to=0.25, close_steps=10, dt=1 / 200)  # from step 14
+_SIM_TWIST = dict(nx=16, ny=4, turns_per_second=10, slack=0.5, dt=1 / 200)  # crosses itself from step 8 on
+_SIM_CURTAIN = dict(nx=32, ny=3, close_to=0.15, close_steps=10, dt=1 / 200)  # from step 14
 
 SIMULATOR = ReportConfig(
     name="simulator", costs=COSTS["simulator"], fcl_n=200, fcl_near=30, bisection_iters=24,
-    truth_scenes=(SceneRun("drape", "drape", _SIM_DRAPE, 20), SceneRun("twist", "twist", _SIM_TWIST, 30),
-                  SceneRun("curtain", "curtain", _SIM_CURTAIN, 18)),
+    truth_scenes=(SceneRun("drape", "drape", _SIM_DRAPE, 20), SceneRun("twist", "twist", _SIM_TWIST, 40),
+                  SceneRun("curtain", "curtain", _SIM_CURTAIN, 24)),
     truth_radii=(0.25, 0.3, CLAIMED, 0.4, 0.5),
     sweep_scenes=(SceneRun("drape-staggered", "drape", dict(_SIM_DRAPE, stagger=True), 20),
                   SceneRun("drape", "drape", _SIM_DRAPE, 20)),
@@ -122,13 +122,14 @@ SIMULATOR_QUICK = ReportConfig(
     funnel_crop=0.006, funnel_factors=(0.2, 0.4))
 
 # The 24K curtain: the paper's Fig. 7-8 size; its rail closes to 30% of its width over 60 steps, so the folds
-# press into each other from about step 65 on.
+# press into each other from about step 70 on (seen on a 48 x 4 strip of it in the simulator; the drape and the
+# twist below were checked at their full sizes: they cross themselves from steps 25 and 2).
 _CURTAIN_24K = dict(nx=160, ny=150, close_to=0.3, close_steps=60)
 
 GPU = ReportConfig(
     name="gpu", costs=COSTS["gpu"], fcl_n=4000, fcl_near=200, bisection_iters=30,
     truth_scenes=(SceneRun("curtain", "curtain", _CURTAIN_24K, 100), SceneRun("drape", "drape", dict(nx=16, ny=24), 40),
-                  SceneRun("twist", "twist", dict(nx=40, ny=10, turns_per_second=10, dt=1 / 200), 60)),
+                  SceneRun("twist", "twist", dict(nx=40, ny=10, turns_per_second=10, slack=0.5, dt=1 / 200), 40)),
     truth_radii=(0.2, 0.25, 0.3, CLAIMED, 0.4, 0.45, 0.5),
     sweep_scenes=(SceneRun("curtain", "curtain", _CURTAIN_24K, 100),
                   SceneRun("drape-staggered", "drape", dict(nx=16, ny=24, stagger=True), 60),
@@ -176,7 +177,8 @@ def worst_case_ms(cfg: ReportConfig) -> float:
 
 
 def fcl_ms(cfg: ReportConfig) -> float:
-    return 2 * cfg.costs.detect(cfg.fcl_n) + 2.0 * cfg.fcl_n  # FCL itself: about 2 ms a query on the CPU
+    """The cloud's frame, one frame per constructed near pair, and FCL itself (about 2 ms a query on the CPU)."""
+    return cfg.costs.detect(cfg.fcl_n) + cfg.fcl_near * cfg.costs.detect(2) + 2.0 * (cfg.fcl_n + cfg.fcl_near)
 
 
 def work_ms(cfg: ReportConfig) -> float:
@@ -185,7 +187,7 @@ def work_ms(cfg: ReportConfig) -> float:
 
 def real_frames_ms(cfg: ReportConfig) -> float:
     n = 9450 if cfg.funnel_crop is None else 250
-    return 2 * len(cfg.funnel_factors) * cfg.costs.detect(n) + 5000  # loading and matching the queries: ~5 s
+    return 2 * len(cfg.funnel_factors) * cfg.costs.detect(n) + 15000  # loading and matching the queries: ~15 s
 
 
 def timing_ms(cfg: ReportConfig) -> float:

@@ -219,7 +219,7 @@ def table1_band(records, band: Band, section: str) -> Verdict:
     below = TABLE1[TABLE1.index(band) - 1]
     gap, gap_below = _median_gap(rows), _median_gap(_band_rows(records, below))
     if gap is None or gap_below is None:
-        return Verdict(claim, measured + "; no distortion measured (no layered scene in this band and the one "
+        return Verdict(claim, measured + "; no distortion measured (no layered run free of penetration in this band and the one "
                        "below)", UNMEASURED if not leaking else FAILS, section)
     measured += (f"; resting gap between layers {gap[0]:.2f} L (median of the runs free of penetration; 2R = "
                  f"{gap[1]:.2f} L) against {gap_below[0]:.2f} L in {below.name}")
