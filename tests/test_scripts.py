@@ -30,7 +30,7 @@ def test_bench_code_path(tmp_path):
     import json
 
     out = run_module("validation.bench", "--sizes", "60", "--peers", "ckdtree,ipctk,fcl,cupy", "--scenes", "folded",
-                     "--graphs", "spatial-hash", "--out", str(tmp_path))
+                     "--graphs", "spatial-hash", "--sweeps", "versions,leaves,blocks", "--out", str(tmp_path))
     assert "only proves the code path" in out
     data = json.loads((tmp_path / "bench_simulator.json").read_text())
     methods = {r["method"] for r in data["records"] if "method" in r}
@@ -56,7 +56,7 @@ REFUSED = [
     ("bench", ["--sizes", "0"], "--sizes"), ("bench", ["--sizes", "-5"], "--sizes"),
     ("bench", ["--sizes", "4000,x"], "--sizes"), ("bench", ["--methods", "bogus"], "--methods"),
     ("bench", ["--peers", "cupy,nobody"], "--peers"), ("bench", ["--scenes", "moon"], "--scenes"),
-    ("bench", ["--graphs", "balanced"], "--graphs"), ("bench", ["--repeats", "0"], "--repeats"),
+    ("bench", ["--graphs", "balanced"], "--graphs"), ("bench", ["--sweeps", "everything"], "--sweeps"), ("bench", ["--repeats", "0"], "--repeats"),
     ("bench", ["--budget-s", "-1"], "--budget-s"), ("bench", ["--settle", "-2"], "--settle"),
     ("bench", ["--merge", "no/such/file.json"], "--merge"), ("bench", ["--out", "{file}"], "--out"),
     ("demo", ["--nx", "1"], "--nx"), ("demo", ["--ny", "-5"], "--ny"), ("demo", ["--radius-over-L", "0.7"], "--radius"),
