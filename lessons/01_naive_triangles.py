@@ -21,23 +21,30 @@ from _common import Lesson, check, plt
 
 import kernels
 from kernels import reference as ref
+from kernels.triangles import count_triangles_balanced, is_triangle_candidate, share_a_vertex, swept_triangle_bounds
 from validation.fig12 import sheet_of
 
-lesson = Lesson(__doc__, default_n=60, gpu_n=8000)
+lesson = Lesson(__doc__, default_n=60, gpu_n=8000, min_n=8, why_min="the smallest folded sheet has 8 particles")
+
+# %%
+lesson.cell("A folded sheet", "Two layers of cloth, one falling onto the other: its triangles are the primitives.")
 x0, x1, springs, faces = sheet_of(lesson.n)
 print(f"{len(x0)} particles, {len(faces)} triangles (a folded two-layer sheet)")
-lesson.pause("find the candidate triangle pairs")
 
-# %% Stage: swept triangle boxes, all pairs, skipping neighbours
+# %%
+lesson.cell("Swept triangle boxes, all pairs, skipping neighbours",
+            "Every pair of triangle boxes is tested; pairs that share a vertex are dropped, the rest need 15 CCD tests.")
+lesson.show_kernel(swept_triangle_bounds, count_triangles_balanced, is_triangle_candidate, share_a_vertex,
+                   reference=ref.triangle_candidates)
 res = kernels.detect_triangles(x0, x1, faces)
 print("first candidate face pairs:", res.candidates[:8].tolist())
 print(f"{len(res.candidates)} candidates -> {15 * len(res.candidates)} elementary CCD tests")
 check(np.array_equal(res.candidates, ref.triangle_candidates(x0, x1, faces)), "candidates equal brute force")
 shared = [set(faces[f]) & set(faces[g]) for f, g in res.candidates]
 check(not any(shared), "no candidate pair shares a vertex")
-lesson.pause("measure how the cost grows")
 
-# %% Cost against n
+# %%
+lesson.cell("Cost against n", "The same detection at half, once and twice the size: how the wall time grows.")
 sizes = [lesson.n // 2, lesson.n, 2 * lesson.n]
 rows = []
 for n in sizes:
@@ -51,7 +58,7 @@ p = plt()
 fig, ax = p.subplots(figsize=(5.5, 3.5))
 ax.loglog([r[0] for r in rows], [r[1] for r in rows], "o-")
 ax.set_xlabel("triangles")
-ax.set_ylabel("detect_triangles wall time, ms")
+ax.set_ylabel("detect_triangles wall time, ms" + (" (SIMULATOR: Python time)" if kernels.IS_SIMULATOR else ""))
 ax.set_title(f"Naive triangle workload ({kernels.device_name()})", fontsize=9)
 lesson.save(fig, "01_triangle_cost.png")
 

@@ -22,18 +22,21 @@ from _common import Lesson, check, plt
 from numba import cuda
 
 from kernels import reference as ref
-from kernels.bounds import TPB_BOUNDS, swept_sphere_bounds
+from kernels.bounds import TPB_BOUNDS, swept_sphere_bounds, write_swept_bounds
 from kernels.inputs import blocks_for
 from validation.worst_cases import CLAIMED, section_sqrt2
 
 lesson = Lesson(__doc__, default_n=9)
+
+# %%
+lesson.cell("Stage 1: swept-sphere boxes on the device",
+            "One thread per particle writes min(x0, x1) - R and max(x0, x1) + R on each axis: tex_ABmin, tex_ABmax.")
+lesson.show_kernel(swept_sphere_bounds, write_swept_bounds, reference=ref.swept_sphere_bounds)
 rng = np.random.default_rng(2)
 n = lesson.n
 x0 = rng.uniform(0, 1, (n, 3))
 x1 = x0 + rng.normal(0, 0.1, (n, 3))
 R = rng.uniform(0.02, 0.05, n)
-
-# %% Stage 1: swept-sphere boxes on the device
 lo = cuda.device_array((n, 3), np.float32)
 hi = cuda.device_array((n, 3), np.float32)
 swept_sphere_bounds[blocks_for(n, TPB_BOUNDS), TPB_BOUNDS](cuda.to_device(x0.astype(np.float32)),
@@ -43,16 +46,18 @@ want_lo, want_hi = ref.swept_sphere_bounds(x0, x1, R)
 print("tex_ABmin (first 3):\n", lo.copy_to_host()[:3], "\ntex_ABmax (first 3):\n", hi.copy_to_host()[:3])
 check(np.allclose(lo.copy_to_host(), want_lo, atol=1e-6) and np.allclose(hi.copy_to_host(), want_hi, atol=1e-6),
       "boxes equal the float64 reference")
-lesson.pause("find the sqrt(2)/4 threshold")
 
-# %% The worst cases of Fig. 9, solved by bisection on the detector
+# %%
+lesson.cell("The worst cases of Fig. 9, solved by bisection on the detector",
+            "The smallest R/L at which an edge crossing an edge, or a vertex through a face, still makes spheres meet.")
 found = section_sqrt2()
 print(f"smallest R/L that catches: edge-edge {found['edge_edge']:.4f}, vertex-face {found['vertex_face']:.4f}; "
       f"claimed sqrt(2)/4 = {CLAIMED:.4f}")
 check(abs(found["edge_edge"] - CLAIMED) < 1e-3 and abs(found["vertex_face"] - CLAIMED) < 1e-3,
       "both worst cases need exactly sqrt(2)/4")
 
-# %% Fig. 9, drawn: a grid cell seen from above, an edge crossing it at right angles
+# %%
+lesson.cell("Fig. 9, drawn", "A grid cell seen from above, an edge of the other layer crossing it at right angles.")
 p = plt()
 fig, axes = p.subplots(1, 2, figsize=(8, 4))
 for ax, r in zip(axes, (0.3, CLAIMED)):

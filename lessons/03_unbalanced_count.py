@@ -21,23 +21,27 @@ from _common import Lesson, check, plt
 from numba import cuda
 
 from kernels import reference as ref
-from kernels.count import TPB_COUNT, count_unbalanced, work_per_thread
+from kernels.count import (TPB_COUNT, count_hits, count_unbalanced, is_candidate, num_partners_unbalanced, partner,
+                           work_per_thread)
 from kernels.inputs import blocks_for, exclusion_csr
 
-lesson = Lesson(__doc__, default_n=40, gpu_n=4096)
+lesson = Lesson(__doc__, default_n=40, gpu_n=4096, min_n=2, why_min="a pair needs two primitives")
+
+# %%
+lesson.cell("Stage 1: the boxes", "Random swept-sphere boxes (stage 1 of the pipeline; lesson 2 explains them).")
 n = lesson.n
 rng = np.random.default_rng(3)
 x0 = rng.uniform(0, 1, (n, 3)) * (n / 40) ** (1 / 3)
 x1 = x0 + rng.normal(0, 0.05, (n, 3))
 R = 0.08
-
-# %% Stage 1: the boxes (stage 1 of the pipeline; lesson 2 explains them)
 lo, hi = ref.swept_sphere_bounds(x0, x1, R)
 off, nbr = exclusion_csr(np.zeros((0, 2), np.int64), n)
 print(f"{n} swept-sphere boxes, R = {R}")
-lesson.pause("count the overlaps")
 
-# %% Stage 2: the unbalanced count.  Each thread walks j = i+1 .. n-1.
+# %%
+lesson.cell("Stage 2: the unbalanced count", "Thread i walks j = i+1 .. n-1 and counts the boxes that overlap its own.")
+lesson.show_kernel(count_unbalanced, count_hits, num_partners_unbalanced, partner, is_candidate,
+                   reference=ref.counts)
 d_counts = cuda.device_array(n, np.int32)
 count_unbalanced[blocks_for(n, TPB_COUNT), TPB_COUNT](cuda.to_device(lo.astype(np.float32)),
                                                      cuda.to_device(hi.astype(np.float32)),
@@ -46,7 +50,8 @@ counts = d_counts.copy_to_host()
 print("hits per thread:", counts[:20], "..." if n > 20 else "")
 check(np.array_equal(counts, ref.counts(lo, hi, balanced=False)), "counts equal the float64 reference")
 
-# %% How much work does each thread do?
+# %%
+lesson.cell("How much work does each thread do?", "The tests each thread makes: the longest thread sets the launch's time.")
 d_work = cuda.device_array(n, np.int64)
 work_per_thread[blocks_for(n, TPB_COUNT), TPB_COUNT](False, d_work)
 work = d_work.copy_to_host()
@@ -54,7 +59,8 @@ check(work.sum() == n * (n - 1) // 2, "the threads together test every pair once
 print(f"longest thread: {work.max()} tests, mean {work.mean():.1f}: "
       f"lanes busy on average {work.mean() / work.max():.0%} of the launch")
 
-# %% The figure: Fig. 3 of the paper, measured
+# %%
+lesson.cell("The figure: Fig. 3 of the paper, measured", "Tests per thread against the thread index.")
 p = plt()
 fig, ax = p.subplots(figsize=(6, 3.5))
 ax.bar(np.arange(n), work, width=1.0, color="C0")

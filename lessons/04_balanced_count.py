@@ -19,12 +19,15 @@ from _common import Lesson, check, plt
 from numba import cuda
 
 from kernels import reference as ref
-from kernels.count import TPB_COUNT, count_balanced, count_unbalanced, list_partners, work_per_thread
+from kernels.count import (TPB_COUNT, count_balanced, count_unbalanced, list_partners, num_partners_balanced,
+                           work_per_thread)
 from kernels.inputs import blocks_for, exclusion_csr
 
-lesson = Lesson(__doc__, default_n=40, gpu_n=4096)
+lesson = Lesson(__doc__, default_n=40, gpu_n=4096, min_n=2, why_min="a pair needs two primitives")
 
-# %% Every pair exactly once, for an odd and an even n
+# %%
+lesson.cell("Every pair exactly once, for an odd and an even n",
+            "Thread T's partners are (T + k) mod n, k = 1..(n-1)/2; for even n only the lower half takes k = n/2.")
 for n in (7, 8):
     d_partners = cuda.device_array((n, n), np.int64)
     list_partners[1, n](True, d_partners)
@@ -34,9 +37,10 @@ for n in (7, 8):
         print(f"  {t}: {[int(j) for j in partners[t] if j >= 0]}")
     seen = sorted((min(t, j), max(t, j)) for t in range(n) for j in partners[t] if j >= 0)
     check(seen == [(i, j) for i in range(n) for j in range(i + 1, n)], f"n = {n}: every pair once")
-lesson.pause("compare the counts with lesson 3")
 
-# %% Same boxes as lesson 3, balanced
+# %%
+lesson.cell("Same boxes as lesson 3, balanced", "The counts move between threads; their total, m, does not.")
+lesson.show_kernel(count_balanced, num_partners_balanced, reference=(ref.counts, ref.tests_per_thread))
 n = lesson.n
 rng = np.random.default_rng(3)
 x0 = rng.uniform(0, 1, (n, 3)) * (n / 40) ** (1 / 3)
@@ -53,7 +57,8 @@ for name, kernel in (("unbalanced", count_unbalanced), ("balanced", count_balanc
 print("balanced hits per thread:", counts["balanced"][:20])
 check(counts["balanced"].sum() == counts["unbalanced"].sum(), "same total m either way")
 
-# %% Work per thread, both splits (Figs. 3 and 4)
+# %%
+lesson.cell("Work per thread, both splits (Figs. 3 and 4)", "The unbalanced staircase against the balanced flat line.")
 work = {}
 for balanced in (False, True):
     d = cuda.device_array(n, np.int64)

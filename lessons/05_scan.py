@@ -19,18 +19,23 @@ from _common import Lesson, check
 from numba import cuda
 
 from kernels import reference as ref
-from kernels.scan import TPB_SCAN, exclusive_scan
+from kernels.scan import TPB_SCAN, add_block_offsets, exclusive_scan, scan_blocks
 
 lesson = Lesson(__doc__, default_n=12)
+
+# %%
+lesson.cell("Counts to offsets", "An exclusive prefix sum on the device: offsets[i] is thread i's first slot, offsets[n] = m.")
+lesson.show_kernel(scan_blocks, add_block_offsets, reference=ref.exclusive_scan)
 rng = np.random.default_rng(5)
 counts = rng.integers(0, 4, lesson.n).astype(np.int32)
 offsets = exclusive_scan(cuda.to_device(counts), lesson.n).copy_to_host()
 print("counts :", counts)
 print("offsets:", offsets[:-1], " m =", offsets[-1])
 check(np.array_equal(offsets, ref.exclusive_scan(counts)), "offsets equal the float64 reference")
-lesson.pause("build the relation table")
 
-# %% The relation table: slot -> (owner i, rank B)
+# %%
+lesson.cell("The relation table: slot -> (owner i, rank B)",
+            "The paper's tex_Related: slot k belongs to the last i with offsets[i] <= k, as its B-th hit.")
 m = int(offsets[-1])
 owner = np.searchsorted(offsets, np.arange(m), side="right") - 1
 rank = np.arange(m) - offsets[owner]
@@ -38,9 +43,10 @@ print(" slot k | owner i | rank B")
 for k in range(m):
     print(f"  {k:5d} | {owner[k]:7d} | {rank[k]:6d}")
 check(np.array_equal(np.bincount(owner, minlength=lesson.n), counts), "each thread owns exactly its count of slots")
-lesson.pause("scan a size that needs several blocks")
 
-# %% Several levels: more elements than one block holds
+# %%
+lesson.cell("Several levels: more elements than one block holds",
+            "Each block scans its part and writes its total; the totals are scanned and added back.")
 big = TPB_SCAN * 3 + 5
 values = rng.integers(0, 100, big).astype(np.int32)
 got = exclusive_scan(cuda.to_device(values), big).copy_to_host()

@@ -17,9 +17,15 @@ import numpy as np
 from _common import Lesson, check, plt
 
 import kernels
+from kernels import reference as ref
+from kernels.emit import emit_direct
 from validation.fig12 import sheet_of
 
-lesson = Lesson(__doc__, default_n=60, gpu_n=24000)
+lesson = Lesson(__doc__, default_n=60, gpu_n=24000, min_n=8, why_min="the smallest folded sheet has 8 particles")
+
+# %%
+lesson.cell("Every method on the same frame", "Warm-up first, then medians of each stage's time; every method must find the same pairs.")
+lesson.show_kernel(emit_direct, reference=ref.detect)
 x0, x1, springs, _ = sheet_of(lesson.n)
 table = kernels.ExclusionTable(springs, len(x0))
 R = 0.004
@@ -38,7 +44,8 @@ for method, r in results.items():
 ratio = medians["balanced"]["emit"] / medians["balanced-direct"]["emit"]
 print(f"emit: paper's / direct = {ratio:.2f}x  ({kernels.device_name()})")
 
-# %% Stage times side by side
+# %%
+lesson.cell("Stage times side by side", "Each method's median time per stage, in one bar chart.")
 p = plt()
 fig, ax = p.subplots(figsize=(6.5, 3.6))
 stages = ["bounds", "count", "scan", "read_total", "emit", "download"]

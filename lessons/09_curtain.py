@@ -19,7 +19,10 @@ from _common import Lesson, check
 import kernels
 from validation import scenes
 
-lesson = Lesson(__doc__, default_n=10, gpu_n=160)
+lesson = Lesson(__doc__, default_n=10, gpu_n=160, min_n=2, why_min="the curtain needs two columns of particles")
+
+# %%
+lesson.cell("The curtain, stepped", "Predict x1, detect, respond at the time of impact, strain-limit: a few steps.")
 nx = lesson.n
 ny = max(4, nx * 15 // 16)
 steps = 8 if kernels.IS_SIMULATOR else 200
@@ -28,9 +31,9 @@ print(f"curtain {nx} x {ny} = {cloth.n} particles, R = 0.4 L, {steps} steps")
 for _ in range(steps):
     x0, x1 = cloth.step()
 check(np.all(np.isfinite(cloth.x)), "the cloth stays finite")
-lesson.pause("look at the timings")
 
-# %% Where the time goes
+# %%
+lesson.cell("Where the time goes", "Median milliseconds per stage of detection, and of the whole step.")
 hist = cloth.history[1:]
 stage_ms = {}
 for h in hist:
@@ -41,7 +44,7 @@ print(f"median step {np.median([h['step_ms'] for h in hist]):.1f} ms, detection 
       f"{np.median([h['rounds'] for h in hist]):.0f}, pairs per step max {max(h['pairs'] for h in cloth.history)}")
 cloth.render(lesson.args.out / "09_curtain.png", title=f"curtain, {cloth.n} particles, step {cloth.step_index} "
              f"({kernels.device_name()})")
-print(f"saved {lesson.args.out / '09_curtain.png'}")
+lesson.show_file(lesson.args.out / "09_curtain.png")
 
 # %% [markdown]
 # On an H200 (figures/curtain_run_NVIDIA_H200.json) a 24,000-particle step took 32 ms

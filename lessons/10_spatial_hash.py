@@ -25,19 +25,23 @@ import numpy as np
 from _common import Lesson, check, plt
 
 import kernels
-from kernels.spatial_hash import bucket_table_size
+from kernels import reference as ref
+from kernels.spatial_hash import bucket_of, bucket_table_size, count_grid, neighbour_hits
 from validation.checks import assert_matches_reference
 from validation.fig12 import sheet_of
 
-lesson = Lesson(__doc__, default_n=60, gpu_n=20000)
+lesson = Lesson(__doc__, default_n=60, gpu_n=20000, min_n=8, why_min="the smallest folded sheet has 8 particles")
+
+# %%
+lesson.cell("One frame through the grid", "A folded sheet detected with the spatial hash; the table has a power-of-two number of buckets.")
 x0, x1, springs, _faces = sheet_of(lesson.n)
 n, radius = len(x0), 0.4 * 0.01
 res = kernels.detect(x0, x1, radius, method="spatial-hash", exclude=springs, keep_buffers=True)
 print(f"folded sheet: {n} particles, R = 0.4 L; {len(res.candidates)} candidates, {len(res.pairs)} pairs")
 print(f"hash table: {bucket_table_size(n)} buckets for {n} particles (a power of two)")
-lesson.pause("look at the cell size and the cells")
 
-# %% The cell size and the cells
+# %%
+lesson.cell("The cell size and the cells", "h = the largest box side; how many particles share a cell and its 26 neighbours.")
 lo, hi = res.buffers["lo"], res.buffers["hi"]
 h = (hi - lo).max()
 cells = np.floor(0.5 * (lo + hi - 2 * res.buffers["origin"]) / h).astype(int)
@@ -46,9 +50,11 @@ print(f"cell size h = largest box side = {h:.4g} (= 2R + the largest motion); "
       f"{len(occupied)} occupied cells, {per_cell.mean():.2f} particles per occupied cell, max {per_cell.max()}")
 neighbours = np.array([per_cell[np.all(np.abs(occupied - c) <= 1, axis=1)].sum() for c in occupied[:200]])
 print(f"particles in the 27 cells around a cell: median {np.median(neighbours):.0f} (all-pairs: {n // 2} partners)")
-lesson.pause("check against the float64 reference and the paper's passes")
 
-# %% Correctness: the same set as the paper's passes, and the float64 reference
+# %%
+lesson.cell("Correctness: the same set as the paper's passes, and the float64 reference",
+            "Each particle visits the 27 cells around its own and tests the partners j > i whose own cell it is visiting.")
+lesson.show_kernel(count_grid, neighbour_hits, bucket_of, reference=ref.candidate_pairs)
 cmp = assert_matches_reference(res, x0, x1, radius, springs)
 print(cmp.summary())
 paper = kernels.detect(x0, x1, radius, method="balanced", exclude=springs)
@@ -56,7 +62,9 @@ check(np.array_equal(paper.candidates, res.candidates) and np.array_equal(paper.
       "the spatial hash finds exactly the balanced passes' candidates and times")
 check(len(res.candidates) > 0, "the frame has candidates, so the comparisons above compared something")
 
-# %% Benchmark: time per frame against n, all-pairs against the grid
+# %%
+lesson.cell("Benchmark: time per frame against n, all-pairs against the grid",
+            "Median frame time of the balanced passes and of the grid at three sizes.")
 sizes = [lesson.n // 4, lesson.n // 2, lesson.n] if kernels.IS_SIMULATOR else [2000, 8000, 24000, 96000]
 table = kernels.ExclusionTable
 rows = []

@@ -32,7 +32,8 @@ from kernels.frame_graph import DetectGraph
 from kernels.roofline import touch_one, touch_twelve
 from validation.fig12 import sheet_of
 
-lesson = Lesson(__doc__, default_n=40, gpu_n=24000)
+lesson = Lesson(__doc__, default_n=40, gpu_n=24000, min_n=24,
+                why_min="a smaller sheet has too few candidates to overflow the 16 slots the graph starts with")
 radius = 0.4 * 0.01
 REPEATS = 2 if kernels.IS_SIMULATOR else 20  # the simulator pays seconds a frame
 
@@ -49,7 +50,8 @@ def ms_of(fn, repeats=REPEATS):
     return float(np.median(times))
 
 
-# %% Step 1: the cost of a launch that does nothing
+# %%
+lesson.cell("Step 1: the cost of a launch that does nothing", "An empty kernel, launched from Python, with one and with twelve array arguments.")
 arrays = [cuda.to_device(np.ones(4, np.float32)) for _ in range(12)]
 launches = 4 if kernels.IS_SIMULATOR else 200
 touch_one[1, 32](arrays[0])
@@ -58,9 +60,9 @@ one = ms_of(lambda: [touch_one[1, 32](arrays[0]) for _ in range(launches)]) / la
 twelve = ms_of(lambda: [touch_twelve[1, 32](*arrays) for _ in range(launches)]) / launches
 print(f"one empty launch: {1e3 * one:.1f} us with one array argument, {1e3 * twelve:.1f} us with twelve "
       f"({'simulator: Python threads, not a GPU' if kernels.IS_SIMULATOR else kernels.device_name()})")
-lesson.pause("build a frame that never stops to read m")
 
-# %% Step 2: the same frame as one graph
+# %%
+lesson.cell("Step 2: the same frame as one graph", "Output sized ahead, m and two flags in mapped memory, the capacity grown on overflow.")
 # ``detect`` reads m after the scan to size the output.  A graph cannot stop for the
 # host, so ``DetectGraph`` sizes the output first (``capacity`` slots).  The emit pass
 # writes m and two flags into ``status`` (mapped host memory, three int64): a slot past
@@ -75,9 +77,10 @@ graph = DetectGraph(n, radius, "spatial-hash", exclude=table, capacity=16)
 res = graph.run(x0, x1)
 how = f"replayed from a CUDA graph ({graph.capture_api})" if graph.uses_graph else "launched eagerly: " + graph.why_eager
 print(f"folded sheet, n = {n}: m = {res.m} candidate slots; capacity grew from 16 to {graph.capacity}; {how}")
-lesson.pause("check it against detect")
 
-# %% Correctness: the same slots and times as detect on the same inputs
+# %%
+lesson.cell("Correctness: the same slots and times as detect on the same inputs",
+            "The graph's frame, and a second frame on its own buffers, against detect.")
 want = kernels.detect(cuda.to_device(x0), cuda.to_device(x1), radius, method="spatial-hash", exclude=table,
                       output="device").to_host()
 got = res.to_host()
@@ -87,7 +90,8 @@ check(np.array_equal(got.candidates, want.candidates) and np.array_equal(got.toi
 second = graph.run(x1, x0).to_host()  # the motion reversed: the same boxes, so the same candidates
 check(np.array_equal(second.candidates, want.candidates), "a second frame on the graph's own buffers agrees")
 
-# %% Benchmark: detect's launches against the replayed graph
+# %%
+lesson.cell("Benchmark: detect's launches against the replayed graph", "Milliseconds a frame, eager and as one graph, against n.")
 sizes = [n // 2, n] if kernels.IS_SIMULATOR else [2000, 8000, 24000, 96000, 384000]
 rows = []
 for size in sizes:

@@ -28,24 +28,31 @@ from numba import cuda
 
 import kernels
 from kernels import reference
-from kernels.count_tiled import COUNT_VERSIONS, TPB_TILED, launch_count_version
+from kernels.count_tiled import (COUNT_VERSIONS, TPB_TILED, count_balanced_tiled_x4_aos, launch_count_version,
+                                 load_tile_aos, owned_hit_at)
 from validation.bench import _event_ms, roofline
 from validation.fig12 import sheet_of
 from validation.ptx_inner_loop import counts_from_a_fresh_interpreter
 
-lesson = Lesson(__doc__, default_n=97, gpu_n=4001)  # the check runs the float64 reference: O(n^2) on the CPU
+lesson = Lesson(__doc__, default_n=97, gpu_n=4001, min_n=8,  # the check runs the float64 reference: O(n^2) on the CPU
+                why_min="the smallest folded sheet has 8 particles")
 radius = 0.4 * 0.01
 REPEATS = 1 if kernels.IS_SIMULATOR else 20
 # the simulator runs a Python thread per CUDA thread and pays for each barrier: small blocks there
 TPB = 32 if kernels.IS_SIMULATOR else TPB_TILED
 
-# %% Step 1: the ceiling
+# %%
+lesson.cell("Step 1: the ceiling", "The roofline kernel: box tests on data in registers, nothing else.")
 peak = roofline(max(3, REPEATS))
-print(f"roofline: {peak['tests_per_s']:.3e} AABB tests/s "
-      f"({'simulator: Python threads, not a GPU' if kernels.IS_SIMULATOR else kernels.device_name()})")
-lesson.pause("prepare one frame's boxes and the reference counts")
+if kernels.IS_SIMULATOR:
+    print(f"roofline kernel: {peak['tests_per_s']:.3e} AABB tests/s of Python threads: not a GPU's ceiling, "
+          "so this run reports no fraction of it")
+else:
+    print(f"roofline: {peak['tests_per_s']:.3e} AABB tests/s ({kernels.device_name()})")
 
-# %% Step 2: one checker for every version
+# %%
+lesson.cell("Step 2: one checker for every version", "Every version must give the float64 reference's counts before it is timed.")
+lesson.show_kernel(count_balanced_tiled_x4_aos, load_tile_aos, owned_hit_at, reference=reference.counts)
 # Each version must give, for every primitive, the number of its balanced partners
 # (lesson 04) whose boxes overlap and which are not springs: the float64 reference's
 # counts.  The output is poisoned with -1 first, so a version that skips an entry fails.
@@ -62,9 +69,10 @@ for version in COUNT_VERSIONS:
     launch_count_version(version, d_lo, d_hi, table.d_off, table.d_nbr, d_counts, TPB)
     check(np.array_equal(d_counts.copy_to_host(), want), f"{version} gives the reference counts at n = {n}")
 check(want.sum() > 0, f"the frame has candidates to count ({want.sum()})")
-lesson.pause("read the PTX")
 
-# %% Step 3: where the instructions go (PTX, compiled on the CPU)
+# %%
+lesson.cell("Step 3: where the instructions go (PTX, compiled on the CPU)",
+            "v3-v5 compiled for sm_90 without a GPU: the instructions each spends loading one tile partner.")
 # ``validation.ptx_inner_loop`` compiles v3-v5 for sm_90 without a GPU and counts the
 # instructions each spends, per tile partner, before its first box test.  It runs in a
 # fresh interpreter because PTX needs the real compiler, not the simulator.
@@ -90,9 +98,11 @@ ax.set_title("Loading one partner from the tile (sm_90 PTX)", fontsize=9)
 ax.set_ylim(0, 1.5 * max(max(counts[v]["instructions"] for v in versions), 4 * 13))  # room for the legend
 ax.legend(fontsize=7, loc="upper right")
 lesson.save(fig, "12_ptx_per_partner.png")
-lesson.pause("time every version")
 
-# %% Benchmark: every version against the ceiling
+# %%
+lesson.cell("Benchmark: every version against the ceiling",
+            "On a GPU: each version's AABB tests per second as a fraction of the roofline.  In the simulator: only "
+            "its Python time, because a fraction of a simulated roofline is not a GPU number.")
 sizes = [n] if kernels.IS_SIMULATOR else [24000, 96000, 384000]
 rows = {v: [] for v in COUNT_VERSIONS}
 for size in sizes:
@@ -109,19 +119,31 @@ for size in sizes:
             run()  # warm-up: the first launch compiles
         ms = float(np.median([_event_ms(run) for _ in range(REPEATS)]))
         rows[version].append((len(a0), ms, tests / (ms * 1e-3) / peak["tests_per_s"]))
-        print(f"n = {len(a0):7d} {version}: {ms:9.3f} ms, {100 * rows[version][-1][2]:6.2f}% of the roofline")
+        if kernels.IS_SIMULATOR:
+            print(f"n = {len(a0):7d} {version}: {ms:9.1f} ms of Python threads (the simulator: not a GPU time)")
+        else:
+            print(f"n = {len(a0):7d} {version}: {ms:9.3f} ms, {100 * rows[version][-1][2]:6.2f}% of the roofline")
 fig, ax = p.subplots(figsize=(6, 3.8))
-for version in COUNT_VERSIONS:
-    ax.semilogx([q[0] for q in rows[version]], [100 * q[2] for q in rows[version]], "o-", label=version)
-ax.set_xlabel("particles n (folded sheet)")
-ax.set_ylabel("% of the AABB-test roofline" + (" (SIMULATOR: meaningless)" if kernels.IS_SIMULATOR else ""))
-ax.set_title(f"Count pass versions ({kernels.device_name()})", fontsize=9)
-ax.grid(True, which="both", alpha=0.3)
-ax.legend()
+if kernels.IS_SIMULATOR:
+    ax.bar(list(COUNT_VERSIONS), [rows[v][0][1] for v in COUNT_VERSIONS])
+    ax.set_xlabel(f"count pass version (n = {sizes[0]}, one launch each)")
+    ax.set_ylabel("SIMULATOR wall time, ms\n(Python threads: not a GPU time)")
+    ax.set_title("Count pass versions in the CUDA simulator: no roofline fraction, these are not GPU numbers",
+                 fontsize=8)
+else:
+    for version in COUNT_VERSIONS:
+        ax.semilogx([q[0] for q in rows[version]], [100 * q[2] for q in rows[version]], "o-", label=version)
+    ax.set_xlabel("particles n (folded sheet)")
+    ax.set_ylabel("% of the AABB-test roofline")
+    ax.set_title(f"Count pass versions ({kernels.device_name()})", fontsize=9)
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend()
 lesson.save(fig, "12_count_versions.png")
 
 # %% [markdown]
-# In the simulator the plot means nothing: each "thread" is Python.  On a GPU, read it
+# In the simulator the bars say only how long Python took to imitate each version (v3-v5
+# pay for their barriers there); they are not GPU times and no fraction of a roofline can
+# be made of them, so none is printed.  On a GPU the plot is the fraction; read it
 # against the stored runs (``figures/bench.json``, curtain frames, 2026-12-13, H200):
 # at 24K every version is far from the ceiling, because 24K threads (6K for the versions
 # that own four primitives a thread) do not fill 132 SMs for long; at 96K v1 reached
