@@ -1,0 +1,142 @@
+"""The collision puzzles: every solution (the project's own kernel) passes its checker, every blank puzzle
+fails it, and kernels that are wrong in the ways students get them wrong are rejected."""
+
+import importlib
+import math
+
+import numpy as np
+import pytest
+from numba import cuda
+
+import kernels
+from kernels.count import is_candidate, num_partners_balanced, partner
+from kernels.emit import write_pair
+
+pytestmark = pytest.mark.skipif(not kernels.IS_SIMULATOR, reason="the puzzles count loads in the CUDA simulator")
+
+
+def puzzles():
+    from lessons.puzzles.__main__ import load_all
+
+    return {p.name: p for p in load_all()}
+
+
+def quiet_check(puzzle, kernel, seed):
+    from lessons.puzzles._check import check
+
+    lines = []
+    ok = check(puzzle, kernel, seed, out=lines.append)
+    return ok, "\n".join(lines)
+
+
+def test_every_solution_passes_and_every_blank_fails(rng):
+    from lessons.puzzles.__main__ import MODULES
+
+    found = puzzles()
+    assert len(found) == len(MODULES) >= 6
+    seed = int(rng.integers(2**32))
+    for name, puzzle in found.items():
+        ok, text = quiet_check(puzzle, puzzle.solution, seed)
+        assert ok, f"the solution of {name} fails its own checker (seed {seed}):\n{text}"
+        assert "yours vs spec" in text
+        assert "loads" in text and "stores" in text  # the per-thread cost is printed
+        ok, text = quiet_check(puzzle, puzzle.kernel, seed)
+        assert not ok, f"the blank puzzle {name} passes: its checker cannot fail\n{text}"
+        assert "FILL ME IN" in importlib.import_module(puzzle.kernel.__module__).__doc__ + open(
+            importlib.import_module(puzzle.kernel.__module__).__file__).read()
+
+
+def test_the_solutions_are_the_projects_kernels():
+    """Never a copy: each solution is the kernel object kernels/ defines."""
+    import kernels.count
+    import kernels.emit
+    import kernels.scan
+    import kernels.toi
+
+    found = puzzles()
+    assert found["count_balanced"].solution is kernels.count.count_balanced
+    assert found["count_unbalanced"].solution is kernels.count.count_unbalanced
+    assert found["scan"].solution is kernels.scan.scan_blocks
+    assert found["emit_paper"].solution is kernels.emit.emit_paper
+    assert found["emit_direct"].solution is kernels.emit.emit_direct
+    assert found["toi"].solution is kernels.toi.toi_kernel
+
+
+# --- wrong kernels, each as a student might write it (module level: the simulator needs that) ------------
+
+@cuda.jit
+def balanced_count_forgetting_even_n(lo, hi, excl_off, excl_nbr, counts):
+    i = cuda.grid(1)
+    n = lo.shape[0]
+    if i < n:
+        hits = 0
+        for k in range(1, (n - 1) // 2 + 1):  # never takes the shared offset n / 2 of even n
+            if is_candidate(lo, hi, excl_off, excl_nbr, i, partner(i, k, n)):
+                hits += 1
+        counts[i] = hits
+
+
+@cuda.jit
+def unbalanced_count_without_the_bounds_guard(lo, hi, excl_off, excl_nbr, counts):
+    i = cuda.grid(1)
+    n = lo.shape[0]
+    hits = 0
+    for j in range(i + 1, n):
+        if is_candidate(lo, hi, excl_off, excl_nbr, i, j):
+            hits += 1
+    counts[i] = hits  # threads past n write past the end
+
+
+@cuda.jit
+def direct_emit_writing_pairs_unordered(lo, hi, x0, x1, radius, excl_off, excl_nbr, offsets, pairs, toi, status):
+    i = cuda.grid(1)
+    n = lo.shape[0]
+    if i < n:
+        s = offsets[i]
+        for k in range(1, num_partners_balanced(i, n) + 1):
+            j = partner(i, k, n)
+            if is_candidate(lo, hi, excl_off, excl_nbr, i, j):
+                write_pair(x0, x1, radius, i, j, s, pairs, toi)
+                pairs[s, 0] = i  # (i, j), not (min, max)
+                pairs[s, 1] = j
+                s += 1
+
+
+@cuda.jit
+def textbook_toi(d0, dv, r, out):
+    k = cuda.grid(1)
+    if k < d0.shape[0]:
+        a = dv[k, 0] * dv[k, 0] + dv[k, 1] * dv[k, 1] + dv[k, 2] * dv[k, 2]
+        b = d0[k, 0] * dv[k, 0] + d0[k, 1] * dv[k, 1] + d0[k, 2] * dv[k, 2]
+        c = d0[k, 0] * d0[k, 0] + d0[k, 1] * d0[k, 1] + d0[k, 2] * d0[k, 2] - r * r
+        t = math.inf
+        if c <= 0:
+            t = 0.0
+        elif b < 0 and a > 0 and b * b - a * c >= 0:
+            root = np.float32((-b - math.sqrt(b * b - a * c)) / a)  # float32, as on the device
+            if root <= 1:
+                t = root
+        out[k] = t
+
+
+@pytest.mark.parametrize("name, wrong, says", [
+    ("count_balanced", balanced_count_forgetting_even_n, "differ"),
+    ("count_unbalanced", unbalanced_count_without_the_bounds_guard, "outside the array"),
+    ("emit_direct", direct_emit_writing_pairs_unordered, "pairs:"),
+    ("toi", textbook_toi, "out:"),
+])
+def test_a_wrong_kernel_is_rejected(name, wrong, says, rng):
+    ok, text = quiet_check(puzzles()[name], wrong, int(rng.integers(2**32)))
+    assert not ok and says in text, text
+
+
+def test_the_command_line(capsys):
+    from lessons.puzzles.__main__ import main
+
+    assert main(["--solutions", "count_balanced", "--seed", "5"]) == 0
+    assert "PASS count_balanced" in capsys.readouterr().out
+    assert main(["3"]) == 1  # a blank puzzle, by number
+    assert "still to solve" in capsys.readouterr().out
+    with pytest.raises(SystemExit) as exit_:
+        main(["no_such_puzzle"])
+    assert exit_.value.code == 2
