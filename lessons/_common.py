@@ -112,11 +112,12 @@ class Lesson:
         left = [source_of(obj) for obj in device_code]
         right = [source_of(fn) for fn in refs]
         against = checked_against or ", ".join(f"{s.where} {s.name}" for s in right)
-        print(f"kernel: {', '.join(f'{s.where} {s.name}' for s in left)}; checked against {against}")
-        if self.notebook:
+        if self.notebook:  # the page shows both sources side by side
             from IPython.display import display
 
             display(kernel_bundle(left, right, checked_against), raw=True)
+        else:
+            print(f"kernel: {', '.join(f'{s.where} {s.name}' for s in left)}; checked against {against}")
 
 
 class Source:
@@ -157,7 +158,9 @@ def _highlighted(text: str) -> str:
         from pygments.lexers import PythonLexer
     except ImportError:  # pygments comes with nbconvert; a bare page still shows the code
         return f"<pre>{html.escape(text)}</pre>"
-    return highlight(text, PythonLexer(), HtmlFormatter(noclasses=True, nowrap=False))
+    # inline styles, so the page needs no style sheet; no wrapping, so the code keeps its layout
+    style = "font-family:monospace;font-size:85%;white-space:pre;overflow-x:auto;line-height:125%"
+    return highlight(text, PythonLexer(), HtmlFormatter(noclasses=True, prestyles=style))
 
 
 def kernel_bundle(left: list[Source], right: list[Source], checked_against: str = "") -> dict:

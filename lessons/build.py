@@ -124,6 +124,7 @@ def render(path: Path, out: Path, cell_timeout: int) -> dict:
     figures.mkdir(parents=True, exist_ok=True)
     nb, doc = lesson_notebook(path, figures)
     client = NotebookClient(nb, timeout=cell_timeout, kernel_name="python3",
+                            extra_arguments=["--IPKernelApp.log_level=ERROR"],  # no TCP warning per lesson
                             resources={"metadata": {"path": str(ROOT)}})
     start = time.perf_counter()
     error = None
@@ -133,6 +134,9 @@ def render(path: Path, out: Path, cell_timeout: int) -> dict:
         error = str(exc).strip().splitlines()[-1] if str(exc).strip() else repr(exc)
     seconds = time.perf_counter() - start
     nb.cells = [c for c in nb.cells if SETUP_TAG not in c.metadata.get("tags", [])]
+    for cell in nb.cells:  # number the cells as the reader sees them, without the hidden setup cell
+        if cell.cell_type == "code" and cell.get("execution_count"):
+            cell.execution_count -= 1
     nbformat.write(nb, out / f"{path.stem}.ipynb")
     body, _ = HTMLExporter(template_name="lab").from_notebook_node(nb, resources={"metadata": {"name": path.stem}})
     (out / f"{path.stem}.html").write_text(body, encoding="utf-8")
