@@ -11,6 +11,7 @@ from numba import cuda
 import kernels
 from kernels.count import is_candidate, num_partners_balanced, partner
 from kernels.emit import write_pair
+from kernels.spatial_hash import bucket_of
 
 pytestmark = pytest.mark.skipif(not kernels.IS_SIMULATOR, reason="the puzzles count loads in the CUDA simulator")
 
@@ -33,7 +34,7 @@ def test_every_solution_passes_and_every_blank_fails(rng):
     from lessons.puzzles.__main__ import MODULES
 
     found = puzzles()
-    assert len(found) == len(MODULES) >= 6
+    assert len(found) == len(MODULES) == 8
     seed = int(rng.integers(2**32))
     for name, puzzle in found.items():
         ok, text = quiet_check(puzzle, puzzle.solution, seed)
@@ -48,9 +49,11 @@ def test_every_solution_passes_and_every_blank_fails(rng):
 
 def test_the_solutions_are_the_projects_kernels():
     """Never a copy: each solution is the kernel object kernels/ defines."""
+    import kernels.bounds
     import kernels.count
     import kernels.emit
     import kernels.scan
+    import kernels.spatial_hash
     import kernels.toi
 
     found = puzzles()
@@ -60,6 +63,8 @@ def test_the_solutions_are_the_projects_kernels():
     assert found["emit_paper"].solution is kernels.emit.emit_paper
     assert found["emit_direct"].solution is kernels.emit.emit_direct
     assert found["toi"].solution is kernels.toi.toi_kernel
+    assert found["bounds"].solution is kernels.bounds.swept_sphere_bounds
+    assert found["grid_walk"].solution is kernels.spatial_hash.count_grid
 
 
 # --- wrong kernels, each as a student might write it (module level: the simulator needs that) ------------
@@ -140,3 +145,26 @@ def test_the_command_line(capsys):
     with pytest.raises(SystemExit) as exit_:
         main(["no_such_puzzle"])
     assert exit_.value.code == 2
+
+
+@cuda.jit
+def grid_walk_without_the_own_cell_check(lo, hi, cells, bucket_start, sorted_id, sorted_cells, excl_off, excl_nbr,
+                                         x0, x1, radius, unused_pairs, unused_toi, counts):
+    i = cuda.grid(1)
+    if i < lo.shape[0]:
+        mask = bucket_start.shape[0] - 2
+        hits = 0
+        for dz in range(-1, 2):
+            for dy in range(-1, 2):
+                for dx in range(-1, 2):
+                    b = bucket_of(cells[i, 0] + dx, cells[i, 1] + dy, cells[i, 2] + dz, mask)
+                    for q in range(bucket_start[b], bucket_start[b + 1]):
+                        j = sorted_id[q]  # counted once per visited cell that hashes to its bucket
+                        if j > i and is_candidate(lo, hi, excl_off, excl_nbr, i, j):
+                            hits += 1
+        counts[i] = hits
+
+
+def test_a_grid_walk_that_counts_a_shared_bucket_twice_is_rejected(rng):
+    ok, text = quiet_check(puzzles()["grid_walk"], grid_walk_without_the_own_cell_check, int(rng.integers(2**32)))
+    assert not ok and "counts:" in text, text

@@ -10,7 +10,8 @@ import time
 from lessons import puzzles as _simulator  # noqa: F401  (switches the CUDA simulator on before numba)
 
 # one module per stage of the pipeline, in the order the paper builds them
-MODULES = ("p2_count_unbalanced", "p3_count_balanced", "p4_scan", "p5_emit_paper", "p6_emit_direct", "p7_toi")
+MODULES = ("p1_bounds", "p2_count_unbalanced", "p3_count_balanced", "p4_scan", "p5_emit_paper", "p6_emit_direct",
+           "p7_toi", "p8_grid_walk")
 
 
 def load_all():
@@ -46,7 +47,7 @@ def main(argv=None) -> int:
     for p in chosen:
         start = time.perf_counter()
         results[p.name] = check(p, p.solution if args.solutions else p.kernel, seed)
-        print(f"({time.perf_counter() - start:.1f} s)")
+        print(f"{'PASS' if results[p.name] else 'FAIL'} {p.name} ({time.perf_counter() - start:.1f} s)")
     failed = [k for k, ok in results.items() if not ok]
     whose = "solutions" if args.solutions else "puzzles"
     print(f"\n{len(results) - len(failed)} of {len(results)} {whose} pass"

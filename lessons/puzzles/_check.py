@@ -384,5 +384,4 @@ def check(puzzle: Puzzle, kernel, seed: int, out=print, verbose: bool = True) ->
             out(f"FAIL on a random case: {case.what} (seed {seed}; replay with --seed {seed}): " + "; ".join(problems))
             return False
     out(f"random cases (seed {seed}): " + "; ".join(c.what for c, _ in results) + ": all equal the spec")
-    out(f"PASS {puzzle.name}")
     return True

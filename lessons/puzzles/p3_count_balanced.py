@@ -45,7 +45,7 @@ PUZZLE = Puzzle(
     name="count_balanced", title="the balanced count (Algorithm 1, Fig. 4), odd and even n",
     kernel=count_balanced, solution=solution.count_balanced,
     make_case=make_case, spec=spec,
-    visible=lambda: [make_case(np.random.default_rng(3), 7), make_case(np.random.default_rng(4), 6)],
+    visible=lambda: [make_case(np.random.default_rng(3), 7), make_case(np.random.default_rng(14), 8)],
     sizes=lambda rng: awkward_sizes(rng, 9, 40, BLOCK),
     explain="thread i tests (i + k) mod n for k = 1 .. (n-1)//2, plus k = n/2 when n is even and i < n/2",
 )

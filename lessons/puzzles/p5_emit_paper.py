@@ -75,7 +75,7 @@ PUZZLE = Puzzle(
     name="emit_paper", title="the paper's emit: owner by binary search, then the B-th hit (Algorithm 2)",
     kernel=emit_paper, solution=solution.emit_paper,
     make_case=make_case, spec=spec, compare=compare,
-    visible=lambda: [make_case(np.random.default_rng(5), 7, balanced=True)],
+    visible=lambda: [make_case(np.random.default_rng(12), 7, balanced=True)],
     sizes=lambda rng: awkward_sizes(rng, 9, 30, BLOCK),
     explain="slot s: owner i = last i with offsets[i] <= s, rank B = s - offsets[i], j = i's B-th candidate",
 )

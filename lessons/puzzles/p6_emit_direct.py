@@ -73,7 +73,7 @@ PUZZLE = Puzzle(
     name="emit_direct", title="the direct emit: one thread per primitive writes its pairs from its offset",
     kernel=emit_direct, solution=solution.emit_direct,
     make_case=make_case, spec=spec, compare=compare,
-    visible=lambda: [make_case(np.random.default_rng(6), 7)],
+    visible=lambda: [make_case(np.random.default_rng(14), 7)],
     sizes=lambda rng: awkward_sizes(rng, 9, 30, BLOCK),
     explain="thread i writes its balanced walk's candidates to slots offsets[i], offsets[i] + 1, ...",
 )
