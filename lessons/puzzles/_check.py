@@ -195,20 +195,29 @@ def awkward_sizes(rng: np.random.Generator, low: int, high: int, block: int, cou
     return sizes
 
 
-def random_frame(rng: np.random.Generator, n: int, radius: float = 0.05, overlaps_per_particle: float = 2.0):
+def random_frame(rng: np.random.Generator, n: int, radius: float = 0.05, overlaps_per_particle: float = 2.0,
+                 touching=()):
     """n moving particles (float32) with a few box overlaps each, per-particle radii, and an exclusion table
-    that removes about a quarter of the overlapping pairs (so skipping it fails); nothing is zero."""
+    that removes about a quarter of the overlapping pairs (so skipping it fails); nothing is zero.
+
+    ``touching``: pairs (i, j) placed so that their boxes certainly overlap and never excluded, for a case
+    a checker must not leave to chance (the offset n / 2 of an even n, say)."""
     box_side = 2.0 * radius + 0.1
     side = (n * (2 * box_side) ** 3 / (8 * overlaps_per_particle)) ** (1 / 3)
     x0 = rng.uniform(0.1, 0.1 + side, (n, 3))
     x1 = x0 + rng.normal(0.0, 0.05, (n, 3))
+    for i, j in touching:
+        x0[j] = x0[i] + rng.uniform(-0.5, 0.5, 3) * radius
+        x1[j] = x1[i] + rng.uniform(-0.5, 0.5, 3) * radius
     r = rng.uniform(0.8 * radius, 1.2 * radius, n)
     x0, x1, r = x0.astype(np.float32), x1.astype(np.float32), r.astype(np.float32)
     lo, hi = (b.astype(np.float32) for b in ref.swept_sphere_bounds(x0, x1, r))
     cand = ref.candidate_pairs(lo.astype(np.float64), hi.astype(np.float64))
-    pick = rng.random(len(cand)) < 0.25
-    if len(cand) and not pick.any():
-        pick[rng.integers(len(cand))] = True
+    forced = {tuple(sorted(p)) for p in touching}
+    allowed = np.array([tuple(c) not in forced for c in cand.tolist()], bool).reshape(len(cand))
+    pick = (rng.random(len(cand)) < 0.25) & allowed
+    if allowed.any() and not pick.any():
+        pick[rng.choice(np.flatnonzero(allowed))] = True
     exclude = cand[pick]
     excl_off, excl_nbr = exclusion_csr(exclude, n)
     return dict(x0=x0, x1=x1, radius=r, lo=lo, hi=hi, excl_off=excl_off, excl_nbr=excl_nbr, exclude=exclude)

@@ -28,7 +28,10 @@ def count_balanced(lo, hi, excl_off, excl_nbr, counts):
 
 
 def make_case(rng, n):
-    f = random_frame(rng, n)
+    # an even n always has a candidate at the shared offset n / 2, so a kernel that skips it, or takes it
+    # twice, always fails
+    half = [(int(i), int(i) + n // 2) for i in rng.choice(n // 2, 2, replace=False)] if n % 2 == 0 else []
+    f = random_frame(rng, n, touching=half)
     args = dict(lo=f["lo"], hi=f["hi"], excl_off=f["excl_off"], excl_nbr=f["excl_nbr"],
                 counts=np.full(n, -1, np.int32))
     return Case(n, args, ("counts",), threads=n, block=BLOCK, what=f"n = {n} ({'even' if n % 2 == 0 else 'odd'})",
