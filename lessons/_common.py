@@ -85,19 +85,19 @@ class Lesson:
         if self._interactive:
             input(f"\n[Enter] {what_next} ")
 
-    def save(self, fig, name: str) -> Path:
+    def save(self, fig, name: str) -> None:
+        """Save the figure into --out and say where (returns nothing, so a notebook shows no path after it)."""
         path = self.args.out / name
         fig.savefig(path, dpi=110, bbox_inches="tight")
-        return self.show_file(path)
+        self.show_file(path)
 
-    def show_file(self, path: Path) -> Path:
+    def show_file(self, path: Path) -> None:
         """Say where a figure went; on the page, show it (embedded in the page)."""
         print(f"saved {path}")
         if self.notebook:
             from IPython.display import Image, display
 
             display(Image(filename=str(path)))
-        return path
 
     def show_kernel(self, *device_code, reference=(), checked_against: str = ""):
         """The kernel this cell teaches, from its one definition in ``kernels/``, next to the numpy
