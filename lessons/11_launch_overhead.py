@@ -51,7 +51,8 @@ def ms_of(fn, repeats=REPEATS):
 
 
 # %%
-lesson.cell("Step 1: the cost of a launch that does nothing", "An empty kernel, launched from Python, with one and with twelve array arguments.")
+lesson.cell("Step 1: the cost of a launch that does nothing",
+            "An empty kernel, launched from Python, with one and with twelve array arguments.")
 arrays = [cuda.to_device(np.ones(4, np.float32)) for _ in range(12)]
 launches = 4 if kernels.IS_SIMULATOR else 200
 touch_one[1, 32](arrays[0])
@@ -62,7 +63,8 @@ print(f"one empty launch: {1e3 * one:.1f} us with one array argument, {1e3 * twe
       f"({'simulator: Python threads, not a GPU' if kernels.IS_SIMULATOR else kernels.device_name()})")
 
 # %%
-lesson.cell("Step 2: the same frame as one graph", "Output sized ahead, m and two flags in mapped memory, the capacity grown on overflow.")
+lesson.cell("Step 2: the same frame as one graph",
+            "Output sized ahead, m and two flags in mapped memory, the capacity grown on overflow.")
 # ``detect`` reads m after the scan to size the output.  A graph cannot stop for the
 # host, so ``DetectGraph`` sizes the output first (``capacity`` slots).  The emit pass
 # writes m and two flags into ``status`` (mapped host memory, three int64): a slot past
@@ -81,8 +83,8 @@ print(f"folded sheet, n = {n}: m = {res.m} candidate slots; capacity grew from 1
 # %%
 lesson.cell("Correctness: the same slots and times as detect on the same inputs",
             "The graph's frame, and a second frame on its own buffers, against detect.")
-want = kernels.detect(cuda.to_device(x0), cuda.to_device(x1), radius, method="spatial-hash", exclude=table,
-                      output="device").to_host()
+# (both centre host arrays before rounding them to float32; given the graph's origin, detect rounds the same way)
+want = kernels.detect(x0, x1, radius, method="spatial-hash", exclude=table, origin=res.origin)
 got = res.to_host()
 check(res.m > 16, "the first frame overflowed the capacity it started with, so the regrowth ran")
 check(np.array_equal(got.candidates, want.candidates) and np.array_equal(got.toi, want.toi),
@@ -91,7 +93,8 @@ second = graph.run(x1, x0).to_host()  # the motion reversed: the same boxes, so 
 check(np.array_equal(second.candidates, want.candidates), "a second frame on the graph's own buffers agrees")
 
 # %%
-lesson.cell("Benchmark: detect's launches against the replayed graph", "Milliseconds a frame, eager and as one graph, against n.")
+lesson.cell("Benchmark: detect's launches against the replayed graph",
+            "Milliseconds a frame, eager and as one graph, against n.")
 sizes = [n // 2, n] if kernels.IS_SIMULATOR else [2000, 8000, 24000, 96000, 384000]
 rows = []
 for size in sizes:
