@@ -33,7 +33,7 @@ print(f"{len(x0)} particles, {len(faces)} triangles (a folded two-layer sheet)")
 
 # %%
 lesson.cell("Swept triangle boxes, all pairs, skipping neighbours",
-            "Every pair of triangle boxes is tested; pairs that share a vertex are dropped, the rest need 15 CCD tests.")
+            "Every pair of triangle boxes is tested; pairs sharing a vertex are dropped, the rest need 15 CCD tests.")
 lesson.show_kernel(swept_triangle_bounds, count_triangles_balanced, is_triangle_candidate, share_a_vertex,
                    reference=ref.triangle_candidates)
 res = kernels.detect_triangles(x0, x1, faces)

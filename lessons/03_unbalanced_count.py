@@ -51,7 +51,8 @@ print("hits per thread:", counts[:20], "..." if n > 20 else "")
 check(np.array_equal(counts, ref.counts(lo, hi, balanced=False)), "counts equal the float64 reference")
 
 # %%
-lesson.cell("How much work does each thread do?", "The tests each thread makes: the longest thread sets the launch's time.")
+lesson.cell("How much work does each thread do?",
+            "The tests each thread makes: the longest thread sets the launch's time.")
 d_work = cuda.device_array(n, np.int64)
 work_per_thread[blocks_for(n, TPB_COUNT), TPB_COUNT](False, d_work)
 work = d_work.copy_to_host()

@@ -24,7 +24,8 @@ from kernels.scan import TPB_SCAN, add_block_offsets, exclusive_scan, scan_block
 lesson = Lesson(__doc__, default_n=12)
 
 # %%
-lesson.cell("Counts to offsets", "An exclusive prefix sum on the device: offsets[i] is thread i's first slot, offsets[n] = m.")
+lesson.cell("Counts to offsets",
+            "An exclusive prefix sum on the device: offsets[i] is thread i's first slot, offsets[n] = m.")
 lesson.show_kernel(scan_blocks, add_block_offsets, reference=ref.exclusive_scan)
 rng = np.random.default_rng(5)
 counts = rng.integers(0, 4, lesson.n).astype(np.int32)

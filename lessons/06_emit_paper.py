@@ -27,7 +27,8 @@ from validation.demo import folded_sheet
 lesson = Lesson(__doc__, default_n=5, gpu_n=100)
 
 # %%
-lesson.cell("Slots to pairs", "A folded sheet plus two particles placed so that their boxes meet and their spheres never do.")
+lesson.cell("Slots to pairs",
+            "A folded sheet plus two particles placed so that their boxes meet and their spheres never do.")
 lesson.show_kernel(emit_paper, owner_of_slot, reference=ref.detect)
 x0, x1, springs = folded_sheet(lesson.n, 4, 0.1)
 R = 0.04

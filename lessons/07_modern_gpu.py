@@ -24,7 +24,8 @@ from validation.fig12 import sheet_of
 lesson = Lesson(__doc__, default_n=60, gpu_n=24000, min_n=8, why_min="the smallest folded sheet has 8 particles")
 
 # %%
-lesson.cell("Every method on the same frame", "Warm-up first, then medians of each stage's time; every method must find the same pairs.")
+lesson.cell("Every method on the same frame",
+            "Warm-up first, then medians of each stage's time; every method must find the same pairs.")
 lesson.show_kernel(emit_direct, reference=ref.detect)
 x0, x1, springs, _ = sheet_of(lesson.n)
 table = kernels.ExclusionTable(springs, len(x0))

@@ -28,14 +28,15 @@ lesson = Lesson(__doc__, default_n=4, gpu_n=64, min_n=3,
                 why_min="a narrower drape's layers never meet within the steps the lesson runs")
 
 # %%
-lesson.cell("The tree over the grid", "A quadtree whose leaves are 2 x 2 blocks of particles; each level halves the grid.")
+lesson.cell("The tree over the grid",
+            "A quadtree whose leaves are 2 x 2 blocks of particles; each level halves the grid.")
 cloth = scenes.drape(nx=lesson.n, ny=2 * lesson.n, collisions=False, dt=1 / 200)
 tree = GridTree(cloth.nx, cloth.ny, leaf_size=2)
 print(f"{cloth.nx} x {cloth.ny} grid: {len(tree.dims)} levels, sizes {tree.dims.tolist()}, {tree.n_nodes} nodes")
 
 # %%
 lesson.cell("The flagged set as the upper layer comes down",
-            "Each step: refit the boxes, walk the tree, run the passes on the flagged particles only; same result as all pairs.")
+            "Each step: refit, walk the tree, run the passes on the flagged particles only; the all-pairs result.")
 lesson.show_kernel(refit_level, flag_colliding, box_meets_node,
                    checked_against="kernels.detect with the all-pairs balanced passes (lesson 4), at every step")
 STEPS = 18 if kernels.IS_SIMULATOR else 24  # the layers meet between steps 9 and 15
@@ -56,7 +57,8 @@ for step, flagged, cand in rows[::3]:
     print(f" {step:4d} | {flagged:17d} | {cand:15d}")
 
 # %%
-lesson.cell("Figure: the flagged fraction of the cloth, step by step", "How much of the cloth the all-pairs passes still run on.")
+lesson.cell("Figure: the flagged fraction of the cloth, step by step",
+            "How much of the cloth the all-pairs passes still run on.")
 p = plt()
 fig, ax = p.subplots(figsize=(6, 3.5))
 ax.plot([r[0] for r in rows], [r[1] / cloth.n for r in rows], "o-", label="flagged particles / n")

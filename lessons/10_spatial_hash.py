@@ -33,7 +33,8 @@ from validation.fig12 import sheet_of
 lesson = Lesson(__doc__, default_n=60, gpu_n=20000, min_n=8, why_min="the smallest folded sheet has 8 particles")
 
 # %%
-lesson.cell("One frame through the grid", "A folded sheet detected with the spatial hash; the table has a power-of-two number of buckets.")
+lesson.cell("One frame through the grid",
+            "A folded sheet detected with the spatial hash; the table has a power-of-two number of buckets.")
 x0, x1, springs, _faces = sheet_of(lesson.n)
 n, radius = len(x0), 0.4 * 0.01
 res = kernels.detect(x0, x1, radius, method="spatial-hash", exclude=springs, keep_buffers=True)
@@ -41,7 +42,8 @@ print(f"folded sheet: {n} particles, R = 0.4 L; {len(res.candidates)} candidates
 print(f"hash table: {bucket_table_size(n)} buckets for {n} particles (a power of two)")
 
 # %%
-lesson.cell("The cell size and the cells", "h = the largest box side; how many particles share a cell and its 26 neighbours.")
+lesson.cell("The cell size and the cells",
+            "h = the largest box side; how many particles share a cell and its 26 neighbours.")
 lo, hi = res.buffers["lo"], res.buffers["hi"]
 h = (hi - lo).max()
 cells = np.floor(0.5 * (lo + hi - 2 * res.buffers["origin"]) / h).astype(int)
@@ -53,7 +55,7 @@ print(f"particles in the 27 cells around a cell: median {np.median(neighbours):.
 
 # %%
 lesson.cell("Correctness: the same set as the paper's passes, and the float64 reference",
-            "Each particle visits the 27 cells around its own and tests the partners j > i whose own cell it is visiting.")
+            "Each particle visits the 27 cells around its own and tests the j > i whose own cell is the one visited.")
 lesson.show_kernel(count_grid, neighbour_hits, bucket_of, reference=ref.candidate_pairs)
 cmp = assert_matches_reference(res, x0, x1, radius, springs)
 print(cmp.summary())

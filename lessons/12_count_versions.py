@@ -51,7 +51,8 @@ else:
     print(f"roofline: {peak['tests_per_s']:.3e} AABB tests/s ({kernels.device_name()})")
 
 # %%
-lesson.cell("Step 2: one checker for every version", "Every version must give the float64 reference's counts before it is timed.")
+lesson.cell("Step 2: one checker for every version",
+            "Every version must give the float64 reference's counts before it is timed.")
 lesson.show_kernel(count_balanced_tiled_x4_aos, load_tile_aos, owned_hit_at, reference=reference.counts)
 # Each version must give, for every primitive, the number of its balanced partners
 # (lesson 04) whose boxes overlap and which are not springs: the float64 reference's

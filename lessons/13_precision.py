@@ -33,10 +33,16 @@ from _common import Lesson, check, plt
 import kernels
 import kernels.bounds
 from kernels import precision
+from kernels import reference as ref
+from kernels.bounds import write_swept_bounds
+from kernels.precision import contact_distance_certified, particle_magnitude
 from kernels.frame import robust_centre
 from validation.checks import compare_with_reference
 
-lesson = Lesson(__doc__, default_n=40, gpu_n=4000)
+MIN_N = 10  # measured: from 6 on, plain float32 misses a pair of this seed's clouds; 10 leaves a margin
+
+lesson = Lesson(__doc__, default_n=40, gpu_n=4000, min_n=MIN_N,
+                why_min="with fewer near-touching pairs all may round the safe way, and plain float32 shows no miss")
 rng = np.random.default_rng(13)
 R = 0.05
 
@@ -53,7 +59,9 @@ def near_touching_cloud(n):
     return x0, x1
 
 
-# %% The origin: a median, not the box centre
+# %%
+lesson.cell("The origin: a median, not the box centre",
+            "One particle parked at 1e6 drags the box centre away from the cloth; the per-axis median stays with it.")
 x0, x1 = near_touching_cloud(lesson.n)
 far0, far1 = np.vstack([x0, [1e6, 0, 0]]), np.vstack([x1, [1e6, 0, 0]])
 box_centre = 0.5 * (np.minimum(far0.min(0), far1.min(0)) + np.maximum(far0.max(0), far1.max(0)))
@@ -64,9 +72,12 @@ for name, origin in (("box centre", box_centre), ("median", median)):
     print(f"  origin at the {name}: the bulk's contact bound 32 u (M_i + M_j) up to "
           f"{precision.contact_bound(m.max(), m.max()):.2e} m (R = {R})")
 check(np.abs(median).max() < 1.0, "the median stays with the bulk")
-lesson.pause("see what plain float32 does to near-touching pairs")
 
-# %% Plain float32 misses pairs: the same kernels with the pads taken out
+# %%
+lesson.cell("Plain float32 misses pairs: the same kernels with the pads taken out",
+            "Boxes rounded outward, contact distances inflated by their error bounds: no pair float64 finds is lost.")
+lesson.show_kernel(write_swept_bounds, particle_magnitude, contact_distance_certified,
+                   reference=(ref.swept_sphere_bounds, precision.box_bound, precision.contact_bound))
 # (the simulator reads the pads as module constants each time a kernel runs, so they can be set to zero here;
 # a GPU compiles them into its kernels, so on a GPU this comparison is left to the simulator)
 plain_misses, certified_misses, extras = 0, 0, 0
@@ -95,9 +106,10 @@ if kernels.IS_SIMULATOR:
 check(certified_misses == 0, "the certified kernels miss nothing float64 finds")
 if kernels.IS_SIMULATOR:
     check(plain_misses > 0, "without the pads the same scenes lose pairs: the checker can fail, and did")
-lesson.pause("see what the bounds cost")
 
-# %% What the bounds cost, and the plot
+# %%
+lesson.cell("What the bounds cost, and the plot",
+            "Each pair's bound grows with its own magnitude: an outlier blurs only its own pairs.")
 # Each bound grows with the pair's own magnitude.  The contact pad makes the time of impact come early by
 # the pad over the closing speed; at 1 m and a closing speed of one radius a step that is about 1e-4.
 magnitude = np.logspace(-2, 7, 50)

@@ -18,7 +18,7 @@ LESSONS = sorted((ROOT / "lessons").glob("[0-9][0-9]_*.py"))
 # Seconds each lesson took alone in the simulator at its default size (2 cores, the slower of two runs on
 # a loaded machine); the subprocess timeout is ten times that, so a busy machine does not fail the suite.
 MEASURED_S = {"01": 8, "02": 14, "03": 2, "04": 2, "05": 2, "06": 2, "07": 10, "08": 22, "09": 27, "10": 14,
-              "11": 14, "12": 22}
+              "11": 14, "12": 22, "13": 4}
 
 
 def test_lessons_exist():

@@ -148,23 +148,64 @@ def test_the_command_line(capsys):
 
 
 @cuda.jit
-def grid_walk_without_the_own_cell_check(lo, hi, cells, bucket_start, sorted_id, sorted_cells, excl_off, excl_nbr,
-                                         x0, x1, radius, unused_pairs, unused_toi, counts):
+def grid_walk_without_the_own_cell_check(lo, hi, cells, bucket_start, sorted_id, sorted_cells, bucket, big_ids,
+                                         counters, excl_off, excl_nbr, x0, x1, radius, unused_pairs, unused_toi,
+                                         counts):
     i = cuda.grid(1)
     if i < lo.shape[0]:
         mask = bucket_start.shape[0] - 2
         hits = 0
-        for dz in range(-1, 2):
-            for dy in range(-1, 2):
-                for dx in range(-1, 2):
-                    b = bucket_of(cells[i, 0] + dx, cells[i, 1] + dy, cells[i, 2] + dz, mask)
-                    for q in range(bucket_start[b], bucket_start[b + 1]):
-                        j = sorted_id[q]  # counted once per visited cell that hashes to its bucket
-                        if j > i and is_candidate(lo, hi, excl_off, excl_nbr, i, j):
-                            hits += 1
+        if bucket[i] >= 0:
+            for dz in range(-1, 2):
+                for dy in range(-1, 2):
+                    for dx in range(-1, 2):
+                        b = bucket_of(cells[i, 0] + dx, cells[i, 1] + dy, cells[i, 2] + dz, mask)
+                        for q in range(bucket_start[b], bucket_start[b + 1]):
+                            j = sorted_id[q]  # counted once per visited cell that hashes to its bucket
+                            if j > i and is_candidate(lo, hi, excl_off, excl_nbr, i, j):
+                                hits += 1
+        for q in range(counters[1]):
+            j = big_ids[q]
+            if j != i and (bucket[i] >= 0 or j > i) and is_candidate(lo, hi, excl_off, excl_nbr, i, j):
+                hits += 1
         counts[i] = hits
 
 
-def test_a_grid_walk_that_counts_a_shared_bucket_twice_is_rejected(rng):
-    ok, text = quiet_check(puzzles()["grid_walk"], grid_walk_without_the_own_cell_check, int(rng.integers(2**32)))
-    assert not ok and "counts:" in text, text
+@cuda.jit
+def grid_walk_forgetting_the_big_boxes(lo, hi, cells, bucket_start, sorted_id, sorted_cells, bucket, big_ids,
+                                       counters, excl_off, excl_nbr, x0, x1, radius, unused_pairs, unused_toi, counts):
+    i = cuda.grid(1)
+    if i < lo.shape[0]:
+        mask = bucket_start.shape[0] - 2
+        hits = 0
+        if bucket[i] >= 0:
+            for dz in range(-1, 2):
+                for dy in range(-1, 2):
+                    for dx in range(-1, 2):
+                        qx, qy, qz = cells[i, 0] + dx, cells[i, 1] + dy, cells[i, 2] + dz
+                        b = bucket_of(qx, qy, qz, mask)
+                        for q in range(bucket_start[b], bucket_start[b + 1]):
+                            j = sorted_id[q]
+                            if (j > i and sorted_cells[q, 0] == qx and sorted_cells[q, 1] == qy
+                                    and sorted_cells[q, 2] == qz and is_candidate(lo, hi, excl_off, excl_nbr, i, j)):
+                                hits += 1
+        counts[i] = hits
+
+
+@cuda.jit
+def bounds_rounded_to_nearest(x0, x1, radius, lo, hi, status):
+    i = cuda.grid(1)
+    if i < x0.shape[0]:
+        for axis in range(3):
+            lo[i, axis] = min(x0[i, axis], x1[i, axis]) - radius[i]  # no pad: float32 may round inward
+            hi[i, axis] = max(x0[i, axis], x1[i, axis]) + radius[i]
+
+
+@pytest.mark.parametrize("name, wrong", [
+    ("grid_walk", grid_walk_without_the_own_cell_check),
+    ("grid_walk", grid_walk_forgetting_the_big_boxes),
+    ("bounds", bounds_rounded_to_nearest),
+])
+def test_more_wrong_kernels_are_rejected(name, wrong, rng):
+    ok, text = quiet_check(puzzles()[name], wrong, int(rng.integers(2**32)))
+    assert not ok and "FAIL" in text, text

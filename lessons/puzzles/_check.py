@@ -23,6 +23,7 @@ import numpy as np
 from numba.cuda.simulator import kernelapi  # (the package switched the simulator on before numba was imported)
 from numba.cuda.simulator.cudadrv.devicearray import FakeCUDAArray
 
+from kernels import precision
 from kernels import reference as ref
 from kernels._backend import barrier_friendly_simulator
 from kernels.inputs import exclusion_csr
@@ -240,16 +241,34 @@ def slots_in_walk_order(lo, hi, exclude, balanced: bool) -> np.ndarray:
 
 
 def pair_times(x0, x1, radius, pairs):
-    """Float64 time of impact of each pair (contact at R_a + R_b), and whether it is within rounding of the
-    boundary (touching, grazing, or reaching contact at t = 1), where float32 may answer either way."""
+    """Per pair: the float64 time of impact at R_a + R_b, the earliest time the device may report (the same
+    spheres inflated by the pair's certified float32 bound, ``kernels.precision``: the device's times are
+    conservative, early by at most that), and whether the pair is within float64 rounding of touching."""
     a, b = pairs[:, 0], pairs[:, 1]
     x0 = np.asarray(x0, np.float64)
     x1 = np.asarray(x1, np.float64)
     r = np.asarray(radius, np.float64)
     contact = r[a] + r[b]
+    mag = precision.magnitudes(x0, x1, r)  # the puzzles' coordinates are used as given: origin 0
+    inflated = contact + precision.contact_bound(mag[a], mag[b])
     t = ref.swept_sphere_toi(x0[a], x1[a], x0[b], x1[b], contact / 2)
-    ambiguous = boundary_band(x0[a] - x0[b], (x1[a] - x0[a]) - (x1[b] - x0[b]), contact)
-    return t, ambiguous
+    early = ref.swept_sphere_toi(x0[a], x1[a], x0[b], x1[b], inflated / 2)
+    ambiguous = boundary_band(x0[a] - x0[b], (x1[a] - x0[a]) - (x1[b] - x0[b]), contact, band=1e-6)
+    return t, early, ambiguous
+
+
+def certified_times_agree(got, t_ref, t_early, ambiguous, atol=2e-5):
+    """Rows whose time is wrong for a certified float32 emit: never late (at most t_ref + atol), never before
+    the inflated spheres touch (t_early - atol), inf only where float64 finds no contact; an extra contact
+    (t_ref inf) only where the inflated spheres do touch."""
+    got = np.asarray(got, np.float64)
+    if got.shape != t_ref.shape:
+        return np.arange(max(len(got), len(t_ref)))
+    with np.errstate(invalid="ignore"):
+        upper = np.where(np.isfinite(t_ref), t_ref, 1.0) + atol
+        finite_ok = np.isfinite(got) & np.isfinite(t_early) & (got >= t_early - atol) & (got <= upper)
+        inf_ok = np.isinf(got) & (np.isinf(t_ref) | ambiguous)
+    return np.flatnonzero(~(finite_ok | inf_ok))
 
 
 def boundary_band(d0, dv, contact, band=1e-4):

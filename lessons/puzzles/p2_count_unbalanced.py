@@ -47,5 +47,5 @@ PUZZLE = Puzzle(
     make_case=make_case, spec=spec,
     visible=lambda: [make_case(np.random.default_rng(2), 7)],
     sizes=lambda rng: awkward_sizes(rng, 9, 40, BLOCK),
-    explain="counts[i] = candidates among j = i+1 .. n-1 (boxes overlap, pair not excluded); threads >= n write nothing",
+    explain="counts[i] = candidates among j = i+1 .. n-1 (boxes overlap, not excluded); threads >= n write nothing",
 )

@@ -12,8 +12,10 @@ You may call, from ``kernels.count``: ``is_candidate``, ``partner``, ``num_partn
 
 Spec: slot s holds the s-th candidate in walk order (primitive by primitive, each in the order its
 walk meets them) as (min, max), with the float64 time of impact (inf: the spheres never meet).
-``status`` holds two flags that must stay 0 here (``status[0]``: pass 2 could not find a hit pass 1
-counted; ``status[1]``: a slot past the output); ``status[2]`` is not checked.  Exactly m threads
+``status`` (``kernels.status``) holds two flags that must stay 0 here (``status[STATUS_MISMATCH]``: pass 2
+could not find a hit pass 1 counted; ``status[STATUS_OVERFLOW]``: a slot past the output); the rest is not
+checked.  ``write_pair`` solves with the pair's certified contact distance (``kernels.precision``), so a
+time may come early by that pad, never late.  Exactly m threads
 are launched, one per slot, rounded up to whole blocks.
 """
 
@@ -24,8 +26,9 @@ from kernels import emit as solution
 from kernels import reference as ref
 from kernels.count import is_candidate, num_partners_balanced, num_partners_unbalanced, partner  # noqa: F401
 from kernels.emit import write_pair  # noqa: F401  (yours to call)
-from lessons.puzzles._check import Case, Puzzle, awkward_sizes, exact, pair_times, random_frame, slots_in_walk_order, \
-    times_agree
+from kernels.status import STATUS_MISMATCH, STATUS_OVERFLOW, STATUS_SIZE
+from lessons.puzzles._check import (Case, Puzzle, awkward_sizes, certified_times_agree, exact, pair_times,
+                                    random_frame, slots_in_walk_order)
 
 BLOCK = 8
 
@@ -47,7 +50,8 @@ def make_case(rng, n, balanced=None):
     m = int(offsets[-1])
     args = dict(lo=f["lo"], hi=f["hi"], x0=f["x0"], x1=f["x1"], radius=f["radius"], excl_off=f["excl_off"],
                 excl_nbr=f["excl_nbr"], offsets=offsets, balanced=balanced,
-                pairs=np.full((m, 2), -1, np.int64), toi=np.full(m, np.nan, np.float32), status=np.zeros(3, np.int64))
+                pairs=np.full((m, 2), -1, np.int64), toi=np.full(m, np.nan, np.float32),
+                status=np.zeros(STATUS_SIZE, np.int64))
     return Case(n, args, ("pairs", "toi", "status"), threads=m, block=BLOCK,
                 what=f"n = {n}, m = {m} slots, {'balanced' if balanced else 'unbalanced'} walk",
                 extra={"exclude": f["exclude"]})
@@ -56,18 +60,18 @@ def make_case(rng, n, balanced=None):
 def spec(case):
     a = case.args
     pairs = slots_in_walk_order(a["lo"], a["hi"], case.extra["exclude"], a["balanced"])
-    t, _ = pair_times(a["x0"], a["x1"], a["radius"], pairs)
+    t, _, _ = pair_times(a["x0"], a["x1"], a["radius"], pairs)
     return {"pairs": pairs, "toi": t, "status": np.zeros(2, np.int64)}
 
 
 def compare(case, name, got, want):
     if name == "status":
-        return exact(got[:2], want)
+        return exact(got[[STATUS_MISMATCH, STATUS_OVERFLOW]], want)
     if name == "toi":
         a = case.args
-        _, ambiguous = pair_times(a["x0"], a["x1"], a["radius"], slots_in_walk_order(
+        t_ref, t_early, ambiguous = pair_times(a["x0"], a["x1"], a["radius"], slots_in_walk_order(
             a["lo"], a["hi"], case.extra["exclude"], a["balanced"]))
-        return times_agree(got, want, ambiguous) if len(got) == len(want) else np.arange(len(want))
+        return certified_times_agree(got, t_ref, t_early, ambiguous)
     return exact(got, want)
 
 

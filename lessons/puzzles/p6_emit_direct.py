@@ -10,8 +10,9 @@ You may call ``is_candidate``, ``partner``, ``num_partners_balanced`` (``kernels
 ``write_pair`` (``kernels.emit``).
 
 Spec: as puzzle 5 with the balanced walk: slot s holds the s-th candidate in walk order as
-(min, max) with its float64 time of impact.  ``status[0]`` and ``status[1]`` must stay 0;
-``status[2]`` is not checked.  Threads >= n write nothing.
+(min, max) with its time of impact (never late, early by at most the pair's certified float32 pad).
+``status[STATUS_MISMATCH]`` and ``status[STATUS_OVERFLOW]`` must stay 0; the rest is not checked.  Threads
+>= n write nothing.
 """
 
 import numpy as np
@@ -21,8 +22,9 @@ from kernels import emit as solution
 from kernels import reference as ref
 from kernels.count import is_candidate, num_partners_balanced, partner  # noqa: F401  (yours to call)
 from kernels.emit import write_pair  # noqa: F401  (yours to call)
-from lessons.puzzles._check import Case, Puzzle, awkward_sizes, exact, pair_times, random_frame, slots_in_walk_order, \
-    times_agree
+from kernels.status import STATUS_MISMATCH, STATUS_OVERFLOW, STATUS_SIZE
+from lessons.puzzles._check import (Case, Puzzle, awkward_sizes, certified_times_agree, exact, pair_times,
+                                    random_frame, slots_in_walk_order)
 
 BLOCK = 8
 
@@ -42,7 +44,8 @@ def make_case(rng, n):
     m = int(offsets[-1])
     args = dict(lo=f["lo"], hi=f["hi"], x0=f["x0"], x1=f["x1"], radius=f["radius"], excl_off=f["excl_off"],
                 excl_nbr=f["excl_nbr"], offsets=offsets,
-                pairs=np.full((m, 2), -1, np.int64), toi=np.full(m, np.nan, np.float32), status=np.zeros(3, np.int64))
+                pairs=np.full((m, 2), -1, np.int64), toi=np.full(m, np.nan, np.float32),
+                status=np.zeros(STATUS_SIZE, np.int64))
     return Case(n, args, ("pairs", "toi", "status"), threads=n, block=BLOCK, what=f"n = {n}, m = {m} slots",
                 extra={"exclude": f["exclude"]})
 
@@ -55,17 +58,17 @@ def _slots(case):
 def spec(case):
     a = case.args
     pairs = _slots(case)
-    t, _ = pair_times(a["x0"], a["x1"], a["radius"], pairs)
+    t, _, _ = pair_times(a["x0"], a["x1"], a["radius"], pairs)
     return {"pairs": pairs, "toi": t, "status": np.zeros(2, np.int64)}
 
 
 def compare(case, name, got, want):
     if name == "status":
-        return exact(got[:2], want)
+        return exact(got[[STATUS_MISMATCH, STATUS_OVERFLOW]], want)
     if name == "toi":
         a = case.args
-        _, ambiguous = pair_times(a["x0"], a["x1"], a["radius"], _slots(case))
-        return times_agree(got, want, ambiguous) if len(got) == len(want) else np.arange(len(want))
+        t_ref, t_early, ambiguous = pair_times(a["x0"], a["x1"], a["radius"], _slots(case))
+        return certified_times_agree(got, t_ref, t_early, ambiguous)
     return exact(got, want)
 
 
