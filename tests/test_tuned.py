@@ -62,11 +62,13 @@ def test_spatial_hash_many_big_boxes_meet_each_other(rng):
     n = 50
     x0, x1 = random_motion(rng, n, box=sparse_box(n, per_50=0.3), step=0.02)
     fast = [3, 17, 18, 40]
-    x1[fast] = x0[fast] + rng.normal(0, 2.0, (len(fast), 3))
+    direction = rng.normal(0, 1.0, (len(fast), 3))
+    # at least 3 units along some axis: more than eight times the bulk's box side, so all four are big
+    x1[fast] = x0[fast] + 3.0 * direction / np.abs(direction).max(axis=1, keepdims=True)
     x1[18] = x0[17] + (x1[17] - x0[17]) + 0.01  # 17 and 18 travel side by side: a big-big contact
     x0[18] = x0[17] + 0.01
     got = kernels.detect(x0, x1, 0.05, method="spatial-hash", keep_buffers=True)
-    assert got.buffers["big"] >= 2
+    assert got.buffers["big"] == 4
     assert [17, 18] in got.pairs.tolist()
     assert_matches_reference(got, x0, x1, 0.05)
     same_result(got, kernels.detect(x0, x1, 0.05, method="balanced"))
@@ -210,17 +212,24 @@ def test_warp_peer_matches_spatial_hash():
     pytest.importorskip("warp")
     from kernels.frame import centred_float32
     from validation.fig12 import sheet_of
-    from validation.peers_warp import WarpHashGrid
+    from validation.peers_warp import WarpBvh, WarpHashGrid
 
     x0, x1, springs, _ = sheet_of(300)
     _, a, b = centred_float32(x0, x1)
     table = kernels.ExclusionTable(springs, len(a))
     ours = kernels.detect(a, b, 0.004, method="spatial-hash", exclude=table)
-    grid = WarpHashGrid(a, b, 0.004, table.off, table.nbr, device="cpu" if kernels.IS_SIMULATOR else "cuda")
-    m = grid.run()
-    got = grid.pairs.numpy()[:m]
-    np.testing.assert_array_equal(got[np.lexsort((got[:, 1], got[:, 0]))], ours.candidates)
-    assert m > 0
+    device = "cpu" if kernels.IS_SIMULATOR else "cuda"
+    for peer in (WarpHashGrid, WarpBvh):
+        grid = peer(a, b, 0.004, table.off, table.nbr, device=device)
+        m = grid.run()
+        got = grid.pairs.numpy()[:m]
+        np.testing.assert_array_equal(got[np.lexsort((got[:, 1], got[:, 0]))], ours.candidates, err_msg=peer.__name__)
+        assert m > 0
+        if device == "cuda":  # the captured frame, measured as DetectGraph is: the same pairs
+            grid.capture(capacity=2 * m)
+            assert grid.replay() == m
+            got = grid.pairs.numpy()[:m]
+            np.testing.assert_array_equal(got[np.lexsort((got[:, 1], got[:, 0]))], ours.candidates)
 
 
 @pytest.mark.parametrize("n, tpb", [(2, 4), (7, 4), (64, 16), (65, 16), (97, 8), (130, 32)])
@@ -252,3 +261,31 @@ def test_v5_spends_few_instructions_on_loading_a_partner():
     assert counts["v5"]["instructions"] * 2 < counts["v4"]["instructions"]
     assert counts["v5"]["wide"] <= 4 < counts["v4"]["wide"]
     assert 12 < counts["roofline_per_test"] < 30
+
+
+def test_spatial_hash_particles_with_more_hits_than_the_walk_remembers(rng):
+    """A clump of 40 particles in one place: the first ones own over 16 pairs each, more than the fused walk
+    caches, so they walk again to write; the slots still match the paper's passes."""
+    from kernels.spatial_hash import CACHED_HITS
+
+    clump = rng.normal(0, 0.01, (40, 3))
+    rest, rest1 = random_motion(rng, 30, box=sparse_box(30, per_50=0.3), step=0.02)
+    x0 = np.vstack([clump, rest + 1.0])
+    x1 = np.vstack([clump + rng.normal(0, 0.005, clump.shape), rest1 + 1.0])
+    got = kernels.detect(x0, x1, 0.05, method="spatial-hash", keep_buffers=True)
+    assert got.buffers["counts"].max() > CACHED_HITS
+    same_result(got, kernels.detect(x0, x1, 0.05, method="balanced"))
+    assert_matches_reference(got, x0, x1, 0.05)
+
+
+@pytest.mark.parametrize("method", ["balanced-direct", "spatial-hash"])
+def test_eager_frames_grow_their_capacity(rng, method):
+    """Eager frames of fixed-capacity methods write into the workspace's capacity; one that overflows is run
+    again with room to spare, never returned short."""
+    n = 90
+    x0, x1 = random_motion(rng, n, box=sparse_box(n, per_50=0.3), step=0.05)
+    ws = kernels.Workspace()
+    ws.capacity = 3
+    got = kernels.detect(x0, x1, 0.05, method=method, workspace=ws)
+    assert len(got.candidates) > 3 and ws.capacity >= len(got.candidates)
+    same_result(got, kernels.detect(x0, x1, 0.05, method="balanced"))
