@@ -19,7 +19,7 @@ from _common import Lesson, check
 from numba import cuda
 
 from kernels import reference as ref
-from kernels.scan import TPB_SCAN, add_block_offsets, exclusive_scan, scan_blocks
+from kernels.scan import TPB_SCAN, add_block_offsets, exclusive_scan_levels, scan_blocks
 
 lesson = Lesson(__doc__, default_n=12)
 
@@ -29,7 +29,7 @@ lesson.cell("Counts to offsets",
 lesson.show_kernel(scan_blocks, add_block_offsets, reference=ref.exclusive_scan)
 rng = np.random.default_rng(5)
 counts = rng.integers(0, 4, lesson.n).astype(np.int32)
-offsets = exclusive_scan(cuda.to_device(counts), lesson.n).copy_to_host()
+offsets = exclusive_scan_levels(cuda.to_device(counts), lesson.n).copy_to_host()
 print("counts :", counts)
 print("offsets:", offsets[:-1], " m =", offsets[-1])
 check(np.array_equal(offsets, ref.exclusive_scan(counts)), "offsets equal the float64 reference")
@@ -50,9 +50,13 @@ lesson.cell("Several levels: more elements than one block holds",
             "Each block scans its part and writes its total; the totals are scanned and added back.")
 big = TPB_SCAN * 3 + 5
 values = rng.integers(0, 100, big).astype(np.int32)
-got = exclusive_scan(cuda.to_device(values), big).copy_to_host()
+got = exclusive_scan_levels(cuda.to_device(values), big).copy_to_host()
 check(np.array_equal(got, ref.exclusive_scan(values)), f"multi-block scan of {big} values ({TPB_SCAN} per block)")
 
 # %% [markdown]
 # Each block scans its part in shared memory, writes its total; the totals are
-# scanned the same way and added back.  Lesson 6 uses (owner, rank) to find pairs.
+# scanned the same way and added back: this is ``exclusive_scan_levels``, the
+# classic scan, 2 log_TPB(n) - 1 launches.  The pipeline itself calls
+# ``kernels.scan.exclusive_scan``, a single pass with decoupled look-back (each
+# block publishes its total and reads its predecessors'), one launch for any n, the
+# same offsets.  Lesson 6 uses (owner, rank) to find pairs.

@@ -50,8 +50,15 @@ lesson.cell("Stage times side by side", "Each method's median time per stage, in
 p = plt()
 fig, ax = p.subplots(figsize=(6.5, 3.6))
 stages = ["bounds", "count", "scan", "read_total", "emit", "download"]
-for k, method in enumerate(kernels.METHODS):
-    ax.bar(np.arange(len(stages)) + 0.27 * (k - 1), [medians[method][s] for s in stages], width=0.27, label=method)
+# the methods built from the paper's passes; the spatial hash fuses its walk, scan and emit (lesson 10)
+shown = [m for m in kernels.METHODS if {"count", "emit"} <= set(medians[m])]
+for method in sorted(set(kernels.METHODS) - set(shown)):
+    print(f"not in the chart: {method}, whose stages are {', '.join(k for k in medians[method] if k != 'total')}")
+width = 0.8 / len(shown)
+for k, method in enumerate(shown):
+    # a stage a method does not have (the direct emits read no total before the emit) is drawn as 0
+    ax.bar(np.arange(len(stages)) + width * (k - (len(shown) - 1) / 2), [medians[method].get(s, 0.0) for s in stages],
+           width=width, label=method)
 ax.set_xticks(range(len(stages)), stages)
 ax.set_ylabel("median ms")
 kind = "CUDA simulator: CPU time, not GPU time" if kernels.IS_SIMULATOR else "GPU, CUDA events"

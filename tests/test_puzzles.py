@@ -2,6 +2,7 @@
 fails it, and kernels that are wrong in the ways students get them wrong are rejected."""
 
 import importlib
+import inspect
 import math
 
 import numpy as np
@@ -53,7 +54,6 @@ def test_the_solutions_are_the_projects_kernels():
     import kernels.count
     import kernels.emit
     import kernels.scan
-    import kernels.spatial_hash
     import kernels.toi
 
     found = puzzles()
@@ -64,7 +64,12 @@ def test_the_solutions_are_the_projects_kernels():
     assert found["emit_direct"].solution is kernels.emit.emit_direct
     assert found["toi"].solution is kernels.toi.toi_kernel
     assert found["bounds"].solution is kernels.bounds.swept_sphere_bounds
-    assert found["grid_walk"].solution is kernels.spatial_hash.count_grid
+    # the spatial hash's walk has no kernel of its own (walk_scan_emit fuses it with the scan and the emit): a
+    # thin kernel calls the project's device function
+    from lessons.puzzles import _solutions
+
+    assert found["grid_walk"].solution is _solutions.count_grid
+    assert "neighbour_hits(" in inspect.getsource(_solutions.count_grid.py_func)
 
 
 # --- wrong kernels, each as a student might write it (module level: the simulator needs that) ------------
@@ -148,9 +153,8 @@ def test_the_command_line(capsys):
 
 
 @cuda.jit
-def grid_walk_without_the_own_cell_check(lo, hi, cells, bucket_start, sorted_id, sorted_cells, bucket, big_ids,
-                                         counters, excl_off, excl_nbr, x0, x1, radius, unused_pairs, unused_toi,
-                                         counts):
+def grid_walk_without_the_own_cell_check(lo, hi, cells, bucket_start, sorted_id, sorted_cells, sorted_boxes, bucket,
+                                         big_ids, counters, excl_off, excl_nbr, counts):
     i = cuda.grid(1)
     if i < lo.shape[0]:
         mask = bucket_start.shape[0] - 2
@@ -172,8 +176,8 @@ def grid_walk_without_the_own_cell_check(lo, hi, cells, bucket_start, sorted_id,
 
 
 @cuda.jit
-def grid_walk_forgetting_the_big_boxes(lo, hi, cells, bucket_start, sorted_id, sorted_cells, bucket, big_ids,
-                                       counters, excl_off, excl_nbr, x0, x1, radius, unused_pairs, unused_toi, counts):
+def grid_walk_forgetting_the_big_boxes(lo, hi, cells, bucket_start, sorted_id, sorted_cells, sorted_boxes, bucket,
+                                       big_ids, counters, excl_off, excl_nbr, counts):
     i = cuda.grid(1)
     if i < lo.shape[0]:
         mask = bucket_start.shape[0] - 2

@@ -5,9 +5,10 @@ boxes: small particle i's cell is ``cells[i]`` (three integers), cells are hashe
 (``bucket_of(cx, cy, cz, mask)`` from ``kernels.spatial_hash``, mask = T - 1 =
 bucket_start.shape[0] - 2), and the particles of bucket b are
 ``sorted_id[bucket_start[b]:bucket_start[b + 1]]``, with their cells in ``sorted_cells`` at the same
-positions; ``bucket[i]`` is i's bucket.  A box more than four times the median side is *big*: it has
-no cell (``bucket[i] = -1``) and is listed in ``big_ids[0:counters[1]]`` instead, so that one fast
-particle cannot make every cell huge.
+positions, and their boxes in ``sorted_boxes`` (lo then hi: six floats, so a walk reads a bucket's
+boxes from consecutive memory); ``bucket[i]`` is i's bucket.  A box more than four times the median
+side is *big*: it has no cell (``bucket[i] = -1``) and is listed in ``big_ids[0:counters[1]]``
+instead, so that one fast particle cannot make every cell huge.
 
 Thread i (small): boxes that overlap have centres at most h apart on every axis, so their cells
 differ by at most one per axis: visit the 27 cells around i's own, walk each visited cell's bucket
@@ -17,8 +18,9 @@ a bucket: count j only if its own cell is the cell being visited, or a pair is c
 Then every thread tests the big list: a small i owns its pairs with every big j, a big i those with
 the big j > i.
 
-``x0``, ``x1``, ``radius``, ``unused_pairs`` and ``unused_toi`` are in the project's signature
-(``kernels.spatial_hash.count_grid``) for its emit pass and are not needed here.
+The project's walk (``kernels.spatial_hash.neighbour_hits``) runs inside ``walk_scan_emit``, which
+also scans and emits in the same launch; the solution here is a thin kernel that calls it in its
+counting mode (``lessons/puzzles/_solutions.py``).
 
 Spec: ``counts[i]`` = the candidate pairs i owns: (i, j > i) when both are small, the small one's when
 one is big, the smaller index's when both are.  Threads >= n write nothing.
@@ -28,9 +30,9 @@ import numpy as np
 from numba import cuda
 
 from kernels import reference as ref
-from kernels import spatial_hash as solution
 from kernels.count import is_candidate  # noqa: F401  (yours to call)
 from kernels.spatial_hash import CELL_MARGIN, COUNTER_BIG, bucket_of, bucket_table_size  # noqa: F401
+from lessons.puzzles import _solutions as solution
 from lessons.puzzles._check import Case, Puzzle, awkward_sizes, random_frame
 
 BLOCK = 8
@@ -38,8 +40,8 @@ BIG_SIDE = 4.0  # a box this many times the median side is big (the project bins
 
 
 @cuda.jit
-def count_grid(lo, hi, cells, bucket_start, sorted_id, sorted_cells, bucket, big_ids, counters, excl_off, excl_nbr,
-               x0, x1, radius, unused_pairs, unused_toi, counts):
+def count_grid(lo, hi, cells, bucket_start, sorted_id, sorted_cells, sorted_boxes, bucket, big_ids, counters,
+               excl_off, excl_nbr, counts):
     i = cuda.grid(1)
     # FILL ME IN, roughly 22 lines: for i < n: if i is small, the 27 cells (dx, dy, dz in -1, 0, 1) around
     # cells[i], each cell's bucket, its particles j > i whose own cell is that cell and which are candidates;
@@ -69,8 +71,10 @@ def grid_of(lo, hi):
     sorted_id[:len(order)] = order
     sorted_cells = np.zeros((len(lo), 3), np.int32)
     sorted_cells[:len(order)] = cells[order]
-    return dict(cells=cells, bucket_start=bucket_start, sorted_id=sorted_id, sorted_cells=sorted_cells, bucket=bucket,
-                big_ids=big_ids, counters=counters), big
+    sorted_boxes = np.zeros((len(lo), 6), np.float32)
+    sorted_boxes[:len(order)] = np.concatenate([lo, hi], axis=1)[order]
+    return dict(cells=cells, bucket_start=bucket_start, sorted_id=sorted_id, sorted_cells=sorted_cells,
+                sorted_boxes=sorted_boxes, bucket=bucket, big_ids=big_ids, counters=counters), big
 
 
 def make_case(rng, n, fast=None):
@@ -79,12 +83,13 @@ def make_case(rng, n, fast=None):
     f = random_frame(rng, n, overlaps_per_particle=3.0)
     if fast:
         for k in rng.choice(n, int(rng.integers(1, 3)), replace=False):
-            f["x1"][k] = f["x0"][k] + rng.normal(0.0, 1.0, 3).astype(np.float32)
+            direction = rng.normal(0.0, 1.0, 3)
+            step = direction / np.linalg.norm(direction) * rng.uniform(1.5, 3.0)  # ten times a box side: big
+            f["x1"][k] = f["x0"][k] + step.astype(np.float32)
         f["lo"], f["hi"] = (b.astype(np.float32) for b in ref.swept_sphere_bounds(f["x0"], f["x1"], f["radius"]))
     walk, big = grid_of(f["lo"], f["hi"])
-    args = dict(lo=f["lo"], hi=f["hi"], **walk, excl_off=f["excl_off"], excl_nbr=f["excl_nbr"], x0=f["x0"],
-                x1=f["x1"], radius=f["radius"], unused_pairs=np.zeros((1, 2), np.int64),
-                unused_toi=np.zeros(1, np.float32), counts=np.full(n, -1, np.int32))
+    args = dict(lo=f["lo"], hi=f["hi"], **walk, excl_off=f["excl_off"], excl_nbr=f["excl_nbr"],
+                counts=np.full(n, -1, np.int32))
     occupied = len(np.unique(walk["cells"][~big], axis=0))
     return Case(n, args, ("counts",), threads=n, block=BLOCK,
                 what=f"n = {n} in {occupied} cells, {len(walk['bucket_start']) - 1} buckets, {big.sum()} big",
