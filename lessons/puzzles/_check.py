@@ -339,6 +339,20 @@ def side_by_side(puzzle: "Puzzle", case: Case, run: Run, want: dict, limit: int 
     return "\n".join(lines)
 
 
+def inputs_text(case: Case, max_entries: int = 48) -> str:
+    """The kernel's inputs, small ones in full (so the visible case can be worked by hand)."""
+    lines = ["  inputs:"]
+    for name, v in case.args.items():
+        if name in case.outputs:
+            continue
+        if isinstance(v, np.ndarray) and v.size > max_entries:
+            lines.append(f"    {name}: {v.dtype} array of shape {v.shape}")
+        else:
+            text = np.array2string(np.asarray(v), precision=4, separator=", ", max_line_width=110)
+            lines.append(f"    {name} = " + text.replace("\n", "\n" + " " * (len(name) + 7)))
+    return "\n".join(lines)
+
+
 def cost_table(case: Case, tally: Tally, limit: int = 16) -> str:
     """Each thread's loads and stores (global memory per array; shared memory as 'shared'), runs of threads
     with the same cost folded into one line."""
@@ -383,6 +397,8 @@ def check(puzzle: Puzzle, kernel, seed: int, out=print, verbose: bool = True) ->
         run = launch(kernel, case)
         want = puzzle.spec(case)
         out(f"\nvisible case: {case.what} ({case.threads} threads of {case.block} a block)")
+        if verbose:
+            out(inputs_text(case))
         if run.error:
             out(f"  your kernel raised {run.error}")
         elif verbose:
