@@ -24,7 +24,6 @@ from kernels import scan as solution
 from kernels.scan import TPB_SCAN
 from lessons.puzzles._check import Case, Puzzle
 
-assert TPB_SCAN == 64  # the simulator's block (kernels/scan.py): the sizes below span one to three blocks
 
 
 @cuda.jit
@@ -56,10 +55,11 @@ def spec(case):
 
 
 def sizes(rng):
-    """One block, two blocks, three blocks; odd and even; never a multiple of the block (n_values + 1 either)."""
-    picks = [int(rng.choice([n for n in range(lo, hi) if n % 2 == parity and n % TPB_SCAN and (n + 1) % TPB_SCAN]))
-             for lo, hi, parity in ((20, 62, 1), (66, 126, 0), (130, 190, int(rng.integers(2))))]
-    return picks
+    """One block, two blocks, three blocks of TPB_SCAN (kernels/scan.py's simulator block); odd and even; never
+    a multiple of the block (n_values + 1 neither)."""
+    t = TPB_SCAN
+    return [int(rng.choice([n for n in range(lo, hi) if n % 2 == parity and n % t and (n + 1) % t]))
+            for lo, hi, parity in ((t // 2, t - 1, 1), (t + 1, 2 * t - 1, 0), (2 * t + 1, 3 * t - 1, int(rng.integers(2))))]
 
 
 PUZZLE = Puzzle(
