@@ -58,8 +58,9 @@ def sizes(rng):
     """One block, two blocks, three blocks of TPB_SCAN (kernels/scan.py's simulator block); odd and even; never
     a multiple of the block (n_values + 1 neither)."""
     t = TPB_SCAN
+    spans = ((t // 2, t - 1, 1), (t + 1, 2 * t - 1, 0), (2 * t + 1, 3 * t - 1, int(rng.integers(2))))
     return [int(rng.choice([n for n in range(lo, hi) if n % 2 == parity and n % t and (n + 1) % t]))
-            for lo, hi, parity in ((t // 2, t - 1, 1), (t + 1, 2 * t - 1, 0), (2 * t + 1, 3 * t - 1, int(rng.integers(2))))]
+            for lo, hi, parity in spans]
 
 
 PUZZLE = Puzzle(
