@@ -56,10 +56,13 @@ from validation import peers
 from validation.checks import assert_matches_reference
 from validation.scenes import curtain
 
-GPU_SIZES = (4000, 24000, 96000, 384000, 1000000)
+GPU_SIZES = (24000, 96000, 1000000)  # the main table; 4K and 384K by --sizes
+VERSION_SIZES = (96000, 384000)  # the count pass's versions alone, on folded sheets (--sweeps versions)
+PEERS = ("cupy", "warp", "warp+graph", "warp-bvh", "warp-bvh+graph", "ckdtree", "ipctk", "fcl")
 SIM_SIZES = (60, 150)
 SHAPES = {4000: (64, 63), 24000: (160, 150), 96000: (320, 300), 384000: (640, 600), 1000000: (1000, 1000)}
 ALL_PAIRS = ("unbalanced", "balanced", "balanced-direct", "balanced-tiled")
+SWEEPS = ("versions", "blocks", "leaves", "none")  # --sweeps: the extra measurements
 METHODS = kernels.METHODS + kernels.TOPOLOGY_METHODS
 RADIUS_OVER_L = 0.4
 
@@ -227,11 +230,18 @@ def run_peer(name: str, frame: Frame, expected_candidates: int, repeats: int) ->
         d_keys = cp.asarray(frame.keys)
         fn = lambda: int(peers.cupy_brute_force(frame.d_x0, frame.d_x1, frame.radius, d_keys)[0].shape[0])  # noqa
         want, gpu = expected_candidates, True
-    elif name == "warp":
-        from validation.peers_warp import WarpHashGrid
+    elif name.startswith("warp"):
+        from validation.peers_warp import WarpBvh, WarpHashGrid
 
-        grid = WarpHashGrid(frame.x0, frame.x1, frame.radius, frame.table.off, frame.table.nbr)
-        fn, want, gpu = grid.run, expected_candidates, True
+        peer = (WarpBvh if name.startswith("warp-bvh") else WarpHashGrid)(frame.x0, frame.x1, frame.radius,
+                                                                           frame.table.off, frame.table.nbr)
+        want, gpu = expected_candidates, True
+        if name.endswith("+graph"):  # captured as one CUDA graph, reach and capacity fixed ahead, as DetectGraph
+            m = peer.run()
+            peer.capture(capacity=max(1024, 2 * m))
+            fn = peer.replay
+        else:
+            fn = peer.run
     elif name == "ckdtree":
         fn = lambda: peers.ckdtree(frame.x0, frame.x1, frame.radius, frame.keys)  # noqa: E731
         want, gpu = expected_candidates, False
@@ -361,21 +371,41 @@ def predicted_s(history: dict, key: str, n: int, runs: int) -> float:
 
 
 def main(argv=None):
+    from kernels.frame_graph import GRAPH_METHODS
+
+    from validation import cli
+
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--sizes", default=None, help="comma-separated particle counts (default: 4K..1M on a GPU)")
-    ap.add_argument("--repeats", type=int, default=None, help="timed runs per method (default 20; 1 in the simulator)")
-    ap.add_argument("--peers", default="cupy,warp,ckdtree,ipctk,fcl")
-    ap.add_argument("--scenes", default="curtain,folded", help="curtain (sparse contact), folded (dense)")
-    ap.add_argument("--methods", default=",".join(METHODS), help="which of kernels' methods to time")
-    ap.add_argument("--graphs", default="spatial-hash,balanced-tiled",
-                    help="methods also timed as one captured CUDA graph per frame (kernels.frame_graph)")
-    ap.add_argument("--budget-s", type=float, default=45.0, help="skip what would take longer than this per size")
-    ap.add_argument("--settle", type=int, default=None, help="cloth steps before the frame (default 30; 2 in sim)")
-    ap.add_argument("--check-up-to", type=int, default=1_000_000, help="largest n checked against float64")
+    ap.add_argument("--sizes", default=None, type=cli.as_text(cli.int_list(minimum=4)),
+                    help="comma-separated particle counts, each at least 4 (default: 4K..1M on a GPU)")
+    ap.add_argument("--repeats", type=cli.positive_int, default=None,
+                    help="timed runs per method (default 20; 1 in the simulator)")
+    ap.add_argument("--peers", default=",".join(p for p in PEERS if p != "fcl"),
+                    type=cli.as_text(cli.choice_list(PEERS, allow_empty=True)),
+                    help=f"comma-separated peers from {','.join(PEERS)} (+graph: captured as one CUDA graph; '' for "
+                         "none)")
+    ap.add_argument("--sweeps", default="versions", type=cli.as_text(cli.choice_list(SWEEPS, allow_empty=True)),
+                    help="extra measurements: versions (the count pass's versions alone at 96K and 384K), blocks "
+                         "(block sizes of the tiled count), leaves (the hierarchy's leaf size); 'none' for none")
+    ap.add_argument("--scenes", default="curtain,folded", type=cli.as_text(cli.choice_list(("curtain", "folded"))),
+                    help="curtain (sparse contact), folded (dense)")
+    ap.add_argument("--methods", default=",".join(METHODS), type=cli.as_text(cli.choice_list(METHODS)),
+                    help=f"which of kernels' methods to time, of {', '.join(METHODS)}")
+    ap.add_argument("--graphs", default="spatial-hash,balanced-direct",
+                    type=cli.as_text(cli.choice_list(GRAPH_METHODS, allow_empty=True)),
+                    help="methods also timed as one captured CUDA graph per frame (kernels.frame_graph), of "
+                         f"{', '.join(GRAPH_METHODS)} ('' for none)")
+    ap.add_argument("--budget-s", type=cli.positive_float, default=45.0,
+                    help="skip what would take longer than this per size")
+    ap.add_argument("--settle", type=cli.nonnegative_int, default=None,
+                    help="cloth steps before the frame (default 30; 2 in sim)")
+    ap.add_argument("--check-up-to", type=cli.nonnegative_int, default=1_000_000,
+                    help="largest n checked against float64")
     ap.add_argument("--out", type=Path, default=Path("figures"))
-    ap.add_argument("--merge", type=Path, default=None,
+    ap.add_argument("--merge", type=cli.existing_file, default=None,
                     help="merge the runs of another bench.json (a device call's) into --out's, then stop")
     args = ap.parse_args(argv)
+    cli.check_output_folder(ap, args.out)
     if args.merge:
         other = json.loads(args.merge.read_text())
         for run in other["runs"]:
@@ -393,6 +423,7 @@ def main(argv=None):
     repeats = args.repeats or (1 if sim else 20)
     settle = args.settle if args.settle is not None else (2 if sim else 30)
     peer_names = [p for p in args.peers.split(",") if p]
+    sweeps = set(args.sweeps.split(",")) - {"none", ""}
     device = kernels.device_name()
     date = datetime.date.today().isoformat()
     started = datetime.datetime.now().isoformat(timespec="seconds")
@@ -455,7 +486,7 @@ def main(argv=None):
                     lambda: time_graph(frame, method, repeats), method in ALL_PAIRS)
         for name in peer_names:
             key = (scene, "peer:" + name)
-            peer_repeats = repeats if name in ("cupy", "warp") else max(3, min(repeats, 5))
+            peer_repeats = repeats if name == "cupy" or name.startswith("warp") else max(3, min(repeats, 5))
             if name == "fcl" and frame.n > 100_000:
                 skipped.append({"peer": name, "scene": scene, "n": frame.n, "why": "one Python object per particle"})
                 continue
@@ -472,23 +503,30 @@ def main(argv=None):
             rec.update(device=device, date=date, started=started, scene=scene, frame=frame.label)
             records.append(rec)
             history[key] = (frame.n, rec["total_ms"], name == "cupy")
-        if scene == "curtain" and (frame.n in (24000, 96000) or (sim and n_target == sizes[-1])):
+        if "blocks" in sweeps and scene == "curtain" and (frame.n in (24000, 96000) or (sim and n_target == sizes[-1])):
             try:
                 sweep += block_sweep(frame, repeats, sizes=(16, 32) if sim else (64, 128, 256, 512, 1024))
             except Exception as exc:
                 print(f"FAILED: block sweep at n={frame.n}: {type(exc).__name__}: {exc}")
-        if (scene == "curtain" and frame.n in (24000, 96000, 384000)) or sim:
+        if "versions" in sweeps and sim:
             try:
                 versions += count_versions(frame, repeats, peak["tests_per_s"])
             except Exception as exc:
                 print(f"FAILED: count versions at n={frame.n}: {type(exc).__name__}: {exc}")
-        if "hierarchy" in args.methods.split(",") and (frame.n in (24000, 96000, 1000000) or sim):
+        if "leaves" in sweeps and "hierarchy" in args.methods.split(",") and (frame.n in (24000, 96000, 1000000)
+                                                                                 or sim):
             try:
                 leaves += leaf_sweep(frame, repeats, sizes=(1, 4) if sim else (1, 2, 4, 8, 16))
             except Exception as exc:
                 print(f"FAILED: leaf sweep at n={frame.n}: {type(exc).__name__}: {exc}")
         write(args.out, run_record(), records, sim, with_plot=False)  # what is measured survives a cut-off run
         del frame
+    if "versions" in sweeps and not sim:  # the count pass alone at the sizes its targets name, on folded sheets
+        for n_target in VERSION_SIZES:
+            try:
+                versions += count_versions(Frame("folded", n_target, settle), repeats, peak["tests_per_s"])
+            except Exception as exc:
+                print(f"FAILED: count versions at n={n_target}: {type(exc).__name__}: {exc}")
     path = write(args.out, run_record(), records, sim)
     print(f"wrote {path}")
     print(table(records))
@@ -523,56 +561,62 @@ def _who(r: dict) -> str:
 
 
 def plot(data: dict, out: Path, device: str, sim: bool) -> Path:
-    """One row per scene: time per frame against n (methods solid, peers dashed), and the stages at 24K."""
-    import matplotlib
+    """Writes ``figure()`` to ``DIR/bench_<device>.png`` (``bench_simulator.png`` in the simulator)."""
+    from validation.report_figures import save
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    slug = "simulator" if sim else re.sub(r"[^A-Za-z0-9]+", "_", device).strip("_")
+    return save(figure(data, device, sim), out / f"bench_{slug}.png")
 
+
+def figure(data: dict, device: str, sim: bool):
+    """One row per scene: time per frame against n (methods solid, peers dashed), and the stages at 24K.
+    Legends sit under their panels, off the data."""
+    from validation.report_figures import plain_numbers, pyplot
+
+    plt = pyplot()
     recs = [r for r in data["records"] if r["device"] == device]
     scenes = sorted({r["scene"] for r in recs}) or ["curtain"]
-    fig, axes = plt.subplots(len(scenes), 2, figsize=(13, 4.6 * len(scenes)), squeeze=False)
+    fig, axes = plt.subplots(len(scenes), 2, figsize=(13, 6.2 * len(scenes)), squeeze=False, layout="constrained")
     where = "CUDA simulator: Python times, not GPU times" if sim else device
+    colours = plt.get_cmap("tab20").colors
     for row, scene in enumerate(scenes):
         at_scene = [r for r in recs if r["scene"] == scene]
         ax = axes[row, 0]
-        colours = plt.get_cmap("tab20").colors
         for k, name in enumerate(sorted({_who(r) for r in at_scene})):
             rs = sorted([r for r in at_scene if _who(r) == name], key=lambda r: r["n"])
             ys = [r["device_ms"] if r.get("device_ms") is not None else r["total_ms"] for r in rs]
             peer = name.startswith("peer")
-            ax.loglog([r["n"] for r in rs], ys, "--" if peer else "-", marker="s" if peer else "o",
-                      color=colours[(2 * k) % 20 if k < 10 else (2 * k + 1) % 20], label=name)
+            ax.plot([r["n"] for r in rs], ys, "--" if peer else "-", marker="s" if peer else "o",
+                    color=colours[(2 * k) % 20 if k < 10 else (2 * k + 1) % 20], label=name)
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        plain_numbers(ax.xaxis)
+        plain_numbers(ax.yaxis)
         ax.set_xlabel("particles n")
         ax.set_ylabel("ms per frame (device_ms; CPU peers: wall clock)")
         ax.set_title(f"{scene} frames: detection time per frame ({where})", fontsize=9)
         ax.grid(True, which="both", alpha=0.3)
-        ax.legend(fontsize=7)
+        ax.legend(fontsize=7, ncol=3, loc="upper center", bbox_to_anchor=(0.5, -0.12))
         ax = axes[row, 1]
         methods = [r for r in at_scene if r.get("method")]
         ns = sorted({r["n"] for r in methods})
         n_bar = min(ns, key=lambda v: abs(np.log(v / 24000))) if ns else 0  # the curtain's size, or nearest
         at = sorted([r for r in methods if r["n"] == n_bar], key=lambda r: r["method"])
-        stages = [k for k in ("graph", "upload", "bounds", "hash", "bucket_scan", "scatter", "refit", "traverse", "compact",
-                              "count", "scan", "read_total", "emit", "check") if any(k in r["stage_ms"] for r in at)]
+        stages = [k for k in ("graph", "upload", "bounds", "hash", "bucket_scan", "scatter", "refit", "traverse",
+                              "compact", "count", "scan", "read_total", "emit", "check")
+                  if any(k in r["stage_ms"] for r in at)]
         bottom = np.zeros(len(at))
         for c, k in enumerate(stages):
             v = np.array([r["stage_ms"].get(k, 0.0) for r in at])
             ax.bar([r["method"] for r in at], v, bottom=bottom, label="whole frame (one graph)" if k == "graph" else k,
-                   color=plt.get_cmap("tab20").colors[c % 20])
+                   color=colours[c % 20])
             bottom += v
+        ax.set_xlabel("method")
         ax.set_ylabel("ms (stacked stage medians, CUDA events)")
         ax.set_title(f"{scene}: where the time goes at n = {n_bar} (inputs on the device)", fontsize=9)
         plt.setp(ax.get_xticklabels(), rotation=30, ha="right")
-        if len(bottom):
-            ax.set_ylim(0, 1.6 * bottom.max())  # headroom: the legend sits above the bars, never on them
-        ax.legend(fontsize=7, ncol=3, loc="upper left")
-    fig.tight_layout()
-    slug = "simulator" if sim else re.sub(r"[^A-Za-z0-9]+", "_", device).strip("_")
-    path = out / f"bench_{slug}.png"
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
-    return path
+        ax.legend(fontsize=7, ncol=5, loc="upper center", bbox_to_anchor=(0.5, -0.3))
+    return fig
 
 
 def summary(data: dict, device: str) -> str:

@@ -28,36 +28,8 @@ import numpy as np
 from tqdm import tqdm
 
 import kernels
-from validation import scenes
+from validation import cli, scenes
 from validation.frames import export_mesh
-
-
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be a positive integer, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be a positive integer, got {text!r}")
-    return value
-
-
-def _non_negative_int(text: str) -> int:
-    return 0 if text.strip() == "0" else _positive_int(text)
-
-
-def _grid_side(text: str) -> int:
-    value = _positive_int(text)
-    if value < 2:
-        raise argparse.ArgumentTypeError(f"a grid side must be at least 2, got {text!r}")
-    return value
-
-
-def _radius(text: str) -> float:
-    value = float(text)
-    if not 0.0 < value <= 0.5:
-        raise argparse.ArgumentTypeError(f"R/L must lie in (0, 0.5], got {text!r}")
-    return value
 
 
 def subsampled(cloth, target: int = 80):
@@ -110,17 +82,16 @@ def plot_steps(history, path: Path, title: str) -> Path:
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--scene", choices=sorted(scenes.SCENES), default="curtain")
-    ap.add_argument("--nx", type=_grid_side, default=None, help="grid width (default: the scene's; 160 for the curtain)")
-    ap.add_argument("--ny", type=_grid_side, default=None, help="grid height (default: the scene's)")
-    ap.add_argument("--steps", type=_positive_int, default=300, help="time steps (default 300)")
-    ap.add_argument("--radius-over-L", type=_radius, default=0.4, help="R / L, in (0, 0.5] (default 0.4)")
+    ap.add_argument("--nx", type=cli.grid_side, default=None, help="grid width (default: the scene's; 160 for the curtain)")
+    ap.add_argument("--ny", type=cli.grid_side, default=None, help="grid height (default: the scene's)")
+    ap.add_argument("--steps", type=cli.positive_int, default=300, help="time steps (default 300)")
+    ap.add_argument("--radius-over-L", type=cli.radius_over_L, default=0.4, help="R / L, in (0, 0.5] (default 0.4)")
     ap.add_argument("--method", choices=kernels.GRAPH_METHODS, default="spatial-hash", help="detection method")
-    ap.add_argument("--frames", type=_non_negative_int, default=30, help="animation frames (0: no animation)")
-    ap.add_argument("--mesh-every", type=_non_negative_int, default=0, help="write a PLY mesh every K steps (0: none)")
+    ap.add_argument("--frames", type=cli.nonnegative_int, default=30, help="animation frames (0: no animation)")
+    ap.add_argument("--mesh-every", type=cli.nonnegative_int, default=0, help="write a PLY mesh every K steps (0: none)")
     ap.add_argument("--out", type=Path, default=Path("out") / "curtain", help="output folder (default out/curtain)")
     args = ap.parse_args(argv)
-    if args.out.exists() and not args.out.is_dir():
-        ap.error(f"--out {args.out} exists and is not a folder")
+    cli.check_output_folder(ap, args.out)
     print(kernels.backend_description())
     size = {k: v for k, v in (("nx", args.nx), ("ny", args.ny)) if v is not None}
     cloth = scenes.SCENES[args.scene](radius_over_L=args.radius_over_L, method=args.method, **size)
