@@ -17,9 +17,16 @@ import numpy as np
 from _common import Lesson, check, plt
 
 import kernels
+from kernels import reference as ref
+from kernels.emit import emit_direct
 from validation.fig12 import sheet_of
 
-lesson = Lesson(__doc__, default_n=60, gpu_n=24000)
+lesson = Lesson(__doc__, default_n=60, gpu_n=24000, min_n=8, why_min="the smallest folded sheet has 8 particles")
+
+# %%
+lesson.cell("Every method on the same frame",
+            "Warm-up first, then medians of each stage's time; every method must find the same pairs.")
+lesson.show_kernel(emit_direct, reference=ref.detect)
 x0, x1, springs, _ = sheet_of(lesson.n)
 table = kernels.ExclusionTable(springs, len(x0))
 R = 0.004
@@ -38,13 +45,20 @@ for method, r in results.items():
 ratio = medians["balanced"]["emit"] / medians["balanced-direct"]["emit"]
 print(f"emit: paper's / direct = {ratio:.2f}x  ({kernels.device_name()})")
 
-# %% Stage times side by side
+# %%
+lesson.cell("Stage times side by side", "Each method's median time per stage, in one bar chart.")
 p = plt()
 fig, ax = p.subplots(figsize=(6.5, 3.6))
 stages = ["bounds", "count", "scan", "read_total", "emit", "download"]
-for k, method in enumerate(kernels.METHODS):
-    ax.bar(np.arange(len(stages)) + 0.27 * (k - 1), [medians.get(method, {}).get(s, 0.0) for s in stages], width=0.27,
-           label=method)
+# the methods built from the paper's passes; the spatial hash fuses its walk, scan and emit (lesson 10)
+shown = [m for m in kernels.METHODS if {"count", "emit"} <= set(medians[m])]
+for method in sorted(set(kernels.METHODS) - set(shown)):
+    print(f"not in the chart: {method}, whose stages are {', '.join(k for k in medians[method] if k != 'total')}")
+width = 0.8 / len(shown)
+for k, method in enumerate(shown):
+    # a stage a method does not have (the direct emits read no total before the emit) is drawn as 0
+    ax.bar(np.arange(len(stages)) + width * (k - (len(shown) - 1) / 2), [medians[method].get(s, 0.0) for s in stages],
+           width=width, label=method)
 ax.set_xticks(range(len(stages)), stages)
 ax.set_ylabel("median ms")
 kind = "CUDA simulator: CPU time, not GPU time" if kernels.IS_SIMULATOR else "GPU, CUDA events"

@@ -24,7 +24,11 @@ from _common import Lesson, check
 import kernels
 from validation import scenes
 
-lesson = Lesson(__doc__, default_n=10, gpu_n=160)
+lesson = Lesson(__doc__, default_n=10, gpu_n=160, min_n=2, why_min="the curtain needs two columns of particles")
+
+# %%
+lesson.cell("The curtain, stepped",
+            "Predict x1, limit the strain, detect, respond at the time of impact, check exactly: a few steps.")
 nx = lesson.n
 ny = max(4, nx * 15 // 16)
 steps = 8 if kernels.IS_SIMULATOR else 200
@@ -35,9 +39,10 @@ print(f"curtain {nx} x {ny} = {cloth.n} particles, R = 0.4 L, {steps} steps")
 for _ in range(steps):
     cloth.step(read_back=False)
 check(np.all(np.isfinite(cloth.x)), "the cloth stays finite")
-lesson.pause("look at the guarantees and the timings")
 
-# %% The step's guarantees and its cost
+# %%
+lesson.cell("The step's guarantees and its cost",
+            "Strain within the limit, no pair ending a step overlapping, freezes counted; the median step's time.")
 hist = cloth.history
 print(f"largest structural strain {100 * max(h['max_strain'] for h in hist):.1f}% (limit "
       f"{100 * cloth.stretch_limit:.0f}%), fail-safe freezes after step 10: {sum(h['frozen'] for h in hist[10:])}, "
@@ -50,7 +55,7 @@ print(f"median step {np.median([h['step_ms'] for h in hist[1:]]):.1f} ms ({where
       f"{'one CUDA graph' if cloth.captured.uses_graph else 'launched eagerly: ' + cloth.captured.why_eager})")
 cloth.render(lesson.args.out / "09_curtain.png", title=f"curtain, {cloth.n} particles, step {cloth.step_index} "
              f"({kernels.device_name()})")
-print(f"saved {lesson.args.out / '09_curtain.png'}")
+lesson.show_file(lesson.args.out / "09_curtain.png")
 
 # %% [markdown]
 # What the GPU measured for the 24,000-particle curtain over 300 steps is in `figures/PERF_NOTES.md` (time
