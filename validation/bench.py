@@ -1,7 +1,7 @@
 """Benchmark: every detection method and its peers on curtain frames from 4K to 1M particles (issue 5).
 
     python -m validation.bench [--sizes 4000,24000,96000,384000,1000000] [--repeats 20]
-                               [--peers cupy,warp,ckdtree,ipctk,fcl] [--budget-s 45] [--out figures]
+                               [--peers cupy,warp,ckdtree,ipctk,fcl] [--budget-s 45] [--out out/bench]
 
 On a GPU, per size: one frame of ``scenes.curtain(nx, ny)`` (R = 0.4 L, springs
 excluded) after ``--settle`` steps of closing the rail, so the folds move and
@@ -401,7 +401,9 @@ def main(argv=None):
                     help="cloth steps before the frame (default 30; 2 in sim)")
     ap.add_argument("--check-up-to", type=cli.nonnegative_int, default=1_000_000,
                     help="largest n checked against float64")
-    ap.add_argument("--out", type=Path, default=Path("figures"))
+    ap.add_argument("--out", type=Path, default=Path("out") / "bench",
+                    help="output folder (default out/bench: ignored by git; the committed runs in figures/ "
+                         "are written there on purpose)")
     ap.add_argument("--merge", type=cli.existing_file, default=None,
                     help="merge the runs of another bench.json (a device call's) into --out's, then stop")
     args = ap.parse_args(argv)

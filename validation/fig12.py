@@ -97,7 +97,9 @@ def main(argv=None):
     ap.add_argument("--repeats", type=cli.positive_int, default=10)
     ap.add_argument("--triangles-up-to", type=cli.nonnegative_int, default=24000,
                     help="time the triangle workload up to this n")
-    ap.add_argument("--out", type=Path, default=Path("figures"))
+    ap.add_argument("--out", type=Path, default=Path("out") / "fig12",
+                    help="output folder (default out/fig12: ignored by git; the committed runs in figures/ "
+                         "are written there on purpose)")
     args = ap.parse_args(argv)
     cli.check_output_folder(ap, args.out)
     print(kernels.backend_description())

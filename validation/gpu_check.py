@@ -31,7 +31,9 @@ def main(argv=None):
     ap.add_argument("--ny", type=cli.grid_side, default=75)
     ap.add_argument("--repeats", type=cli.positive_int, default=20)
     ap.add_argument("--radius-over-L", type=cli.radius_over_L, default=0.4, help="R / L, in (0, 0.5]")
-    ap.add_argument("--out", type=Path, default=Path("figures"))
+    ap.add_argument("--out", type=Path, default=Path("out") / "gpu_check",
+                    help="output folder (default out/gpu_check: ignored by git; the committed runs in figures/ "
+                         "are written there on purpose)")
     args = ap.parse_args(argv)
     cli.check_output_folder(ap, args.out)
     print(kernels.backend_description())
