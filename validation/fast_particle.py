@@ -35,23 +35,6 @@ SPACING = 0.01
 RADIUS = 0.4 * SPACING
 
 
-def _positive_sizes(text: str) -> list[int]:
-    try:
-        sizes = [int(s) for s in text.split(",")]
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"sizes must be comma-separated integers, got {text!r}") from None
-    if not sizes or min(sizes) < 8:
-        raise argparse.ArgumentTypeError(f"every size must be at least 8 particles, got {text!r}")
-    return sizes
-
-
-def _positive(text: str) -> float:
-    value = float(text)
-    if not np.isfinite(value) or value <= 0:
-        raise argparse.ArgumentTypeError(f"must be a positive number, got {text!r}")
-    return value
-
-
 def _events_ms(fn, stream=0) -> float:
     if kernels.IS_SIMULATOR:
         t = time.perf_counter()
@@ -102,9 +85,9 @@ def measure(n_target: int, move: float, repeats: int, check: bool) -> list[dict]
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--sizes", type=_positive_sizes, default=None,
+    ap.add_argument("--sizes", type=cli.int_list(minimum=8), default=None,
                     help="comma-separated particle counts (default 24000,1000000 on a GPU, 200,600 in the simulator)")
-    ap.add_argument("--move", type=_positive, default=1000.0, help="how far the one particle moves, in spring lengths")
+    ap.add_argument("--move", type=cli.positive_float, default=1000.0, help="how far the one particle moves, in spring lengths")
     ap.add_argument("--repeats", type=cli.int_between(1, 1000), default=20, metavar="N", help="timed runs per frame")
     ap.add_argument("--no-check", action="store_true", help="skip the float64 check (it dominates at 1M on a CPU)")
     ap.add_argument("--out", type=Path, default=Path("out"), help="folder for fast_particle_<device>.json")

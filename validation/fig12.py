@@ -25,6 +25,7 @@ from tqdm import tqdm
 import kernels
 from validation import cli
 from validation.demo import folded_sheet
+from validation.verdicts import frame_ms as device_ms, loglog_slope  # noqa: F401  (one copy, in verdicts)
 from validation.grids import flat_grid, triangulate_grid
 
 
@@ -65,19 +66,6 @@ def run(sizes, repeats: int, triangles_up_to: int):
             records.append({"method": "triangles", "n": n, "primitives": len(faces), "stage_ms": stage,
                             "candidates": len(runs[0].candidates)})
     return records
-
-
-def loglog_slope(ns, ms) -> float:
-    ns, ms = np.asarray(ns, float), np.asarray(ms, float)
-    keep = ms > 0
-    if keep.sum() < 2:
-        return float("nan")
-    return float(np.polyfit(np.log(ns[keep]), np.log(ms[keep]), 1)[0])
-
-
-def device_ms(record) -> float:
-    """What a simulation loop with data already on the device pays: total minus the upload."""
-    return record["stage_ms"]["total"] - record["stage_ms"].get("upload", 0.0)
 
 
 def slopes(records, stage: str | None = None) -> dict:

@@ -31,16 +31,6 @@ from validation import cli
 UNITS = {"nsecond": 1e-3, "ns": 1e-3, "usecond": 1.0, "us": 1.0, "msecond": 1e3, "ms": 1e3, "second": 1e6}
 
 
-def _sizes(text: str) -> list[int]:
-    try:
-        sizes = [int(s) for s in text.split(",")]
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"sizes must be comma-separated integers, got {text!r}") from None
-    if not sizes or min(sizes) < 8:
-        raise argparse.ArgumentTypeError(f"every size must be at least 8 particles, got {text!r}")
-    return sizes
-
-
 def run_frames(sizes, method: str, frames: int) -> None:
     """The profiled process: a few captured frames per size, each preceded by a marker kernel."""
     import kernels
@@ -89,7 +79,7 @@ def table(records) -> str:
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--sizes", type=_sizes, default=[24000, 1000000], help="comma-separated particle counts")
+    ap.add_argument("--sizes", type=cli.int_list(minimum=8), default=[24000, 1000000], help="comma-separated particle counts")
     ap.add_argument("--method", default="spatial-hash", help="a graphable method (kernels.GRAPH_METHODS)")
     ap.add_argument("--frames", type=cli.int_between(1, 100), default=5, metavar="N", help="frames per size")
     ap.add_argument("--out", type=Path, default=Path("out"), help="folder for profile_<device>.json")
