@@ -50,7 +50,8 @@ def new_status():
 def host_view(status):
     """A plain numpy view of mapped host memory: the host's reads then cost what numpy's do, not a device array's
     indexing (the kernels still get the mapped array itself, for its device pointer)."""
-    return status.view(np.ndarray) if isinstance(status, np.ndarray) else status
+    # numpy's view, named explicitly: a mapped array is also a device array, whose own .view reinterprets the dtype
+    return np.ndarray.view(status, np.ndarray) if isinstance(status, np.ndarray) else status
 
 
 def raise_on_bad_status(status, method: str) -> None:
