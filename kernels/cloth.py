@@ -164,3 +164,19 @@ def max_strain(x, springs, rest, stats, slot):
         dz = x[a, 2] - x[b, 2]
         strain = abs(math.sqrt(dx * dx + dy * dy + dz * dz) / rest[e] - 1.0)
         cuda.atomic.max(stats, slot, int(min(strain, 1e6) * STRAIN_SCALE))
+
+
+@cuda.jit
+def clear_stats(stats):
+    """The step's statistics to zero (device memory: its atomics stay on the GPU)."""
+    for k in range(cuda.grid(1), stats.shape[0], cuda.gridsize(1)):
+        stats[k] = 0
+
+
+@cuda.jit
+def publish_stats(stats, mapped):
+    """The step's statistics, accumulated in device memory, copied once into mapped host memory for the host to
+    read.  Atomics on mapped memory cross the bus one by one: a maximum over 47K springs that way cost the
+    H100 about 55 ms a step."""
+    for k in range(cuda.grid(1), stats.shape[0], cuda.gridsize(1)):
+        mapped[k] = stats[k]

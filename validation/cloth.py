@@ -42,8 +42,8 @@ from numba import cuda
 
 import kernels
 from kernels.capture import Captured
-from kernels.cloth import (STRAIN_AIM, STRAIN_SCALE, TPB_CLOTH, commit, max_strain, predict, spring_forces,
-                           strain_limit_color, tether_limit)
+from kernels.cloth import (STRAIN_AIM, STRAIN_SCALE, TPB_CLOTH, clear_stats, commit, max_strain, predict,
+                           publish_stats, spring_forces, strain_limit_color, tether_limit)
 from kernels.detect import block_sizes, launch_frame
 from kernels.frame import robust_centre
 from kernels.inputs import as_number, as_points, stride_launch
@@ -211,6 +211,7 @@ class Cloth:
         self._drive = cuda.mapped_array((max(self.n_groups, 1), 3, 4), np.float32)
         self._drive[:] = 0.0
         self._stats_mapped = cuda.mapped_array(STAT_SIZE, np.int64)
+        self._stats_dev = cuda.to_device(np.zeros(STAT_SIZE, np.int64))  # where the step's atomics land
         self._status_candidates, self._status_verify = new_status(), new_status()
         # the same mapped memory as numpy views: what the host reads each step
         self._stats = host_view(self._stats_mapped)
@@ -283,6 +284,7 @@ class Cloth:
         """The whole step as launches on ``stream`` (no allocation after the first call, no host read)."""
         d, n, x1 = self._d, self.n, self._x1
         gx, gy, gz = (np.float32(g) for g in self.gravity)
+        stride_launch(clear_stats, STAT_SIZE, 32, stream, self._stats_dev)
         stride_launch(spring_forces, n, TPB_CLOTH, stream, self._x, self._v, d["off"], d["nbr"], d["rest"], d["k"],
                       d["damp"], self._f)
         stride_launch(predict, n, TPB_CLOTH, stream, self._x, self._v, self._f, d["inv_mass"], gx, gy, gz,
@@ -299,12 +301,13 @@ class Cloth:
             check = self._detect(stream, x1, d["r"], self._status_verify)
             stride_launch(freeze_colliding, self.capacity, TPB_RESPONSE, stream, self._x0, check.pairs, check.toi,
                           check.offsets, d["inv_mass"], d["r"], self._frozen)
-            stride_launch(apply_freeze, n, TPB_CLOTH, stream, self._x0, x1, self._frozen, self._stats_mapped, STAT_FROZEN)
+            stride_launch(apply_freeze, n, TPB_CLOTH, stream, self._x0, x1, self._frozen, self._stats_dev, STAT_FROZEN)
             stride_launch(count_end_overlaps, self.capacity, TPB_RESPONSE, stream, self._x0, x1, check.pairs,
-                          check.offsets, d["r"], self._stats_mapped, STAT_OVERLAPS)
+                          check.offsets, d["r"], self._stats_dev, STAT_OVERLAPS)
         stride_launch(max_strain, d["structural"].shape[0], TPB_CLOTH, stream, x1, d["structural"],
-                      d["structural_rest"], self._stats_mapped, STAT_STRAIN)
+                      d["structural_rest"], self._stats_dev, STAT_STRAIN)
         stride_launch(commit, n, TPB_CLOTH, stream, self._x0, x1, np.float32(1.0 / self.dt), self._x, self._v)
+        stride_launch(publish_stats, STAT_SIZE, 32, stream, self._stats_dev, self._stats_mapped)
 
     def _write_drive(self, step: int, dt: float) -> None:
         """This step's affine map per drive group, moved into the cloth's centred coordinates, to mapped memory."""

@@ -63,6 +63,8 @@ def cases():
         cloth.tether_limit: (pts, i32(4), f32(4), np.float32(0.1)),
         cloth.commit: (pts, pts, np.float32(400.0), pts, pts),
         cloth.max_strain: (pts, i32(2, 2), f32(2), i64(4), 2),
+        cloth.clear_stats: (i64(4),),
+        cloth.publish_stats: (i64(4), i64(4)),
         response.project_contacts: (pts, pts, i64(3, 2), i64(5), rad, rad, f32(4, 6), pts),
         response.apply_projection: (pts, f32(4, 6), pts),
         response.freeze_colliding: (pts, i64(3, 2), f32(3), i64(5), rad, rad, i8(4)),
