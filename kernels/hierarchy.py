@@ -24,7 +24,7 @@ from __future__ import annotations
 import numpy as np
 from numba import cuda
 
-from .count import aabb_overlap, is_candidate
+from .count import is_candidate
 from .scan import exclusive_scan
 
 TPB_TREE = 128

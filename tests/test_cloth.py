@@ -4,7 +4,6 @@ import numpy as np
 import pytest
 
 from validation import scenes
-from validation.cloth import Cloth
 from validation.frames import export_mesh, load_frame, read_mesh, save_frame
 from validation.grids import flat_grid, triangulate_grid
 
