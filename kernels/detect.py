@@ -44,7 +44,7 @@ from .frame import frame_input
 from .hierarchy import check_leaf_size, grid_shape
 from .methods import GRAPH_METHODS, METHODS, TOPOLOGY_METHODS, Frame, get  # noqa: F401  (re-exported)
 from .scan import exclusive_scan
-from .status import INPUT_FLAGS, STATUS_OVERFLOW, STATUS_TOTAL, raise_on_bad_status
+from .status import STATUS_TOTAL, grown_capacity, overflowed, raise_on_bad_status
 from .timing import StageTimer
 from .workspace import ExclusionTable, Workspace  # noqa: F401  (re-exported)
 
@@ -195,11 +195,10 @@ def run_eager(method, build_frame, ws) -> tuple[Launched, int, Frame]:
         out = launch_frame(method, frame, capacity)
         cuda.synchronize()
         status = frame.status
-        if not status[STATUS_OVERFLOW] or any(status[f] for f in INPUT_FLAGS):
+        if not overflowed(status):
             ws.capacity = capacity
             return out, int(status[STATUS_TOTAL]), frame
-        m = int(status[STATUS_TOTAL])
-        ws.capacity = max(m + m // 4, 2 * capacity)  # this frame again, with room to spare
+        ws.capacity = grown_capacity(int(status[STATUS_TOTAL]), capacity)  # this frame again
 
 
 def detect(x0, x1, radius, method: str = "balanced", exclude=None, *,

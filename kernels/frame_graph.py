@@ -59,7 +59,7 @@ from .detect import MIN_CAPACITY, DeviceDetectResult, block_sizes, launch_frame
 from .frame import OriginTracker, frame_points, frame_radius
 from .methods import GRAPH_METHODS, Frame, get
 from .capture import Captured
-from .status import INPUT_FLAGS, STATUS_OVERFLOW, STATUS_TOTAL, host_view, raise_on_bad_status
+from .status import STATUS_TOTAL, grown_capacity, host_view, overflowed, raise_on_bad_status
 from .workspace import ExclusionTable, Workspace
 
 
@@ -151,11 +151,10 @@ class DetectGraph:
         flags = self._flags
         flags[:] = 0
         self.captured.run()
-        if flags[STATUS_OVERFLOW] and not any(flags[f] for f in INPUT_FLAGS):
+        if overflowed(flags):
             # not returned: grow to fit this frame with room to spare and run it again eagerly (which allocates
             # the bigger output outside any capture); the graph is recorded again then
-            m = int(flags[STATUS_TOTAL])
-            self.capacity = max(m + m // 4, 2 * self.capacity)
+            self.capacity = grown_capacity(int(flags[STATUS_TOTAL]), self.capacity)
             self.captured.invalidate()
             flags[:] = 0
             self.captured.run()

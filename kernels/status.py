@@ -40,6 +40,16 @@ _INPUT_ERRORS = (
 )
 
 
+def overflowed(status) -> bool:
+    """The output was too small and nothing else went wrong: the frame is to be run again, larger."""
+    return bool(status[STATUS_OVERFLOW]) and not any(status[f] for f in INPUT_FLAGS)
+
+
+def grown_capacity(m: int, capacity: int) -> int:
+    """Output slots for a frame that needed m: room to spare, and at least double, so regrowth stays rare."""
+    return max(m + m // 4, 2 * capacity)
+
+
 def new_status():
     """A zeroed status buffer in mapped host memory."""
     buf = cuda.mapped_array(STATUS_SIZE, np.int64)

@@ -52,7 +52,7 @@ from kernels.methods import get as get_method
 from kernels.response import (TPB_RESPONSE, apply_freeze, apply_projection, count_end_overlaps, freeze_colliding,
                               project_contacts)
 from scipy import ndimage
-from kernels.status import INPUT_FLAGS, STATUS_OVERFLOW, STATUS_TOTAL, host_view, new_status, raise_on_bad_status
+from kernels.status import STATUS_TOTAL, grown_capacity, host_view, new_status, overflowed, raise_on_bad_status
 
 from .grids import triangulate_grid
 
@@ -113,7 +113,8 @@ def tethers(pinned: np.ndarray, nx: int, ny: int, spacing: float):
     return anchor, dist.ravel() * spacing
 
 
-def _count(name: str, value, least: int) -> int:
+def check_count(name: str, value, least: int) -> int:
+    """An integer (not a bool) of at least ``least``, or ValueError naming it."""
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < least:
         raise ValueError(f"{name} must be an integer >= {least}, got {value!r}")
     return int(value)
@@ -144,8 +145,8 @@ class Cloth:
         self.candidate_margin = as_number("candidate_margin", candidate_margin, positive=False)
         if not 0.0 < as_number("radius_over_L", radius_over_L, positive=True) <= 0.5:
             raise ValueError(f"radius_over_L must lie in (0, 0.5] (the paper's R <= L/2), got {radius_over_L}")
-        self.limit_iterations = _count("limit_iterations", limit_iterations, 0)
-        self.response_rounds = _count("response_rounds", response_rounds, 1)
+        self.limit_iterations = check_count("limit_iterations", limit_iterations, 0)
+        self.response_rounds = check_count("response_rounds", response_rounds, 1)
         self._method = get_method(method)
         if not self._method.graphable:
             raise ValueError(f"the cloth step detects with a capturable method ({kernels.GRAPH_METHODS}), "
@@ -334,13 +335,13 @@ class Cloth:
             self.captured.run()
             for status in statuses:
                 raise_on_bad_status_except_overflow(status, self.method)
-            overflow = [int(s[STATUS_TOTAL]) for s in statuses if s[STATUS_OVERFLOW]]
+            overflow = [int(s[STATUS_TOTAL]) for s in statuses if overflowed(s)]
             if not overflow:
                 break
             # undo the step from the kept start state, grow the output, record the step again, and redo it
             self._x.copy_to_device(self._x0)
             self._v.copy_to_device(self._v0)
-            self.capacity = max(max(overflow) + max(overflow) // 4, 2 * self.capacity)
+            self.capacity = grown_capacity(max(overflow), self.capacity)
             self.captured.invalidate()
         stats = {"step": self.step_index, "candidates": int(candidates[STATUS_TOTAL]),
                  "pairs": int(verify[STATUS_TOTAL]) if self.collisions else 0,
@@ -399,7 +400,7 @@ class Cloth:
 
 def raise_on_bad_status_except_overflow(status, method: str) -> None:
     """The detection's flags inside a step: bad input and a mismatch raise; an overflow is the step's to redo."""
-    if status[STATUS_OVERFLOW] and not any(status[f] for f in INPUT_FLAGS):
+    if overflowed(status):
         return
     raise_on_bad_status(status, method)
 

@@ -18,7 +18,7 @@ import numpy as np
 
 from kernels.inputs import as_number
 
-from .cloth import Cloth, check_grid_side
+from .cloth import Cloth, check_count, check_grid_side
 
 SPACING = 0.01  # rest length L of a structural spring, metres
 
@@ -38,8 +38,7 @@ def curtain(nx: int = 160, ny: int = 150, close_to: float = 0.6, close_steps: in
     check_grid_side("nx", nx), check_grid_side("ny", ny)
     if not 0.0 < as_number("close_to", close_to, positive=True) <= 1.0:
         raise ValueError(f"close_to must lie in (0, 1] (the rail's final width over its first), got {close_to!r}")
-    if isinstance(close_steps, bool) or not isinstance(close_steps, (int, np.integer)) or close_steps < 1:
-        raise ValueError(f"close_steps must be an integer >= 1, got {close_steps!r}")
+    check_count("close_steps", close_steps, 1)
     L = SPACING
     fx, fy = _folded_polyline(nx, L, amplitude=3 * L, wavelength=16 * L)
     fx = fx - fx.mean()
