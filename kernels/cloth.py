@@ -9,16 +9,22 @@ stiff and strain limiting (Provot 1995) clamps each limited spring to within ``l
 length, which is what keeps a collision from slipping between two stretched-apart particles.  Two
 kinds of constraint, both projections of positions:
 
-* ``strain_limit_color``: Gauss-Seidel over the structural and shear springs of one colour.  A grid's
+* ``strain_limit_color``: Gauss-Seidel over the structural and shear springs of one colour (structural
+  springs within the limit both ways, shear springs against stretch only: a curtain squeezed by its
+  rail shears, and a shear spring that also refused to shorten makes the rows under the rail an
+  infeasible set, whose residual the sweeps leave on a structural spring).  A grid's
   springs fall into eight colours (along x, along y and the two diagonals, each split by the parity
   of its first particle's column or row) such that no particle has two springs of one colour, so a
   colour's springs can be projected in parallel without atomics, each moving its two ends by their
   inverse-mass shares, and each colour sees the previous ones' result.  A sweep is eight launches;
   it converges several times faster per sweep than a Jacobi sweep over all springs;
-* ``tether_limit``: each free particle stays within (1 + limit) times its rest distance along the
-  grid from its nearest pinned particle (a long-range attachment, Kim et al. 2012).  Gauss-Seidel
-  still needs a sweep per row for a constraint to travel down a hanging curtain; the tether bounds
-  the stretch of the whole column in one launch.
+* ``tether_limit``: each free particle stays within its rest distance along the grid from its nearest
+  pinned particle (a long-range attachment, Kim et al. 2012, at the rest distance as they publish it:
+  ``TETHER_SLACK`` = 0).  Gauss-Seidel needs about a sweep per two rows for a correction to travel down
+  a hanging curtain, 16 sweeps a step reach 30 rows, and below them the curtain falls freely until its
+  springs have used their whole allowance; at the next jerk (the rail starts or stops) the catch lands
+  on one spring at the front, which overshoots the limit (16% in the 24K curtain with tethers that
+  allowed 8%).  A tether at the rest distance catches the fall at once, in one launch.
 
 ``predict`` keeps the start state and integrates (symplectic Euler), ``commit`` turns the step's
 end into the next state, ``max_strain`` measures the largest structural strain.  All kernels here
@@ -36,7 +42,9 @@ TPB_CLOTH = 128
 STRAIN_SCALE = 1e6  # strain as an integer (millionths) for an atomic maximum
 # the limiters aim a little inside the scene's limit, so that what the contact rounds move back (they come last)
 # stays within it
-STRAIN_AIM = 0.8
+STRAIN_AIM = 0.7
+# tethers allow no stretch along their path (see the module docstring)
+TETHER_SLACK = 0.0
 
 
 @cuda.jit
@@ -95,8 +103,8 @@ def predict(x, v, f, inv_mass, gx, gy, gz, dt, drag, group, rest, drive, x0, v0,
 
 
 @cuda.jit
-def strain_limit_color(x, springs, rest, limit, inv_mass):
-    """Project every spring of one colour (no particle twice) into [1 - l, 1 + l] x rest, in place."""
+def strain_limit_color(x, springs, rest, stretch, compress, inv_mass):
+    """Project every spring of one colour (no particle twice) into [1 - compress, 1 + stretch] x rest, in place."""
     for e in range(cuda.grid(1), springs.shape[0], cuda.gridsize(1)):
         a = springs[e, 0]
         b = springs[e, 1]
@@ -112,8 +120,7 @@ def strain_limit_color(x, springs, rest, limit, inv_mass):
         if length == 0.0:
             continue
         r = rest[e]
-        lim = limit[e]
-        target = min(max(length, r * (1.0 - lim)), r * (1.0 + lim))
+        target = min(max(length, r * (1.0 - compress)), r * (1.0 + stretch))
         if target == length:
             continue
         s = (length - target) / (length * w)

@@ -42,7 +42,7 @@ from numba import cuda
 
 import kernels
 from kernels.capture import Captured
-from kernels.cloth import (STRAIN_AIM, STRAIN_SCALE, TPB_CLOTH, clear_stats, commit, max_strain, predict,
+from kernels.cloth import (STRAIN_AIM, STRAIN_SCALE, TETHER_SLACK, TPB_CLOTH, clear_stats, commit, max_strain, predict,
                            publish_stats, spring_forces, strain_limit_color, tether_limit)
 from kernels.detect import block_sizes, launch_frame
 from kernels.frame import robust_centre
@@ -87,17 +87,26 @@ def grid_spring_table(nx: int, ny: int, spacing: float):
 
 def spring_colours(nx: int, ny: int, spacing: float):
     """The structural and shear springs of a row-major grid in eight colours, no particle twice in a colour:
-    [(springs (k, 2), rest (k,)), ...] (along x, along y, the two diagonals; each by the parity of its first
-    particle's column, or row for springs along y)."""
+    [(springs (k, 2), rest (k,), kind), ...] (along x, along y, the two diagonals; each by the parity of its
+    first particle's column, or row for springs along y; kind STRUCTURAL or SHEAR)."""
     idx = np.arange(nx * ny).reshape(ny, nx)
     colours = []
     for parity in (0, 1):
-        colours.append((idx[:, parity:-1:2], idx[:, parity + 1::2], spacing))
-        colours.append((idx[parity:-1:2, :], idx[parity + 1::2, :], spacing))
+        colours.append((idx[:, parity:-1:2], idx[:, parity + 1::2], spacing, STRUCTURAL))
+        colours.append((idx[parity:-1:2, :], idx[parity + 1::2, :], spacing, STRUCTURAL))
     for parity in (0, 1):
-        colours.append((idx[:-1, parity:-1:2], idx[1:, parity + 1::2], spacing * np.sqrt(2)))
-        colours.append((idx[:-1, parity + 1::2], idx[1:, parity:-1:2], spacing * np.sqrt(2)))
-    return [(np.stack([a.ravel(), b.ravel()], 1).astype(np.int64), np.full(a.size, rest)) for a, b, rest in colours]
+        colours.append((idx[:-1, parity:-1:2], idx[1:, parity + 1::2], spacing * np.sqrt(2), SHEAR))
+        colours.append((idx[:-1, parity + 1::2], idx[1:, parity:-1:2], spacing * np.sqrt(2), SHEAR))
+    return [(np.stack([a.ravel(), b.ravel()], 1).astype(np.int64), np.full(a.size, rest), kind)
+            for a, b, rest, kind in colours]
+
+
+def colour_limits(kind: int, stretch_limit: float) -> tuple[float, float]:
+    """(stretch, compress) a strain sweep allows a colour of springs, as fractions of the rest length: both
+    ``STRAIN_AIM`` x the limit for structural springs; shear springs are held against stretch only (compress 1:
+    any shortening), since a curtain squeezed by its rail shears (see ``kernels.cloth``)."""
+    aim = stretch_limit * STRAIN_AIM
+    return (aim, aim) if kind == STRUCTURAL else (aim, 1.0)
 
 
 def tethers(pinned: np.ndarray, nx: int, ny: int, spacing: float):
@@ -200,8 +209,8 @@ class Cloth:
                        anchor=cuda.to_device(self.anchor.astype(np.int32)),
                        tether=cuda.to_device(self.tether_length.astype(np.float32)),
                        colours=[(cuda.to_device(p.astype(np.int32)), cuda.to_device(r.astype(np.float32)),
-                                 cuda.to_device(np.full(len(p), self.stretch_limit * STRAIN_AIM, np.float32)))
-                                for p, r in self.colours if len(p)])
+                                 *(np.float32(lim) for lim in colour_limits(kind, self.stretch_limit)))
+                                for p, r, kind in self.colours if len(p)])
         f32 = lambda: cuda.device_array((n, 3), np.float32)  # noqa: E731
         self._x, self._v = cuda.to_device((x - self.origin).astype(np.float32)), cuda.to_device(np.zeros((n, 3),
                                                                                                       np.float32))
@@ -270,11 +279,11 @@ class Cloth:
         """Strain-limiting sweeps on x1, in place: the eight spring colours, then the tethers."""
         d = self._d
         for _ in range(sweeps):
-            for springs, rest, limit in d["colours"]:
-                stride_launch(strain_limit_color, springs.shape[0], TPB_CLOTH, stream, x1, springs, rest, limit,
-                              d["inv_mass"])
+            for springs, rest, stretch, compress in d["colours"]:
+                stride_launch(strain_limit_color, springs.shape[0], TPB_CLOTH, stream, x1, springs, rest, stretch,
+                              compress, d["inv_mass"])
             stride_launch(tether_limit, self.n, TPB_CLOTH, stream, x1, d["anchor"], d["tether"],
-                          np.float32(self.stretch_limit * STRAIN_AIM))
+                          np.float32(TETHER_SLACK))
 
     def _detect(self, stream, x1, radius, status):
         frame = Frame(self.n, self._x0, x1, radius, self.exclusion.d_off, self.exclusion.d_nbr, status, self.ws,

@@ -12,22 +12,23 @@ from __future__ import annotations
 import numpy as np
 
 from kernels import reference as ref
-from kernels.cloth import STRAIN_AIM
+from kernels.cloth import TETHER_SLACK
 from kernels.response import CONTACT_SAFETY, LEAST_SQUARES_EPS, SEPARATE_PER_STEP
+from validation.cloth import colour_limits
 
 
 def strain_sweep(cloth, x1: np.ndarray) -> np.ndarray:
     """One sweep: every colour of springs projected in turn (Gauss-Seidel), then the tethers."""
     x1 = x1.copy()
     w = cloth._host["inv_mass"]
-    lim = cloth.stretch_limit * STRAIN_AIM
-    for springs, rest in cloth.colours:
+    for springs, rest, kind in cloth.colours:
+        stretch, compress = colour_limits(kind, cloth.stretch_limit)
         a, b = springs[:, 0], springs[:, 1]
         wa, wb = w[a], w[b]
         ws = wa + wb
         d = x1[b] - x1[a]
         length = np.linalg.norm(d, axis=1)
-        target = np.clip(length, rest * (1 - lim), rest * (1 + lim))
+        target = np.clip(length, rest * (1 - compress), rest * (1 + stretch))
         ok = (ws > 0) & (length > 0)
         s = np.where(ok, (length - target) / np.where(ok, length * ws, 1.0), 0.0)[:, None] * d
         x1[a] += wa[:, None] * s
@@ -37,7 +38,7 @@ def strain_sweep(cloth, x1: np.ndarray) -> np.ndarray:
         i, p = np.flatnonzero(free), cloth.anchor[free]
         d = x1[i] - x1[p]
         dist = np.linalg.norm(d, axis=1)
-        reach = cloth.tether_length[free] * (1 + lim)
+        reach = cloth.tether_length[free] * (1 + TETHER_SLACK)
         over = dist > reach
         x1[i[over]] = x1[p[over]] + d[over] * (reach[over] / dist[over])[:, None]
     return x1

@@ -59,7 +59,7 @@ def cases():
         cloth.spring_forces: (pts, pts, i64(5), i32(8), f32(8), f32(8), f32(8), pts),
         cloth.predict: (pts, pts, pts, rad, np.float32(0), np.float32(0), np.float32(-9.8), np.float32(1e-3),
                         np.float32(0.002), i32(4), pts, f32(1, 3, 4), pts, pts, pts),
-        cloth.strain_limit_color: (pts, i32(2, 2), f32(2), f32(2), rad),
+        cloth.strain_limit_color: (pts, i32(2, 2), f32(2), np.float32(0.07), np.float32(1.0), rad),
         cloth.tether_limit: (pts, i32(4), f32(4), np.float32(0.1)),
         cloth.commit: (pts, pts, np.float32(400.0), pts, pts),
         cloth.max_strain: (pts, i32(2, 2), f32(2), i64(4), 2),

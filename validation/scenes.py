@@ -34,7 +34,15 @@ def _folded_polyline(count: int, spacing: float, amplitude: float, wavelength: f
     return np.interp(at, s, u), np.interp(at, s, y)
 
 
-def curtain(nx: int = 160, ny: int = 150, close_to: float = 0.6, close_steps: int = 100, **kw) -> Cloth:
+def curtain(nx: int = 160, ny: int = 150, close_to: float = 0.6, close_steps: int = 220, **kw) -> Cloth:
+    """A curtain of nx x ny particles hanging in sine folds from a rail; over ``close_steps`` steps the rail
+    closes to ``close_to`` of its width (x scaled towards the middle), easing in and out (a smoothstep: the
+    rail starts and stops without a jump in its speed, which a hanging cloth would feel as a whip crack).
+
+    Six strain sweeps before detection instead of four: a correction travels about two rows a sweep, and a
+    tall curtain whose rail moves needs it to travel further (what each choice does to the 24K curtain's
+    strain is in ``figures/PERF_NOTES.md``)."""
+    kw.setdefault("limit_iterations", 6)
     check_grid_side("nx", nx), check_grid_side("ny", ny)
     if not 0.0 < as_number("close_to", close_to, positive=True) <= 1.0:
         raise ValueError(f"close_to must lie in (0, 1] (the rail's final width over its first), got {close_to!r}")
@@ -48,7 +56,8 @@ def curtain(nx: int = 160, ny: int = 150, close_to: float = 0.6, close_steps: in
 
     def drive(step: int, dt: float) -> np.ndarray:
         """The rail closes: x scaled towards the curtain's middle (x = 0) over close_steps steps."""
-        squeeze = 1.0 - (1.0 - close_to) * min(step / close_steps, 1.0)
+        u = min(step / close_steps, 1.0)
+        squeeze = 1.0 - (1.0 - close_to) * u * u * (3.0 - 2.0 * u)
         return np.array([[[squeeze, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0]]], np.float64)
 
     return Cloth(x, nx, ny, L, pinned=pinned, drive=drive, drive_groups=np.where(pinned, 0, -1), **kw)
