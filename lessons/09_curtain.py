@@ -5,6 +5,7 @@ What you will learn:
   tethers to the rail);
 * detection (the same frame ``DetectGraph`` captures) and an inelastic response at the time of impact,
   interleaved with strain limiting for a fixed number of rounds, then an exact check;
+* why a tall curtain can fall faster than Gauss-Seidel can hold it, and how tethers catch it;
 * what the step guarantees, measured on the device every step: no freeze, no overlap, strain within 10%;
 * what a step costs.
 """
@@ -33,12 +34,51 @@ nx = lesson.n
 ny = max(4, nx * 15 // 16)
 steps = 8 if kernels.IS_SIMULATOR else 200
 # in the simulator the rail closes over 2 x the steps run (a rail closed in a handful of steps yanks the cloth
-# faster than any limiter can follow); on a GPU over half of them
-cloth = scenes.curtain(nx=nx, ny=ny, close_steps=2 * steps if kernels.IS_SIMULATOR else max(steps // 2, 1))
+# faster than any limiter can follow); on a GPU over the scene's own 220 steps
+cloth = scenes.curtain(nx=nx, ny=ny, **({"close_steps": 2 * steps} if kernels.IS_SIMULATOR else {}))
 print(f"curtain {nx} x {ny} = {cloth.n} particles, R = 0.4 L, {steps} steps")
 for _ in range(steps):
     cloth.step(read_back=False)
 check(np.all(np.isfinite(cloth.x)), "the cloth stays finite")
+
+# %% [markdown]
+# ## Why a tall curtain outruns its strain limiter
+# The springs are soft for the cloth's weight: explicit integration caps the stiffness at about
+# (0.5 / dt)^2 / 6.4 = 6,250 N/m for unit masses at dt = 1/400 s, while the top spring of a 150-row curtain
+# carries 150 x 9.81 N, which would stretch it by 0.24 m, 23 rest lengths.  So the limiters hold the cloth,
+# not the springs.  A Gauss-Seidel sweep moves a correction about two rows (one colour of vertical springs,
+# then the other), so 18 sweeps a step reach 30-odd rows; below them, nothing says the cloth is hanging, and
+# it falls freely until its springs have used their allowance: 7% of 60 rows is 4.2 L, 42 mm, about 0.09 s
+# of free fall, and the catch then lands on a few springs at once.  A tether, the distance from each particle
+# to its nearest pinned one, bounds the whole column in one launch, but only if it allows no stretch along
+# its path (Kim et al. 2012 publish it at the rest distance): a tether with the limiters' 7% lets the fall
+# happen.  The float64 twin (`validation.cloth_reference`), 4 x 60 curtain, no drive, 30 steps:
+
+# %%
+lesson.cell("Tethers catch the fall",
+            "A curtain hung at rest: the bottom row's speed after 30 steps, tethers at 0% and at 7% slack.")
+from validation import cloth_reference  # noqa: E402
+
+
+def bottom_speed(tether_slack: float, steps: int = 30) -> float:
+    kept = cloth_reference.TETHER_SLACK
+    cloth_reference.TETHER_SLACK = tether_slack
+    try:
+        tall = scenes.curtain(nx=4, ny=60, close_to=1.0, collisions=False)
+        x, v = tall.x.copy(), tall.v.copy()
+        for _ in range(steps):
+            x1, _ = tall.reference_step(x, v)
+            v, x = (x1 - x) / tall.dt, x1
+            tall.step_index += 1
+        return float(np.linalg.norm(v[: tall.nx], axis=1).max())
+    finally:
+        cloth_reference.TETHER_SLACK = kept
+
+
+held, fell = bottom_speed(0.0), bottom_speed(0.07)
+print(f"bottom row after 30 steps: {held:.3f} m/s with tethers at the rest distance, {fell:.2f} m/s with 7% "
+      f"slack (free fall: g t = {9.81 * 30 / 400:.2f} m/s)")
+check(held < 0.05 < 0.5 < fell, "tethers at the rest distance hold the curtain; with slack it falls freely")
 
 # %%
 lesson.cell("The step's guarantees and its cost",
