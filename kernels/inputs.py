@@ -138,10 +138,12 @@ def exclusion_csr(pairs: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
     """Symmetric CSR table of excluded partners: row i = sorted unique partners of i."""
     pairs = pairs[pairs[:, 0] != pairs[:, 1]]
     both = np.concatenate([pairs, pairs[:, ::-1]])
-    keys = np.unique(both[:, 0] * np.int64(n) + both[:, 1])
+    # sorted, then duplicates dropped: np.unique hashes unsorted integer keys in numpy >= 2.3, which was most of
+    # a 1M-particle cloth's set-up time
+    keys = np.sort(both[:, 0] * np.int64(n) + both[:, 1])
+    keys = keys[np.concatenate([[True], keys[1:] != keys[:-1]])] if keys.size else keys
     rows, cols = keys // n, keys % n
     off = np.zeros(n + 1, dtype=np.int64)
-    np.add.at(off, rows + 1, 1)
-    np.cumsum(off, out=off)
+    off[1:] = np.cumsum(np.bincount(rows, minlength=n))
     nbr = cols.astype(np.int32) if cols.size else np.full(1, -1, dtype=np.int32)  # never empty on device
     return off, nbr

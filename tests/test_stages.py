@@ -96,3 +96,19 @@ def test_single_pass_scan_reuses_its_state(rng):
         tiles.copy_to_device(np.full(tiles.shape, 7 << 2 | 2, np.int64))  # a dirty prefix everywhere
         got = exclusive_scan(cuda.to_device(values), n, workspace=ws).copy_to_host()
         np.testing.assert_array_equal(got, ref.exclusive_scan(values))
+
+
+@pytest.mark.parametrize("n", [1, 2, 37, 301])
+def test_exclusion_table_is_each_particles_sorted_unique_partners(rng, n):
+    """Duplicates (both orders), self-pairs and particles without partners, against a set per particle."""
+    pairs = rng.integers(0, n, (2 * n + 3, 2))
+    pairs = np.concatenate([pairs, pairs[: n // 2, ::-1], pairs[: n // 3]])
+    off, nbr = exclusion_csr(pairs, n)
+    want = [set() for _ in range(n)]
+    for a, b in pairs.tolist():
+        if a != b:
+            want[a].add(b)
+            want[b].add(a)
+    assert off[0] == 0 and len(off) == n + 1
+    for i in range(n):
+        assert nbr[off[i]:off[i + 1]].tolist() == sorted(want[i])
