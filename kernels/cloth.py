@@ -18,13 +18,14 @@ kinds of constraint, both projections of positions:
   colour's springs can be projected in parallel without atomics, each moving its two ends by their
   inverse-mass shares, and each colour sees the previous ones' result.  A sweep is eight launches;
   it converges several times faster per sweep than a Jacobi sweep over all springs;
-* ``tether_limit``: each free particle stays within its rest distance along the grid from its nearest
-  pinned particle (a long-range attachment, Kim et al. 2012, at the rest distance as they publish it:
-  ``TETHER_SLACK`` = 0).  Gauss-Seidel needs about a sweep per two rows for a correction to travel down
-  a hanging curtain, 16 sweeps a step reach 30 rows, and below them the curtain falls freely until its
-  springs have used their whole allowance; at the next jerk (the rail starts or stops) the catch lands
-  on one spring at the front, which overshoots the limit (16% in the 24K curtain with tethers that
-  allowed 8%).  A tether at the rest distance catches the fall at once, in one launch.
+* ``tether_limit``: each free particle stays within its rest distance (straight across the rest grid,
+  which is the path length when the anchor is in the same column, as in a curtain) from its nearest
+  pinned particle: a long-range attachment (Kim et al. 2012) at the rest distance, as they publish it
+  (``TETHER_SLACK`` = 0).  A Gauss-Seidel sweep moves a correction about two rows (one colour of
+  vertical springs, then the other), so below the reach of a step's sweeps a hanging cloth has nothing
+  that says it hangs, and falls freely until its springs have used their allowance; the catch then
+  lands on a few springs at once and overshoots the limit.  A tether with no slack catches the fall at
+  once, in one launch; one that allows the limiters' stretch lets it happen (``figures/PERF_NOTES.md``).
 
 ``predict`` keeps the start state and integrates (symplectic Euler), ``commit`` turns the step's
 end into the next state, ``max_strain`` measures the largest structural strain.  All kernels here

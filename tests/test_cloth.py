@@ -186,9 +186,29 @@ def _bottom_speed_after(steps: int, monkeypatch, tether_slack: float) -> float:
 
 
 def test_tethers_catch_a_hanging_curtain_at_once(monkeypatch):
-    """A curtain hung at its rest length must not fall: 16 sweeps a step reach about 30 rows, so below them only
-    the tethers hold it.  At the rest distance (``TETHER_SLACK`` = 0) they do; tethers that allow the limiters'
-    7% let the bottom 60 rows down fall freely (g t = 0.74 m/s after 30 steps) until the springs take it, and
-    the catch overshoots the strain limit in a tall curtain (the 24K curtain's 16%)."""
+    """A curtain hung at its rest length must not fall: without contact rounds a step has six sweeps, which reach
+    about 12 rows, so below them only the tethers hold it.  At the rest distance (``TETHER_SLACK`` = 0) they
+    do; tethers that allow the limiters' 7% let the rows below the sweeps' reach fall freely (g t = 0.74 m/s
+    after 30 steps) until the springs take it, and in a tall curtain the catch overshoots the strain limit."""
     assert _bottom_speed_after(30, monkeypatch, 0.0) < 0.05
     assert _bottom_speed_after(30, monkeypatch, 0.07) > 0.5  # the mutation: the same check sees the old fall
+
+
+@pytest.mark.parametrize("name", ["curtain", "twist"])
+def test_one_strain_sweep_on_the_device_matches_float64(rng, name):
+    """One sweep (eight colours, then the tethers) from a state that violates every kind of limit, stretch and
+    compression, structural and shear: the device's limits per colour and its tether slack must be the twin's,
+    which the full-step comparison above would not show where the limiters are barely active."""
+    from numba import cuda
+
+    from validation import cloth_reference
+
+    cloth = scenes.SCENES[name](**SMALL[name])
+    x = cloth.x + rng.normal(0, 0.3 * cloth.rest_length, cloth.x.shape) * (~cloth.pinned)[:, None]
+    strain = cloth.strain(x)
+    assert strain.max() > 0.2 and strain.min() < -0.2  # both limits in play
+    want = cloth_reference.strain_sweep(cloth, x)
+    got = cuda.to_device((x - cloth.origin).astype(np.float32))
+    cloth._strain_sweeps(cuda.default_stream(), got, 1)
+    np.testing.assert_allclose(got.copy_to_host() + cloth.origin, want, atol=1e-5, rtol=0)
+    assert np.abs(want - x).max() > 0.05 * cloth.rest_length  # the sweep did move particles

@@ -109,6 +109,7 @@ def test_exclusion_table_is_each_particles_sorted_unique_partners(rng, n):
         if a != b:
             want[a].add(b)
             want[b].add(a)
-    assert off[0] == 0 and len(off) == n + 1
+    assert off[0] == 0 and len(off) == n + 1 and np.all(np.diff(off) >= 0)
+    assert off[-1] == len(nbr) if off[-1] else nbr.tolist() == [-1]  # never empty on the device
     for i in range(n):
         assert nbr[off[i]:off[i + 1]].tolist() == sorted(want[i])

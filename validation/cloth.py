@@ -183,7 +183,6 @@ class Cloth:
         k = (0.5 / self.dt) ** 2 / 6.4
         k_of_kind = np.array([k, 0.5 * k, 0.1 * k])[self.spring_kind]
         damp = 0.05 * 2.0 * np.sqrt(k_of_kind)
-        limit = np.where(self.spring_kind == BEND, 0.0, self.stretch_limit)
         both = np.concatenate([self.springs, self.springs[:, ::-1]])
         order = np.lexsort((both[:, 1], both[:, 0]))
         rows = both[order, 0]
@@ -191,7 +190,7 @@ class Cloth:
         off = np.zeros(n + 1, np.int64)
         np.add.at(off, rows + 1, 1)
         np.cumsum(off, out=off)
-        self._host = dict(k=k_of_kind, damp=damp, rest=spring_rest, limit=limit, inv_mass=inv_mass)
+        self._host = dict(k=k_of_kind, damp=damp, rest=spring_rest, inv_mass=inv_mass)
         structural = self.springs[self.spring_kind == STRUCTURAL]
         structural = structural[~(self.pinned[structural[:, 0]] & self.pinned[structural[:, 1]])]  # a free end
         self.colours = spring_colours(nx, ny, self.rest_length)
@@ -201,7 +200,7 @@ class Cloth:
         self.origin = robust_centre(x, x)
         self._d = dict(off=cuda.to_device(off), nbr=cuda.to_device(both[order, 1].astype(np.int32)),
                        rest=cuda.to_device(per_edge(spring_rest)), k=cuda.to_device(per_edge(k_of_kind)),
-                       damp=cuda.to_device(per_edge(damp)), limit=cuda.to_device(per_edge(limit)),
+                       damp=cuda.to_device(per_edge(damp)),
                        inv_mass=cuda.to_device(inv_mass.astype(np.float32)),
                        structural=cuda.to_device(structural.astype(np.int32)),
                        structural_rest=cuda.to_device(np.full(len(structural), self.rest_length, np.float32)),

@@ -95,7 +95,7 @@ class ReportConfig:
 # The scene settings below were checked to collide within their steps (Sections 3 and 4 need contact).
 _SIM_DRAPE = dict(nx=5, ny=10, dt=1 / 200)  # the falling half lands on the table by step 13
 _SIM_TWIST = dict(nx=16, ny=4, turns_per_second=10, slack=0.5, dt=1 / 200)  # crosses itself from step 8 on
-_SIM_CURTAIN = dict(nx=32, ny=3, close_to=0.15, close_steps=10, dt=1 / 200)  # from step 14
+_SIM_CURTAIN = dict(nx=32, ny=3, close_to=0.15, close_steps=10, dt=1 / 200)  # from step 2
 
 SIMULATOR = ReportConfig(
     name="simulator", costs=COSTS["simulator"], fcl_n=200, fcl_near=30, bisection_iters=24,
@@ -122,8 +122,8 @@ SIMULATOR_QUICK = ReportConfig(
     funnel_crop=0.006, funnel_factors=(0.2, 0.4))
 
 # The 24K curtain: the paper's Fig. 7-8 size; its rail closes to 30% of its width over 60 steps, so the folds
-# press into each other from about step 70 on (seen on a 48 x 4 strip of it in the simulator; the drape and the
-# twist below were checked at their full sizes: they cross themselves from steps 25 and 2).
+# press into each other from about step 25 on (seen on a 48 x 4 strip of it in the simulator's float64 twin; the
+# drape and the twist below were checked at their full sizes: they cross themselves from steps 25 and 2).
 _CURTAIN_24K = dict(nx=160, ny=150, close_to=0.3, close_steps=60)
 
 GPU = ReportConfig(
