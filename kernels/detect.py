@@ -19,6 +19,8 @@ method               count pass                          emit pass
 ``balanced-direct``  paper's Algorithm 1                 one thread per primitive
 ``balanced-tiled``   Algorithm 1, shared-memory tiles    direct, same tiles
 ``spatial-hash``     27 cells of a uniform grid (O(n))   direct, same cells
+``spatial-hash-      the same, three threads a particle  direct, same slots
+layers``             (one per layer of cells)
 ===================  ==================================  ============================
 
 ``hierarchy`` (``TOPOLOGY_METHODS``) also needs the cloth grid.  All methods
@@ -267,7 +269,7 @@ def detect(x0, x1, radius, method: str = "balanced", exclude=None, *,
                    "slot_pairs": slots, "slot_toi": slot_toi, "origin": inp.origin,
                    "subset": (frame.ids.copy_to_host()[:n] if n else np.zeros(0, np.int64))
                    if frame.ids is not None else None}
-        if chosen.name == "spatial-hash":
+        if "grid" in frame.extra:  # the spatial hashes
             buffers["cell_size"] = float(frame.extra["grid"].copy_to_host()[0])
             buffers["big"] = int(frame.extra["counters"].copy_to_host()[1])
     result = sorted_result(slots, slot_toi, {}, method, device_name(), inp.origin, buffers)

@@ -29,6 +29,9 @@ particles a few cells away, so this method tests only those:
    for its tiles' prefix (``kernels.scan``), and writes the remembered pairs
    from that offset.  The same closed box test and exclusions as the other
    methods, the same emit contract, so the output is the same set of slots.
+   ``walk_scan_emit_layers`` (method ``spatial-hash-layers``) is the same launch
+   with three threads a particle, one per layer of the 27 cells, for sizes
+   where one thread a particle leaves the GPU mostly idle.
 
 Why it is exact.  Two small boxes that overlap have centres at most
 (w_i + w_j) / 2 <= h apart on every axis, so their cells differ by at most one
@@ -74,6 +77,8 @@ from .status import STATUS_OVERFLOW, STATUS_TOTAL
 # so it gets small blocks
 TPB_HASH = 32 if IS_SIMULATOR else 128
 TPB_WALK = 32 if IS_SIMULATOR else 128  # the fused walk + scan + emit launch (its shared scan buffer is this long)
+LAYERS = 3  # walk_scan_emit_layers: threads a particle, one per layer of its 27 cells
+TPB_LAYERS = 30 if IS_SIMULATOR else 192  # a multiple of LAYERS
 CACHED_HITS = 16  # hits a walk remembers for its emit; a particle with more walks again (never on a cloth so far)
 EXCL_LOCAL = 16  # excluded partners kept in registers (a cloth particle has 12 springs)
 WALK_COUNT, WALK_WRITE = 0, 1
@@ -322,8 +327,9 @@ def record_hit(mode, x0, x1, radius, i, j, hits, cache, first_slot, end_slot, pa
 @cuda.jit(device=True)
 def neighbour_hits(i, lo, hi, cells, bucket_start, sorted_id, sorted_cells, sorted_boxes, bucket, big_ids, counters,
                    excl_off, excl_nbr, excl_local, n_local, x0, x1, radius, first_slot, end_slot, pairs, toi, cache,
-                   mode):
-    """Candidates i owns: (i, j > i) in the 27 cells around a small i's, then i against the big list.
+                   mode, dz_first, dz_last, with_big):
+    """Candidates i owns: (i, j > i) in the cells around a small i's (the layers dz_first..dz_last of the 27:
+    -1..1 for all of them), then, if with_big, i against the big list.
 
     Returns the number found (and, by mode, caches or writes them), or -1 if writing would pass end_slot.
     """
@@ -340,7 +346,7 @@ def neighbour_hits(i, lo, hi, cells, bucket_start, sorted_id, sorted_cells, sort
         cx = cells[i, 0]
         cy = cells[i, 1]
         cz = cells[i, 2]
-        for dz in range(-1, 2):
+        for dz in range(dz_first, dz_last + 1):
             qz = cz + dz
             for dy in range(-1, 2):
                 qy = cy + dy
@@ -362,6 +368,8 @@ def neighbour_hits(i, lo, hi, cells, bucket_start, sorted_id, sorted_cells, sort
                                               toi):
                                 return -1
                             hits += 1
+    if not with_big:
+        return hits
     for q in range(counters[COUNTER_BIG]):
         j = big_ids[q]
         # a small particle owns its pairs with every big one; a big one those with bigger-indexed big ones
@@ -406,7 +414,7 @@ def walk_scan_emit(lo, hi, cells, bucket_start, sorted_id, sorted_cells, sorted_
                 excl_local[k] = excl_nbr[start + k]
         hits = neighbour_hits(i, lo, hi, cells, bucket_start, sorted_id, sorted_cells, sorted_boxes, bucket, big_ids,
                               counters, excl_off, excl_nbr, excl_local, n_local, x0, x1, radius, 0, 0, pairs, toi,
-                              cache, WALK_COUNT)
+                              cache, WALK_COUNT, -1, 1, True)
     before, total = block_exclusive_scan(shared, tid, hits)
     if tid == 0:
         carry[0] = tile_prefix(tiles, tile, total)
@@ -430,5 +438,73 @@ def walk_scan_emit(lo, hi, cells, bucket_start, sorted_id, sorted_cells, sorted_
     else:  # more hits than the cache holds (rare on cloth): walk again, writing
         found = neighbour_hits(i, lo, hi, cells, bucket_start, sorted_id, sorted_cells, sorted_boxes, bucket,
                                big_ids, counters, excl_off, excl_nbr, excl_local, n_local, x0, x1, radius, first,
-                               min(end, capacity), pairs, toi, cache, WALK_WRITE)
+                               min(end, capacity), pairs, toi, cache, WALK_WRITE, -1, 1, True)
+        check_found(status, found, first, end, min(end, capacity))
+
+
+@cuda.jit
+def walk_scan_emit_layers(lo, hi, cells, bucket_start, sorted_id, sorted_cells, sorted_boxes, bucket, big_ids,
+                          counters, excl_off, excl_nbr, x0, x1, radius, counts, offsets, pairs, toi, status, tiles,
+                          ticket):
+    """``walk_scan_emit`` with three threads a particle, one per layer of its 27 cells (dz = -1, 0, +1; the last
+    also tests the big list).  A walk is a chain of dependent loads, and at 24K particles one thread each fills
+    a tenth of an H100; three threads a walk of a third the length keep three times as many loads in flight.
+
+    The block scan runs over the layers' counts in thread order, which is particle order and, within a
+    particle, the walk's own order, so on the same grid every pair lands in the slot the one-thread walk
+    gives it (between frames a bucket's order follows its atomics, in both).  ``tiles`` and ``ticket`` must
+    be zero (one tile a block).
+    """
+    shared = cuda.shared.array(TPB_LAYERS, dtype=np.int64)
+    layer_hits = cuda.shared.array(TPB_LAYERS, dtype=np.int64)
+    tile_of_block = cuda.shared.array(1, dtype=np.int32)
+    carry = cuda.shared.array(1, dtype=np.int64)
+    tid = cuda.threadIdx.x
+    if tid == 0:
+        tile_of_block[0] = cuda.atomic.add(ticket, 0, 1)
+    cuda.syncthreads()
+    tile = tile_of_block[0]
+    layer = tid % LAYERS
+    i = tile * (cuda.blockDim.x // LAYERS) + tid // LAYERS
+    n = lo.shape[0]
+    last_layer = layer == LAYERS - 1
+    cache = cuda.local.array(CACHED_HITS, dtype=np.int32)
+    excl_local = cuda.local.array(EXCL_LOCAL, dtype=np.int32)
+    hits = 0
+    n_local = 0
+    if i < n:
+        start = excl_off[i]
+        n_local = excl_off[i + 1] - start
+        if n_local <= EXCL_LOCAL:
+            for k in range(n_local):
+                excl_local[k] = excl_nbr[start + k]
+        hits = neighbour_hits(i, lo, hi, cells, bucket_start, sorted_id, sorted_cells, sorted_boxes, bucket, big_ids,
+                              counters, excl_off, excl_nbr, excl_local, n_local, x0, x1, radius, 0, 0, pairs, toi,
+                              cache, WALK_COUNT, layer - 1, layer - 1, last_layer)
+    layer_hits[tid] = hits
+    before, total = block_exclusive_scan(shared, tid, hits)
+    if tid == 0:
+        carry[0] = tile_prefix(tiles, tile, total)
+    cuda.syncthreads()
+    if i >= n:
+        return
+    first = carry[0] + before
+    end = first + hits
+    if layer == 0:
+        counts[i] = layer_hits[tid] + layer_hits[tid + 1] + layer_hits[tid + 2]
+        offsets[i] = first
+    if i == n - 1 and last_layer:
+        offsets[n] = end
+        status[STATUS_TOTAL] = end
+    capacity = pairs.shape[0]
+    if end > capacity:
+        status[STATUS_OVERFLOW] = 1
+    if hits <= CACHED_HITS:
+        for k in range(hits):
+            if first + k < capacity:
+                write_pair(x0, x1, radius, i, cache[k], first + k, pairs, toi)
+    else:
+        found = neighbour_hits(i, lo, hi, cells, bucket_start, sorted_id, sorted_cells, sorted_boxes, bucket,
+                               big_ids, counters, excl_off, excl_nbr, excl_local, n_local, x0, x1, radius, first,
+                               min(end, capacity), pairs, toi, cache, WALK_WRITE, layer - 1, layer - 1, last_layer)
         check_found(status, found, first, end, min(end, capacity))

@@ -289,3 +289,30 @@ def test_eager_frames_grow_their_capacity(rng, method):
     got = kernels.detect(x0, x1, 0.05, method=method, workspace=ws)
     assert len(got.candidates) > 3 and ws.capacity >= len(got.candidates)
     same_result(got, kernels.detect(x0, x1, 0.05, method="balanced"))
+
+
+@pytest.mark.parametrize("scene", ["sparse", "one fast", "dense", "excluded grid"])
+def test_spatial_hash_layers_fills_the_same_slots(rng, scene):
+    """Three threads a particle, one per layer of cells: the same pairs in the same slots as the one-thread walk,
+    including big boxes (the last layer's), particles with more hits than a walk caches (written by a second
+    walk of their layer) and exclusions; sizes not a multiple of the block's particles."""
+    n = {"sparse": 43, "one fast": 61, "dense": 37, "excluded grid": 42}[scene]
+    exclude = None
+    if scene == "excluded grid":
+        x0 = flat_grid(7, 6, spacing=0.1) + rng.normal(0, 0.01, (n, 3))
+        x1 = x0 + rng.normal(0, 0.02, x0.shape)
+        exclude, r = grid_springs(7, 6), 0.11  # contact at 0.22: the particles two apart, unless excluded
+    else:
+        x0, x1 = random_motion(rng, n, box=sparse_box(n, per_50=0.05 if scene == "dense" else 0.3), step=0.02)
+        r = 0.05
+        if scene == "one fast":
+            x1[9] = x0[9] + [3.0, -2.0, 1.0]
+    one = kernels.detect(x0, x1, r, method="spatial-hash", exclude=exclude, keep_buffers=True)
+    got = kernels.detect(x0, x1, r, method="spatial-hash-layers", exclude=exclude, keep_buffers=True)
+    same_result(got, one)
+    assert_matches_reference(got, x0, x1, r, exclude)
+    assert len(got.candidates) > 0
+    if scene == "one fast":
+        assert got.buffers["big"] == 1 and np.any(got.candidates == 9)
+    if scene == "dense":  # some particle needed the second walk
+        assert np.bincount(got.candidates[:, 0]).max() > kernels.spatial_hash.CACHED_HITS

@@ -51,6 +51,8 @@ def cases():
         sh.hash_cells: (box, box, f64(2), i32(4, 3), i32(4), i32(4), i32(8), i32(4), i32(2)),
         sh.scatter_to_buckets: (i32(4), i32(4), i64(9), i32(4, 3), box, box, i32(4), i32(4, 3), f32(4, 6)),
         sh.walk_scan_emit: (box, box, *walk, *csr, pts, pts, rad, i32(4), i64(5), *out, status, i64(1), i32(1)),
+        sh.walk_scan_emit_layers: (box, box, *walk, *csr, pts, pts, rad, i32(4), i64(5), *out, status, i64(1),
+                                   i32(1)),
         hierarchy.flag_colliding: (box, box, *csr, box, box, i64(3, 2), i64(4), 1, 0, 1, i8(4)),
         hierarchy.refit_level: (box, box, i64(3, 2), i64(4), 1),
         hierarchy.scatter_flagged: (i8(4), i64(5), i64(4)),

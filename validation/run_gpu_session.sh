@@ -21,7 +21,8 @@ cp /tmp/runs/c24/*.json /tmp/runs/c24/*_steps.png /tmp/runs/c24/*.gif "$out/" 2>
 timeout ${T_PROFILE:-60} python3 -m validation.profile_frame --sizes 24000,1000000 --out "$out" 2>&1 | tail -45
 # BENCH_ARGS replaces the benchmark's selection (a shorter call when device time is short)
 timeout ${T_BENCH:-210} python3 -m validation.bench ${BENCH_ARGS:---sizes 24000,1000000 --repeats 10 --budget-s 10 \
-  --scenes folded,curtain --methods spatial-hash,balanced-tiled,hierarchy --graphs spatial-hash,balanced-direct \
+  --scenes folded,curtain --methods spatial-hash,spatial-hash-layers,balanced-tiled,hierarchy \
+  --graphs spatial-hash,spatial-hash-layers,balanced-direct \
   --peers warp,warp+graph,warp-bvh,warp-bvh+graph,cupy,ipctk --sweeps versions} --out "$out" 2>&1 | grep -v -i warn \
   | tail -50
 timeout ${T_CLOTH_1M:-100} python3 -m validation.run_curtain --nx 1000 --ny 1000 --steps 300 --frames 0 \

@@ -33,8 +33,8 @@ class SpatialHash(Method):
         grid = ws.array("hash_grid", 2, np.float64)
         bucket_count = ws.array("bucket_count", n_buckets, np.int32)
         bucket_tiles, bucket_ticket = scan_state(ws, "bucket_start", n_buckets)
-        walk_tiles = ws.array("walk/tiles", (n + TPB_WALK - 1) // TPB_WALK, np.int64)
-        walk_ticket = ws.array("walk/ticket", 1, np.int32)
+        walk_tiles = ws.array(self.name + "/walk/tiles", self.walk_blocks(n), np.int64)
+        walk_ticket = ws.array(self.name + "/walk/ticket", 1, np.int32)
         stride_launch(reset_frame_counters, 4 * 256, 256, frame.stream, counters, bin_count, bin_code, bucket_tiles,
                       bucket_ticket, walk_tiles, walk_ticket)
         with barrier_friendly_simulator():
@@ -59,6 +59,10 @@ class SpatialHash(Method):
         frame.timer.mark("scatter")
         frame.extra = dict(walk=(cells, bucket_start, sorted_id, sorted_cells, sorted_boxes, bucket, big_ids, counters),
                            grid=grid, counters=counters, scan=(walk_tiles, walk_ticket))
+
+    def walk_blocks(self, n: int) -> int:
+        """Blocks (so look-back tiles) of the walk launch."""
+        return (n + TPB_WALK - 1) // TPB_WALK
 
     def count_scan_emit(self, frame, counts, offsets, pairs, toi):
         with barrier_friendly_simulator():
