@@ -382,17 +382,19 @@ def neighbour_hits(i, lo, hi, cells, bucket_start, sorted_id, sorted_cells, sort
     return hits
 
 
-@cuda.jit
-def walk_scan_emit(lo, hi, cells, bucket_start, sorted_id, sorted_cells, sorted_boxes, bucket, big_ids, counters,
-                   excl_off, excl_nbr, x0, x1, radius, counts, offsets, pairs, toi, status, tiles, ticket):
-    """Passes 1, 3 and 2 in one launch: walk once (counting, remembering the first hits), scan the counts with
-    a decoupled look-back (``kernels.scan``), then write the slots from the remembered hits.
+@cuda.jit(device=True)
+def walk_scan_emit_tile(shared, layers, lo, hi, cells, bucket_start, sorted_id, sorted_cells, sorted_boxes, bucket,
+                        big_ids, counters, excl_off, excl_nbr, x0, x1, radius, counts, offsets, pairs, toi, status,
+                        tiles, ticket):
+    """One block of the fused walk, with ``layers`` threads a particle (1: all 27 cells; 3: one layer of 9 each,
+    dz = -1, 0, +1, the last also testing the big list).  ``shared`` is the block's scan buffer (blockDim long,
+    a multiple of ``layers``).
 
-    Tiles are taken in ticket order, so the look-back only ever waits on a block that has started.  The
-    counts and offsets are written too (for lessons and checks).  Slots past the output's capacity are not
-    written (overflow flag); the last particle's thread publishes m.  ``tiles`` and ``ticket`` must be zero.
+    The block scan runs over the threads' counts in thread order, which is particle order and, within a
+    particle, the walk's own order, so on the same grid every pair lands in the same slot whatever
+    ``layers`` is.  After the scan ``shared`` holds the inclusive prefixes, so a particle's count is its last
+    thread's inclusive prefix less its first thread's exclusive one.
     """
-    shared = cuda.shared.array(TPB_WALK, dtype=np.int64)
     tile_of_block = cuda.shared.array(1, dtype=np.int32)
     carry = cuda.shared.array(1, dtype=np.int64)
     tid = cuda.threadIdx.x
@@ -400,7 +402,12 @@ def walk_scan_emit(lo, hi, cells, bucket_start, sorted_id, sorted_cells, sorted_
         tile_of_block[0] = cuda.atomic.add(ticket, 0, 1)
     cuda.syncthreads()
     tile = tile_of_block[0]
-    i = tile * cuda.blockDim.x + tid
+    layer = tid % layers
+    span = 3 // layers  # layers of cells a thread walks
+    dz_first = layer * span - 1
+    dz_last = dz_first + span - 1
+    last_layer = layer == layers - 1
+    i = tile * (cuda.blockDim.x // layers) + tid // layers
     n = lo.shape[0]
     cache = cuda.local.array(CACHED_HITS, dtype=np.int32)
     excl_local = cuda.local.array(EXCL_LOCAL, dtype=np.int32)
@@ -414,7 +421,7 @@ def walk_scan_emit(lo, hi, cells, bucket_start, sorted_id, sorted_cells, sorted_
                 excl_local[k] = excl_nbr[start + k]
         hits = neighbour_hits(i, lo, hi, cells, bucket_start, sorted_id, sorted_cells, sorted_boxes, bucket, big_ids,
                               counters, excl_off, excl_nbr, excl_local, n_local, x0, x1, radius, 0, 0, pairs, toi,
-                              cache, WALK_COUNT, -1, 1, True)
+                              cache, WALK_COUNT, dz_first, dz_last, last_layer)
     before, total = block_exclusive_scan(shared, tid, hits)
     if tid == 0:
         carry[0] = tile_prefix(tiles, tile, total)
@@ -423,9 +430,10 @@ def walk_scan_emit(lo, hi, cells, bucket_start, sorted_id, sorted_cells, sorted_
         return
     first = carry[0] + before
     end = first + hits
-    counts[i] = hits
-    offsets[i] = first
-    if i == n - 1:
+    if layer == 0:
+        counts[i] = shared[tid + layers - 1] - before
+        offsets[i] = first
+    if i == n - 1 and last_layer:
         offsets[n] = end
         status[STATUS_TOTAL] = end
     capacity = pairs.shape[0]
@@ -438,73 +446,38 @@ def walk_scan_emit(lo, hi, cells, bucket_start, sorted_id, sorted_cells, sorted_
     else:  # more hits than the cache holds (rare on cloth): walk again, writing
         found = neighbour_hits(i, lo, hi, cells, bucket_start, sorted_id, sorted_cells, sorted_boxes, bucket,
                                big_ids, counters, excl_off, excl_nbr, excl_local, n_local, x0, x1, radius, first,
-                               min(end, capacity), pairs, toi, cache, WALK_WRITE, -1, 1, True)
+                               min(end, capacity), pairs, toi, cache, WALK_WRITE, dz_first, dz_last, last_layer)
         check_found(status, found, first, end, min(end, capacity))
+
+
+@cuda.jit
+def walk_scan_emit(lo, hi, cells, bucket_start, sorted_id, sorted_cells, sorted_boxes, bucket, big_ids, counters,
+                   excl_off, excl_nbr, x0, x1, radius, counts, offsets, pairs, toi, status, tiles, ticket):
+    """Passes 1, 3 and 2 in one launch: walk once (counting, remembering the first hits), scan the counts with
+    a decoupled look-back (``kernels.scan``), then write the slots from the remembered hits.
+
+    Tiles are taken in ticket order, so the look-back only ever waits on a block that has started.  The
+    counts and offsets are written too (for lessons and checks).  Slots past the output's capacity are not
+    written (overflow flag); the last particle's thread publishes m.  ``tiles`` and ``ticket`` must be zero.
+    One thread a particle (``walk_scan_emit_tile``).
+    """
+    shared = cuda.shared.array(TPB_WALK, dtype=np.int64)
+    walk_scan_emit_tile(shared, 1, lo, hi, cells, bucket_start, sorted_id, sorted_cells, sorted_boxes, bucket,
+                        big_ids, counters, excl_off, excl_nbr, x0, x1, radius, counts, offsets, pairs, toi, status,
+                        tiles, ticket)
 
 
 @cuda.jit
 def walk_scan_emit_layers(lo, hi, cells, bucket_start, sorted_id, sorted_cells, sorted_boxes, bucket, big_ids,
                           counters, excl_off, excl_nbr, x0, x1, radius, counts, offsets, pairs, toi, status, tiles,
                           ticket):
-    """``walk_scan_emit`` with three threads a particle, one per layer of its 27 cells (dz = -1, 0, +1; the last
-    also tests the big list).  A walk is a chain of dependent loads, and at 24K particles one thread each fills
-    a tenth of an H100; three threads a walk of a third the length keep three times as many loads in flight.
-
-    The block scan runs over the layers' counts in thread order, which is particle order and, within a
-    particle, the walk's own order, so on the same grid every pair lands in the slot the one-thread walk
-    gives it (between frames a bucket's order follows its atomics, in both).  ``tiles`` and ``ticket`` must
-    be zero (one tile a block).
+    """``walk_scan_emit`` with three threads a particle, one per layer of its 27 cells (the last also tests the
+    big list).  A walk is a chain of dependent loads, and at 24K particles one thread each fills a tenth of an
+    H100; three threads a walk of a third the length keep three times as many loads in flight.  On the same
+    grid every pair lands in the slot ``walk_scan_emit`` gives it (between frames a bucket's order follows its
+    atomics, in both).  ``tiles`` and ``ticket`` must be zero (one tile a block).
     """
     shared = cuda.shared.array(TPB_LAYERS, dtype=np.int64)
-    layer_hits = cuda.shared.array(TPB_LAYERS, dtype=np.int64)
-    tile_of_block = cuda.shared.array(1, dtype=np.int32)
-    carry = cuda.shared.array(1, dtype=np.int64)
-    tid = cuda.threadIdx.x
-    if tid == 0:
-        tile_of_block[0] = cuda.atomic.add(ticket, 0, 1)
-    cuda.syncthreads()
-    tile = tile_of_block[0]
-    layer = tid % LAYERS
-    i = tile * (cuda.blockDim.x // LAYERS) + tid // LAYERS
-    n = lo.shape[0]
-    last_layer = layer == LAYERS - 1
-    cache = cuda.local.array(CACHED_HITS, dtype=np.int32)
-    excl_local = cuda.local.array(EXCL_LOCAL, dtype=np.int32)
-    hits = 0
-    n_local = 0
-    if i < n:
-        start = excl_off[i]
-        n_local = excl_off[i + 1] - start
-        if n_local <= EXCL_LOCAL:
-            for k in range(n_local):
-                excl_local[k] = excl_nbr[start + k]
-        hits = neighbour_hits(i, lo, hi, cells, bucket_start, sorted_id, sorted_cells, sorted_boxes, bucket, big_ids,
-                              counters, excl_off, excl_nbr, excl_local, n_local, x0, x1, radius, 0, 0, pairs, toi,
-                              cache, WALK_COUNT, layer - 1, layer - 1, last_layer)
-    layer_hits[tid] = hits
-    before, total = block_exclusive_scan(shared, tid, hits)
-    if tid == 0:
-        carry[0] = tile_prefix(tiles, tile, total)
-    cuda.syncthreads()
-    if i >= n:
-        return
-    first = carry[0] + before
-    end = first + hits
-    if layer == 0:
-        counts[i] = layer_hits[tid] + layer_hits[tid + 1] + layer_hits[tid + 2]
-        offsets[i] = first
-    if i == n - 1 and last_layer:
-        offsets[n] = end
-        status[STATUS_TOTAL] = end
-    capacity = pairs.shape[0]
-    if end > capacity:
-        status[STATUS_OVERFLOW] = 1
-    if hits <= CACHED_HITS:
-        for k in range(hits):
-            if first + k < capacity:
-                write_pair(x0, x1, radius, i, cache[k], first + k, pairs, toi)
-    else:
-        found = neighbour_hits(i, lo, hi, cells, bucket_start, sorted_id, sorted_cells, sorted_boxes, bucket,
-                               big_ids, counters, excl_off, excl_nbr, excl_local, n_local, x0, x1, radius, first,
-                               min(end, capacity), pairs, toi, cache, WALK_WRITE, layer - 1, layer - 1, last_layer)
-        check_found(status, found, first, end, min(end, capacity))
+    walk_scan_emit_tile(shared, LAYERS, lo, hi, cells, bucket_start, sorted_id, sorted_cells, sorted_boxes, bucket,
+                        big_ids, counters, excl_off, excl_nbr, x0, x1, radius, counts, offsets, pairs, toi, status,
+                        tiles, ticket)

@@ -26,7 +26,7 @@ from _common import Lesson, check, plt
 
 import kernels
 from kernels import reference as ref
-from kernels.spatial_hash import bucket_of, bucket_table_size, neighbour_hits, walk_scan_emit
+from kernels.spatial_hash import bucket_of, bucket_table_size, neighbour_hits, walk_scan_emit, walk_scan_emit_tile
 from validation.checks import assert_matches_reference
 from validation.fig12 import sheet_of
 
@@ -56,7 +56,7 @@ print(f"particles in the 27 cells around a cell: median {np.median(neighbours):.
 # %%
 lesson.cell("Correctness: the same set as the paper's passes, and the float64 reference",
             "Each particle visits the 27 cells around its own and tests the j > i whose own cell is the one visited.")
-lesson.show_kernel(walk_scan_emit, neighbour_hits, bucket_of, reference=ref.candidate_pairs)
+lesson.show_kernel(walk_scan_emit, walk_scan_emit_tile, neighbour_hits, bucket_of, reference=ref.candidate_pairs)
 cmp = assert_matches_reference(res, x0, x1, radius, springs)
 print(cmp.summary())
 paper = kernels.detect(x0, x1, radius, method="balanced", exclude=springs)
