@@ -59,23 +59,8 @@ lesson.cell("Tethers catch the fall",
             "A curtain hung at rest: the bottom row's speed after 30 steps, tethers at 0% and at 7% slack.")
 from validation import cloth_reference  # noqa: E402
 
-
-def bottom_speed(tether_slack: float, steps: int = 30) -> float:
-    kept = cloth_reference.TETHER_SLACK
-    cloth_reference.TETHER_SLACK = tether_slack
-    try:
-        tall = scenes.curtain(nx=4, ny=60, close_to=1.0, collisions=False)
-        x, v = tall.x.copy(), tall.v.copy()
-        for _ in range(steps):
-            x1, _ = tall.reference_step(x, v)
-            v, x = (x1 - x) / tall.dt, x1
-            tall.step_index += 1
-        return float(np.linalg.norm(v[: tall.nx], axis=1).max())
-    finally:
-        cloth_reference.TETHER_SLACK = kept
-
-
-held, fell = bottom_speed(0.0), bottom_speed(0.07)
+held = cloth_reference.hanging_curtain_bottom_speed(0.0)
+fell = cloth_reference.hanging_curtain_bottom_speed(0.07)
 print(f"bottom row after 30 steps: {held:.3f} m/s with tethers at the rest distance, {fell:.2f} m/s with 7% "
       f"slack (free fall: g t = {9.81 * 30 / 400:.2f} m/s)")
 check(held < 0.05 < 0.5 < fell, "tethers at the rest distance hold the curtain; with slack it falls freely")

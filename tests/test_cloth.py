@@ -170,28 +170,16 @@ def test_render(tmp_path):
     assert (tmp_path / "twist.png").stat().st_size > 1000
 
 
-def _bottom_speed_after(steps: int, monkeypatch, tether_slack: float) -> float:
-    """The largest speed of a hanging curtain's bottom row after ``steps`` steps of the float64 twin (no drive, no
-    contact), with the tethers allowing ``tether_slack`` of stretch along their path."""
-    from validation import cloth_reference
-
-    monkeypatch.setattr(cloth_reference, "TETHER_SLACK", tether_slack)
-    cloth = scenes.curtain(nx=4, ny=60, close_to=1.0, collisions=False)
-    x, v = cloth.x.copy(), cloth.v.copy()
-    for _ in range(steps):
-        x1, _ = cloth.reference_step(x, v)
-        v, x = (x1 - x) / cloth.dt, x1
-        cloth.step_index += 1
-    return float(np.linalg.norm(v[: cloth.nx], axis=1).max())
-
-
-def test_tethers_catch_a_hanging_curtain_at_once(monkeypatch):
+def test_tethers_catch_a_hanging_curtain_at_once():
     """A curtain hung at its rest length must not fall: without contact rounds a step has six sweeps, which reach
     about 12 rows, so below them only the tethers hold it.  At the rest distance (``TETHER_SLACK`` = 0) they
     do; tethers that allow the limiters' 7% let the rows below the sweeps' reach fall freely (g t = 0.74 m/s
     after 30 steps) until the springs take it, and in a tall curtain the catch overshoots the strain limit."""
-    assert _bottom_speed_after(30, monkeypatch, 0.0) < 0.05
-    assert _bottom_speed_after(30, monkeypatch, 0.07) > 0.5  # the mutation: the same check sees the old fall
+    from validation.cloth_reference import TETHER_SLACK, hanging_curtain_bottom_speed
+
+    assert TETHER_SLACK == 0.0
+    assert hanging_curtain_bottom_speed(TETHER_SLACK) < 0.05
+    assert hanging_curtain_bottom_speed(0.07) > 0.5  # the mutation: the same check sees the old fall
 
 
 @pytest.mark.parametrize("name", ["curtain", "twist"])

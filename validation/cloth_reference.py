@@ -135,3 +135,23 @@ def step(cloth, x: np.ndarray, v: np.ndarray, dt: float):
     s = s[~(cloth.pinned[s[:, 0]] & cloth.pinned[s[:, 1]])]
     stats["max_strain"] = float(np.abs(np.linalg.norm(x1[s[:, 0]] - x1[s[:, 1]], axis=1) / cloth.rest_length - 1).max())
     return x1, stats
+
+
+def hanging_curtain_bottom_speed(tether_slack: float, steps: int = 30) -> float:
+    """The largest speed of the bottom row of a 4 x 60 curtain hung at rest (no drive, no contact) after ``steps``
+    steps of this twin, with the tethers allowing ``tether_slack`` of stretch along their path instead of
+    ``TETHER_SLACK``: what the slack does to a cloth below the sweeps' reach (lesson 9 and its test)."""
+    from validation import scenes
+
+    global TETHER_SLACK
+    kept, TETHER_SLACK = TETHER_SLACK, float(tether_slack)
+    try:
+        tall = scenes.curtain(nx=4, ny=60, close_to=1.0, collisions=False)
+        x, v = tall.x.copy(), tall.v.copy()
+        for _ in range(steps):
+            x1, _ = step(tall, x, v, tall.dt)
+            v, x = (x1 - x) / tall.dt, x1
+            tall.step_index += 1
+        return float(np.linalg.norm(v[: tall.nx], axis=1).max())
+    finally:
+        TETHER_SLACK = kept
