@@ -200,3 +200,23 @@ def test_one_strain_sweep_on_the_device_matches_float64(rng, name):
     cloth._strain_sweeps(cuda.default_stream(), got, 1)
     np.testing.assert_allclose(got.copy_to_host() + cloth.origin, want, atol=1e-5, rtol=0)
     assert np.abs(want - x).max() > 0.05 * cloth.rest_length  # the sweep did move particles
+
+
+def rail_end_peak_speed(cloth) -> float:
+    """The fastest any pinned particle of a curtain moves over its rail's whole close, in m/s."""
+    rest = cloth._d["rest_pos"].copy_to_host().astype(np.float64)[cloth.pinned] + cloth.origin
+    at = [np.einsum("ab,kb->ka", m[0, :, :3], rest) + m[0, :, 3]
+          for m in (cloth.drive(s, cloth.dt) for s in range(cloth.close_steps + 2))]
+    return float(max(np.linalg.norm(b - a, axis=1).max() for a, b in zip(at, at[1:])) / cloth.dt)
+
+
+def test_a_wide_curtains_rail_never_outruns_the_peak_speed():
+    # a 1000-wide rail closed over the 24K curtain's 220 steps drags its ends at 4.2 m/s (a twin of its edge
+    # strip reaches 64% strain); the default spreads the close so the ends stay at RAIL_PEAK_SPEED
+    wide = scenes.curtain(nx=1000, ny=2, collisions=False)
+    assert wide.close_steps > 1000
+    assert rail_end_peak_speed(wide) <= scenes.RAIL_PEAK_SPEED * 1.01
+    assert rail_end_peak_speed(scenes.curtain(nx=1000, ny=2, close_steps=220, collisions=False)) > 4.0
+    narrow = scenes.curtain(nx=160, ny=2, collisions=False)  # the 24K curtain's rail is the bound's own
+    assert narrow.close_steps == scenes.RAIL_LEAST_STEPS
+    assert 0.5 * scenes.RAIL_PEAK_SPEED < rail_end_peak_speed(narrow) <= scenes.RAIL_PEAK_SPEED * 1.01

@@ -34,10 +34,30 @@ def _folded_polyline(count: int, spacing: float, amplitude: float, wavelength: f
     return np.interp(at, s, u), np.interp(at, s, y)
 
 
-def curtain(nx: int = 160, ny: int = 150, close_to: float = 0.6, close_steps: int = 220, **kw) -> Cloth:
+RAIL_PEAK_SPEED = 0.7  # m/s: the curtain rail's ends at their fastest (the 24K curtain closing over 220 steps)
+RAIL_LEAST_STEPS = 220
+
+
+def rail_close_steps(nx: int, close_to: float, dt: float = 1 / 400) -> int:
+    """The steps a curtain's rail takes to close to ``close_to`` of its width with its ends never faster than
+    ``RAIL_PEAK_SPEED`` (at least ``RAIL_LEAST_STEPS``).
+
+    The rail scales x towards the middle, so its ends move (1 - close_to) half-widths, and a smoothstep's peak
+    speed is 1.5 times its mean: steps = 1.5 (1 - close_to) (W / 2) / (v dt).  A 160-wide curtain is 1.23 m
+    wide: 220 steps.  A 1000-wide one is 7.8 m wide, and over 220 steps its ends would peak at 4.2 m/s,
+    dragging 1000-row columns sideways faster than any strain limiter follows (a twin of its edge reaches 64%
+    strain); bounded, it closes over 1331 steps, so in a 300-step run it closes to 95% of its width."""
+    fx, _ = _folded_polyline(nx, SPACING, amplitude=3 * SPACING, wavelength=16 * SPACING)
+    half_width = 0.5 * float(fx[-1] - fx[0])
+    return max(RAIL_LEAST_STEPS, int(np.ceil(1.5 * (1.0 - close_to) * half_width / (RAIL_PEAK_SPEED * dt))))
+
+
+def curtain(nx: int = 160, ny: int = 150, close_to: float = 0.6, close_steps: int | None = None, **kw) -> Cloth:
     """A curtain of nx x ny particles hanging in sine folds from a rail; over ``close_steps`` steps the rail
     closes to ``close_to`` of its width (x scaled towards the middle), easing in and out (a smoothstep: the
     rail starts and stops without a jump in its speed, which a hanging cloth would feel as a whip crack).
+    ``close_steps`` defaults to ``rail_close_steps``: 220 up to about 160 columns, more for a wider curtain, so
+    that the rail's ends never move faster than ``RAIL_PEAK_SPEED``.
 
     Six strain sweeps before detection instead of four: a correction travels about two rows a sweep, and a
     tall curtain whose rail moves needs it to travel further (what each choice does to the 24K curtain's
@@ -46,6 +66,8 @@ def curtain(nx: int = 160, ny: int = 150, close_to: float = 0.6, close_steps: in
     check_grid_side("nx", nx), check_grid_side("ny", ny)
     if not 0.0 < as_number("close_to", close_to, positive=True) <= 1.0:
         raise ValueError(f"close_to must lie in (0, 1] (the rail's final width over its first), got {close_to!r}")
+    if close_steps is None:
+        close_steps = rail_close_steps(nx, close_to, kw.get("dt", 1 / 400))
     check_count("close_steps", close_steps, 1)
     L = SPACING
     fx, fy = _folded_polyline(nx, L, amplitude=3 * L, wavelength=16 * L)
@@ -60,7 +82,9 @@ def curtain(nx: int = 160, ny: int = 150, close_to: float = 0.6, close_steps: in
         squeeze = 1.0 - (1.0 - close_to) * u * u * (3.0 - 2.0 * u)
         return np.array([[[squeeze, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0]]], np.float64)
 
-    return Cloth(x, nx, ny, L, pinned=pinned, drive=drive, drive_groups=np.where(pinned, 0, -1), **kw)
+    cloth = Cloth(x, nx, ny, L, pinned=pinned, drive=drive, drive_groups=np.where(pinned, 0, -1), **kw)
+    cloth.close_steps = int(close_steps)
+    return cloth
 
 
 def drape(nx: int = 16, ny: int = 24, fold_radius: float = 1.0, stagger: bool = False, **kw) -> Cloth:
