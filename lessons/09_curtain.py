@@ -6,6 +6,7 @@ What you will learn:
 * detection (the same frame ``DetectGraph`` captures) and an inelastic response at the time of impact,
   interleaved with strain limiting for a fixed number of rounds, then an exact check;
 * why a tall curtain can fall faster than Gauss-Seidel can hold it, and how tethers catch it;
+* why a wide curtain's rail is bounded by its speed, not by its duration;
 * what the step guarantees, measured on the device every step: no freeze, no overlap, strain within 10%;
 * what a step costs.
 """
@@ -64,6 +65,25 @@ fell = cloth_reference.hanging_curtain_bottom_speed(0.07)
 print(f"bottom row after 30 steps: {held:.3f} m/s with tethers at the rest distance, {fell:.2f} m/s with 7% "
       f"slack (free fall: g t = {9.81 * 30 / 400:.2f} m/s)")
 check(held < 0.05 < 0.5 < fell, "tethers at the rest distance hold the curtain; with slack it falls freely")
+
+# %% [markdown]
+# ## A wide curtain's rail
+# The rail closes by scaling x towards the middle, so a point of the rail moves in proportion to its
+# distance from it: the ends of a curtain 1000 particles wide (7.8 m) would move six times faster than the
+# 24K curtain's (1.2 m) over the same 220 steps, and a smoothstep peaks at 1.5 times its mean speed:
+# 1.5 x 0.4 x 3.9 m / 0.55 s = 4.2 m/s, dragging 1000-row columns sideways. No limiter follows that (a
+# float64 twin of such a curtain's edge reaches 23% strain while the rail closes, 64% after it stops), and
+# no real curtain is closed that fast. So the scene bounds the rail's speed instead of its duration:
+
+# %%
+lesson.cell("The rail's speed, not its duration, is the scene's",
+            "Steps the rail takes to close to 60% of its width, for a narrow and a wide curtain.")
+for width in (nx, 160, 1000):
+    close = scenes.rail_close_steps(width, 0.6)
+    print(f"{width:5d} columns: the rail closes over {close:5d} steps, its ends at "
+          f"{scenes.rail_peak_speed(width, 0.6, close):.2f} m/s at most (over 220 steps: "
+          f"{scenes.rail_peak_speed(width, 0.6, 220):.2f} m/s)")
+check(scenes.rail_close_steps(1000, 0.6) > 5 * scenes.rail_close_steps(160, 0.6), "a wide rail closes slower")
 
 # %%
 lesson.cell("The step's guarantees and its cost",

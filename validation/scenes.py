@@ -47,9 +47,14 @@ def rail_close_steps(nx: int, close_to: float, dt: float = 1 / 400) -> int:
     wide: 220 steps.  A 1000-wide one is 7.8 m wide, and over 220 steps its ends would peak at 4.2 m/s,
     dragging 1000-row columns sideways faster than any strain limiter follows (a twin of its edge reaches 64%
     strain); bounded, it closes over 1331 steps, so in a 300-step run it closes to 95% of its width."""
+    return max(RAIL_LEAST_STEPS, int(np.ceil(rail_peak_speed(nx, close_to, 1, dt) / RAIL_PEAK_SPEED)))
+
+
+def rail_peak_speed(nx: int, close_to: float, close_steps: int, dt: float = 1 / 400) -> float:
+    """m/s: how fast the ends of an nx-wide curtain's rail move at the smoothstep's peak, 1.5 times the mean."""
     fx, _ = _folded_polyline(nx, SPACING, amplitude=3 * SPACING, wavelength=16 * SPACING)
     half_width = 0.5 * float(fx[-1] - fx[0])
-    return max(RAIL_LEAST_STEPS, int(np.ceil(1.5 * (1.0 - close_to) * half_width / (RAIL_PEAK_SPEED * dt))))
+    return 1.5 * (1.0 - close_to) * half_width / (close_steps * dt)
 
 
 def curtain(nx: int = 160, ny: int = 150, close_to: float = 0.6, close_steps: int | None = None, **kw) -> Cloth:
