@@ -130,3 +130,13 @@ def test_classify_collisions_counts_own_and_neighbour_catches():
     assert got["false_alarms"] == 0 and got["reported"] == 2
     none = classify_collisions(np.zeros((0, 2)), Truth, faces, springs, ring)
     assert none["far_caught_own"] == 0 and none["far_caught_patch"] == 0
+
+
+def test_the_sweeps_strain_is_the_runs_largest_without_the_rail():
+    # the rail squeezes its own springs to 30%: a strain read from every structural spring at the end says 0.7
+    from validation import report_config as rc
+    from validation.report import sweep_task
+
+    run = rc.SceneRun("curtain", "curtain", dict(nx=6, ny=3, close_to=0.3, close_steps=4, dt=1 / 200), 6)
+    rec = sweep_task(run, 0.4)
+    assert 0.0 < rec["max_strain"] < 0.3

@@ -229,7 +229,9 @@ def sweep_task(run: rc.SceneRun, r_over_l: float, tick=None) -> dict:
         _tick(tick)
     rec = {"scene": run.label, "R_over_L": float(r_over_l), "n": cloth.n, "steps": run.steps,
            "penetrations": penetrations, "detected_pairs": int(sum(h.get("pairs", 0) for h in cloth.history)),
-           "max_strain": float(np.abs(cloth.strain()).max())}
+           # the step's own measurement, every step: the largest over the run, and without the springs between
+           # two pinned particles (a curtain's rail squeezes those by design; the limiter cannot touch them)
+           "max_strain": float(max(h["max_strain"] for h in cloth.history))}
     if hasattr(cloth, "upper_layer"):
         table = cloth.x[cloth.pinned]
         over = cloth.upper_layer & np.all((cloth.x[:, :2] >= table[:, :2].min(0))
@@ -754,7 +756,8 @@ def markdown(rep: dict, figs: dict, out: Path, cfg: rc.ReportConfig) -> str:
              "`drape-staggered` the falling particles land on the centres of the table's quads, the worst case of "
              "Fig. 9; in `drape` each lands on a particle. *Distortion*: the median height of the falling layer "
              "above the table at the end, over L (the spheres hold layers about 2R apart where real cloth lies at "
-             "about 0), and the largest structural strain. The paper's distortion is visual; the gap is the "
+             "about 0), and the largest structural strain over the run (springs between two pinned particles left out: "
+             "the curtain's rail squeezes those). The paper's distortion is visual; the gap is the "
              "measurable part of it.\n")
     s.append(md_table(rows, ["scene", "n", "steps", "R_over_L", "band", "penetrations", "detected_pairs",
                              "fell_through", "over_table", "layer_gap_over_L", "max_strain"],

@@ -125,13 +125,17 @@ SIMULATOR_QUICK = ReportConfig(
 # press into each other from about step 25 on (seen on a 48 x 4 strip of it in the simulator's float64 twin; the
 # drape and the twist below were checked at their full sizes: they cross themselves from steps 25 and 2).
 _CURTAIN_24K = dict(nx=160, ny=150, close_to=0.3, close_steps=60)
+# With response on, the sweep keeps the scene's own rail (closing to 60% over 220 steps, its ends never above
+# scenes.RAIL_PEAK_SPEED), which the strain limiter follows (9.5% in the float64 twin); its folds first touch
+# at step 91, so it runs 300 steps.  The rail above would drag the curtain at 4 m/s, past any limiter.
+_CURTAIN_24K_SWEEP = dict(nx=160, ny=150)
 
 GPU = ReportConfig(
     name="gpu", costs=COSTS["gpu"], fcl_n=4000, fcl_near=200, bisection_iters=30,
     truth_scenes=(SceneRun("curtain", "curtain", _CURTAIN_24K, 100), SceneRun("drape", "drape", dict(nx=16, ny=24), 40),
                   SceneRun("twist", "twist", dict(nx=40, ny=10, turns_per_second=10, slack=0.5, dt=1 / 200), 40)),
     truth_radii=(0.2, 0.25, 0.3, CLAIMED, 0.4, 0.45, 0.5),
-    sweep_scenes=(SceneRun("curtain", "curtain", _CURTAIN_24K, 100),
+    sweep_scenes=(SceneRun("curtain", "curtain", _CURTAIN_24K_SWEEP, 300),
                   SceneRun("drape-staggered", "drape", dict(nx=16, ny=24, stagger=True), 60),
                   SceneRun("drape", "drape", dict(nx=16, ny=24), 60)),
     sweep_radii=(0.2, 0.25, 0.3, 0.35, 0.375, 0.4, 0.45, 0.5),
