@@ -112,9 +112,13 @@ def project_pair(x0, x1, pairs, inv_mass, radius, normal_sum, rhs, k):
         nz = p0z / d0
     else:
         t = toi_from_relative(p0x, p0y, p0z, dvx, dvy, dvz, r)
-        nx = (p0x + t * dvx) / r
-        ny = (p0y + t * dvy) / r
-        nz = (p0z + t * dvz) / r
+        nx = 0.0
+        ny = 0.0
+        nz = 0.0
+        if t != NO_CONTACT:  # (inf times a zero component would be NaN)
+            nx = (p0x + t * dvx) / r
+            ny = (p0y + t * dvy) / r
+            nz = (p0z + t * dvz) / r
     cx = 0.0
     cy = 0.0
     cz = 0.0
@@ -157,9 +161,12 @@ def apply_projection(x1, normal_sum, rhs):
     corrections does only a little per round.  eps keeps A invertible (one or two contacts are rank one
     or two) and damps each correction by about eps."""
     for i in range(cuda.grid(1), x1.shape[0], cuda.gridsize(1)):
+        # each contact adds a unit normal's n n^T, whose trace is 1: a zero trace is no contact this round.  (One
+        # diagonal entry is not enough: a contact straight along y or z has n_x = 0 exactly, as a grid cloth
+        # falling onto a particle below it does.)
+        if normal_sum[i, 0] + normal_sum[i, 1] + normal_sum[i, 2] == 0.0:
+            continue
         a00 = normal_sum[i, 0] + LEAST_SQUARES_EPS
-        if a00 == LEAST_SQUARES_EPS:
-            continue  # no contact this round (the diagonal of a touched particle's sum is positive)
         a11 = normal_sum[i, 1] + LEAST_SQUARES_EPS
         a22 = normal_sum[i, 2] + LEAST_SQUARES_EPS
         a01 = normal_sum[i, 3]

@@ -220,3 +220,58 @@ def test_a_wide_curtains_rail_never_outruns_the_peak_speed():
     narrow = scenes.curtain(nx=160, ny=2, collisions=False)  # the 24K curtain's rail is the bound's own
     assert narrow.close_steps == scenes.RAIL_LEAST_STEPS
     assert 0.5 * scenes.RAIL_PEAK_SPEED < rail_end_peak_speed(narrow) <= scenes.RAIL_PEAK_SPEED * 1.01
+
+
+def _contact_round_on_the_device(cloth, x0, x1, pairs):
+    """One contact round of the step's kernels (project_contacts, then apply_projection) on (x0, x1, pairs)."""
+    from numba import cuda
+
+    from kernels.inputs import stride_launch
+    from kernels.response import TPB_RESPONSE, apply_projection, project_contacts
+
+    n = len(x0)
+    d_x1 = cuda.to_device(x1.astype(np.float32))
+    normal, rhs = cuda.to_device(np.zeros((n, 6), np.float32)), cuda.to_device(np.zeros((n, 3), np.float32))
+    m_of = cuda.to_device(np.array([0, len(pairs)], np.int64))
+    stride_launch(project_contacts, len(pairs), TPB_RESPONSE, 0, cuda.to_device(x0.astype(np.float32)), d_x1,
+                  cuda.to_device(pairs.astype(np.int32)), m_of, cloth._d["inv_mass"], cloth._d["r"], normal, rhs)
+    stride_launch(apply_projection, n, TPB_RESPONSE, 0, d_x1, normal, rhs)
+    return d_x1.copy_to_host().astype(np.float64), normal.copy_to_host(), rhs.copy_to_host()
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_one_contact_round_on_the_device_matches_float64(seed):
+    # a 7 x 5 grid layer (particle 0 pinned) falling onto a copy of itself below, shifted by random amounts;
+    # half the seeds keep the layers aligned in x, so that contact normals have n_x = 0 exactly (the case a
+    # check of one diagonal entry skipped, while the twin solved it)
+    from validation import cloth_reference
+    from kernels.reference import candidate_pairs, swept_sphere_bounds
+
+    rng = np.random.default_rng(100 + seed)
+    nx, ny = 7, 5
+    cloth = scenes.twist(nx=nx, ny=2 * ny, collisions=False)  # only its inverse masses and radius are used
+    L, R = cloth.rest_length, cloth.radius
+    grid = np.stack(np.meshgrid(np.arange(nx) * L, np.arange(ny) * L), -1).reshape(-1, 2)
+    top = np.column_stack([grid, np.full(len(grid), 2.2 * R)])
+    bottom = np.column_stack([grid, np.zeros(len(grid))])
+    fall = np.zeros(top.shape)
+    fall[:, 2] = -rng.uniform(0.6, 1.0, len(top)) * R  # straight down: each pair's normal is (0, 0, 1)
+    if seed:
+        top[:, :2] += rng.uniform(-0.2, 0.2, top[:, :2].shape) * L
+        fall += rng.uniform(-0.1, 0.1, top.shape) * L
+    x0 = np.concatenate([bottom, top])
+    x1 = x0 + np.concatenate([np.zeros_like(bottom), fall])
+    lo, hi = swept_sphere_bounds(x0, x1, 1.5 * R)
+    pairs = candidate_pairs(lo, hi)
+    assert len(pairs) > 20 and len(pairs) % 32
+    want = cloth_reference.project(cloth, x0, x1, pairs)
+    got, normal, rhs = _contact_round_on_the_device(cloth, x0, x1, pairs)
+    moved = np.linalg.norm(want - x1, axis=1)
+    assert (moved > 0.05 * R).sum() >= 10  # the round does move the falling layer
+    # float32 bound per particle: the solve's condition (trace + eps) / eps times a few ulps of what it adds
+    trace = np.zeros(len(x0))
+    np.add.at(trace, pairs.ravel(), 1.0)
+    bound = 8 * np.finfo(np.float32).eps * (trace + 1e-2) / 1e-2 * (np.abs(x1).max(axis=1) + moved) + 1e-9
+    err = np.linalg.norm(got - want, axis=1)
+    assert np.all(err <= bound), f"worst {err.max():.3g} against {bound[err.argmax()]:.3g} at {err.argmax()}"
+    assert not normal.any() and not rhs.any()  # the accumulators are left at zero for the next round

@@ -140,3 +140,13 @@ def test_the_sweeps_strain_is_the_runs_largest_without_the_rail():
     run = rc.SceneRun("curtain", "curtain", dict(nx=6, ny=3, close_to=0.3, close_steps=4, dt=1 / 200), 6)
     rec = sweep_task(run, 0.4)
     assert 0.0 < rec["max_strain"] < 0.3
+
+
+def test_a_stored_skip_reason_is_one_plain_line():
+    from validation.report import skip_lines
+
+    why = "FAILED TypingError: Failed in cuda mode pipeline\n\x1b[1mnon-precise type\x1b[0m\nFile \"x.py\", line 5"
+    lines = skip_lines([{"method": "spatial-hash+graph", "n": 24000, "why": why},
+                        {"method": "balanced-direct+graph", "n": 96000, "why": why}])
+    assert lines == ["- FAILED TypingError: Failed in cuda mode pipeline: 2 items (spatial-hash+graph at n = 24000; "
+                     "balanced-direct+graph at n = 96000)"]

@@ -88,3 +88,21 @@ def test_refuses_bad_arguments(module, args, says, tmp_path, capsys, monkeypatch
     err = capsys.readouterr().err.strip().splitlines()
     assert err and "error:" in err[-1] and says in err[-1] and len(err[-1]) < 300, err
     assert sorted(p.name for p in tmp_path.iterdir()) == ["a_file"]
+
+
+def _local_links(md: str) -> list[str]:
+    """The relative targets of Markdown links and images (no URLs, no in-page anchors)."""
+    import re
+
+    targets = re.findall(r"\]\(([^)\s]+)\)", md)
+    return [t.split("#")[0] for t in targets if not re.match(r"[a-z]+://|#|mailto:", t) and t.split("#")[0]]
+
+
+@pytest.mark.parametrize("doc", ["README.md", "figures/PERF_NOTES.md", "figures/report.md"])
+def test_every_local_link_of_a_committed_page_resolves(doc):
+    page = ROOT / doc
+    links = _local_links(page.read_text())
+    missing = [t for t in links if not (page.parent / t).exists()]
+    assert not missing, f"{doc} links to files that are not in the checkout: {missing}"
+    assert _local_links("![a](figures/x.png) [b](https://x.org/y) [c](#here) [d](lessons/01.py#L3)") == [
+        "figures/x.png", "lessons/01.py"]

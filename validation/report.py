@@ -895,12 +895,22 @@ def bench_summary_rows(recs) -> list[dict]:
     return rows
 
 
+def one_line_reason(why: str, width: int = 200) -> str:
+    """A stored reason as one line of Markdown: terminal colour codes out, the first line of a traceback's
+    message, at most ``width`` characters (a compiler error runs to pages)."""
+    import re
+
+    plain = re.sub(r"\x1b\[[0-9;]*m", "", str(why)).strip()
+    first = plain.splitlines()[0] if plain else "?"
+    return first if len(first) <= width else first[: width - 3] + "..."
+
+
 def skip_lines(skipped) -> list[str]:
     """Each distinct reason once, with how many items it hit and which."""
     groups: dict[str, dict[str, list]] = {}
     for k in skipped:
         who = k.get("method") or "peer " + k.get("peer", "?")
-        groups.setdefault(k["why"], {}).setdefault(who, []).append(k["n"])
+        groups.setdefault(one_line_reason(k["why"]), {}).setdefault(who, []).append(k["n"])
     lines = []
     for why, items in sorted(groups.items(), key=lambda kv: -sum(len(v) for v in kv[1].values())):
         hit = sum(len(v) for v in items.values())

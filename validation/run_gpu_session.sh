@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # One device call that gathers, most important first, what this session's issues measure on a GPU, each part
-# under its own time limit so that a call cut short still returns what finished (at most 8 files in OUTDIR):
+# under its own time limit so that a call cut short still returns what finished (the device tool returns at most
+# 8 files: the JSON records, the log and one pictures.tar, rewritten after each run that draws):
 #   the 24K curtain's step (issue 15), the detection frame's per-node profile (issue 14), the benchmark's main
 #   table (issue 14), the 1M curtain's step (issue 15), the property tests on the GPU (issue 12).
 # Usage: bash validation/run_gpu_session.sh OUTDIR   with the wheels (warp-lang, ipctk, hypothesis,
@@ -17,17 +18,21 @@ mkdir -p /tmp/runs
 nvidia-smi --query-gpu=name,clocks.sm,clocks.max.sm --format=csv,noheader
 timeout ${T_CLOTH:-80} python3 -m validation.run_curtain --nx 160 --ny 150 --steps 300 --frames 24 --out /tmp/runs/c24 \
   2>&1 | grep -v "it/s\]" | tail -25
-cp /tmp/runs/c24/*.json /tmp/runs/c24/*_steps.png /tmp/runs/c24/*.gif "$out/" 2>/dev/null
+pictures() { mkdir -p /tmp/pics; cp "$@" /tmp/pics/ 2>/dev/null; tar -C /tmp/pics -cf "$out/pictures.tar" .; }
+cp /tmp/runs/c24/*.json "$out/" 2>/dev/null
+pictures /tmp/runs/c24/*.png /tmp/runs/c24/*.gif
 timeout ${T_PROFILE:-60} python3 -m validation.profile_frame --sizes 24000,1000000 --out "$out" 2>&1 | tail -45
 # BENCH_ARGS replaces the benchmark's selection (a shorter call when device time is short)
 timeout ${T_BENCH:-210} python3 -m validation.bench ${BENCH_ARGS:---sizes 24000,1000000 --repeats 10 --budget-s 10 \
   --scenes folded,curtain --methods spatial-hash,spatial-hash-layers,balanced-tiled,hierarchy \
   --graphs spatial-hash,spatial-hash-layers,balanced-direct \
-  --peers warp,warp+graph,warp-bvh,warp-bvh+graph,cupy,ipctk --sweeps versions} --out "$out" 2>&1 | grep -v -i warn \
-  | tail -50
+  --peers warp,warp+graph,warp-bvh,warp-bvh+graph,cupy,ipctk --sweeps versions} --out /tmp/runs/bench 2>&1 \
+  | grep -v -i warn | tail -50
+cp /tmp/runs/bench/bench.json "$out/" 2>/dev/null  # the picture is redrawn here by bench --merge
 timeout ${T_CLOTH_1M:-100} python3 -m validation.run_curtain --nx 1000 --ny 1000 --steps 300 --frames 0 \
   --out /tmp/runs/c1m 2>&1 | grep -v "it/s\]" | tail -25
 cp /tmp/runs/c1m/*.json "$out/" 2>/dev/null
+pictures /tmp/runs/c1m/*.png
 timeout ${T_TESTS:-80} python3 -m pytest -q -p no:cacheprovider -rfs --tb=short -W ignore tests/test_certified.py \
   -k "float64_finds or device_inputs" 2>&1 | tail -8
 } 2>&1 | tee "$log"
