@@ -84,10 +84,16 @@ def test_the_step_keeps_its_guarantees_over_many_steps(name, steps, scene):
         assert below_table(cloth, x) == 0
 
 
-def test_the_guarantees_hold_on_the_device():
+@pytest.mark.parametrize("size, radius_over_L, steps", [
+    (SMALL["drape"], 0.4, 18),
+    # the report's drape: its falling particles land straight on the table's, so contact normals have n_x = 0
+    # exactly; a device-only bug in the contact round froze 1-3 particles a step here and stretched 49%
+    (dict(nx=5, ny=10, dt=1 / 200), 0.375, 16),
+])
+def test_the_guarantees_hold_on_the_device(size, radius_over_L, steps):
     """The same guarantees read from the device step's own statistics (a drape landing on its table)."""
-    cloth = scenes.drape(**SMALL["drape"])
-    for _ in range(18):
+    cloth = scenes.drape(radius_over_L=radius_over_L, **size)
+    for _ in range(steps):
         cloth.step(read_back=False)
     h = cloth.history
     assert sum(s["pairs"] for s in h) > 0
