@@ -150,3 +150,24 @@ def test_a_stored_skip_reason_is_one_plain_line():
                         {"method": "balanced-direct+graph", "n": 96000, "why": why}])
     assert lines == ["- FAILED TypingError: Failed in cuda mode pipeline: 2 items (spatial-hash+graph at n = 24000; "
                      "balanced-direct+graph at n = 96000)"]
+
+
+def test_stored_cloth_runs_show_their_numbers_still_and_animation(tmp_path):
+    from validation.report import stored_cloth_runs
+
+    figs, out = tmp_path / "figs", tmp_path / "out"
+    figs.mkdir(), out.mkdir()
+    rec = {"device": "GPU X", "date": "2026-12-17T03:00:00", "scene": "curtain", "n": 24000, "steps": 300,
+           "step_ms_median": 0.83, "max_strain": 0.093, "stretch_limit": 0.1, "frozen_after_step_10": 0,
+           "end_overlaps_total": 0, "pairs_max": 17, "uses_graph": True}
+    (figs / "curtain_24000_GPU_X.json").write_text(json.dumps(rec))
+    (figs / "curtain_24000_GPU_X_final.png").write_bytes(b"png")
+    (figs / "curtain_24000_GPU_X.gif").write_bytes(b"gif")
+    (figs / "bench.json").write_text(json.dumps({"runs": [], "records": []}))  # not a cloth run: left out
+    text = "\n".join(stored_cloth_runs(out, figs))
+    row = next(line for line in text.splitlines() if line.startswith("| curtain"))
+    assert "| 24000 | - | GPU X | 2026-12-17 | 300 | 0.83 | <= 1 | yes | 0.093 | 0.1 | 0 | 0 | 17 |" in row
+    assert text.count("| curtain") == 1
+    assert "(curtain_24000_GPU_X_final.png)" in text and "(curtain_24000_GPU_X.gif)" in text
+    assert (out / "curtain_24000_GPU_X.gif").exists() and (out / "curtain_24000_GPU_X_final.png").exists()
+    assert "No cloth run" in "\n".join(stored_cloth_runs(out, tmp_path / "out"))

@@ -779,6 +779,7 @@ def markdown(rep: dict, figs: dict, out: Path, cfg: rc.ReportConfig) -> str:
                  "2R/L; dotted: the paper's band edges, dashed: sqrt(2)/4.*\n")
     s.append("\n")
     s += _sentences(verdicts, S_SWEEP)
+    s += stored_cloth_runs(out)
 
     s.append(f"## {S_TIMING}\n")
     for k, data in enumerate(rep["timing"]):
@@ -854,6 +855,69 @@ def real_frames_summary(r) -> str:
         text += (f"; {r['collisions_joining_only_mesh_neighbours']} join only mesh neighbours, which the method "
                  "excludes")
     return text + "."
+
+
+# ---------------------------------------------------------------- the stored cloth runs ----------------------
+
+CLOTH_STEP_TARGET_MS = {24000: 1.0, 1000000: 20.0}  # issue 15's step-time targets, by particle count
+
+
+def _stored_cloth_runs(folder: Path) -> list[tuple[Path, dict]]:
+    """(path, record) of every ``validation.run_curtain`` record in ``folder`` (``<scene>_<n>_<device>.json``)."""
+    runs = []
+    for path in sorted(folder.glob("*_*.json")):
+        try:
+            rec = json.loads(path.read_text())
+        except (OSError, ValueError):
+            continue
+        if isinstance(rec, dict) and {"scene", "n", "step_ms_median", "max_strain"} <= rec.keys():
+            runs.append((path, rec))
+    return runs
+
+
+def cloth_run_rows(runs) -> list[dict]:
+    rows = []
+    for _, r in runs:
+        target = CLOTH_STEP_TARGET_MS.get(r["n"])
+        rows.append({"scene": r["scene"], "n": r["n"], "method": r.get("method", "-"), "device": r["device"],
+                     "date": r["date"][:10],
+                     "steps": r["steps"], "step_ms": r["step_ms_median"],
+                     "target": "-" if target is None else f"<= {target:g}",
+                     "graph": "yes" if r.get("uses_graph") else "no", "max_strain": r["max_strain"],
+                     "limit": r.get("stretch_limit", 0.1), "frozen": r.get("frozen_after_step_10"),
+                     "overlaps": r.get("end_overlaps_total"), "pairs_max": r.get("pairs_max")})
+    return rows
+
+
+def stored_cloth_runs(out: Path, folder: Path | None = None) -> list[str]:
+    """Section 4b: the cloth step's stored GPU runs (``python -m validation.run_curtain``, kept in ``folder``,
+    figures/ by default), a still and the animation of each run that has them (copied beside the report when
+    it is written elsewhere)."""
+    runs = _stored_cloth_runs(ROOT / "figures" if folder is None else folder)
+    s = ["### The cloth step on a GPU (stored runs of `python -m validation.run_curtain`)\n"]
+    if not runs:
+        return s + ["No cloth run is stored in `figures/`; `python -m validation.run_curtain` on a GPU writes one.\n"]
+    s.append("Each row is one stored run of the whole step (the sweep's workload): the median time of a step over "
+             "the steps after the fifth, the largest structural strain over the run against its limit, particles "
+             "the fail-safe froze after step 10, and pairs that were apart at a step's start and overlapped at its "
+             "end. Each file keeps the code of its own day, so an older row can predate a fix.\n")
+    runs.sort(key=lambda pr: pr[1]["date"], reverse=True)  # the newest first
+    s.append(md_table(cloth_run_rows(runs), ["scene", "n", "method", "device", "date", "steps", "step_ms", "target",
+                                             "graph", "max_strain", "limit", "frozen", "overlaps", "pairs_max"],
+                      ["scene", "n", "method", "device", "date", "steps", "ms a step (median)", "target ms", "one graph",
+                       "max strain", "limit", "frozen after step 10", "end overlaps", "pairs, most in a step"]))
+    for path, r in runs:
+        still, anim = path.with_name(path.stem + "_final.png"), path.with_suffix(".gif")
+        shown = [f for f in (still, anim) if f.exists()]
+        for f in shown:
+            if out.resolve() != f.parent.resolve():
+                shutil.copy(f, out / f.name)
+        if still.exists():
+            s.append(f"\n![{r['scene']}, {r['n']} particles]({still.name})\n")
+        if anim.exists():
+            s.append(f"\n*The {r['scene']} of {r['n']} particles on {r['device']}, {r['date'][:10]}: "
+                     f"[the animation]({anim.name}).*\n")
+    return s + ["\n"]
 
 
 # ---------------------------------------------------------------- the stored benchmark ----------------------
