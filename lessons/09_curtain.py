@@ -35,7 +35,7 @@ nx = lesson.n
 ny = max(4, nx * 15 // 16)
 steps = 8 if kernels.IS_SIMULATOR else 200
 # in the simulator the rail closes over 2 x the steps run (a rail closed in a handful of steps yanks the cloth
-# faster than any limiter can follow); on a GPU over the scene's own 220 steps
+# faster than any limiter can follow); on a GPU over the scene's own rail (220 steps at 160 columns)
 cloth = scenes.curtain(nx=nx, ny=ny, **({"close_steps": 2 * steps} if kernels.IS_SIMULATOR else {}))
 print(f"curtain {nx} x {ny} = {cloth.n} particles, R = 0.4 L, {steps} steps")
 for _ in range(steps):

@@ -39,12 +39,18 @@ def below_table(cloth, x=None) -> int:
     return int((cloth.upper_layer & over & (x[:, 2] < 0)).sum())
 
 
-@pytest.mark.parametrize("name", ["curtain", "drape", "twist"])
-def test_cloth_step_on_the_device_matches_float64(rng, name):
+@pytest.mark.parametrize("name, size, noise", [
+    ("curtain", SMALL["curtain"], 1e-4), ("drape", SMALL["drape"], 1e-4), ("twist", SMALL["twist"], 1e-4),
+    # unperturbed: the falling layer lands straight on the table's particles, so its contact normals are
+    # axis-aligned exactly (noise would hide that case: a device-only bug in the contact round lived there)
+    ("drape", dict(nx=5, ny=10, dt=1 / 200, radius_over_L=0.375), 0.0),
+])
+def test_cloth_step_on_the_device_matches_float64(rng, name, size, noise):
     """The device step (forces, drive, strain sweeps, detection, contact rounds, check, fail-safe) against its
     float64 numpy twin, from the same state, with contacts in play (the drape after its layer has landed)."""
-    cloth = scenes.SCENES[name](**SMALL[name])
-    cloth.set_state(cloth.x + rng.normal(0, 1e-4, cloth.x.shape))  # not a symmetric rest state
+    cloth = scenes.SCENES[name](**size)
+    if noise:
+        cloth.set_state(cloth.x + rng.normal(0, noise, cloth.x.shape))  # not a symmetric rest state
     warm = 12 if name == "drape" else 2
     for _ in range(warm):
         cloth.step(read_back=False)
@@ -221,11 +227,11 @@ def test_a_wide_curtains_rail_never_outruns_the_peak_speed():
     # strip reaches 64% strain); the default spreads the close so the ends stay at RAIL_PEAK_SPEED
     wide = scenes.curtain(nx=1000, ny=2, collisions=False)
     assert wide.close_steps > 1000
-    assert rail_end_peak_speed(wide) <= scenes.RAIL_PEAK_SPEED * 1.01
+    assert rail_end_peak_speed(wide) <= scenes.RAIL_PEAK_SPEED * (1 + 1e-6)  # a step's peak <= the curve's
     assert rail_end_peak_speed(scenes.curtain(nx=1000, ny=2, close_steps=220, collisions=False)) > 4.0
-    narrow = scenes.curtain(nx=160, ny=2, collisions=False)  # the 24K curtain's rail is the bound's own
+    narrow = scenes.curtain(nx=160, ny=2, collisions=False)  # the 24K curtain keeps its 220 steps, just inside
     assert narrow.close_steps == scenes.RAIL_LEAST_STEPS
-    assert 0.5 * scenes.RAIL_PEAK_SPEED < rail_end_peak_speed(narrow) <= scenes.RAIL_PEAK_SPEED * 1.01
+    assert 0.9 * scenes.RAIL_PEAK_SPEED < rail_end_peak_speed(narrow) <= scenes.RAIL_PEAK_SPEED * (1 + 1e-6)
 
 
 def _contact_round_on_the_device(cloth, x0, x1, pairs):
@@ -274,9 +280,12 @@ def test_one_contact_round_on_the_device_matches_float64(seed):
     got, normal, rhs = _contact_round_on_the_device(cloth, x0, x1, pairs)
     moved = np.linalg.norm(want - x1, axis=1)
     assert (moved > 0.05 * R).sum() >= 10  # the round does move the falling layer
-    # float32 bound per particle: the solve's condition (trace + eps) / eps times a few ulps of what it adds
+    # float32 bound per particle: the solve's condition (trace + eps) / eps times a few ulps of what it adds;
+    # the trace is the particle's number of contacts, the pairs that move something when projected alone
     trace = np.zeros(len(x0))
-    np.add.at(trace, pairs.ravel(), 1.0)
+    for k in range(len(pairs)):
+        alone = cloth_reference.project(cloth, x0, x1, pairs[k:k + 1])
+        np.add.at(trace, pairs[k][np.linalg.norm(alone[pairs[k]] - x1[pairs[k]], axis=1) > 0], 1.0)
     bound = 8 * np.finfo(np.float32).eps * (trace + 1e-2) / 1e-2 * (np.abs(x1).max(axis=1) + moved) + 1e-9
     err = np.linalg.norm(got - want, axis=1)
     assert np.all(err <= bound), f"worst {err.max():.3g} against {bound[err.argmax()]:.3g} at {err.argmax()}"

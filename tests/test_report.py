@@ -133,13 +133,27 @@ def test_classify_collisions_counts_own_and_neighbour_catches():
 
 
 def test_the_sweeps_strain_is_the_runs_largest_without_the_rail():
-    # the rail squeezes its own springs to 30%: a strain read from every structural spring at the end says 0.7
+    # the rail squeezes its own springs towards 30% of their length
     from validation import report_config as rc
     from validation.report import sweep_task
 
+    from validation import scenes
+
+    made = []
+
+    def kept_curtain(**kw):
+        made.append(scenes.curtain(**kw))
+        return made[-1]
+
     run = rc.SceneRun("curtain", "curtain", dict(nx=6, ny=3, close_to=0.3, close_steps=4, dt=1 / 200), 6)
-    rec = sweep_task(run, 0.4)
-    assert 0.0 < rec["max_strain"] < 0.3
+    kept = scenes.SCENES["curtain"]
+    scenes.SCENES["curtain"] = kept_curtain
+    try:
+        rec = sweep_task(run, 0.4)
+    finally:
+        scenes.SCENES["curtain"] = kept
+    assert rec["max_strain"] == max(h["max_strain"] for h in made[0].history)  # the run's largest, not the end's
+    assert 0.0 < rec["max_strain"] < 0.3  # every spring read at the end, the rail's among them, says 0.6
 
 
 def test_a_stored_skip_reason_is_one_plain_line():
@@ -163,7 +177,8 @@ def test_stored_cloth_runs_show_their_numbers_still_and_animation(tmp_path):
     (figs / "curtain_24000_GPU_X.json").write_text(json.dumps(rec))
     (figs / "curtain_24000_GPU_X_final.png").write_bytes(b"png")
     (figs / "curtain_24000_GPU_X.gif").write_bytes(b"gif")
-    (figs / "bench.json").write_text(json.dumps({"runs": [], "records": []}))  # not a cloth run: left out
+    (figs / "fast_particle_GPU_X.json").write_text(json.dumps({"device": "GPU X", "n": 24000}))  # not a cloth run
+    (figs / "curtain_96_simulator.json").write_text(json.dumps(dict(rec, simulator=True, n=96)))  # CPU times
     text = "\n".join(stored_cloth_runs(out, figs))
     row = next(line for line in text.splitlines() if line.startswith("| curtain"))
     assert "| 24000 | - | GPU X | 2026-12-17 | 300 | 0.83 | <= 1 | yes | 0.093 | 0.1 | 0 | 0 | 17 |" in row

@@ -85,7 +85,9 @@ class Frame:
     def __init__(self, scene: str, n_target: int, settle: int):
         if scene == "curtain":
             nx, ny = shape_for(n_target)
-            cloth = curtain(nx, ny, collisions=False, radius_over_L=RADIUS_OVER_L)
+            # the rail of the stored frames: closing over 220 steps at every size (the scene's default now spreads
+            # a wide rail's close over more steps; a detection frame needs only its folds, not its strain)
+            cloth = curtain(nx, ny, collisions=False, radius_over_L=RADIUS_OVER_L, close_steps=220)
             for _ in range(settle):
                 cloth.step()
             x0, x1 = cloth.step()

@@ -870,7 +870,8 @@ def _stored_cloth_runs(folder: Path) -> list[tuple[Path, dict]]:
             rec = json.loads(path.read_text())
         except (OSError, ValueError):
             continue
-        if isinstance(rec, dict) and {"scene", "n", "step_ms_median", "max_strain"} <= rec.keys():
+        if (isinstance(rec, dict) and {"scene", "n", "step_ms_median", "max_strain"} <= rec.keys()
+                and not rec.get("simulator")):  # CPU times of the simulator are no step times
             runs.append((path, rec))
     return runs
 
@@ -879,12 +880,12 @@ def cloth_run_rows(runs) -> list[dict]:
     rows = []
     for _, r in runs:
         target = CLOTH_STEP_TARGET_MS.get(r["n"])
-        rows.append({"scene": r["scene"], "n": r["n"], "method": r.get("method", "-"), "device": r["device"],
-                     "date": r["date"][:10],
-                     "steps": r["steps"], "step_ms": r["step_ms_median"],
+        rows.append({"scene": r["scene"], "n": r["n"], "method": r.get("method", "-"), "device": r.get("device", "?"),
+                     "date": str(r.get("date", "?"))[:10],
+                     "steps": r.get("steps"), "step_ms": r["step_ms_median"],
                      "target": "-" if target is None else f"<= {target:g}",
                      "graph": "yes" if r.get("uses_graph") else "no", "max_strain": r["max_strain"],
-                     "limit": r.get("stretch_limit", 0.1), "frozen": r.get("frozen_after_step_10"),
+                     "limit": r.get("stretch_limit"), "frozen": r.get("frozen_after_step_10"),
                      "overlaps": r.get("end_overlaps_total"), "pairs_max": r.get("pairs_max")})
     return rows
 
@@ -901,7 +902,7 @@ def stored_cloth_runs(out: Path, folder: Path | None = None) -> list[str]:
              "the steps after the fifth, the largest structural strain over the run against its limit, particles "
              "the fail-safe froze after step 10, and pairs that were apart at a step's start and overlapped at its "
              "end. Each file keeps the code of its own day, so an older row can predate a fix.\n")
-    runs.sort(key=lambda pr: pr[1]["date"], reverse=True)  # the newest first
+    runs.sort(key=lambda pr: str(pr[1].get("date", "")), reverse=True)  # the newest first
     s.append(md_table(cloth_run_rows(runs), ["scene", "n", "method", "device", "date", "steps", "step_ms", "target",
                                              "graph", "max_strain", "limit", "frozen", "overlaps", "pairs_max"],
                       ["scene", "n", "method", "device", "date", "steps", "ms a step (median)", "target ms", "one graph",
@@ -915,7 +916,7 @@ def stored_cloth_runs(out: Path, folder: Path | None = None) -> list[str]:
         if still.exists():
             s.append(f"\n![{r['scene']}, {r['n']} particles]({still.name})\n")
         if anim.exists():
-            s.append(f"\n*The {r['scene']} of {r['n']} particles on {r['device']}, {r['date'][:10]}: "
+            s.append(f"\n*The {r['scene']} of {r['n']} particles on {r.get('device', '?')}, {str(r.get('date'))[:10]}: "
                      f"[the animation]({anim.name}).*\n")
     return s + ["\n"]
 

@@ -34,7 +34,7 @@ def _folded_polyline(count: int, spacing: float, amplitude: float, wavelength: f
     return np.interp(at, s, u), np.interp(at, s, y)
 
 
-RAIL_PEAK_SPEED = 0.7  # m/s: the curtain rail's ends at their fastest (the 24K curtain closing over 220 steps)
+RAIL_PEAK_SPEED = 0.7  # m/s: the curtain rail's ends at their fastest (the 24K curtain's 220 steps: 0.67)
 RAIL_LEAST_STEPS = 220
 
 
@@ -45,15 +45,16 @@ def rail_close_steps(nx: int, close_to: float, dt: float = 1 / 400) -> int:
     The rail scales x towards the middle, so its ends move (1 - close_to) half-widths, and a smoothstep's peak
     speed is 1.5 times its mean: steps = 1.5 (1 - close_to) (W / 2) / (v dt).  A 160-wide curtain is 1.23 m
     wide: 220 steps.  A 1000-wide one is 7.8 m wide, and over 220 steps its ends would peak at 4.2 m/s,
-    dragging 1000-row columns sideways faster than any strain limiter follows (a twin of its edge reaches 64%
-    strain); bounded, it closes over 1331 steps, so in a 300-step run it closes to 95% of its width."""
+    dragging 1000-row columns sideways faster than any strain limiter follows (what a twin of its edge does:
+    ``figures/PERF_NOTES.md``); bounded, it closes over 1331 steps, so in 300 steps it closes to 95% of its
+    width."""
     return max(RAIL_LEAST_STEPS, int(np.ceil(rail_peak_speed(nx, close_to, 1, dt) / RAIL_PEAK_SPEED)))
 
 
 def rail_peak_speed(nx: int, close_to: float, close_steps: int, dt: float = 1 / 400) -> float:
     """m/s: how fast the ends of an nx-wide curtain's rail move at the smoothstep's peak, 1.5 times the mean."""
     fx, _ = _folded_polyline(nx, SPACING, amplitude=3 * SPACING, wavelength=16 * SPACING)
-    half_width = 0.5 * float(fx[-1] - fx[0])
+    half_width = float(np.abs(fx - fx.mean()).max())  # the rail scales about the mean: the farther end
     return 1.5 * (1.0 - close_to) * half_width / (close_steps * dt)
 
 
@@ -61,7 +62,7 @@ def curtain(nx: int = 160, ny: int = 150, close_to: float = 0.6, close_steps: in
     """A curtain of nx x ny particles hanging in sine folds from a rail; over ``close_steps`` steps the rail
     closes to ``close_to`` of its width (x scaled towards the middle), easing in and out (a smoothstep: the
     rail starts and stops without a jump in its speed, which a hanging cloth would feel as a whip crack).
-    ``close_steps`` defaults to ``rail_close_steps``: 220 up to about 160 columns, more for a wider curtain, so
+    ``close_steps`` defaults to ``rail_close_steps``: 220 up to 166 columns, more for a wider curtain, so
     that the rail's ends never move faster than ``RAIL_PEAK_SPEED``.
 
     Six strain sweeps before detection instead of four: a correction travels about two rows a sweep, and a
