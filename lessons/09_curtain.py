@@ -7,6 +7,7 @@ What you will learn:
   interleaved with strain limiting for a fixed number of rounds, then an exact check;
 * why a tall curtain can fall faster than Gauss-Seidel can hold it, and how tethers catch it;
 * why a wide curtain's rail is bounded by its speed, not by its duration;
+* how a contact round tells "no contact" from a contact straight along an axis;
 * what the step guarantees, measured on the device every step: no freeze, no overlap, strain within 10%;
 * what a step costs.
 """
@@ -84,6 +85,40 @@ for width in (nx, 160, 1000):
           f"{scenes.rail_peak_speed(width, 0.6, close):.2f} m/s at most (over 220 steps: "
           f"{scenes.rail_peak_speed(width, 0.6, 220):.2f} m/s)")
 check(scenes.rail_close_steps(1000, 0.6) > 5 * scenes.rail_close_steps(160, 0.6), "a wide rail closes slower")
+
+# %% [markdown]
+# ## A contact straight down: how the round tells "no contact"
+# Each contact round accumulates, per particle, the sum of n n^T over its contacts (n the unit contact
+# normal) and solves (A + eps I) d = b.  A particle with no contact has A = 0, so the solve must be skipped
+# for it, and the test must not depend on the normal's direction: a contact along z has n = (0, 0, 1), and
+# its A has a zero in the x-x corner.  The trace of n n^T is |n|^2 = 1 whatever the direction, so the trace
+# counts the contacts.  (An earlier version tested the x-x entry alone: every particle of a grid cloth
+# falling straight onto the particles below it was skipped, froze a few rounds later, and stretched its
+# springs to 49%; the float64 twin, which tests the trace, did not.)  Two particles, one above the other:
+
+# %%
+lesson.cell("A contact along z is still a contact",
+            "One contact round on a particle falling straight onto a pinned one: it must end 2R (1 + 1%) above it.")
+from numba import cuda  # noqa: E402
+
+from kernels.inputs import stride_launch  # noqa: E402
+from kernels.response import CONTACT_SAFETY, TPB_RESPONSE, apply_projection, project_contacts  # noqa: E402
+
+R = 0.4 * scenes.SPACING
+x0 = np.array([[0.0, 0.0, 0.0], [0.0, 0.0, 2.2 * R]])  # the lower one pinned, the upper falling
+x1 = np.array([[0.0, 0.0, 0.0], [0.0, 0.0, 1.2 * R]])
+d_x1 = cuda.to_device(x1.astype(np.float32))
+normal, rhs = cuda.to_device(np.zeros((2, 6), np.float32)), cuda.to_device(np.zeros((2, 3), np.float32))
+stride_launch(project_contacts, 1, TPB_RESPONSE, 0, cuda.to_device(x0.astype(np.float32)), d_x1,
+              cuda.to_device(np.array([[0, 1]], np.int32)), cuda.to_device(np.array([0, 1], np.int64)),
+              cuda.to_device(np.array([0.0, 1.0], np.float32)), cuda.to_device(np.full(2, R, np.float32)), normal, rhs)
+print("normal sums after projecting (xx, yy, zz, xy, xz, yz):", normal.copy_to_host()[1])
+stride_launch(apply_projection, 2, TPB_RESPONSE, 0, d_x1, normal, rhs)
+gap = float(d_x1.copy_to_host()[1, 2]) / (2 * R)
+print(f"the upper particle ends {gap:.4f} x 2R above the lower one (the goal: {1 + CONTACT_SAFETY:.2f}, less the "
+      "solve's 1% damping of its correction)")
+check(gap > 1.0, "the falling particle ends clear of the pinned one")
+lesson.show_kernel(apply_projection, checked_against="validation.cloth_reference.project (tests/test_cloth.py)")
 
 # %%
 lesson.cell("The step's guarantees and its cost",
