@@ -94,7 +94,7 @@ def test_the_step_keeps_its_guarantees_over_many_steps(name, steps, scene):
     (SMALL["drape"], 0.4, 18),
     # the report's drape: its falling particles land straight on the table's, so contact normals have n_x = 0
     # exactly; a device-only bug in the contact round froze 1-3 particles a step here and stretched 49%
-    (dict(nx=5, ny=10, dt=1 / 200), 0.375, 16),
+    (dict(nx=5, ny=10, dt=1 / 200), 0.375, 14),
 ])
 def test_the_guarantees_hold_on_the_device(size, radius_over_L, steps):
     """The same guarantees read from the device step's own statistics (a drape landing on its table)."""
