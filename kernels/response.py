@@ -33,6 +33,7 @@ import math
 import numpy as np
 from numba import cuda
 
+from .inputs import stride_launch
 from .toi import NO_CONTACT, toi_from_relative
 
 TPB_RESPONSE = 128
@@ -191,6 +192,16 @@ def apply_projection(x1, normal_sum, rhs):
             normal_sum[i, c] = 0.0
         for c in range(3):
             rhs[i, c] = 0.0
+
+
+def launch_contact_round(stream, x0, x1, pairs, m_of, inv_mass, radius, normal_sum, rhs, slots: int) -> None:
+    """One contact round on ``stream``: every candidate slot projected (``project_contacts``, over ``slots``
+    threads' worth of slots, of which the first ``m_of[-1]`` are read), then each particle's least-squares
+    move (``apply_projection``, which leaves the accumulators at zero).  The cloth step and its tests launch a
+    round through this one function (lesson 9 launches the two kernels apart, to print the sums between)."""
+    stride_launch(project_contacts, slots, TPB_RESPONSE, stream, x0, x1, pairs, m_of, inv_mass, radius, normal_sum,
+                  rhs)
+    stride_launch(apply_projection, x1.shape[0], TPB_RESPONSE, stream, x1, normal_sum, rhs)
 
 
 @cuda.jit

@@ -238,16 +238,14 @@ def _contact_round_on_the_device(cloth, x0, x1, pairs):
     """One contact round of the step's kernels (project_contacts, then apply_projection) on (x0, x1, pairs)."""
     from numba import cuda
 
-    from kernels.inputs import stride_launch
-    from kernels.response import TPB_RESPONSE, apply_projection, project_contacts
+    from kernels.response import launch_contact_round
 
     n = len(x0)
     d_x1 = cuda.to_device(x1.astype(np.float32))
     normal, rhs = cuda.to_device(np.zeros((n, 6), np.float32)), cuda.to_device(np.zeros((n, 3), np.float32))
     m_of = cuda.to_device(np.array([0, len(pairs)], np.int64))
-    stride_launch(project_contacts, len(pairs), TPB_RESPONSE, 0, cuda.to_device(x0.astype(np.float32)), d_x1,
-                  cuda.to_device(pairs.astype(np.int32)), m_of, cloth._d["inv_mass"], cloth._d["r"], normal, rhs)
-    stride_launch(apply_projection, n, TPB_RESPONSE, 0, d_x1, normal, rhs)
+    launch_contact_round(0, cuda.to_device(x0.astype(np.float32)), d_x1, cuda.to_device(pairs.astype(np.int32)),
+                         m_of, cloth._d["inv_mass"], cloth._d["r"], normal, rhs, len(pairs))
     return d_x1.copy_to_host().astype(np.float64), normal.copy_to_host(), rhs.copy_to_host()
 
 

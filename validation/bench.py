@@ -54,7 +54,7 @@ from kernels.frame import centred_float32
 from kernels.roofline import TPB_PEAK, aabb_test_peak
 from validation import peers
 from validation.checks import assert_matches_reference
-from validation.scenes import curtain
+from validation.scenes import RAIL_LEAST_STEPS, curtain
 
 GPU_SIZES = (24000, 96000, 1000000)  # the main table; 4K and 384K by --sizes
 VERSION_SIZES = (96000, 384000)  # the count pass's versions alone, on folded sheets (--sweeps versions)
@@ -87,7 +87,7 @@ class Frame:
             nx, ny = shape_for(n_target)
             # the rail of the stored frames: closing over 220 steps at every size (the scene's default now spreads
             # a wide rail's close over more steps; a detection frame needs only its folds, not its strain)
-            cloth = curtain(nx, ny, collisions=False, radius_over_L=RADIUS_OVER_L, close_steps=220)
+            cloth = curtain(nx, ny, collisions=False, radius_over_L=RADIUS_OVER_L, close_steps=RAIL_LEAST_STEPS)
             for _ in range(settle):
                 cloth.step()
             x0, x1 = cloth.step()

@@ -49,8 +49,8 @@ from kernels.frame import robust_centre
 from kernels.inputs import as_number, as_points, stride_launch
 from kernels.methods import Frame
 from kernels.methods import get as get_method
-from kernels.response import (TPB_RESPONSE, apply_freeze, apply_projection, count_end_overlaps, freeze_colliding,
-                              project_contacts)
+from kernels.response import (TPB_RESPONSE, apply_freeze, count_end_overlaps, freeze_colliding,
+                              launch_contact_round)
 from scipy import ndimage
 from kernels.status import STATUS_TOTAL, grown_capacity, host_view, new_status, overflowed, raise_on_bad_status
 
@@ -129,6 +129,9 @@ def check_count(name: str, value, least: int) -> int:
     return int(value)
 
 
+DEFAULT_DT = 1 / 400  # s: a cloth step, unless a scene asks for another
+
+
 class Cloth:
     """Grid cloth. ``x`` (n, 3) initial positions, row-major nx x ny; rest spacing ``rest_length``.
 
@@ -137,7 +140,7 @@ class Cloth:
     (G, 3, 4) per group, in world coordinates, applied to the particles' initial positions.
     """
 
-    def __init__(self, x, nx: int, ny: int, rest_length: float, pinned=None, dt: float = 1 / 400,
+    def __init__(self, x, nx: int, ny: int, rest_length: float, pinned=None, dt: float = DEFAULT_DT,
                  radius_over_L: float = 0.4, collisions: bool = True, gravity=(0.0, 0.0, -9.81),
                  stretch_limit: float = 0.1, limit_iterations: int = 4, response_rounds: int = 12,
                  drive: Callable[[int, float], np.ndarray] | None = None, drive_groups=None, drag: float = 0.002,
@@ -304,9 +307,8 @@ class Cloth:
             found = self._detect(stream, x1, d["r_candidates"], self._status_candidates)
             for _ in range(self.response_rounds):
                 self._strain_sweeps(stream, x1, 1)
-                stride_launch(project_contacts, self.capacity, TPB_RESPONSE, stream, self._x0, x1, found.pairs,
-                              found.offsets, d["inv_mass"], d["r"], self._normal, self._rhs)
-                stride_launch(apply_projection, n, TPB_CLOTH, stream, x1, self._normal, self._rhs)
+                launch_contact_round(stream, self._x0, x1, found.pairs, found.offsets, d["inv_mass"], d["r"],
+                                     self._normal, self._rhs, self.capacity)
             check = self._detect(stream, x1, d["r"], self._status_verify)
             stride_launch(freeze_colliding, self.capacity, TPB_RESPONSE, stream, self._x0, check.pairs, check.toi,
                           check.offsets, d["inv_mass"], d["r"], self._frozen)

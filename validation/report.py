@@ -909,9 +909,8 @@ def stored_cloth_runs(out: Path, folder: Path | None = None) -> list[str]:
                        "max strain", "limit", "frozen after step 10", "end overlaps", "pairs, most in a step"]))
     for path, r in runs:
         still, anim = path.with_name(path.stem + "_final.png"), path.with_suffix(".gif")
-        shown = [f for f in (still, anim) if f.exists()]
-        for f in shown:
-            if out.resolve() != f.parent.resolve():
+        for f in (still, anim):
+            if f.exists() and out.resolve() != f.parent.resolve():
                 shutil.copy(f, out / f.name)
         if still.exists():
             s.append(f"\n![{r['scene']}, {r['n']} particles]({still.name})\n")

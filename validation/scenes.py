@@ -18,7 +18,7 @@ import numpy as np
 
 from kernels.inputs import as_number
 
-from .cloth import Cloth, check_count, check_grid_side
+from .cloth import DEFAULT_DT, Cloth, check_count, check_grid_side
 
 SPACING = 0.01  # rest length L of a structural spring, metres
 
@@ -38,7 +38,7 @@ RAIL_PEAK_SPEED = 0.7  # m/s: the curtain rail's ends at their fastest (the 24K 
 RAIL_LEAST_STEPS = 220
 
 
-def rail_close_steps(nx: int, close_to: float, dt: float = 1 / 400) -> int:
+def rail_close_steps(nx: int, close_to: float, dt: float = DEFAULT_DT) -> int:
     """The steps a curtain's rail takes to close to ``close_to`` of its width with its ends never faster than
     ``RAIL_PEAK_SPEED`` (at least ``RAIL_LEAST_STEPS``).
 
@@ -51,7 +51,7 @@ def rail_close_steps(nx: int, close_to: float, dt: float = 1 / 400) -> int:
     return max(RAIL_LEAST_STEPS, int(np.ceil(rail_peak_speed(nx, close_to, 1, dt) / RAIL_PEAK_SPEED)))
 
 
-def rail_peak_speed(nx: int, close_to: float, close_steps: int, dt: float = 1 / 400) -> float:
+def rail_peak_speed(nx: int, close_to: float, close_steps: int, dt: float = DEFAULT_DT) -> float:
     """m/s: how fast the ends of an nx-wide curtain's rail move at the smoothstep's peak, 1.5 times the mean."""
     fx, _ = _folded_polyline(nx, SPACING, amplitude=3 * SPACING, wavelength=16 * SPACING)
     half_width = float(np.abs(fx - fx.mean()).max())  # the rail scales about the mean: the farther end
@@ -73,7 +73,7 @@ def curtain(nx: int = 160, ny: int = 150, close_to: float = 0.6, close_steps: in
     if not 0.0 < as_number("close_to", close_to, positive=True) <= 1.0:
         raise ValueError(f"close_to must lie in (0, 1] (the rail's final width over its first), got {close_to!r}")
     if close_steps is None:
-        close_steps = rail_close_steps(nx, close_to, kw.get("dt", 1 / 400))
+        close_steps = rail_close_steps(nx, close_to, kw.get("dt", DEFAULT_DT))
     check_count("close_steps", close_steps, 1)
     L = SPACING
     fx, fy = _folded_polyline(nx, L, amplitude=3 * L, wavelength=16 * L)
