@@ -113,9 +113,9 @@ def test_a_step_that_overflows_its_capacity_is_redone(rng):
     the result is the step a roomy cloth takes."""
     roomy = scenes.drape(**SMALL["drape"])
     tight = scenes.drape(**SMALL["drape"])
-    for _ in range(12):
+    for _ in range(12):  # to the first contacts; the tight cloth takes the same state rather than 12 more steps
         roomy.step(read_back=False)
-        tight.step(read_back=False)
+    tight.set_state(x=roomy.x, v=roomy.v)
     tight.capacity = 2
     tight.captured.invalidate()
     _, a = roomy.step()
