@@ -94,8 +94,72 @@ def _patch_simulator_shared_arrays() -> None:
     kernelapi.FakeCUDAShared.array = array
 
 
+# the switch interval for a simulated launch of a kernel without barriers: longer than one simulated thread's
+# work, so that no thread is pre-empted inside the simulator's per-module lock (see below)
+SIMULATOR_LAUNCH_SWITCH_S = 0.05
+_BARRIER_NAMES = frozenset({"syncthreads", "syncthreads_count", "syncthreads_and", "syncthreads_or"})
+
+
+def _uses_barriers(fn, seen=None) -> bool:
+    """Whether a kernel's Python function, or a device function it calls (found by name), waits at a barrier."""
+    from numba.cuda.simulator.kernel import FakeCUDAKernel
+
+    seen = set() if seen is None else seen
+    if id(fn) in seen:
+        return False
+    seen.add(id(fn))
+    codes = [fn.__code__]
+    while codes:
+        code = codes.pop()
+        if _BARRIER_NAMES & set(code.co_names):
+            return True
+        codes.extend(c for c in code.co_consts if hasattr(c, "co_names"))
+        for name in code.co_names:
+            callee = fn.__globals__.get(name)
+            if isinstance(callee, FakeCUDAKernel) and _uses_barriers(callee.fn, seen):
+                return True
+    return False
+
+
+def _patch_simulator_launch_switch_interval() -> None:
+    """Launch kernels without barriers under a long GIL switch interval in the simulator.
+
+    numba-cuda 0.30.4's simulator wraps every device-function call in a per-module lock
+    (``swapped_cuda_module``), and its scheduler polls the block's threads in a loop that holds the GIL.
+    A thread pre-empted inside that lock (CPython pre-empts every 5 ms by default) blocks every other
+    thread of the block on it, and each hand-over of the lock then waits about one switch interval for
+    the polling loop to give up the GIL: a convoy, which makes each device call cost milliseconds
+    (``figures/PERF_NOTES.md`` has the measurements).  A launch whose threads each finish within one
+    interval is never pre-empted inside the lock, so kernels without barriers run under a longer one.
+    Kernels with barriers keep the interval they are launched under: their released threads wait for
+    the polling loop to give up the GIL, which a long interval would make slow
+    (``barrier_friendly_simulator`` shortens it around them).
+    """
+    from numba.cuda.simulator import kernel as sim
+
+    original = sim.FakeCUDAKernel.__call__
+
+    def __call__(self, *args):
+        if self._device or sim._kernel_context:
+            return original(self, *args)
+        barriers = getattr(self, "_uses_barriers", None)
+        if barriers is None:
+            barriers = self._uses_barriers = _uses_barriers(self.fn)
+        if barriers:
+            return original(self, *args)
+        old = sys.getswitchinterval()
+        sys.setswitchinterval(SIMULATOR_LAUNCH_SWITCH_S)
+        try:
+            return original(self, *args)
+        finally:
+            sys.setswitchinterval(old)
+
+    sim.FakeCUDAKernel.__call__ = __call__
+
+
 if IS_SIMULATOR:
     _patch_simulator_shared_arrays()
+    _patch_simulator_launch_switch_interval()
 
 
 @contextlib.contextmanager
