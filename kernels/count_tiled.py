@@ -584,10 +584,13 @@ def launch_count_version(version: str, d_lo, d_hi, d_off, d_nbr, d_counts, threa
             _UNUSED.extend([cuda.device_array(1, np.float32), cuda.device_array((1, 2), np.int64),
                             cuda.device_array(1, np.float32)])
         radius, pairs, toi = _UNUSED
-        count_balanced_tiled[blocks_for(n, tpb), tpb, 0, tile_bytes(tpb)](
-            d_lo, d_hi, d_off, d_nbr, d_lo, d_lo, radius, pairs, toi, d_counts)
+        with barrier_friendly_simulator():
+            count_balanced_tiled[blocks_for(n, tpb), tpb, 0, tile_bytes(tpb)](
+                d_lo, d_hi, d_off, d_nbr, d_lo, d_lo, radius, pairs, toi, d_counts)
     elif version == "v3":
-        count_balanced_tiled_x2[blocks_for(n, 2 * tpb), tpb, 0, tile_bytes(tpb)](d_lo, d_hi, d_off, d_nbr, d_counts)
+        with barrier_friendly_simulator():
+            count_balanced_tiled_x2[blocks_for(n, 2 * tpb), tpb, 0, tile_bytes(tpb)](d_lo, d_hi, d_off, d_nbr,
+                                                                                     d_counts)
     elif version == "v4":
         with barrier_friendly_simulator():
             count_balanced_tiled_x4[blocks_for(n, OWNED_X4 * tpb), tpb, 0, tile_bytes(tpb)](d_lo, d_hi, d_off, d_nbr,
