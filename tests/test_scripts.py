@@ -30,7 +30,8 @@ def test_bench_code_path(tmp_path):
     import json
 
     out = run_module("validation.bench", "--sizes", "60", "--peers", "ckdtree,ipctk,fcl,cupy", "--scenes", "folded",
-                     "--graphs", "spatial-hash", "--sweeps", "versions,leaves,blocks", "--out", str(tmp_path))
+                     "--graphs", "spatial-hash", "--sweeps", "versions,leaves,blocks", "--versions", "v6,v3",
+                     "--out", str(tmp_path))  # two versions: every one is checked in test_tuned and lesson 12
     assert "only proves the code path" in out
     data = json.loads((tmp_path / "bench_simulator.json").read_text())
     methods = {r["method"] for r in data["records"] if "method" in r}
@@ -47,7 +48,7 @@ def test_bench_code_path(tmp_path):
     from kernels.count_tiled import COUNT_VERSIONS
 
     assert COUNT_VERSIONS == ("v1", "v2", "v3", "v4", "v5", "v6")
-    assert [v["version"] for v in data["runs"][0]["count_versions"] if "error" not in v] == list(COUNT_VERSIONS)
+    assert [v["version"] for v in data["runs"][0]["count_versions"] if "error" not in v] == ["v6", "v3"]
     assert all(r["candidates"] > 0 for r in data["records"])  # the folded sheet: every method found contacts
     assert (tmp_path / "bench_simulator.png").exists() and not (tmp_path / "bench.json").exists()
 
@@ -55,7 +56,7 @@ def test_bench_code_path(tmp_path):
 REFUSED = [
     ("bench", ["--sizes", "0"], "--sizes"), ("bench", ["--sizes", "-5"], "--sizes"),
     ("bench", ["--sizes", "4000,x"], "--sizes"), ("bench", ["--methods", "bogus"], "--methods"),
-    ("bench", ["--peers", "cupy,nobody"], "--peers"), ("bench", ["--scenes", "moon"], "--scenes"),
+    ("bench", ["--peers", "cupy,nobody"], "--peers"), ("bench", ["--versions", "v9"], "--versions"), ("bench", ["--scenes", "moon"], "--scenes"),
     ("bench", ["--graphs", "balanced"], "--graphs"), ("bench", ["--sweeps", "everything"], "--sweeps"), ("bench", ["--repeats", "0"], "--repeats"),
     ("bench", ["--budget-s", "-1"], "--budget-s"), ("bench", ["--settle", "-2"], "--settle"),
     ("bench", ["--merge", "no/such/file.json"], "--merge"), ("bench", ["--out", "{file}"], "--out"),

@@ -50,6 +50,7 @@ from numba import cuda
 from tqdm import tqdm
 
 import kernels
+from kernels.count_tiled import COUNT_VERSIONS
 from kernels.frame import centred_float32
 from kernels.roofline import TPB_PEAK, aabb_test_peak
 from validation import peers
@@ -320,11 +321,14 @@ def block_sweep(frame: Frame, repeats: int, sizes=(64, 128, 256, 512, 1024)) -> 
     return out
 
 
-def count_versions(frame: Frame, repeats: int, peak_tests_per_s: float) -> list[dict]:
-    """Pass 1 alone as every version in ``kernels.count_tiled.COUNT_VERSIONS``, llm.c-style: each checked against
-    v1's counts (v1 is the validated ``balanced`` pass) before it is timed."""
+def count_versions(frame: Frame, repeats: int, peak_tests_per_s: float, versions=None) -> list[dict]:
+    """Pass 1 alone as each of ``versions`` (default: every one in ``kernels.count_tiled.COUNT_VERSIONS``),
+    llm.c-style: each checked against v1's counts (v1 is the validated ``balanced`` pass, always computed)
+    before it is timed."""
     from kernels.bounds import TPB_BOUNDS, swept_sphere_bounds
     from kernels.count_tiled import COUNT_VERSIONS, launch_count_version
+
+    versions = list(COUNT_VERSIONS if versions is None else versions)
     from kernels.inputs import blocks_for
     from kernels.status import new_status
 
@@ -335,10 +339,12 @@ def count_versions(frame: Frame, repeats: int, peak_tests_per_s: float) -> list[
                                                               new_status())
     off, nbr = frame.table.d_off, frame.table.d_nbr
     outputs, out = {}, []
-    for version in COUNT_VERSIONS:
+    for version in ["v1"] + [v for v in versions if v != "v1"]:
         d_counts = cuda.to_device(np.full(n, -1, np.int32))
         launch_count_version(version, d_lo, d_hi, off, nbr, d_counts)
         outputs[version] = d_counts.copy_to_host()
+        if version not in versions:
+            continue  # v1 as the reference only
         if not np.array_equal(outputs[version], outputs["v1"]):
             out.append({"version": version, "n": n, "error": "counts differ from v1: not timed"})
             continue
@@ -389,6 +395,10 @@ def main(argv=None):
     ap.add_argument("--sweeps", default="versions", type=cli.as_text(cli.choice_list(SWEEPS, allow_empty=True)),
                     help="extra measurements: versions (the count pass's versions alone at 96K and 384K), blocks "
                          "(block sizes of the tiled count), leaves (the hierarchy's leaf size); 'none' for none")
+    ap.add_argument("--versions", default=",".join(COUNT_VERSIONS),
+                    type=cli.as_text(cli.choice_list(COUNT_VERSIONS)),
+                    help="which count-pass versions the versions sweep times (each checked against v1's counts, "
+                         "which are always computed)")
     ap.add_argument("--scenes", default="curtain,folded", type=cli.as_text(cli.choice_list(("curtain", "folded"))),
                     help="curtain (sparse contact), folded (dense)")
     ap.add_argument("--methods", default=",".join(METHODS), type=cli.as_text(cli.choice_list(METHODS)),
@@ -514,7 +524,7 @@ def main(argv=None):
                 print(f"FAILED: block sweep at n={frame.n}: {type(exc).__name__}: {exc}")
         if "versions" in sweeps and sim:
             try:
-                versions += count_versions(frame, repeats, peak["tests_per_s"])
+                versions += count_versions(frame, repeats, peak["tests_per_s"], args.versions.split(","))
             except Exception as exc:
                 print(f"FAILED: count versions at n={frame.n}: {type(exc).__name__}: {exc}")
         if "leaves" in sweeps and "hierarchy" in args.methods.split(",") and (frame.n in (24000, 96000, 1000000)
@@ -528,7 +538,8 @@ def main(argv=None):
     if "versions" in sweeps and not sim:  # the count pass alone at the sizes its targets name, on folded sheets
         for n_target in VERSION_SIZES:
             try:
-                versions += count_versions(Frame("folded", n_target, settle), repeats, peak["tests_per_s"])
+                versions += count_versions(Frame("folded", n_target, settle), repeats, peak["tests_per_s"],
+                                            args.versions.split(","))
             except Exception as exc:
                 print(f"FAILED: count versions at n={n_target}: {type(exc).__name__}: {exc}")
     path = write(args.out, run_record(), records, sim)
