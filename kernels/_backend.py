@@ -121,6 +121,17 @@ def _uses_barriers(fn, seen=None) -> bool:
     return False
 
 
+@contextlib.contextmanager
+def _switch_interval(seconds: float):
+    """CPython's GIL switch interval set to ``seconds`` inside the block, restored after it (even on error)."""
+    old = sys.getswitchinterval()
+    sys.setswitchinterval(seconds)
+    try:
+        yield
+    finally:
+        sys.setswitchinterval(old)
+
+
 def _patch_simulator_launch_switch_interval() -> None:
     """Launch kernels without barriers under a long GIL switch interval in the simulator.
 
@@ -147,12 +158,8 @@ def _patch_simulator_launch_switch_interval() -> None:
             barriers = self._uses_barriers = _uses_barriers(self.fn)
         if barriers:
             return original(self, *args)
-        old = sys.getswitchinterval()
-        sys.setswitchinterval(SIMULATOR_LAUNCH_SWITCH_S)
-        try:
+        with _switch_interval(SIMULATOR_LAUNCH_SWITCH_S):
             return original(self, *args)
-        finally:
-            sys.setswitchinterval(old)
 
     sim.FakeCUDAKernel.__call__ = __call__
 
@@ -175,12 +182,8 @@ def barrier_friendly_simulator():
     if not IS_SIMULATOR:
         yield
         return
-    old = sys.getswitchinterval()
-    sys.setswitchinterval(1e-4)
-    try:
+    with _switch_interval(1e-4):
         yield
-    finally:
-        sys.setswitchinterval(old)
 
 
 def device_name() -> str:

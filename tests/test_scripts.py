@@ -56,7 +56,8 @@ def test_bench_code_path(tmp_path):
 REFUSED = [
     ("bench", ["--sizes", "0"], "--sizes"), ("bench", ["--sizes", "-5"], "--sizes"),
     ("bench", ["--sizes", "4000,x"], "--sizes"), ("bench", ["--methods", "bogus"], "--methods"),
-    ("bench", ["--peers", "cupy,nobody"], "--peers"), ("bench", ["--versions", "v9"], "--versions"), ("bench", ["--scenes", "moon"], "--scenes"),
+    ("bench", ["--peers", "cupy,nobody"], "--peers"), ("bench", ["--versions", "v9"], "--versions"),
+    ("bench", ["--scenes", "moon"], "--scenes"),
     ("bench", ["--graphs", "balanced"], "--graphs"), ("bench", ["--sweeps", "everything"], "--sweeps"), ("bench", ["--repeats", "0"], "--repeats"),
     ("bench", ["--budget-s", "-1"], "--budget-s"), ("bench", ["--settle", "-2"], "--settle"),
     ("bench", ["--merge", "no/such/file.json"], "--merge"), ("bench", ["--out", "{file}"], "--out"),

@@ -66,4 +66,3 @@ def test_the_interval_is_restored_when_a_kernel_raises():
     with pytest.raises(IndexError):
         _reads_the_switch_interval[1, 4](np.zeros(0))
     assert sys.getswitchinterval() == before
-

@@ -326,11 +326,11 @@ def count_versions(frame: Frame, repeats: int, peak_tests_per_s: float, versions
     llm.c-style: each checked against v1's counts (v1 is the validated ``balanced`` pass, always computed)
     before it is timed."""
     from kernels.bounds import TPB_BOUNDS, swept_sphere_bounds
-    from kernels.count_tiled import COUNT_VERSIONS, launch_count_version
-
-    versions = list(COUNT_VERSIONS if versions is None else versions)
+    from kernels.count_tiled import launch_count_version
     from kernels.inputs import blocks_for
     from kernels.status import new_status
+
+    versions = list(COUNT_VERSIONS if versions is None else versions)
 
     n = frame.n
     d_r = cuda.to_device(np.full(n, frame.radius, np.float32))
