@@ -97,6 +97,9 @@ def _patch_simulator_shared_arrays() -> None:
 # the switch interval for a simulated launch of a kernel without barriers: longer than one simulated thread's
 # work, so that no thread is pre-empted inside the simulator's per-module lock (see below)
 SIMULATOR_LAUNCH_SWITCH_S = 0.05
+# and for one with barriers: short, so that a thread released from a barrier soon gets the GIL back from the
+# scheduler's polling loop (about 5x faster than the default for the scans)
+SIMULATOR_BARRIER_SWITCH_S = 1e-4
 _BARRIER_NAMES = frozenset({"syncthreads", "syncthreads_count", "syncthreads_and", "syncthreads_or"})
 
 
@@ -133,7 +136,7 @@ def _switch_interval(seconds: float):
 
 
 def _patch_simulator_launch_switch_interval() -> None:
-    """Launch kernels without barriers under a long GIL switch interval in the simulator.
+    """Launch each kernel in the simulator under the GIL switch interval that suits it.
 
     numba-cuda 0.30.4's simulator wraps every device-function call in a per-module lock
     (``swapped_cuda_module``), and its scheduler polls the block's threads in a loop that holds the GIL.
@@ -141,10 +144,10 @@ def _patch_simulator_launch_switch_interval() -> None:
     thread of the block on it, and each hand-over of the lock then waits about one switch interval for
     the polling loop to give up the GIL: a convoy, which makes each device call cost milliseconds
     (``figures/PERF_NOTES.md`` has the measurements).  A launch whose threads each finish within one
-    interval is never pre-empted inside the lock, so kernels without barriers run under a longer one.
-    Kernels with barriers keep the interval they are launched under: their released threads wait for
-    the polling loop to give up the GIL, which a long interval would make slow
-    (``barrier_friendly_simulator`` shortens it around them).
+    interval is never pre-empted inside the lock, so kernels without barriers run under a long one
+    (``SIMULATOR_LAUNCH_SWITCH_S``).  Kernels with barriers run under a short one
+    (``SIMULATOR_BARRIER_SWITCH_S``): a thread released from a barrier waits for the polling loop to give
+    up the GIL, and a long interval would make every barrier that slow.
     """
     from numba.cuda.simulator import kernel as sim
 
@@ -156,9 +159,7 @@ def _patch_simulator_launch_switch_interval() -> None:
         barriers = getattr(self, "_uses_barriers", None)
         if barriers is None:
             barriers = self._uses_barriers = _uses_barriers(self.fn)
-        if barriers:
-            return original(self, *args)
-        with _switch_interval(SIMULATOR_LAUNCH_SWITCH_S):
+        with _switch_interval(SIMULATOR_BARRIER_SWITCH_S if barriers else SIMULATOR_LAUNCH_SWITCH_S):
             return original(self, *args)
 
     sim.FakeCUDAKernel.__call__ = __call__
@@ -167,23 +168,6 @@ def _patch_simulator_launch_switch_interval() -> None:
 if IS_SIMULATOR:
     _patch_simulator_shared_arrays()
     _patch_simulator_launch_switch_interval()
-
-
-@contextlib.contextmanager
-def barrier_friendly_simulator():
-    """Speed up kernels full of ``syncthreads`` in the simulator; a no-op on a GPU.
-
-    The simulator runs one Python thread per CUDA thread; at every barrier each of
-    them waits for the GIL, which is handed over every 5 ms by default.  A short
-    interval makes the scan about 5x faster there, but it slows barrier-free
-    kernels (the simulator's scheduler polls its threads), so it is set only
-    around the kernels that need it.
-    """
-    if not IS_SIMULATOR:
-        yield
-        return
-    with _switch_interval(1e-4):
-        yield
 
 
 def device_name() -> str:

@@ -95,7 +95,7 @@ from numba import cuda, uint32
 
 from .count import count_balanced, is_excluded, num_partners_balanced
 from .emit import check_found, writable_end, write_pair
-from ._backend import IS_SIMULATOR, barrier_friendly_simulator
+from ._backend import IS_SIMULATOR
 from .inputs import blocks_for
 
 TPB_TILED = 128
@@ -584,26 +584,21 @@ def launch_count_version(version: str, d_lo, d_hi, d_off, d_nbr, d_counts, threa
             _UNUSED.extend([cuda.device_array(1, np.float32), cuda.device_array((1, 2), np.int64),
                             cuda.device_array(1, np.float32)])
         radius, pairs, toi = _UNUSED
-        with barrier_friendly_simulator():
-            count_balanced_tiled[blocks_for(n, tpb), tpb, 0, tile_bytes(tpb)](
-                d_lo, d_hi, d_off, d_nbr, d_lo, d_lo, radius, pairs, toi, d_counts)
+        count_balanced_tiled[blocks_for(n, tpb), tpb, 0, tile_bytes(tpb)](
+            d_lo, d_hi, d_off, d_nbr, d_lo, d_lo, radius, pairs, toi, d_counts)
     elif version == "v3":
-        with barrier_friendly_simulator():
-            count_balanced_tiled_x2[blocks_for(n, 2 * tpb), tpb, 0, tile_bytes(tpb)](d_lo, d_hi, d_off, d_nbr,
-                                                                                     d_counts)
+        count_balanced_tiled_x2[blocks_for(n, 2 * tpb), tpb, 0, tile_bytes(tpb)](d_lo, d_hi, d_off, d_nbr,
+                                                                                 d_counts)
     elif version == "v4":
-        with barrier_friendly_simulator():
-            count_balanced_tiled_x4[blocks_for(n, OWNED_X4 * tpb), tpb, 0, tile_bytes(tpb)](d_lo, d_hi, d_off, d_nbr,
-                                                                                          d_counts)
+        count_balanced_tiled_x4[blocks_for(n, OWNED_X4 * tpb), tpb, 0, tile_bytes(tpb)](d_lo, d_hi, d_off, d_nbr,
+                                                                                      d_counts)
     elif version == "v5":
-        with barrier_friendly_simulator():
-            count_balanced_tiled_x4_aos[blocks_for(n, OWNED_X4 * tpb), tpb, 0, tile_bytes(tpb)](d_lo, d_hi, d_off,
-                                                                                              d_nbr, d_counts)
+        count_balanced_tiled_x4_aos[blocks_for(n, OWNED_X4 * tpb), tpb, 0, tile_bytes(tpb)](d_lo, d_hi, d_off,
+                                                                                          d_nbr, d_counts)
     elif version == "v6":
         zero_counts[blocks_for(n, 256), 256](d_counts)
-        with barrier_friendly_simulator():
-            count_balanced_tiled_x4_split[(blocks_for(n, OWNED_X4 * tpb), split_of(n, tpb)), tpb, 0, tile_bytes(tpb)](
-                d_lo, d_hi, d_off, d_nbr, d_counts)
+        count_balanced_tiled_x4_split[(blocks_for(n, OWNED_X4 * tpb), split_of(n, tpb)), tpb, 0, tile_bytes(tpb)](
+            d_lo, d_hi, d_off, d_nbr, d_counts)
     else:
         raise ValueError(f"version must be one of {COUNT_VERSIONS}, got {version!r}")
 

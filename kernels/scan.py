@@ -37,7 +37,7 @@ from __future__ import annotations
 import numpy as np
 from numba import cuda
 
-from ._backend import IS_SIMULATOR, barrier_friendly_simulator
+from ._backend import IS_SIMULATOR
 from .inputs import stride_launch
 
 # The simulator runs a Python thread per CUDA thread and pays for every barrier,
@@ -95,18 +95,13 @@ def _buffer(workspace, name, size, dtype):
 
 def exclusive_scan_levels(d_values, n_values, workspace=None, name: str = "offsets", stream=0):
     """v1: device array of n_values + 1 int64 offsets; ``[-1]`` is the sum. No host round trip."""
-    with barrier_friendly_simulator():
-        return _scan_levels(d_values, n_values, workspace, name, stream)
-
-
-def _scan_levels(d_values, n_values, workspace, name, stream):
     d_out = _buffer(workspace, name, n_values + 1, np.int64)
     n_blocks = (n_values + 1 + TPB_SCAN - 1) // TPB_SCAN
     d_totals = _buffer(workspace, name + "/totals", n_blocks, np.int64)
     scan_blocks[n_blocks, TPB_SCAN, stream](d_values, n_values, d_out, d_totals)
     if n_blocks > 1:
         # block b's offset is the exclusive scan of the totals before it
-        d_block_offsets = _scan_levels(d_totals, n_blocks, workspace, name + "/level", stream)
+        d_block_offsets = exclusive_scan_levels(d_totals, n_blocks, workspace, name + "/level", stream)
         add_block_offsets[n_blocks, TPB_SCAN, stream](d_out, d_block_offsets)
     return d_out
 
@@ -219,8 +214,7 @@ def exclusive_scan(d_values, n_values, workspace=None, name: str = "offsets", st
     """
     d_out = _buffer(workspace, name, n_values + 1, np.int64)
     tiles, ticket = scan_state(workspace, name, n_values)
-    with barrier_friendly_simulator():
-        if not state_zeroed:
-            stride_launch(zero_scan_state, min(tiles.shape[0], 64 * 256), 256, stream, tiles, ticket)
-        scan_single_pass[tiles.shape[0], TPB_SCAN, stream](d_values, n_values, d_out, tiles, ticket)
+    if not state_zeroed:
+        stride_launch(zero_scan_state, min(tiles.shape[0], 64 * 256), 256, stream, tiles, ticket)
+    scan_single_pass[tiles.shape[0], TPB_SCAN, stream](d_values, n_values, d_out, tiles, ticket)
     return d_out

@@ -7,7 +7,7 @@ import pytest
 from numba import cuda
 
 from kernels import count, scan
-from kernels._backend import IS_SIMULATOR, SIMULATOR_LAUNCH_SWITCH_S, _uses_barriers
+from kernels._backend import IS_SIMULATOR, SIMULATOR_BARRIER_SWITCH_S, SIMULATOR_LAUNCH_SWITCH_S, _uses_barriers
 
 pytestmark = pytest.mark.skipif(not IS_SIMULATOR, reason="fixes to the CUDA simulator only")
 
@@ -46,18 +46,20 @@ def test_barriers_are_found_directly_and_through_device_functions():
     assert not _uses_barriers(count.count_unbalanced.fn)
 
 
-def test_a_kernel_without_barriers_runs_under_the_long_interval_and_one_with_them_does_not():
+def test_each_kernel_runs_under_the_interval_that_suits_it():
     before = sys.getswitchinterval()
-    assert before != SIMULATOR_LAUNCH_SWITCH_S
+    assert before not in (SIMULATOR_LAUNCH_SWITCH_S, SIMULATOR_BARRIER_SWITCH_S)
     out = np.zeros(1)
     _reads_the_switch_interval[1, 33](out)
     assert out[0] == pytest.approx(SIMULATOR_LAUNCH_SWITCH_S)  # kept in whole microseconds
     _reads_the_switch_interval_at_a_barrier[1, 33](out)
-    assert out[0] == before
-    assert sys.getswitchinterval() == before  # restored after the launch
+    assert out[0] == pytest.approx(SIMULATOR_BARRIER_SWITCH_S)
+    _calls_a_barrier[1, 1](np.zeros(1), np.zeros(1))  # the barrier only in a device function
+    assert _calls_a_barrier._uses_barriers
+    assert sys.getswitchinterval() == before  # restored after the launches
     a = np.arange(37, dtype=np.float64)
     res = np.zeros_like(a)
-    _calls_a_barrier[2, 32](a, res)  # the device function's barrier still works under the caller's interval
+    _calls_a_barrier[2, 32](a, res)  # the device function's barrier still works
     np.testing.assert_array_equal(res, a)
 
 

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from .._backend import barrier_friendly_simulator
 from ..count_tiled import count_balanced_tiled, emit_balanced_tiled, tile_bytes
 from .base import Method
 
@@ -18,15 +17,13 @@ class BalancedTiled(Method):
         unused_pairs, unused_toi = frame.ws.array("unused_pairs", (1, 2), np.int64), frame.ws.array("unused_toi", 1,
                                                                                                     np.float32)
         tpb = frame.tpb["tiled"]
-        with barrier_friendly_simulator():
-            frame.launch(count_balanced_tiled, frame.n, tpb, frame.lo, frame.hi, frame.excl_off, frame.excl_nbr,
-                         frame.x0, frame.x1, frame.radius, unused_pairs, unused_toi, counts, shared=tile_bytes(tpb))
+        frame.launch(count_balanced_tiled, frame.n, tpb, frame.lo, frame.hi, frame.excl_off, frame.excl_nbr,
+                     frame.x0, frame.x1, frame.radius, unused_pairs, unused_toi, counts, shared=tile_bytes(tpb))
 
     def emit(self, frame, offsets, m, pairs, toi):
         tpb = frame.tpb["tiled"]
-        with barrier_friendly_simulator():
-            frame.launch(emit_balanced_tiled, frame.n, tpb, frame.lo, frame.hi, frame.excl_off, frame.excl_nbr,
-                         frame.x0, frame.x1, frame.radius, offsets, pairs, toi, frame.status, shared=tile_bytes(tpb))
+        frame.launch(emit_balanced_tiled, frame.n, tpb, frame.lo, frame.hi, frame.excl_off, frame.excl_nbr,
+                     frame.x0, frame.x1, frame.radius, offsets, pairs, toi, frame.status, shared=tile_bytes(tpb))
 
 
 METHOD = BalancedTiled()

@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from .._backend import barrier_friendly_simulator
 from ..inputs import stride_launch
 from ..scan import exclusive_scan, scan_state
 from ..spatial_hash import (SIDE_BINS, TPB_HASH, TPB_WALK, bounds_and_cell_size, bucket_table_size, hash_cells,
@@ -37,9 +36,8 @@ class SpatialHash(Method):
         walk_ticket = ws.array(self.name + "/walk/ticket", 1, np.int32)
         stride_launch(reset_frame_counters, 4 * 256, 256, frame.stream, counters, bin_count, bin_code, bucket_tiles,
                       bucket_ticket, walk_tiles, walk_ticket)
-        with barrier_friendly_simulator():
-            frame.launch(bounds_and_cell_size, n, TPB_HASH, frame.x0, frame.x1, frame.radius, lo, hi, frame.status,
-                         counters, bin_count, bin_code, grid, bucket_count)
+        frame.launch(bounds_and_cell_size, n, TPB_HASH, frame.x0, frame.x1, frame.radius, lo, hi, frame.status,
+                     counters, bin_count, bin_code, grid, bucket_count)
         frame.timer.mark("bounds")
         cells = ws.array("cells", (n, 3), np.int32)
         bucket = ws.array("bucket", n, np.int32)
@@ -65,10 +63,9 @@ class SpatialHash(Method):
         return (n + TPB_WALK - 1) // TPB_WALK
 
     def count_scan_emit(self, frame, counts, offsets, pairs, toi):
-        with barrier_friendly_simulator():
-            frame.launch(walk_scan_emit, frame.n, TPB_WALK, frame.lo, frame.hi, *frame.extra["walk"], frame.excl_off,
-                         frame.excl_nbr, frame.x0, frame.x1, frame.radius, counts, offsets, pairs, toi, frame.status,
-                         *frame.extra["scan"])
+        frame.launch(walk_scan_emit, frame.n, TPB_WALK, frame.lo, frame.hi, *frame.extra["walk"], frame.excl_off,
+                     frame.excl_nbr, frame.x0, frame.x1, frame.radius, counts, offsets, pairs, toi, frame.status,
+                     *frame.extra["scan"])
 
 
 METHOD = SpatialHash()

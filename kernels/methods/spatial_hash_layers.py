@@ -6,7 +6,6 @@ of a large GPU idle while each walk waits on its chain of loads.
 
 from __future__ import annotations
 
-from .._backend import barrier_friendly_simulator
 from ..spatial_hash import LAYERS, TPB_LAYERS, walk_scan_emit_layers
 from .spatial_hash import SpatialHash
 
@@ -22,10 +21,9 @@ class SpatialHashLayers(SpatialHash):
         return (n + per_block - 1) // per_block
 
     def count_scan_emit(self, frame, counts, offsets, pairs, toi):
-        with barrier_friendly_simulator():
-            frame.launch(walk_scan_emit_layers, LAYERS * frame.n, TPB_LAYERS, frame.lo, frame.hi, *frame.extra["walk"],
-                         frame.excl_off, frame.excl_nbr, frame.x0, frame.x1, frame.radius, counts, offsets, pairs, toi,
-                         frame.status, *frame.extra["scan"])
+        frame.launch(walk_scan_emit_layers, LAYERS * frame.n, TPB_LAYERS, frame.lo, frame.hi, *frame.extra["walk"],
+                     frame.excl_off, frame.excl_nbr, frame.x0, frame.x1, frame.radius, counts, offsets, pairs, toi,
+                     frame.status, *frame.extra["scan"])
 
 
 METHOD = SpatialHashLayers()

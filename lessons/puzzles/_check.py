@@ -25,7 +25,6 @@ from numba.cuda.simulator.cudadrv.devicearray import FakeCUDAArray
 
 from kernels import precision
 from kernels import reference as ref
-from kernels._backend import barrier_friendly_simulator
 from kernels.inputs import exclusion_csr
 
 SHARED = "shared"
@@ -141,7 +140,7 @@ def launch(kernel, case: Case) -> Run:
     blocks = max(1, math.ceil(case.threads / case.block))
     error = None
     try:
-        with counted_shared_memory(tally), barrier_friendly_simulator():
+        with counted_shared_memory(tally):
             kernel[blocks, case.block](*arrays.values())
     except Exception as exc:  # the student's kernel may raise anything: report it, never crash the checker
         last = traceback.extract_tb(exc.__traceback__)[-1]
