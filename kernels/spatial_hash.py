@@ -54,8 +54,9 @@ Napkin math: a frame reads and writes about n x 150 bytes in its O(n) stages
 (150 MB at a million: about 50 us at 3 TB/s) and does about 27 n cell lookups.  The walk is the costly part: each lookup is a dependent load
 (bucket start, then the entries), so a walk is latency-bound, which is why it
 runs once (its hits remembered for the emit) rather than once to count and once
-to write, reads sorted boxes from consecutive memory, and keeps a particle's own
-box and excluded partners in registers.  Six launches a frame, captured as one
+to write, reads sorted boxes from consecutive memory through unsigned indices
+(a signed one costs three 64-bit instructions per load for Python's negative
+indexing), and keeps a particle's own box and excluded partners in registers.  Six launches a frame, captured as one
 CUDA graph by ``kernels.frame_graph``.
 """
 
@@ -354,8 +355,11 @@ def neighbour_hits(i, lo, hi, cells, bucket_start, sorted_id, sorted_cells, sort
                     qx = cx + dx
                     if max(abs(qx), abs(qy), abs(qz)) > CELL_LIMIT:
                         continue  # beyond the clamp: no particle lives there
-                    b = bucket_of(qx, qy, qz, mask)
-                    for q in range(bucket_start[b], bucket_start[b + 1]):
+                    # unsigned indices: Numba wraps every signed one for Python's negative indexing (three 64-bit
+                    # instructions per load), and this loop runs for every entry of 27 buckets
+                    b = np.uint64(bucket_of(qx, qy, qz, mask))
+                    for q_signed in range(bucket_start[b], bucket_start[b + np.uint64(1)]):
+                        q = np.uint64(q_signed)
                         j = sorted_id[q]
                         # own cell first (two cells may share a bucket), then the box, then the exclusions
                         if (j > i and sorted_cells[q, 0] == qx and sorted_cells[q, 1] == qy

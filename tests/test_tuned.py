@@ -251,9 +251,11 @@ def test_count_versions_against_the_reference(rng, n, tpb):
     assert n < 10 or want.sum() > 0
 
 
-def test_v5_spends_few_instructions_on_loading_a_partner():
+def test_v5_and_the_hash_walk_spend_few_instructions_on_loading_a_partner():
     """v5's point, checked on the PTX itself (compiled for sm_90 without a GPU, in a fresh interpreter):
-    the six loads of a tile partner share one address, where v4 wraps every signed index in 64 bits."""
+    the six loads of a tile partner share one address, where v4 wraps every signed index in 64 bits; the
+    spatial hash's walk reads each bucket entry through unsigned indices too (signed ones: 3 wraps, 34
+    instructions before the entry's first box test)."""
     from validation.ptx_inner_loop import counts_from_a_fresh_interpreter
 
     counts, _ = counts_from_a_fresh_interpreter(timeout_s=240)
@@ -261,6 +263,8 @@ def test_v5_spends_few_instructions_on_loading_a_partner():
     assert counts["v5"]["instructions"] * 2 < counts["v4"]["instructions"]
     assert counts["v5"]["wide"] <= 4 < counts["v4"]["wide"]
     assert 12 < counts["roofline_per_test"] < 30
+    walk = counts["walk"]
+    assert walk["global_loads"] >= 5 and walk["sign_wraps"] == 0 and walk["instructions"] <= 28, walk
 
 
 def test_spatial_hash_particles_with_more_hits_than_the_walk_remembers(rng):

@@ -1,4 +1,4 @@
-"""How many instructions the tiled count passes spend per partner before their first box test.
+"""How many instructions the tiled count passes (and the hash walk) spend per partner before its first box test.
 
     NUMBA_ENABLE_CUDASIM=0 python -m validation.ptx_inner_loop   (no GPU needed: it compiles PTX for sm_90)
 
@@ -8,6 +8,11 @@ comparison: the loads of the partner's box and their address arithmetic.  v4 spe
 instructions there, because Numba wraps every signed index for Python's negative indexing (a shift,
 an and and an add, all in 64 bits, per load); v5 reads the tile through unsigned indices, so the six
 loads share one address at fixed offsets.  Also prints the roofline kernel's instructions per test.
+
+The spatial hash's walk (``kernels.spatial_hash``) is counted the same way, per bucket entry: from the
+head of the loop over a bucket's entries to the entry's first box comparison.  It indexes the sorted
+arrays through unsigned indices for the same reason, so no entry pays for a sign wrap
+(``shr.s64 ..., 63``).
 
 PTX is not SASS (ptxas fuses and schedules further), but the counts show where a version's
 instructions go without a GPU, which is how v5 was written when no device machine could be had.
@@ -74,6 +79,28 @@ def before_first_test(ptx: str) -> list[str]:
     return instructions(lines[head + 1:end])
 
 
+SIGN_WRAP = re.compile(r"shr\.s64\s+%rd\d+,\s*%rd\d+,\s*63;")
+
+
+def walk_before_first_test(ptx: str) -> list[str]:
+    """The walk's instructions from the head of its loop over a bucket's entries to the entry's first box test."""
+    lines = ptx.splitlines()
+    first = next(k for k, line in enumerate(lines) if "setp.gtu.f32" in line)
+    head = max(k for k in range(first) if lines[k].startswith("$L__BB"))
+    return instructions(lines[head + 1:first])
+
+
+def walk_ptx() -> str:
+    import numba
+    from numba import cuda
+
+    from kernels import spatial_hash
+    from validation.compile_check import cases
+    sig = tuple(numba.typeof(a) for a in cases()[spatial_hash.walk_scan_emit])
+    ptx, _ = cuda.compile_ptx(spatial_hash.walk_scan_emit.py_func, sig, cc=(9, 0))
+    return ptx
+
+
 def per_test_in_roofline(ptx: str) -> float:
     """The roofline's loop: instructions per box test (its tests are six comparisons each)."""
     lines = ptx.splitlines()
@@ -120,6 +147,12 @@ def main(argv=None) -> dict:
         loads = sum("ld.shared" in i for i in pre)
         result[version] = {"kernel": name, "instructions": len(pre), "wide": wide, "shared_loads": loads}
         print(f"| {version} | `{name}` | {len(pre)} | {wide} | {loads} |")
+    walk = walk_before_first_test(walk_ptx())
+    result["walk"] = {"kernel": "walk_scan_emit", "instructions": len(walk),
+                      "wide": sum(bool(WIDE.search(i)) for i in walk), "global_loads": sum("ld.global" in i for i in walk),
+                      "sign_wraps": sum(bool(SIGN_WRAP.search(i)) for i in walk)}
+    print(f"spatial hash walk (`walk_scan_emit`): {len(walk)} instructions per bucket entry before its first box test "
+          f"({result['walk']['wide']} of them 64-bit, {result['walk']['sign_wraps']} sign wraps)")
     roof = per_test_in_roofline(ptx_of("aabb_test_peak", "kernels.roofline"))
     result["roofline_per_test"] = roof
     print(f"roofline kernel: {roof:.1f} instructions per box test (6 of them additions standing in for loads)")
