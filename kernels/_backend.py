@@ -103,25 +103,36 @@ SIMULATOR_BARRIER_SWITCH_S = 1e-4
 _BARRIER_NAMES = frozenset({"syncthreads", "syncthreads_count", "syncthreads_and", "syncthreads_or"})
 
 
-def _uses_barriers(fn, seen=None) -> bool:
-    """Whether a kernel's Python function, or a device function it calls (found by name), waits at a barrier."""
-    from numba.cuda.simulator.kernel import FakeCUDAKernel
-
-    seen = set() if seen is None else seen
-    if id(fn) in seen:
-        return False
-    seen.add(id(fn))
-    codes = [fn.__code__]
+def _codes(fn):
+    """A Python function's code object and those nested in it (comprehensions, inner functions)."""
+    codes, out = [fn.__code__], []
     while codes:
         code = codes.pop()
-        if _BARRIER_NAMES & set(code.co_names):
-            return True
+        out.append(code)
         codes.extend(c for c in code.co_consts if hasattr(c, "co_names"))
-        for name in code.co_names:
-            callee = fn.__globals__.get(name)
-            if isinstance(callee, FakeCUDAKernel) and _uses_barriers(callee.fn, seen):
-                return True
-    return False
+    return out
+
+
+def _reachable_functions(fn) -> list:
+    """A kernel's Python function and those of the device functions it calls, directly or through others
+    (found by the global names their code uses; one reached through a module attribute is not found)."""
+    from numba.cuda.simulator.kernel import FakeCUDAKernel
+
+    found, todo = {id(fn): fn}, [fn]
+    while todo:
+        f = todo.pop()
+        for code in _codes(f):
+            for name in code.co_names:
+                callee = f.__globals__.get(name)
+                if isinstance(callee, FakeCUDAKernel) and id(callee.fn) not in found:
+                    found[id(callee.fn)] = callee.fn
+                    todo.append(callee.fn)
+    return list(found.values())
+
+
+def _uses_barriers(fn) -> bool:
+    """Whether a kernel's Python function, or a device function it calls (found by name), waits at a barrier."""
+    return any(_BARRIER_NAMES & set(code.co_names) for f in _reachable_functions(fn) for code in _codes(f))
 
 
 @contextlib.contextmanager
@@ -145,7 +156,9 @@ def _patch_simulator_launch_switch_interval() -> None:
     the polling loop to give up the GIL: a convoy, which makes each device call cost milliseconds
     (``figures/PERF_NOTES.md`` has the measurements).  A launch whose threads each finish within one
     interval is never pre-empted inside the lock, so kernels without barriers run under a long one
-    (``SIMULATOR_LAUNCH_SWITCH_S``).  Kernels with barriers run under a short one
+    (``SIMULATOR_LAUNCH_SWITCH_S``).  (``_patch_simulator_device_calls_without_locks`` now keeps most
+    device calls out of the lock; the intervals stay as they were measured, and still cover the calls
+    it cannot.)  Kernels with barriers run under a short one
     (``SIMULATOR_BARRIER_SWITCH_S``): a thread released from a barrier waits for the polling loop to give
     up the GIL, and a long interval would make every barrier that slow.
     """
@@ -165,8 +178,67 @@ def _patch_simulator_launch_switch_interval() -> None:
     sim.FakeCUDAKernel.__call__ = __call__
 
 
+# ids of the module globals that the running launch has swapped to its fake ``cuda`` module for its whole length
+_SWAPPED_FOR_THE_LAUNCH: set = set()
+
+
+def _patch_simulator_device_calls_without_locks() -> None:
+    """Let a simulated device function run without taking the simulator's locks when its module is already
+    swapped to the launch's fake ``cuda`` module for the whole launch.
+
+    The simulator makes a device function defined in another module see the fake ``cuda`` module by
+    swapping that module's ``cuda`` global on entry and restoring it on exit, under a per-module lock
+    and a global one, with a reference count (``swapped_cuda_module``).  Every device call of every
+    simulated thread takes those locks four times, which is where the convoy of the patch above forms.
+    Here the launch swaps, once, the modules of every device function its kernel reaches (found by name,
+    as ``_reachable_functions`` does), and holds them swapped until it ends; a device call whose module is
+    among them calls the function directly.  One found another way (through a module attribute) still
+    takes the simulator's own path, which stays correct.
+    """
+    import contextlib as _contextlib
+
+    from numba.cuda.simulator import kernel as sim
+    from numba.cuda.simulator import kernelapi
+
+    original_call = sim.FakeCUDAKernel.__call__
+    original_push = sim._push_kernel_context
+    launching: list = []  # the kernel function being launched (one at a time: the simulator has no concurrency)
+
+    def __call__(self, *args):
+        if self._device or sim._kernel_context:
+            if id(self.fn.__globals__) in _SWAPPED_FOR_THE_LAUNCH:
+                return self.fn(*args)
+            return original_call(self, *args)
+        reach = getattr(self, "_reachable_modules", None)
+        if reach is None:
+            by_module = {id(f.__globals__): f for f in _reachable_functions(self.fn)}
+            reach = self._reachable_modules = list(by_module.values())
+        launching.append(reach)
+        try:
+            return original_call(self, *args)
+        finally:
+            launching.pop()
+
+    @_contextlib.contextmanager
+    def push_kernel_context(fake_cuda_module):
+        with original_push(fake_cuda_module), _contextlib.ExitStack() as swaps:
+            reach = launching[-1] if launching else []
+            for f in reach:
+                swaps.enter_context(kernelapi.swapped_cuda_module(f, fake_cuda_module))
+            ids = {id(f.__globals__) for f in reach}
+            _SWAPPED_FOR_THE_LAUNCH.update(ids)
+            try:
+                yield
+            finally:
+                _SWAPPED_FOR_THE_LAUNCH.difference_update(ids)
+
+    sim.FakeCUDAKernel.__call__ = __call__
+    sim._push_kernel_context = push_kernel_context
+
+
 if IS_SIMULATOR:
     _patch_simulator_shared_arrays()
+    _patch_simulator_device_calls_without_locks()
     _patch_simulator_launch_switch_interval()
 
 

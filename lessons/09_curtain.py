@@ -45,15 +45,19 @@ check(np.all(np.isfinite(cloth.x)), "the cloth stays finite")
 
 # %% [markdown]
 # ## Why a tall curtain outruns its strain limiter
-# The springs are soft for the cloth's weight: explicit integration caps the stiffness at about
-# (0.5 / dt)^2 / 6.4 = 6,250 N/m for unit masses at dt = 1/400 s, while the top spring of a 150-row curtain
-# carries 150 x 9.81 N, which would stretch it by 0.24 m, 23 rest lengths.  So the limiters hold the cloth,
-# not the springs.  A Gauss-Seidel sweep moves a correction about two rows (one colour of vertical springs,
-# then the other), so 18 sweeps a step reach 30-odd rows; below them, nothing says the cloth is hanging, and
-# it falls freely until its springs have used their allowance: 7% of 60 rows is 4.2 L, 42 mm, about 0.09 s
-# of free fall, and the catch then lands on a few springs at once.  A tether, the distance from each particle
-# to its nearest pinned one, bounds the whole column in one launch, but only if it allows no stretch along
-# its path (Kim et al. 2012 publish it at the rest distance): a tether with the limiters' 7% lets the fall
+# The springs are soft for the cloth's weight.  Explicit integration is stable while omega dt stays below
+# about 0.5, where omega = sqrt(6.4 k / m): the stiffest particle sees 6.4 k (four structural springs, four
+# half-stiff shear and four tenth-stiff bend springs).  That caps k at (0.5 / dt)^2 / 6.4 = 6,250 N/m for unit
+# masses at dt = 1/400 s, while the top spring of a 150-row curtain carries 150 x 9.81 N, which would stretch
+# it by 0.24 m, 23 rest lengths.  So the limiters hold the cloth, not the springs.  A Gauss-Seidel sweep moves
+# a correction about two rows (one colour of vertical springs, then the other), so the 18 sweeps of a step
+# (six before detection and one in each of the twelve contact rounds) reach 30-odd rows; below them, nothing
+# says the cloth is hanging, and it falls freely until its springs have used their allowance.  The limiters
+# aim at 7% (70% of the 10% limit, so that the contact rounds, which come last, leave the strain inside it);
+# in the twin's 60-row curtain below, 7% of 60 rows is 4.2 L, 42 mm, about 0.09 s of free fall, and the catch
+# then lands on a few springs at once.  A tether, the distance from each particle to its nearest pinned one,
+# bounds the whole column in one launch, but only if it allows no stretch along its path (Kim et al. 2012
+# publish it at the rest distance): a tether with the limiters' 7% lets the fall
 # happen.  The float64 twin (`validation.cloth_reference`), 4 x 60 curtain, no drive, 30 steps:
 
 # %%
@@ -74,7 +78,9 @@ check(held < 0.05 < 0.5 < fell, "tethers at the rest distance hold the curtain; 
 # 24K curtain's (1.2 m) over the same 220 steps, and a smoothstep peaks at 1.5 times its mean speed:
 # 1.5 x 0.4 x 3.9 m / 0.55 s = 4.2 m/s, dragging 1000-row columns sideways. No limiter follows that (a
 # float64 twin of such a curtain's edge reaches 23% strain while the rail closes, 64% after it stops), and
-# no real curtain is closed that fast. So the scene bounds the rail's speed instead of its duration:
+# no real curtain is closed that fast. So the scene bounds the rail's speed instead of its duration: it
+# closes over at least 220 steps (`scenes.RAIL_LEAST_STEPS`), and over more where its ends would pass
+# 0.7 m/s (`scenes.RAIL_PEAK_SPEED`), which is why the narrow curtains below take the same 220 steps:
 
 # %%
 lesson.cell("The rail's speed, not its duration, is the scene's",
@@ -124,10 +130,15 @@ lesson.show_kernel(apply_projection, checked_against="validation.cloth_reference
 lesson.cell("The step's guarantees and its cost",
             "Strain within the limit, no pair ending a step overlapping, freezes counted; the median step's time.")
 hist = cloth.history
+most_pairs = max(h["pairs"] for h in hist)
+freezes = str(sum(h["frozen"] for h in hist[10:])) if len(hist) > 10 else f"none to count (only {len(hist)} steps)"
 print(f"largest structural strain {100 * max(h['max_strain'] for h in hist):.1f}% (limit "
-      f"{100 * cloth.stretch_limit:.0f}%), fail-safe freezes after step 10: {sum(h['frozen'] for h in hist[10:])}, "
-      f"end-of-step overlaps: {sum(h['end_overlaps'] for h in hist)}, pairs per step up to "
-      f"{max(h['pairs'] for h in hist)}")
+      f"{100 * cloth.stretch_limit:.0f}%), fail-safe freezes after step 10: {freezes}, "
+      f"end-of-step overlaps: {sum(h['end_overlaps'] for h in hist)}, pairs per step up to {most_pairs}")
+if most_pairs == 0:
+    print(f"(no contact in these {len(hist)} steps: the simulator's small curtain has not folded onto itself yet, so "
+          "only the strain was tested here; tests/test_cloth.py checks the same guarantees on drapes, twists and "
+          "curtains that do touch)")
 check(max(h["max_strain"] for h in hist) <= cloth.stretch_limit, "strain stays within the limit")
 check(sum(h["end_overlaps"] for h in hist) == 0, "no pair that was apart ends a step overlapping")
 where = "simulator: CPU time, not GPU time" if kernels.IS_SIMULATOR else kernels.device_name()
@@ -139,5 +150,6 @@ lesson.show_file(lesson.args.out / "09_curtain.png")
 
 # %% [markdown]
 # What the GPU measured for the 24,000-particle curtain over 300 steps is in `figures/PERF_NOTES.md` (time
-# per step) and in `figures/curtain_*.json` with its animation; the same run at a million particles shows
-# that a step's cost grows with n, not n^2: the detection inside is the spatial hash.
+# per step) and in `figures/curtain_*.json` with its animation; the stored run predates the strain fixes
+# described above (its largest strain is over the limit), and `bash validation/run_gpu_session.sh OUT`
+# measures the 24K and the million-particle curtains with this code in one device call.

@@ -2,8 +2,9 @@
 
 What you will learn:
 * why the all-pairs passes stop being "linear time" once the GPU runs out of lanes;
-* how one cell size (the largest swept box side) makes the 27 cells around a
-  particle's cell hold every partner whose box can overlap its box;
+* how one cell size (the largest side of the ordinary boxes; the few boxes four
+  times the median side or more go on a list of their own) makes the 27 cells
+  around a particle's cell hold every partner whose box can overlap its box;
 * how a hash, one atomic increment and the stage-3 scan make a counting sort,
   and why a partner is accepted only if its own cell is the cell being visited;
 * that the result is the same set as the paper's passes, and what it costs.
@@ -12,13 +13,22 @@ What you will learn:
 # %% [markdown]
 # Napkin math.  The balanced count does n(n-1)/2 box tests: 2.9e8 at 24K particles,
 # 5e11 at a million.  Even at 1e12 tests per second that is half a second a frame at
-# a million.  A cloth particle only meets particles within one box side of it, so
+# a million.  Why it looked linear in the paper: each of n threads does (n - 1) / 2
+# tests, and while every thread has a lane of its own (an H100 holds 132 x 2048 =
+# 270K resident threads) they run side by side, so the frame takes one thread's
+# time, which grows as n.  Past that, threads queue for lanes and the time grows as
+# n^2 / lanes.  A cloth particle only meets particles within one box side of it, so
 # sort the particles into cells of that side: a particle's partners are then in the
 # 27 cells around its own, a few dozen tests instead of n / 2.
 #
 # Why 27 cells suffice: boxes i and j overlap only if their centres are at most
 # (w_i + w_j) / 2 <= h apart on every axis (w = box side, h = the largest side), so
-# floor(c / h) differs by at most one per axis.
+# floor(c / h) differs by at most one per axis.  The kernel takes h as the largest
+# side of the *ordinary* boxes: one particle that moved far would otherwise make
+# every cell as large as its box.  A box at least four times the median side (two
+# power-of-two bins above it) is *big*; big boxes go on a list that every particle
+# tests directly, and h gets a 1e-6 margin so that rounding cannot push a pair two
+# cells apart.
 
 # %%
 import numpy as np
@@ -43,15 +53,59 @@ print(f"hash table: {bucket_table_size(n)} buckets for {n} particles (a power of
 
 # %%
 lesson.cell("The cell size and the cells",
-            "h = the largest box side; how many particles share a cell and its 26 neighbours.")
+            "h = the largest side of the ordinary boxes; how many particles share a cell and its 26 neighbours.")
 lo, hi = res.buffers["lo"], res.buffers["hi"]
 h = (hi - lo).max()
-cells = np.floor(0.5 * (lo + hi - 2 * res.buffers["origin"]) / h).astype(int)
-occupied, per_cell = np.unique(cells, axis=0, return_counts=True)
-print(f"cell size h = largest box side = {h:.4g} (= 2R + the largest motion); "
-      f"{len(occupied)} occupied cells, {per_cell.mean():.2f} particles per occupied cell, max {per_cell.max()}")
-neighbours = np.array([per_cell[np.all(np.abs(occupied - c) <= 1, axis=1)].sum() for c in occupied[:200]])
-print(f"particles in the 27 cells around a cell: median {np.median(neighbours):.0f} (all-pairs: {n // 2} partners)")
+print(f"the kernel's cell size {res.buffers['cell_size']:.6g}, big boxes {res.buffers['big']}; numpy: largest box side "
+      f"{h:.6g} (= 2R + the largest motion; every box of this sheet is ordinary)")
+check(res.buffers["big"] == 0 and abs(res.buffers["cell_size"] / h - 1) < 1e-5,
+      "with no big box, h is the largest box side (and its 1e-6 margin)")
+
+
+def cell_census(lo, hi, h):
+    cells = np.floor(0.5 * (lo + hi) / h).astype(np.int64)
+    occupied, per_cell = np.unique(cells, axis=0, return_counts=True)
+    near = np.array([per_cell[np.all(np.abs(occupied - c) <= 1, axis=1)].sum() for c in occupied[:200]])
+    return cells, occupied, per_cell, near
+
+
+# the census at this lesson's n, and on a 2,000-particle sheet (numpy only), where the saving shows
+for size in sorted({n, max(n, 2000)}):
+    b0, b1, _, _ = sheet_of(size)
+    blo, bhi = ref.swept_sphere_bounds(b0, b1, radius)
+    _, occupied, per_cell, near = cell_census(blo, bhi, (bhi - blo).max())
+    print(f"n = {len(b0):5d}: {len(occupied)} occupied cells, {per_cell.mean():.2f} particles per occupied cell, "
+          f"max {per_cell.max()}; the 27 cells around a cell hold a median {np.median(near):.0f} particles "
+          f"(all-pairs: {len(b0) // 2} partners a thread)")
+
+# %% [markdown]
+# The counting sort.  A cell (cx, cy, cz) is hashed into one of T buckets, T a power of two
+# about n (``bucket_of``: three large primes, xor, and a mask).  One atomic increment per
+# particle counts its bucket and hands the particle its rank inside it; the stage-3 scan
+# turns the counts into bucket starts; particle i then goes to slot start[bucket] + rank.
+# That sorts the particles by bucket in O(n) with no comparisons.  Two different cells
+# can land in the same bucket, and a particle's 27 cells can even hash to one bucket
+# twice, so the walk accepts a partner only if the partner's own cell is the cell it is
+# visiting: otherwise that bucket's entries would be counted once per visit.
+
+# %%
+lesson.cell("The counting sort, by hand",
+            "Bucket counts, their scan and the scatter in numpy; buckets that two cells share.")
+cells, _, _, _ = cell_census(lo - res.buffers["origin"], hi - res.buffers["origin"], res.buffers["cell_size"])
+T = bucket_table_size(n)
+bucket = bucket_of.py_func(cells[:, 0], cells[:, 1], cells[:, 2], T - 1).astype(np.int64)
+count = np.bincount(bucket, minlength=T)
+start = np.concatenate([[0], np.cumsum(count)])  # the exclusive scan, T + 1 entries
+rank = np.zeros(n, np.int64)
+seen = np.zeros(T, np.int64)
+for i in range(n):  # what the atomic increment does, in thread order
+    rank[i], seen[bucket[i]] = seen[bucket[i]], seen[bucket[i]] + 1
+sorted_id = np.empty(n, np.int64)
+sorted_id[start[bucket] + rank] = np.arange(n)
+check(np.array_equal(sorted_id, np.argsort(bucket, kind="stable")), "the counting sort orders particles by bucket")
+distinct = np.array([len(np.unique(cells[bucket == b], axis=0)) for b in np.flatnonzero(count)])
+print(f"{T} buckets, {np.count_nonzero(count)} used, {np.sum(distinct > 1)} of them shared by two or more cells; "
+      f"first buckets' counts {count[:8].tolist()} -> starts {start[:9].tolist()}")
 
 # %%
 lesson.cell("Correctness: the same set as the paper's passes, and the float64 reference",
@@ -95,8 +149,10 @@ lesson.save(fig, "10_spatial_hash.png")
 # On a GPU the all-pairs line bends towards slope 2 once every lane is busy (between
 # 24K and 48K particles on an H200), while the grid stays near slope 1: its work per
 # particle is the occupancy of 27 cells, a constant for cloth.  In the simulator the
-# lines measure Python, not a GPU: there the grid is *slower* at these tiny sizes,
-# because its extra launches (cell size, hashing, the bucket scan, the scatter) cost
-# more than the few all-pairs tests they save.  The same is true on a GPU for small n:
-# launch overhead, not arithmetic, is what the grid pays.  `python -m validation.bench`
-# measures both against CuPy and Warp from 4K to a million particles.
+# lines measure Python, not a GPU: there the grid is usually *slower* at these tiny
+# sizes, because its extra launches (cell size, hashing, the bucket scan, the scatter)
+# cost more than the few all-pairs tests they save (three runs each, on a CPU that may
+# be busy: the order can flip).  The same is true on a GPU for small n: launch overhead,
+# not arithmetic, is what the grid pays.  `python -m validation.bench` measures both
+# against CuPy and Warp at 24K, 96K and a million particles by default (`--sizes` picks
+# others).

@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 from numba import cuda
 
-from kernels import count, scan
+from kernels import count, scan, spatial_hash
+from kernels.spatial_hash import box_meets
 from kernels._backend import IS_SIMULATOR, SIMULATOR_BARRIER_SWITCH_S, SIMULATOR_LAUNCH_SWITCH_S, _uses_barriers
 
 pytestmark = pytest.mark.skipif(not IS_SIMULATOR, reason="fixes to the CUDA simulator only")
@@ -68,3 +69,69 @@ def test_the_interval_is_restored_when_a_kernel_raises():
     with pytest.raises(IndexError):
         _reads_the_switch_interval[1, 4](np.zeros(0))
     assert sys.getswitchinterval() == before
+
+
+@cuda.jit
+def _calls_another_module(out, calls):
+    i = cuda.grid(1)
+    if i < out.shape[0]:
+        hits = 0
+        for k in range(calls):
+            if box_meets(0.0, 0.0, 0.0, 1.0, 1.0, 1.0, 0.5, 0.5, 0.5 + k, 2.0, 2.0, 2.0 + k):
+                hits += 1
+        out[i] = hits + 1000 * i
+
+
+@cuda.jit
+def _calls_another_module_through_its_attribute(out):
+    i = cuda.grid(1)
+    if i < out.shape[0]:
+        out[i] = spatial_hash.bucket_of(i, 2, 3, 7)  # bucket_of is not a global of this module
+
+
+def _counting_swaps(monkeypatch):
+    from numba.cuda.simulator import kernel as sim
+
+    calls = []
+    original = sim.swapped_cuda_module
+
+    def counting(fn, fake):
+        calls.append(fn.__name__)
+        return original(fn, fake)
+
+    monkeypatch.setattr(sim, "swapped_cuda_module", counting)
+    return calls
+
+
+def test_device_calls_inside_a_launch_take_no_lock(monkeypatch):
+    """The launch swaps the modules its device functions live in once; their calls (here 37 threads x 6) then
+    skip the simulator's locked swap, which the simulator's own path takes on every call."""
+    calls = _counting_swaps(monkeypatch)
+    out = np.zeros(37, np.int64)
+    _calls_another_module[2, 32](out, 6)
+    np.testing.assert_array_equal(out, 1 + 1000 * np.arange(37))  # only k = 0 meets
+    assert len(calls) <= 2, calls  # the launch's own swap of the kernel's module, not one per device call
+    assert spatial_hash.cuda is cuda  # the real module is back after the launch
+
+
+def test_a_device_function_found_another_way_still_runs(monkeypatch):
+    calls = _counting_swaps(monkeypatch)
+    out = np.zeros(5, np.int64)
+    _calls_another_module_through_its_attribute[1, 8](out)
+    np.testing.assert_array_equal(out, [spatial_hash.bucket_of.py_func(i, 2, 3, 7) for i in range(5)])
+    assert calls.count("bucket_of") == 5  # the simulator's own (locked) path, one per call
+    assert spatial_hash.cuda is cuda
+
+
+@cuda.jit
+def _writes_past_the_end(out):
+    out[cuda.grid(1) + out.shape[0]] = box_meets(0.0, 0.0, 0.0, 1.0, 1.0, 1.0, 0.5, 0.5, 0.5, 2.0, 2.0, 2.0)
+
+
+def test_the_modules_are_restored_when_a_kernel_raises():
+    with pytest.raises(IndexError):
+        _writes_past_the_end[1, 4](np.zeros(3, np.int64))
+    assert spatial_hash.cuda is cuda
+    out = np.zeros(37, np.int64)
+    _calls_another_module[2, 32](out, 2)  # and the next launch runs as before
+    np.testing.assert_array_equal(out, 1 + 1000 * np.arange(37))

@@ -385,7 +385,7 @@ def main(argv=None):
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sizes", default=None, type=cli.as_text(cli.int_list(minimum=4)),
-                    help="comma-separated particle counts, each at least 4 (default: 4K..1M on a GPU)")
+                    help="comma-separated particle counts, each at least 4 (default: 24K, 96K and 1M on a GPU)")
     ap.add_argument("--repeats", type=cli.positive_int, default=None,
                     help="timed runs per method (default 20; 1 in the simulator)")
     ap.add_argument("--peers", default=",".join(p for p in PEERS if p != "fcl"),
