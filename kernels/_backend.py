@@ -225,7 +225,9 @@ def _patch_simulator_device_calls_without_locks() -> None:
             reach = launching[-1] if launching else []
             for f in reach:
                 swaps.enter_context(kernelapi.swapped_cuda_module(f, fake_cuda_module))
-            ids = {id(f.__globals__) for f in reach}
+            # only modules that now hold this launch's fake module (one still swapped by a thread left over from
+            # a launch that raised keeps that launch's: its calls take the simulator's own path)
+            ids = {id(f.__globals__) for f in reach if any(v is fake_cuda_module for v in f.__globals__.values())}
             _SWAPPED_FOR_THE_LAUNCH.update(ids)
             try:
                 yield

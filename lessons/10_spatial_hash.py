@@ -2,8 +2,8 @@
 
 What you will learn:
 * why the all-pairs passes stop being "linear time" once the GPU runs out of lanes;
-* how one cell size (the largest side of the ordinary boxes; the few boxes four
-  times the median side or more go on a list of their own) makes the 27 cells
+* how one cell size (the largest side of the ordinary boxes; the few boxes far
+  larger than the median go on a list of their own) makes the 27 cells
   around a particle's cell hold every partner whose box can overlap its box;
 * how a hash, one atomic increment and the stage-3 scan make a counting sort,
   and why a partner is accepted only if its own cell is the cell being visited;
@@ -14,10 +14,14 @@ What you will learn:
 # Napkin math.  The balanced count does n(n-1)/2 box tests: 2.9e8 at 24K particles,
 # 5e11 at a million.  Even at 1e12 tests per second that is half a second a frame at
 # a million.  Why it looked linear in the paper: each of n threads does (n - 1) / 2
-# tests, and while every thread has a lane of its own (an H100 holds 132 x 2048 =
-# 270K resident threads) they run side by side, so the frame takes one thread's
-# time, which grows as n.  Past that, threads queue for lanes and the time grows as
-# n^2 / lanes.  A cloth particle only meets particles within one box side of it, so
+# tests, and while every thread has a lane of its own they run side by side, so the
+# frame takes one thread's time, which grows as n.  Past that, threads queue for
+# lanes and the time grows as n^2 / lanes.  An H100 or H200 has 132 x 128 = 17K
+# FP32 lanes (it keeps up to 270K threads resident, but those hide latency; they do
+# not add lanes).  The all-pairs line below bends a little above that, between 24K
+# and 48K particles on an H200: a few threads a lane still hide each other's waits.
+#
+# A cloth particle only meets particles within one box side of it, so
 # sort the particles into cells of that side: a particle's partners are then in the
 # 27 cells around its own, a few dozen tests instead of n / 2.
 #
@@ -25,10 +29,11 @@ What you will learn:
 # (w_i + w_j) / 2 <= h apart on every axis (w = box side, h = the largest side), so
 # floor(c / h) differs by at most one per axis.  The kernel takes h as the largest
 # side of the *ordinary* boxes: one particle that moved far would otherwise make
-# every cell as large as its box.  A box at least four times the median side (two
-# power-of-two bins above it) is *big*; big boxes go on a list that every particle
-# tests directly, and h gets a 1e-6 margin so that rounding cannot push a pair two
-# cells apart.
+# every cell as large as its box.  The kernel sorts the box sides into power-of-two
+# bins; a box whose bin lies more than two bins above the median's (so at least four
+# times the median side) is *big*.  Big boxes go on a list that every particle tests
+# directly, and h gets a 1e-6 margin so that rounding cannot push a pair two cells
+# apart.
 
 # %%
 import numpy as np
@@ -98,7 +103,7 @@ count = np.bincount(bucket, minlength=T)
 start = np.concatenate([[0], np.cumsum(count)])  # the exclusive scan, T + 1 entries
 rank = np.zeros(n, np.int64)
 seen = np.zeros(T, np.int64)
-for i in range(n):  # what the atomic increment does, in thread order
+for i in range(n):  # what the atomic increment does; here in index order, on a GPU in whatever order threads arrive
     rank[i], seen[bucket[i]] = seen[bucket[i]], seen[bucket[i]] + 1
 sorted_id = np.empty(n, np.int64)
 sorted_id[start[bucket] + rank] = np.arange(n)

@@ -7,8 +7,9 @@ import pytest
 from numba import cuda
 
 from kernels import count, scan, spatial_hash
-from kernels.spatial_hash import box_meets
-from kernels._backend import IS_SIMULATOR, SIMULATOR_BARRIER_SWITCH_S, SIMULATOR_LAUNCH_SWITCH_S, _uses_barriers
+from kernels.spatial_hash import block_maximum, box_meets
+from kernels._backend import (_SWAPPED_FOR_THE_LAUNCH, IS_SIMULATOR, SIMULATOR_BARRIER_SWITCH_S,
+                              SIMULATOR_LAUNCH_SWITCH_S, _uses_barriers)
 
 pytestmark = pytest.mark.skipif(not IS_SIMULATOR, reason="fixes to the CUDA simulator only")
 
@@ -83,6 +84,17 @@ def _calls_another_module(out, calls):
 
 
 @cuda.jit
+def _block_maxima(a, out):
+    # block_maximum (kernels.spatial_hash) reads cuda.blockDim and waits at barriers: it needs its module to
+    # see the launch's fake cuda module, not the real one
+    shared = cuda.shared.array(32, np.float64)
+    i = cuda.grid(1)
+    top = block_maximum(shared, cuda.threadIdx.x, a[i] if i < a.shape[0] else -1.0)
+    if cuda.threadIdx.x == 0:
+        out[cuda.blockIdx.x] = top
+
+
+@cuda.jit
 def _calls_another_module_through_its_attribute(out):
     i = cuda.grid(1)
     if i < out.shape[0]:
@@ -110,8 +122,18 @@ def test_device_calls_inside_a_launch_take_no_lock(monkeypatch):
     out = np.zeros(37, np.int64)
     _calls_another_module[2, 32](out, 6)
     np.testing.assert_array_equal(out, 1 + 1000 * np.arange(37))  # only k = 0 meets
-    assert len(calls) <= 2, calls  # the launch's own swap of the kernel's module, not one per device call
-    assert spatial_hash.cuda is cuda  # the real module is back after the launch
+    assert calls == ["_calls_another_module"]  # the launch's own swap of the kernel's module, none per device call
+    assert spatial_hash.cuda is cuda and not _SWAPPED_FOR_THE_LAUNCH  # the real module is back after the launch
+
+
+def test_a_device_function_in_another_module_sees_the_launch(monkeypatch, rng):
+    calls = _counting_swaps(monkeypatch)
+    a = rng.random(75)
+    out = np.zeros(3)
+    _block_maxima[3, 32](a, out)
+    np.testing.assert_array_equal(out, [a[:32].max(), a[32:64].max(), a[64:].max()])
+    assert calls == ["_block_maxima"]
+    assert spatial_hash.cuda is cuda and not _SWAPPED_FOR_THE_LAUNCH
 
 
 def test_a_device_function_found_another_way_still_runs(monkeypatch):
@@ -120,7 +142,7 @@ def test_a_device_function_found_another_way_still_runs(monkeypatch):
     _calls_another_module_through_its_attribute[1, 8](out)
     np.testing.assert_array_equal(out, [spatial_hash.bucket_of.py_func(i, 2, 3, 7) for i in range(5)])
     assert calls.count("bucket_of") == 5  # the simulator's own (locked) path, one per call
-    assert spatial_hash.cuda is cuda
+    assert spatial_hash.cuda is cuda and not _SWAPPED_FOR_THE_LAUNCH
 
 
 @cuda.jit
@@ -131,7 +153,7 @@ def _writes_past_the_end(out):
 def test_the_modules_are_restored_when_a_kernel_raises():
     with pytest.raises(IndexError):
         _writes_past_the_end[1, 4](np.zeros(3, np.int64))
-    assert spatial_hash.cuda is cuda
+    assert spatial_hash.cuda is cuda and not _SWAPPED_FOR_THE_LAUNCH
     out = np.zeros(37, np.int64)
     _calls_another_module[2, 32](out, 2)  # and the next launch runs as before
     np.testing.assert_array_equal(out, 1 + 1000 * np.arange(37))
