@@ -75,7 +75,11 @@ def test_ground_truth_finds_a_vertex_through_a_face():
 
 
 def test_ground_truth_against_fcl_translating_triangles(rng):
-    agree, hits = 0, 0
+    """Ground truth and FCL's polynomial solver agree on translating triangles to 1e-6 in time.  FCL is
+    occasionally early (seed 3328967790: 0.18999 against 0.19012, the triangles still 1.6e-4 apart at FCL's
+    time); where the times differ, the triangles' distance decides, and it must side with the ground truth:
+    touching at its time, apart at FCL's."""
+    hits, fcl_wrong = 0, 0
     for _ in range(40):
         a0, b0 = rng.random((3, 3)), rng.random((3, 3)) + [1.2, 0, 0]
         da = rng.normal(0, 0.3, 3)
@@ -85,9 +89,33 @@ def test_ground_truth_against_fcl_translating_triangles(rng):
         assert h_fcl == h_gt
         if h_gt:
             hits += 1
-            assert t_fcl == pytest.approx(t_gt, abs=1e-6)
-        agree += 1
+            if t_fcl != pytest.approx(t_gt, abs=1e-6):
+                apart = [gt.fcl_triangle_distance(a0 + t * da, b0 + t * db) for t in (t_gt, t_fcl)]
+                assert apart[0] < 1e-6 < apart[1], (t_gt, t_fcl, apart)
+                fcl_wrong += 1
     assert 0 < hits < 40
+    assert fcl_wrong <= 2  # rare, or the comparison says little
+
+
+def test_the_fcl_arbiter_rejects_a_wrong_time():
+    """The seed above: the arbiter sides with the ground truth here, and would reject a ground truth that
+    reported FCL's time, or one 1e-3 early.  (A late one fails the second condition wherever FCL is right: the
+    triangles touch at FCL's time.)"""
+    a0 = np.array([[0.9260941487482904, 0.7489729064591847, 0.31183061654428723],
+                   [0.3224049943145011, 0.3379894280154714, 0.5591715788865896],
+                   [0.4428240121815129, 0.683962113285042, 0.6993101651231721]])
+    b0 = np.array([[1.3668533790927895, 0.6880548269573282, 0.3406605245279499],
+                   [1.5897698235011926, 0.7202892447327367, 0.4622899725752917],
+                   [1.48451389735095, 0.8333001091823512, 0.15598944140430326]])
+    da = np.array([0.4204358033874404, 0.04814695741118293, -0.2793250991425729])
+    db = np.array([-1.9448295835335578, 0.31186568955280025, -0.35817045773917494])
+    h_fcl, t_fcl = gt.fcl_translating_triangles(a0, a0 + da, b0, b0 + db)
+    h_gt, t_gt = gt.triangle_pair_truth(a0, a0 + da, b0, b0 + db)
+    assert h_fcl and h_gt and t_fcl < t_gt - 1e-5
+    assert gt.fcl_triangle_distance(a0 + t_gt * da, b0 + t_gt * db) < 1e-6  # the truth touches
+    assert gt.fcl_triangle_distance(a0 + t_fcl * da, b0 + t_fcl * db) > 1e-6  # FCL's time does not
+    early = t_gt - 1e-3  # a ground truth early by 1e-3 would fail the first condition (apart at its time)
+    assert gt.fcl_triangle_distance(a0 + early * da, b0 + early * db) > 1e-6
 
 
 @pytest.mark.skipif(not FUNNEL.exists(), reason="validation/data/cloth-funnel not present")

@@ -231,6 +231,23 @@ def fcl_translating_triangles(tri_a0, tri_a1, tri_b0, tri_b1):
     return bool(res.is_collide), float(res.time_of_contact)
 
 
+def fcl_triangle_distance(tri_a, tri_b) -> float:
+    """The distance between two triangles, from FCL (GJK on one-triangle BVH models): an arbiter where FCL's
+    time of contact and the ground truth's disagree."""
+    import fcl
+
+    def obj(tri):
+        m = fcl.BVHModel()
+        m.beginModel(3, 1)
+        m.addSubModel(np.asarray(tri, np.float64), np.array([[0, 1, 2]]))
+        m.endModel()
+        return fcl.CollisionObject(m, fcl.Transform())
+
+    res = fcl.DistanceResult()
+    fcl.distance(obj(tri_a), obj(tri_b), fcl.DistanceRequest(), res)
+    return float(res.min_distance)
+
+
 def triangle_pair_truth(tri_a0, tri_a1, tri_b0, tri_b1, tolerance: float = EXACT_TOLERANCE):
     """(hit, earliest toi) over the 6 vertex-face and 9 edge-edge tests of two separate triangles."""
     A0, A1, B0, B1 = (np.asarray(t, np.float64) for t in (tri_a0, tri_a1, tri_b0, tri_b1))
