@@ -75,10 +75,12 @@ def test_ground_truth_finds_a_vertex_through_a_face():
 
 
 def test_ground_truth_against_fcl_translating_triangles(rng):
-    """Ground truth and FCL's polynomial solver agree on translating triangles to 1e-6 in time.  FCL is
-    occasionally early (seed 3328967790: 0.18999 against 0.19012, the triangles still 1.6e-4 apart at FCL's
-    time); where the times differ, the triangles' distance decides, and it must side with the ground truth:
-    touching at its time, apart at FCL's."""
+    """Ground truth and FCL's polynomial solver agree on translating triangles, to 1e-6 in time.  FCL is
+    sometimes wrong: in 60,000 pairs drawn like these it reported 6 hits for triangles that never touch
+    (3.5e-6 to 0.14 apart at their closest) and 3 of its 17,084 hits early by up to 2.1e-4 (seed 3328967790
+    drew one: 0.18999 against 0.19012, the triangles still 1.6e-4 apart at FCL's time).  Where the two
+    disagree, the triangles' distance decides, and it must side with the ground truth: touching at the
+    ground truth's time, apart at FCL's."""
     hits, fcl_wrong = 0, 0
     for _ in range(40):
         a0, b0 = rng.random((3, 3)), rng.random((3, 3)) + [1.2, 0, 0]
@@ -86,13 +88,15 @@ def test_ground_truth_against_fcl_translating_triangles(rng):
         db = np.array([-rng.uniform(0.3, 2.5), *rng.normal(0, 0.3, 2)])  # b heads towards a: hits and misses
         h_fcl, t_fcl = gt.fcl_translating_triangles(a0, a0 + da, b0, b0 + db)
         h_gt, t_gt = gt.triangle_pair_truth(a0, a0 + da, b0, b0 + db)
-        assert h_fcl == h_gt
+        hits += h_gt
+        if h_fcl == h_gt and (not h_gt or t_fcl == pytest.approx(t_gt, abs=1e-6)):
+            continue
+        apart = lambda t: gt.fcl_triangle_distance(a0 + t * da, b0 + t * db)  # noqa: E731
         if h_gt:
-            hits += 1
-            if t_fcl != pytest.approx(t_gt, abs=1e-6):
-                apart = [gt.fcl_triangle_distance(a0 + t * da, b0 + t * db) for t in (t_gt, t_fcl)]
-                assert apart[0] < 1e-6 < apart[1], (t_gt, t_fcl, apart)
-                fcl_wrong += 1
+            assert apart(t_gt) < 1e-6, ("the ground truth's time does not touch", t_gt, t_fcl)
+        if h_fcl:
+            assert apart(t_fcl) > 1e-6, ("FCL's time touches: the ground truth missed it or is late", t_gt, t_fcl)
+        fcl_wrong += 1
     assert 0 < hits < 40
     assert fcl_wrong <= 2  # rare, or the comparison says little
 

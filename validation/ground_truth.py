@@ -205,7 +205,9 @@ def check_funnel_queries(root, kind: str, tolerance: float = EXACT_TOLERANCE):
 # --- FCL on rigidly translating triangles ------------------------------------------------------------
 
 def fcl_translating_triangles(tri_a0, tri_a1, tri_b0, tri_b1):
-    """(hit, toi) from FCL for two triangles that only translate (FCL's one exact triangle case).
+    """(hit, toi) from FCL for two triangles that only translate: the one triangle case FCL handles, right to
+    1e-6 in time as a rule, but not always (in 60,000 random pairs: 6 hits that never touch, 3 times early by up
+    to 2e-4; ``tests/test_triangles.py`` arbitrates by distance).
 
     Each query builds fresh one-triangle BVH models: FCL's polynomial solver
     moves the model's vertices in place (see shared/REFERENCES.md).
