@@ -132,7 +132,11 @@ def _reachable_functions(fn) -> list:
 
 def _uses_barriers(fn) -> bool:
     """Whether a kernel's Python function, or a device function it calls (found by name), waits at a barrier."""
-    return any(_BARRIER_NAMES & set(code.co_names) for f in _reachable_functions(fn) for code in _codes(f))
+    return _any_barrier(_reachable_functions(fn))
+
+
+def _any_barrier(functions) -> bool:
+    return any(_BARRIER_NAMES & set(code.co_names) for f in functions for code in _codes(f))
 
 
 @contextlib.contextmanager
@@ -146,63 +150,39 @@ def _switch_interval(seconds: float):
         sys.setswitchinterval(old)
 
 
-def _patch_simulator_launch_switch_interval() -> None:
-    """Launch each kernel in the simulator under the GIL switch interval that suits it.
-
-    numba-cuda 0.30.4's simulator wraps every device-function call in a per-module lock
-    (``swapped_cuda_module``), and its scheduler polls the block's threads in a loop that holds the GIL.
-    A thread pre-empted inside that lock (CPython pre-empts every 5 ms by default) blocks every other
-    thread of the block on it, and each hand-over of the lock then waits about one switch interval for
-    the polling loop to give up the GIL: a convoy, which makes each device call cost milliseconds
-    (``figures/PERF_NOTES.md`` has the measurements).  A launch whose threads each finish within one
-    interval is never pre-empted inside the lock, so kernels without barriers run under a long one
-    (``SIMULATOR_LAUNCH_SWITCH_S``).  (``_patch_simulator_device_calls_without_locks`` now keeps most
-    device calls out of the lock; the intervals stay as they were measured, and still cover the calls
-    it cannot.)  Kernels with barriers run under a short one
-    (``SIMULATOR_BARRIER_SWITCH_S``): a thread released from a barrier waits for the polling loop to give
-    up the GIL, and a long interval would make every barrier that slow.
-    """
-    from numba.cuda.simulator import kernel as sim
-
-    original = sim.FakeCUDAKernel.__call__
-
-    def __call__(self, *args):
-        if self._device or sim._kernel_context:
-            return original(self, *args)
-        barriers = getattr(self, "_uses_barriers", None)
-        if barriers is None:
-            barriers = self._uses_barriers = _uses_barriers(self.fn)
-        with _switch_interval(SIMULATOR_BARRIER_SWITCH_S if barriers else SIMULATOR_LAUNCH_SWITCH_S):
-            return original(self, *args)
-
-    sim.FakeCUDAKernel.__call__ = __call__
-
-
 # ids of the module globals that the running launch has swapped to its fake ``cuda`` module for its whole length
 _SWAPPED_FOR_THE_LAUNCH: set = set()
 
 
-def _patch_simulator_device_calls_without_locks() -> None:
-    """Let a simulated device function run without taking the simulator's locks when its module is already
-    swapped to the launch's fake ``cuda`` module for the whole launch.
+def _patch_simulator_launches() -> None:
+    """Launch each simulated kernel under the GIL switch interval that suits it, with the modules of its
+    device functions swapped to the launch's fake ``cuda`` module once, for the whole launch.
 
-    The simulator makes a device function defined in another module see the fake ``cuda`` module by
-    swapping that module's ``cuda`` global on entry and restoring it on exit, under a per-module lock
-    and a global one, with a reference count (``swapped_cuda_module``).  Every device call of every
-    simulated thread takes those locks four times, which is where the convoy of the patch above forms.
-    Here the launch swaps, once, the modules of every device function its kernel reaches (found by name,
-    as ``_reachable_functions`` does), and holds them swapped until it ends; a device call whose module is
-    among them calls the function directly.  One found another way (through a module attribute) still
-    takes the simulator's own path, which stays correct.
+    numba-cuda 0.30.4's simulator makes a device function defined in another module see the fake ``cuda``
+    module by swapping that module's ``cuda`` global on entry and restoring it on exit, under a per-module
+    lock and a global one, with a reference count (``swapped_cuda_module``): four lock acquisitions per
+    device call of every simulated thread.  Its scheduler polls the block's threads in a loop that holds
+    the GIL.  A thread pre-empted inside a lock (CPython pre-empts every 5 ms by default) blocks every
+    other thread on it, and each hand-over then waits about one switch interval for the polling loop to
+    give up the GIL: a convoy, which makes each device call cost milliseconds (``figures/PERF_NOTES.md``
+    has the measurements).  So:
+
+    * the launch swaps, once, the module of every device function its kernel reaches by name
+      (``_reachable_functions``) and holds them swapped until it ends; a device call into one of them
+      calls the function directly.  One found another way (through a module attribute) still takes the
+      simulator's own path, which stays correct;
+    * kernels without barriers run under a long interval (``SIMULATOR_LAUNCH_SWITCH_S``), so that a call
+      that still takes the locks is not pre-empted inside them; kernels with barriers run under a short one
+      (``SIMULATOR_BARRIER_SWITCH_S``): a thread released from a barrier waits for the polling loop to give
+      up the GIL, and a long interval would make every barrier that slow.  The intervals were measured
+      before the swap-once change and are kept as measured.
     """
-    import contextlib as _contextlib
-
     from numba.cuda.simulator import kernel as sim
     from numba.cuda.simulator import kernelapi
 
     original_call = sim.FakeCUDAKernel.__call__
     original_push = sim._push_kernel_context
-    launching: list = []  # the kernel function being launched (one at a time: the simulator has no concurrency)
+    launching: list = []  # the running launch's modules, one function each (the simulator runs one launch at a time)
 
     def __call__(self, *args):
         if self._device or sim._kernel_context:
@@ -211,17 +191,19 @@ def _patch_simulator_device_calls_without_locks() -> None:
             return original_call(self, *args)
         reach = getattr(self, "_reachable_modules", None)
         if reach is None:
-            by_module = {id(f.__globals__): f for f in _reachable_functions(self.fn)}
-            reach = self._reachable_modules = list(by_module.values())
+            functions = _reachable_functions(self.fn)
+            self._uses_barriers = _any_barrier(functions)
+            reach = self._reachable_modules = list({id(f.__globals__): f for f in functions}.values())
         launching.append(reach)
         try:
-            return original_call(self, *args)
+            with _switch_interval(SIMULATOR_BARRIER_SWITCH_S if self._uses_barriers else SIMULATOR_LAUNCH_SWITCH_S):
+                return original_call(self, *args)
         finally:
             launching.pop()
 
-    @_contextlib.contextmanager
+    @contextlib.contextmanager
     def push_kernel_context(fake_cuda_module):
-        with original_push(fake_cuda_module), _contextlib.ExitStack() as swaps:
+        with original_push(fake_cuda_module), contextlib.ExitStack() as swaps:
             reach = launching[-1] if launching else []
             for f in reach:
                 swaps.enter_context(kernelapi.swapped_cuda_module(f, fake_cuda_module))
@@ -240,8 +222,7 @@ def _patch_simulator_device_calls_without_locks() -> None:
 
 if IS_SIMULATOR:
     _patch_simulator_shared_arrays()
-    _patch_simulator_device_calls_without_locks()
-    _patch_simulator_launch_switch_interval()
+    _patch_simulator_launches()
 
 
 def device_name() -> str:

@@ -51,13 +51,14 @@ tests, the same for every thread (a balanced pass of its own).  The threshold
 is relative to the median, so at most half the boxes can ever be big.
 
 Napkin math: a frame reads and writes about n x 150 bytes in its O(n) stages
-(150 MB at a million: about 50 us at 3 TB/s) and does about 27 n cell lookups.  The walk is the costly part: each lookup is a dependent load
-(bucket start, then the entries), so a walk is latency-bound, which is why it
-runs once (its hits remembered for the emit) rather than once to count and once
-to write, reads sorted boxes from consecutive memory through unsigned indices
-(a signed one costs three 64-bit instructions per load for Python's negative
-indexing), and keeps a particle's own box and excluded partners in registers.  Six launches a frame, captured as one
-CUDA graph by ``kernels.frame_graph``.
+(150 MB at a million: about 50 us at 3 TB/s) and does about 27 n cell lookups.
+The walk is the costly part: each lookup is a dependent load (bucket start,
+then the entries), so a walk is latency-bound, which is why it runs once (its
+hits remembered for the emit) rather than once to count and once to write,
+reads sorted boxes from consecutive memory through unsigned indices (a signed
+one costs three 64-bit instructions per load for Python's negative indexing),
+and keeps a particle's own box and excluded partners in registers. Six launches
+a frame, captured as one CUDA graph by ``kernels.frame_graph``.
 """
 
 from __future__ import annotations

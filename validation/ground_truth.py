@@ -204,6 +204,17 @@ def check_funnel_queries(root, kind: str, tolerance: float = EXACT_TOLERANCE):
 
 # --- FCL on rigidly translating triangles ------------------------------------------------------------
 
+def _one_triangle_object(tri):
+    """A fresh FCL object of one triangle (a one-triangle BVH model at the identity transform)."""
+    import fcl
+
+    m = fcl.BVHModel()
+    m.beginModel(3, 1)
+    m.addSubModel(np.asarray(tri, np.float64), np.array([[0, 1, 2]]))
+    m.endModel()
+    return fcl.CollisionObject(m, fcl.Transform())
+
+
 def fcl_translating_triangles(tri_a0, tri_a1, tri_b0, tri_b1):
     """(hit, toi) from FCL for two triangles that only translate: the one triangle case FCL handles, right to
     1e-6 in time as a rule, but not always (in 60,000 random pairs: 6 hits that never touch, 3 times early by up
@@ -214,22 +225,14 @@ def fcl_translating_triangles(tri_a0, tri_a1, tri_b0, tri_b1):
     """
     import fcl
 
-    def model(tri):
-        m = fcl.BVHModel()
-        m.beginModel(3, 1)
-        m.addSubModel(np.asarray(tri, np.float64), np.array([[0, 1, 2]]))
-        m.endModel()
-        return m
-
     da = np.asarray(tri_a1, np.float64)[0] - np.asarray(tri_a0, np.float64)[0]
     db = np.asarray(tri_b1, np.float64)[0] - np.asarray(tri_b0, np.float64)[0]
     req = fcl.ContinuousCollisionRequest(ccd_motion_type=fcl.CCDMotionType.CCDM_TRANS,
                                          ccd_solver_type=fcl.CCDSolverType.CCDC_POLYNOMIAL_SOLVER,
                                          gjk_solver_type=fcl.GJKSolverType.GST_INDEP)
     res = fcl.ContinuousCollisionResult()
-    oa = fcl.CollisionObject(model(tri_a0), fcl.Transform())
-    ob = fcl.CollisionObject(model(tri_b0), fcl.Transform())
-    fcl.continuousCollide(oa, fcl.Transform(da), ob, fcl.Transform(db), req, res)
+    fcl.continuousCollide(_one_triangle_object(tri_a0), fcl.Transform(da), _one_triangle_object(tri_b0),
+                          fcl.Transform(db), req, res)
     return bool(res.is_collide), float(res.time_of_contact)
 
 
@@ -238,15 +241,8 @@ def fcl_triangle_distance(tri_a, tri_b) -> float:
     time of contact and the ground truth's disagree."""
     import fcl
 
-    def obj(tri):
-        m = fcl.BVHModel()
-        m.beginModel(3, 1)
-        m.addSubModel(np.asarray(tri, np.float64), np.array([[0, 1, 2]]))
-        m.endModel()
-        return fcl.CollisionObject(m, fcl.Transform())
-
     res = fcl.DistanceResult()
-    fcl.distance(obj(tri_a), obj(tri_b), fcl.DistanceRequest(), res)
+    fcl.distance(_one_triangle_object(tri_a), _one_triangle_object(tri_b), fcl.DistanceRequest(), res)
     return float(res.min_distance)
 
 

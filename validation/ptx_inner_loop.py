@@ -49,12 +49,17 @@ def _compile_without_a_gpu():
 
 
 def ptx_of(kernel_name: str, module: str = "kernels.count_tiled") -> str:
-    from numba import cuda, types
     import importlib
+
+    import numba
+    from numba import cuda, types
     kernel = getattr(importlib.import_module(module), kernel_name)
     boxes = types.float32[:, :]
     if module == "kernels.roofline":
         sig = (boxes, types.int64, types.int64[:])
+    elif module == "kernels.spatial_hash":  # the walk's many arguments: the compile check's own
+        from validation.compile_check import cases
+        sig = tuple(numba.typeof(a) for a in cases()[kernel])
     else:
         sig = (boxes, boxes, types.int64[:], types.int32[:], types.int32[:])
     ptx, _ = cuda.compile_ptx(kernel.py_func, sig, cc=(9, 0))
@@ -70,35 +75,17 @@ def instructions(lines: list[str]) -> list[str]:
     return out
 
 
-def before_first_test(ptx: str) -> list[str]:
-    """The instructions from the head of the loop holding the first shared load to the first comparison."""
+def before_first_test(ptx: str, anchor: str = "ld.shared.f32") -> list[str]:
+    """The instructions from the head of the loop holding the first ``anchor`` (a tiled pass's first shared load;
+    for the hash walk, its first box comparison) to the first comparison."""
     lines = ptx.splitlines()
-    first_load = next(k for k, line in enumerate(lines) if "ld.shared.f32" in line)
-    head = max(k for k in range(first_load) if lines[k].startswith("$L__BB"))
-    end = next(k for k in range(first_load, len(lines)) if "setp.gtu.f32" in lines[k] or "setp.le.f32" in lines[k])
+    first = next(k for k, line in enumerate(lines) if anchor in line)
+    head = max(k for k in range(first) if lines[k].startswith("$L__BB"))
+    end = next(k for k in range(first, len(lines)) if "setp.gtu.f32" in lines[k] or "setp.le.f32" in lines[k])
     return instructions(lines[head + 1:end])
 
 
 SIGN_WRAP = re.compile(r"shr\.s64\s+%rd\d+,\s*%rd\d+,\s*63;")
-
-
-def walk_before_first_test(ptx: str) -> list[str]:
-    """The walk's instructions from the head of its loop over a bucket's entries to the entry's first box test."""
-    lines = ptx.splitlines()
-    first = next(k for k, line in enumerate(lines) if "setp.gtu.f32" in line)
-    head = max(k for k in range(first) if lines[k].startswith("$L__BB"))
-    return instructions(lines[head + 1:first])
-
-
-def walk_ptx() -> str:
-    import numba
-    from numba import cuda
-
-    from kernels import spatial_hash
-    from validation.compile_check import cases
-    sig = tuple(numba.typeof(a) for a in cases()[spatial_hash.walk_scan_emit])
-    ptx, _ = cuda.compile_ptx(spatial_hash.walk_scan_emit.py_func, sig, cc=(9, 0))
-    return ptx
 
 
 def per_test_in_roofline(ptx: str) -> float:
@@ -147,7 +134,7 @@ def main(argv=None) -> dict:
         loads = sum("ld.shared" in i for i in pre)
         result[version] = {"kernel": name, "instructions": len(pre), "wide": wide, "shared_loads": loads}
         print(f"| {version} | `{name}` | {len(pre)} | {wide} | {loads} |")
-    walk = walk_before_first_test(walk_ptx())
+    walk = before_first_test(ptx_of("walk_scan_emit", "kernels.spatial_hash"), anchor="setp.gtu.f32")
     result["walk"] = {"kernel": "walk_scan_emit", "instructions": len(walk),
                       "wide": sum(bool(WIDE.search(i)) for i in walk), "global_loads": sum("ld.global" in i for i in walk),
                       "sign_wraps": sum(bool(SIGN_WRAP.search(i)) for i in walk)}
