@@ -67,7 +67,10 @@ def _patch_simulator_shared_arrays() -> None:
     block can both miss and each allocate their own "shared" array; the scan
     then reads another thread's never-written buffer and returns garbage (seen
     here: about one launch in a few thousand, more with a short GIL switch
-    interval).  Same key, same semantics, under a lock.
+    interval).  Same key, same semantics, under a lock.  Blocks now run as
+    greenlets in one thread (``_patch_simulator_launches``), which cannot race;
+    the lock stays for the simulator's own threads (its debug mode), and the
+    patch also hands dynamic shared memory a dtype instance.
     """
     import threading
 
@@ -92,15 +95,6 @@ def _patch_simulator_shared_arrays() -> None:
         return res
 
     kernelapi.FakeCUDAShared.array = array
-
-
-# the switch interval for a simulated launch of a kernel without barriers: longer than one simulated thread's
-# work, so that no thread is pre-empted inside the simulator's per-module lock (see below)
-SIMULATOR_LAUNCH_SWITCH_S = 0.05
-# and for one with barriers: short, so that a thread released from a barrier soon gets the GIL back from the
-# scheduler's polling loop (about 5x faster than the default for the scans)
-SIMULATOR_BARRIER_SWITCH_S = 1e-4
-_BARRIER_NAMES = frozenset({"syncthreads", "syncthreads_count", "syncthreads_and", "syncthreads_or"})
 
 
 def _codes(fn):
@@ -130,58 +124,34 @@ def _reachable_functions(fn) -> list:
     return list(found.values())
 
 
-def _uses_barriers(fn) -> bool:
-    """Whether a kernel's Python function, or a device function it calls (found by name), waits at a barrier."""
-    return _any_barrier(_reachable_functions(fn))
-
-
-def _any_barrier(functions) -> bool:
-    return any(_BARRIER_NAMES & set(code.co_names) for f in functions for code in _codes(f))
-
-
-@contextlib.contextmanager
-def _switch_interval(seconds: float):
-    """CPython's GIL switch interval set to ``seconds`` inside the block, restored after it (even on error)."""
-    old = sys.getswitchinterval()
-    sys.setswitchinterval(seconds)
-    try:
-        yield
-    finally:
-        sys.setswitchinterval(old)
-
-
 # ids of the module globals that the running launch has swapped to its fake ``cuda`` module for its whole length
 _SWAPPED_FOR_THE_LAUNCH: set = set()
 
 
 def _patch_simulator_launches() -> None:
-    """Launch each simulated kernel under the GIL switch interval that suits it, with the modules of its
-    device functions swapped to the launch's fake ``cuda`` module once, for the whole launch.
+    """Run each simulated block's threads as greenlets in the launching thread, with the modules of the
+    kernel's device functions swapped to the launch's fake ``cuda`` module once, for the whole launch.
 
-    numba-cuda 0.30.4's simulator makes a device function defined in another module see the fake ``cuda``
-    module by swapping that module's ``cuda`` global on entry and restoring it on exit, under a per-module
-    lock and a global one, with a reference count (``swapped_cuda_module``): four lock acquisitions per
-    device call of every simulated thread.  Its scheduler polls the block's threads in a loop that holds
-    the GIL.  A thread pre-empted inside a lock (CPython pre-empts every 5 ms by default) blocks every
-    other thread on it, and each hand-over then waits about one switch interval for the polling loop to
-    give up the GIL: a convoy, which makes each device call cost milliseconds (``figures/PERF_NOTES.md``
-    has the measurements).  So:
+    numba-cuda 0.30.4's simulator starts one Python thread per simulated thread and polls them in a loop
+    that holds the GIL; a barrier then costs a GIL hand-over per thread, and each thread's start and join
+    about half a millisecond.  It also makes a device function defined in another module see the fake
+    ``cuda`` module by swapping that module's ``cuda`` global on entry and back on exit, under a per-module
+    lock and a global one (``swapped_cuda_module``), on every device call.  So:
 
+    * a block's threads are greenlets (``_run_block_as_greenlets``): the block runs each in turn up to its
+      next barrier or its end, and starts the next round when every live thread has arrived, which is the
+      simulator's own rule (threads that have returned do not count), without an OS thread or a lock;
     * the launch swaps, once, the module of every device function its kernel reaches by name
       (``_reachable_functions``) and holds them swapped until it ends; a device call into one of them
       calls the function directly.  One found another way (through a module attribute) still takes the
-      simulator's own path, which stays correct;
-    * kernels without barriers run under a long interval (``SIMULATOR_LAUNCH_SWITCH_S``), so that a call
-      that still takes the locks is not pre-empted inside them; kernels with barriers run under a short one
-      (``SIMULATOR_BARRIER_SWITCH_S``): a thread released from a barrier waits for the polling loop to give
-      up the GIL, and a long interval would make every barrier that slow.  The intervals were measured
-      before the swap-once change and are kept as measured.
+      simulator's own path, which stays correct.
     """
     from numba.cuda.simulator import kernel as sim
     from numba.cuda.simulator import kernelapi
 
     original_call = sim.FakeCUDAKernel.__call__
     original_push = sim._push_kernel_context
+    original_block_run = sim.BlockManager.run
     launching: list = []  # the running launch's modules, one function each (the simulator runs one launch at a time)
 
     def __call__(self, *args):
@@ -191,13 +161,11 @@ def _patch_simulator_launches() -> None:
             return original_call(self, *args)
         reach = getattr(self, "_reachable_modules", None)
         if reach is None:
-            functions = _reachable_functions(self.fn)
-            self._uses_barriers = _any_barrier(functions)
-            reach = self._reachable_modules = list({id(f.__globals__): f for f in functions}.values())
+            reach = self._reachable_modules = list({id(f.__globals__): f
+                                                    for f in _reachable_functions(self.fn)}.values())
         launching.append(reach)
         try:
-            with _switch_interval(SIMULATOR_BARRIER_SWITCH_S if self._uses_barriers else SIMULATOR_LAUNCH_SWITCH_S):
-                return original_call(self, *args)
+            return original_call(self, *args)
         finally:
             launching.pop()
 
@@ -207,8 +175,8 @@ def _patch_simulator_launches() -> None:
             reach = launching[-1] if launching else []
             for f in reach:
                 swaps.enter_context(kernelapi.swapped_cuda_module(f, fake_cuda_module))
-            # only modules that now hold this launch's fake module (one still swapped by a thread left over from
-            # a launch that raised keeps that launch's: its calls take the simulator's own path)
+            # only modules that now hold this launch's fake module (one still swapped by a launch that raised
+            # keeps that launch's: its calls take the simulator's own path)
             ids = {id(f.__globals__) for f in reach if any(v is fake_cuda_module for v in f.__globals__.values())}
             _SWAPPED_FOR_THE_LAUNCH.update(ids)
             try:
@@ -216,8 +184,88 @@ def _patch_simulator_launches() -> None:
             finally:
                 _SWAPPED_FOR_THE_LAUNCH.difference_update(ids)
 
+    def run_block(self, grid_point, *args):
+        if self._debug:  # the simulator's debug mode traces each thread: its own threads
+            return original_block_run(self, grid_point, *args)
+        return _run_block_as_greenlets(self._f, self._block_dim, grid_point, args)
+
     sim.FakeCUDAKernel.__call__ = __call__
     sim._push_kernel_context = push_kernel_context
+    sim.BlockManager.run = run_block
+
+
+# what the simulator's kernel API reads from ``threading.current_thread()``; a greenlet block sets them
+_THREAD_NAMES = ("threadIdx", "blockIdx", "blockDim", "thread_id", "syncthreads", "syncthreads_count", "syncthreads_and",
+                 "syncthreads_or")
+
+
+def _run_block_as_greenlets(fn, block_dim, grid_point, args) -> None:
+    """Run one simulated block: one greenlet per thread, in the launching thread, rounds from barrier to barrier.
+
+    Each round switches to every live thread in turn; a thread runs until it waits at a barrier or returns.
+    When the round ends every live thread is at the barrier, so the next round releases them all.  The
+    simulator's kernel API reads ``threadIdx``, ``blockIdx`` and the barriers from the current thread, so
+    they are set on it before each switch (with ``blockDim``, which the puzzles' checker reads) and restored
+    when the block ends.  A thread that raises ends the
+    block; its error names the thread and the block, as the simulator's does.
+    """
+    import threading
+
+    from greenlet import GreenletExit, getcurrent, greenlet
+    from numba.cuda.simulator.kernelapi import Dim3
+
+    me = threading.current_thread()
+    scheduler = getcurrent()
+    nx, ny, _ = block_dim
+    state = _np.zeros(block_dim, dtype=_np.bool_)  # syncthreads_count / and / or: one vote per thread
+    saved = {k: me.__dict__[k] for k in _THREAD_NAMES if k in me.__dict__}
+
+    def barrier():
+        scheduler.switch()
+
+    def vote(value, reduce):
+        state[tuple(me.threadIdx)] = value
+        barrier()
+        result = reduce(state)
+        barrier()
+        return result
+
+    try:
+        me.blockIdx, me.blockDim = Dim3(*grid_point), Dim3(*block_dim)
+        me.syncthreads = barrier
+        me.syncthreads_count = lambda v: int(vote(v, _np.count_nonzero))
+        me.syncthreads_and = lambda v: 1 if vote(v, _np.all) else 0
+        me.syncthreads_or = lambda v: 1 if vote(v, _np.any) else 0
+        live = [(point, greenlet(lambda: fn(*args), parent=scheduler)) for point in _np.ndindex(*block_dim)]
+        while live:
+            waiting = []
+            for point, thread in live:
+                me.threadIdx = Dim3(*point)
+                me.thread_id = point[0] + nx * (point[1] + ny * point[2])
+                try:
+                    thread.switch()
+                except Exception as exc:
+                    for _, other in live:
+                        if not other.dead:
+                            other.throw(GreenletExit)
+                    raise _named(exc, point, grid_point) from None
+                if not thread.dead:
+                    waiting.append((point, thread))
+            live = waiting
+    finally:
+        for k in _THREAD_NAMES:
+            me.__dict__.pop(k, None)
+        me.__dict__.update(saved)
+
+
+def _named(exc: Exception, point, grid_point) -> Exception:
+    """The simulator's message for an error in a simulated thread: which thread of which block raised it."""
+    where = f"tid={list(point)} ctaid={list(grid_point)}"
+    try:
+        named = type(exc)(f"{where}: {exc}" if str(exc) else where)
+    except Exception:
+        return exc
+    return named.with_traceback(exc.__traceback__)
 
 
 if IS_SIMULATOR:

@@ -1,17 +1,16 @@
 """The project's fixes to the CUDA simulator (``kernels._backend``): each is checked to be in force and to matter."""
 
-import sys
-
 import numpy as np
 import pytest
 from numba import cuda
 
-from kernels import count, scan, spatial_hash
+from kernels import spatial_hash
 from kernels.spatial_hash import block_maximum, box_meets
-from kernels._backend import (_SWAPPED_FOR_THE_LAUNCH, IS_SIMULATOR, SIMULATOR_BARRIER_SWITCH_S,
-                              SIMULATOR_LAUNCH_SWITCH_S, _uses_barriers)
+from kernels._backend import _SWAPPED_FOR_THE_LAUNCH, IS_SIMULATOR
 
 pytestmark = pytest.mark.skipif(not IS_SIMULATOR, reason="fixes to the CUDA simulator only")
+
+TPB_TEST = 32
 
 
 @cuda.jit(device=True)
@@ -28,48 +27,96 @@ def _calls_a_barrier(a, out):
 
 
 @cuda.jit
-def _reads_the_switch_interval(out):
-    # simulator only: the kernel body is Python, so it can report the interpreter's setting
-    if cuda.grid(1) == 0:
-        out[0] = sys.getswitchinterval()
+def _reverse_in_shared(a, out):
+    # each thread reads what the block's mirror thread wrote: right only if every thread waits at each barrier
+    shared = cuda.shared.array(TPB_TEST, np.float64)
+    t = cuda.threadIdx.x
+    i = cuda.grid(1)
+    shared[t] = a[i]
+    cuda.syncthreads()
+    mirrored = shared[TPB_TEST - 1 - t]
+    cuda.syncthreads()
+    shared[t] = 2.0 * a[i]
+    cuda.syncthreads()
+    out[i] = mirrored + shared[TPB_TEST - 1 - t]
 
 
 @cuda.jit
-def _reads_the_switch_interval_at_a_barrier(out):
+def _votes(a, threshold, counts, alls, anys):
+    i = cuda.grid(1)
+    above = a[i] > threshold
+    c = cuda.syncthreads_count(above)
+    every = cuda.syncthreads_and(above)
+    some = cuda.syncthreads_or(above)
+    if cuda.threadIdx.x == 0:
+        counts[cuda.blockIdx.x] = c
+        alls[cuda.blockIdx.x] = every
+        anys[cuda.blockIdx.x] = some
+
+
+@cuda.jit
+def _some_threads_return_first(a, out):
+    # threads past the end return before the barrier; the others must still be released from it
+    shared = cuda.shared.array(TPB_TEST, np.float64)
+    t = cuda.threadIdx.x
+    i = cuda.grid(1)
+    if i >= a.shape[0]:
+        return
+    shared[t] = a[i]
     cuda.syncthreads()
-    if cuda.grid(1) == 0:
-        out[0] = sys.getswitchinterval()
+    out[i] = shared[0]
 
 
-def test_barriers_are_found_directly_and_through_device_functions():
-    assert _uses_barriers(scan.scan_blocks.fn)  # syncthreads in the kernel itself
-    assert _uses_barriers(_calls_a_barrier.fn)  # only in a device function it calls
-    assert not _uses_barriers(count.count_balanced.fn)
-    assert not _uses_barriers(count.count_unbalanced.fn)
+def test_every_thread_waits_at_each_barrier(rng):
+    a = rng.random(3 * TPB_TEST)
+    out = np.zeros_like(a)
+    _reverse_in_shared[3, TPB_TEST](a, out)
+    mirror = a.reshape(3, TPB_TEST)[:, ::-1].ravel()
+    np.testing.assert_array_equal(out, 3.0 * mirror)
 
 
-def test_each_kernel_runs_under_the_interval_that_suits_it():
-    before = sys.getswitchinterval()
-    assert before not in (SIMULATOR_LAUNCH_SWITCH_S, SIMULATOR_BARRIER_SWITCH_S)
-    out = np.zeros(1)
-    _reads_the_switch_interval[1, 33](out)
-    assert out[0] == pytest.approx(SIMULATOR_LAUNCH_SWITCH_S)  # kept in whole microseconds
-    _reads_the_switch_interval_at_a_barrier[1, 33](out)
-    assert out[0] == pytest.approx(SIMULATOR_BARRIER_SWITCH_S)
-    _calls_a_barrier[1, 1](np.zeros(1), np.zeros(1))  # the barrier only in a device function
-    assert _calls_a_barrier._uses_barriers
-    assert sys.getswitchinterval() == before  # restored after the launches
-    a = np.arange(37, dtype=np.float64)
-    res = np.zeros_like(a)
-    _calls_a_barrier[2, 32](a, res)  # the device function's barrier still works
-    np.testing.assert_array_equal(res, a)
+def test_barrier_votes_count_and_agree(rng):
+    a = rng.random(4 * TPB_TEST)
+    a[TPB_TEST:2 * TPB_TEST] = 2.0  # a block where every thread is above
+    a[2 * TPB_TEST:3 * TPB_TEST] = -1.0  # and one where none is
+    counts, alls, anys = np.zeros(4, np.int64), np.zeros(4, np.int64), np.zeros(4, np.int64)
+    _votes[4, TPB_TEST](a, 0.5, counts, alls, anys)
+    above = (a > 0.5).reshape(4, TPB_TEST)
+    np.testing.assert_array_equal(counts, above.sum(axis=1))
+    np.testing.assert_array_equal(alls, above.all(axis=1))
+    np.testing.assert_array_equal(anys, above.any(axis=1))
 
 
-def test_the_interval_is_restored_when_a_kernel_raises():
-    before = sys.getswitchinterval()
-    with pytest.raises(IndexError):
-        _reads_the_switch_interval[1, 4](np.zeros(0))
-    assert sys.getswitchinterval() == before
+def test_threads_that_have_returned_do_not_hold_a_barrier(rng):
+    a = rng.random(TPB_TEST + 7)
+    out = np.zeros_like(a)
+    _some_threads_return_first[2, TPB_TEST](a, out)
+    np.testing.assert_array_equal(out, np.repeat([a[0], a[TPB_TEST]], [TPB_TEST, 7]))
+
+
+def test_a_launch_starts_no_os_thread(monkeypatch, rng):
+    import threading
+
+    started = []
+    original = threading.Thread.start
+    monkeypatch.setattr(threading.Thread, "start", lambda self: (started.append(self), original(self))[1])
+    a = rng.random(37)
+    out = np.zeros_like(a)
+    _calls_a_barrier[2, TPB_TEST](a, out)  # the barrier only in a device function
+    np.testing.assert_array_equal(out, a)
+    assert started == []
+
+
+def test_an_error_names_its_thread_and_the_next_launch_runs(rng):
+    import threading
+
+    with pytest.raises(IndexError, match=r"tid=\[3, 0, 0\] ctaid=\[1, 0, 0\]"):
+        _calls_a_barrier[2, TPB_TEST](np.zeros(36), np.zeros(35))  # thread 35 (3 of block 1) writes past out
+    assert not hasattr(threading.current_thread(), "threadIdx")  # the block put the thread back as it was
+    a = rng.random(TPB_TEST + 5)
+    out = np.zeros_like(a)
+    _some_threads_return_first[2, TPB_TEST](a, out)
+    np.testing.assert_array_equal(out, np.repeat([a[0], a[TPB_TEST]], [TPB_TEST, 5]))
 
 
 @cuda.jit

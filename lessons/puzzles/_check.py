@@ -1,9 +1,10 @@
 """The puzzles' checker: run a kernel in the CUDA simulator on counted arrays, compare with the spec, print the cost.
 
-How the counting works.  The simulator runs every CUDA thread as a Python thread and hands the kernel
-``FakeCUDAArray`` objects; ``CountingArray`` is one of those whose ``__getitem__`` / ``__setitem__``
-note which simulated thread (``threading.current_thread()`` is the simulator's ``BlockThread``, with its
-``blockIdx`` and ``threadIdx``) read or wrote which array, and refuse an index outside the array
+How the counting works.  The simulator runs every CUDA thread in turn (as a greenlet, see
+``kernels._backend``) and hands the kernel ``FakeCUDAArray`` objects; ``CountingArray`` is one of those
+whose ``__getitem__`` / ``__setitem__`` note which simulated thread (the ``blockIdx``, ``blockDim`` and
+``threadIdx`` that the simulator keeps on ``threading.current_thread()``) read or wrote which array, and
+refuse an index outside the array
 (numpy would wrap a negative one silently; a GPU would read garbage).  ``cuda.shared.array`` is
 wrapped the same way while a puzzle runs, so shared-memory traffic is counted too, separately.
 """
@@ -42,7 +43,7 @@ class Tally:
         t = threading.current_thread()
         if not hasattr(t, "threadIdx"):
             return None  # the host (the checker itself): not counted
-        return t.blockIdx.x * t._manager._block_dim[0] + t.threadIdx.x
+        return t.blockIdx.x * t.blockDim.x + t.threadIdx.x
 
     def per_thread(self, tid: int) -> tuple[dict, dict]:
         return dict(self.reads.get(tid, {})), dict(self.writes.get(tid, {}))
