@@ -118,9 +118,9 @@ def blocks_for(n: int, tpb: int) -> int:
     return max(1, (n + tpb - 1) // tpb)
 
 
-# The simulator runs a Python thread per CUDA thread, about half a millisecond each, so kernels written
-# as grid-stride loops (any launch size covers all items) get one small block there: the same kernel,
-# the same items, a launch size that costs a millisecond instead of tens.
+# The simulator runs every CUDA thread of a launch in Python, one after another, and pays for each thread it
+# sets up, so kernels written as grid-stride loops (any launch size covers all items) get one small block
+# there: the same kernel, the same items, two simulated threads instead of one per item.
 SIMULATOR_STRIDE_THREADS = 2
 
 

@@ -71,5 +71,5 @@ lesson.save(fig, "07_stage_times.png")
 # read of m (`read_total`).  The direct emit runs one thread per primitive: it writes into an output
 # of fixed capacity and reports m, and any overflow, through the frame's status flags, so its frame
 # never stops mid-way (a frame that overflows runs again with a larger output).  In the simulator the
-# bars measure Python threads, so read the ratios only from a GPU run (`--n 24000`); the measured
+# bars measure simulated threads in Python, so read the ratios only from a GPU run (`--n 24000`); the measured
 # GPU numbers are in `figures/PERF_NOTES.md`.

@@ -8,7 +8,8 @@ What you will learn:
 * why a tall curtain can fall faster than Gauss-Seidel can hold it, and how tethers catch it;
 * why a wide curtain's rail is bounded by its speed, not by its duration;
 * how a contact round tells "no contact" from a contact straight along an axis;
-* what the step guarantees, measured on the device every step: no freeze, no overlap, strain within 10%;
+* what the step guarantees, measured on the device every step: no freeze, no overlap, strain within 10%,
+  and where to see them tested with contact;
 * what a step costs.
 """
 
@@ -126,23 +127,40 @@ print(f"the upper particle ends {gap:.4f} x 2R above the lower one (the goal: {1
 check(gap > 1.0, "the falling particle ends clear of the pinned one")
 lesson.show_kernel(apply_projection, checked_against="validation.cloth_reference.project (tests/test_cloth.py)")
 
+# %% [markdown]
+# ## The guarantees, where the cloth touches
+# Each step measures, on the device, what it promises: the largest structural strain, the particles the
+# fail-safe froze, and the pairs that were apart at the start of the step and overlap at its end.  A
+# curtain only touches itself once the rail has gathered it into folds, which takes more steps than the
+# simulator's few; there the lesson also drops a small drape (a layer falling onto a table layer, in
+# contact from its sixth step or so), so that the contact rounds are what the check tests.
+
 # %%
 lesson.cell("The step's guarantees and its cost",
             "Strain within the limit, no pair ending a step overlapping, freezes counted; the median step's time.")
-hist = cloth.history
-most_pairs = max(h["pairs"] for h in hist)
-freezes = str(sum(h["frozen"] for h in hist[10:])) if len(hist) > 10 else f"none to count (only {len(hist)} steps)"
-print(f"largest structural strain {100 * max(h['max_strain'] for h in hist):.1f}% (limit "
-      f"{100 * cloth.stretch_limit:.0f}%), fail-safe freezes after step 10: {freezes}, "
-      f"end-of-step overlaps: {sum(h['end_overlaps'] for h in hist)}, pairs per step up to {most_pairs}")
-if most_pairs == 0:
-    print(f"(no contact in these {len(hist)} steps: the simulator's small curtain has not folded onto itself yet, so "
-          "only the strain was tested here; tests/test_cloth.py checks the same guarantees on drapes, twists and "
-          "curtains that do touch)")
-check(max(h["max_strain"] for h in hist) <= cloth.stretch_limit, "strain stays within the limit")
-check(sum(h["end_overlaps"] for h in hist) == 0, "no pair that was apart ends a step overlapping")
+
+
+def guarantees(name, c):
+    hist = c.history
+    freezes = str(sum(h["frozen"] for h in hist[10:])) if len(hist) > 10 else f"none to count ({len(hist)} steps)"
+    strain = max(h["max_strain"] for h in hist)
+    print(f"{name}: largest structural strain {100 * strain:.1f}% (limit {100 * c.stretch_limit:.0f}%), fail-safe "
+          f"freezes after step 10: {freezes}, end-of-step overlaps: {sum(h['end_overlaps'] for h in hist)}, pairs "
+          f"per step up to {max(h['pairs'] for h in hist)}")
+    check(strain <= c.stretch_limit, f"{name}: strain stays within the limit")
+    check(sum(h["end_overlaps"] for h in hist) == 0, f"{name}: no pair that was apart ends a step overlapping")
+    return max(h["pairs"] for h in hist)
+
+
+if guarantees("curtain", cloth) == 0:
+    print(f"(no contact in the curtain's {len(cloth.history)} steps: it has not folded onto itself yet)")
+    drape = scenes.drape(nx=4, ny=10, dt=1 / 200)
+    for _ in range(18):
+        drape.step(read_back=False)
+    check(guarantees(f"drape, {drape.n} particles, {drape.step_index} steps", drape) > 0,
+          "the drape touched: its contact rounds were tested")
 where = "simulator: CPU time, not GPU time" if kernels.IS_SIMULATOR else kernels.device_name()
-print(f"median step {np.median([h['step_ms'] for h in hist[1:]]):.1f} ms ({where}; "
+print(f"median curtain step {np.median([h['step_ms'] for h in cloth.history[1:]]):.1f} ms ({where}; "
       f"{'one CUDA graph' if cloth.captured.uses_graph else 'launched eagerly: ' + cloth.captured.why_eager})")
 cloth.render(lesson.args.out / "09_curtain.png", title=f"curtain, {cloth.n} particles, step {cloth.step_index} "
              f"({kernels.device_name()})")

@@ -60,7 +60,7 @@ touch_twelve[1, 32](*arrays)
 one = ms_of(lambda: [touch_one[1, 32](arrays[0]) for _ in range(launches)]) / launches
 twelve = ms_of(lambda: [touch_twelve[1, 32](*arrays) for _ in range(launches)]) / launches
 print(f"one empty launch: {1e3 * one:.1f} us with one array argument, {1e3 * twelve:.1f} us with twelve "
-      f"({'simulator: Python threads, not a GPU' if kernels.IS_SIMULATOR else kernels.device_name()})")
+      f"({'simulator: simulated threads, not a GPU' if kernels.IS_SIMULATOR else kernels.device_name()})")
 
 # %%
 lesson.cell("Step 2: the same frame as one graph",

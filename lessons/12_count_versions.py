@@ -38,14 +38,14 @@ lesson = Lesson(__doc__, default_n=97, gpu_n=4001, min_n=8,  # the check runs th
                 why_min="the smallest folded sheet has 8 particles")
 radius = 0.4 * 0.01
 REPEATS = 1 if kernels.IS_SIMULATOR else 20
-# the simulator runs a Python thread per CUDA thread and pays for each barrier: small blocks there
+# the simulator runs each CUDA thread in Python and pays a switch per thread at each barrier: small blocks there
 TPB = 32 if kernels.IS_SIMULATOR else TPB_TILED
 
 # %%
 lesson.cell("Step 1: the ceiling", "The roofline kernel: box tests on data in registers, nothing else.")
 peak = roofline(max(3, REPEATS))
 if kernels.IS_SIMULATOR:
-    print(f"roofline kernel: {peak['tests_per_s']:.3e} AABB tests/s of Python threads: not a GPU's ceiling, "
+    print(f"roofline kernel: {peak['tests_per_s']:.3e} AABB tests/s of simulated threads: not a GPU's ceiling, "
           "so this run reports no fraction of it")
 else:
     print(f"roofline: {peak['tests_per_s']:.3e} AABB tests/s ({kernels.device_name()})")
@@ -121,14 +121,14 @@ for size in sizes:
         ms = float(np.median([_event_ms(run) for _ in range(REPEATS)]))
         rows[version].append((len(a0), ms, tests / (ms * 1e-3) / peak["tests_per_s"]))
         if kernels.IS_SIMULATOR:
-            print(f"n = {len(a0):7d} {version}: {ms:9.1f} ms of Python threads (the simulator: not a GPU time)")
+            print(f"n = {len(a0):7d} {version}: {ms:9.1f} ms of simulated threads (the simulator: not a GPU time)")
         else:
             print(f"n = {len(a0):7d} {version}: {ms:9.3f} ms, {100 * rows[version][-1][2]:6.2f}% of the roofline")
 fig, ax = p.subplots(figsize=(6, 3.8))
 if kernels.IS_SIMULATOR:
     ax.bar(list(COUNT_VERSIONS), [rows[v][0][1] for v in COUNT_VERSIONS])
     ax.set_xlabel(f"count pass version (n = {sizes[0]}, one launch each)")
-    ax.set_ylabel("SIMULATOR wall time, ms\n(Python threads: not a GPU time)")
+    ax.set_ylabel("SIMULATOR wall time, ms\n(simulated threads: not a GPU time)")
     ax.set_title("Count pass versions in the CUDA simulator: no roofline fraction, these are not GPU numbers",
                  fontsize=8)
 else:

@@ -15,10 +15,11 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 LESSONS = sorted((ROOT / "lessons").glob("[0-9][0-9]_*.py"))
 
-# Seconds each lesson took alone in the simulator at its default size (2 cores, the slower of two runs on
-# a loaded machine); the subprocess timeout is ten times that, so a busy machine does not fail the suite.
-MEASURED_S = {"01": 8, "02": 14, "03": 2, "04": 2, "05": 2, "06": 2, "07": 10, "08": 22, "09": 27, "10": 14,
-              "11": 14, "12": 22, "13": 4}
+# Seconds each lesson took in the simulator at its default size, inside a run of the whole suite (2 cores, two
+# workers; lesson 12 the slowest seen, its PTX compile does not use the simulator); the subprocess timeout is ten
+# times that and at least a minute, so a busy machine does not fail the suite.
+MEASURED_S = {"01": 5, "02": 4, "03": 3, "04": 3, "05": 1, "06": 2, "07": 5, "08": 5, "09": 13, "10": 5,
+              "11": 5, "12": 52, "13": 3}
 
 
 def test_lessons_exist():

@@ -61,8 +61,9 @@ class Costs:
 
 
 COSTS = {
-    # CUDA simulator, one core of a 2-core CPU: every launch runs its threads as Python threads
-    "simulator": Costs(step_ms=800, free_step_ms=120, step_ms_per_1k=3000, detect_ms=150, detect_ms_per_1k=600,
+    # CUDA simulator, one core of a 2-core CPU: every launch runs its threads in Python, one block's threads
+    # as greenlets (refitted to one full run's task_seconds after the simulator stopped starting OS threads)
+    "simulator": Costs(step_ms=400, free_step_ms=120, step_ms_per_1k=1500, detect_ms=40, detect_ms_per_1k=600,
                        truth_ms_per_1k=100, fixed_s=15),
     # one H100: the cloth step is launch-bound Python (about 30 ms a step at 24K with response); the
     # truth is ipctk on the CPU (about 0.75 s a step at 24K after its distance filter); start-up includes
@@ -191,7 +192,7 @@ def work_ms(cfg: ReportConfig) -> float:
 
 def real_frames_ms(cfg: ReportConfig) -> float:
     n = 9450 if cfg.funnel_crop is None else 250
-    return 2 * len(cfg.funnel_factors) * cfg.costs.detect(n) + 15000  # loading and matching the queries: ~15 s
+    return 2 * len(cfg.funnel_factors) * cfg.costs.detect(n) + 8000  # loading and matching the queries: ~8 s
 
 
 def timing_ms(cfg: ReportConfig) -> float:
