@@ -146,13 +146,22 @@ def _patch_simulator_launches() -> None:
       calls the function directly.  One found another way (through a module attribute) still takes the
       simulator's own path, which stays correct.
     """
+    import threading
+
     from numba.cuda.simulator import kernel as sim
     from numba.cuda.simulator import kernelapi
 
     original_call = sim.FakeCUDAKernel.__call__
     original_push = sim._push_kernel_context
     original_block_run = sim.BlockManager.run
-    launching: list = []  # the running launch's modules, one function each (the simulator runs one launch at a time)
+    # the running launch's modules, one function each, per OS thread (the simulator's own state is global, so
+    # two threads launching at once fail in it either way; this keeps one launch from taking another's modules)
+    local = threading.local()
+
+    def launching() -> list:
+        if not hasattr(local, "stack"):
+            local.stack = []
+        return local.stack
 
     def __call__(self, *args):
         if self._device or sim._kernel_context:
@@ -163,16 +172,17 @@ def _patch_simulator_launches() -> None:
         if reach is None:
             reach = self._reachable_modules = list({id(f.__globals__): f
                                                     for f in _reachable_functions(self.fn)}.values())
-        launching.append(reach)
+        launching().append(reach)
         try:
             return original_call(self, *args)
         finally:
-            launching.pop()
+            launching().pop()
 
     @contextlib.contextmanager
     def push_kernel_context(fake_cuda_module):
         with original_push(fake_cuda_module), contextlib.ExitStack() as swaps:
-            reach = launching[-1] if launching else []
+            stack = launching()
+            reach = stack[-1] if stack else []
             for f in reach:
                 swaps.enter_context(kernelapi.swapped_cuda_module(f, fake_cuda_module))
             # only modules that now hold this launch's fake module (one still swapped by a launch that raised
@@ -195,7 +205,7 @@ def _patch_simulator_launches() -> None:
 
 
 # what the simulator's kernel API reads from ``threading.current_thread()``; a greenlet block sets them
-_THREAD_NAMES = ("threadIdx", "blockIdx", "blockDim", "thread_id", "syncthreads", "syncthreads_count", "syncthreads_and",
+_THREAD_NAMES = ("threadIdx", "blockIdx", "thread_id", "syncthreads", "syncthreads_count", "syncthreads_and",
                  "syncthreads_or")
 
 
@@ -205,13 +215,16 @@ def _run_block_as_greenlets(fn, block_dim, grid_point, args) -> None:
     Each round switches to every live thread in turn; a thread runs until it waits at a barrier or returns.
     When the round ends every live thread is at the barrier, so the next round releases them all.  The
     simulator's kernel API reads ``threadIdx``, ``blockIdx`` and the barriers from the current thread, so
-    they are set on it before each switch (with ``blockDim``, which the puzzles' checker reads) and restored
-    when the block ends.  A thread that raises ends the
-    block; its error names the thread and the block, as the simulator's does.
+    they are set on it before each switch and restored when the block ends.
+
+    A thread that raises ends the block, as in the simulator: the threads waiting at a barrier are released
+    into an abort error (each with its own ``threadIdx``, so its ``finally`` blocks see the right thread;
+    every later barrier raises too, so none can wait again), those not started never start, and the first
+    error is raised, naming its thread and block.
     """
     import threading
 
-    from greenlet import GreenletExit, getcurrent, greenlet
+    from greenlet import getcurrent, greenlet
     from numba.cuda.simulator.kernelapi import Dim3
 
     me = threading.current_thread()
@@ -219,19 +232,28 @@ def _run_block_as_greenlets(fn, block_dim, grid_point, args) -> None:
     nx, ny, _ = block_dim
     state = _np.zeros(block_dim, dtype=_np.bool_)  # syncthreads_count / and / or: one vote per thread
     saved = {k: me.__dict__[k] for k in _THREAD_NAMES if k in me.__dict__}
+    aborted = False
 
     def barrier():
+        if aborted:
+            raise RuntimeError("abort flag set on syncthreads call")
         scheduler.switch()
+        if aborted:
+            raise RuntimeError("abort flag set on syncthreads clear")
 
     def vote(value, reduce):
         state[tuple(me.threadIdx)] = value
         barrier()
         result = reduce(state)
-        barrier()
+        barrier()  # nobody votes again before everyone has read this vote
         return result
 
+    def become(point):
+        me.threadIdx = Dim3(*point)
+        me.thread_id = point[0] + nx * (point[1] + ny * point[2])
+
     try:
-        me.blockIdx, me.blockDim = Dim3(*grid_point), Dim3(*block_dim)
+        me.blockIdx = Dim3(*grid_point)
         me.syncthreads = barrier
         me.syncthreads_count = lambda v: int(vote(v, _np.count_nonzero))
         me.syncthreads_and = lambda v: 1 if vote(v, _np.all) else 0
@@ -240,14 +262,18 @@ def _run_block_as_greenlets(fn, block_dim, grid_point, args) -> None:
         while live:
             waiting = []
             for point, thread in live:
-                me.threadIdx = Dim3(*point)
-                me.thread_id = point[0] + nx * (point[1] + ny * point[2])
+                become(point)
                 try:
                     thread.switch()
                 except Exception as exc:
-                    for _, other in live:
-                        if not other.dead:
-                            other.throw(GreenletExit)
+                    aborted = True
+                    for other_point, other in live:
+                        if other:  # started and not dead: waiting at a barrier, which now raises
+                            become(other_point)
+                            try:
+                                other.switch()
+                            except Exception:
+                                pass  # its abort error, or what its clean-up raised: the first error stands
                     raise _named(exc, point, grid_point) from None
                 if not thread.dead:
                     waiting.append((point, thread))

@@ -40,8 +40,8 @@ from numba import cuda
 from ._backend import IS_SIMULATOR
 from .inputs import stride_launch
 
-# The simulator runs a Python thread per CUDA thread and pays for every barrier,
-# so it gets smaller blocks; results do not depend on the block size.
+# The simulator runs each CUDA thread in Python and pays a switch per thread at every
+# barrier, so it gets smaller blocks; results do not depend on the block size.
 TPB_SCAN = 16 if IS_SIMULATOR else 256
 ITEMS_PER_THREAD = 4 if IS_SIMULATOR else 8  # v2: values per thread; a tile is TPB_SCAN * ITEMS_PER_THREAD
 TILE = TPB_SCAN * ITEMS_PER_THREAD

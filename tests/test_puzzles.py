@@ -15,6 +15,8 @@ from kernels.emit import write_pair
 from kernels.spatial_hash import bucket_of
 
 pytestmark = pytest.mark.skipif(not kernels.IS_SIMULATOR, reason="the puzzles count loads in the CUDA simulator")
+if kernels.IS_SIMULATOR:
+    from lessons.puzzles import _check
 
 
 def puzzles():
@@ -213,3 +215,23 @@ def bounds_rounded_to_nearest(x0, x1, radius, lo, hi, status):
 def test_more_wrong_kernels_are_rejected(name, wrong, rng):
     ok, text = quiet_check(puzzles()[name], wrong, int(rng.integers(2**32)))
     assert not ok and "FAIL" in text, text
+
+
+@cuda.jit
+def _who_counts(out):
+    out[cuda.grid(1)] = _check.Tally.thread()  # simulator only: a kernel body is Python
+
+
+@cuda.jit(debug=True, opt=False)
+def _who_counts_debug(out):
+    out[cuda.grid(1)] = _check.Tally.thread()
+
+
+@pytest.mark.parametrize("kernel", [_who_counts, _who_counts_debug], ids=["greenlets", "debug threads"])
+def test_the_checker_knows_each_thread(kernel):
+    """The checker counts per global thread index, whether the block runs as greenlets or, in the
+    simulator's debug mode, on the simulator's own threads."""
+    out = np.full(45, -1, np.int64)
+    kernel[3, 15](out)
+    np.testing.assert_array_equal(out, np.arange(45))
+    assert _check.Tally.thread() is None  # the host is not a simulated thread

@@ -42,16 +42,37 @@ def _reverse_in_shared(a, out):
 
 
 @cuda.jit
-def _votes(a, threshold, counts, alls, anys):
+def _votes(a, counts, alls, anys):
+    # three votes back to back on different questions: a thread that votes again before the others have read
+    # the last vote changes their answer, so every thread's answers are kept
     i = cuda.grid(1)
-    above = a[i] > threshold
-    c = cuda.syncthreads_count(above)
-    every = cuda.syncthreads_and(above)
-    some = cuda.syncthreads_or(above)
-    if cuda.threadIdx.x == 0:
-        counts[cuda.blockIdx.x] = c
-        alls[cuda.blockIdx.x] = every
-        anys[cuda.blockIdx.x] = some
+    counts[i] = cuda.syncthreads_count(a[i] > 0.5)
+    alls[i] = cuda.syncthreads_and(a[i] > 0.1)
+    anys[i] = cuda.syncthreads_or(a[i] > 0.9)
+
+
+@cuda.jit
+def _where_am_i(out):
+    # a 3-D block in a 3-D grid: each thread writes its indices, its lane and its global position
+    x, y, z = cuda.grid(3)
+    sx, sy, _ = cuda.gridsize(3)
+    k = x + sx * (y + sy * z)
+    out[k, 0], out[k, 1], out[k, 2] = cuda.threadIdx.x, cuda.threadIdx.y, cuda.threadIdx.z
+    out[k, 3], out[k, 4], out[k, 5] = cuda.blockIdx.x, cuda.blockIdx.y, cuda.blockIdx.z
+    out[k, 6] = cuda.laneid
+
+
+@cuda.jit
+def _one_thread_fails(log, ended, out):
+    # thread 5 raises between two barriers; every other thread is waiting at one of them
+    try:
+        cuda.syncthreads()
+        if cuda.threadIdx.x == 5:
+            out[out.shape[0]] = 1.0
+        cuda.syncthreads()
+        ended[cuda.threadIdx.x] = 1  # no thread gets past a barrier once the block has failed
+    finally:
+        log[cuda.threadIdx.x] = cuda.threadIdx.x + 1  # the clean-up must run as its own thread
 
 
 @cuda.jit
@@ -77,14 +98,86 @@ def test_every_thread_waits_at_each_barrier(rng):
 
 def test_barrier_votes_count_and_agree(rng):
     a = rng.random(4 * TPB_TEST)
-    a[TPB_TEST:2 * TPB_TEST] = 2.0  # a block where every thread is above
-    a[2 * TPB_TEST:3 * TPB_TEST] = -1.0  # and one where none is
-    counts, alls, anys = np.zeros(4, np.int64), np.zeros(4, np.int64), np.zeros(4, np.int64)
-    _votes[4, TPB_TEST](a, 0.5, counts, alls, anys)
-    above = (a > 0.5).reshape(4, TPB_TEST)
-    np.testing.assert_array_equal(counts, above.sum(axis=1))
-    np.testing.assert_array_equal(alls, above.all(axis=1))
-    np.testing.assert_array_equal(anys, above.any(axis=1))
+    a[TPB_TEST:2 * TPB_TEST] = 0.95  # a block where every thread is above every threshold
+    a[2 * TPB_TEST:3 * TPB_TEST] = 0.05  # and one where none is
+    counts, alls, anys = (np.zeros(4 * TPB_TEST, np.int64) for _ in range(3))
+    _votes[4, TPB_TEST](a, counts, alls, anys)
+    per_block = a.reshape(4, TPB_TEST)
+    for got, want in ((counts, (per_block > 0.5).sum(axis=1)), (alls, (per_block > 0.1).all(axis=1)),
+                      (anys, (per_block > 0.9).any(axis=1))):
+        np.testing.assert_array_equal(got, np.repeat(want, TPB_TEST))  # every thread got its block's answer
+
+
+def test_threads_of_a_3d_block_know_where_they_are():
+    block, grid = (8, 3, 2), (2, 1, 3)
+    size = np.multiply(block, grid)
+    out = np.full((size.prod(), 7), -1, np.int64)
+    _where_am_i[grid, block](out)
+    g = np.stack(np.meshgrid(*(np.arange(s) for s in size), indexing="ij"), axis=-1).reshape(-1, 3)
+    k = g[:, 0] + size[0] * (g[:, 1] + size[1] * g[:, 2])
+    t, b = g % block, g // block
+    lane = (t[:, 0] + block[0] * (t[:, 1] + block[1] * t[:, 2])) % 32  # 48 threads a block: lanes wrap
+    np.testing.assert_array_equal(out[k], np.column_stack([t, b, lane]))
+
+
+def test_a_failing_thread_ends_its_block_and_every_thread_cleans_up():
+    # device arrays: kept when the launch raises (the simulator copies host arrays back only after success)
+    log, ended = cuda.to_device(np.zeros(TPB_TEST, np.int64)), cuda.to_device(np.zeros(TPB_TEST, np.int64))
+    with pytest.raises(IndexError, match=r"tid=\[5, 0, 0\]"):
+        _one_thread_fails[1, TPB_TEST](log, ended, np.zeros(3))
+    # those waiting at the first barrier and at the second were released into the abort, each as itself,
+    # before the error left the launch
+    np.testing.assert_array_equal(log.copy_to_host(), np.arange(1, TPB_TEST + 1))
+    assert not ended.copy_to_host().any()
+
+
+@cuda.jit(debug=True, opt=False)
+def _reverse_in_shared_debug(a, out):
+    shared = cuda.shared.array(TPB_TEST, np.float64)
+    t = cuda.threadIdx.x
+    shared[t] = a[cuda.grid(1)]
+    cuda.syncthreads()
+    out[cuda.grid(1)] = shared[TPB_TEST - 1 - t]
+
+
+def test_debug_mode_keeps_the_simulators_threads(monkeypatch, rng):
+    import threading
+
+    started = []
+    original = threading.Thread.start
+    monkeypatch.setattr(threading.Thread, "start", lambda self: (started.append(self), original(self))[1])
+    a = rng.random(2 * TPB_TEST)
+    out = np.zeros_like(a)
+    _reverse_in_shared_debug[2, TPB_TEST](a, out)
+    np.testing.assert_array_equal(out, a.reshape(2, TPB_TEST)[:, ::-1].ravel())
+    assert len(started) == 2 * TPB_TEST  # the simulator's own path: a thread each, traced
+
+
+@cuda.jit
+def _count_after_returns(n, counts):
+    # threads past n return first: a vote counts only those still running (the simulator's rule)
+    i = cuda.grid(1)
+    if i >= n:
+        return
+    c = cuda.syncthreads_count(1)
+    if cuda.threadIdx.x == 0:
+        counts[cuda.blockIdx.x] = c
+
+
+def test_a_vote_counts_only_the_threads_still_running():
+    counts = np.zeros(2, np.int64)
+    _count_after_returns[2, TPB_TEST](TPB_TEST + 7, counts)
+    np.testing.assert_array_equal(counts, [TPB_TEST, 7])
+
+
+def test_a_launch_puts_back_what_the_thread_held(monkeypatch):
+    import threading
+
+    mine = object()
+    monkeypatch.setattr(threading.current_thread(), "threadIdx", mine, raising=False)
+    out = np.zeros(5, np.int64)
+    _some_threads_return_first[1, 8](np.arange(5.0), out)
+    assert threading.current_thread().threadIdx is mine
 
 
 def test_threads_that_have_returned_do_not_hold_a_barrier(rng):

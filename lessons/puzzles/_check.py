@@ -2,9 +2,9 @@
 
 How the counting works.  The simulator runs every CUDA thread in turn (as a greenlet, see
 ``kernels._backend``) and hands the kernel ``FakeCUDAArray`` objects; ``CountingArray`` is one of those
-whose ``__getitem__`` / ``__setitem__`` note which simulated thread (the ``blockIdx``, ``blockDim`` and
-``threadIdx`` that the simulator keeps on ``threading.current_thread()``) read or wrote which array, and
-refuse an index outside the array
+whose ``__getitem__`` / ``__setitem__`` note which simulated thread (the ``blockIdx`` and ``threadIdx``
+that the simulator keeps on ``threading.current_thread()``) read or wrote which array, and refuse an index
+outside the array
 (numpy would wrap a negative one silently; a GPU would read garbage).  ``cuda.shared.array`` is
 wrapped the same way while a puzzle runs, so shared-memory traffic is counted too, separately.
 """
@@ -21,6 +21,7 @@ from dataclasses import dataclass, field
 from typing import Callable
 
 import numpy as np
+from numba.cuda.simulator import kernel as simulated_kernel
 from numba.cuda.simulator import kernelapi  # (the package switched the simulator on before numba was imported)
 from numba.cuda.simulator.cudadrv.devicearray import FakeCUDAArray
 
@@ -43,7 +44,9 @@ class Tally:
         t = threading.current_thread()
         if not hasattr(t, "threadIdx"):
             return None  # the host (the checker itself): not counted
-        return t.blockIdx.x * t.blockDim.x + t.threadIdx.x
+        # the launch's block size from its fake cuda module: the same whether the block runs as greenlets or, in
+        # the simulator's debug mode, on its own threads
+        return t.blockIdx.x * simulated_kernel._kernel_context.blockDim.x + t.threadIdx.x
 
     def per_thread(self, tid: int) -> tuple[dict, dict]:
         return dict(self.reads.get(tid, {})), dict(self.writes.get(tid, {}))
