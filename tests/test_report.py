@@ -32,8 +32,9 @@ def headings(md: str) -> set:
 @pytest.mark.slow
 def test_report_quick(tmp_path):
     before = git_status()
-    # about 45 s on 2 busy cores (two worker processes); the timeout leaves ten times that
-    proc = report("--quick", "--out", str(tmp_path), timeout=900)
+    # about 25 s on 2 busy cores (two worker processes; 45-75 s before the simulator ran greenlets); the timeout
+    # leaves ten times the slower figure, inside the suite's 600 s a test (pyproject.toml)
+    proc = report("--quick", "--out", str(tmp_path), timeout=500)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     assert git_status() == before  # the run wrote only into --out
     rep = json.loads((tmp_path / "report.json").read_text())

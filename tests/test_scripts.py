@@ -12,7 +12,7 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def run_module(*args, timeout=600):  # the slowest, the bench's code path, takes about 30 s on 2 idle cores
+def run_module(*args, timeout=500):  # the slowest, the bench's code path, takes about 10 s (35 s before greenlets)
     env = dict(os.environ, NUMBA_ENABLE_CUDASIM="1", PYTHONPATH=str(ROOT))
     proc = subprocess.run([sys.executable, "-m", *args], cwd=ROOT, env=env, capture_output=True, text=True,
                           timeout=timeout, stdin=subprocess.DEVNULL)
