@@ -67,18 +67,22 @@ check(res.buffers["big"] == 0 and abs(res.buffers["cell_size"] / h - 1) < 1e-5,
       "with no big box, h is the largest box side (and its 1e-6 margin)")
 
 
+def cells_of(lo, hi, h):
+    """Each box's cell: floor of its centre over h, per axis."""
+    return np.floor(0.5 * (lo + hi) / h).astype(np.int64)
+
+
 def cell_census(lo, hi, h):
-    cells = np.floor(0.5 * (lo + hi) / h).astype(np.int64)
-    occupied, per_cell = np.unique(cells, axis=0, return_counts=True)
+    occupied, per_cell = np.unique(cells_of(lo, hi, h), axis=0, return_counts=True)
     near = np.array([per_cell[np.all(np.abs(occupied - c) <= 1, axis=1)].sum() for c in occupied[:200]])
-    return cells, occupied, per_cell, near
+    return occupied, per_cell, near
 
 
 # the census at this lesson's n, and on a 2,000-particle sheet (numpy only), where the saving shows
 for size in sorted({n, max(n, 2000)}):
     b0, b1, _, _ = sheet_of(size)
     blo, bhi = ref.swept_sphere_bounds(b0, b1, radius)
-    _, occupied, per_cell, near = cell_census(blo, bhi, (bhi - blo).max())
+    occupied, per_cell, near = cell_census(blo, bhi, (bhi - blo).max())
     print(f"n = {len(b0):5d}: {len(occupied)} occupied cells, {per_cell.mean():.2f} particles per occupied cell, "
           f"max {per_cell.max()}; the 27 cells around a cell hold a median {np.median(near):.0f} particles "
           f"(all-pairs: {len(b0) // 2} partners a thread)")
@@ -96,7 +100,7 @@ for size in sorted({n, max(n, 2000)}):
 # %%
 lesson.cell("The counting sort, by hand",
             "Bucket counts, their scan and the scatter in numpy; buckets that two cells share.")
-cells, _, _, _ = cell_census(lo - res.buffers["origin"], hi - res.buffers["origin"], res.buffers["cell_size"])
+cells = cells_of(lo - res.buffers["origin"], hi - res.buffers["origin"], res.buffers["cell_size"])
 T = bucket_table_size(n)
 bucket = bucket_of.py_func(cells[:, 0], cells[:, 1], cells[:, 2], T - 1).astype(np.int64)
 count = np.bincount(bucket, minlength=T)

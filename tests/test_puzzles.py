@@ -222,15 +222,11 @@ def _who_counts(out):
     out[cuda.grid(1)] = _check.Tally.thread()  # simulator only: a kernel body is Python
 
 
-@cuda.jit(debug=True, opt=False)
-def _who_counts_debug(out):
-    out[cuda.grid(1)] = _check.Tally.thread()
-
-
-@pytest.mark.parametrize("kernel", [_who_counts, _who_counts_debug], ids=["greenlets", "debug threads"])
-def test_the_checker_knows_each_thread(kernel):
+@pytest.mark.parametrize("debug", [False, True], ids=["greenlets", "debug threads"])
+def test_the_checker_knows_each_thread(debug):
     """The checker counts per global thread index, whether the block runs as greenlets or, in the
     simulator's debug mode, on the simulator's own threads."""
+    kernel = cuda.jit(debug=True, opt=False)(_who_counts.fn) if debug else _who_counts
     out = np.full(45, -1, np.int64)
     kernel[3, 15](out)
     np.testing.assert_array_equal(out, np.arange(45))

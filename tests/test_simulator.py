@@ -131,25 +131,22 @@ def test_a_failing_thread_ends_its_block_and_every_thread_cleans_up():
     assert not ended.copy_to_host().any()
 
 
-@cuda.jit(debug=True, opt=False)
-def _reverse_in_shared_debug(a, out):
-    shared = cuda.shared.array(TPB_TEST, np.float64)
-    t = cuda.threadIdx.x
-    shared[t] = a[cuda.grid(1)]
-    cuda.syncthreads()
-    out[cuda.grid(1)] = shared[TPB_TEST - 1 - t]
-
-
-def test_debug_mode_keeps_the_simulators_threads(monkeypatch, rng):
+def _counting_thread_starts(monkeypatch):
     import threading
 
     started = []
     original = threading.Thread.start
     monkeypatch.setattr(threading.Thread, "start", lambda self: (started.append(self), original(self))[1])
+    return started
+
+
+def test_debug_mode_keeps_the_simulators_threads(monkeypatch, rng):
+    started = _counting_thread_starts(monkeypatch)
+    reverse_in_shared_debug = cuda.jit(debug=True, opt=False)(_reverse_in_shared.fn)
     a = rng.random(2 * TPB_TEST)
     out = np.zeros_like(a)
-    _reverse_in_shared_debug[2, TPB_TEST](a, out)
-    np.testing.assert_array_equal(out, a.reshape(2, TPB_TEST)[:, ::-1].ravel())
+    reverse_in_shared_debug[2, TPB_TEST](a, out)
+    np.testing.assert_array_equal(out, 3.0 * a.reshape(2, TPB_TEST)[:, ::-1].ravel())
     assert len(started) == 2 * TPB_TEST  # the simulator's own path: a thread each, traced
 
 
@@ -188,11 +185,7 @@ def test_threads_that_have_returned_do_not_hold_a_barrier(rng):
 
 
 def test_a_launch_starts_no_os_thread(monkeypatch, rng):
-    import threading
-
-    started = []
-    original = threading.Thread.start
-    monkeypatch.setattr(threading.Thread, "start", lambda self: (started.append(self), original(self))[1])
+    started = _counting_thread_starts(monkeypatch)
     a = rng.random(37)
     out = np.zeros_like(a)
     _calls_a_barrier[2, TPB_TEST](a, out)  # the barrier only in a device function

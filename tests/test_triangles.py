@@ -74,6 +74,14 @@ def test_ground_truth_finds_a_vertex_through_a_face():
     assert truth.vf_toi[truth.vf.tolist().index([3, 0])] == pytest.approx(0.5, abs=1e-6)
 
 
+TOUCH = 1e-6  # two triangles closer than this touch; the ground truth's times agree with FCL's to this
+
+
+def _distance_at(t, a0, da, b0, db) -> float:
+    """How far apart two translating triangles are at time t (FCL's distance: the arbiter)."""
+    return gt.fcl_triangle_distance(a0 + t * da, b0 + t * db)
+
+
 def test_ground_truth_against_fcl_translating_triangles(rng):
     """Ground truth and FCL's polynomial solver agree on translating triangles, to 1e-6 in time.  FCL is
     sometimes wrong: in 60,000 pairs drawn like these it reported 6 hits for triangles that never touch
@@ -89,13 +97,13 @@ def test_ground_truth_against_fcl_translating_triangles(rng):
         h_fcl, t_fcl = gt.fcl_translating_triangles(a0, a0 + da, b0, b0 + db)
         h_gt, t_gt = gt.triangle_pair_truth(a0, a0 + da, b0, b0 + db)
         hits += h_gt
-        if h_fcl == h_gt and (not h_gt or t_fcl == pytest.approx(t_gt, abs=1e-6)):
+        if h_fcl == h_gt and (not h_gt or t_fcl == pytest.approx(t_gt, abs=TOUCH)):
             continue
-        apart = lambda t: gt.fcl_triangle_distance(a0 + t * da, b0 + t * db)  # noqa: E731
         if h_gt:
-            assert apart(t_gt) < 1e-6, ("the ground truth's time does not touch", t_gt, t_fcl)
+            assert _distance_at(t_gt, a0, da, b0, db) < TOUCH, ("the ground truth's time does not touch", t_gt, t_fcl)
         if h_fcl:
-            assert apart(t_fcl) > 1e-6, ("FCL's time touches: the ground truth missed it or is late", t_gt, t_fcl)
+            assert _distance_at(t_fcl, a0, da, b0, db) > TOUCH, ("FCL's time touches: the ground truth missed it or "
+                                                                 "is late", t_gt, t_fcl)
         fcl_wrong += 1
     assert 0 < hits < 40
     assert fcl_wrong <= 2  # rare, or the comparison says little
@@ -116,10 +124,10 @@ def test_the_fcl_arbiter_rejects_a_wrong_time():
     h_fcl, t_fcl = gt.fcl_translating_triangles(a0, a0 + da, b0, b0 + db)
     h_gt, t_gt = gt.triangle_pair_truth(a0, a0 + da, b0, b0 + db)
     assert h_fcl and h_gt and t_fcl < t_gt - 1e-5
-    assert gt.fcl_triangle_distance(a0 + t_gt * da, b0 + t_gt * db) < 1e-6  # the truth touches
-    assert gt.fcl_triangle_distance(a0 + t_fcl * da, b0 + t_fcl * db) > 1e-6  # FCL's time does not
-    early = t_gt - 1e-3  # a ground truth early by 1e-3 would fail the first condition (apart at its time)
-    assert gt.fcl_triangle_distance(a0 + early * da, b0 + early * db) > 1e-6
+    assert _distance_at(t_gt, a0, da, b0, db) < TOUCH  # the truth touches
+    assert _distance_at(t_fcl, a0, da, b0, db) > TOUCH  # FCL's time does not
+    # a ground truth early by 1e-3 would fail the first condition (apart at its time)
+    assert _distance_at(t_gt - 1e-3, a0, da, b0, db) > TOUCH
 
 
 @pytest.mark.skipif(not FUNNEL.exists(), reason="validation/data/cloth-funnel not present")
