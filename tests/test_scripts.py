@@ -108,3 +108,77 @@ def test_every_local_link_of_a_committed_page_resolves(doc):
     assert not missing, f"{doc} links to files that are not in the checkout: {missing}"
     assert _local_links("![a](figures/x.png) [b](https://x.org/y) [c](#here) [d](lessons/01.py#L3)") == [
         "figures/x.png", "lessons/01.py"]
+
+
+def test_run_curtain_with_contact(tmp_path):
+    """The cloth-step script as a user runs it, on a drape that lands within its steps (up to 24 pairs a step):
+    the record holds the step's guarantees, and the animation, its still, the per-step plot and the meshes are
+    written and readable."""
+    import json
+
+    import meshio
+    from PIL import Image
+
+    out = run_module("validation.run_curtain", "--scene", "drape", "--nx", "4", "--ny", "10", "--dt", "0.005",
+                     "--steps", "18", "--frames", "3", "--mesh-every", "9", "--out", str(tmp_path))
+    stem = "drape_40_CUDA_simulator_CPU"
+    rec = json.loads((tmp_path / f"{stem}.json").read_text())
+    assert f"wrote {tmp_path / stem}.json" in out
+    assert (rec["scene"], rec["n"], rec["steps"], rec["dt"], rec["simulator"]) == ("drape", 40, 18, 0.005, True)
+    assert rec["pairs_max"] > 0, "the drape must touch itself, or the guarantees below are not tested"
+    assert rec["max_strain"] <= rec["stretch_limit"] and rec["end_overlaps_total"] == 0
+    assert rec["frozen_after_step_10"] == 0 and rec["step_ms_median"] > 0
+    assert Image.open(tmp_path / f"{stem}.gif").n_frames == 3
+    assert (tmp_path / f"{stem}_final.png").stat().st_size > 0 and (tmp_path / f"{stem}_steps.png").stat().st_size > 0
+    meshes = sorted(tmp_path.glob(f"{stem}_step*.ply"))
+    assert [m.name[-12:] for m in meshes] == ["step0009.ply", "step0018.ply"]
+    assert meshio.read(meshes[-1]).points.shape == (40, 3)
+
+
+def test_profile_frame_profiled_process():
+    """What profile_frame runs under ncu, here in the simulator: the frames are checked against detect and
+    replayed, and each size says its real particle count (which the table's rows take)."""
+    out = run_module("validation.profile_frame", "--inner", "--sizes", "40,150", "--frames", "2")
+    assert "profiled n = 40: " in out and "profiled n = 144: " in out
+
+
+def _ncu_csv(frames_of_sizes, unit="nsecond"):
+    """ncu --csv's text for per-size lists of frames, each frame [(kernel, ns)], as the profiled process
+    launches them: set-up kernels, then a marker before each frame and after the last."""
+    head = '"ID","Kernel Name","Block Size","Grid Size","Metric Name","Metric Unit","Metric Value"'
+    rows, printed = [head], []
+    mangled = "cudapy::kernels::spatial_hash::{}[abi:v1,cw51cXTLSUwv](Array<float, 2, C, mutable, aligned>)"
+    for n, frames in frames_of_sizes:
+        sequence = [("check_against_detect", 900.0)]
+        for frame in frames:
+            sequence += [("touch_one", 2.0)] + frame
+        sequence += [("touch_one", 2.0)]
+        for name, ns in sequence:
+            rows.append(f'"{len(rows)}","{mangled.format(name)}","(128, 1, 1)","(9, 1, 1)",'
+                        f'"gpu__time_duration.sum","{unit}","{ns:,.0f}"')
+        printed.append(f"profiled n = {n}: 7 candidates, graph: True")
+    return "==PROF== Connected\n" + "\n".join(printed) + "\n" + "\n".join(rows) + "\n"
+
+
+def test_profile_frame_reads_ncu_per_node_and_refuses_what_does_not_fit():
+    from validation.profile_frame import per_node
+
+    frame = lambda a, b: [("hash_cells", a), ("scan_counts", b)]  # noqa: E731
+    text = _ncu_csv([(23980, [frame(1000, 3000), frame(1200, 2000), frame(5000, 2500)]),
+                     (999424, [frame(8000, 1000), frame(9000, 1000), frame(7000, 1000)])])
+    recs = per_node(text, 3, "GPU", "spatial-hash", "2026-12-17")
+    assert [r["n"] for r in recs] == [23980, 999424] and [r["kernels"] for r in recs] == [2, 2]
+    assert [x["kernel"] for x in recs[0]["nodes"]] == ["hash_cells", "scan_counts"]  # no set-up, no marker
+    assert [x["us"] for x in recs[0]["nodes"]] == [1.2, 2.5] and recs[1]["total_us"] == 9.0  # medians, in us
+    assert recs[0]["nodes"][0]["launch"] == "(9, 1, 1) x (128, 1, 1)"
+    assert per_node(_ncu_csv([(50, [frame(2, 3)])], unit="usecond"), 1, "G", "m", "d")[0]["total_us"] == 5.0
+    # what must not become a table: a frame that ran other kernels, a lost marker, an unknown unit
+    with pytest.raises(ValueError, match="same kernels"):
+        per_node(_ncu_csv([(40, [frame(1, 2), frame(1, 2) + [("scatter", 5)]])]), 2, "G", "m", "d")
+    lost = text.replace('touch_one', 'hash_cells', 1)
+    with pytest.raises(ValueError, match="markers"):
+        per_node(lost, 3, "G", "m", "d")
+    with pytest.raises(ValueError, match="markers"):
+        per_node(text, 2, "G", "m", "d")  # told the wrong number of frames
+    with pytest.raises(ValueError, match="'msec'"):
+        per_node(_ncu_csv([(40, [frame(1, 2)])], unit="msec"), 1, "G", "m", "d")

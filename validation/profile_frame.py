@@ -52,6 +52,7 @@ def run_frames(sizes, method: str, frames: int) -> None:
         for _ in range(frames):
             touch_one[1, 32](marker)  # a kernel whose name separates the frames in ncu's list
             graph.run()
+        touch_one[1, 32](marker)  # ends the last frame: the next size's set-up kernels come after it
         cuda.synchronize()
         print(f"profiled n = {len(x0)}: {len(got.candidates)} candidates, graph: {graph.uses_graph}", flush=True)
 
@@ -63,6 +64,43 @@ def short_name(kernel: str) -> str:
     if m:
         return next(g for g in m.groups() if g)
     return names[-1] if names else kernel
+
+
+def per_node(ncu_stdout: str, frames: int, device: str, method: str, date: str) -> list[dict]:
+    """One record per profiled size from ``ncu --csv`` output: each kernel's median over the size's frames.
+
+    The profiled process prints ``profiled n = N`` once per size (N: the sheet's real particle count, which the
+    requested size only approximates) and launches ``touch_one`` before each frame and after its last one, so a
+    frame is the kernels between two markers (what follows a size's last marker is the next size's set-up:
+    checking against ``detect``, capturing).  Frames of one size must list the same kernels in the same order
+    (a graph replays the same nodes): anything else is ValueError, not a median of unlike kernels."""
+    sizes = [int(n) for n in re.findall(r"profiled n = (\d+)", ncu_stdout)]
+    text = ncu_stdout[ncu_stdout.find('"ID"'):]
+    rows = [r for r in csv.DictReader(io.StringIO(text)) if r.get("Metric Name") == "gpu__time_duration.sum"]
+    found, frame = [], None
+    for r in rows:
+        name = short_name(r["Kernel Name"])
+        if r["Metric Unit"] not in UNITS:
+            raise ValueError(f"ncu gave a duration in {r['Metric Unit']!r}, not one of {sorted(UNITS)}")
+        us = float(r["Metric Value"].replace(",", "")) * UNITS[r["Metric Unit"]]
+        launch = f"{r.get('Grid Size', '?')} x {r.get('Block Size', '?')}"
+        if name == "touch_one":
+            frame = []
+            found.append(frame)
+        elif frame is not None:
+            frame.append((name, launch, us))
+    if len(found) != (frames + 1) * len(sizes):
+        raise ValueError(f"ncu listed {len(found)} markers, expected {frames + 1} for each of the sizes {sizes}")
+    records = []
+    for k, n in enumerate(sizes):
+        mine = found[k * (frames + 1):(k + 1) * (frames + 1) - 1]
+        if any([f[:2] for f in frame] != [f[:2] for f in mine[0]] for frame in mine):
+            raise ValueError(f"the frames of n = {n} did not run the same kernels: {[len(f) for f in mine]} nodes")
+        nodes = [{"kernel": name, "launch": launch, "us": float(np.median([f[i][2] for f in mine]))}
+                 for i, (name, launch, _) in enumerate(mine[0])]
+        records.append({"device": device, "date": date, "method": method, "n": n, "frames": len(mine),
+                        "kernels": len(nodes), "total_us": sum(x["us"] for x in nodes), "nodes": nodes})
+    return records
 
 
 def table(records) -> str:
@@ -103,31 +141,18 @@ def main(argv=None):
     if proc.returncode != 0:
         print(proc.stdout[-3000:], proc.stderr[-3000:], file=sys.stderr)
         return proc.returncode
-    text = proc.stdout[proc.stdout.find('"ID"'):]
-    rows = [r for r in csv.DictReader(io.StringIO(text)) if r.get("Metric Name") == "gpu__time_duration.sum"]
-    frames, frame = [], None
-    for r in rows:
-        name = short_name(r["Kernel Name"])
-        us = float(r["Metric Value"].replace(",", "")) * UNITS.get(r["Metric Unit"], 1.0)
-        launch = f"{r.get('Grid Size', '?')} x {r.get('Block Size', '?')}"
-        if name == "touch_one":
-            frame = []
-            frames.append(frame)
-        elif frame is not None:
-            frame.append((name, launch, us))
-    date = datetime.datetime.now().isoformat(timespec="seconds")
-    records = []
-    for k, n in enumerate(args.sizes):
-        mine = frames[k * args.frames:(k + 1) * args.frames]
-        if not mine or not mine[0]:
-            continue
-        nodes = [{"kernel": name, "launch": launch, "us": float(np.median([f[i][2] for f in mine]))}
-                 for i, (name, launch, _) in enumerate(mine[0])]
-        records.append({"device": kernels.device_name(), "date": date, "method": args.method, "n": n,
-                        "frames": len(mine), "kernels": len(nodes), "total_us": sum(x["us"] for x in nodes),
-                        "nodes": nodes})
     args.out.mkdir(parents=True, exist_ok=True)
     slug = re.sub(r"[^A-Za-z0-9]+", "_", kernels.device_name()).strip("_")
+    try:
+        records = per_node(proc.stdout, args.frames, kernels.device_name(), args.method,
+                           datetime.datetime.now().isoformat(timespec="seconds"))
+        if len(records) != len(args.sizes):
+            raise ValueError(f"ncu's table held {len(records)} of the {len(args.sizes)} sizes")
+    except ValueError as err:  # keep what ncu said, so that the device time is not lost with the table
+        raw = args.out / f"profile_{slug}_ncu.txt"
+        raw.write_text(proc.stdout)
+        print(f"profile_frame: {err}; ncu's output is in {raw}", file=sys.stderr)
+        return 1
     path = args.out / f"profile_{slug}.json"
     old = json.loads(path.read_text()) if path.exists() else []
     path.write_text(json.dumps(old + records, indent=1))

@@ -1,7 +1,7 @@
 """Run a cloth scene with detection and response on: time per step, the step's guarantees, an animation.
 
     python -m validation.run_curtain [--scene curtain] [--nx 160 --ny 150] [--steps 300] [--frames 30]
-                                     [--mesh-every 0] [--out out/curtain]
+                                     [--dt 0.0025] [--mesh-every 0] [--out out/curtain]
 
 Every step runs on the device as one captured sequence (``validation.cloth``); the host reads the step's
 statistics from mapped memory and copies positions back only for the frames it draws.  Writes into
@@ -86,6 +86,7 @@ def main(argv=None):
     ap.add_argument("--ny", type=cli.grid_side, default=None, help="grid height (default: the scene's)")
     ap.add_argument("--steps", type=cli.positive_int, default=300, help="time steps (default 300)")
     ap.add_argument("--radius-over-L", type=cli.radius_over_L, default=0.4, help="R / L, in (0, 0.5] (default 0.4)")
+    ap.add_argument("--dt", type=cli.positive_float, default=None, help="time step in s (default: the scene's, 1/400)")
     ap.add_argument("--method", choices=kernels.GRAPH_METHODS, default="spatial-hash", help="detection method")
     ap.add_argument("--frames", type=cli.nonnegative_int, default=30, help="animation frames (0: no animation)")
     ap.add_argument("--mesh-every", type=cli.nonnegative_int, default=0, help="write a PLY mesh every K steps (0: none)")
@@ -93,7 +94,7 @@ def main(argv=None):
     args = ap.parse_args(argv)
     cli.check_output_folder(ap, args.out)
     print(kernels.backend_description())
-    size = {k: v for k, v in (("nx", args.nx), ("ny", args.ny)) if v is not None}
+    size = {k: v for k, v in (("nx", args.nx), ("ny", args.ny), ("dt", args.dt)) if v is not None}
     cloth = scenes.SCENES[args.scene](radius_over_L=args.radius_over_L, method=args.method, **size)
     args.out.mkdir(parents=True, exist_ok=True)
     slug = re.sub(r"[^A-Za-z0-9]+", "_", kernels.device_name()).strip("_")
@@ -111,7 +112,7 @@ def main(argv=None):
     timed = hist[min(5, len(hist) - 1):]  # the first steps include compilation and the capture
     out = {"device": kernels.device_name(), "date": datetime.datetime.now().isoformat(timespec="seconds"),
            "simulator": kernels.IS_SIMULATOR, "scene": args.scene, "nx": cloth.nx, "ny": cloth.ny, "n": cloth.n,
-           "steps": args.steps, "method": args.method, "radius_over_L": args.radius_over_L,
+           "steps": args.steps, "dt": cloth.dt, "method": args.method, "radius_over_L": args.radius_over_L,
            "uses_graph": cloth.captured.uses_graph, "why_eager": cloth.captured.why_eager,
            "step_ms_median": float(np.median([h["step_ms"] for h in timed])),
            "step_ms_p90": float(np.percentile([h["step_ms"] for h in timed], 90)),
