@@ -51,8 +51,8 @@ check(np.all(np.isfinite(cloth.x)), "the cloth stays finite")
 # half-stiff shear and four tenth-stiff bend springs).  That caps k at (0.5 / dt)^2 / 6.4 = 6,250 N/m for unit
 # masses at dt = 1/400 s, while the top spring of a 150-row curtain carries 150 x 9.81 N, which would stretch
 # it by 0.24 m, 23 rest lengths.  So the limiters hold the cloth, not the springs.  A Gauss-Seidel sweep moves
-# a correction about two rows (one colour of vertical springs, then the other), so the 18 sweeps of a step
-# (six before detection and one in each of the twelve contact rounds) reach 30-odd rows; below them, nothing
+# a correction about two rows (one colour of vertical springs, then the other), so the 42 sweeps of a step
+# (six before detection and one in each of the 36 contact rounds) reach 80-odd rows; below them, nothing
 # says the cloth is hanging, and it falls freely until its springs have used their allowance.  The limiters
 # aim at 7% (70% of the 10% limit, so that the contact rounds, which come last, leave the strain inside it);
 # in the twin's 60-row curtain below, 7% of 60 rows is 4.2 L, 42 mm, about 0.09 s of free fall, and the catch

@@ -90,13 +90,19 @@ def test_the_step_keeps_its_guarantees_over_many_steps(name, steps, scene):
         assert below_table(cloth, x) == 0
 
 
-@pytest.mark.parametrize("size, radius_over_L, steps", [
-    (SMALL["drape"], 0.4, 18),
+@pytest.mark.parametrize("size, radius_over_L, steps, stays_on_top", [
+    (SMALL["drape"], 0.4, 18, True),
     # the report's drape: its falling particles land straight on the table's, so contact normals have n_x = 0
     # exactly; a device-only bug in the contact round froze 1-3 particles a step here and stretched 49%
-    (dict(nx=5, ny=10, dt=1 / 200), 0.375, 14),
+    (dict(nx=5, ny=10, dt=1 / 200), 0.375, 14, True),
+    # the report's staggered drape, hanging half a cell over the table's side and folding over its edge: contact
+    # normals nearly along stretched springs, where the rounds converge slowest (12 rounds of the full sweep
+    # stretched 14.9% here, and froze 6 particles at R = 0.35 L).  Below sqrt(2)/4 L its particles slip through
+    # the table's quads (Fig. 9: what the paper's radius bound is for), which breaks none of the step's guarantees
+    (dict(nx=5, ny=10, dt=1 / 200, stagger=True), 0.375, 20, True),
+    (dict(nx=5, ny=10, dt=1 / 200, stagger=True), 0.35, 20, False),
 ])
-def test_the_guarantees_hold_on_the_device(size, radius_over_L, steps):
+def test_the_guarantees_hold_on_the_device(size, radius_over_L, steps, stays_on_top):
     """The same guarantees read from the device step's own statistics (a drape landing on its table)."""
     cloth = scenes.drape(radius_over_L=radius_over_L, **size)
     for _ in range(steps):
@@ -105,7 +111,7 @@ def test_the_guarantees_hold_on_the_device(size, radius_over_L, steps):
     assert sum(s["pairs"] for s in h) > 0
     assert sum(s["frozen"] for s in h[10:]) == 0 and sum(s["end_overlaps"] for s in h) == 0
     assert max(s["max_strain"] for s in h) <= cloth.stretch_limit
-    assert below_table(cloth) == 0
+    assert (below_table(cloth) == 0) == stays_on_top
 
 
 def test_a_step_that_overflows_its_capacity_is_redone(rng):

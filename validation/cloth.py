@@ -14,7 +14,7 @@ the step takes them as given.  Each step, in order:
 3. detection (``kernels.detect.launch_frame``, the frame ``DetectGraph`` captures) with a radius
    grown by ``candidate_margin``: the pairs whose spheres could meet during the step, even after the
    response has moved them a little;
-4. ``response_rounds`` rounds of: one strain sweep, then inelastic contact projections over those
+4. ``response_rounds`` rounds of: one sweep of the structural springs, then inelastic contact projections over those
    candidates (``kernels.response``: the approaching motion after the time of impact removed, each
    particle's contacts solved together), so that contact and strain limit converge together
    instead of undoing each other, the contacts last;
@@ -130,6 +130,12 @@ def check_count(name: str, value, least: int) -> int:
 
 
 DEFAULT_DT = 1 / 400  # s: a cloth step, unless a scene asks for another
+# Contact rounds a step.  Contact and strain limit are alternating projections, which converge linearly, slowest
+# where a contact's normal nearly lines up with a stretched spring (cloth hanging over a table's edge): the report's
+# staggered drape at R = 0.375 L still stretched 14.9% after 12 rounds, 12.5% after 24, and held 10% with no
+# freeze from about 34 (figures/PERF_NOTES.md has the table).  A round sweeps only the structural springs (the
+# four colours that the strain guarantee is about), 7 launches where a full sweep and contact round is 11.
+RESPONSE_ROUNDS = 36
 
 
 class Cloth:
@@ -142,7 +148,7 @@ class Cloth:
 
     def __init__(self, x, nx: int, ny: int, rest_length: float, pinned=None, dt: float = DEFAULT_DT,
                  radius_over_L: float = 0.4, collisions: bool = True, gravity=(0.0, 0.0, -9.81),
-                 stretch_limit: float = 0.1, limit_iterations: int = 4, response_rounds: int = 12,
+                 stretch_limit: float = 0.1, limit_iterations: int = 4, response_rounds: int = RESPONSE_ROUNDS,
                  drive: Callable[[int, float], np.ndarray] | None = None, drive_groups=None, drag: float = 0.002,
                  method: str = "spatial-hash", candidate_margin: float = 0.5, use_graph: bool = True):
         check_grid_side("nx", nx)
@@ -213,6 +219,8 @@ class Cloth:
                        colours=[(cuda.to_device(p.astype(np.int32)), cuda.to_device(r.astype(np.float32)),
                                  *(np.float32(lim) for lim in colour_limits(kind, self.stretch_limit)))
                                 for p, r, kind in self.colours if len(p)])
+        kinds = [kind for p, _, kind in self.colours if len(p)]
+        self._d["structural_colours"] = [c for c, kind in zip(self._d["colours"], kinds) if kind == STRUCTURAL]
         f32 = lambda: cuda.device_array((n, 3), np.float32)  # noqa: E731
         self._x, self._v = cuda.to_device((x - self.origin).astype(np.float32)), cuda.to_device(np.zeros((n, 3),
                                                                                                       np.float32))
@@ -277,11 +285,13 @@ class Cloth:
 
     # --- the step ----------------------------------------------------------------------------------------
 
-    def _strain_sweeps(self, stream, x1, sweeps: int) -> None:
-        """Strain-limiting sweeps on x1, in place: the eight spring colours, then the tethers."""
+    def _strain_sweeps(self, stream, x1, sweeps: int, structural_only: bool = False) -> None:
+        """Strain-limiting sweeps on x1, in place: the eight spring colours (or only the four structural ones, as
+        the contact rounds sweep), then the tethers."""
         d = self._d
+        colours = d["structural_colours"] if structural_only else d["colours"]
         for _ in range(sweeps):
-            for springs, rest, stretch, compress in d["colours"]:
+            for springs, rest, stretch, compress in colours:
                 stride_launch(strain_limit_color, springs.shape[0], TPB_CLOTH, stream, x1, springs, rest, stretch,
                               compress, d["inv_mass"])
             stride_launch(tether_limit, self.n, TPB_CLOTH, stream, x1, d["anchor"], d["tether"],
@@ -306,7 +316,7 @@ class Cloth:
         if self.collisions:
             found = self._detect(stream, x1, d["r_candidates"], self._status_candidates)
             for _ in range(self.response_rounds):
-                self._strain_sweeps(stream, x1, 1)
+                self._strain_sweeps(stream, x1, 1, structural_only=True)
                 launch_contact_round(stream, self._x0, x1, found.pairs, found.offsets, d["inv_mass"], d["r"],
                                      self._normal, self._rhs, self.capacity)
             check = self._detect(stream, x1, d["r"], self._status_verify)

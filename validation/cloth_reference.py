@@ -2,8 +2,8 @@
 
 The same sequence as the device (see ``validation.cloth``): forces and symplectic Euler, the drive, the
 strain-limiting sweeps (the same eight spring colours in the same order, then the tethers), candidates
-from ``kernels.reference`` with the radius grown by the margin, the contact rounds (one strain sweep,
-then the same inelastic projection as ``kernels.response`` with each particle's contacts solved together
+from ``kernels.reference`` with the radius grown by the margin, the contact rounds (one sweep of the
+structural springs, then the same inelastic projection as ``kernels.response`` with each particle's contacts solved together
 by least squares), the exact check, the fail-safe and the end-of-step overlaps.  Whole-array numpy.
 """
 
@@ -14,14 +14,17 @@ import numpy as np
 from kernels import reference as ref
 from kernels.cloth import TETHER_SLACK
 from kernels.response import CONTACT_SAFETY, LEAST_SQUARES_EPS, SEPARATE_PER_STEP
-from validation.cloth import colour_limits
+from validation.cloth import STRUCTURAL, colour_limits
 
 
-def strain_sweep(cloth, x1: np.ndarray) -> np.ndarray:
-    """One sweep: every colour of springs projected in turn (Gauss-Seidel), then the tethers."""
+def strain_sweep(cloth, x1: np.ndarray, structural_only: bool = False) -> np.ndarray:
+    """One sweep: every colour of springs (or only the structural ones, as a contact round sweeps) projected in
+    turn (Gauss-Seidel), then the tethers."""
     x1 = x1.copy()
     w = cloth._host["inv_mass"]
     for springs, rest, kind in cloth.colours:
+        if structural_only and kind != STRUCTURAL:
+            continue
         stretch, compress = colour_limits(kind, cloth.stretch_limit)
         a, b = springs[:, 0], springs[:, 1]
         wa, wb = w[a], w[b]
@@ -117,7 +120,7 @@ def step(cloth, x: np.ndarray, v: np.ndarray, dt: float):
         candidates = ref.candidate_pairs(lo, hi, cloth.springs)
         stats["candidates"] = len(candidates)
         for _ in range(cloth.response_rounds):
-            x1 = project(cloth, x, strain_sweep(cloth, x1), candidates)
+            x1 = project(cloth, x, strain_sweep(cloth, x1, structural_only=True), candidates)
         cand, pairs, _ = ref.detect(x, x1, cloth.radius, cloth.springs)
         stats["pairs"] = len(cand)
         # the fail-safe is for pairs that were apart at the start and meet during the step
