@@ -131,10 +131,12 @@ def check_count(name: str, value, least: int) -> int:
 
 DEFAULT_DT = 1 / 400  # s: a cloth step, unless a scene asks for another
 # Contact rounds a step.  Contact and strain limit are alternating projections, which converge linearly, slowest
-# where a contact's normal nearly lines up with a stretched spring (cloth hanging over a table's edge): the report's
-# staggered drape at R = 0.375 L still stretched 14.9% after 12 rounds, 12.5% after 24, and held 10% with no
-# freeze from about 34 (figures/PERF_NOTES.md has the table).  A round sweeps only the structural springs (the
-# four colours that the strain guarantee is about), 7 launches where a full sweep and contact round is 11.
+# where a contact's normal nearly lines up with a stretched spring (cloth sliding round a table's edge particles).
+# A round sweeps only the structural springs (the four colours the strain guarantee is about; the shear colours
+# pulled the same particles sideways between two projections): 7 launches where a full sweep and a contact round
+# are 11, and faster per round.  The report's staggered drape at R = 0.375 L stretched 14.9% after 12 full rounds;
+# with structural rounds it keeps 10% from 24, and the fail-safe stops freezing from 36 (32 still froze at 0.35 L;
+# figures/PERF_NOTES.md has the table).
 RESPONSE_ROUNDS = 36
 
 
