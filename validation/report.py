@@ -768,7 +768,7 @@ def markdown(rep: dict, figs: dict, out: Path, cfg: rc.ReportConfig) -> str:
                       ["scene", "n", "steps", "R/L", "paper's band", "penetrations", "detected pairs",
                        "fell through", "over table", "layer gap / L", "max strain", "frozen after step 10",
                        "end overlaps"]))
-    s.append("\n" + step_guarantees(sweep) + "\n")
+    s.append("\n" + step_guarantees(rep["radius_sweep"]) + "\n")  # every run, with contact or not
     notes = [cfg.sweep_left_out] if cfg.sweep_left_out else []
     if silent:
         notes.append(f"{', '.join(silent)} never touched itself in its steps at this size, so it is left out.")
