@@ -59,7 +59,8 @@ check(np.all(np.isfinite(cloth.x)), "the cloth stays finite")
 # then lands on a few springs at once.  A tether, the distance from each particle to its nearest pinned one,
 # bounds the whole column in one launch, but only if it allows no stretch along its path (Kim et al. 2012
 # publish it at the rest distance): a tether with the limiters' 7% lets the fall
-# happen.  The float64 twin (`validation.cloth_reference`), 4 x 60 curtain, no drive, 30 steps:
+# happen.  The float64 twin (`validation.cloth_reference`), 4 x 60 curtain, no drive, 30 steps, collisions off,
+# so no contact rounds: its six sweeps a step reach about 12 of its 60 rows:
 
 # %%
 lesson.cell("Tethers catch the fall",

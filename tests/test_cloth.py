@@ -200,11 +200,13 @@ def test_tethers_catch_a_hanging_curtain_at_once():
     assert hanging_curtain_bottom_speed(0.07) > 0.5  # the mutation: the same check sees the old fall
 
 
+@pytest.mark.parametrize("structural_only", [False, True], ids=["full", "structural"])
 @pytest.mark.parametrize("name", ["curtain", "twist"])
-def test_one_strain_sweep_on_the_device_matches_float64(rng, name):
-    """One sweep (eight colours, then the tethers) from a state that violates every kind of limit, stretch and
-    compression, structural and shear: the device's limits per colour and its tether slack must be the twin's,
-    which the full-step comparison above would not show where the limiters are barely active."""
+def test_one_strain_sweep_on_the_device_matches_float64(rng, name, structural_only):
+    """One sweep (eight colours, or the four structural ones a contact round sweeps, then the tethers) from a
+    state that violates every kind of limit, stretch and compression, structural and shear: the device's limits
+    per colour and its tether slack must be the twin's, which the full-step comparison above would not show where
+    the limiters are barely active."""
     from numba import cuda
 
     from validation import cloth_reference
@@ -213,11 +215,25 @@ def test_one_strain_sweep_on_the_device_matches_float64(rng, name):
     x = cloth.x + rng.normal(0, 0.3 * cloth.rest_length, cloth.x.shape) * (~cloth.pinned)[:, None]
     strain = cloth.strain(x)
     assert strain.max() > 0.2 and strain.min() < -0.2  # both limits in play
-    want = cloth_reference.strain_sweep(cloth, x)
+    want = cloth_reference.strain_sweep(cloth, x, structural_only=structural_only)
     got = cuda.to_device((x - cloth.origin).astype(np.float32))
-    cloth._strain_sweeps(cuda.default_stream(), got, 1)
+    cloth._strain_sweeps(cuda.default_stream(), got, 1, structural_only=structural_only)
     np.testing.assert_allclose(got.copy_to_host() + cloth.origin, want, atol=1e-5, rtol=0)
     assert np.abs(want - x).max() > 0.05 * cloth.rest_length  # the sweep did move particles
+    other = cloth_reference.strain_sweep(cloth, x, structural_only=not structural_only)
+    assert np.abs(other - want).max() > 1e-3 * cloth.rest_length  # the two kinds of sweep differ from this state
+
+
+def test_the_contact_rounds_sweep_what_the_twin_sweeps(rng):
+    """A whole step with no sweep before detection and one contact round, from a state whose shear springs are
+    far outside their limits: the round's sweep is all the strain limiting the step does, so a device step whose
+    rounds swept other colours than the twin's (all eight, say) would end elsewhere."""
+    cloth = scenes.curtain(nx=8, ny=6, limit_iterations=0, response_rounds=1)
+    x = cloth.x + rng.normal(0, 0.3 * cloth.rest_length, cloth.x.shape) * (~cloth.pinned)[:, None]
+    cloth.set_state(x)
+    want, _ = cloth.reference_step(cloth.x.copy(), cloth.v.copy())
+    _, got = cloth.step()
+    np.testing.assert_allclose(got, want, atol=2e-5, rtol=0)
 
 
 def rail_end_peak_speed(cloth) -> float:

@@ -142,6 +142,23 @@ def test_profile_frame_profiled_process():
     assert "profiled n = 40: " in out and "profiled n = 144: " in out
 
 
+def test_profile_frame_launches_the_markers_the_parser_reads(monkeypatch):
+    """The profiled process and per_node share one protocol: a marker before each frame and after each size's
+    last, so (frames + 1) markers a size, and every marker after that size's check and capture."""
+    import kernels.roofline
+    from validation.profile_frame import run_frames
+
+    launched = []
+
+    class Counting:
+        def __getitem__(self, launch):
+            return lambda *args: launched.append(launch)
+
+    monkeypatch.setattr(kernels.roofline, "touch_one", Counting())
+    run_frames([40, 150], "spatial-hash", 2)
+    assert len(launched) == (2 + 1) * 2
+
+
 def _ncu_csv(frames_of_sizes, unit="nsecond"):
     """ncu --csv's text for per-size lists of frames, each frame [(kernel, ns)], as the profiled process
     launches them: set-up kernels, then a marker before each frame and after the last."""
@@ -180,5 +197,7 @@ def test_profile_frame_reads_ncu_per_node_and_refuses_what_does_not_fit():
         per_node(lost, 3, "G", "m", "d")
     with pytest.raises(ValueError, match="markers"):
         per_node(text, 2, "G", "m", "d")  # told the wrong number of frames
+    with pytest.raises(ValueError, match="no kernel between"):
+        per_node(_ncu_csv([(40, [[], []])]), 2, "G", "m", "d")
     with pytest.raises(ValueError, match="'msec'"):
         per_node(_ncu_csv([(40, [frame(1, 2)])], unit="msec"), 1, "G", "m", "d")

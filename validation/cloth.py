@@ -14,7 +14,8 @@ the step takes them as given.  Each step, in order:
 3. detection (``kernels.detect.launch_frame``, the frame ``DetectGraph`` captures) with a radius
    grown by ``candidate_margin``: the pairs whose spheres could meet during the step, even after the
    response has moved them a little;
-4. ``response_rounds`` rounds of: one sweep of the structural springs, then inelastic contact projections over those
+4. ``response_rounds`` rounds of: one sweep of the structural springs and the tethers, then inelastic contact
+   projections over those
    candidates (``kernels.response``: the approaching motion after the time of impact removed, each
    particle's contacts solved together), so that contact and strain limit converge together
    instead of undoing each other, the contacts last;
@@ -136,7 +137,8 @@ DEFAULT_DT = 1 / 400  # s: a cloth step, unless a scene asks for another
 # pulled the same particles sideways between two projections): 7 launches where a full sweep and a contact round
 # are 11, and faster per round.  The report's staggered drape at R = 0.375 L stretched 14.9% after 12 full rounds;
 # with structural rounds it keeps 10% from 24, and the fail-safe stops freezing from 36 (32 still froze at 0.35 L;
-# figures/PERF_NOTES.md has the table).
+# figures/PERF_NOTES.md has the table).  The price: shear springs are limited only before the rounds, and end that
+# drape's steps at up to 15% stretch (the strain guarantee and max_strain are about structural springs).
 RESPONSE_ROUNDS = 36
 
 

@@ -94,6 +94,8 @@ def per_node(ncu_stdout: str, frames: int, device: str, method: str, date: str) 
     records = []
     for k, n in enumerate(sizes):
         mine = found[k * (frames + 1):(k + 1) * (frames + 1) - 1]
+        if not mine[0]:
+            raise ValueError(f"ncu listed no kernel between the markers of n = {n} (graph nodes not profiled?)")
         if any([f[:2] for f in frame] != [f[:2] for f in mine[0]] for frame in mine):
             raise ValueError(f"the frames of n = {n} did not run the same kernels: {[len(f) for f in mine]} nodes")
         nodes = [{"kernel": name, "launch": launch, "us": float(np.median([f[i][2] for f in mine]))}

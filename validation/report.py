@@ -914,7 +914,8 @@ def step_guarantees(sweep) -> str:
     what = ("The cloth step's guarantees (structural strain within the scene's limit, no fail-safe freeze after "
             "step 10, no pair that was apart at a step's start overlapping at its end)")
     if broken:
-        line = f"**{what} broke in {len(broken)} of {len(sweep)} runs:** " + "; ".join(broken) + "."
+        line = f"**{what} broke in {len(broken)} of the {len(sweep) - len(unknown)} runs that count them:** " + "; ".join(
+            broken) + "."
     elif not unknown:
         return f"{what} held in {'the one run' if len(sweep) == 1 else f'all {len(sweep)} runs'}."
     else:
