@@ -142,14 +142,13 @@ lesson.cell("The step's guarantees and its cost",
 
 
 def guarantees(name, c):
-    hist = c.history
-    freezes = str(sum(h["frozen"] for h in hist[10:])) if len(hist) > 10 else f"none to count ({len(hist)} steps)"
-    strain = max(h["max_strain"] for h in hist)
-    print(f"{name}: largest structural strain {100 * strain:.1f}% (limit {100 * c.stretch_limit:.0f}%), fail-safe "
-          f"freezes after step 10: {freezes}, end-of-step overlaps: {sum(h['end_overlaps'] for h in hist)}, pairs "
+    hist, g = c.history, c.guarantees()
+    freezes = str(g["frozen_after_step_10"]) if len(hist) > 10 else f"none to count ({len(hist)} steps)"
+    print(f"{name}: largest structural strain {100 * g['max_strain']:.1f}% (limit {100 * g['stretch_limit']:.0f}%), "
+          f"fail-safe freezes after step 10: {freezes}, end-of-step overlaps: {g['end_overlaps_total']}, pairs "
           f"per step up to {max(h['pairs'] for h in hist)}")
-    check(strain <= c.stretch_limit, f"{name}: strain stays within the limit")
-    check(sum(h["end_overlaps"] for h in hist) == 0, f"{name}: no pair that was apart ends a step overlapping")
+    check(g["max_strain"] <= g["stretch_limit"], f"{name}: strain stays within the limit")
+    check(g["end_overlaps_total"] == 0, f"{name}: no pair that was apart ends a step overlapping")
     return max(h["pairs"] for h in hist)
 
 

@@ -160,18 +160,19 @@ def test_the_sweeps_strain_is_the_runs_largest_without_the_rail():
 def test_the_step_guarantees_sentence_names_every_broken_run():
     from validation.report import step_guarantees
 
-    ok = dict(scene="drape", R_over_L=0.4, max_strain=0.084, stretch_limit=0.1, frozen_after_10=0, end_overlaps=0)
+    ok = dict(scene="drape", R_over_L=0.4, max_strain=0.084, stretch_limit=0.1, frozen_after_step_10=0,
+              end_overlaps_total=0)
     assert step_guarantees([ok, dict(ok, R_over_L=0.5)]).endswith("held in all 2 runs.")
-    said = step_guarantees([ok, dict(ok, max_strain=0.149, R_over_L=0.375), dict(ok, frozen_after_10=6, R_over_L=0.35),
-                            dict(ok, scene="twist", end_overlaps=2)])
+    said = step_guarantees([ok, dict(ok, max_strain=0.149, R_over_L=0.375), dict(ok, frozen_after_step_10=6, R_over_L=0.35),
+                            dict(ok, scene="twist", end_overlaps_total=2)])
     assert said.startswith("**") and "broke in 3 of the 4 runs" in said
     assert "drape at R/L = 0.375 (strain 0.149 over its limit 0.1)" in said
     assert "drape at R/L = 0.35 (6 particle-steps frozen after step 10)" in said and "twist at R/L = 0.4 (2 end" in said
     assert "0.4 (strain" not in said  # the run that kept them is not named
     assert step_guarantees([dict(ok, max_strain=0.1)]).endswith("held in the one run.")  # the limit itself holds
-    old = {k: v for k, v in ok.items() if k not in ("frozen_after_10", "end_overlaps")}
+    old = {k: v for k, v in ok.items() if k not in ("frozen_after_step_10", "end_overlaps_total")}
     assert "1 stored runs predate" in step_guarantees([ok, old]) and "held in all" not in step_guarantees([ok, old])
-    assert "broke in 1 of the 1 runs that count" in step_guarantees([dict(ok, end_overlaps=1), old])
+    assert "broke in 1 of the 1 runs that count" in step_guarantees([dict(ok, end_overlaps_total=1), old])
 
 
 def test_a_sweep_run_records_the_steps_freezes_and_overlaps(monkeypatch):
@@ -196,7 +197,7 @@ def test_a_sweep_run_records_the_steps_freezes_and_overlaps(monkeypatch):
 
     monkeypatch.setitem(scenes.SCENES, "drape", counted_drape)
     rec = sweep_task(rc.SceneRun("drape", "drape", dict(nx=3, ny=6, dt=1 / 200), 12), 0.4)
-    assert (rec["frozen_after_10"], rec["end_overlaps"], rec["stretch_limit"]) == (4, 3, 0.1)
+    assert (rec["frozen_after_step_10"], rec["end_overlaps_total"], rec["stretch_limit"]) == (4, 3, 0.1)
 
 
 def test_a_stored_skip_reason_is_one_plain_line():

@@ -207,6 +207,7 @@ class Cloth:
         structural = self.springs[self.spring_kind == STRUCTURAL]
         structural = structural[~(self.pinned[structural[:, 0]] & self.pinned[structural[:, 1]])]  # a free end
         self.colours = spring_colours(nx, ny, self.rest_length)
+        limited = [(p, r, kind) for p, r, kind in self.colours if len(p)]  # a narrow grid leaves some colours empty
         self.anchor, self.tether_length = tethers(self.pinned, nx, ny, self.rest_length)
         # every coordinate on the device is relative to one origin, chosen once: the detection inside the step
         # takes the device arrays as given, so they must already be centred
@@ -222,9 +223,9 @@ class Cloth:
                        tether=cuda.to_device(self.tether_length.astype(np.float32)),
                        colours=[(cuda.to_device(p.astype(np.int32)), cuda.to_device(r.astype(np.float32)),
                                  *(np.float32(lim) for lim in colour_limits(kind, self.stretch_limit)))
-                                for p, r, kind in self.colours if len(p)])
-        kinds = [kind for p, _, kind in self.colours if len(p)]
-        self._d["structural_colours"] = [c for c, kind in zip(self._d["colours"], kinds) if kind == STRUCTURAL]
+                                for p, r, kind in limited])
+        self._d["structural_colours"] = [c for c, (_, _, kind) in zip(self._d["colours"], limited)
+                                         if kind == STRUCTURAL]
         f32 = lambda: cuda.device_array((n, 3), np.float32)  # noqa: E731
         self._x, self._v = cuda.to_device((x - self.origin).astype(np.float32)), cuda.to_device(np.zeros((n, 3),
                                                                                                       np.float32))
@@ -381,6 +382,16 @@ class Cloth:
         return None
 
     # --- checks -------------------------------------------------------------------------------------------
+
+    def guarantees(self) -> dict:
+        """The step's three promises over the steps taken so far, as ``history`` counts them: the largest
+        structural strain (against ``stretch_limit``), fail-safe freezes after step 10 (particle-steps) and
+        end-of-step overlaps of pairs that were apart (both must be 0).  The keys are the stored runs' own
+        (``validation.run_curtain`` writes them; the report reads them)."""
+        h = self.history
+        return {"max_strain": float(max(s["max_strain"] for s in h)), "stretch_limit": self.stretch_limit,
+                "frozen_after_step_10": int(sum(s["frozen"] for s in h[10:])),
+                "end_overlaps_total": int(sum(s["end_overlaps"] for s in h))}
 
     def reference_step(self, x, v, dt: float | None = None):
         """Float64 numpy twin of ``step`` from state (x, v) (world coordinates): the same forces, integration,

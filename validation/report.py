@@ -229,12 +229,10 @@ def sweep_task(run: rc.SceneRun, r_over_l: float, tick=None) -> dict:
         _tick(tick)
     rec = {"scene": run.label, "R_over_L": float(r_over_l), "n": cloth.n, "steps": run.steps,
            "penetrations": penetrations, "detected_pairs": int(sum(h.get("pairs", 0) for h in cloth.history)),
-           # the step's own measurement, every step: the largest over the run, and without the springs between
-           # two pinned particles (a curtain's rail squeezes those by design; the limiter cannot touch them)
-           "max_strain": float(max(h["max_strain"] for h in cloth.history)),
-           # the step's other two guarantees, as the step counts them (validation.cloth)
-           "stretch_limit": cloth.stretch_limit, "frozen_after_10": int(sum(h["frozen"] for h in cloth.history[10:])),
-           "end_overlaps": int(sum(h["end_overlaps"] for h in cloth.history))}
+           # the step's own measurements, every step: the largest strain over the run (without the springs between
+           # two pinned particles: a curtain's rail squeezes those by design; the limiter cannot touch them), the
+           # fail-safe's freezes after step 10 and the end-of-step overlaps
+           **cloth.guarantees()}
     if hasattr(cloth, "upper_layer"):
         table = cloth.x[cloth.pinned]
         over = cloth.upper_layer & np.all((cloth.x[:, :2] >= table[:, :2].min(0))
@@ -763,8 +761,8 @@ def markdown(rep: dict, figs: dict, out: Path, cfg: rc.ReportConfig) -> str:
              "the curtain's rail squeezes those). The paper's distortion is visual; the gap is the "
              "measurable part of it.\n")
     s.append(md_table(rows, ["scene", "n", "steps", "R_over_L", "band", "penetrations", "detected_pairs",
-                             "fell_through", "over_table", "layer_gap_over_L", "max_strain", "frozen_after_10",
-                             "end_overlaps"],
+                             "fell_through", "over_table", "layer_gap_over_L", "max_strain",
+                             "frozen_after_step_10", "end_overlaps_total"],
                       ["scene", "n", "steps", "R/L", "paper's band", "penetrations", "detected pairs",
                        "fell through", "over table", "layer gap / L", "max strain", "frozen after step 10",
                        "end overlaps"]))
@@ -897,18 +895,18 @@ def cloth_run_rows(runs) -> list[dict]:
 
 
 def step_guarantees(sweep) -> str:
-    """One sentence on the cloth step's guarantees over the sweep's runs (``validation.cloth``: structural strain
+    """One sentence on the cloth step's guarantees over the sweep's runs (``Cloth.guarantees``: structural strain
     within the scene's limit, no fail-safe freeze after step 10, no end-of-step overlap), naming every run that
     broke one; records from before the step counted its freezes and overlaps say so instead of passing."""
     broken, unknown = [], []
     for r in sweep:
-        if "frozen_after_10" not in r or "end_overlaps" not in r or "stretch_limit" not in r:
+        if not {"frozen_after_step_10", "end_overlaps_total", "stretch_limit"} <= r.keys():
             unknown.append(r)
             continue
         why = [f"strain {r['max_strain']:.3g} over its limit {r['stretch_limit']:.3g}"] if (
             r["max_strain"] > r["stretch_limit"]) else []
-        why += [f"{r['frozen_after_10']} particle-steps frozen after step 10"] if r["frozen_after_10"] else []
-        why += [f"{r['end_overlaps']} end-of-step overlaps"] if r["end_overlaps"] else []
+        why += [f"{r['frozen_after_step_10']} particle-steps frozen after step 10"] if r["frozen_after_step_10"] else []
+        why += [f"{r['end_overlaps_total']} end-of-step overlaps"] if r["end_overlaps_total"] else []
         if why:
             broken.append(f"{r['scene']} at R/L = {r['R_over_L']:.3g} ({', '.join(why)})")
     what = ("The cloth step's guarantees (structural strain within the scene's limit, no fail-safe freeze after "

@@ -116,13 +116,10 @@ def main(argv=None):
            "uses_graph": cloth.captured.uses_graph, "why_eager": cloth.captured.why_eager,
            "step_ms_median": float(np.median([h["step_ms"] for h in timed])),
            "step_ms_p90": float(np.percentile([h["step_ms"] for h in timed], 90)),
-           "max_strain": float(max(h["max_strain"] for h in hist)),
-           "frozen_after_step_10": int(sum(h["frozen"] for h in hist[10:])),
-           "frozen_total": int(sum(h["frozen"] for h in hist)),
-           "end_overlaps_total": int(sum(h["end_overlaps"] for h in hist)),
+           **cloth.guarantees(), "frozen_total": int(sum(h["frozen"] for h in hist)),
            "pairs_median": float(np.median([h["pairs"] for h in hist])),
            "pairs_max": int(max(h["pairs"] for h in hist)), "capacity": cloth.capacity,
-           "stretch_limit": cloth.stretch_limit, "response_rounds": cloth.response_rounds,
+           "response_rounds": cloth.response_rounds,
            "limit_iterations": cloth.limit_iterations}
     (args.out / f"{stem}.json").write_text(json.dumps(out, indent=1))
     where = "CUDA simulator, CPU times" if kernels.IS_SIMULATOR else kernels.device_name()
