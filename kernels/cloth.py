@@ -16,8 +16,9 @@ kinds of constraint, both projections of positions:
   springs fall into eight colours (along x, along y and the two diagonals, each split by the parity
   of its first particle's column or row) such that no particle has two springs of one colour, so a
   colour's springs can be projected in parallel without atomics, each moving its two ends by their
-  inverse-mass shares, and each colour sees the previous ones' result.  A sweep is eight launches;
-  it converges several times faster per sweep than a Jacobi sweep over all springs;
+  inverse-mass shares, and each colour sees the previous ones' result.  Launched this way a sweep is eight
+  launches (``kernels.cloth_tiled`` does the same sweep in one); it converges several times faster per
+  sweep than a Jacobi sweep over all springs;
 * ``tether_limit``: each free particle stays within its rest distance (straight across the rest grid,
   which is the path length when the anchor is in the same column, as in a curtain) from its nearest
   pinned particle: a long-range attachment (Kim et al. 2012) at the rest distance, as they publish it
@@ -103,34 +104,53 @@ def predict(x, v, f, inv_mass, gx, gy, gz, dt, drag, group, rest, drive, x0, v0,
                 x1[i, a] = x[i, a] + dt * ((v[i, a] + dt * (f[i, a] * w + grav)) * keep)
 
 
+@cuda.jit(device=True, inline=True)
+def project_spring(x, a, b, wa, wb, rest, stretch, compress):
+    """Move particles a and b of x (global or shared memory) by their inverse-mass shares so that their distance
+    lies in [1 - compress, 1 + stretch] x rest.  The one projection every strain sweep uses."""
+    w = wa + wb
+    if w == 0.0:
+        return
+    dx = x[b, 0] - x[a, 0]
+    dy = x[b, 1] - x[a, 1]
+    dz = x[b, 2] - x[a, 2]
+    length = math.sqrt(dx * dx + dy * dy + dz * dz)
+    if length == 0.0:
+        return
+    target = min(max(length, rest * (1.0 - compress)), rest * (1.0 + stretch))
+    if target == length:
+        return
+    s = (length - target) / (length * w)
+    x[a, 0] += wa * s * dx
+    x[a, 1] += wa * s * dy
+    x[a, 2] += wa * s * dz
+    x[b, 0] -= wb * s * dx
+    x[b, 1] -= wb * s * dy
+    x[b, 2] -= wb * s * dz
+
+
 @cuda.jit
 def strain_limit_color(x, springs, rest, stretch, compress, inv_mass):
     """Project every spring of one colour (no particle twice) into [1 - compress, 1 + stretch] x rest, in place."""
     for e in range(cuda.grid(1), springs.shape[0], cuda.gridsize(1)):
         a = springs[e, 0]
         b = springs[e, 1]
-        wa = inv_mass[a]
-        wb = inv_mass[b]
-        w = wa + wb
-        if w == 0.0:
-            continue
-        dx = x[b, 0] - x[a, 0]
-        dy = x[b, 1] - x[a, 1]
-        dz = x[b, 2] - x[a, 2]
-        length = math.sqrt(dx * dx + dy * dy + dz * dz)
-        if length == 0.0:
-            continue
-        r = rest[e]
-        target = min(max(length, r * (1.0 - compress)), r * (1.0 + stretch))
-        if target == length:
-            continue
-        s = (length - target) / (length * w)
-        x[a, 0] += wa * s * dx
-        x[a, 1] += wa * s * dy
-        x[a, 2] += wa * s * dz
-        x[b, 0] -= wb * s * dx
-        x[b, 1] -= wb * s * dy
-        x[b, 2] -= wb * s * dz
+        project_spring(x, a, b, inv_mass[a], inv_mass[b], rest[e], stretch, compress)
+
+
+@cuda.jit(device=True, inline=True)
+def tether_to(x, i, px, py, pz, length, limit):
+    """Particle i of x (global or shared memory) back within length (1 + limit) of its anchor at (px, py, pz)."""
+    dx = x[i, 0] - px
+    dy = x[i, 1] - py
+    dz = x[i, 2] - pz
+    d = math.sqrt(dx * dx + dy * dy + dz * dz)
+    reach = length * (1.0 + limit)
+    if d > reach:
+        s = reach / d
+        x[i, 0] = px + s * dx
+        x[i, 1] = py + s * dy
+        x[i, 2] = pz + s * dz
 
 
 @cuda.jit
@@ -138,18 +158,8 @@ def tether_limit(x, anchor, length, limit):
     """Free particle i stays within length[i] (1 + limit) of its pinned anchor (anchor[i] < 0: none), in place."""
     for i in range(cuda.grid(1), x.shape[0], cuda.gridsize(1)):
         p = anchor[i]
-        if p < 0:
-            continue
-        dx = x[i, 0] - x[p, 0]
-        dy = x[i, 1] - x[p, 1]
-        dz = x[i, 2] - x[p, 2]
-        d = math.sqrt(dx * dx + dy * dy + dz * dz)
-        reach = length[i] * (1.0 + limit)
-        if d > reach:
-            s = reach / d
-            x[i, 0] = x[p, 0] + s * dx
-            x[i, 1] = x[p, 1] + s * dy
-            x[i, 2] = x[p, 2] + s * dz
+        if p >= 0:
+            tether_to(x, i, x[p, 0], x[p, 1], x[p, 2], length[i], limit)
 
 
 @cuda.jit
@@ -159,6 +169,13 @@ def commit(x0, x1, inv_dt, x, v):
         for a in range(3):
             v[i, a] = (x1[i, a] - x0[i, a]) * inv_dt
             x[i, a] = x1[i, a]
+
+
+@cuda.jit
+def copy_points(src, dst):
+    for i in range(cuda.grid(1), src.shape[0], cuda.gridsize(1)):
+        for a in range(3):
+            dst[i, a] = src[i, a]
 
 
 @cuda.jit

@@ -152,55 +152,79 @@ def project_pair(x0, x1, pairs, inv_mass, radius, normal_sum, rhs, k):
         push(normal_sum, rhs, inv_mass, i, j, cx, cy, cz)
 
 
-@cuda.jit
-def apply_projection(x1, normal_sum, rhs):
-    """Each particle moves by the least-squares solution of its contacts, (A + eps I) d = b with A = sum n n^T,
-    b = sum (share |c|) n; then the accumulators back to zero for the next round.
+@cuda.jit(device=True, inline=True)
+def least_squares_move(normal_sum, rhs, i):
+    """(touched, dx, dy, dz): particle i's least-squares solution of its contacts, (A + eps I) d = b with
+    A = sum n n^T, b = sum (share |c|) n; touched is False where it has no contact this round (then, and where
+    the solve fails, d = 0).
 
     With one contact this is the contact's own correction; with several it satisfies them all where they
     agree (a particle resting in a pocket of four spheres goes straight up), which a plain average of the
     corrections does only a little per round.  eps keeps A invertible (one or two contacts are rank one
     or two) and damps each correction by about eps."""
+    # each contact adds a unit normal's n n^T, whose trace is 1: a zero trace is no contact this round.  (One
+    # diagonal entry is not enough: a contact straight along y or z has n_x = 0 exactly, as a grid cloth
+    # falling onto a particle below it does.)
+    if normal_sum[i, 0] + normal_sum[i, 1] + normal_sum[i, 2] == 0.0:
+        return False, 0.0, 0.0, 0.0
+    a00 = normal_sum[i, 0] + LEAST_SQUARES_EPS
+    a11 = normal_sum[i, 1] + LEAST_SQUARES_EPS
+    a22 = normal_sum[i, 2] + LEAST_SQUARES_EPS
+    a01 = normal_sum[i, 3]
+    a02 = normal_sum[i, 4]
+    a12 = normal_sum[i, 5]
+    b0 = rhs[i, 0]
+    b1 = rhs[i, 1]
+    b2 = rhs[i, 2]
+    # the symmetric 3 x 3 solve by the adjugate (A + eps I is positive definite)
+    c00 = a11 * a22 - a12 * a12
+    c01 = a02 * a12 - a01 * a22
+    c02 = a01 * a12 - a02 * a11
+    c11 = a00 * a22 - a02 * a02
+    c12 = a01 * a02 - a00 * a12
+    c22 = a00 * a11 - a01 * a01
+    det = a00 * c00 + a01 * c01 + a02 * c02
+    if det > 0.0:
+        return (True, (c00 * b0 + c01 * b1 + c02 * b2) / det, (c01 * b0 + c11 * b1 + c12 * b2) / det,
+                (c02 * b0 + c12 * b1 + c22 * b2) / det)
+    return True, 0.0, 0.0, 0.0
+
+
+@cuda.jit(device=True, inline=True)
+def clear_contacts(normal_sum, rhs, i):
+    """Particle i's accumulators back to zero for the next round."""
+    for c in range(6):
+        normal_sum[i, c] = 0.0
+    for c in range(3):
+        rhs[i, c] = 0.0
+
+
+@cuda.jit
+def apply_projection(x1, normal_sum, rhs):
+    """Each particle moves by the least-squares solution of its contacts (``least_squares_move``); then the
+    accumulators back to zero for the next round."""
     for i in range(cuda.grid(1), x1.shape[0], cuda.gridsize(1)):
-        # each contact adds a unit normal's n n^T, whose trace is 1: a zero trace is no contact this round.  (One
-        # diagonal entry is not enough: a contact straight along y or z has n_x = 0 exactly, as a grid cloth
-        # falling onto a particle below it does.)
-        if normal_sum[i, 0] + normal_sum[i, 1] + normal_sum[i, 2] == 0.0:
-            continue
-        a00 = normal_sum[i, 0] + LEAST_SQUARES_EPS
-        a11 = normal_sum[i, 1] + LEAST_SQUARES_EPS
-        a22 = normal_sum[i, 2] + LEAST_SQUARES_EPS
-        a01 = normal_sum[i, 3]
-        a02 = normal_sum[i, 4]
-        a12 = normal_sum[i, 5]
-        b0 = rhs[i, 0]
-        b1 = rhs[i, 1]
-        b2 = rhs[i, 2]
-        # the symmetric 3 x 3 solve by the adjugate (A + eps I is positive definite)
-        c00 = a11 * a22 - a12 * a12
-        c01 = a02 * a12 - a01 * a22
-        c02 = a01 * a12 - a02 * a11
-        c11 = a00 * a22 - a02 * a02
-        c12 = a01 * a02 - a00 * a12
-        c22 = a00 * a11 - a01 * a01
-        det = a00 * c00 + a01 * c01 + a02 * c02
-        if det > 0.0:
-            x1[i, 0] += (c00 * b0 + c01 * b1 + c02 * b2) / det
-            x1[i, 1] += (c01 * b0 + c11 * b1 + c12 * b2) / det
-            x1[i, 2] += (c02 * b0 + c12 * b1 + c22 * b2) / det
-        for c in range(6):
-            normal_sum[i, c] = 0.0
-        for c in range(3):
-            rhs[i, c] = 0.0
+        touched, dx, dy, dz = least_squares_move(normal_sum, rhs, i)
+        if touched:
+            x1[i, 0] += dx
+            x1[i, 1] += dy
+            x1[i, 2] += dz
+            clear_contacts(normal_sum, rhs, i)
+
+
+def launch_project_contacts(stream, x0, x1, pairs, m_of, inv_mass, radius, normal_sum, rhs, slots: int) -> None:
+    """Every candidate slot projected into the accumulators (``project_contacts``), over ``slots`` threads'
+    worth of slots, of which the first ``m_of[-1]`` are read."""
+    stride_launch(project_contacts, slots, TPB_RESPONSE, stream, x0, x1, pairs, m_of, inv_mass, radius, normal_sum,
+                  rhs)
 
 
 def launch_contact_round(stream, x0, x1, pairs, m_of, inv_mass, radius, normal_sum, rhs, slots: int) -> None:
-    """One contact round on ``stream``: every candidate slot projected (``project_contacts``, over ``slots``
-    threads' worth of slots, of which the first ``m_of[-1]`` are read), then each particle's least-squares
-    move (``apply_projection``, which leaves the accumulators at zero).  The cloth step and its tests launch a
-    round through this one function (lesson 9 launches the two kernels apart, to print the sums between)."""
-    stride_launch(project_contacts, slots, TPB_RESPONSE, stream, x0, x1, pairs, m_of, inv_mass, radius, normal_sum,
-                  rhs)
+    """One contact round on ``stream``: every candidate slot projected (``launch_project_contacts``), then each
+    particle's least-squares move (``apply_projection``, which leaves the accumulators at zero).  The cloth
+    step's colour-by-colour path and the tests launch a round through this one function (the tiled sweep applies
+    the moves itself; lesson 9 launches the two kernels apart, to print the sums between)."""
+    launch_project_contacts(stream, x0, x1, pairs, m_of, inv_mass, radius, normal_sum, rhs, slots)
     stride_launch(apply_projection, x1.shape[0], TPB_RESPONSE, stream, x1, normal_sum, rhs)
 
 

@@ -8,6 +8,7 @@ What you will learn:
 * why a tall curtain can fall faster than Gauss-Seidel can hold it, and how tethers catch it;
 * why a wide curtain's rail is bounded by its speed, not by its duration;
 * how a contact round tells "no contact" from a contact straight along an axis;
+* how a whole strain sweep fits in one launch: each block sweeps its tile and a halo in shared memory;
 * what the step guarantees, measured on the device every step: no freeze, no overlap, strain within 10%,
   and where to see them tested with contact;
 * what a step costs.
@@ -15,8 +16,8 @@ What you will learn:
 
 # %% [markdown]
 # Each step predicts x1, limits the strain, detects the candidate pairs (with a radius grown by half, so
-# that what the response moves stays among them), then alternates a strain sweep and a contact round a
-# dozen times, the contacts last.  A last, exact detection checks the result: a pair that still collides
+# that what the response moves stays among them), then alternates a strain sweep and a contact round 36
+# times, the contacts last.  A last, exact detection checks the result: a pair that still collides
 # keeps its start position (the fail-safe).  The whole step is one CUDA graph on a GPU.  The paper's
 # curtain (Fig. 7) is 160 x 150 = 24,000 particles: use `--n 160` on a GPU (n is the curtain's width; its
 # height is 15/16 of it).  `python -m validation.run_curtain` runs it for 300 steps and draws an animation.
@@ -127,6 +128,56 @@ print(f"the upper particle ends {gap:.4f} x 2R above the lower one (the goal: {1
       "solve's 1% damping of its correction)")
 check(gap > 1.0, "the falling particle ends clear of the pinned one")
 lesson.show_kernel(apply_projection, checked_against="validation.cloth_reference.project (tests/test_cloth.py)")
+
+# %% [markdown]
+# ## One launch a sweep: a tile and its halo
+# A step sweeps the springs 6 times before detection and once in each of 36 contact rounds.  Launched a
+# colour at a time, a sweep is 9 launches (8 colours, then the tethers) and a round 7 (4 colours, the tethers,
+# the contacts' projection and their move): with the detection and the rest, 327 launches a step.  Napkin
+# math: inside a CUDA graph a small kernel still costs 3-5 us, so that is 1.0-1.6 ms a step of launch latency
+# alone, while the arithmetic (24K particles, a few dozen flops each per sweep) is microseconds.
+#
+# A colour moves a particle only by its partner, one grid step away.  So after the four structural colours a
+# particle depends only on particles within 2 steps of it, and after all eight within 4
+# (`kernels.cloth_tiled.dependency_halo` derives both from the colour table).  A block that loads its own
+# 16 x 16 tile plus that halo into shared memory can sweep every colour by itself, with a barrier between
+# colours, and write back only its tile: no block waits for another, one launch a sweep.  A round's
+# contact move is per particle, so it folds into the next round's sweep, and a round is two launches: 100 a
+# step.  The price is recomputing the halo (1.56 or 2.25 times the tile's work).  The check: one sweep both
+# ways, from a state that breaks every limit.
+
+# %%
+lesson.cell("The tiled sweep writes what the colour launches write",
+            "One full sweep and one structural sweep, tiled and colour by colour, from the same perturbed state.")
+from kernels.cloth_tiled import HALOS, N_COLOURS, N_STRUCTURAL_COLOURS, sweep_tiled  # noqa: E402
+
+by_colour = scenes.curtain(nx=nx, ny=ny, sweep="colours")
+rng = np.random.default_rng(9)
+messy = cloth.x + rng.normal(0, 0.3 * cloth.rest_length, cloth.x.shape) * (~cloth.pinned)[:, None]
+for structural_only in (False, True):
+    ends = [c._strain_sweeps(0, cuda.to_device((messy - c.origin).astype(np.float32)), 1,
+                             structural_only).copy_to_host() + c.origin for c in (cloth, by_colour)]
+    colours = N_STRUCTURAL_COLOURS if structural_only else N_COLOURS
+    print(f"{colours} colours, halo {HALOS[colours]}: the sweep moved particles up to "
+          f"{np.abs(ends[1] - messy).max() / cloth.rest_length:.2f} L; tiled and colour-launched differ by at most "
+          f"{np.abs(ends[0] - ends[1]).max():.1e} m")
+    check(np.abs(ends[0] - ends[1]).max() < 1e-6, f"one sweep of {colours} colours: the same positions both ways")
+where = "simulator: CPU time, not GPU time" if kernels.IS_SIMULATOR else kernels.device_name()
+timed = {}
+for sweep in ("colours", "tiled"):
+    c = scenes.curtain(nx=nx, ny=ny, sweep=sweep)
+    for _ in range(3 if kernels.IS_SIMULATOR else 60):
+        c.step(read_back=False)
+    timed[sweep] = float(np.median([h["step_ms"] for h in c.history[2:]]))
+print(f"median step: {timed['colours']:.2f} ms a colour at a time, {timed['tiled']:.2f} ms tiled "
+      f"({timed['colours'] / timed['tiled']:.2f}x; {where})")
+lesson.show_kernel(sweep_tiled, checked_against="strain_limit_color launch by launch (tests/test_cloth_tiled.py)")
+
+# %% [markdown]
+# On a GPU the ratio shows what the 227 launches saved were costing, against the halo's extra work.  In the
+# simulator it measures Python instead (each launch starts its simulated threads anew, and the colour
+# launches run every spring through a separate call), which is no guide to the GPU's.  `bash
+# validation/run_gpu_session.sh OUT` times both forms of the 24K curtain in one call (`figures/PERF_NOTES.md`).
 
 # %% [markdown]
 # ## The guarantees, where the cloth touches

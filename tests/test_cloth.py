@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from validation import scenes
+from validation.cloth import SWEEPS
 from validation.frames import export_mesh, load_frame, read_mesh, save_frame
 from validation.grids import flat_grid, triangulate_grid
 
@@ -200,9 +201,10 @@ def test_tethers_catch_a_hanging_curtain_at_once():
     assert hanging_curtain_bottom_speed(0.07) > 0.5  # the mutation: the same check sees the old fall
 
 
+@pytest.mark.parametrize("sweep", SWEEPS)
 @pytest.mark.parametrize("structural_only", [False, True], ids=["full", "structural"])
 @pytest.mark.parametrize("name", ["curtain", "twist"])
-def test_one_strain_sweep_on_the_device_matches_float64(rng, name, structural_only):
+def test_one_strain_sweep_on_the_device_matches_float64(rng, name, structural_only, sweep):
     """One sweep (eight colours, or the four structural ones a contact round sweeps, then the tethers) from a
     state that violates every kind of limit, stretch and compression, structural and shear: the device's limits
     per colour and its tether slack must be the twin's, which the full-step comparison above would not show where
@@ -211,13 +213,13 @@ def test_one_strain_sweep_on_the_device_matches_float64(rng, name, structural_on
 
     from validation import cloth_reference
 
-    cloth = scenes.SCENES[name](**SMALL[name])
+    cloth = scenes.SCENES[name](sweep=sweep, **SMALL[name])
     x = cloth.x + rng.normal(0, 0.3 * cloth.rest_length, cloth.x.shape) * (~cloth.pinned)[:, None]
     strain = cloth.strain(x)
     assert strain.max() > 0.2 and strain.min() < -0.2  # both limits in play
     want = cloth_reference.strain_sweep(cloth, x, structural_only=structural_only)
-    got = cuda.to_device((x - cloth.origin).astype(np.float32))
-    cloth._strain_sweeps(cuda.default_stream(), got, 1, structural_only=structural_only)
+    start = cuda.to_device((x - cloth.origin).astype(np.float32))
+    got = cloth._strain_sweeps(cuda.default_stream(), start, 1, structural_only=structural_only)
     np.testing.assert_allclose(got.copy_to_host() + cloth.origin, want, atol=1e-5, rtol=0)
     assert np.abs(want - x).max() > 0.05 * cloth.rest_length  # the sweep did move particles
     other = cloth_reference.strain_sweep(cloth, x, structural_only=not structural_only)
@@ -234,6 +236,24 @@ def test_the_contact_rounds_sweep_what_the_twin_sweeps(rng):
     want, _ = cloth.reference_step(cloth.x.copy(), cloth.v.copy())
     _, got = cloth.step()
     np.testing.assert_allclose(got, want, atol=2e-5, rtol=0)
+
+
+@pytest.mark.parametrize("limit_iterations, response_rounds", [(4, 6), (3, 4)], ids=["even-sweeps", "odd-sweeps"])
+def test_the_tiled_step_takes_the_colour_by_colour_step(limit_iterations, response_rounds):
+    """The whole step with the tiled sweep (two position buffers, two sets of contact accumulators that the
+    rounds alternate, the last round's moves applied apart, a copy back after an odd number of sweeps) against
+    the step launched colour by colour, on a drape whose layer lands on its table: the same positions and the
+    same statistics, step after step."""
+    size = dict(SMALL["drape"], limit_iterations=limit_iterations, response_rounds=response_rounds)
+    tiled, colours = (scenes.drape(sweep=sweep, **size) for sweep in SWEEPS)
+    for _ in range(14):
+        _, a = tiled.step()
+        _, b = colours.step()
+        np.testing.assert_allclose(a, b, atol=2e-6, rtol=0)
+    assert sum(s["pairs"] for s in tiled.history[-4:]) > 0  # the compared steps had contacts
+    for key in ("pairs", "frozen", "end_overlaps"):
+        assert [s[key] for s in tiled.history] == [s[key] for s in colours.history], key
+    assert np.abs(np.subtract(*(np.array([s["max_strain"] for s in c.history]) for c in (tiled, colours)))).max() < 1e-5
 
 
 def rail_end_peak_speed(cloth) -> float:

@@ -10,15 +10,17 @@ the step takes them as given.  Each step, in order:
    mapped memory before the step);
 2. ``limit_iterations`` sweeps of strain limiting (``kernels.cloth``: Gauss-Seidel over eight colours
    of structural and shear springs, then the tethers to the pinned particles) keep springs within
-   ``stretch_limit`` of their rest length;
+   ``stretch_limit`` of their rest length.  Each sweep is one launch (``kernels.cloth_tiled``: a block
+   sweeps its own tile and a halo in shared memory), or with ``sweep="colours"`` a launch a colour, the
+   same positions, kept to measure the difference;
 3. detection (``kernels.detect.launch_frame``, the frame ``DetectGraph`` captures) with a radius
    grown by ``candidate_margin``: the pairs whose spheres could meet during the step, even after the
    response has moved them a little;
 4. ``response_rounds`` rounds of: one sweep of the structural springs and the tethers, then inelastic contact
-   projections over those
-   candidates (``kernels.response``: the approaching motion after the time of impact removed, each
-   particle's contacts solved together), so that contact and strain limit converge together
-   instead of undoing each other, the contacts last;
+   projections over those candidates (``kernels.response``: the approaching motion after the time of
+   impact removed, each particle's contacts solved together), so that contact and strain limit converge
+   together instead of undoing each other, the contacts last.  Tiled, a round is two launches (the sweep
+   also makes the round before's contact moves);
 5. detection again, exactly (radius R): a pair that was apart at the start and still collides is
    unconverged; its particles keep their start position for this step (the fail-safe, which should be
    rare: ``history`` counts it);
@@ -43,21 +45,25 @@ from numba import cuda
 
 import kernels
 from kernels.capture import Captured
-from kernels.cloth import (STRAIN_AIM, STRAIN_SCALE, TETHER_SLACK, TPB_CLOTH, clear_stats, commit, max_strain, predict,
-                           publish_stats, spring_forces, strain_limit_color, tether_limit)
+from kernels.cloth import (STRAIN_AIM, STRAIN_SCALE, TETHER_SLACK, TPB_CLOTH, clear_stats, commit, copy_points,
+                           max_strain, predict, publish_stats, spring_forces, strain_limit_color, tether_limit)
+from kernels.cloth_tiled import N_COLOURS, N_STRUCTURAL_COLOURS, launch_sweep_tiled
 from kernels.detect import block_sizes, launch_frame
 from kernels.frame import robust_centre
 from kernels.inputs import as_number, as_points, stride_launch
 from kernels.methods import Frame
 from kernels.methods import get as get_method
-from kernels.response import (TPB_RESPONSE, apply_freeze, count_end_overlaps, freeze_colliding,
-                              launch_contact_round)
+from kernels.response import (TPB_RESPONSE, apply_freeze, apply_projection, count_end_overlaps, freeze_colliding,
+                              launch_contact_round, launch_project_contacts)
 from scipy import ndimage
 from kernels.status import STATUS_TOTAL, grown_capacity, host_view, new_status, overflowed, raise_on_bad_status
 
 from .grids import triangulate_grid
 
 STRUCTURAL, SHEAR, BEND = 0, 1, 2
+# how a strain sweep is launched: "tiled", one launch a sweep (kernels.cloth_tiled), or "colours", a launch a
+# colour (kernels.cloth.strain_limit_color); the same positions either way, the second kept to measure the first
+SWEEPS = ("tiled", "colours")
 # the step's statistics, one int64 each, in mapped memory
 STAT_FROZEN, STAT_OVERLAPS, STAT_STRAIN, STAT_SIZE = 0, 1, 2, 4
 
@@ -134,8 +140,8 @@ DEFAULT_DT = 1 / 400  # s: a cloth step, unless a scene asks for another
 # Contact rounds a step.  Contact and strain limit are alternating projections, which converge linearly, slowest
 # where a contact's normal nearly lines up with a stretched spring (cloth sliding round a table's edge particles).
 # A round sweeps only the structural springs (the four colours the strain guarantee is about; the shear colours
-# pulled the same particles sideways between two projections): 7 launches where a full sweep and a contact round
-# are 11, and faster per round.  The report's staggered drape at R = 0.375 L stretched 14.9% after 12 full rounds;
+# pulled the same particles sideways between two projections), which converges faster per round (and, launched a
+# colour at a time, was 7 launches where a full sweep and a contact round are 11; tiled it is 2).  The report's staggered drape at R = 0.375 L stretched 14.9% after 12 full rounds;
 # with structural rounds it keeps 10% from 24, and the fail-safe stops freezing from 36 (32 still froze at 0.35 L;
 # figures/PERF_NOTES.md has the table).  The price: shear springs are limited only before the rounds, and end that
 # drape's steps at up to 15% stretch (the strain guarantee and max_strain are about structural springs).
@@ -154,7 +160,8 @@ class Cloth:
                  radius_over_L: float = 0.4, collisions: bool = True, gravity=(0.0, 0.0, -9.81),
                  stretch_limit: float = 0.1, limit_iterations: int = 4, response_rounds: int = RESPONSE_ROUNDS,
                  drive: Callable[[int, float], np.ndarray] | None = None, drive_groups=None, drag: float = 0.002,
-                 method: str = "spatial-hash", candidate_margin: float = 0.5, use_graph: bool = True):
+                 method: str = "spatial-hash", candidate_margin: float = 0.5, use_graph: bool = True,
+                 sweep: str = "tiled"):
         check_grid_side("nx", nx)
         check_grid_side("ny", ny)
         x = as_points("x", x)
@@ -174,6 +181,9 @@ class Cloth:
             raise ValueError(f"the cloth step detects with a capturable method ({kernels.GRAPH_METHODS}), "
                              f"got {method!r}")
         self.method = method
+        if sweep not in SWEEPS:
+            raise ValueError(f"sweep must be one of {SWEEPS}, got {sweep!r}")
+        self.sweep = sweep
         self.nx, self.ny, self.n = int(nx), int(ny), int(nx * ny)
         self.collisions, self.drive = bool(collisions), drive
         self.gravity = tuple(float(g) for g in gravity)
@@ -226,12 +236,20 @@ class Cloth:
                                 for p, r, kind in limited])
         self._d["structural_colours"] = [c for c, (_, _, kind) in zip(self._d["colours"], limited)
                                          if kind == STRUCTURAL]
+        # the tiled sweep's colours are all eight, in spring_colours' order (an empty one sweeps nothing)
+        self._d["colour_rest"] = cuda.to_device(np.array([r[0] if len(r) else 0.0 for _, r, _ in self.colours],
+                                                         np.float32))
+        self._d["colour_limits"] = cuda.to_device(np.array([colour_limits(kind, self.stretch_limit)
+                                                           for _, _, kind in self.colours], np.float32))
         f32 = lambda: cuda.device_array((n, 3), np.float32)  # noqa: E731
         self._x, self._v = cuda.to_device((x - self.origin).astype(np.float32)), cuda.to_device(np.zeros((n, 3),
                                                                                                       np.float32))
         self._x0, self._v0, self._x1, self._f = f32(), f32(), f32(), f32()
-        self._normal = cuda.to_device(np.zeros((n, 6), np.float32))  # the contact rounds' accumulators
-        self._rhs = cuda.to_device(np.zeros((n, 3), np.float32))
+        self._x1_spare = f32()  # the tiled sweep writes one buffer while it reads the other
+        # the contact rounds' accumulators, two sets: with the tiled sweep, one round's moves are read while the
+        # next round's are summed (kernels.cloth_tiled)
+        self._contacts = [(cuda.to_device(np.zeros((n, 6), np.float32)), cuda.to_device(np.zeros((n, 3), np.float32)))
+                          for _ in range(2)]
         self._frozen = cuda.to_device(np.zeros(n, np.int8))
         self._drive = cuda.mapped_array((max(self.n_groups, 1), 3, 4), np.float32)
         self._drive[:] = 0.0
@@ -290,10 +308,25 @@ class Cloth:
 
     # --- the step ----------------------------------------------------------------------------------------
 
-    def _strain_sweeps(self, stream, x1, sweeps: int, structural_only: bool = False) -> None:
-        """Strain-limiting sweeps on x1, in place: the eight spring colours (or only the four structural ones, as
-        the contact rounds sweep), then the tethers."""
+    def _other_buffer(self, x):
+        return self._x1_spare if x is self._x1 else self._x1
+
+    def _strain_sweeps(self, stream, x1, sweeps: int, structural_only: bool = False, move=None, clear=None):
+        """Strain-limiting sweeps of x1: the eight spring colours (or only the four structural ones, as the contact
+        rounds sweep), then the tethers.  Returns the buffer that holds the result: x1 itself for the colour-by-
+        colour launches, x1 or the step's other buffer for the tiled sweep (each of its sweeps writes the other).
+        ``move``, ``clear``: the contact accumulators a tiled sweep applies first and clears (``kernels.cloth_tiled``;
+        the colour path leaves that to ``apply_projection``)."""
         d = self._d
+        if self.sweep == "tiled":
+            n_colours = N_STRUCTURAL_COLOURS if structural_only else N_COLOURS
+            for k in range(sweeps):
+                out = self._other_buffer(x1)
+                launch_sweep_tiled(stream, x1, out, self.nx, self.ny, d["inv_mass"], d["colour_rest"],
+                                   d["colour_limits"], n_colours, d["anchor"], d["tether"], np.float32(TETHER_SLACK),
+                                   move=move if k == 0 else None, clear=clear if k == 0 else None)
+                x1 = out
+            return x1
         colours = d["structural_colours"] if structural_only else d["colours"]
         for _ in range(sweeps):
             for springs, rest, stretch, compress in colours:
@@ -301,6 +334,29 @@ class Cloth:
                               compress, d["inv_mass"])
             stride_launch(tether_limit, self.n, TPB_CLOTH, stream, x1, d["anchor"], d["tether"],
                           np.float32(TETHER_SLACK))
+        return x1
+
+    def _contact_rounds(self, stream, x1, found):
+        """``response_rounds`` rounds of a structural sweep then a contact projection over the candidates
+        ``found``; returns the buffer that holds the result.  Colour by colour, a round is the sweep's launches
+        and ``launch_contact_round``'s two; tiled, the sweep also applies the round before's moves, so a round is
+        two launches and one ``apply_projection`` ends the last."""
+        d = self._d
+        args = (found.pairs, found.offsets, d["inv_mass"], d["r"])
+        if self.sweep != "tiled":
+            normal, rhs = self._contacts[0]
+            for _ in range(self.response_rounds):
+                x1 = self._strain_sweeps(stream, x1, 1, structural_only=True)
+                launch_contact_round(stream, self._x0, x1, *args, normal, rhs, self.capacity)
+            return x1
+        for k in range(self.response_rounds):
+            fill = self._contacts[k % 2]
+            x1 = self._strain_sweeps(stream, x1, 1, structural_only=True,
+                                     move=self._contacts[(k - 1) % 2] if k else None, clear=fill)
+            launch_project_contacts(stream, self._x0, x1, *args, *fill, self.capacity)
+        last = self._contacts[(self.response_rounds - 1) % 2]
+        stride_launch(apply_projection, self.n, TPB_RESPONSE, stream, x1, *last)
+        return x1
 
     def _detect(self, stream, x1, radius, status):
         frame = Frame(self.n, self._x0, x1, radius, self.exclusion.d_off, self.exclusion.d_nbr, status, self.ws,
@@ -309,21 +365,22 @@ class Cloth:
 
     def _launch_step(self, stream) -> None:
         """The whole step as launches on ``stream`` (no allocation after the first call, no host read)."""
-        d, n, x1 = self._d, self.n, self._x1
+        d, n = self._d, self.n
         gx, gy, gz = (np.float32(g) for g in self.gravity)
         stride_launch(clear_stats, STAT_SIZE, 32, stream, self._stats_dev)
         stride_launch(spring_forces, n, TPB_CLOTH, stream, self._x, self._v, d["off"], d["nbr"], d["rest"], d["k"],
                       d["damp"], self._f)
         stride_launch(predict, n, TPB_CLOTH, stream, self._x, self._v, self._f, d["inv_mass"], gx, gy, gz,
                       np.float32(self.dt), np.float32(self.drag), d["group"], d["rest_pos"], self._drive, self._x0,
-                      self._v0, x1)
-        self._strain_sweeps(stream, x1, self.limit_iterations)
+                      self._v0, self._x1)
+        x1 = self._strain_sweeps(stream, self._x1, self.limit_iterations)
         if self.collisions:
             found = self._detect(stream, x1, d["r_candidates"], self._status_candidates)
-            for _ in range(self.response_rounds):
-                self._strain_sweeps(stream, x1, 1, structural_only=True)
-                launch_contact_round(stream, self._x0, x1, found.pairs, found.offsets, d["inv_mass"], d["r"],
-                                     self._normal, self._rhs, self.capacity)
+            x1 = self._contact_rounds(stream, x1, found)
+        if x1 is not self._x1:  # an odd number of tiled sweeps ended in the other buffer
+            stride_launch(copy_points, n, TPB_CLOTH, stream, x1, self._x1)
+        x1 = self._x1
+        if self.collisions:
             check = self._detect(stream, x1, d["r"], self._status_verify)
             stride_launch(freeze_colliding, self.capacity, TPB_RESPONSE, stream, self._x0, check.pairs, check.toi,
                           check.offsets, d["inv_mass"], d["r"], self._frozen)

@@ -18,7 +18,8 @@ import time
 def cases():
     import numpy as np
 
-    from kernels import bounds, cloth, count, count_tiled, emit, hierarchy, response, scan, spatial_hash as sh, toi, triangles
+    from kernels import (bounds, cloth, cloth_tiled, count, count_tiled, emit, hierarchy, response, scan,
+                         spatial_hash as sh, toi, triangles)
 
     f32 = lambda *s: np.zeros(s, np.float32)  # noqa: E731
     f64 = lambda *s: np.zeros(s, np.float64)  # noqa: E731
@@ -63,6 +64,9 @@ def cases():
                         np.float32(0.002), i32(4), pts, f32(1, 3, 4), pts, pts, pts),
         cloth.strain_limit_color: (pts, i32(2, 2), f32(2), np.float32(0.07), np.float32(1.0), rad),
         cloth.tether_limit: (pts, i32(4), f32(4), np.float32(0.1)),
+        cloth.copy_points: (pts, pts),
+        cloth_tiled.sweep_tiled: (pts, pts, 2, 2, rad, f32(8), f32(8, 2), 4, 2, i32(4), f32(4), np.float32(0.0),
+                                  f32(4, 6), pts, True, f32(4, 6), pts, True),
         cloth.commit: (pts, pts, np.float32(400.0), pts, pts),
         cloth.max_strain: (pts, i32(2, 2), f32(2), i64(4), 2),
         cloth.clear_stats: (i64(4),),

@@ -1,13 +1,14 @@
 """Run a cloth scene with detection and response on: time per step, the step's guarantees, an animation.
 
     python -m validation.run_curtain [--scene curtain] [--nx 160 --ny 150] [--steps 300] [--frames 30]
-                                     [--dt 0.0025] [--mesh-every 0] [--out out/curtain]
+                                     [--dt 0.0025] [--sweep tiled] [--mesh-every 0] [--out out/curtain]
 
 Every step runs on the device as one captured sequence (``validation.cloth``); the host reads the step's
 statistics from mapped memory and copies positions back only for the frames it draws.  Writes into
 ``--out`` (an ignored folder by default):
 
-* ``<scene>_<n>_<device>.json``: device, date, sizes, the median step time over the steps after the
+* ``<scene>_<n>_<device>.json`` (``..._colours.json`` with ``--sweep colours``, the strain sweeps launched a
+  colour at a time, to measure what the tiled sweep saves): device, date, sizes, the median step time over the steps after the
   first five (compilation and capture), and the guarantees over the whole run: the largest structural
   strain, fail-safe freezes after step 10, end-of-step overlaps, plus pairs per step;
 * ``<scene>_<n>_<device>_steps.png``: per step, the strain, the colliding pairs and the frozen particles;
@@ -29,6 +30,7 @@ from tqdm import tqdm
 
 import kernels
 from validation import cli, scenes
+from validation.cloth import SWEEPS
 from validation.frames import export_mesh
 
 
@@ -88,6 +90,8 @@ def main(argv=None):
     ap.add_argument("--radius-over-L", type=cli.radius_over_L, default=0.4, help="R / L, in (0, 0.5] (default 0.4)")
     ap.add_argument("--dt", type=cli.positive_float, default=None, help="time step in s (default: the scene's, 1/400)")
     ap.add_argument("--method", choices=kernels.GRAPH_METHODS, default="spatial-hash", help="detection method")
+    ap.add_argument("--sweep", choices=SWEEPS, default=SWEEPS[0],
+                    help="strain sweeps: one tiled launch a sweep (default), or a launch a colour")
     ap.add_argument("--frames", type=cli.nonnegative_int, default=30, help="animation frames (0: no animation)")
     ap.add_argument("--mesh-every", type=cli.nonnegative_int, default=0, help="write a PLY mesh every K steps (0: none)")
     ap.add_argument("--out", type=Path, default=Path("out") / "curtain", help="output folder (default out/curtain)")
@@ -95,10 +99,11 @@ def main(argv=None):
     cli.check_output_folder(ap, args.out)
     print(kernels.backend_description())
     size = {k: v for k, v in (("nx", args.nx), ("ny", args.ny), ("dt", args.dt)) if v is not None}
-    cloth = scenes.SCENES[args.scene](radius_over_L=args.radius_over_L, method=args.method, **size)
+    cloth = scenes.SCENES[args.scene](radius_over_L=args.radius_over_L, method=args.method, sweep=args.sweep,
+                                      **size)
     args.out.mkdir(parents=True, exist_ok=True)
     slug = re.sub(r"[^A-Za-z0-9]+", "_", kernels.device_name()).strip("_")
-    stem = f"{args.scene}_{cloth.n}_{slug}"
+    stem = f"{args.scene}_{cloth.n}_{slug}" + ("" if args.sweep == SWEEPS[0] else f"_{args.sweep}")
     frames_at = set(np.linspace(0, args.steps - 1, args.frames).round().astype(int).tolist()) if args.frames else set()
     ids, faces = subsampled(cloth)
     frames = []
@@ -112,7 +117,8 @@ def main(argv=None):
     timed = hist[min(5, len(hist) - 1):]  # the first steps include compilation and the capture
     out = {"device": kernels.device_name(), "date": datetime.datetime.now().isoformat(timespec="seconds"),
            "simulator": kernels.IS_SIMULATOR, "scene": args.scene, "nx": cloth.nx, "ny": cloth.ny, "n": cloth.n,
-           "steps": args.steps, "dt": cloth.dt, "method": args.method, "radius_over_L": args.radius_over_L,
+           "steps": args.steps, "dt": cloth.dt, "method": args.method, "sweep": args.sweep,
+           "radius_over_L": args.radius_over_L,
            "uses_graph": cloth.captured.uses_graph, "why_eager": cloth.captured.why_eager,
            "step_ms_median": float(np.median([h["step_ms"] for h in timed])),
            "step_ms_p90": float(np.percentile([h["step_ms"] for h in timed], 90)),

@@ -1,0 +1,138 @@
+"""The tiled strain sweep (``kernels.cloth_tiled``) against the colour-by-colour launches it replaces.
+
+The tiled sweep claims to write exactly what ``strain_limit_color`` (one launch a colour), then
+``tether_limit``, write, with the contact round before applied first by ``apply_projection``: so the
+checks here are equality on random states that break every limit, over grids of awkward sizes that span
+several tiles and end inside one, and the mutation: one ring of halo fewer than ``dependency_halo`` derives
+is caught.
+"""
+
+import numpy as np
+import pytest
+from numba import cuda
+
+from kernels.cloth import strain_limit_color, tether_limit
+from kernels.cloth_tiled import COLOURS, HALOS, N_COLOURS, N_STRUCTURAL_COLOURS, TILE, launch_sweep_tiled
+from kernels.inputs import stride_launch
+from kernels.response import apply_projection
+from validation.cloth import STRUCTURAL, colour_limits, spring_colours
+
+L = 0.1
+STRETCH = 0.1
+
+
+def random_sheet(rng, nx, ny):
+    """A grid sheet far from rest (every colour's limits broken both ways), a tenth of it pinned at random, each
+    free particle tethered to a random pinned one at about its distance (some tethers over, some slack), and
+    contact accumulators for a third of the free particles, as a round of ``project_contacts`` leaves them."""
+    n = nx * ny
+    grid = np.stack(np.meshgrid(np.arange(nx) * L, np.arange(ny) * L), -1).reshape(-1, 2)
+    x = np.column_stack([grid, np.zeros(n)]) + rng.normal(0, 0.3 * L, (n, 3))
+    pinned = rng.random(n) < 0.1
+    pinned[0] = True
+    inv_mass = np.where(pinned, 0.0, rng.uniform(0.5, 2.0, n))
+    anchor = np.where(pinned, -1, rng.choice(np.flatnonzero(pinned), n))
+    dist = np.linalg.norm(x - x[np.maximum(anchor, 0)], axis=1)
+    tether = np.where(pinned, 0.0, dist * rng.uniform(0.8, 1.2, n))
+    normal, rhs = np.zeros((n, 6)), np.zeros((n, 3))
+    for i in np.flatnonzero(~pinned & (rng.random(n) < 0.33)):
+        for _ in range(rng.integers(1, 4)):
+            u = rng.normal(size=3)
+            u /= np.linalg.norm(u)
+            normal[i] += [u[0] ** 2, u[1] ** 2, u[2] ** 2, u[0] * u[1], u[0] * u[2], u[1] * u[2]]
+            rhs[i] += rng.uniform(0, 0.1 * L) * u
+    return dict(x=x.astype(np.float32), inv_mass=inv_mass.astype(np.float32), anchor=anchor.astype(np.int32),
+                tether=tether.astype(np.float32), normal=normal.astype(np.float32), rhs=rhs.astype(np.float32))
+
+
+def colour_tables(nx, ny):
+    colours = spring_colours(nx, ny, L)
+    rest = np.array([r[0] if len(r) else 0.0 for _, r, _ in colours], np.float32)
+    limits = np.array([colour_limits(kind, STRETCH) for _, _, kind in colours], np.float32)
+    return colours, rest, limits
+
+
+def colour_by_colour(sheet, nx, ny, n_colours, move):
+    """The launches the tiled sweep replaces: the round before's moves, each colour, the tethers."""
+    colours, _, limits = colour_tables(nx, ny)
+    x = cuda.to_device(sheet["x"])
+    w = cuda.to_device(sheet["inv_mass"])
+    if move:
+        stride_launch(apply_projection, len(sheet["x"]), 32, 0, x, cuda.to_device(sheet["normal"]),
+                      cuda.to_device(sheet["rhs"]))
+    for (springs, rest, _), (stretch, compress) in list(zip(colours, limits))[:n_colours]:
+        if len(springs):
+            stride_launch(strain_limit_color, len(springs), 32, 0, x, cuda.to_device(springs.astype(np.int32)),
+                          cuda.to_device(rest.astype(np.float32)), stretch, compress, w)
+    stride_launch(tether_limit, len(sheet["x"]), 32, 0, x, cuda.to_device(sheet["anchor"]),
+                  cuda.to_device(sheet["tether"]), np.float32(0.0))
+    return x.copy_to_host()
+
+
+def tiled(sheet, nx, ny, n_colours, move, halo=None):
+    """(result, x_in after, move accumulators after, clear accumulators after) of one tiled sweep."""
+    _, rest, limits = colour_tables(nx, ny)
+    x_in, x_out = cuda.to_device(sheet["x"]), cuda.to_device(np.full_like(sheet["x"], np.nan))
+    acc = (cuda.to_device(sheet["normal"]), cuda.to_device(sheet["rhs"]))
+    clear = (cuda.to_device(np.ones_like(sheet["normal"])), cuda.to_device(np.ones_like(sheet["rhs"])))
+    launch_sweep_tiled(0, x_in, x_out, nx, ny, cuda.to_device(sheet["inv_mass"]), cuda.to_device(rest),
+                       cuda.to_device(limits), n_colours, cuda.to_device(sheet["anchor"]),
+                       cuda.to_device(sheet["tether"]), np.float32(0.0), move=acc if move else None, clear=clear,
+                       halo=halo)
+    return (x_out.copy_to_host(), x_in.copy_to_host(), [a.copy_to_host() for a in acc],
+            [c.copy_to_host() for c in clear])
+
+
+def test_the_colour_table_is_spring_colours():
+    """The kernel's colour table (direction, parity) gives exactly ``spring_colours``' springs, colour by colour,
+    and in its order, on a grid with odd sides."""
+    nx, ny = 7, 6
+    idx = np.arange(nx * ny).reshape(ny, nx)
+    for (springs, _, kind), (dr, dc, by_column, parity), k in zip(spring_colours(nx, ny, L), COLOURS, range(8)):
+        r, c = np.divmod(np.arange(nx * ny), nx)
+        first = ((c if by_column else r) % 2 == parity) & (r + dr < ny) & (c + dc >= 0) & (c + dc < nx)
+        mine = {(int(idx[a, b]), int(idx[a + dr, b + dc])) for a, b in zip(r[first], c[first])}
+        assert mine == {tuple(map(int, s)) for s in springs}, k
+        assert (kind == STRUCTURAL) == (k < N_STRUCTURAL_COLOURS)
+    assert HALOS[N_STRUCTURAL_COLOURS] == 2 and HALOS[N_COLOURS] == 4
+
+
+@pytest.mark.parametrize("n_colours, move", [(N_COLOURS, False), (N_STRUCTURAL_COLOURS, True)],
+                         ids=["full-sweep", "contact-round"])
+def test_the_tiled_sweep_writes_what_the_colour_launches_write(rng, n_colours, move):
+    # 2 x 3 tiles, the last row and column of them partial
+    nx, ny = TILE + 13, 2 * TILE + 5
+    sheet = random_sheet(rng, nx, ny)
+    want = colour_by_colour(sheet, nx, ny, n_colours, move)
+    got, x_in, acc, clear = tiled(sheet, nx, ny, n_colours, move)
+    np.testing.assert_allclose(got, want, atol=1e-6, rtol=0)
+    assert np.abs(want - sheet["x"]).max() > 0.05 * L  # the sweep did move particles
+    np.testing.assert_array_equal(x_in, sheet["x"])  # read, never written
+    np.testing.assert_array_equal(acc[0], sheet["normal"])  # the moves are read (blocks share halo particles) ...
+    assert not any(c.any() for c in clear)  # ... and the next round's accumulators cleared, every particle's
+
+
+@pytest.mark.parametrize("n_colours", [N_COLOURS, N_STRUCTURAL_COLOURS])
+def test_one_ring_of_halo_too_few_is_caught(rng, n_colours):
+    """The mutation: the derived halo less one leaves some tile edge particle wrong, which the comparison sees."""
+    nx, ny = 2 * TILE + 3, TILE + 9
+    sheet = random_sheet(rng, nx, ny)
+    want = colour_by_colour(sheet, nx, ny, n_colours, False)
+    got = tiled(sheet, nx, ny, n_colours, False, halo=HALOS[n_colours] - 1)[0]
+    assert np.abs(got - want).max() > 1e-4 * L
+
+
+def test_a_grid_smaller_than_a_tile():
+    nx, ny = 3, 2
+    sheet = random_sheet(np.random.default_rng(5), nx, ny)
+    want = colour_by_colour(sheet, nx, ny, N_COLOURS, True)
+    np.testing.assert_allclose(tiled(sheet, nx, ny, N_COLOURS, True)[0], want, atol=1e-6, rtol=0)
+
+
+def test_bad_launches_are_refused():
+    x = cuda.to_device(np.zeros((4, 3), np.float32))
+    with pytest.raises(ValueError, match="two buffers"):
+        launch_sweep_tiled(0, x, x, 2, 2, None, None, None, 4, None, None, 0.0)
+    with pytest.raises(ValueError, match="halo"):
+        launch_sweep_tiled(0, x, cuda.to_device(np.zeros((4, 3), np.float32)), 2, 2, None, None, None, 4, None,
+                           None, 0.0, halo=99)
