@@ -244,12 +244,17 @@ def test_the_tiled_step_takes_the_colour_by_colour_step(limit_iterations, respon
     rounds alternate, the last round's moves applied apart, a copy back after an odd number of sweeps) against
     the step launched colour by colour, on a drape whose layer lands on its table: the same positions and the
     same statistics, step after step."""
+    import kernels
+
     size = dict(SMALL["drape"], limit_iterations=limit_iterations, response_rounds=response_rounds)
     tiled, colours = (scenes.drape(sweep=sweep, **size) for sweep in SWEEPS)
+    # the simulator runs the same Python either way (equal to the last bit); a GPU compiles the shared device
+    # functions into two kernels, where the compiler may fuse a multiply-add differently
+    atol = 2e-6 if kernels.IS_SIMULATOR else 2e-5
     for _ in range(14):
         _, a = tiled.step()
         _, b = colours.step()
-        np.testing.assert_allclose(a, b, atol=2e-6, rtol=0)
+        np.testing.assert_allclose(a, b, atol=atol, rtol=0)
     assert sum(s["pairs"] for s in tiled.history[-4:]) > 0  # the compared steps had contacts
     for key in ("pairs", "frozen", "end_overlaps"):
         assert [s[key] for s in tiled.history] == [s[key] for s in colours.history], key
