@@ -3,14 +3,16 @@ shared memory, recomputing a halo around it instead of waiting for the other blo
 
 Why.  A sweep of ``kernels.cloth`` is one launch per spring colour (eight, or the four structural ones a
 contact round sweeps) plus one for the tethers, because colour k + 1 must see colour k's result everywhere.
-A cloth step runs 4 full sweeps and 36 contact rounds, and each round was also two launches of contacts:
-327 launches a step.  Inside a CUDA graph a small kernel still costs a few microseconds of launch latency
+The curtain's step runs 6 full sweeps and 36 contact rounds, and each round was also two launches of
+contacts: 327 launches a step.  Inside a CUDA graph a small kernel still costs a few microseconds of launch latency
 and of ramp-up and drain, so at the 24K curtain those launches alone are about a millisecond, against a
 whole-step target of one, while the arithmetic (24K particles, a few dozen flops each) is microseconds.
 
 How.  Colour k moves a particle only by its spring partner, one grid step away (along x, y or a diagonal).
 So a particle's position after a sweep depends only on the start positions of a few particles around it:
-``dependency_halo`` counts how far, 2 grid steps for the four structural colours and 4 for all eight.  A
+2 grid steps away at most for the four structural colours, 5 for all eight.  A tile's edges have fixed
+parities (it starts at an even row and column and its side is even), and a particle 5 steps from its
+start is always one step inside the tile, so ``dependency_halo`` derives a halo of 2 and 4 rings.  A
 block loads its TILE x TILE tile plus that many rings of halo into shared memory, sweeps all the colours
 over the whole region (springs that leave the region are skipped), and writes back only its own tile:
 exactly what the colour-by-colour launches write, since the wrong values that the skipped springs start at
@@ -99,7 +101,8 @@ def sweep_tiled(x_in, x_out, nx, ny, inv_mass, colour_rest, colour_limits, n_col
                 move_sum, move_rhs, move_first, clear_sum, clear_rhs, clear_first):
     """One strain sweep of ``n_colours`` colours then the tethers, from x_in to x_out (two buffers: a block reads
     its halo from x_in while its neighbours write their tiles to x_out), a block per TILE x TILE tile (grid:
-    columns of tiles, rows of tiles).  ``halo`` must be >= n_colours (the module docstring says why).
+    columns of tiles, rows of tiles).  ``halo`` must be at least ``dependency_halo(n_colours)`` (the module
+    docstring says why).
     If ``move_first``, each particle first moves by its contacts in (move_sum, move_rhs); if ``clear_first``,
     the tile's own particles' (clear_sum, clear_rhs) go to zero for the round that follows."""
     sx = cuda.shared.array((REGION_CELLS, 3), float32)

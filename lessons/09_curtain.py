@@ -138,8 +138,9 @@ lesson.show_kernel(apply_projection, checked_against="validation.cloth_reference
 # alone, while the arithmetic (24K particles, a few dozen flops each per sweep) is microseconds.
 #
 # A colour moves a particle only by its partner, one grid step away.  So after the four structural colours a
-# particle depends only on particles within 2 steps of it, and after all eight within 4
-# (`kernels.cloth_tiled.dependency_halo` derives both from the colour table).  A block that loads its own
+# particle depends only on particles within 2 steps of it, and after all eight within 5; a tile starts at an
+# even row and column, and the particles that reach 5 sit one step inside its edge, so a halo of 2 and 4 rings
+# does (`kernels.cloth_tiled.dependency_halo` derives both from the colour table).  A block that loads its own
 # 16 x 16 tile plus that halo into shared memory can sweep every colour by itself, with a barrier between
 # colours, and write back only its tile: no block waits for another, one launch a sweep.  A round's
 # contact move is per particle, so it folds into the next round's sweep, and a round is two launches: 100 a

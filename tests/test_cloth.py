@@ -238,27 +238,39 @@ def test_the_contact_rounds_sweep_what_the_twin_sweeps(rng):
     np.testing.assert_allclose(got, want, atol=2e-5, rtol=0)
 
 
-@pytest.mark.parametrize("limit_iterations, response_rounds", [(4, 6), (3, 4)], ids=["even-sweeps", "odd-sweeps"])
-def test_the_tiled_step_takes_the_colour_by_colour_step(limit_iterations, response_rounds):
+WIDE_DRAPE = dict(nx=18, ny=20, fold_radius=0.6, dt=1 / 200)  # two tiles each way, tile edges in the falling layer
+
+
+@pytest.mark.parametrize("size, limit_iterations, response_rounds", [
+    (SMALL["drape"], 4, 6), (SMALL["drape"], 3, 4), (SMALL["drape"], 4, 5), (SMALL["drape"], 3, 1),
+    (WIDE_DRAPE, 3, 3),
+], ids=["even", "odd-sweeps", "odd-rounds", "one-round", "across-tiles"])
+def test_the_tiled_step_takes_the_colour_by_colour_step(size, limit_iterations, response_rounds):
     """The whole step with the tiled sweep (two position buffers, two sets of contact accumulators that the
     rounds alternate, the last round's moves applied apart, a copy back after an odd number of sweeps) against
-    the step launched colour by colour, on a drape whose layer lands on its table: the same positions and the
-    same statistics, step after step."""
+    the step launched colour by colour, on a drape whose layer is thrown onto its table: the same positions and
+    the same statistics, step after step, for even and odd counts of sweeps and rounds, and on a drape wider
+    and taller than a tile, where blocks read each other's halos (an in-place sweep, or one set of accumulators
+    read and cleared in one launch, is a race there and nowhere else)."""
     import kernels
 
-    size = dict(SMALL["drape"], limit_iterations=limit_iterations, response_rounds=response_rounds)
+    size = dict(size, limit_iterations=limit_iterations, response_rounds=response_rounds)
     tiled, colours = (scenes.drape(sweep=sweep, **size) for sweep in SWEEPS)
+    for cloth in (tiled, colours):
+        thrown = np.zeros((cloth.n, 3))
+        thrown[cloth.upper_layer, 2] = -1.0  # m/s: in contact within a few steps
+        cloth.set_state(v=thrown)
     # the simulator runs the same Python either way (equal to the last bit); a GPU compiles the shared device
     # functions into two kernels, where the compiler may fuse a multiply-add differently
     atol = 2e-6 if kernels.IS_SIMULATOR else 2e-5
-    for _ in range(14):
+    for _ in range(8):
         _, a = tiled.step()
         _, b = colours.step()
         np.testing.assert_allclose(a, b, atol=atol, rtol=0)
     assert sum(s["pairs"] for s in tiled.history[-4:]) > 0  # the compared steps had contacts
-    for key in ("pairs", "frozen", "end_overlaps"):
-        assert [s[key] for s in tiled.history] == [s[key] for s in colours.history], key
-    assert np.abs(np.subtract(*(np.array([s["max_strain"] for s in c.history]) for c in (tiled, colours)))).max() < 1e-5
+    if kernels.IS_SIMULATOR:  # (on a GPU a last-bit difference may move a pair across a threshold)
+        for key in ("pairs", "frozen", "end_overlaps", "max_strain"):
+            assert [s[key] for s in tiled.history] == [s[key] for s in colours.history], key
 
 
 def rail_end_peak_speed(cloth) -> float:

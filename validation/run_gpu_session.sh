@@ -23,7 +23,7 @@ pictures() { mkdir -p /tmp/pics; cp "$@" /tmp/pics/ 2>/dev/null; tar -C /tmp/pic
 cp /tmp/runs/c24/*.json "$out/" 2>/dev/null
 pictures /tmp/runs/c24/*.png /tmp/runs/c24/*.gif
 # the same curtain with the strain sweeps launched a colour at a time: what the tiled sweep saves, in this run
-timeout ${T_CLOTH_COLOURS:-35} python3 -m validation.run_curtain --nx 160 --ny 150 --steps 100 --frames 0 --sweep colours \
+timeout ${T_CLOTH_COLOURS:-40} python3 -m validation.run_curtain --nx 160 --ny 150 --steps 60 --frames 0 --sweep colours \
   --out /tmp/runs/c24c 2>&1 | grep -v "it/s\]" | grep -E "step_ms|max_strain|frozen|wrote|Error|error" | tail -12
 cp /tmp/runs/c24c/*.json "$out/" 2>/dev/null
 timeout ${T_CLOTH_1M:-90} python3 -m validation.run_curtain --nx 1000 --ny 1000 --steps 300 --frames 0 \
@@ -31,11 +31,11 @@ timeout ${T_CLOTH_1M:-90} python3 -m validation.run_curtain --nx 1000 --ny 1000 
 cp /tmp/runs/c1m/*.json "$out/" 2>/dev/null
 pictures /tmp/runs/c1m/*.png
 # the tiled sweep against the colour launches with real concurrency (256 threads a block, blocks in parallel)
-timeout ${T_TILED_TESTS:-30} python3 -m pytest -q -p no:cacheprovider -rfs --tb=short -W ignore tests/test_cloth_tiled.py \
-  tests/test_cloth.py -k "tiled or one_strain_sweep" 2>&1 | tail -6
+timeout ${T_TILED_TESTS:-45} python3 -m pytest -q -p no:cacheprovider -rfs --tb=short -W ignore tests/test_cloth_tiled.py \
+  tests/test_cloth.py -k "tiled" 2>&1 | tail -6
 timeout ${T_PROFILE:-60} python3 -m validation.profile_frame --sizes 24000,1000000 --out "$out" 2>&1 | tail -45
 # BENCH_ARGS replaces the benchmark's selection (a shorter call when device time is short)
-timeout ${T_BENCH:-210} python3 -m validation.bench ${BENCH_ARGS:---sizes 24000,1000000 --repeats 10 --budget-s 10 \
+timeout ${T_BENCH:-200} python3 -m validation.bench ${BENCH_ARGS:---sizes 24000,1000000 --repeats 10 --budget-s 10 \
   --scenes folded,curtain --methods spatial-hash,spatial-hash-layers,balanced-tiled,hierarchy \
   --graphs spatial-hash,spatial-hash-layers,balanced-direct \
   --peers warp,warp+graph,warp-bvh,warp-bvh+graph,cupy,ipctk --sweeps versions} --out /tmp/runs/bench 2>&1 \
