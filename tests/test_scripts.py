@@ -7,6 +7,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -128,11 +129,23 @@ def test_run_curtain_with_contact(tmp_path):
     assert rec["pairs_max"] > 0, "the drape must touch itself, or the guarantees below are not tested"
     assert rec["max_strain"] <= rec["stretch_limit"] and rec["end_overlaps_total"] == 0
     assert rec["frozen_after_step_10"] == 0 and rec["step_ms_median"] > 0
+    assert rec["sweep"] == "tiled" and len(rec["step_ms"]) == 18
+    assert rec["step_ms_median"] == pytest.approx(float(np.median(rec["step_ms"][5:])), rel=1e-3)
     assert Image.open(tmp_path / f"{stem}.gif").n_frames == 3
     assert (tmp_path / f"{stem}_final.png").stat().st_size > 0 and (tmp_path / f"{stem}_steps.png").stat().st_size > 0
     meshes = sorted(tmp_path.glob(f"{stem}_step*.ply"))
     assert [m.name[-12:] for m in meshes] == ["step0009.ply", "step0018.ply"]
     assert meshio.read(meshes[-1]).points.shape == (40, 3)
+
+
+def test_run_curtain_colour_launched_sweeps(tmp_path):
+    """``--sweep colours`` (what the GPU session times beside the tiled sweep) writes its own record."""
+    import json
+
+    run_module("validation.run_curtain", "--scene", "drape", "--nx", "4", "--ny", "10", "--steps", "2", "--frames",
+               "0", "--sweep", "colours", "--out", str(tmp_path))
+    rec = json.loads((tmp_path / "drape_40_CUDA_simulator_CPU_colours.json").read_text())
+    assert rec["sweep"] == "colours" and len(rec["step_ms"]) == 2
 
 
 def test_profile_frame_profiled_process():

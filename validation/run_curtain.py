@@ -8,9 +8,10 @@ statistics from mapped memory and copies positions back only for the frames it d
 ``--out`` (an ignored folder by default):
 
 * ``<scene>_<n>_<device>.json`` (``..._colours.json`` with ``--sweep colours``, the strain sweeps launched a
-  colour at a time, to measure what the tiled sweep saves): device, date, sizes, the median step time over the steps after the
-  first five (compilation and capture), and the guarantees over the whole run: the largest structural
-  strain, fail-safe freezes after step 10, end-of-step overlaps, plus pairs per step;
+  colour at a time, to measure what the tiled sweep saves): device, date, sizes, every step's time and the
+  median over the steps after the first five (compilation and capture), and the guarantees over the whole
+  run: the largest structural strain, fail-safe freezes after step 10, end-of-step overlaps, plus pairs per
+  step;
 * ``<scene>_<n>_<device>_steps.png``: per step, the strain, the colliding pairs and the frozen particles;
 * ``<scene>_<n>_<device>.gif``: the animation (``--frames`` frames, drawn from a grid subsampled to
   about 80 x 80 so that a million particles still draw), and ``..._final.png``, its last frame;
@@ -126,7 +127,9 @@ def main(argv=None):
            "pairs_median": float(np.median([h["pairs"] for h in hist])),
            "pairs_max": int(max(h["pairs"] for h in hist)), "capacity": cloth.capacity,
            "response_rounds": cloth.response_rounds,
-           "limit_iterations": cloth.limit_iterations}
+           "limit_iterations": cloth.limit_iterations,
+           # every step's time, so that runs of different lengths compare over the same steps
+           "step_ms": [round(h["step_ms"], 4) for h in hist]}
     (args.out / f"{stem}.json").write_text(json.dumps(out, indent=1))
     where = "CUDA simulator, CPU times" if kernels.IS_SIMULATOR else kernels.device_name()
     plot_steps(hist, args.out / f"{stem}_steps.png", f"{args.scene}, {cloth.n} particles, R = {args.radius_over_L} L "
@@ -146,7 +149,7 @@ def main(argv=None):
         draw(ax, frames[-1][1], faces, label(frames[-1][0]))
         fig.savefig(args.out / f"{stem}_final.png", dpi=110, bbox_inches="tight")
         plt.close(fig)
-    print(json.dumps(out, indent=1))
+    print(json.dumps({k: v for k, v in out.items() if k != "step_ms"}, indent=1))
     print(f"wrote {args.out / stem}.json and its pictures")
 
 
