@@ -218,15 +218,20 @@ def test_stored_cloth_runs_show_their_numbers_still_and_animation(tmp_path):
     rec = {"device": "GPU X", "date": "2026-12-17T03:00:00", "scene": "curtain", "n": 24000, "steps": 300,
            "step_ms_median": 0.83, "max_strain": 0.093, "stretch_limit": 0.1, "frozen_after_step_10": 0,
            "end_overlaps_total": 0, "pairs_max": 17, "uses_graph": True}
-    (figs / "curtain_24000_GPU_X.json").write_text(json.dumps(rec))
+    (figs / "curtain_24000_GPU_X.json").write_text(json.dumps(dict(rec, sweep="tiled")))
+    (figs / "curtain_24000_GPU_X_colours.json").write_text(json.dumps(dict(rec, sweep="colours", step_ms_median=1.5)))
+    (figs / "curtain_24000_GPU_Y.json").write_text(json.dumps(dict(rec, device="GPU Y")))  # from before "sweep"
     (figs / "curtain_24000_GPU_X_final.png").write_bytes(b"png")
     (figs / "curtain_24000_GPU_X.gif").write_bytes(b"gif")
     (figs / "fast_particle_GPU_X.json").write_text(json.dumps({"device": "GPU X", "n": 24000}))  # not a cloth run
     (figs / "curtain_96_simulator.json").write_text(json.dumps(dict(rec, simulator=True, n=96)))  # CPU times
     text = "\n".join(stored_cloth_runs(out, figs))
-    row = next(line for line in text.splitlines() if line.startswith("| curtain"))
-    assert "| 24000 | - | GPU X | 2026-12-17 | 300 | 0.83 | <= 1 | yes | 0.093 | 0.1 | 0 | 0 | 17 |" in row
-    assert text.count("| curtain") == 1
+    rows = [line for line in text.splitlines() if line.startswith("| curtain")]
+    assert ("| curtain | 24000 | - | tiled | GPU X | 2026-12-17 | 300 | 0.83 | <= 1 | yes | 0.093 | 0.1 | 0 | 0 | 17 |"
+            in rows)
+    assert "| 24000 | - | a launch a colour | GPU X | 2026-12-17 | 300 | 1.5 | <= 1 |" in "\n".join(rows)
+    assert "| 24000 | - | a launch a colour | GPU Y |" in "\n".join(rows)
+    assert len(rows) == 3
     assert "(curtain_24000_GPU_X_final.png)" in text and "(curtain_24000_GPU_X.gif)" in text
     assert (out / "curtain_24000_GPU_X.gif").exists() and (out / "curtain_24000_GPU_X_final.png").exists()
     assert "No cloth run" in "\n".join(stored_cloth_runs(out, tmp_path / "out"))

@@ -884,7 +884,10 @@ def cloth_run_rows(runs) -> list[dict]:
     rows = []
     for _, r in runs:
         target = CLOTH_STEP_TARGET_MS.get(r["n"])
-        rows.append({"scene": r["scene"], "n": r["n"], "method": r.get("method", "-"), "device": r.get("device", "?"),
+        # records from before the tiled sweep carry no "sweep": their sweeps were launched a colour at a time
+        sweep = "tiled" if r.get("sweep", "colours") == "tiled" else "a launch a colour"
+        rows.append({"scene": r["scene"], "n": r["n"], "method": r.get("method", "-"), "sweep": sweep,
+                     "device": r.get("device", "?"),
                      "date": str(r.get("date", "?"))[:10],
                      "steps": r.get("steps"), "step_ms": r["step_ms_median"],
                      "target": "-" if target is None else f"<= {target:g}",
@@ -936,10 +939,12 @@ def stored_cloth_runs(out: Path, folder: Path | None = None) -> list[str]:
              "the fail-safe froze after step 10, and pairs that were apart at a step's start and overlapped at its "
              "end. Each file keeps the code of its own day, so an older row can predate a fix.\n")
     runs.sort(key=lambda pr: str(pr[1].get("date", "")), reverse=True)  # the newest first
-    s.append(md_table(cloth_run_rows(runs), ["scene", "n", "method", "device", "date", "steps", "step_ms", "target",
-                                             "graph", "max_strain", "limit", "frozen", "overlaps", "pairs_max"],
-                      ["scene", "n", "method", "device", "date", "steps", "ms a step (median)", "target ms", "one graph",
-                       "max strain", "limit", "frozen after step 10", "end overlaps", "pairs, most in a step"]))
+    s.append(md_table(cloth_run_rows(runs), ["scene", "n", "method", "sweep", "device", "date", "steps", "step_ms",
+                                             "target", "graph", "max_strain", "limit", "frozen", "overlaps",
+                                             "pairs_max"],
+                      ["scene", "n", "method", "strain sweeps", "device", "date", "steps", "ms a step (median)",
+                       "target ms", "one graph", "max strain", "limit", "frozen after step 10", "end overlaps",
+                       "pairs, most in a step"]))
     for path, r in runs:
         still, anim = path.with_name(path.stem + "_final.png"), path.with_suffix(".gif")
         for f in (still, anim):
