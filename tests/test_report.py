@@ -230,8 +230,15 @@ def test_stored_cloth_runs_show_their_numbers_still_and_animation(tmp_path):
     assert ("| curtain | 24000 | - | tiled | GPU X | 2026-12-17 | 300 | 0.83 | <= 1 | yes | 0.093 | 0.1 | 0 | 0 | 17 |"
             in rows)
     assert "| 24000 | - | a launch a colour | GPU X | 2026-12-17 | 300 | 1.5 | <= 1 |" in "\n".join(rows)
-    assert "| 24000 | - | a launch a colour | GPU Y |" in "\n".join(rows)
+    assert "| 24000 | - | before the tiled sweep | GPU Y |" in "\n".join(rows)
     assert len(rows) == 3
     assert "(curtain_24000_GPU_X_final.png)" in text and "(curtain_24000_GPU_X.gif)" in text
     assert (out / "curtain_24000_GPU_X.gif").exists() and (out / "curtain_24000_GPU_X_final.png").exists()
     assert "No cloth run" in "\n".join(stored_cloth_runs(out, tmp_path / "out"))
+    assert "held in all 3 runs." in text  # the guarantees' sentence, as the sweep has it
+    (figs / "curtain_1000000_GPU_X.json").write_text(json.dumps(dict(rec, n=10**6, max_strain=0.16)))
+    (figs / "curtain_24000_GPU_Z.json").write_text(json.dumps({k: v for k, v in rec.items() if k != "stretch_limit"}))
+    text = "\n".join(stored_cloth_runs(out, figs))
+    assert ("broke in 1 of the 4 runs that count them:** curtain of 1000000 particles on GPU X (2026-12-17) (strain "
+            "0.16 over its limit 0.1)." in text)
+    assert "1 stored runs predate the count" in text

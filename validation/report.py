@@ -884,8 +884,8 @@ def cloth_run_rows(runs) -> list[dict]:
     rows = []
     for _, r in runs:
         target = CLOTH_STEP_TARGET_MS.get(r["n"])
-        # records from before the tiled sweep carry no "sweep": their sweeps were launched a colour at a time
-        sweep = "tiled" if r.get("sweep", "colours") == "tiled" else "a launch a colour"
+        # records from before the tiled sweep carry no "sweep" (their sweeps were launches of one kind or another)
+        sweep = {"tiled": "tiled", "colours": "a launch a colour"}.get(r.get("sweep"), "before the tiled sweep")
         rows.append({"scene": r["scene"], "n": r["n"], "method": r.get("method", "-"), "sweep": sweep,
                      "device": r.get("device", "?"),
                      "date": str(r.get("date", "?"))[:10],
@@ -897,10 +897,19 @@ def cloth_run_rows(runs) -> list[dict]:
     return rows
 
 
-def step_guarantees(sweep) -> str:
-    """One sentence on the cloth step's guarantees over the sweep's runs (``Cloth.guarantees``: structural strain
-    within the scene's limit, no fail-safe freeze after step 10, no end-of-step overlap), naming every run that
-    broke one; records from before the step counted its freezes and overlaps say so instead of passing."""
+def sweep_run_name(r) -> str:
+    return f"{r['scene']} at R/L = {r['R_over_L']:.3g}"
+
+
+def stored_run_name(r) -> str:
+    return f"{r['scene']} of {r['n']} particles on {r.get('device', '?')} ({str(r.get('date', '?'))[:10]})"
+
+
+def step_guarantees(sweep, name=sweep_run_name) -> str:
+    """One sentence on the cloth step's guarantees over the runs (``Cloth.guarantees``: structural strain
+    within the scene's limit, no fail-safe freeze after step 10, no end-of-step overlap), naming (``name``) every
+    run that broke one; records from before the step counted its freezes and overlaps say so instead of
+    passing.  The sweep's records, and the stored GPU runs of ``validation.run_curtain`` (the same keys)."""
     broken, unknown = [], []
     for r in sweep:
         if not {"frozen_after_step_10", "end_overlaps_total", "stretch_limit"} <= r.keys():
@@ -911,7 +920,7 @@ def step_guarantees(sweep) -> str:
         why += [f"{r['frozen_after_step_10']} particle-steps frozen after step 10"] if r["frozen_after_step_10"] else []
         why += [f"{r['end_overlaps_total']} end-of-step overlaps"] if r["end_overlaps_total"] else []
         if why:
-            broken.append(f"{r['scene']} at R/L = {r['R_over_L']:.3g} ({', '.join(why)})")
+            broken.append(f"{name(r)} ({', '.join(why)})")
     what = ("The cloth step's guarantees (structural strain within the scene's limit, no fail-safe freeze after "
             "step 10, no pair that was apart at a step's start overlapping at its end)")
     if broken:
@@ -945,6 +954,7 @@ def stored_cloth_runs(out: Path, folder: Path | None = None) -> list[str]:
                       ["scene", "n", "method", "strain sweeps", "device", "date", "steps", "ms a step (median)",
                        "target ms", "one graph", "max strain", "limit", "frozen after step 10", "end overlaps",
                        "pairs, most in a step"]))
+    s.append("\n" + step_guarantees([r for _, r in runs], name=stored_run_name) + "\n")
     for path, r in runs:
         still, anim = path.with_name(path.stem + "_final.png"), path.with_suffix(".gif")
         for f in (still, anim):
