@@ -81,8 +81,8 @@ assert TILE % 2 == 0
 HALO_MAX = dependency_halo(N_COLOURS)
 REGION_MAX = TILE + 2 * HALO_MAX
 REGION_CELLS = REGION_MAX * REGION_MAX  # the shared arrays' size (a constant for the compiler)
-TPB_TILE = 256
-SIMULATOR_TILE_THREADS = 3  # in the simulator: a few threads per block, so that a missing barrier shows
+TPB_TILE = (16, 16)  # threads of a block (x along columns, y along rows): one a particle of the tile
+SIMULATOR_TILE_THREADS = (2, 2)  # in the simulator: a few threads per block, so that a missing barrier shows
 HALOS = {k: dependency_halo(k) for k in range(1, N_COLOURS + 1)}
 
 
@@ -113,58 +113,55 @@ def sweep_tiled(x_in, x_out, nx, ny, inv_mass, colour_rest, colour_limits, n_col
     # only the part of the region inside the grid is loaded and swept (edge tiles, and grids smaller than a tile)
     rlo, rhi = max(r0, 0), min(r0 + side, ny)
     clo, chi = max(c0, 0), min(c0 + side, nx)
-    rows, cols = rhi - rlo, chi - clo
-    for q in range(cuda.threadIdx.x, rows * cols, cuda.blockDim.x):
-        gr = rlo + q // cols
-        gc = clo + q % cols
-        g = gr * nx + gc
-        s = (gr - r0) * side + (gc - c0)
-        sx[s, 0] = x_in[g, 0]
-        sx[s, 1] = x_in[g, 1]
-        sx[s, 2] = x_in[g, 2]
-        sw[s] = inv_mass[g]
-        if move_first:
-            touched, dx, dy, dz = least_squares_move(move_sum, move_rhs, g)
-            if touched:
-                sx[s, 0] += dx
-                sx[s, 1] += dy
-                sx[s, 2] += dz
-        # (only where a contact was summed, as apply_projection clears: a million particles' nine floats written
-        # every round would be 1.3 GB a step)
-        if (clear_first and r0 + halo <= gr < r0 + halo + TILE and c0 + halo <= gc < c0 + halo + TILE
-                and clear_sum[g, 0] + clear_sum[g, 1] + clear_sum[g, 2] != 0.0):
-            clear_contacts(clear_sum, clear_rhs, g)
+    # a 2-D block walks the region in strides of its own shape (no integer division to find a cell)
+    ty, tx, by, bx = cuda.threadIdx.y, cuda.threadIdx.x, cuda.blockDim.y, cuda.blockDim.x
+    for gr in range(rlo + ty, rhi, by):
+        for gc in range(clo + tx, chi, bx):
+            g = gr * nx + gc
+            s = (gr - r0) * side + (gc - c0)
+            sx[s, 0] = x_in[g, 0]
+            sx[s, 1] = x_in[g, 1]
+            sx[s, 2] = x_in[g, 2]
+            sw[s] = inv_mass[g]
+            if move_first:
+                touched, dx, dy, dz = least_squares_move(move_sum, move_rhs, g)
+                if touched:
+                    sx[s, 0] += dx
+                    sx[s, 1] += dy
+                    sx[s, 2] += dz
+            # (only where a contact was summed, as apply_projection clears: a million particles' nine floats
+            # written every round would be 1.3 GB a step)
+            if (clear_first and r0 + halo <= gr < r0 + halo + TILE and c0 + halo <= gc < c0 + halo + TILE
+                    and clear_sum[g, 0] + clear_sum[g, 1] + clear_sum[g, 2] != 0.0):
+                clear_contacts(clear_sum, clear_rhs, g)
     cuda.syncthreads()
     for k in range(n_colours):
         rest = colour_rest[k]
         stretch = colour_limits[k, 0]
         compress = colour_limits[k, 1]
-        for q in range(cuda.threadIdx.x, rows * cols, cuda.blockDim.x):
-            gr = rlo + q // cols
-            gc = clo + q % cols
-            dr, dc = colour_step(k, gr, gc, nx, ny)
-            lr = gr - r0 + dr
-            lc = gc - c0 + dc
-            if (dr != 0 or dc != 0) and lr < side and 0 <= lc < side:
-                a = (gr - r0) * side + (gc - c0)
-                b = lr * side + lc
-                project_spring(sx, a, b, sw[a], sw[b], rest, stretch, compress)
+        for gr in range(rlo + ty, rhi, by):
+            for gc in range(clo + tx, chi, bx):
+                dr, dc = colour_step(k, gr, gc, nx, ny)
+                lr = gr - r0 + dr
+                lc = gc - c0 + dc
+                if (dr != 0 or dc != 0) and lr < side and 0 <= lc < side:
+                    a = (gr - r0) * side + (gc - c0)
+                    b = lr * side + lc
+                    project_spring(sx, a, b, sw[a], sw[b], rest, stretch, compress)
         cuda.syncthreads()
     # the tile's own particles: tethered to their (pinned, unmoved) anchors, then written back
     trlo, trhi = max(r0 + halo, 0), min(r0 + halo + TILE, ny)
     tclo, tchi = max(c0 + halo, 0), min(c0 + halo + TILE, nx)
-    tcols = tchi - tclo
-    for q in range(cuda.threadIdx.x, (trhi - trlo) * tcols, cuda.blockDim.x):
-        gr = trlo + q // tcols
-        gc = tclo + q % tcols
-        g = gr * nx + gc
-        s = (gr - r0) * side + (gc - c0)
-        p = anchor[g]
-        if p >= 0:
-            tether_to(sx, s, x_in[p, 0], x_in[p, 1], x_in[p, 2], tether[g], slack)
-        x_out[g, 0] = sx[s, 0]
-        x_out[g, 1] = sx[s, 1]
-        x_out[g, 2] = sx[s, 2]
+    for gr in range(trlo + ty, trhi, by):
+        for gc in range(tclo + tx, tchi, bx):
+            g = gr * nx + gc
+            s = (gr - r0) * side + (gc - c0)
+            p = anchor[g]
+            if p >= 0:
+                tether_to(sx, s, x_in[p, 0], x_in[p, 1], x_in[p, 2], tether[g], slack)
+            x_out[g, 0] = sx[s, 0]
+            x_out[g, 1] = sx[s, 1]
+            x_out[g, 2] = sx[s, 2]
 
 
 def launch_sweep_tiled(stream, x_in, x_out, nx: int, ny: int, inv_mass, colour_rest, colour_limits, n_colours: int,
