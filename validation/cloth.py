@@ -141,10 +141,11 @@ DEFAULT_DT = 1 / 400  # s: a cloth step, unless a scene asks for another
 # where a contact's normal nearly lines up with a stretched spring (cloth sliding round a table's edge particles).
 # A round sweeps only the structural springs (the four colours the strain guarantee is about; the shear colours
 # pulled the same particles sideways between two projections), which converges faster per round (and, launched a
-# colour at a time, was 7 launches where a full sweep and a contact round are 11; tiled it is 2).  The report's staggered drape at R = 0.375 L stretched 14.9% after 12 full rounds;
-# with structural rounds it keeps 10% from 24, and the fail-safe stops freezing from 36 (32 still froze at 0.35 L;
-# figures/PERF_NOTES.md has the table).  The price: shear springs are limited only before the rounds, and end that
-# drape's steps at up to 15% stretch (the strain guarantee and max_strain are about structural springs).
+# colour at a time, was 7 launches where a full sweep and a contact round are 11; tiled it is 2).  The report's
+# staggered drape at R = 0.375 L stretched 14.9% after 12 full rounds; with structural rounds it keeps 10% from 24,
+# and the fail-safe stops freezing from 36 (32 still froze at 0.35 L; figures/PERF_NOTES.md has the table).  The
+# price: shear springs are limited only before the rounds, and end that drape's steps at up to 15% stretch (the
+# strain guarantee and max_strain are about structural springs).
 RESPONSE_ROUNDS = 36
 
 
