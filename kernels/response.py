@@ -9,7 +9,8 @@ through.  The move is shared by inverse mass.  A pair whose end positions are st
 (rounding, or a second contact) is pushed apart to r along its end direction.
 
 Each particle may sit in several contacts.  All projections of a round are computed from the same
-positions (Jacobi) and accumulated per particle as a small least-squares system (``apply_projection``):
+positions (Jacobi) and accumulated per particle as a small least-squares system (``least_squares_move``,
+which ``apply_projection`` applies, or the tiled sweep of ``kernels.cloth_tiled`` as it loads the next round):
 with one contact that is the contact's correction; with several it satisfies all of them where they
 agree, where a plain average (position-based dynamics' usual choice) would close only a fraction of a
 resting particle's pocket per round.  The cloth step (``validation.cloth``) interleaves these rounds

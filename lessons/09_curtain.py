@@ -150,34 +150,38 @@ lesson.show_kernel(apply_projection, checked_against="validation.cloth_reference
 # %%
 lesson.cell("The tiled sweep writes what the colour launches write",
             "One full sweep and one structural sweep, tiled and colour by colour, from the same perturbed state.")
-from kernels.cloth_tiled import HALOS, N_COLOURS, N_STRUCTURAL_COLOURS, sweep_tiled  # noqa: E402
+from kernels.cloth_tiled import HALOS, N_COLOURS, N_STRUCTURAL_COLOURS, TILE, sweep_tiled  # noqa: E402
 
-by_colour = scenes.curtain(nx=nx, ny=ny, sweep="colours")
+# a sheet of two tiles each way (whatever --n is), so that the blocks' halos overlap their neighbours' tiles
+tiles = {sweep: scenes.curtain(nx=2 * TILE + 2, ny=2 * TILE + 1, sweep=sweep) for sweep in ("tiled", "colours")}
+sheet = tiles["tiled"]
 rng = np.random.default_rng(9)
-messy = cloth.x + rng.normal(0, 0.3 * cloth.rest_length, cloth.x.shape) * (~cloth.pinned)[:, None]
+messy = sheet.x + rng.normal(0, 0.3 * sheet.rest_length, sheet.x.shape) * (~sheet.pinned)[:, None]
+# float32 on both sides; a GPU may fuse a multiply-add differently in the two kernels
+tolerance = 1e-6 if kernels.IS_SIMULATOR else 1e-5
 for structural_only in (False, True):
-    ends = [c._strain_sweeps(0, cuda.to_device((messy - c.origin).astype(np.float32)), 1,
-                             structural_only).copy_to_host() + c.origin for c in (cloth, by_colour)]
+    ends = [c.strain_sweep(messy, structural_only) for c in tiles.values()]
     colours = N_STRUCTURAL_COLOURS if structural_only else N_COLOURS
-    print(f"{colours} colours, halo {HALOS[colours]}: the sweep moved particles up to "
-          f"{np.abs(ends[1] - messy).max() / cloth.rest_length:.2f} L; tiled and colour-launched differ by at most "
-          f"{np.abs(ends[0] - ends[1]).max():.1e} m")
-    check(np.abs(ends[0] - ends[1]).max() < 1e-6, f"one sweep of {colours} colours: the same positions both ways")
+    print(f"{sheet.nx} x {sheet.ny} sheet, {colours} colours, halo {HALOS[colours]}: the sweep moved particles up "
+          f"to {np.abs(ends[1] - messy).max() / sheet.rest_length:.2f} L; tiled and colour-launched differ by at "
+          f"most {np.abs(ends[0] - ends[1]).max():.1e} m")
+    check(np.abs(ends[0] - ends[1]).max() < tolerance, f"one sweep of {colours} colours: the same positions both ways")
 where = "simulator: CPU time, not GPU time" if kernels.IS_SIMULATOR else kernels.device_name()
 timed = {}
+steps, warm = (4, 1) if kernels.IS_SIMULATOR else (60, 5)  # the first steps compile and capture
 for sweep in ("colours", "tiled"):
     c = scenes.curtain(nx=nx, ny=ny, sweep=sweep)
-    for _ in range(3 if kernels.IS_SIMULATOR else 60):
+    for _ in range(steps):
         c.step(read_back=False)
-    timed[sweep] = float(np.median([h["step_ms"] for h in c.history[2:]]))
+    timed[sweep] = float(np.median([h["step_ms"] for h in c.history[warm:]]))
 print(f"median step: {timed['colours']:.2f} ms a colour at a time, {timed['tiled']:.2f} ms tiled "
       f"({timed['colours'] / timed['tiled']:.2f}x; {where})")
 lesson.show_kernel(sweep_tiled, checked_against="strain_limit_color launch by launch (tests/test_cloth_tiled.py)")
 
 # %% [markdown]
 # On a GPU the ratio shows what the 227 launches saved were costing, against the halo's extra work.  In the
-# simulator it measures Python instead (each launch starts its simulated threads anew, and the colour
-# launches run every spring through a separate call), which is no guide to the GPU's.  `bash
+# simulator it measures Python instead (each of a step's 327 or 100 launches starts its simulated threads
+# anew), which is no guide to the GPU's.  `bash
 # validation/run_gpu_session.sh OUT` times both forms of the 24K curtain in one call (`figures/PERF_NOTES.md`).
 
 # %% [markdown]

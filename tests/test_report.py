@@ -165,14 +165,23 @@ def test_the_step_guarantees_sentence_names_every_broken_run():
     assert step_guarantees([ok, dict(ok, R_over_L=0.5)]).endswith("held in all 2 runs.")
     said = step_guarantees([ok, dict(ok, max_strain=0.149, R_over_L=0.375), dict(ok, frozen_after_step_10=6, R_over_L=0.35),
                             dict(ok, scene="twist", end_overlaps_total=2)])
-    assert said.startswith("**") and "broke in 3 of the 4 runs" in said
+    assert said.startswith("**") and "broke in 3 of the 4 runs checked" in said
     assert "drape at R/L = 0.375 (strain 0.149 over its limit 0.1)" in said
     assert "drape at R/L = 0.35 (6 particle-steps frozen after step 10)" in said and "twist at R/L = 0.4 (2 end" in said
     assert "0.4 (strain" not in said  # the run that kept them is not named
     assert step_guarantees([dict(ok, max_strain=0.1)]).endswith("held in the one run.")  # the limit itself holds
-    old = {k: v for k, v in ok.items() if k not in ("frozen_after_step_10", "end_overlaps_total")}
-    assert "1 stored runs predate" in step_guarantees([ok, old]) and "held in all" not in step_guarantees([ok, old])
-    assert "broke in 1 of the 1 runs that count" in step_guarantees([dict(ok, end_overlaps_total=1), old])
+    old = {k: v for k, v in ok.items() if k not in ("frozen_after_step_10", "end_overlaps_total", "stretch_limit")}
+    said = step_guarantees([ok, old])
+    assert "held in the one run checked. One stored run predates the count" in said and "held in all" not in said
+    assert "broke in the one run checked:** drape at R/L = 0.4 (1 end" in step_guarantees(
+        [dict(ok, end_overlaps_total=1), old])
+    # a run from before the counts is still held to its strain, against the default limit if it has none
+    said = step_guarantees([old, dict(old, max_strain=3.9, R_over_L=0.5)])
+    assert ("broke in the one run checked:** drape at R/L = 0.5 (strain 3.9 over its limit 0.1; freezes and overlaps "
+            "not counted). One stored run predates" in said)
+    assert step_guarantees([old]).endswith("none of the runs can be checked. One stored run predates the count of "
+                                           "freezes and overlaps: its strain held, the rest is not checked.")
+    assert "2 stored runs predate the count of freezes and overlaps: their strain" in step_guarantees([old, old])
 
 
 def test_a_sweep_run_records_the_steps_freezes_and_overlaps(monkeypatch):
@@ -239,6 +248,15 @@ def test_stored_cloth_runs_show_their_numbers_still_and_animation(tmp_path):
     (figs / "curtain_1000000_GPU_X.json").write_text(json.dumps(dict(rec, n=10**6, max_strain=0.16)))
     (figs / "curtain_24000_GPU_Z.json").write_text(json.dumps({k: v for k, v in rec.items() if k != "stretch_limit"}))
     text = "\n".join(stored_cloth_runs(out, figs))
-    assert ("broke in 1 of the 4 runs that count them:** curtain of 1000000 particles on GPU X (2026-12-17) (strain "
-            "0.16 over its limit 0.1)." in text)
-    assert "1 stored runs predate the count" in text
+    assert ("broke in 1 of the 5 runs checked:** curtain of 1000000 particles on GPU X (2026-12-17, before the tiled "
+            "sweep) (strain 0.16 over its limit 0.1)." in text)
+    assert "One stored run predates the count" not in text  # GPU Z lacks only its limit: checked against 0.1
+    # the tiled and the colour-launched curtain of one day, compared over the steps both ran
+    steps = dict(rec, steps=8, step_ms=[9.0] * 5 + [1.0, 1.2, 0.8])
+    (figs / "curtain_24000_GPU_X.json").write_text(json.dumps(dict(steps, sweep="tiled")))
+    (figs / "curtain_24000_GPU_X_colours.json").write_text(json.dumps(
+        dict(steps, sweep="colours", steps=7, step_ms=[9.0] * 5 + [3.0, 3.6])))
+    text = "\n".join(stored_cloth_runs(out, figs))
+    assert ("The curtain of 24000 particles on GPU X (2026-12-17), steps 6 to 7 of both runs: 1.1 ms a step tiled, "
+            "3.3 ms with a launch a colour (3.00x)." in text)
+    assert text.count("ms with a launch a colour") == 1  # no pair of another device or day

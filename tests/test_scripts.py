@@ -122,7 +122,7 @@ def test_run_curtain_with_contact(tmp_path):
 
     out = run_module("validation.run_curtain", "--scene", "drape", "--nx", "4", "--ny", "10", "--dt", "0.005",
                      "--steps", "18", "--frames", "3", "--mesh-every", "9", "--out", str(tmp_path))
-    stem = "drape_40_CUDA_simulator_CPU"
+    stem = "drape_40_CUDA_simulator_CPU_tiled"
     rec = json.loads((tmp_path / f"{stem}.json").read_text())
     assert f"wrote {tmp_path / stem}.json" in out
     assert (rec["scene"], rec["n"], rec["steps"], rec["dt"], rec["simulator"]) == ("drape", 40, 18, 0.005, True)

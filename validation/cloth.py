@@ -20,7 +20,7 @@ the step takes them as given.  Each step, in order:
    projections over those candidates (``kernels.response``: the approaching motion after the time of
    impact removed, each particle's contacts solved together), so that contact and strain limit converge
    together instead of undoing each other, the contacts last.  Tiled, a round is two launches (the sweep
-   also makes the round before's contact moves);
+   also applies the round before's contact moves);
 5. detection again, exactly (radius R): a pair that was apart at the start and still collides is
    unconverged; its particles keep their start position for this step (the fail-safe, which should be
    rare: ``history`` counts it);
@@ -336,6 +336,14 @@ class Cloth:
             stride_launch(tether_limit, self.n, TPB_CLOTH, stream, x1, d["anchor"], d["tether"],
                           np.float32(TETHER_SLACK))
         return x1
+
+    def strain_sweep(self, x, structural_only: bool = False) -> np.ndarray:
+        """One strain sweep of positions ``x`` ((n, 3) world coordinates) on the device, launched as the step
+        launches its sweeps (``sweep``); returns the swept positions as float64.  For lessons and checks, between
+        steps (a tiled sweep uses the step's end-position buffer as its other buffer)."""
+        start = cuda.to_device((as_points("x", x) - self.origin).astype(np.float32))
+        end = self._strain_sweeps(cuda.default_stream(), start, 1, structural_only=structural_only)
+        return end.copy_to_host().astype(np.float64) + self.origin
 
     def _contact_rounds(self, stream, x1, found):
         """``response_rounds`` rounds of a structural sweep then a contact projection over the candidates

@@ -880,13 +880,18 @@ def _stored_cloth_runs(folder: Path) -> list[tuple[Path, dict]]:
     return runs
 
 
+def sweep_label(r) -> str:
+    """How a stored cloth run swept its strain limits; records from before the tiled sweep carry no "sweep"."""
+    if "sweep" not in r:
+        return "before the tiled sweep"
+    return {"tiled": "tiled", "colours": "a launch a colour"}.get(r["sweep"], str(r["sweep"]))
+
+
 def cloth_run_rows(runs) -> list[dict]:
     rows = []
     for _, r in runs:
         target = CLOTH_STEP_TARGET_MS.get(r["n"])
-        # records from before the tiled sweep carry no "sweep" (their sweeps were launches of one kind or another)
-        sweep = {"tiled": "tiled", "colours": "a launch a colour"}.get(r.get("sweep"), "before the tiled sweep")
-        rows.append({"scene": r["scene"], "n": r["n"], "method": r.get("method", "-"), "sweep": sweep,
+        rows.append({"scene": r["scene"], "n": r["n"], "method": r.get("method", "-"), "sweep": sweep_label(r),
                      "device": r.get("device", "?"),
                      "date": str(r.get("date", "?"))[:10],
                      "steps": r.get("steps"), "step_ms": r["step_ms_median"],
@@ -897,41 +902,75 @@ def cloth_run_rows(runs) -> list[dict]:
     return rows
 
 
+def sweep_ratio_lines(runs, skip: int = 5) -> list[str]:
+    """A sentence for each stored pair of runs of one scene, size, device and day, one tiled and one launched a
+    colour at a time: their median step over the steps both ran (after the first ``skip``, as ``step_ms_median``
+    skips compilation and capture), so that a 60-step run and a 300-step one compare like for like."""
+    lines = []
+    for tiled in (r for r in runs if r.get("sweep") == "tiled" and r.get("step_ms")):
+        key = (tiled["scene"], tiled["n"], tiled.get("device"), str(tiled.get("date"))[:10])
+        for colours in (r for r in runs if r.get("sweep") == "colours" and r.get("step_ms")
+                        and (r["scene"], r["n"], r.get("device"), str(r.get("date"))[:10]) == key):
+            both = min(len(tiled["step_ms"]), len(colours["step_ms"]))
+            if both <= skip:
+                continue
+            a, b = (float(np.median(r["step_ms"][skip:both])) for r in (tiled, colours))
+            lines.append(f"The {key[0]} of {key[1]} particles on {key[2]} ({key[3]}), steps {skip + 1} to {both} "
+                         f"of both runs: {a:.3g} ms a step tiled, {b:.3g} ms with a launch a colour "
+                         f"({b / a:.2f}x).")
+    return lines
+
+
 def sweep_run_name(r) -> str:
     return f"{r['scene']} at R/L = {r['R_over_L']:.3g}"
 
 
 def stored_run_name(r) -> str:
-    return f"{r['scene']} of {r['n']} particles on {r.get('device', '?')} ({str(r.get('date', '?'))[:10]})"
+    return (f"{r['scene']} of {r['n']} particles on {r.get('device', '?')} ({str(r.get('date', '?'))[:10]}, "
+            f"{sweep_label(r)})")
 
 
-def step_guarantees(sweep, name=sweep_run_name) -> str:
+DEFAULT_STRETCH_LIMIT = 0.1  # validation.cloth.Cloth's default: the limit of stored runs that did not record theirs
+
+
+def step_guarantees(runs, name=sweep_run_name) -> str:
     """One sentence on the cloth step's guarantees over the runs (``Cloth.guarantees``: structural strain
     within the scene's limit, no fail-safe freeze after step 10, no end-of-step overlap), naming (``name``) every
-    run that broke one; records from before the step counted its freezes and overlaps say so instead of
-    passing.  The sweep's records, and the stored GPU runs of ``validation.run_curtain`` (the same keys)."""
+    run that broke one.  The sweep's records, and the stored GPU runs of ``validation.run_curtain``, whose
+    records name the radius differently (hence ``name``) and, from before the step counted its freezes and
+    overlaps, lack those counts: such a run is checked on its strain alone (against the default limit where it
+    did not record its own), and is said to be unchecked if its strain held."""
     broken, unknown = [], []
-    for r in sweep:
-        if not {"frozen_after_step_10", "end_overlaps_total", "stretch_limit"} <= r.keys():
-            unknown.append(r)
-            continue
-        why = [f"strain {r['max_strain']:.3g} over its limit {r['stretch_limit']:.3g}"] if (
-            r["max_strain"] > r["stretch_limit"]) else []
-        why += [f"{r['frozen_after_step_10']} particle-steps frozen after step 10"] if r["frozen_after_step_10"] else []
-        why += [f"{r['end_overlaps_total']} end-of-step overlaps"] if r["end_overlaps_total"] else []
+    for r in runs:
+        counted = {"frozen_after_step_10", "end_overlaps_total"} <= r.keys()
+        limit = r.get("stretch_limit", DEFAULT_STRETCH_LIMIT)
+        why = [f"strain {r['max_strain']:.3g} over its limit {limit:.3g}"] if r["max_strain"] > limit else []
+        if counted:
+            why += [f"{r['frozen_after_step_10']} particle-steps frozen after step 10"] if r[
+                "frozen_after_step_10"] else []
+            why += [f"{r['end_overlaps_total']} end-of-step overlaps"] if r["end_overlaps_total"] else []
         if why:
-            broken.append(f"{name(r)} ({', '.join(why)})")
+            broken.append(f"{name(r)} ({', '.join(why)}{'' if counted else '; freezes and overlaps not counted'})")
+        elif not counted:
+            unknown.append(r)
     what = ("The cloth step's guarantees (structural strain within the scene's limit, no fail-safe freeze after "
             "step 10, no pair that was apart at a step's start overlapping at its end)")
+    checked = len(runs) - len(unknown)
+    runs_word = lambda k: "the one run" if k == 1 else f"{k} runs"  # noqa: E731
     if broken:
-        line = f"**{what} broke in {len(broken)} of the {len(sweep) - len(unknown)} runs that count them:** " + "; ".join(
-            broken) + "."
+        line = (f"**{what} broke in {'the one run' if checked == 1 else f'{len(broken)} of the {checked} runs'} "
+                f"checked:** " + "; ".join(broken) + ".")
     elif not unknown:
-        return f"{what} held in {'the one run' if len(sweep) == 1 else f'all {len(sweep)} runs'}."
+        return f"{what} held in {'the one run' if len(runs) == 1 else f'all {len(runs)} runs'}."
+    elif checked:
+        line = f"{what} held in {runs_word(checked)} checked."
     else:
-        line = f"{what} held in the {len(sweep) - len(unknown)} runs that count them."
-    if unknown:
-        line += f" {len(unknown)} stored runs predate the count of freezes and overlaps: not checked."
+        line = f"{what}: none of the runs can be checked."
+    if len(unknown) == 1:
+        line += " One stored run predates the count of freezes and overlaps: its strain held, the rest is not checked."
+    elif unknown:
+        line += (f" {len(unknown)} stored runs predate the count of freezes and overlaps: their strain held, the rest "
+                 "is not checked.")
     return line
 
 
@@ -955,6 +994,7 @@ def stored_cloth_runs(out: Path, folder: Path | None = None) -> list[str]:
                        "target ms", "one graph", "max strain", "limit", "frozen after step 10", "end overlaps",
                        "pairs, most in a step"]))
     s.append("\n" + step_guarantees([r for _, r in runs], name=stored_run_name) + "\n")
+    s += ["\n" + line + "\n" for line in sweep_ratio_lines([r for _, r in runs])]
     for path, r in runs:
         still, anim = path.with_name(path.stem + "_final.png"), path.with_suffix(".gif")
         for f in (still, anim):

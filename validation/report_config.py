@@ -127,8 +127,9 @@ SIMULATOR_QUICK = ReportConfig(
 # drape and the twist below were checked at their full sizes: they cross themselves from steps 25 and 2).
 _CURTAIN_24K = dict(nx=160, ny=150, close_to=0.3, close_steps=60)
 # With response on, the sweep keeps the scene's own rail (closing to 60% over 220 steps, its ends never above
-# scenes.RAIL_PEAK_SPEED), which the strain limiter follows (9.5% in the float64 twin); its folds first touch
-# at step 91, so it runs 300 steps.  The rail above would drag the curtain at 4 m/s, past any limiter.
+# scenes.RAIL_PEAK_SPEED), which the strain limiter follows (7.96% over the 300 steps in the float64 twin, at
+# R = 0.2, 0.4 and 0.5 L); its folds touch late (at 0.4 L in 142 of the 300 steps, at 0.2 L never), so it runs 300
+# steps.  The rail above would drag the curtain at 4 m/s, past any limiter.
 _CURTAIN_24K_SWEEP = dict(nx=160, ny=150)
 
 GPU = ReportConfig(

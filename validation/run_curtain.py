@@ -7,13 +7,14 @@ Every step runs on the device as one captured sequence (``validation.cloth``); t
 statistics from mapped memory and copies positions back only for the frames it draws.  Writes into
 ``--out`` (an ignored folder by default):
 
-* ``<scene>_<n>_<device>.json`` (``..._colours.json`` with ``--sweep colours``, the strain sweeps launched a
-  colour at a time, to measure what the tiled sweep saves): device, date, sizes, every step's time and the
+* ``<scene>_<n>_<device>_<sweep>.json`` (``..._tiled.json``, or ``..._colours.json`` with ``--sweep colours``,
+  the strain sweeps launched a colour at a time, to measure what the tiled sweep saves; records from before
+  the tiled sweep have no suffix): device, date, sizes, every step's time and the
   median over the steps after the first five (compilation and capture), and the guarantees over the whole
   run: the largest structural strain, fail-safe freezes after step 10, end-of-step overlaps, plus pairs per
   step;
-* ``<scene>_<n>_<device>_steps.png``: per step, the strain, the colliding pairs and the frozen particles;
-* ``<scene>_<n>_<device>.gif``: the animation (``--frames`` frames, drawn from a grid subsampled to
+* ``<scene>_<n>_<device>_<sweep>_steps.png``: per step, the strain, the colliding pairs and the frozen particles;
+* ``<scene>_<n>_<device>_<sweep>.gif``: the animation (``--frames`` frames, drawn from a grid subsampled to
   about 80 x 80 so that a million particles still draw), and ``..._final.png``, its last frame;
 * with ``--mesh-every K``: a PLY mesh of the full cloth every K steps (meshio; any viewer opens them).
 """
@@ -104,7 +105,7 @@ def main(argv=None):
                                       **size)
     args.out.mkdir(parents=True, exist_ok=True)
     slug = re.sub(r"[^A-Za-z0-9]+", "_", kernels.device_name()).strip("_")
-    stem = f"{args.scene}_{cloth.n}_{slug}" + ("" if args.sweep == SWEEPS[0] else f"_{args.sweep}")
+    stem = f"{args.scene}_{cloth.n}_{slug}_{cloth.sweep}"
     frames_at = set(np.linspace(0, args.steps - 1, args.frames).round().astype(int).tolist()) if args.frames else set()
     ids, faces = subsampled(cloth)
     frames = []
@@ -118,7 +119,7 @@ def main(argv=None):
     timed = hist[min(5, len(hist) - 1):]  # the first steps include compilation and the capture
     out = {"device": kernels.device_name(), "date": datetime.datetime.now().isoformat(timespec="seconds"),
            "simulator": kernels.IS_SIMULATOR, "scene": args.scene, "nx": cloth.nx, "ny": cloth.ny, "n": cloth.n,
-           "steps": args.steps, "dt": cloth.dt, "method": args.method, "sweep": args.sweep,
+           "steps": args.steps, "dt": cloth.dt, "method": args.method, "sweep": cloth.sweep,
            "radius_over_L": args.radius_over_L,
            "uses_graph": cloth.captured.uses_graph, "why_eager": cloth.captured.why_eager,
            "step_ms_median": float(np.median([h["step_ms"] for h in timed])),
