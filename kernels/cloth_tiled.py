@@ -11,8 +11,9 @@ whole-step target of one, while the arithmetic (24K particles, a few dozen flops
 How.  Colour k moves a particle only by its spring partner, one grid step away (along x, y or a diagonal).
 So a particle's position after a sweep depends only on the start positions of a few particles around it:
 2 grid steps away at most for the four structural colours, 5 for all eight.  A tile's edges have fixed
-parities (it starts at an even row and column and its side is even), and a particle 5 steps from its
-start is always one step inside the tile, so ``dependency_halo`` derives a halo of 2 and 4 rings.  A
+parities (it starts at an even row and column and its side is even), and the particles whose dependence
+reaches 5 steps always sit one step inside the tile's edge, so ``dependency_halo`` derives a halo of 2 and 4
+rings.  A
 block loads its TILE x TILE tile plus that many rings of halo into shared memory, sweeps all the colours
 over the whole region (springs that leave the region are skipped), and writes back only its own tile:
 exactly what the colour-by-colour launches write, since the wrong values that the skipped springs start at
