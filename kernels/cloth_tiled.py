@@ -39,7 +39,7 @@ from __future__ import annotations
 from numba import cuda, float32
 
 from .cloth import project_spring, tether_to
-from .response import clear_contacts, least_squares_move
+from .response import clear_contacts, has_contacts, least_squares_move
 
 # The colours, in the order of ``validation.cloth.spring_colours`` (tests/test_cloth_tiled.py checks that they
 # are its springs): (dr, dc) from a spring's first particle to its second, whether the first particle's column
@@ -133,7 +133,7 @@ def sweep_tiled(x_in, x_out, nx, ny, inv_mass, colour_rest, colour_limits, n_col
             # (only where a contact was summed, as apply_projection clears: a million particles' nine floats
             # written every round would be 1.3 GB a step)
             if (clear_first and r0 + halo <= gr < r0 + halo + TILE and c0 + halo <= gc < c0 + halo + TILE
-                    and clear_sum[g, 0] + clear_sum[g, 1] + clear_sum[g, 2] != 0.0):
+                    and has_contacts(clear_sum, g)):
                 clear_contacts(clear_sum, clear_rhs, g)
     cuda.syncthreads()
     for k in range(n_colours):

@@ -154,6 +154,14 @@ def project_pair(x0, x1, pairs, inv_mass, radius, normal_sum, rhs, k):
 
 
 @cuda.jit(device=True, inline=True)
+def has_contacts(normal_sum, i):
+    """Whether particle i was given a contact this round.  Each contact adds a unit normal's n n^T, whose trace
+    is 1, so a zero trace is none.  (One diagonal entry is not enough: a contact straight along y or z has
+    n_x = 0 exactly, as a grid cloth falling onto a particle below it does.)"""
+    return normal_sum[i, 0] + normal_sum[i, 1] + normal_sum[i, 2] != 0.0
+
+
+@cuda.jit(device=True, inline=True)
 def least_squares_move(normal_sum, rhs, i):
     """(touched, dx, dy, dz): particle i's least-squares solution of its contacts, (A + eps I) d = b with
     A = sum n n^T, b = sum (share |c|) n; touched is False where it has no contact this round (then, and where
@@ -163,10 +171,7 @@ def least_squares_move(normal_sum, rhs, i):
     agree (a particle resting in a pocket of four spheres goes straight up), which a plain average of the
     corrections does only a little per round.  eps keeps A invertible (one or two contacts are rank one
     or two) and damps each correction by about eps."""
-    # each contact adds a unit normal's n n^T, whose trace is 1: a zero trace is no contact this round.  (One
-    # diagonal entry is not enough: a contact straight along y or z has n_x = 0 exactly, as a grid cloth
-    # falling onto a particle below it does.)
-    if normal_sum[i, 0] + normal_sum[i, 1] + normal_sum[i, 2] == 0.0:
+    if not has_contacts(normal_sum, i):
         return False, 0.0, 0.0, 0.0
     a00 = normal_sum[i, 0] + LEAST_SQUARES_EPS
     a11 = normal_sum[i, 1] + LEAST_SQUARES_EPS

@@ -906,11 +906,13 @@ def sweep_ratio_lines(runs, skip: int = 5) -> list[str]:
     """A sentence for each stored pair of runs of one scene, size, device and day, one tiled and one launched a
     colour at a time: their median step over the steps both ran (after the first ``skip``, as ``step_ms_median``
     skips compilation and capture), so that a 60-step run and a 300-step one compare like for like."""
+    def same_day(r):
+        return r["scene"], r["n"], r.get("device"), str(r.get("date"))[:10]
+
     lines = []
     for tiled in (r for r in runs if r.get("sweep") == "tiled" and r.get("step_ms")):
-        key = (tiled["scene"], tiled["n"], tiled.get("device"), str(tiled.get("date"))[:10])
-        for colours in (r for r in runs if r.get("sweep") == "colours" and r.get("step_ms")
-                        and (r["scene"], r["n"], r.get("device"), str(r.get("date"))[:10]) == key):
+        key = same_day(tiled)
+        for colours in (r for r in runs if r.get("sweep") == "colours" and r.get("step_ms") and same_day(r) == key):
             both = min(len(tiled["step_ms"]), len(colours["step_ms"]))
             if both <= skip:
                 continue
