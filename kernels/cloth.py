@@ -28,8 +28,9 @@ kinds of constraint, both projections of positions:
   lands on a few springs at once and overshoots the limit.  A tether with no slack catches the fall at
   once, in one launch; one that allows the limiters' stretch lets it happen (``figures/PERF_NOTES.md``).
 
-``predict`` keeps the start state and integrates (symplectic Euler), ``commit`` turns the step's
-end into the next state, ``max_strain`` measures the largest structural strain.  All kernels here
+``predict`` keeps the start state, gathers the spring forces and integrates (symplectic Euler), ``commit``
+turns the step's end into the next state, ``max_strain`` measures the largest structural strain and
+``publish_stats`` hands the step's counts to the host.  All kernels here
 are grid-stride loops (``kernels.inputs.stride_launch``): a thread per item on a GPU, one small
 block in the simulator.
 """
@@ -38,6 +39,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 from numba import cuda
 
 TPB_CLOTH = 128
@@ -49,37 +51,38 @@ STRAIN_AIM = 0.7
 TETHER_SLACK = 0.0
 
 
-@cuda.jit
-def spring_forces(x, v, spr_off, spr_nbr, spr_rest, spr_k, spr_damp, f):
-    for i in range(cuda.grid(1), x.shape[0], cuda.gridsize(1)):
-        fx = 0.0
-        fy = 0.0
-        fz = 0.0
-        for e in range(spr_off[i], spr_off[i + 1]):
-            j = spr_nbr[e]
-            dx = x[j, 0] - x[i, 0]
-            dy = x[j, 1] - x[i, 1]
-            dz = x[j, 2] - x[i, 2]
-            length = math.sqrt(dx * dx + dy * dy + dz * dz)
-            if length > 0.0:
-                dx /= length
-                dy /= length
-                dz /= length
-                closing = (v[j, 0] - v[i, 0]) * dx + (v[j, 1] - v[i, 1]) * dy + (v[j, 2] - v[i, 2]) * dz
-                mag = spr_k[e] * (length - spr_rest[e]) + spr_damp[e] * closing
-                fx += mag * dx
-                fy += mag * dy
-                fz += mag * dz
-        f[i, 0] = fx
-        f[i, 1] = fy
-        f[i, 2] = fz
+@cuda.jit(device=True, inline=True)
+def spring_force(x, v, spr_off, spr_nbr, spr_rest, spr_k, spr_damp, i):
+    """(fx, fy, fz): the force of particle i's springs (row i of the CSR table) on it, damped along each spring."""
+    fx = 0.0
+    fy = 0.0
+    fz = 0.0
+    for e in range(spr_off[i], spr_off[i + 1]):
+        j = spr_nbr[e]
+        dx = x[j, 0] - x[i, 0]
+        dy = x[j, 1] - x[i, 1]
+        dz = x[j, 2] - x[i, 2]
+        length = math.sqrt(dx * dx + dy * dy + dz * dz)
+        if length > 0.0:
+            dx /= length
+            dy /= length
+            dz /= length
+            closing = (v[j, 0] - v[i, 0]) * dx + (v[j, 1] - v[i, 1]) * dy + (v[j, 2] - v[i, 2]) * dz
+            mag = spr_k[e] * (length - spr_rest[e]) + spr_damp[e] * closing
+            fx += mag * dx
+            fy += mag * dy
+            fz += mag * dz
+    # rounded as a float32 force buffer would hold it, so that the step does not depend on where the force lives
+    return np.float32(fx), np.float32(fy), np.float32(fz)
 
 
 @cuda.jit
-def predict(x, v, f, inv_mass, gx, gy, gz, dt, drag, group, rest, drive, x0, v0, x1):
-    """The start of a step in one launch: keep the start state (x0, v0: the step can be redone), integrate
-    (symplectic Euler: v += dt (f/m + g), damped by ``drag``; x1 = x + dt v), and set driven particles to
-    their targets.
+def predict(x, v, spr_off, spr_nbr, spr_rest, spr_k, spr_damp, inv_mass, gx, gy, gz, dt, drag, group, rest, drive,
+            x0, v0, x1):
+    """The start of a step in one launch: keep the start state (x0, v0: the step can be redone), gather each free
+    particle's spring force (``spring_force``) and integrate (symplectic Euler: v += dt (f/m + g), damped by
+    ``drag``; x1 = x + dt v), and set driven particles to their targets.  The force needs only x and v, which
+    this launch reads and never writes, so it needs no launch (nor buffer) of its own.
 
     ``group[i]`` >= 0 names particle i's drive; ``drive[g]`` is that group's affine map this step (3 x 4, in the
     cloth's centred coordinates), applied to the particle's rest position ``rest[i]``.  Pinned particles with
@@ -98,10 +101,11 @@ def predict(x, v, f, inv_mass, gx, gy, gz, dt, drag, group, rest, drive, x0, v0,
             for a in range(3):
                 x1[i, a] = x[i, a]
         else:
+            fx, fy, fz = spring_force(x, v, spr_off, spr_nbr, spr_rest, spr_k, spr_damp, i)
             keep = 1.0 - drag
-            for a in range(3):
-                grav = gx if a == 0 else (gy if a == 1 else gz)
-                x1[i, a] = x[i, a] + dt * ((v[i, a] + dt * (f[i, a] * w + grav)) * keep)
+            x1[i, 0] = x[i, 0] + dt * ((v[i, 0] + dt * (fx * w + gx)) * keep)
+            x1[i, 1] = x[i, 1] + dt * ((v[i, 1] + dt * (fy * w + gy)) * keep)
+            x1[i, 2] = x[i, 2] + dt * ((v[i, 2] + dt * (fz * w + gz)) * keep)
 
 
 @cuda.jit(device=True, inline=True)
@@ -192,16 +196,11 @@ def max_strain(x, springs, rest, stats, slot):
 
 
 @cuda.jit
-def clear_stats(stats):
-    """The step's statistics to zero (device memory: its atomics stay on the GPU)."""
-    for k in range(cuda.grid(1), stats.shape[0], cuda.gridsize(1)):
-        stats[k] = 0
-
-
-@cuda.jit
 def publish_stats(stats, mapped):
     """The step's statistics, accumulated in device memory, copied once into mapped host memory for the host to
-    read.  Atomics on mapped memory cross the bus one by one: a maximum over 47K springs that way cost the
-    H100 about 55 ms a step."""
+    read, and set back to zero for the next step (they start at zero, so no step needs a launch to clear them).
+    Atomics on mapped memory cross the bus one by one: a maximum over 47K springs that way cost the H100 about
+    55 ms a step."""
     for k in range(cuda.grid(1), stats.shape[0], cuda.gridsize(1)):
         mapped[k] = stats[k]
+        stats[k] = 0

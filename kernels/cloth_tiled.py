@@ -4,7 +4,7 @@ shared memory, recomputing a halo around it instead of waiting for the other blo
 Why.  A sweep of ``kernels.cloth`` is one launch per spring colour (eight, or the four structural ones a
 contact round sweeps) plus one for the tethers, because colour k + 1 must see colour k's result everywhere.
 The curtain's step runs 6 full sweeps and 36 contact rounds, and each round was also two launches of
-contacts: 327 launches a step.  Inside a CUDA graph a small kernel still costs a few microseconds of launch latency
+contacts: 325 launches a step.  Inside a CUDA graph a small kernel still costs a few microseconds of launch latency
 and of ramp-up and drain, so at the 24K curtain those launches alone are about a millisecond, against a
 whole-step target of one, while the arithmetic (24K particles, a few dozen flops each) is microseconds.
 

@@ -133,7 +133,7 @@ lesson.show_kernel(apply_projection, checked_against="validation.cloth_reference
 # ## One launch a sweep: a tile and its halo
 # A step sweeps the springs 6 times before detection and once in each of 36 contact rounds.  Launched a
 # colour at a time, a sweep is 9 launches (8 colours, then the tethers) and a round 7 (4 colours, the tethers,
-# the contacts' projection and their move): with the detection and the rest, 327 launches a step.  Napkin
+# the contacts' projection and their move): with the detection and the rest, 325 launches a step.  Napkin
 # math: inside a CUDA graph a small kernel still costs 3-5 us, so that is 1.0-1.6 ms a step of launch latency
 # alone, while the arithmetic (24K particles, a few dozen flops each per sweep) is microseconds.
 #
@@ -143,7 +143,7 @@ lesson.show_kernel(apply_projection, checked_against="validation.cloth_reference
 # does (`kernels.cloth_tiled.dependency_halo` derives both from the colour table).  A block that loads its own
 # 16 x 16 tile plus that halo into shared memory can sweep every colour by itself, with a barrier between
 # colours, and write back only its tile: no block waits for another, one launch a sweep.  A round's
-# contact move is per particle, so it folds into the next round's sweep, and a round is two launches: 100 a
+# contact move is per particle, so it folds into the next round's sweep, and a round is two launches: 98 a
 # step.  The price is recomputing the halo (1.56 or 2.25 times the tile's work).  The check: one sweep both
 # ways, from a state that breaks every limit.
 
@@ -180,7 +180,7 @@ lesson.show_kernel(sweep_tiled, checked_against="strain_limit_color launch by la
 
 # %% [markdown]
 # On a GPU the ratio shows what the 227 launches saved were costing, against the halo's extra work.  In the
-# simulator it measures Python instead (each of a step's 327 or 100 launches starts its simulated threads
+# simulator it measures Python instead (each of a step's 325 or 98 launches starts its simulated threads
 # anew), which is no guide to the GPU's.  `bash
 # validation/run_gpu_session.sh OUT` times both forms of the 24K curtain in one call (`figures/PERF_NOTES.md`).
 

@@ -5,9 +5,9 @@ The state (positions, velocities, drive targets, pinned particles) lives on the 
 coordinates centred once on the cloth's robust centre (``kernels.frame``), so the detection inside
 the step takes them as given.  Each step, in order:
 
-1. ``predict``: keep the start state, spring forces and symplectic Euler give the end positions x1;
-   driven particles go to their targets (an affine map per drive group, written by the host into
-   mapped memory before the step);
+1. ``predict``: keep the start state, gather spring forces and integrate (symplectic Euler) to the end
+   positions x1; driven particles go to their targets (an affine map per drive group, written by the host
+   into mapped memory before the step);
 2. ``limit_iterations`` sweeps of strain limiting (``kernels.cloth``: Gauss-Seidel over eight colours
    of structural and shear springs, then the tethers to the pinned particles) keep springs within
    ``stretch_limit`` of their rest length.  Each sweep is one launch (``kernels.cloth_tiled``: a block
@@ -45,8 +45,8 @@ from numba import cuda
 
 import kernels
 from kernels.capture import Captured
-from kernels.cloth import (STRAIN_AIM, STRAIN_SCALE, TETHER_SLACK, TPB_CLOTH, clear_stats, commit, copy_points,
-                           max_strain, predict, publish_stats, spring_forces, strain_limit_color, tether_limit)
+from kernels.cloth import (STRAIN_AIM, STRAIN_SCALE, TETHER_SLACK, TPB_CLOTH, commit, copy_points, max_strain,
+                           predict, publish_stats, strain_limit_color, tether_limit)
 from kernels.cloth_tiled import N_COLOURS, N_STRUCTURAL_COLOURS, launch_sweep_tiled
 from kernels.detect import block_sizes, launch_frame
 from kernels.frame import robust_centre
@@ -245,7 +245,7 @@ class Cloth:
         f32 = lambda: cuda.device_array((n, 3), np.float32)  # noqa: E731
         self._x, self._v = cuda.to_device((x - self.origin).astype(np.float32)), cuda.to_device(np.zeros((n, 3),
                                                                                                       np.float32))
-        self._x0, self._v0, self._x1, self._f = f32(), f32(), f32(), f32()
+        self._x0, self._v0, self._x1 = f32(), f32(), f32()
         self._x1_spare = f32()  # the tiled sweep writes one buffer while it reads the other
         # the contact rounds' accumulators, two sets: with the tiled sweep, one round's moves are read while the
         # next round's are summed (kernels.cloth_tiled)
@@ -255,7 +255,8 @@ class Cloth:
         self._drive = cuda.mapped_array((max(self.n_groups, 1), 3, 4), np.float32)
         self._drive[:] = 0.0
         self._stats_mapped = cuda.mapped_array(STAT_SIZE, np.int64)
-        self._stats_dev = cuda.to_device(np.zeros(STAT_SIZE, np.int64))  # where the step's atomics land
+        # where the step's atomics land: zero at the start of every step (publish_stats clears what it copies)
+        self._stats_dev = cuda.to_device(np.zeros(STAT_SIZE, np.int64))
         self._status_candidates, self._status_verify = new_status(), new_status()
         # the same mapped memory as numpy views: what the host reads each step
         self._stats = host_view(self._stats_mapped)
@@ -376,12 +377,9 @@ class Cloth:
         """The whole step as launches on ``stream`` (no allocation after the first call, no host read)."""
         d, n = self._d, self.n
         gx, gy, gz = (np.float32(g) for g in self.gravity)
-        stride_launch(clear_stats, STAT_SIZE, 32, stream, self._stats_dev)
-        stride_launch(spring_forces, n, TPB_CLOTH, stream, self._x, self._v, d["off"], d["nbr"], d["rest"], d["k"],
-                      d["damp"], self._f)
-        stride_launch(predict, n, TPB_CLOTH, stream, self._x, self._v, self._f, d["inv_mass"], gx, gy, gz,
-                      np.float32(self.dt), np.float32(self.drag), d["group"], d["rest_pos"], self._drive, self._x0,
-                      self._v0, self._x1)
+        stride_launch(predict, n, TPB_CLOTH, stream, self._x, self._v, d["off"], d["nbr"], d["rest"], d["k"],
+                      d["damp"], d["inv_mass"], gx, gy, gz, np.float32(self.dt), np.float32(self.drag), d["group"],
+                      d["rest_pos"], self._drive, self._x0, self._v0, self._x1)
         x1 = self._strain_sweeps(stream, self._x1, self.limit_iterations)
         if self.collisions:
             found = self._detect(stream, x1, d["r_candidates"], self._status_candidates)
