@@ -49,14 +49,21 @@ STRAIN_SCALE = 1e6  # strain as an integer (millionths) for an atomic maximum
 STRAIN_AIM = 0.7
 # tethers allow no stretch along their path (see the module docstring)
 TETHER_SLACK = 0.0
+# float32 constants: Numba types a bare 1.0 as float64, which would turn a kernel's arithmetic into float64 on a
+# GPU (at half the float32 rate on an H100, and not what the simulator, which keeps float32, computes);
+# validation.compile_check refuses float64 instructions in these kernels
+_ZERO = np.float32(0.0)
+_ONE = np.float32(1.0)
+_STRAIN_CAP = np.float32(1e6)  # a NaN or runaway strain still fits the integer maximum
+_STRAIN_SCALE = np.float32(STRAIN_SCALE)
 
 
 @cuda.jit(device=True, inline=True)
 def spring_force(x, v, spr_off, spr_nbr, spr_rest, spr_k, spr_damp, i):
     """(fx, fy, fz): the force of particle i's springs (row i of the CSR table) on it, damped along each spring."""
-    fx = 0.0
-    fy = 0.0
-    fz = 0.0
+    fx = _ZERO
+    fy = _ZERO
+    fz = _ZERO
     for e in range(spr_off[i], spr_off[i + 1]):
         j = spr_nbr[e]
         dx = x[j, 0] - x[i, 0]
@@ -102,7 +109,7 @@ def predict(x, v, spr_off, spr_nbr, spr_rest, spr_k, spr_damp, inv_mass, gx, gy,
                 x1[i, a] = x[i, a]
         else:
             fx, fy, fz = spring_force(x, v, spr_off, spr_nbr, spr_rest, spr_k, spr_damp, i)
-            keep = 1.0 - drag
+            keep = _ONE - drag
             x1[i, 0] = x[i, 0] + dt * ((v[i, 0] + dt * (fx * w + gx)) * keep)
             x1[i, 1] = x[i, 1] + dt * ((v[i, 1] + dt * (fy * w + gy)) * keep)
             x1[i, 2] = x[i, 2] + dt * ((v[i, 2] + dt * (fz * w + gz)) * keep)
@@ -121,7 +128,7 @@ def project_spring(x, a, b, wa, wb, rest, stretch, compress):
     length = math.sqrt(dx * dx + dy * dy + dz * dz)
     if length == 0.0:
         return
-    target = min(max(length, rest * (1.0 - compress)), rest * (1.0 + stretch))
+    target = min(max(length, rest * (_ONE - compress)), rest * (_ONE + stretch))
     if target == length:
         return
     s = (length - target) / (length * w)
@@ -149,7 +156,7 @@ def tether_to(x, i, px, py, pz, length, limit):
     dy = x[i, 1] - py
     dz = x[i, 2] - pz
     d = math.sqrt(dx * dx + dy * dy + dz * dz)
-    reach = length * (1.0 + limit)
+    reach = length * (_ONE + limit)
     if d > reach:
         s = reach / d
         x[i, 0] = px + s * dx
@@ -191,8 +198,8 @@ def max_strain(x, springs, rest, stats, slot):
         dx = x[a, 0] - x[b, 0]
         dy = x[a, 1] - x[b, 1]
         dz = x[a, 2] - x[b, 2]
-        strain = abs(math.sqrt(dx * dx + dy * dy + dz * dz) / rest[e] - 1.0)
-        cuda.atomic.max(stats, slot, int(min(strain, 1e6) * STRAIN_SCALE))
+        strain = abs(math.sqrt(dx * dx + dy * dy + dz * dz) / rest[e] - _ONE)
+        cuda.atomic.max(stats, slot, int(min(strain, _STRAIN_CAP) * _STRAIN_SCALE))
 
 
 @cuda.jit

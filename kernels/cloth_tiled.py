@@ -166,11 +166,13 @@ def sweep_tiled(x_in, x_out, nx, ny, inv_mass, colour_rest, colour_limits, n_col
 
 
 def launch_sweep_tiled(stream, x_in, x_out, nx: int, ny: int, inv_mass, colour_rest, colour_limits, n_colours: int,
-                       anchor, tether, slack, move=None, clear=None, halo: int | None = None) -> None:
+                       anchor, tether, slack, move=None, clear=None, halo: int | None = None,
+                       threads: tuple[int, int] | None = None) -> None:
     """One sweep (``sweep_tiled``) over an nx x ny grid on ``stream``, from x_in into x_out (not the same buffer).
     ``move``: the accumulators (normal_sum, rhs) of the contact round before, applied first; ``clear``: the ones
     the next round fills, cleared.  ``halo`` defaults to ``dependency_halo(n_colours)``, the least that is exact
-    (tests pass fewer)."""
+    (tests pass fewer).  ``threads``: the block's shape, by default ``TPB_TILE`` on a GPU and
+    ``SIMULATOR_TILE_THREADS`` in the simulator (tests run the GPU's shape in the simulator too)."""
     from ._backend import IS_SIMULATOR
 
     halo = HALOS[n_colours] if halo is None else int(halo)
@@ -181,7 +183,8 @@ def launch_sweep_tiled(stream, x_in, x_out, nx: int, ny: int, inv_mass, colour_r
     move_sum, move_rhs = move if move is not None else (clear if clear is not None else (x_in, x_in))
     clear_sum, clear_rhs = clear if clear is not None else (move_sum, move_rhs)
     blocks = ((nx + TILE - 1) // TILE, (ny + TILE - 1) // TILE)
-    threads = SIMULATOR_TILE_THREADS if IS_SIMULATOR else TPB_TILE
+    if threads is None:
+        threads = SIMULATOR_TILE_THREADS if IS_SIMULATOR else TPB_TILE
     sweep_tiled[blocks, threads, stream](x_in, x_out, nx, ny, inv_mass, colour_rest, colour_limits, n_colours, halo,
                                          anchor, tether, slack, move_sum, move_rhs, move is not None, clear_sum,
                                          clear_rhs, clear is not None)

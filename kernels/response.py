@@ -43,6 +43,11 @@ TPB_RESPONSE = 128
 CONTACT_SAFETY = 1e-2
 SEPARATE_PER_STEP = 0.1  # a pair that began the step overlapping is moved apart by at most this times r a step
 LEAST_SQUARES_EPS = 1e-2
+# float32 constants, as in kernels.cloth: a bare 1.0 would make these kernels' arithmetic float64 on a GPU
+_ZERO, _ONE = np.float32(0.0), np.float32(1.0)
+_CONTACT_SCALE = np.float32(1.0 + CONTACT_SAFETY)
+_SEPARATE = np.float32(SEPARATE_PER_STEP)
+_EPS = np.float32(LEAST_SQUARES_EPS)
 
 
 @cuda.jit(device=True, inline=True)
@@ -91,7 +96,7 @@ def project_contacts(x0, x1, pairs, m_of, inv_mass, radius, normal_sum, rhs):
 def project_pair(x0, x1, pairs, inv_mass, radius, normal_sum, rhs, k):
     i = pairs[k, 0]
     j = pairs[k, 1]
-    r = (radius[i] + radius[j]) * (1.0 + CONTACT_SAFETY)
+    r = (radius[i] + radius[j]) * _CONTACT_SCALE
     p0x = x0[i, 0] - x0[j, 0]
     p0y = x0[i, 1] - x0[j, 1]
     p0z = x0[i, 2] - x0[j, 2]
@@ -114,20 +119,20 @@ def project_pair(x0, x1, pairs, inv_mass, radius, normal_sum, rhs, k):
         nz = p0z / d0
     else:
         t = toi_from_relative(p0x, p0y, p0z, dvx, dvy, dvz, r)
-        nx = 0.0
-        ny = 0.0
-        nz = 0.0
+        nx = _ZERO
+        ny = _ZERO
+        nz = _ZERO
         if t != NO_CONTACT:  # (inf times a zero component would be NaN)
             nx = (p0x + t * dvx) / r
             ny = (p0y + t * dvy) / r
             nz = (p0z + t * dvz) / r
-    cx = 0.0
-    cy = 0.0
-    cz = 0.0
+    cx = _ZERO
+    cy = _ZERO
+    cz = _ZERO
     if t != NO_CONTACT:
         closing = dvx * nx + dvy * ny + dvz * nz
         if closing < 0.0:
-            s = -(1.0 - t) * closing
+            s = -(_ONE - t) * closing
             cx = s * nx
             cy = s * ny
             cz = s * nz
@@ -137,7 +142,7 @@ def project_pair(x0, x1, pairs, inv_mass, radius, normal_sum, rhs, k):
     if d0 < r:
         # began within the shell: out along the fixed start normal, to r, or by SEPARATE_PER_STEP r this step
         along = ex * nx + ey * ny + ez * nz
-        goal = min(r, d0 + SEPARATE_PER_STEP * r)
+        goal = min(r, d0 + _SEPARATE * r)
         if along < goal:
             cx += (goal - along) * nx
             cy += (goal - along) * ny
@@ -172,10 +177,10 @@ def least_squares_move(normal_sum, rhs, i):
     corrections does only a little per round.  eps keeps A invertible (one or two contacts are rank one
     or two) and damps each correction by about eps."""
     if not has_contacts(normal_sum, i):
-        return False, 0.0, 0.0, 0.0
-    a00 = normal_sum[i, 0] + LEAST_SQUARES_EPS
-    a11 = normal_sum[i, 1] + LEAST_SQUARES_EPS
-    a22 = normal_sum[i, 2] + LEAST_SQUARES_EPS
+        return False, _ZERO, _ZERO, _ZERO
+    a00 = normal_sum[i, 0] + _EPS
+    a11 = normal_sum[i, 1] + _EPS
+    a22 = normal_sum[i, 2] + _EPS
     a01 = normal_sum[i, 3]
     a02 = normal_sum[i, 4]
     a12 = normal_sum[i, 5]
@@ -193,7 +198,7 @@ def least_squares_move(normal_sum, rhs, i):
     if det > 0.0:
         return (True, (c00 * b0 + c01 * b1 + c02 * b2) / det, (c01 * b0 + c11 * b1 + c12 * b2) / det,
                 (c02 * b0 + c12 * b1 + c22 * b2) / det)
-    return True, 0.0, 0.0, 0.0
+    return True, _ZERO, _ZERO, _ZERO
 
 
 @cuda.jit(device=True, inline=True)
@@ -244,9 +249,10 @@ def freeze_colliding(x0, pairs, toi, m_of, inv_mass, radius, frozen):
             i = pairs[k, 0]
             j = pairs[k, 1]
             r = radius[i] + radius[j]
-            d0 = 0.0
+            d0 = _ZERO
             for a in range(3):
-                d0 += (x0[i, a] - x0[j, a]) ** 2
+                u = x0[i, a] - x0[j, a]
+                d0 += u * u  # (u ** 2 of a float32 compiles to a generic power loop)
             if d0 >= r * r:
                 if inv_mass[i] > 0.0:
                     frozen[i] = 1
@@ -272,8 +278,8 @@ def count_end_overlaps(x0, x1, pairs, m_of, radius, stats, slot):
         i = pairs[k, 0]
         j = pairs[k, 1]
         r = radius[i] + radius[j]
-        d0 = 0.0
-        d1 = 0.0
+        d0 = _ZERO
+        d1 = _ZERO
         for a in range(3):
             u = x0[i, a] - x0[j, a]
             w = x1[i, a] - x1[j, a]

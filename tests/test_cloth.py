@@ -117,7 +117,8 @@ def test_the_guarantees_hold_on_the_device(size, radius_over_L, steps, stays_on_
 
 def test_a_step_that_overflows_its_capacity_is_redone(rng):
     """A capacity far too small: the step is undone from its kept start, the output grown, the step run again;
-    the result is the step a roomy cloth takes."""
+    the result, and its statistics, are the step a roomy cloth takes (the overflowed run's counts do not leak
+    into the redone step's: publish_stats leaves the device counters at zero after every run)."""
     roomy = scenes.drape(**SMALL["drape"])
     tight = scenes.drape(**SMALL["drape"])
     for _ in range(12):  # to the first contacts; the tight cloth takes the same state rather than 12 more steps
@@ -129,6 +130,12 @@ def test_a_step_that_overflows_its_capacity_is_redone(rng):
     _, b = tight.step()
     assert tight.capacity > 2 and roomy.history[-1]["candidates"] > 2
     np.testing.assert_allclose(b, a, atol=1e-6)
+    for key in ("pairs", "frozen", "end_overlaps"):
+        assert tight.history[-1][key] == roomy.history[-1][key], key
+    assert tight.history[-1]["max_strain"] == pytest.approx(roomy.history[-1]["max_strain"], abs=1e-6)
+    assert roomy.history[-1]["pairs"] > 0 and roomy.history[-1]["max_strain"] > 0
+    for cloth in (roomy, tight):
+        assert not cloth._stats_dev.copy_to_host().any()  # the next step's atomics start from zero
 
 
 def test_strain_limit_holds(rng):

@@ -3,8 +3,8 @@
 The tiled sweep claims to write exactly what ``strain_limit_color`` (one launch a colour), then
 ``tether_limit``, write, with the contact round before applied first by ``apply_projection``: so the
 checks here are equality on random states that break every limit, over grids of awkward sizes that span
-several tiles and end inside one, and the mutation: one ring of halo fewer than ``dependency_halo`` derives
-is caught.
+several tiles and end inside one, with the simulator's small blocks and with the GPU's block shape, and the
+mutation: one ring of halo fewer than ``dependency_halo`` derives is caught.
 """
 
 import numpy as np
@@ -12,7 +12,8 @@ import pytest
 from numba import cuda
 
 from kernels.cloth import strain_limit_color, tether_limit
-from kernels.cloth_tiled import COLOURS, HALOS, N_COLOURS, N_STRUCTURAL_COLOURS, TILE, launch_sweep_tiled
+from kernels._backend import IS_SIMULATOR
+from kernels.cloth_tiled import COLOURS, HALOS, N_COLOURS, N_STRUCTURAL_COLOURS, TILE, TPB_TILE, launch_sweep_tiled
 from kernels.inputs import stride_launch
 from kernels.response import apply_projection
 from validation.cloth import STRUCTURAL, colour_limits, spring_colours
@@ -69,7 +70,16 @@ def colour_by_colour(sheet, nx, ny, n_colours, move):
     return x.copy_to_host()
 
 
-def tiled(sheet, nx, ny, n_colours, move, halo=None):
+def assert_same_sweep(got, want):
+    """Exactly equal in the simulator (the same float32 operations in the same order); on a GPU the compiler
+    fuses multiply-adds (fma.rn.f32) differently in the two kernels, a few ulp of a coordinate a sweep."""
+    if IS_SIMULATOR:
+        np.testing.assert_array_equal(got, want)
+    else:
+        np.testing.assert_allclose(got, want, atol=1e-5, rtol=0)
+
+
+def tiled(sheet, nx, ny, n_colours, move, halo=None, threads=None):
     """(result, x_in after, move accumulators after, clear accumulators after) of one tiled sweep."""
     _, rest, limits = colour_tables(nx, ny)
     x_in, x_out = cuda.to_device(sheet["x"]), cuda.to_device(np.full_like(sheet["x"], np.nan))
@@ -78,7 +88,7 @@ def tiled(sheet, nx, ny, n_colours, move, halo=None):
     launch_sweep_tiled(0, x_in, x_out, nx, ny, cuda.to_device(sheet["inv_mass"]), cuda.to_device(rest),
                        cuda.to_device(limits), n_colours, cuda.to_device(sheet["anchor"]),
                        cuda.to_device(sheet["tether"]), np.float32(0.0), move=acc if move else None, clear=clear,
-                       halo=halo)
+                       halo=halo, threads=threads)
     return (x_out.copy_to_host(), x_in.copy_to_host(), [a.copy_to_host() for a in acc],
             [c.copy_to_host() for c in clear])
 
@@ -105,11 +115,27 @@ def test_the_tiled_sweep_writes_what_the_colour_launches_write(rng, n_colours, m
     sheet = random_sheet(rng, nx, ny)
     want = colour_by_colour(sheet, nx, ny, n_colours, move)
     got, x_in, acc, clear = tiled(sheet, nx, ny, n_colours, move)
-    np.testing.assert_allclose(got, want, atol=1e-6, rtol=0)
+    assert_same_sweep(got, want)
     assert np.abs(want - sheet["x"]).max() > 0.05 * L  # the sweep did move particles
     np.testing.assert_array_equal(x_in, sheet["x"])  # read, never written
-    np.testing.assert_array_equal(acc[0], sheet["normal"])  # the moves are read (blocks share halo particles) ...
+    if move:  # the moves are read, never cleared (blocks share halo particles) ...
+        np.testing.assert_array_equal(acc[0], sheet["normal"])
+        np.testing.assert_array_equal(acc[1], sheet["rhs"])
     assert not any(c.any() for c in clear)  # ... and the next round's accumulators cleared, every particle's
+
+
+@pytest.mark.parametrize("threads", [TPB_TILE, (3, 5)], ids=["gpu-block", "odd-block"])
+def test_any_block_shape_sweeps_the_same(rng, threads):
+    """The simulator's blocks are 2 x 2 threads; the GPU's are ``TPB_TILE``.  The kernel strides its loops by the
+    block's shape, so any shape must write the same: the GPU's own shape, and an odd one that divides nothing,
+    on 2 x 2 tiles with partial last ones."""
+    nx, ny = TILE + 5, TILE + 3
+    sheet = random_sheet(rng, nx, ny)
+    for n_colours, move in [(N_COLOURS, False), (N_STRUCTURAL_COLOURS, True)]:
+        want = colour_by_colour(sheet, nx, ny, n_colours, move)
+        got, _, _, clear = tiled(sheet, nx, ny, n_colours, move, threads=threads)
+        assert_same_sweep(got, want)
+        assert not any(c.any() for c in clear)
 
 
 @pytest.mark.parametrize("n_colours", [N_COLOURS, N_STRUCTURAL_COLOURS])
@@ -126,7 +152,7 @@ def test_a_grid_smaller_than_a_tile():
     nx, ny = 3, 2
     sheet = random_sheet(np.random.default_rng(5), nx, ny)
     want = colour_by_colour(sheet, nx, ny, N_COLOURS, True)
-    np.testing.assert_allclose(tiled(sheet, nx, ny, N_COLOURS, True)[0], want, atol=1e-6, rtol=0)
+    assert_same_sweep(tiled(sheet, nx, ny, N_COLOURS, True)[0], want)
 
 
 def test_bad_launches_are_refused():

@@ -19,3 +19,28 @@ def test_every_kernel_compiles_for_sm90():
                           text=True, timeout=300, stdin=subprocess.DEVNULL)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     assert "kernels compile for sm_90" in proc.stdout
+
+
+def test_the_float64_reading_finds_float64_instructions_only():
+    """compile_check's float64 rule reads PTX: it must flag an instruction on .f64 (predicated or not) and pass
+    declarations, labels, comments and float32 work."""
+    from validation.compile_check import float64_instructions
+
+    ptx = """
+.visible .entry kernel(
+\t.param .u64 kernel_param_0
+)
+{
+\t.reg .f64 \t%fd<3>;
+\t.reg .f32 \t%f<4>;
+$L__BB0_1:
+\t// a comment on .f64
+\tfma.rn.f32 \t%f3, %f1, %f2, %f3;
+\tcvt.f64.f32 \t%fd1, %f3;
+\t@%p1 add.f64 \t%fd2, %fd1, 0d3FF0000000000000;
+\tst.global.f32 \t[%rd1], %f3;
+}
+"""
+    assert float64_instructions(ptx) == ["cvt.f64.f32 \t%fd1, %f3;", "@%p1 add.f64 \t%fd2, %fd1, 0d3FF0000000000000;"]
+    assert float64_instructions(ptx.replace("cvt.f64.f32 \t%fd1, %f3;", "").replace("@%p1 add.f64", "@%p1 add.f32")) \
+        == []

@@ -7,12 +7,34 @@ hardware lacks, a math function libdevice does not have, a type that does not un
 scarce, so this compiles each kernel for compute capability 9.0 from argument types like the ones the
 methods pass (``numba.typeof`` of small host arrays: C-contiguous, as device arrays are), and exits 1
 naming the kernels that fail.  ``tests/test_compile.py`` runs it in a fresh interpreter.
+
+It also reads each kernel's PTX for float64 arithmetic.  Numba types a bare literal such as ``1.0`` as
+float64, so ``rest * (1.0 + stretch)`` on float32 data compiles to float64 on a GPU (half the float32 rate on
+an H100, far less on other cards), while the simulator under NumPy 2 keeps float32: the GPU would then run a
+different computation from the one the tests checked.  Every kernel must be float32 only, except those in
+``FLOAT64_BY_DESIGN``, which must still contain float64 (an entry that no longer does is stale, and shows
+that the reading finds what it looks for).
 """
 
 from __future__ import annotations
 
 import sys
 import time
+
+
+# kernels whose float64 arithmetic is on purpose, and why
+FLOAT64_BY_DESIGN = {
+    "bounds_and_cell_size": "box sides in float64, where the difference of two float32 is exact (spatial_hash)",
+    "hash_cells": "cell coordinates from float64 box centres, exact for float32 corners (spatial_hash)",
+}
+
+
+def float64_instructions(ptx: str) -> list[str]:
+    """The PTX instructions (not declarations or comments) that work on float64 (``.f64`` in their type)."""
+    instructions = [line.strip() for line in ptx.splitlines()]
+    # an instruction starts with its opcode or a predicate (@%p); declarations start with '.', labels with '$'
+    instructions = [line for line in instructions if line[:1].isalpha() or line.startswith("@")]
+    return [line for line in instructions if ".f64" in line]
 
 
 def cases():
@@ -94,14 +116,25 @@ def main() -> int:
         name = kernel.py_func.__name__
         t = time.perf_counter()
         try:
-            cuda.compile_ptx(kernel.py_func, tuple(numba.typeof(a) for a in args), cc=(9, 0))
+            ptx, _ = cuda.compile_ptx(kernel.py_func, tuple(numba.typeof(a) for a in args), cc=(9, 0))
         except Exception as exc:  # report every kernel, not just the first
             failed.append(name)
             print(f"FAILED {name}: {type(exc).__name__}: {str(exc).splitlines()[0][:300]}")
             continue
-        print(f"ok {name} ({time.perf_counter() - t:.1f} s)")
-    print(f"{len(failed)} of {len(cases())} kernels failed to compile for sm_90" if failed else
-          f"all {len(cases())} kernels compile for sm_90")
+        wide = float64_instructions(ptx)
+        if wide and name not in FLOAT64_BY_DESIGN:
+            failed.append(name)
+            print(f"FAILED {name}: {len(wide)} float64 instructions, e.g. '{wide[0]}' (a bare float literal? use "
+                  f"np.float32 constants, or add it to FLOAT64_BY_DESIGN with the reason)")
+            continue
+        if not wide and name in FLOAT64_BY_DESIGN:
+            failed.append(name)
+            print(f"FAILED {name}: listed in FLOAT64_BY_DESIGN but has no float64 instruction (a stale entry)")
+            continue
+        print(f"ok {name} ({time.perf_counter() - t:.1f} s{', float64 by design' if wide else ''})")
+    print(f"{len(failed)} of {len(cases())} kernels failed to compile for sm_90 as float32 "
+          f"({', '.join(failed)})" if failed else
+          f"all {len(cases())} kernels compile for sm_90, float32 only but {len(FLOAT64_BY_DESIGN)} by design")
     return 1 if failed else 0
 
 
