@@ -1,4 +1,4 @@
-"""Every kernel the methods launch compiles for a real GPU (sm_90 PTX), checked without one.
+"""Every kernel of the kernels package compiles for a real GPU (sm_90 PTX) as float32, checked without one.
 
 The simulator runs kernels as Python and accepts what a GPU compiler may reject; this runs
 ``validation.compile_check`` in a fresh interpreter with the simulator off (no GPU needed).
@@ -44,3 +44,21 @@ $L__BB0_1:
     assert float64_instructions(ptx) == ["cvt.f64.f32 \t%fd1, %f3;", "@%p1 add.f64 \t%fd2, %fd1, 0d3FF0000000000000;"]
     assert float64_instructions(ptx.replace("cvt.f64.f32 \t%fd1, %f3;", "").replace("@%p1 add.f64", "@%p1 add.f32")) \
         == []
+
+
+def test_a_kernel_left_out_of_the_compile_check_is_named():
+    """The completeness rule: drop one kernel from ``cases`` and ``uncovered_kernels`` names exactly it (and with
+    all of them in, none).  Needs the simulator off, as the check itself runs."""
+    code = ("from validation.ptx_inner_loop import _compile_without_a_gpu\n"
+            "_compile_without_a_gpu()\n"
+            "from validation.compile_check import cases, uncovered_kernels\n"
+            "from kernels import roofline\n"
+            "all_cases = cases()\n"
+            "assert uncovered_kernels(all_cases) == [], uncovered_kernels(all_cases)\n"
+            "del all_cases[roofline.touch_one]\n"
+            "print(uncovered_kernels(all_cases))\n")
+    env = dict(os.environ, NUMBA_ENABLE_CUDASIM="0", PYTHONPATH=str(ROOT))
+    proc = subprocess.run([sys.executable, "-c", code], cwd=ROOT, env=env, capture_output=True, text=True,
+                          timeout=300, stdin=subprocess.DEVNULL)
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    assert proc.stdout.strip() == "['kernels.roofline.touch_one']"

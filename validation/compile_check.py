@@ -1,4 +1,4 @@
-"""Compile every kernel the detection methods launch for a real GPU (sm_90 PTX), without a GPU.
+"""Compile every kernel of the ``kernels`` package for a real GPU (sm_90 PTX), without a GPU.
 
     NUMBA_ENABLE_CUDASIM=0 python -m validation.compile_check
 
@@ -40,7 +40,7 @@ def float64_instructions(ptx: str) -> list[str]:
 def cases():
     import numpy as np
 
-    from kernels import (bounds, cloth, cloth_tiled, count, count_tiled, emit, hierarchy, response, scan,
+    from kernels import (bounds, cloth, cloth_tiled, count, count_tiled, emit, hierarchy, response, roofline, scan,
                          spatial_hash as sh, toi, triangles)
 
     f32 = lambda *s: np.zeros(s, np.float32)  # noqa: E731
@@ -57,11 +57,15 @@ def cases():
         count.count_unbalanced: (box, box, *csr, i32(4)),
         count.count_balanced: (box, box, *csr, i32(4)),
         count.count_balanced_mapped: (box, box, i64(4), *csr, i32(4)),
+        count.work_per_thread: (True, i64(4)),
+        count.list_partners: (True, i64(4, 3)),
         emit.emit_paper: (box, box, pts, pts, rad, *csr, i64(5), True, *out, status),
         emit.emit_direct: (box, box, pts, pts, rad, *csr, i64(5), *out, status),
         emit.emit_direct_mapped: (box, box, pts, pts, rad, i64(4), *csr, i64(5), *out, status),
         count_tiled.count_balanced_tiled: (box, box, *csr, pts, pts, rad, *out, i32(4)),
         count_tiled.emit_balanced_tiled: (box, box, *csr, pts, pts, rad, i64(5), *out, status),
+        count_tiled.count_balanced_tiled_x2: (box, box, *csr, i32(4)),
+        count_tiled.count_balanced_tiled_x4: (box, box, *csr, i32(4)),
         count_tiled.count_balanced_tiled_x4_aos: (box, box, *csr, i32(4)),
         count_tiled.count_balanced_tiled_x4_split: (box, box, *csr, i32(4)),
         count_tiled.zero_counts: (i32(4),),
@@ -79,7 +83,15 @@ def cases():
         hierarchy.flag_colliding: (box, box, *csr, box, box, i64(3, 2), i64(4), 1, 0, 1, i8(4)),
         hierarchy.refit_level: (box, box, i64(3, 2), i64(4), 1),
         hierarchy.scatter_flagged: (i8(4), i64(5), i64(4)),
+        hierarchy.copy_leaves: (box, box, box, box),
+        hierarchy.gather_particles: (i64(2), pts, pts, box, box, rad, f32(2, 3), f32(2, 3), f32(2, 3), f32(2, 3),
+                                     f32(2)),
         triangles.swept_triangle_bounds: (pts, pts, i32(2, 3), np.float32(0.1), f32(2, 3), f32(2, 3)),
+        triangles.count_triangles_balanced: (f32(2, 3), f32(2, 3), i32(2, 3), i32(2)),
+        triangles.emit_triangles_direct: (f32(2, 3), f32(2, 3), i32(2, 3), i64(3), i64(1, 2)),
+        roofline.aabb_test_peak: (f32(4, 6), 8, i64(4)),
+        roofline.touch_one: (f32(1),),
+        roofline.touch_twelve: tuple(f32(1) for _ in range(12)),
         toi.toi_kernel: (f32(4, 3), f32(4, 3), np.float32(0.1), f32(4)),
         cloth.predict: (pts, pts, i64(5), i32(8), f32(8), f32(8), f32(8), rad, np.float32(0), np.float32(0),
                         np.float32(-9.8), np.float32(1e-3),
@@ -100,6 +112,24 @@ def cases():
     }
 
 
+def uncovered_kernels(covered) -> list[str]:
+    """Kernels (``@cuda.jit``, not device functions) of the ``kernels`` package that ``cases`` leaves out."""
+    import importlib
+    import pkgutil
+
+    import kernels
+
+    names = set()
+    for info in pkgutil.walk_packages(kernels.__path__, "kernels."):
+        module = importlib.import_module(info.name)
+        for name, obj in vars(module).items():
+            options = getattr(obj, "targetoptions", None)
+            if (options is not None and not options.get("device") and hasattr(obj, "py_func")
+                    and obj.py_func.__module__ == info.name):
+                names.add(f"{info.name}.{name}")
+    return sorted(names - {f"{k.py_func.__module__}.{k.py_func.__name__}" for k in covered})
+
+
 def main() -> int:
     from validation.ptx_inner_loop import _compile_without_a_gpu
 
@@ -112,6 +142,9 @@ def main() -> int:
     from numba import cuda
 
     failed = []
+    for name in uncovered_kernels(cases()):  # a new kernel must be compiled here too
+        failed.append(name)
+        print(f"FAILED {name}: a kernel that validation.compile_check.cases does not compile (add its arguments)")
     for kernel, args in cases().items():
         name = kernel.py_func.__name__
         t = time.perf_counter()
