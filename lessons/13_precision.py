@@ -8,7 +8,9 @@ What you will learn:
 * what that costs: a few extra pairs and slightly early times of impact, each within
   its own pair's bound, which the checker enforces pair by pair;
 * that the checker can fail: the same near-touching scene run without the pads
-  misses pairs, and the checker says which.
+  misses pairs, and the checker says which;
+* that a bare literal like ``1.0`` makes a kernel's arithmetic float64 on a GPU and not in
+  the simulator, and how reading the PTX catches it.
 """
 
 # %% [markdown]
@@ -133,3 +135,65 @@ check(precision.contact_bound(1.0, 1.0) < 1e-5, "near the origin the bound is fa
 # constant times the magnitude.  A cloth a metre across pays micrometres; a particle
 # parked a million metres away pays metres, for its own pairs only.  That is why the
 # origin is a median: it keeps M small for the particles that matter.
+
+# %%
+lesson.cell("One more float32 trap: a literal",
+            "The GPU computes in the types Numba infers, the simulator in the types NumPy infers; they differ.")
+# Numba types a bare Python literal such as 1.0 as float64, and float32 op float64 is float64.  So
+# `min(x[i], 1.0 + limit)` on float32 data compiles to a conversion, a float64 add and a float64 compare on a
+# GPU: half the float32 rate on an H100, 1/64 of it on many other cards, and a different rounding from the
+# float32 the author meant.  The simulator runs the same line in NumPy 2, where a Python float takes the
+# other operand's type, so it stays float32 and every test passes.  Until session 13 the cloth's strain sweeps
+# and contact rounds were float64 on the GPU this way (figures/PERF_NOTES.md has the count); the fix is a
+# module-level np.float32 constant, and validation.compile_check now reads every kernel's PTX for `.f64`.
+# Below, the same one-line kernel both ways, compiled for sm_90 in a fresh interpreter (no GPU needed: PTX is
+# the compiler's output, not the card's).
+TRAP = '''
+import numpy as np
+from numba import cuda, float32
+from validation.ptx_inner_loop import _compile_without_a_gpu
+from validation.compile_check import float64_instructions
+_compile_without_a_gpu()
+ONE = np.float32(1.0)
+
+def clamp_with_a_literal(x, limit):
+    for i in range(cuda.grid(1), x.shape[0], cuda.gridsize(1)):
+        x[i] = min(x[i], 1.0 + limit)
+
+def clamp_with_a_float32_constant(x, limit):
+    for i in range(cuda.grid(1), x.shape[0], cuda.gridsize(1)):
+        x[i] = min(x[i], ONE + limit)
+
+for kernel in (clamp_with_a_literal, clamp_with_a_float32_constant):
+    wide = float64_instructions(cuda.compile_ptx(kernel, (float32[:], float32), cc=(9, 0))[0])
+    print(kernel.__name__, len(wide), " | ".join(" ".join(w.split()) for w in wide[:4]))
+'''
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+root = Path(__file__).resolve().parents[1]
+run = subprocess.run([sys.executable, "-c", TRAP], cwd=root, capture_output=True, text=True, timeout=300,
+                     env=dict(os.environ, NUMBA_ENABLE_CUDASIM="0", PYTHONPATH=str(root)), stdin=subprocess.DEVNULL)
+if run.returncode != 0:
+    print(run.stderr[-2000:])
+check(run.returncode == 0, "the two kernels compile for sm_90")
+wide = {}
+for line in run.stdout.splitlines():
+    name, count, instructions = (line.split(" ", 2) + [""])[:3]
+    wide[name] = int(count)
+    print(f"{name}: {count} float64 PTX instructions" + (f", the first: {instructions} ..." if instructions else ""))
+in_numpy = type(np.float32(0.5) + 1.0).__name__
+print(f"and in NumPy, as the simulator computes it, float32 + 1.0 is {in_numpy}")
+check(wide["clamp_with_a_literal"] > 0 and wide["clamp_with_a_float32_constant"] == 0,
+      "the literal makes the GPU's arithmetic float64; the np.float32 constant keeps it float32")
+check(in_numpy == "float32", "the simulator keeps float32 for the same line, so only the PTX shows the difference")
+
+# %% [markdown]
+# Reading it: the literal's kernel converts limit and each x[i] to float64, adds and takes the minimum
+# there, and converts back (the compiler unrolled the loop, so the pattern repeats); the constant's kernel
+# does the same work without leaving float32.  Nothing a simulator test
+# checks can tell them apart, because the simulator never sees Numba's types.  So the rule lives where the
+# types do: `tests/test_compile.py` compiles every kernel of the package to PTX and refuses a float64
+# instruction, except in the two spatial-hash kernels that need exact float64 box sides and name that reason.

@@ -19,7 +19,7 @@ LESSONS = sorted((ROOT / "lessons").glob("[0-9][0-9]_*.py"))
 # workers; lesson 12 the slowest seen, its PTX compile does not use the simulator); the subprocess timeout is ten
 # times that and at least a minute, so a busy machine does not fail the suite.
 MEASURED_S = {"01": 5, "02": 4, "03": 3, "04": 3, "05": 1, "06": 2, "07": 5, "08": 5, "09": 13, "10": 5,
-              "11": 5, "12": 52, "13": 3}
+              "11": 5, "12": 52, "13": 8}
 
 
 def test_lessons_exist():
