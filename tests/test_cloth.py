@@ -138,6 +138,34 @@ def test_a_step_that_overflows_its_capacity_is_redone(rng):
         assert not cloth._stats_dev.copy_to_host().any()  # the next step's atomics start from zero
 
 
+def test_a_setting_changed_after_construction_records_the_step_again():
+    """A replayed graph keeps the values it was recorded with, while the simulator launches every step anew and
+    would honour a change anyway: so changing a recorded setting must record the step again (the GPU's only way
+    to see it), a bad value is refused as at construction, and the settings built into device arrays refuse to
+    change at all."""
+    cloth = scenes.curtain(nx=6, ny=5)
+    cloth.step(read_back=False)
+    records = []
+    invalidate = cloth.captured.invalidate
+    cloth.captured.invalidate = lambda: (records.append(1), invalidate())
+    cloth.gravity = (0.0, 0.0, -1.0)
+    cloth.gravity = [0, 0, -1]  # the same value: nothing to record
+    cloth.drag = 0.01
+    cloth.response_rounds = 2
+    cloth.sweep = "colours"
+    assert len(records) == 4
+    assert cloth.gravity == (0.0, 0.0, -1.0) and cloth.response_rounds == 2
+    cloth.step(read_back=False)
+    for name, bad in [("response_rounds", 0), ("gravity", (0, 0)), ("sweep", "rows"), ("dt", -1.0), ("drag", -0.1),
+                      ("limit_iterations", 1.5)]:
+        with pytest.raises(ValueError, match=name):
+            setattr(cloth, name, bad)
+    for name in ("stretch_limit", "candidate_margin", "method"):
+        with pytest.raises(AttributeError, match="new Cloth"):
+            setattr(cloth, name, getattr(cloth, name))
+    assert len(records) == 4
+
+
 def test_strain_limit_holds(rng):
     cloth = scenes.drape(nx=6, ny=10, collisions=False)
     for _ in range(15):

@@ -136,6 +136,38 @@ def check_count(name: str, value, least: int) -> int:
     return int(value)
 
 
+def check_gravity(value) -> tuple[float, float, float]:
+    """Three finite numbers (m/s^2), or ValueError."""
+    g = np.asarray(value, np.float64) if not isinstance(value, (str, bytes)) else np.zeros(0)
+    if g.shape != (3,) or not np.all(np.isfinite(g)):
+        raise ValueError(f"gravity must be three finite numbers, got {value!r}")
+    return tuple(float(a) for a in g)
+
+
+def check_sweep(value) -> str:
+    if value not in SWEEPS:
+        raise ValueError(f"sweep must be one of {SWEEPS}, got {value!r}")
+    return value
+
+
+# The settings the step's launches read when they are recorded, each with its check.  Setting one after the cloth
+# is made records the step again: a replayed CUDA graph keeps the value it was recorded with, while the simulator,
+# which launches every step anew, would honour the change, and the two would silently part.
+RECORDED_SETTINGS = {
+    "dt": lambda v: as_number("dt", v, positive=True),
+    "gravity": check_gravity,
+    "drag": lambda v: as_number("drag", v, positive=False),
+    "limit_iterations": lambda v: check_count("limit_iterations", v, 0),
+    "response_rounds": lambda v: check_count("response_rounds", v, 1),
+    "collisions": bool,
+    "sweep": check_sweep,
+    "capacity": lambda v: check_count("capacity", v, 1),
+}
+# settings built into the cloth's device arrays (spring limits, candidate radii, the detection method, the grid)
+# when it is made: refused afterwards, since a new Cloth is the only way to change them
+FIXED_SETTINGS = frozenset({"stretch_limit", "candidate_margin", "method", "nx", "ny", "n", "rest_length",
+                            "origin", "pinned", "drive_groups"})
+
 DEFAULT_DT = 1 / 400  # s: a cloth step, unless a scene asks for another
 # Contact rounds a step.  Contact and strain limit are alternating projections, which converge linearly, slowest
 # where a contact's normal nearly lines up with a stretched spring (cloth sliding round a table's edge particles).
@@ -155,6 +187,11 @@ class Cloth:
     ``pinned`` (n,) bool: particles that do not move by themselves; ``drive_groups`` (n,) int: for pinned
     particles that follow a drive, its group (-1 for none), and ``drive(step, dt)`` returns one affine map
     (G, 3, 4) per group, in world coordinates, applied to the particles' initial positions.
+
+    Between steps, the settings in ``RECORDED_SETTINGS`` (dt, gravity, drag, the sweep and round counts, collisions,
+    the sweep's launch form) may be set like attributes: the value is checked and the step recorded again.  Those
+    built into device arrays (``FIXED_SETTINGS``: the strain limit, the candidate margin, the method, the grid)
+    cannot, and say so.
     """
 
     def __init__(self, x, nx: int, ny: int, rest_length: float, pinned=None, dt: float = DEFAULT_DT,
@@ -169,25 +206,23 @@ class Cloth:
         if x.shape != (nx * ny, 3):
             raise ValueError(f"x must have shape ({nx * ny}, 3) for a {nx} x {ny} grid, got {x.shape}")
         self.rest_length = as_number("rest_length", rest_length, positive=True)
-        self.dt = as_number("dt", dt, positive=True)
+        self.dt = dt  # (the settings in RECORDED_SETTINGS are checked by __setattr__)
         self.stretch_limit = as_number("stretch_limit", stretch_limit, positive=False)
-        self.drag = as_number("drag", drag, positive=False)
+        self.drag = drag
         self.candidate_margin = as_number("candidate_margin", candidate_margin, positive=False)
         if not 0.0 < as_number("radius_over_L", radius_over_L, positive=True) <= 0.5:
             raise ValueError(f"radius_over_L must lie in (0, 0.5] (the paper's R <= L/2), got {radius_over_L}")
-        self.limit_iterations = check_count("limit_iterations", limit_iterations, 0)
-        self.response_rounds = check_count("response_rounds", response_rounds, 1)
+        self.limit_iterations = limit_iterations
+        self.response_rounds = response_rounds
         self._method = get_method(method)
         if not self._method.graphable:
             raise ValueError(f"the cloth step detects with a capturable method ({kernels.GRAPH_METHODS}), "
                              f"got {method!r}")
         self.method = method
-        if sweep not in SWEEPS:
-            raise ValueError(f"sweep must be one of {SWEEPS}, got {sweep!r}")
         self.sweep = sweep
         self.nx, self.ny, self.n = int(nx), int(ny), int(nx * ny)
-        self.collisions, self.drive = bool(collisions), drive
-        self.gravity = tuple(float(g) for g in gravity)
+        self.collisions, self.drive = collisions, drive
+        self.gravity = gravity
         n = self.n
         self.faces = triangulate_grid(x, nx, ny)
         self.springs, self.spring_kind, spring_rest = grid_spring_table(nx, ny, self.rest_length)
@@ -270,6 +305,20 @@ class Cloth:
         self.step_index = 0
         self.history: list[dict] = []
         self._host_cache = {}
+
+    def __setattr__(self, name, value):
+        """Checks the step's settings (``RECORDED_SETTINGS``) and, once the step exists, records it again when one
+        changes; refuses ``FIXED_SETTINGS`` after construction."""
+        check = RECORDED_SETTINGS.get(name)
+        if check is not None:
+            value = check(value)
+        if "captured" in self.__dict__:
+            if name in FIXED_SETTINGS:
+                raise AttributeError(f"Cloth.{name} is built into the cloth's device arrays when it is made; make a "
+                                     f"new Cloth to change it")
+            if check is not None and value != getattr(self, name):
+                self.captured.invalidate()
+        object.__setattr__(self, name, value)
 
     # --- state the caller may ask for ----------------------------------------------------------------------
 
@@ -410,9 +459,8 @@ class Cloth:
 
     def step(self, dt: float | None = None, read_back: bool = True):
         """Advance one step; returns (x0, x1) of the step as float64 (n, 3) world arrays if ``read_back``."""
-        if dt is not None and as_number("dt", dt, positive=True) != self.dt:
-            self.dt = float(dt)
-            self.captured.invalidate()  # dt is recorded in the launches
+        if dt is not None:
+            self.dt = dt  # a new dt records the step again (__setattr__)
         t_start = time.perf_counter()
         self._write_drive(self.step_index + 1, self.dt)
         candidates, verify = self._flags
@@ -430,8 +478,7 @@ class Cloth:
             # undo the step from the kept start state, grow the output, record the step again, and redo it
             self._x.copy_to_device(self._x0)
             self._v.copy_to_device(self._v0)
-            self.capacity = grown_capacity(max(overflow), self.capacity)
-            self.captured.invalidate()
+            self.capacity = grown_capacity(max(overflow), self.capacity)  # (records the step again)
         stats = {"step": self.step_index, "candidates": int(candidates[STATUS_TOTAL]),
                  "pairs": int(verify[STATUS_TOTAL]) if self.collisions else 0,
                  "frozen": int(self._stats[STAT_FROZEN]), "end_overlaps": int(self._stats[STAT_OVERLAPS]),
