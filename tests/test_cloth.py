@@ -296,12 +296,16 @@ def test_the_tiled_step_takes_the_colour_by_colour_step(size, limit_iterations, 
         thrown[cloth.upper_layer, 2] = -1.0  # m/s: in contact within a few steps
         cloth.set_state(v=thrown)
     # the simulator runs the same Python either way (equal to the last bit); a GPU compiles the shared device
-    # functions into two kernels, where the compiler may fuse a multiply-add differently
+    # functions into two kernels, where the compiler may fuse a multiply-add differently, and sums the contacts
+    # with atomics in no fixed order, so there each step starts both cloths from the same state (a last-bit
+    # difference must not compound over steps into a flaky failure)
     atol = 2e-6 if kernels.IS_SIMULATOR else 2e-5
     for _ in range(8):
         _, a = tiled.step()
         _, b = colours.step()
         np.testing.assert_allclose(a, b, atol=atol, rtol=0)
+        if not kernels.IS_SIMULATOR:
+            colours.set_state(x=tiled.x, v=tiled.v)
     assert sum(s["pairs"] for s in tiled.history[-4:]) > 0  # the compared steps had contacts
     if kernels.IS_SIMULATOR:  # (on a GPU a last-bit difference may move a pair across a threshold)
         for key in ("pairs", "frozen", "end_overlaps", "max_strain"):
