@@ -71,6 +71,10 @@ def _patch_simulator_shared_arrays() -> None:
     greenlets in one thread (``_patch_simulator_launches``), which cannot race;
     the lock stays for the simulator's own threads (its debug mode), and the
     patch also hands dynamic shared memory a dtype instance.
+
+    It also gives each block shared memory as a GPU does: the simulator keeps one array a call site for the
+    whole launch, so block k found block k - 1's values there and a read before a write passed; now each block
+    starts with the array poisoned (``poison``).
     """
     import threading
 
@@ -88,11 +92,25 @@ def _patch_simulator_shared_arrays() -> None:
             return original(self, shape, np.dtype(dtype), alignment)
         caller = sys._getframe(1)
         key = (caller.f_code.co_filename, caller.f_lineno)
+        block = tuple(getattr(threading.current_thread(), "blockIdx", ()))
         with lock:
             res = self._allocations.get(key)
             if res is None:
                 res = self._allocations[key] = np.empty(shape, dtype)
+            owners = self.__dict__.setdefault("_block_of", {})  # call site -> the block that last took it
+            if owners.get(key) != block:  # the first use by a new block of this launch (blocks run one by one)
+                owners[key] = block
+                poison(res)
         return res
+
+    def poison(res):
+        """What a block finds in shared memory it has not written: garbage on a GPU, not the block before's
+        values (the simulator keeps one array a launch) and not zeros.  NaN for floats, 0xA5 bytes (a large
+        negative number) for integers, so that a read before a write shows."""
+        if res.dtype.kind in "fc":
+            res.fill(np.nan)
+        else:
+            res.view(np.uint8).fill(0xA5)
 
     kernelapi.FakeCUDAShared.array = array
 
@@ -204,6 +222,7 @@ def _patch_simulator_launches() -> None:
     sim.BlockManager.run = run_block
 
 
+ORDER_SEED = 0x5EED  # the simulated threads' order between barriers (``_run_block_as_greenlets``)
 # what the simulator's kernel API reads from ``threading.current_thread()``; a greenlet block sets them
 _THREAD_NAMES = ("threadIdx", "blockIdx", "thread_id", "syncthreads", "syncthreads_count", "syncthreads_and",
                  "syncthreads_or")
@@ -212,7 +231,8 @@ _THREAD_NAMES = ("threadIdx", "blockIdx", "thread_id", "syncthreads", "syncthrea
 def _run_block_as_greenlets(fn, block_dim, grid_point, args) -> None:
     """Run one simulated block: one greenlet per thread, in the launching thread, rounds from barrier to barrier.
 
-    Each round switches to every live thread in turn; a thread runs until it waits at a barrier or returns.
+    Each round switches to every live thread in turn, in a seeded random order; a thread runs until it waits at a
+    barrier or returns.
     When the round ends every live thread is at the barrier, so the next round releases them all.  The
     simulator's kernel API reads ``threadIdx``, ``blockIdx`` and the barriers from the current thread, so
     they are set on it before each switch and restored when the block ends.
@@ -259,9 +279,14 @@ def _run_block_as_greenlets(fn, block_dim, grid_point, args) -> None:
         me.syncthreads_and = lambda v: 1 if vote(v, _np.all) else 0
         me.syncthreads_or = lambda v: 1 if vote(v, _np.any) else 0
         live = [(point, greenlet(lambda: fn(*args), parent=scheduler)) for point in _np.ndindex(*block_dim)]
+        # each round visits the live threads in a new order, seeded by the block so that a run is reproducible.  On a
+        # GPU no thread runs first: in index order thread 0 always wrote before the others read, so a missing barrier
+        # after its write (a ticket, a carry) passed every test
+        order = _np.random.default_rng([*(int(c) for c in grid_point), ORDER_SEED])
         while live:
             waiting = []
-            for point, thread in live:
+            for index in order.permutation(len(live)):
+                point, thread = live[index]
                 become(point)
                 try:
                     thread.switch()

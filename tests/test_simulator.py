@@ -290,3 +290,63 @@ def test_the_modules_are_restored_when_a_kernel_raises():
     out = np.zeros(37, np.int64)
     _calls_another_module[2, 32](out, 2)  # and the next launch runs as before
     np.testing.assert_array_equal(out, 1 + 1000 * np.arange(37))
+
+
+@cuda.jit
+def _thread_zero_broadcasts(a, out, wait):
+    # thread 0 writes one value for its block; the others read it, after a barrier only if ``wait``
+    value = cuda.shared.array(1, np.float64)
+    if cuda.threadIdx.x == 0:
+        value[0] = a[cuda.blockIdx.x]
+    if wait:
+        cuda.syncthreads()
+    out[cuda.grid(1)] = value[0]
+
+
+@cuda.jit
+def _reads_before_writing(out):
+    # every block reads its shared array before any thread writes it, then writes it: a GPU gives garbage
+    scratch = cuda.shared.array(4, np.float32)
+    t = cuda.threadIdx.x
+    out[cuda.grid(1)] = scratch[t]
+    cuda.syncthreads()
+    scratch[t] = 1.0
+
+
+@cuda.jit
+def _arrival(order, ticket):
+    order[cuda.grid(1)] = cuda.atomic.add(ticket, 0, 1)
+
+
+def test_a_missing_barrier_after_one_threads_write_shows():
+    """Threads between barriers run in a seeded random order, not thread 0 first: so a block's readers of what
+    thread 0 writes see it only after a barrier.  In index order (the simulator's own) the unsynchronised
+    version passed."""
+    a = np.arange(1.0, 4.0)
+    waited, raced = (np.zeros(3 * TPB_TEST) for _ in range(2))
+    _thread_zero_broadcasts[3, TPB_TEST](a, waited, True)
+    _thread_zero_broadcasts[3, TPB_TEST](a, raced, False)
+    np.testing.assert_array_equal(waited, np.repeat(a, TPB_TEST))
+    assert np.isnan(raced).sum() > 0  # readers that ran before thread 0 found the block's poison
+
+
+def test_a_block_finds_poison_in_shared_memory_it_has_not_written():
+    """Each block starts with its shared arrays poisoned (NaN for floats), as a GPU gives it garbage, instead of
+    the values the block before left (the simulator keeps one array a launch)."""
+    out = np.zeros(3 * 4, np.float32)
+    _reads_before_writing[3, 4](out)
+    assert np.isnan(out).all()  # block 1 and 2 too, although block 0 wrote 1.0 there
+
+
+def test_the_thread_order_is_reproducible_and_not_the_index():
+    """The order is seeded by the block: the same launch twice runs its threads in the same order, which is not
+    thread index order, and differs between blocks."""
+    orders = []
+    for _ in range(2):
+        order, ticket = np.zeros(2 * TPB_TEST, np.int64), np.zeros(1, np.int64)
+        _arrival[2, TPB_TEST](order, ticket)
+        orders.append(order)
+    np.testing.assert_array_equal(orders[0], orders[1])
+    first, second = orders[0][:TPB_TEST], orders[0][TPB_TEST:] - TPB_TEST
+    assert sorted(first) == list(range(TPB_TEST)) and list(first) != list(range(TPB_TEST))
+    assert list(first) != list(second)

@@ -311,6 +311,9 @@ def test_spatial_hash_layers_fills_the_same_slots(rng, scene):
         r = 0.05
         if scene == "one fast":
             x1[9] = x0[9] + [3.0, -2.0, 1.0]
+            # a particle at rest halfway along its path, so that the big box has a partner whatever the seed (a
+            # sparse cloud alone left particle 9 without one for some seeds, seed 85 among them)
+            x0[10] = x1[10] = 0.5 * (x0[9] + x1[9])
     one = kernels.detect(x0, x1, r, method="spatial-hash", exclude=exclude, keep_buffers=True)
     got = kernels.detect(x0, x1, r, method="spatial-hash-layers", exclude=exclude, keep_buffers=True)
     same_result(got, one)
