@@ -323,3 +323,52 @@ def test_spatial_hash_layers_fills_the_same_slots(rng, scene):
         assert got.buffers["big"] == 1 and np.any(got.candidates == 9)
     if scene == "dense":  # some particle needed the second walk
         assert np.bincount(got.candidates[:, 0]).max() > kernels.spatial_hash.CACHED_HITS
+
+
+@pytest.mark.skipif(not kernels.IS_SIMULATOR, reason="the simulator's own launch shapes are what it replaces")
+@pytest.mark.parametrize("scene", ["sparse", "one fast", "excluded grid"])
+def test_the_spatial_hash_frame_at_the_gpus_launch_shapes(rng, monkeypatch, scene):
+    """The simulator launches the frame in small blocks (32 threads, a 64-long scan tile, one bucket a particle,
+    grid-stride kernels in one block); a GPU launches 128 and 192 threads a block, a 256 x 8 scan tile, two buckets
+    a particle and the grid-stride kernels across many blocks.  Both walks at the GPU's shapes must still give
+    the balanced pass's pairs and times, on 150 particles: two walk blocks and three layer blocks, so the tiles'
+    look-back runs between blocks."""
+    from kernels import scan
+    from kernels import spatial_hash as sh
+    from kernels.inputs import blocks_for
+    from kernels.methods import base
+    from kernels.methods import spatial_hash as method_sh
+    from kernels.methods import spatial_hash_layers as method_layers
+
+    for module, name, value in [(sh, "TPB_HASH", 128), (method_sh, "TPB_HASH", 128), (sh, "TPB_WALK", 128),
+                                (method_sh, "TPB_WALK", 128), (sh, "TPB_LAYERS", 192), (method_layers, "TPB_LAYERS", 192),
+                                (sh, "BUCKETS_PER_PARTICLE", 2), (scan, "TPB_SCAN", 256), (scan, "ITEMS_PER_THREAD", 8),
+                                (scan, "TILE", 256 * 8)]:
+        monkeypatch.setattr(module, name, value)
+    monkeypatch.setattr(method_sh, "stride_launch",
+                        lambda kernel, items, tpb, stream, *args: kernel[blocks_for(items, tpb), tpb, stream](*args))
+    launched = []
+    launch = base.Frame.launch
+
+    def recording_launch(self, kernel, threads, tpb, *args, **kw):
+        launched.append((kernel.py_func.__name__, blocks_for(threads, tpb), tpb))
+        return launch(self, kernel, threads, tpb, *args, **kw)
+
+    monkeypatch.setattr(base.Frame, "launch", recording_launch)
+    n, exclude, r = 150, None, 0.05
+    if scene == "excluded grid":
+        x0 = flat_grid(15, 10, spacing=0.1) + rng.normal(0, 0.01, (n, 3))
+        x1 = x0 + rng.normal(0, 0.02, x0.shape)
+        exclude, r = grid_springs(15, 10), 0.11
+    else:
+        x0, x1 = random_motion(rng, n, box=sparse_box(n, per_50=0.3), step=0.02)
+        if scene == "one fast":
+            x1[9] = x0[9] + [3.0, -2.0, 1.0]
+            x0[10] = x1[10] = 0.5 * (x0[9] + x1[9])  # a partner on its path, whatever the seed
+    want = kernels.detect(x0, x1, r, method="balanced", exclude=exclude)
+    for method in ("spatial-hash", "spatial-hash-layers"):
+        got = kernels.detect(x0, x1, r, method=method, exclude=exclude)
+        same_result(got, want)
+        assert_matches_reference(got, x0, x1, r, exclude)
+    assert ("walk_scan_emit", 2, 128) in launched and ("walk_scan_emit_layers", 3, 192) in launched
+    assert len(want.candidates) > 0
