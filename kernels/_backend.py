@@ -87,16 +87,29 @@ def _patch_simulator_shared_arrays() -> None:
     def array(self, shape, dtype, alignment=None):
         if isinstance(dtype, kernelapi.types.Type):
             dtype = kernelapi.numpy_support.as_dtype(dtype)
+        block = tuple(getattr(threading.current_thread(), "blockIdx", ()))
         if shape == 0 or alignment is not None:
             # dynamic shared memory; the simulator reads dtype.itemsize, so it needs a dtype instance
-            return original(self, shape, np.dtype(dtype), alignment)
-        caller = sys._getframe(1)
-        key = (caller.f_code.co_filename, caller.f_lineno)
-        block = tuple(getattr(threading.current_thread(), "blockIdx", ()))
+            if _CONCURRENT.on and shape == 0:  # resident blocks at once: each its own buffer
+                with lock:
+                    buffers = self.__dict__.setdefault("_dynamic_of", {})
+                    if block not in buffers:
+                        buffers[block] = np.empty(self._dynshared_size, np.byte)
+                        poison(buffers[block])
+                count = self._dynshared_size // np.dtype(dtype).itemsize
+                return np.frombuffer(buffers[block].data, dtype=np.dtype(dtype), count=count)
+            res = original(self, shape, np.dtype(dtype), alignment)
+            key = ("dynamic",)
+        else:
+            caller = sys._getframe(1)
+            key = (caller.f_code.co_filename, caller.f_lineno)
+            if _CONCURRENT.on:  # resident blocks at once: each its own array
+                key = key + (block,)
+            with lock:
+                res = self._allocations.get(key)
+                if res is None:
+                    res = self._allocations[key] = np.empty(shape, dtype)
         with lock:
-            res = self._allocations.get(key)
-            if res is None:
-                res = self._allocations[key] = np.empty(shape, dtype)
             owners = self.__dict__.setdefault("_block_of", {})  # call site -> the block that last took it
             if owners.get(key) != block:  # the first use by a new block of this launch (blocks run one by one)
                 owners[key] = block
@@ -215,7 +228,25 @@ def _patch_simulator_launches() -> None:
     def run_block(self, grid_point, *args):
         if self._debug:  # the simulator's debug mode traces each thread: its own threads
             return original_block_run(self, grid_point, *args)
+        if _CONCURRENT.on:  # the simulator hands over blocks one by one: gather them, run them all at the last
+            _CONCURRENT.pending.append(tuple(grid_point))
+            if tuple(grid_point) == tuple(d - 1 for d in self._grid_dim):
+                points, _CONCURRENT.pending = _CONCURRENT.pending, []
+                _run_grid_concurrently(self._f, self._block_dim, points, args)
+            return None
         return _run_block_as_greenlets(self._f, self._block_dim, grid_point, args)
+
+    def yielding(original):
+        def atomic(self, *args):
+            old = original(self, *args)
+            if _CONCURRENT.current is not None:  # another thread, of any resident block, may run now
+                _CONCURRENT.wait(_READY)
+            return old
+        return atomic
+
+    for name, op in list(vars(kernelapi.FakeCUDAAtomic).items()):
+        if callable(op) and not name.startswith("_"):
+            setattr(kernelapi.FakeCUDAAtomic, name, yielding(op))
 
     sim.FakeCUDAKernel.__call__ = __call__
     sim._push_kernel_context = push_kernel_context
@@ -223,6 +254,141 @@ def _patch_simulator_launches() -> None:
 
 
 ORDER_SEED = 0x5EED  # the simulated threads' order between barriers (``_run_block_as_greenlets``)
+_READY, _RUNNING, _AT_BARRIER, _DONE = range(4)  # a simulated thread's state in ``_run_grid_concurrently``
+
+
+class _ConcurrentBlocks:
+    """The concurrent-blocks mode's settings (``concurrent_blocks``) and the running launch's scheduler."""
+
+    def __init__(self):
+        self.on, self.resident, self.seed = False, 3, 1
+        self.pending = []  # the launch's blocks so far (the simulator hands them over one by one)
+        self.current = None  # the record of the simulated thread running now; None in the scheduler
+        self.wait = None  # hands the running thread's turn back to the scheduler, in a given state
+
+
+_CONCURRENT = _ConcurrentBlocks()
+
+
+@contextlib.contextmanager
+def concurrent_blocks(resident: int = 3, seed: int = 1):
+    """While active, each simulated launch runs its blocks at once, as a GPU does, instead of one after another.
+
+    Blocks start in a random order (seeded: a run is reproducible), ``resident`` at a time, each taking its
+    place as one ends; a scheduler runs one ready thread of any resident block at a time, picked at random, up
+    to its next barrier or atomic.  So a block that reads what another block of the same launch writes sees it
+    half done, and one that waits for another (a scan's look-back) really waits.  Shared memory is each block's
+    own.  A spin on a plain load never yields and would hang: wait on an atomic.  Slower than the default one
+    block at a time, so tests use it where blocks talk to each other.  On a GPU it changes nothing."""
+    if not IS_SIMULATOR:
+        yield
+        return
+    if isinstance(resident, bool) or not isinstance(resident, int) or resident < 1:
+        raise ValueError(f"resident must be an integer >= 1, got {resident!r}")
+    saved = (_CONCURRENT.on, _CONCURRENT.resident, _CONCURRENT.seed)
+    _CONCURRENT.on, _CONCURRENT.resident, _CONCURRENT.seed = True, resident, int(seed)
+    try:
+        yield
+    finally:
+        _CONCURRENT.on, _CONCURRENT.resident, _CONCURRENT.seed = saved
+        _CONCURRENT.pending = []
+
+
+def _run_grid_concurrently(fn, block_dim, points, args) -> None:
+    """Run the blocks ``points`` of one launch at once (``concurrent_blocks``): one greenlet a thread, in the
+    launching thread; a thread runs until it waits at a barrier, calls an atomic or returns, and a block's
+    barrier opens when all its live threads wait there (threads that returned do not count, as in
+    ``_run_block_as_greenlets``).  A thread that raises ends the launch: the others started are released into
+    an abort error and the first error is raised, naming its thread and block."""
+    import threading
+
+    from greenlet import getcurrent, greenlet
+    from numba.cuda.simulator.kernelapi import Dim3
+
+    c = _CONCURRENT
+    me = threading.current_thread()
+    scheduler = getcurrent()
+    nx, ny, _ = block_dim
+    rng = _np.random.default_rng([len(points), c.seed, ORDER_SEED])
+    queue = [points[k] for k in rng.permutation(len(points))]
+    saved = {k: me.__dict__[k] for k in _THREAD_NAMES if k in me.__dict__}
+    threads, votes, resident = {}, {}, []  # per block: [thread point, greenlet, state, block point] records
+    aborted = False
+
+    def wait(state):
+        c.current[2] = state
+        scheduler.switch()
+        if aborted:
+            raise RuntimeError("abort flag set while waiting")
+
+    def barrier():
+        if aborted:
+            raise RuntimeError("abort flag set on syncthreads call")
+        wait(_AT_BARRIER)
+
+    def vote(value, reduce):
+        block = c.current[3]
+        votes[block][tuple(me.threadIdx)] = value
+        barrier()
+        result = reduce(votes[block])
+        barrier()  # nobody votes again before the whole block has read this vote
+        return result
+
+    def become(record):
+        me.blockIdx = Dim3(*record[3])
+        me.threadIdx = Dim3(*record[0])
+        me.thread_id = record[0][0] + nx * (record[0][1] + ny * record[0][2])
+
+    try:
+        me.syncthreads = barrier
+        me.syncthreads_count = lambda v: int(vote(v, _np.count_nonzero))
+        me.syncthreads_and = lambda v: 1 if vote(v, _np.all) else 0
+        me.syncthreads_or = lambda v: 1 if vote(v, _np.any) else 0
+        c.wait = wait
+        while queue or resident:
+            while queue and len(resident) < c.resident:
+                block = queue.pop()
+                threads[block] = [[point, greenlet(lambda: fn(*args), parent=scheduler), _READY, block]
+                                  for point in _np.ndindex(*block_dim)]
+                votes[block] = _np.zeros(block_dim, dtype=_np.bool_)
+                resident.append(block)
+            ready = [record for block in resident for record in threads[block] if record[2] == _READY]
+            if not ready:
+                raise RuntimeError(f"{fn.__name__}: every resident block's threads are waiting (deadlock)")
+            record = ready[rng.integers(len(ready))]
+            become(record)
+            record[2], c.current = _RUNNING, record
+            try:
+                record[1].switch()
+            except Exception as exc:
+                aborted = True
+                c.current = None
+                for block in resident:
+                    for other in threads[block]:
+                        if other[1]:  # started and not dead: waiting, which now raises
+                            become(other)
+                            c.current = other
+                            try:
+                                other[1].switch()
+                            except Exception:
+                                pass  # its abort error, or what its clean-up raised: the first error stands
+                raise _named(exc, record[0], record[3]) from None
+            finally:
+                c.current = None
+            if record[1].dead:
+                record[2] = _DONE
+            live = [r for r in threads[record[3]] if r[2] != _DONE]
+            if live and all(r[2] == _AT_BARRIER for r in live):
+                for r in live:
+                    r[2] = _READY
+            if not live:
+                resident.remove(record[3])
+                del threads[record[3]], votes[record[3]]
+    finally:
+        c.current, c.wait = None, None
+        for k in _THREAD_NAMES:
+            me.__dict__.pop(k, None)
+        me.__dict__.update(saved)
 # what the simulator's kernel API reads from ``threading.current_thread()``; a greenlet block sets them
 _THREAD_NAMES = ("threadIdx", "blockIdx", "thread_id", "syncthreads", "syncthreads_count", "syncthreads_and",
                  "syncthreads_or")

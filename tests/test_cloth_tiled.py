@@ -107,14 +107,21 @@ def test_the_colour_table_is_spring_colours():
     assert HALOS[N_STRUCTURAL_COLOURS] == 2 and HALOS[N_COLOURS] == 4
 
 
+@pytest.mark.parametrize("concurrent", [False, True], ids=["blocks-in-turn", "blocks-at-once"])
 @pytest.mark.parametrize("n_colours, move", [(N_COLOURS, False), (N_STRUCTURAL_COLOURS, True)],
                          ids=["full-sweep", "contact-round"])
-def test_the_tiled_sweep_writes_what_the_colour_launches_write(rng, n_colours, move):
-    # 2 x 3 tiles, the last row and column of them partial
+def test_the_tiled_sweep_writes_what_the_colour_launches_write(rng, n_colours, move, concurrent):
+    """2 x 3 tiles, the last row and column of them partial; with ``concurrent`` the six blocks run at once
+    (``concurrent_blocks``), so a block reads its halo while its neighbours write their tiles, as on a GPU."""
+    import contextlib
+
+    from kernels._backend import concurrent_blocks
+
     nx, ny = TILE + 13, 2 * TILE + 5
     sheet = random_sheet(rng, nx, ny)
     want = colour_by_colour(sheet, nx, ny, n_colours, move)
-    got, x_in, acc, clear = tiled(sheet, nx, ny, n_colours, move)
+    with concurrent_blocks(resident=4, seed=int(rng.integers(1 << 30))) if concurrent else contextlib.nullcontext():
+        got, x_in, acc, clear = tiled(sheet, nx, ny, n_colours, move)
     assert_same_sweep(got, want)
     assert np.abs(want - sheet["x"]).max() > 0.05 * L  # the sweep did move particles
     np.testing.assert_array_equal(x_in, sheet["x"])  # read, never written

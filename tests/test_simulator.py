@@ -350,3 +350,67 @@ def test_the_thread_order_is_reproducible_and_not_the_index():
     first, second = orders[0][:TPB_TEST], orders[0][TPB_TEST:] - TPB_TEST
     assert sorted(first) == list(range(TPB_TEST)) and list(first) != list(range(TPB_TEST))
     assert list(first) != list(second)
+
+
+@cuda.jit
+def _unguarded_count(counter):
+    # each block's thread 0 reads the launch's counter, and writes it back one higher after a barrier: blocks
+    # that run at once lose updates (an atomic would not)
+    seen = cuda.shared.array(1, np.int64)
+    if cuda.threadIdx.x == 0:
+        seen[0] = counter[0]
+    cuda.syncthreads()
+    if cuda.threadIdx.x == 0:
+        counter[0] = seen[0] + 1
+
+
+@cuda.jit
+def _wait_for_the_block_before(ticket, flags, spins):
+    # the look-back pattern: a block takes its place from a ticket (so it waits only on blocks that started
+    # before it), waits for the block before to publish, and publishes (all through atomics)
+    place = cuda.shared.array(1, np.int64)
+    if cuda.threadIdx.x == 0:
+        place[0] = cuda.atomic.add(ticket, 0, 1)
+    cuda.syncthreads()
+    k = place[0]
+    if cuda.threadIdx.x == 0:
+        if k > 0:
+            while cuda.atomic.max(flags, k - 1, 0) == 0:
+                spins[k] += 1
+        cuda.atomic.max(flags, k, 1)
+
+
+def test_concurrent_blocks_show_a_race_between_blocks():
+    """One block after another, the unguarded count is exact; with blocks resident at once (``concurrent_blocks``)
+    it loses updates, as on a GPU."""
+    from kernels._backend import concurrent_blocks
+
+    counter = np.zeros(1, np.int64)
+    _unguarded_count[8, 4](counter)
+    assert counter[0] == 8
+    counter[0] = 0
+    with concurrent_blocks(resident=3):
+        _unguarded_count[8, 4](counter)
+    assert counter[0] < 8
+
+
+def test_concurrent_blocks_let_a_block_wait_for_another():
+    """A block that waits on another through an atomic really waits when blocks run at once (never one after
+    another: there the block before has always finished); the ticket keeps it from waiting on one not yet
+    started, so it cannot deadlock however few are resident."""
+    from kernels._backend import concurrent_blocks
+
+    spins = []
+    for resident, concurrent in [(1, False), (2, True), (5, True)]:
+        ticket, flags, spun = np.zeros(1, np.int64), np.zeros(6, np.int64), np.zeros(6, np.int64)
+        if concurrent:
+            with concurrent_blocks(resident=resident, seed=3):
+                _wait_for_the_block_before[6, 4](ticket, flags, spun)
+        else:
+            _wait_for_the_block_before[6, 4](ticket, flags, spun)
+        assert flags.all() and ticket[0] == 6
+        spins.append(int(spun.sum()))
+    assert spins[0] == 0 and spins[1] > 0 and spins[2] > 0
+    with pytest.raises(ValueError, match="resident"):
+        with concurrent_blocks(resident=0):
+            pass

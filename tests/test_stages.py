@@ -86,6 +86,20 @@ def test_scan(rng, n, version):
     np.testing.assert_array_equal(got, ref.exclusive_scan(values))
 
 
+@pytest.mark.parametrize("resident", [2, 5])
+def test_single_pass_scan_with_its_blocks_at_once(rng, resident):
+    """The look-back on many tiles with blocks resident at once (``concurrent_blocks``), as on a GPU: a tile then
+    finds the one before still without its aggregate (and waits) or with its aggregate but not yet its prefix
+    (and looks further back), which one block after another never shows."""
+    from kernels._backend import concurrent_blocks
+
+    n = 11 * TILE + 5
+    values = rng.integers(0, 1000, n).astype(np.int32)
+    with concurrent_blocks(resident=resident, seed=int(rng.integers(1 << 30))):
+        got = exclusive_scan(cuda.to_device(values), n).copy_to_host()
+    np.testing.assert_array_equal(got, ref.exclusive_scan(values))
+
+
 def test_single_pass_scan_reuses_its_state(rng):
     """The look-back state is zeroed by every call (or by the caller who says so): a workspace reused across
     sizes, and a state left dirty on purpose, still give the reference."""

@@ -47,8 +47,10 @@ def test_spatial_hash_one_fast_particle_goes_to_the_big_list(rng):
     """A particle whose box spans the scene is tested against everyone directly; the cell stays the bulk's."""
     n = 60
     x0, x1 = random_motion(rng, n, box=sparse_box(n, per_50=0.3), step=0.02)
+    far = x0[7] + [3.0, -2.0, 1.0]
+    x0[8] = x1[8] = 0.5 * (x0[7] + far)  # a particle at rest on its path: a partner whatever the seed
     calm = kernels.detect(x0, x1, 0.05, method="spatial-hash", keep_buffers=True)
-    x1[7] = x0[7] + [3.0, -2.0, 1.0]  # without the big list, the cells would become scene-sized
+    x1[7] = far  # without the big list, the cells would become scene-sized
     got = kernels.detect(x0, x1, 0.05, method="spatial-hash", keep_buffers=True)
     assert_matches_reference(got, x0, x1, 0.05)
     same_result(got, kernels.detect(x0, x1, 0.05, method="balanced"))
@@ -326,14 +328,19 @@ def test_spatial_hash_layers_fills_the_same_slots(rng, scene):
 
 
 @pytest.mark.skipif(not kernels.IS_SIMULATOR, reason="the simulator's own launch shapes are what it replaces")
-@pytest.mark.parametrize("scene", ["sparse", "one fast", "excluded grid"])
-def test_the_spatial_hash_frame_at_the_gpus_launch_shapes(rng, monkeypatch, scene):
+@pytest.mark.parametrize("scene, concurrent", [("sparse", False), ("one fast", False), ("excluded grid", False),
+                                               ("one fast", True), ("excluded grid", True)])
+def test_the_spatial_hash_frame_at_the_gpus_launch_shapes(rng, monkeypatch, scene, concurrent):
     """The simulator launches the frame in small blocks (32 threads, a 64-long scan tile, one bucket a particle,
     grid-stride kernels in one block); a GPU launches 128 and 192 threads a block, a 256 x 8 scan tile, two buckets
     a particle and the grid-stride kernels across many blocks.  Both walks at the GPU's shapes must still give
     the balanced pass's pairs and times, on 150 particles: two walk blocks and three layer blocks, so the tiles'
-    look-back runs between blocks."""
+    look-back runs between blocks, and with ``concurrent`` those blocks run at once (``concurrent_blocks``), so
+    a block really waits for the one before and reads its partial totals."""
+    import contextlib
+
     from kernels import scan
+    from kernels._backend import concurrent_blocks
     from kernels import spatial_hash as sh
     from kernels.inputs import blocks_for
     from kernels.methods import base
@@ -367,7 +374,8 @@ def test_the_spatial_hash_frame_at_the_gpus_launch_shapes(rng, monkeypatch, scen
             x0[10] = x1[10] = 0.5 * (x0[9] + x1[9])  # a partner on its path, whatever the seed
     want = kernels.detect(x0, x1, r, method="balanced", exclude=exclude)
     for method in ("spatial-hash", "spatial-hash-layers"):
-        got = kernels.detect(x0, x1, r, method=method, exclude=exclude)
+        with concurrent_blocks(resident=2, seed=rng.integers(1 << 30)) if concurrent else contextlib.nullcontext():
+            got = kernels.detect(x0, x1, r, method=method, exclude=exclude)
         same_result(got, want)
         assert_matches_reference(got, x0, x1, r, exclude)
     assert ("walk_scan_emit", 2, 128) in launched and ("walk_scan_emit_layers", 3, 192) in launched
