@@ -143,9 +143,10 @@ lesson.cell("One more float32 trap: a literal",
 # `min(x[i], 1.0 + limit)` on float32 data compiles to a conversion, a float64 add and a float64 compare on a
 # GPU: half the float32 rate on an H100, 1/64 of it on many other cards, and a different rounding from the
 # float32 the author meant.  The simulator runs the same line in NumPy 2, where a Python float takes the
-# other operand's type, so it stays float32 and every test passes.  Until session 13 the cloth's strain sweeps
-# and contact rounds were float64 on the GPU this way (figures/PERF_NOTES.md has the count); the fix is a
-# module-level np.float32 constant, and validation.compile_check now reads every kernel's PTX for `.f64`.
+# other operand's type, so it stays float32 and every test passes.  This project's cloth kernels (the strain
+# sweeps and contact rounds) once ran in float64 on the GPU exactly this way (figures/PERF_NOTES.md has the
+# count); the fix is a module-level np.float32 constant, and validation.compile_check reads every kernel's PTX
+# for `.f64`.
 # Below, the same one-line kernel both ways, compiled for sm_90 in a fresh interpreter (no GPU needed: PTX is
 # the compiler's output, not the card's).
 TRAP = '''
