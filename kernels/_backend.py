@@ -255,6 +255,42 @@ def _patch_simulator_launches() -> None:
 
 ORDER_SEED = 0x5EED  # the simulated threads' order between barriers (``_run_block_as_greenlets``)
 _READY, _RUNNING, _AT_BARRIER, _DONE = range(4)  # a simulated thread's state in ``_run_grid_concurrently``
+# what the simulator's kernel API reads from ``threading.current_thread()``; a greenlet block sets them
+_THREAD_NAMES = ("threadIdx", "blockIdx", "thread_id", "syncthreads", "syncthreads_count", "syncthreads_and",
+                 "syncthreads_or")
+
+
+def _become(me, block, point, block_dim) -> None:
+    """Make the launching OS thread ``me`` look, to the simulator's kernel API, like thread ``point`` of ``block``."""
+    me.blockIdx = _Dim3(*block)
+    me.threadIdx = _Dim3(*point)
+    me.thread_id = point[0] + block_dim[0] * (point[1] + block_dim[1] * point[2])
+
+
+@contextlib.contextmanager
+def _thread_api(me, barrier, votes_of):
+    """Install on ``me`` the barrier and the three votes that simulated threads call, and put back what ``me``
+    held when the block or launch ends.  ``votes_of()``: the running thread's block's vote array."""
+    saved = {k: me.__dict__[k] for k in _THREAD_NAMES if k in me.__dict__}
+
+    def vote(value, reduce):
+        votes = votes_of()
+        votes[tuple(me.threadIdx)] = value
+        barrier()
+        result = reduce(votes)
+        barrier()  # nobody votes again before the whole block has read this vote
+        return result
+
+    try:
+        me.syncthreads = barrier
+        me.syncthreads_count = lambda v: int(vote(v, _np.count_nonzero))
+        me.syncthreads_and = lambda v: 1 if vote(v, _np.all) else 0
+        me.syncthreads_or = lambda v: 1 if vote(v, _np.any) else 0
+        yield
+    finally:
+        for k in _THREAD_NAMES:
+            me.__dict__.pop(k, None)
+        me.__dict__.update(saved)
 
 
 class _ConcurrentBlocks:
@@ -303,15 +339,12 @@ def _run_grid_concurrently(fn, block_dim, points, args) -> None:
     import threading
 
     from greenlet import getcurrent, greenlet
-    from numba.cuda.simulator.kernelapi import Dim3
 
     c = _CONCURRENT
     me = threading.current_thread()
     scheduler = getcurrent()
-    nx, ny, _ = block_dim
     rng = _np.random.default_rng([len(points), c.seed, ORDER_SEED])
     queue = [points[k] for k in rng.permutation(len(points))]
-    saved = {k: me.__dict__[k] for k in _THREAD_NAMES if k in me.__dict__}
     threads, votes, resident = {}, {}, []  # per block: [thread point, greenlet, state, block point] records
     aborted = False
 
@@ -326,72 +359,53 @@ def _run_grid_concurrently(fn, block_dim, points, args) -> None:
             raise RuntimeError("abort flag set on syncthreads call")
         wait(_AT_BARRIER)
 
-    def vote(value, reduce):
-        block = c.current[3]
-        votes[block][tuple(me.threadIdx)] = value
-        barrier()
-        result = reduce(votes[block])
-        barrier()  # nobody votes again before the whole block has read this vote
-        return result
-
     def become(record):
-        me.blockIdx = Dim3(*record[3])
-        me.threadIdx = Dim3(*record[0])
-        me.thread_id = record[0][0] + nx * (record[0][1] + ny * record[0][2])
+        _become(me, record[3], record[0], block_dim)
 
-    try:
-        me.syncthreads = barrier
-        me.syncthreads_count = lambda v: int(vote(v, _np.count_nonzero))
-        me.syncthreads_and = lambda v: 1 if vote(v, _np.all) else 0
-        me.syncthreads_or = lambda v: 1 if vote(v, _np.any) else 0
+    with _thread_api(me, barrier, lambda: votes[c.current[3]]):
         c.wait = wait
-        while queue or resident:
-            while queue and len(resident) < c.resident:
-                block = queue.pop()
-                threads[block] = [[point, greenlet(lambda: fn(*args), parent=scheduler), _READY, block]
-                                  for point in _np.ndindex(*block_dim)]
-                votes[block] = _np.zeros(block_dim, dtype=_np.bool_)
-                resident.append(block)
-            ready = [record for block in resident for record in threads[block] if record[2] == _READY]
-            if not ready:
-                raise RuntimeError(f"{fn.__name__}: every resident block's threads are waiting (deadlock)")
-            record = ready[rng.integers(len(ready))]
-            become(record)
-            record[2], c.current = _RUNNING, record
-            try:
-                record[1].switch()
-            except Exception as exc:
-                aborted = True
-                c.current = None
-                for block in resident:
-                    for other in threads[block]:
-                        if other[1]:  # started and not dead: waiting, which now raises
-                            become(other)
-                            c.current = other
-                            try:
-                                other[1].switch()
-                            except Exception:
-                                pass  # its abort error, or what its clean-up raised: the first error stands
-                raise _named(exc, record[0], record[3]) from None
-            finally:
-                c.current = None
-            if record[1].dead:
-                record[2] = _DONE
-            live = [r for r in threads[record[3]] if r[2] != _DONE]
-            if live and all(r[2] == _AT_BARRIER for r in live):
-                for r in live:
-                    r[2] = _READY
-            if not live:
-                resident.remove(record[3])
-                del threads[record[3]], votes[record[3]]
-    finally:
-        c.current, c.wait = None, None
-        for k in _THREAD_NAMES:
-            me.__dict__.pop(k, None)
-        me.__dict__.update(saved)
-# what the simulator's kernel API reads from ``threading.current_thread()``; a greenlet block sets them
-_THREAD_NAMES = ("threadIdx", "blockIdx", "thread_id", "syncthreads", "syncthreads_count", "syncthreads_and",
-                 "syncthreads_or")
+        try:
+            while queue or resident:
+                while queue and len(resident) < c.resident:
+                    block = queue.pop()
+                    threads[block] = [[point, greenlet(lambda: fn(*args), parent=scheduler), _READY, block]
+                                      for point in _np.ndindex(*block_dim)]
+                    votes[block] = _np.zeros(block_dim, dtype=_np.bool_)
+                    resident.append(block)
+                ready = [record for block in resident for record in threads[block] if record[2] == _READY]
+                if not ready:
+                    raise RuntimeError(f"{fn.__name__}: every resident block's threads are waiting (deadlock)")
+                record = ready[rng.integers(len(ready))]
+                become(record)
+                record[2], c.current = _RUNNING, record
+                try:
+                    record[1].switch()
+                except Exception as exc:
+                    aborted = True
+                    c.current = None
+                    for block in resident:
+                        for other in threads[block]:
+                            if other[1]:  # started and not dead: waiting, which now raises
+                                become(other)
+                                c.current = other
+                                try:
+                                    other[1].switch()
+                                except Exception:
+                                    pass  # its abort error, or what its clean-up raised: the first error stands
+                    raise _named(exc, record[0], record[3]) from None
+                finally:
+                    c.current = None
+                if record[1].dead:
+                    record[2] = _DONE
+                live = [r for r in threads[record[3]] if r[2] != _DONE]
+                if live and all(r[2] == _AT_BARRIER for r in live):
+                    for r in live:
+                        r[2] = _READY
+                if not live:
+                    resident.remove(record[3])
+                    del threads[record[3]], votes[record[3]]
+        finally:
+            c.current, c.wait = None, None
 
 
 def _run_block_as_greenlets(fn, block_dim, grid_point, args) -> None:
@@ -411,13 +425,10 @@ def _run_block_as_greenlets(fn, block_dim, grid_point, args) -> None:
     import threading
 
     from greenlet import getcurrent, greenlet
-    from numba.cuda.simulator.kernelapi import Dim3
 
     me = threading.current_thread()
     scheduler = getcurrent()
-    nx, ny, _ = block_dim
-    state = _np.zeros(block_dim, dtype=_np.bool_)  # syncthreads_count / and / or: one vote per thread
-    saved = {k: me.__dict__[k] for k in _THREAD_NAMES if k in me.__dict__}
+    votes = _np.zeros(block_dim, dtype=_np.bool_)  # syncthreads_count / and / or: one vote per thread
     aborted = False
 
     def barrier():
@@ -427,23 +438,10 @@ def _run_block_as_greenlets(fn, block_dim, grid_point, args) -> None:
         if aborted:
             raise RuntimeError("abort flag set on syncthreads clear")
 
-    def vote(value, reduce):
-        state[tuple(me.threadIdx)] = value
-        barrier()
-        result = reduce(state)
-        barrier()  # nobody votes again before everyone has read this vote
-        return result
-
     def become(point):
-        me.threadIdx = Dim3(*point)
-        me.thread_id = point[0] + nx * (point[1] + ny * point[2])
+        _become(me, grid_point, point, block_dim)
 
-    try:
-        me.blockIdx = Dim3(*grid_point)
-        me.syncthreads = barrier
-        me.syncthreads_count = lambda v: int(vote(v, _np.count_nonzero))
-        me.syncthreads_and = lambda v: 1 if vote(v, _np.all) else 0
-        me.syncthreads_or = lambda v: 1 if vote(v, _np.any) else 0
+    with _thread_api(me, barrier, lambda: votes):
         live = [(point, greenlet(lambda: fn(*args), parent=scheduler)) for point in _np.ndindex(*block_dim)]
         # each round visits the live threads in a new order, seeded by the block so that a run is reproducible.  On a
         # GPU no thread runs first: in index order thread 0 always wrote before the others read, so a missing barrier
@@ -469,10 +467,6 @@ def _run_block_as_greenlets(fn, block_dim, grid_point, args) -> None:
                 if not thread.dead:
                     waiting.append((point, thread))
             live = waiting
-    finally:
-        for k in _THREAD_NAMES:
-            me.__dict__.pop(k, None)
-        me.__dict__.update(saved)
 
 
 def _named(exc: Exception, point, grid_point) -> Exception:
@@ -486,6 +480,8 @@ def _named(exc: Exception, point, grid_point) -> Exception:
 
 
 if IS_SIMULATOR:
+    from numba.cuda.simulator.kernelapi import Dim3 as _Dim3
+
     _patch_simulator_shared_arrays()
     _patch_simulator_launches()
 
