@@ -42,6 +42,9 @@ import math
 import numpy as np
 from numba import cuda
 
+from .precision import ONE as _ONE
+from .precision import ZERO as _ZERO
+
 TPB_CLOTH = 128
 STRAIN_SCALE = 1e6  # strain as an integer (millionths) for an atomic maximum
 # the limiters aim a little inside the scene's limit, so that what the contact rounds move back (they come last)
@@ -49,11 +52,7 @@ STRAIN_SCALE = 1e6  # strain as an integer (millionths) for an atomic maximum
 STRAIN_AIM = 0.7
 # tethers allow no stretch along their path (see the module docstring)
 TETHER_SLACK = 0.0
-# float32 constants: Numba types a bare 1.0 as float64, which would turn a kernel's arithmetic into float64 on a
-# GPU (at half the float32 rate on an H100, and not what the simulator, which keeps float32, computes);
-# validation.compile_check refuses float64 instructions in these kernels
-_ZERO = np.float32(0.0)
-_ONE = np.float32(1.0)
+# float32 constants (kernels.precision.ZERO and ONE say why)
 _STRAIN_CAP = np.float32(1e6)  # a NaN or runaway strain still fits the integer maximum
 _STRAIN_SCALE = np.float32(STRAIN_SCALE)
 

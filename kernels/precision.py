@@ -86,6 +86,11 @@ TOI_SLACK = 2.0 ** -20  # rounding of the final division of the root (t <= 1): a
 FLOAT32_RANGE = 1.0e37
 MAGNITUDE_LIMIT = np.float32(2 * FLOAT32_RANGE)
 
+# float32 zero and one for kernels: Numba types a bare 0.0 or 1.0 as float64, which turns float32 arithmetic
+# into float64 on a GPU (validation.compile_check refuses it), while the simulator under NumPy 2 keeps float32
+ZERO = np.float32(0.0)
+ONE = np.float32(1.0)
+
 BOX_PAD = np.float32(BOX_PAD_ULPS * U32)  # exact powers of two: multiplying by them does not round
 CONTACT_PAD = np.float32(CONTACT_PAD_ULPS * U32)
 TOI_LIMIT = np.float32(1.0 + TOI_SLACK)

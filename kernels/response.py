@@ -35,6 +35,8 @@ import numpy as np
 from numba import cuda
 
 from .inputs import stride_launch
+from .precision import ONE as _ONE
+from .precision import ZERO as _ZERO
 from .toi import NO_CONTACT, toi_from_relative
 
 TPB_RESPONSE = 128
@@ -43,8 +45,7 @@ TPB_RESPONSE = 128
 CONTACT_SAFETY = 1e-2
 SEPARATE_PER_STEP = 0.1  # a pair that began the step overlapping is moved apart by at most this times r a step
 LEAST_SQUARES_EPS = 1e-2
-# float32 constants, as in kernels.cloth: a bare 1.0 would make these kernels' arithmetic float64 on a GPU
-_ZERO, _ONE = np.float32(0.0), np.float32(1.0)
+# float32 constants (kernels.precision.ZERO and ONE say why)
 _CONTACT_SCALE = np.float32(1.0 + CONTACT_SAFETY)
 _SEPARATE = np.float32(SEPARATE_PER_STEP)
 _EPS = np.float32(LEAST_SQUARES_EPS)

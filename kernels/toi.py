@@ -25,11 +25,11 @@ import math
 import numpy as np
 from numba import cuda
 
+from .precision import ONE as _ONE
 from .precision import TOI_LIMIT
+from .precision import ZERO as _ZERO
 
 NO_CONTACT = np.float32(np.inf)  # toi value meaning "the spheres do not meet in [0, 1]"
-_ZERO = np.float32(0.0)
-_ONE = np.float32(1.0)
 
 
 @cuda.jit(device=True)
