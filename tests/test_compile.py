@@ -12,13 +12,19 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def test_every_kernel_compiles_for_sm90():
+def without_the_simulator(*args: str) -> str:
+    """Run ``python *args`` in a fresh interpreter with the simulator off (a process that imported Numba with it
+    on cannot switch); returns its output, failing the test on a non-zero exit.  The compile check takes about
+    30 s on an idle 2-core machine; ten times that is the limit."""
     env = dict(os.environ, NUMBA_ENABLE_CUDASIM="0", PYTHONPATH=str(ROOT))
-    # about 20 s on an idle 2-core machine; ten times that as the limit
-    proc = subprocess.run([sys.executable, "-m", "validation.compile_check"], cwd=ROOT, env=env, capture_output=True,
-                          text=True, timeout=300, stdin=subprocess.DEVNULL)
+    proc = subprocess.run([sys.executable, *args], cwd=ROOT, env=env, capture_output=True, text=True, timeout=300,
+                          stdin=subprocess.DEVNULL)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
-    assert "kernels compile for sm_90" in proc.stdout
+    return proc.stdout
+
+
+def test_every_kernel_compiles_for_sm90():
+    assert "kernels compile for sm_90" in without_the_simulator("-m", "validation.compile_check")
 
 
 def test_the_float64_reading_finds_float64_instructions_only():
@@ -57,8 +63,4 @@ def test_a_kernel_left_out_of_the_compile_check_is_named():
             "assert uncovered_kernels(all_cases) == [], uncovered_kernels(all_cases)\n"
             "del all_cases[roofline.touch_one]\n"
             "print(uncovered_kernels(all_cases))\n")
-    env = dict(os.environ, NUMBA_ENABLE_CUDASIM="0", PYTHONPATH=str(ROOT))
-    proc = subprocess.run([sys.executable, "-c", code], cwd=ROOT, env=env, capture_output=True, text=True,
-                          timeout=300, stdin=subprocess.DEVNULL)
-    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
-    assert proc.stdout.strip() == "['kernels.roofline.touch_one']"
+    assert without_the_simulator("-c", code).strip() == "['kernels.roofline.touch_one']"

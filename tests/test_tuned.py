@@ -43,12 +43,20 @@ def test_tiled_exclusion(rng):
     assert_matches_reference(got, x0, x1, 0.06, springs)
 
 
+def across_the_scene(x0, x1, fast, partner):
+    """The end of particle ``fast``'s crossing of the scene, (3, -2, 1) in one step, with ``partner`` set at rest
+    halfway along its path, so that the fast particle meets someone whatever the seed (a sparse cloud alone left
+    it without a partner for some seeds, seed 85 among them)."""
+    end = x0[fast] + [3.0, -2.0, 1.0]
+    x0[partner] = x1[partner] = 0.5 * (x0[fast] + end)
+    return end
+
+
 def test_spatial_hash_one_fast_particle_goes_to_the_big_list(rng):
     """A particle whose box spans the scene is tested against everyone directly; the cell stays the bulk's."""
     n = 60
     x0, x1 = random_motion(rng, n, box=sparse_box(n, per_50=0.3), step=0.02)
-    far = x0[7] + [3.0, -2.0, 1.0]
-    x0[8] = x1[8] = 0.5 * (x0[7] + far)  # a particle at rest on its path: a partner whatever the seed
+    far = across_the_scene(x0, x1, 7, 8)
     calm = kernels.detect(x0, x1, 0.05, method="spatial-hash", keep_buffers=True)
     x1[7] = far  # without the big list, the cells would become scene-sized
     got = kernels.detect(x0, x1, 0.05, method="spatial-hash", keep_buffers=True)
@@ -312,10 +320,7 @@ def test_spatial_hash_layers_fills_the_same_slots(rng, scene):
         x0, x1 = random_motion(rng, n, box=sparse_box(n, per_50=0.05 if scene == "dense" else 0.3), step=0.02)
         r = 0.05
         if scene == "one fast":
-            x1[9] = x0[9] + [3.0, -2.0, 1.0]
-            # a particle at rest halfway along its path, so that the big box has a partner whatever the seed (a
-            # sparse cloud alone left particle 9 without one for some seeds, seed 85 among them)
-            x0[10] = x1[10] = 0.5 * (x0[9] + x1[9])
+            x1[9] = across_the_scene(x0, x1, 9, 10)
     one = kernels.detect(x0, x1, r, method="spatial-hash", exclude=exclude, keep_buffers=True)
     got = kernels.detect(x0, x1, r, method="spatial-hash-layers", exclude=exclude, keep_buffers=True)
     same_result(got, one)
@@ -370,8 +375,7 @@ def test_the_spatial_hash_frame_at_the_gpus_launch_shapes(rng, monkeypatch, scen
     else:
         x0, x1 = random_motion(rng, n, box=sparse_box(n, per_50=0.3), step=0.02)
         if scene == "one fast":
-            x1[9] = x0[9] + [3.0, -2.0, 1.0]
-            x0[10] = x1[10] = 0.5 * (x0[9] + x1[9])  # a partner on its path, whatever the seed
+            x1[9] = across_the_scene(x0, x1, 9, 10)
     want = kernels.detect(x0, x1, r, method="balanced", exclude=exclude)
     for method in ("spatial-hash", "spatial-hash-layers"):
         with concurrent_blocks(resident=2, seed=rng.integers(1 << 30)) if concurrent else contextlib.nullcontext():
