@@ -13,8 +13,7 @@ So a particle's position after a sweep depends only on the start positions of a 
 2 grid steps away at most for the four structural colours, 5 for all eight.  A tile's edges have fixed
 parities (it starts at an even row and column and its side is even), and the particles whose dependence
 reaches 5 steps always sit one step inside the tile's edge, so ``dependency_halo`` derives a halo of 2 and 4
-rings.  A
-block loads its TILE x TILE tile plus that many rings of halo into shared memory, sweeps all the colours
+rings.  A block loads its TILE x TILE tile plus that many rings of halo into shared memory, sweeps all the colours
 over the whole region (springs that leave the region are skipped), and writes back only its own tile:
 exactly what the colour-by-colour launches write, since the wrong values that the skipped springs start at
 the region's edge never reach the tile.  No block waits for another, so the sweep is one launch; the
