@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from validation import scenes
+from validation import cloth_reference, scenes
 from validation.cloth import SWEEPS
 from validation.frames import export_mesh, load_frame, read_mesh, save_frame
 from validation.grids import flat_grid, triangulate_grid
@@ -32,6 +32,31 @@ def test_sheared_quad_picks_short_diagonal():
 SMALL = {"curtain": dict(nx=9, ny=7), "drape": dict(nx=4, ny=10, dt=1 / 200), "twist": dict(nx=9, ny=4)}
 
 
+def twin_step(cloth, x, v):
+    """The float64 twin's step from (x, v) as a run for ``cloth_reference.step_tolerance`` (it takes the rounding
+    model to apply after each stage)."""
+    return lambda perturb: cloth_reference.step(cloth, x, v, cloth.dt, perturb=perturb)[0]
+
+
+def strain_tolerance(cloth, tolerance) -> float:
+    """How far the largest structural strain may move when every particle is within its own tolerance (a spring's
+    length by at most sqrt(3) times its two ends' max-norm tolerances), plus the device's integer millionths."""
+    s = cloth.springs[cloth.spring_kind == 0]
+    return float(np.sqrt(3) * (tolerance[s[:, 0]] + tolerance[s[:, 1]]).max() / cloth.rest_length) + 2e-6
+
+
+def assert_same_device_step(a, b, cloth, x, v):
+    """Two device runs of one step from (x, v): equal to the last bit in the simulator (the same Python float32
+    operations in the same order); on a GPU, where atomics sum contacts in no fixed order and two kernels may fuse
+    multiply-adds differently, each within its own rounding of the twin, so within twice that of each other."""
+    import kernels
+
+    if kernels.IS_SIMULATOR:
+        np.testing.assert_array_equal(a, b)
+    else:
+        cloth_reference.assert_matches_twin(a, b, 2 * cloth_reference.step_tolerance(cloth, twin_step(cloth, x, v)))
+
+
 def below_table(cloth, x=None) -> int:
     """Particles of the drape's falling layer that end below the table layer, over it."""
     x = cloth.x if x is None else x
@@ -58,10 +83,11 @@ def test_cloth_step_on_the_device_matches_float64(rng, name, size, noise):
     for _ in range(2):
         x, v = cloth.x.copy(), cloth.v.copy()
         want, stats = cloth.reference_step(x, v)
+        tolerance = cloth_reference.step_tolerance(cloth, twin_step(cloth, x, v), seed=int(rng.integers(2**31)))
         _, got = cloth.step()
-        np.testing.assert_allclose(got, want, atol=2e-5, rtol=0)  # float32 device vs float64, a few rounds deep
+        cloth_reference.assert_matches_twin(got, want, tolerance)  # each particle within its own rounding
         assert cloth.history[-1]["frozen"] == stats["frozen"]
-        assert abs(cloth.history[-1]["max_strain"] - stats["max_strain"]) < 1e-3
+        assert abs(cloth.history[-1]["max_strain"] - stats["max_strain"]) <= strain_tolerance(cloth, tolerance)
         assert np.abs(got - x).max() > 1e-6  # it moved
     if name == "drape":
         assert cloth.history[-1]["pairs"] > 0  # contacts were in play in the compared steps
@@ -126,10 +152,11 @@ def test_a_step_that_overflows_its_capacity_is_redone(rng):
     tight.set_state(x=roomy.x, v=roomy.v)
     tight.capacity = 2
     tight.captured.invalidate()
+    x, v = roomy.x.copy(), roomy.v.copy()
     _, a = roomy.step()
     _, b = tight.step()
     assert tight.capacity > 2 and roomy.history[-1]["candidates"] > 2
-    np.testing.assert_allclose(b, a, atol=1e-6)
+    assert_same_device_step(b, a, roomy, x, v)
     for key in ("pairs", "frozen", "end_overlaps"):
         assert tight.history[-1][key] == roomy.history[-1][key], key
     assert tight.history[-1]["max_strain"] == pytest.approx(roomy.history[-1]["max_strain"], abs=1e-6)
@@ -246,16 +273,18 @@ def test_one_strain_sweep_on_the_device_matches_float64(rng, name, structural_on
     the limiters are barely active."""
     from numba import cuda
 
-    from validation import cloth_reference
-
     cloth = scenes.SCENES[name](sweep=sweep, **SMALL[name])
     x = cloth.x + rng.normal(0, 0.3 * cloth.rest_length, cloth.x.shape) * (~cloth.pinned)[:, None]
     strain = cloth.strain(x)
     assert strain.max() > 0.2 and strain.min() < -0.2  # both limits in play
     want = cloth_reference.strain_sweep(cloth, x, structural_only=structural_only)
+    # the device starts from x rounded to float32: the rounding model's first stage
+    tolerance = cloth_reference.step_tolerance(
+        cloth, lambda perturb: cloth_reference.strain_sweep(cloth, perturb(x), structural_only, perturb=perturb),
+        seed=int(rng.integers(2**31)))
     start = cuda.to_device((x - cloth.origin).astype(np.float32))
     got = cloth._strain_sweeps(cuda.default_stream(), start, 1, structural_only=structural_only)
-    np.testing.assert_allclose(got.copy_to_host() + cloth.origin, want, atol=1e-5, rtol=0)
+    cloth_reference.assert_matches_twin(got.copy_to_host() + cloth.origin, want, tolerance)
     assert np.abs(want - x).max() > 0.05 * cloth.rest_length  # the sweep did move particles
     other = cloth_reference.strain_sweep(cloth, x, structural_only=not structural_only)
     assert np.abs(other - want).max() > 1e-3 * cloth.rest_length  # the two kinds of sweep differ from this state
@@ -268,9 +297,79 @@ def test_the_contact_rounds_sweep_what_the_twin_sweeps(rng):
     cloth = scenes.curtain(nx=8, ny=6, limit_iterations=0, response_rounds=1)
     x = cloth.x + rng.normal(0, 0.3 * cloth.rest_length, cloth.x.shape) * (~cloth.pinned)[:, None]
     cloth.set_state(x)
-    want, _ = cloth.reference_step(cloth.x.copy(), cloth.v.copy())
+    x, v = cloth.x.copy(), cloth.v.copy()
+    want, _ = cloth.reference_step(x, v)
+    tolerance = cloth_reference.step_tolerance(cloth, twin_step(cloth, x, v), seed=int(rng.integers(2**31)))
     _, got = cloth.step()
-    np.testing.assert_allclose(got, want, atol=2e-5, rtol=0)
+    cloth_reference.assert_matches_twin(got, want, tolerance)
+
+
+def twin_warmed(name, size, steps, rng):
+    """A small scene, slightly perturbed, after ``steps`` steps of the twin: (cloth, x, v)."""
+    cloth = scenes.SCENES[name](**size)
+    x, v = cloth.x + rng.normal(0, 1e-4, cloth.x.shape), cloth.v.copy()
+    for _ in range(steps):
+        x1, _ = cloth.reference_step(x, v)
+        v, x = (x1 - x) / cloth.dt, x1
+        cloth.step_index += 1
+    return cloth, x, v
+
+
+@pytest.mark.parametrize("name, warm", [("curtain", 2), ("drape", 12), ("twist", 2)])
+def test_the_step_tolerance_rejects_a_slightly_wrong_step(rng, monkeypatch, name, warm):
+    """The per-particle tolerance the device step is held to (``cloth_reference.step_tolerance``) must reject
+    steps that the flat 2e-5 it replaced accepted: gravity 1% off, 50% more drag, on the drape one contact pair
+    dropped from the candidates, on the twist its drive 1% ahead; and one particle moved by twice its own
+    tolerance, or a NaN.  The unmutated twin, and a particle moved by half its tolerance, pass."""
+    cloth, x, v = twin_warmed(name, SMALL[name], warm, rng)
+    step = cloth.step_index
+    want, stats = cloth.reference_step(x, v)
+    tolerance = cloth_reference.step_tolerance(cloth, twin_step(cloth, x, v), seed=int(rng.integers(2**31)))
+
+    def mutant(setting, value):
+        kept = getattr(cloth, setting)
+        setattr(cloth, setting, value)
+        try:
+            return cloth.reference_step(x, v)[0]
+        finally:
+            setattr(cloth, setting, kept)
+
+    wrong = {"gravity 1% off": mutant("gravity", tuple(1.01 * np.array(cloth.gravity))),
+             "more drag": mutant("drag", 1.5 * cloth.drag + 1e-3)}
+    if name == "drape":
+        import kernels.reference
+
+        assert stats["pairs"] > 0
+        every = kernels.reference.candidate_pairs
+
+        def without_the_closest(*args, **kwargs):
+            found = every(*args, **kwargs)
+            return np.delete(found, np.linalg.norm(x[found[:, 0]] - x[found[:, 1]], axis=1).argmin(), axis=0)
+
+        monkeypatch.setattr(kernels.reference, "candidate_pairs", without_the_closest)
+        wrong["a contact dropped"] = cloth.reference_step(x, v)[0]
+        monkeypatch.undo()
+    if name == "twist":
+        drive = cloth.drive
+        object.__setattr__(cloth, "drive", lambda k, dt: drive(k, 1.01 * dt))  # (drive is not a setting)
+        try:
+            wrong["drive 1% ahead"] = cloth.reference_step(x, v)[0]
+        finally:
+            object.__setattr__(cloth, "drive", drive)
+    assert cloth.step_index == step
+    for what, got in wrong.items():
+        assert len(cloth_reference.mismatches(got, want, tolerance)), what
+    assert np.abs(wrong["gravity 1% off"] - want).max() < 2e-5  # what the flat tolerance let through
+    k = int(rng.integers(cloth.n))
+    for factor, rejected in ((2.0, True), (0.5, False)):
+        moved = want.copy()
+        moved[k, int(rng.integers(3))] += factor * tolerance[k]
+        assert (k in cloth_reference.mismatches(moved, want, tolerance)) == rejected
+    moved[k, 0] = np.nan
+    assert k in cloth_reference.mismatches(moved, want, tolerance)
+    assert not len(cloth_reference.mismatches(want, want, tolerance))
+    with pytest.raises(AssertionError, match=f"#{k} off by"):
+        cloth_reference.assert_matches_twin(moved, want, tolerance)
 
 
 WIDE_DRAPE = dict(nx=18, ny=20, fold_radius=0.6, dt=1 / 200)  # two tiles each way, tile edges in the falling layer
@@ -299,11 +398,11 @@ def test_the_tiled_step_takes_the_colour_by_colour_step(size, limit_iterations, 
     # functions into two kernels, where the compiler may fuse a multiply-add differently, and sums the contacts
     # with atomics in no fixed order, so there each step starts both cloths from the same state (a last-bit
     # difference must not compound over steps into a flaky failure)
-    atol = 2e-6 if kernels.IS_SIMULATOR else 2e-5
     for _ in range(8):
+        x, v = colours.x.copy(), colours.v.copy()
         _, a = tiled.step()
         _, b = colours.step()
-        np.testing.assert_allclose(a, b, atol=atol, rtol=0)
+        assert_same_device_step(a, b, colours, x, v)
         if not kernels.IS_SIMULATOR:
             colours.set_state(x=tiled.x, v=tiled.v)
     assert sum(s["pairs"] for s in tiled.history[-4:]) > 0  # the compared steps had contacts
@@ -352,7 +451,6 @@ def test_one_contact_round_on_the_device_matches_float64(seed):
     # a 7 x 5 grid layer (particle 0 pinned) falling onto a copy of itself below, shifted by random amounts;
     # half the seeds keep the layers aligned in x, so that contact normals have n_x = 0 exactly (the case a
     # check of one diagonal entry skipped, while the twin solved it)
-    from validation import cloth_reference
     from kernels.reference import candidate_pairs, swept_sphere_bounds
 
     rng = np.random.default_rng(100 + seed)

@@ -5,6 +5,19 @@ strain-limiting sweeps (the same eight spring colours in the same order, then th
 from ``kernels.reference`` with the radius grown by the margin, the contact rounds (one sweep of the
 structural springs, then the same inelastic projection as ``kernels.response`` with each particle's contacts solved together
 by least squares), the exact check, the fail-safe and the end-of-step overlaps.  Whole-array numpy.
+
+How close the device must come (``step_tolerance``, ``assert_matches_twin``). The device computes the step in
+float32, so its end positions differ from the twin's by rounding, and by how much depends on the particle: one
+that only fell carries an ulp or two of its coordinate, one pulled through a Gauss-Seidel chain at its limits
+or a grazing contact (whose time of impact moves with the square root of a perturbation) carries a thousand
+times more. A rigorous bound per particle grows with every projection that touches it (each one's Lipschitz
+factor multiplies) until it says nothing, and one flat number for the scene either rejects the contacts or
+accepts a wrong step elsewhere (2e-5 accepts a 10% error in gravity on a small curtain, whose rounding is a
+few 1e-9). So each particle's tolerance is estimated by Monte Carlo arithmetic: the twin runs again with every
+stage's result moved, on the particles the stage moved, by a random fraction of float32's unit roundoff of
+their coordinates (``float32_rounding``), and the particle's tolerance is ``ROUNDING_SAFETY`` times its
+largest deviation over ``SPREAD_TRIALS`` draws, plus an ulp. It is an estimate, not a proof; the measured
+ratio it rests on and what it rejects are in ``figures/PERF_NOTES.md`` and the checker's own tests.
 """
 
 from __future__ import annotations
@@ -17,9 +30,14 @@ from kernels.response import CONTACT_SAFETY, LEAST_SQUARES_EPS, SEPARATE_PER_STE
 from validation.cloth import STRUCTURAL, colour_limits
 
 
-def strain_sweep(cloth, x1: np.ndarray, structural_only: bool = False) -> np.ndarray:
+def unperturbed(x: np.ndarray, rows=None) -> np.ndarray:
+    return x
+
+
+def strain_sweep(cloth, x1: np.ndarray, structural_only: bool = False, perturb=unperturbed) -> np.ndarray:
     """One sweep: every colour of springs (or only the structural ones, as a contact round sweeps) projected in
-    turn (Gauss-Seidel), then the tethers."""
+    turn (Gauss-Seidel), then the tethers.  ``perturb(x, rows)`` is applied after each colour and after the
+    tethers to the particles they moved (``rounding_spread`` passes a rounding model; by default nothing)."""
     x1 = x1.copy()
     w = cloth._host["inv_mass"]
     for springs, rest, kind in cloth.colours:
@@ -36,6 +54,8 @@ def strain_sweep(cloth, x1: np.ndarray, structural_only: bool = False) -> np.nda
         s = np.where(ok, (length - target) / np.where(ok, length * ws, 1.0), 0.0)[:, None] * d
         x1[a] += wa[:, None] * s
         x1[b] -= wb[:, None] * s
+        moved = np.any(s != 0, axis=1)
+        x1 = perturb(x1, np.concatenate([a[moved], b[moved]]))
     free = cloth.anchor >= 0
     if free.any():
         i, p = np.flatnonzero(free), cloth.anchor[free]
@@ -44,13 +64,16 @@ def strain_sweep(cloth, x1: np.ndarray, structural_only: bool = False) -> np.nda
         reach = cloth.tether_length[free] * (1 + TETHER_SLACK)
         over = dist > reach
         x1[i[over]] = x1[p[over]] + d[over] * (reach[over] / dist[over])[:, None]
+        x1 = perturb(x1, i[over])
     return x1
 
 
-def project(cloth, x0: np.ndarray, x1: np.ndarray, pairs: np.ndarray) -> np.ndarray:
-    """One round of inelastic projections over the candidate pairs, each particle's contacts solved together."""
+def project(cloth, x0: np.ndarray, x1: np.ndarray, pairs: np.ndarray, perturb=unperturbed) -> np.ndarray:
+    """One round of inelastic projections over the candidate pairs, each particle's contacts solved together.
+    ``perturb`` as for ``strain_sweep``: to the start positions the round reads, and to the particles it moves."""
     if len(pairs) == 0:
         return x1
+    x0 = perturb(x0)
     w = cloth._host["inv_mass"]
     i, j = pairs[:, 0], pairs[:, 1]
     r = 2 * cloth.radius * (1 + CONTACT_SAFETY)
@@ -88,11 +111,12 @@ def project(cloth, x0: np.ndarray, x1: np.ndarray, pairs: np.ndarray) -> np.ndar
     out = x1.copy()
     if len(touched):
         out[touched] += np.linalg.solve(normal[touched] + LEAST_SQUARES_EPS * np.eye(3), rhs[touched][..., None])[..., 0]
-    return out
+    return perturb(out, touched)
 
 
-def step(cloth, x: np.ndarray, v: np.ndarray, dt: float):
-    """(x1, stats) of one step of ``cloth`` from (x, v), in float64 (see the module docstring)."""
+def step(cloth, x: np.ndarray, v: np.ndarray, dt: float, perturb=unperturbed):
+    """(x1, stats) of one step of ``cloth`` from (x, v), in float64 (see the module docstring).  ``perturb``
+    is applied to the positions after every stage that moves them (``rounding_spread``)."""
     h = cloth._host
     a, b = cloth.springs[:, 0], cloth.springs[:, 1]
     d = x[b] - x[a]
@@ -112,15 +136,17 @@ def step(cloth, x: np.ndarray, v: np.ndarray, dt: float):
         rest = cloth._d["rest_pos"].copy_to_host().astype(np.float64) + cloth.origin
         g = cloth.drive_groups[driven]
         x1[driven] = np.einsum("kab,kb->ka", maps[g, :, :3], rest[driven]) + maps[g, :, 3]
+    x1 = perturb(x1, np.flatnonzero((h["inv_mass"] > 0) | driven))
     for _ in range(cloth.limit_iterations):
-        x1 = strain_sweep(cloth, x1)
+        x1 = strain_sweep(cloth, x1, perturb=perturb)
     stats = {"candidates": 0, "pairs": 0, "frozen": 0, "end_overlaps": 0}
     if cloth.collisions:
         lo, hi = ref.swept_sphere_bounds(x, x1, cloth.radius * (1 + cloth.candidate_margin))
         candidates = ref.candidate_pairs(lo, hi, cloth.springs)
         stats["candidates"] = len(candidates)
         for _ in range(cloth.response_rounds):
-            x1 = project(cloth, x, strain_sweep(cloth, x1, structural_only=True), candidates)
+            swept = strain_sweep(cloth, x1, structural_only=True, perturb=perturb)
+            x1 = project(cloth, x, swept, candidates, perturb=perturb)
         cand, pairs, _ = ref.detect(x, x1, cloth.radius, cloth.springs)
         stats["pairs"] = len(cand)
         # the fail-safe is for pairs that were apart at the start and meet during the step
@@ -158,3 +184,64 @@ def hanging_curtain_bottom_speed(tether_slack: float, steps: int = 30) -> float:
         return float(np.linalg.norm(v[: tall.nx], axis=1).max())
     finally:
         TETHER_SLACK = kept
+
+
+U32 = 2.0 ** -24  # float32's unit roundoff
+SPREAD_TRIALS = 16
+# how many times its rounding spread a particle may be off: the device's error, in units of the spread of 16 draws,
+# is measured in figures/PERF_NOTES.md ("How close the device step is"), and this leaves a few times its worst
+ROUNDING_SAFETY = 8.0
+
+
+def float32_rounding(cloth, rng):
+    """A rounding model of the device's float32 step: each coordinate moved by a uniform random fraction in
+    [-1, 1] of one unit roundoff of its centred value (what one float32 rounding of a stage's result does)."""
+    def perturb(y: np.ndarray, rows=None) -> np.ndarray:
+        rows = np.arange(len(y)) if rows is None else rows
+        y = y.copy()
+        y[rows] += U32 * np.abs(y[rows] - cloth.origin) * rng.uniform(-1.0, 1.0, y[rows].shape)
+        return y
+    return perturb
+
+
+def rounding_spread(cloth, run, trials: int = SPREAD_TRIALS, seed: int = 0) -> np.ndarray:
+    """Per particle, the largest distance (max norm) between ``run(unperturbed)`` and ``run(perturb)`` over
+    ``trials`` draws of ``float32_rounding``, where ``run(perturb)`` is a float64 computation of this module
+    (a step, a sweep) that applies ``perturb`` after each of its stages: a Monte Carlo arithmetic estimate
+    (Parker 1997, with a stage rather than each operation as the unit that rounds) of how far float32
+    rounding can move each particle through that computation.  It is large where the computation amplifies
+    rounding (a Gauss-Seidel chain at its limits, a grazing contact) and about one ulp where it does not."""
+    want = run(unperturbed)
+    rng = np.random.default_rng(seed)
+    spread = np.zeros(len(want))
+    for _ in range(trials):
+        spread = np.maximum(spread, np.abs(run(float32_rounding(cloth, rng)) - want).max(axis=1))
+    return spread
+
+
+def step_tolerance(cloth, run, trials: int = SPREAD_TRIALS, seed: int = 0) -> np.ndarray:
+    """Per particle, how far a float32 device computation may end from the float64 ``run(unperturbed)``:
+    ``ROUNDING_SAFETY`` times (the particle's ``rounding_spread`` plus one unit roundoff of its centred end
+    position, the last rounding every computed coordinate gets).  Each particle's own number: a particle that
+    only fell gets about an ulp, one in a grazing contact what its contact amplifies, and the tolerance does
+    not grow with the scene."""
+    want = run(unperturbed)
+    ulp = U32 * np.abs(want - cloth.origin).max(axis=1)
+    return ROUNDING_SAFETY * (rounding_spread(cloth, run, trials, seed) + ulp)
+
+
+def mismatches(got: np.ndarray, want: np.ndarray, tolerance: np.ndarray) -> np.ndarray:
+    """Indices of the particles whose position in ``got`` is farther (max norm) from ``want`` than their own
+    ``tolerance`` (a NaN is never within it)."""
+    err = np.abs(np.asarray(got, np.float64) - want).max(axis=1)
+    return np.flatnonzero(~(err <= tolerance))
+
+
+def assert_matches_twin(got: np.ndarray, want: np.ndarray, tolerance: np.ndarray) -> None:
+    """Raise AssertionError naming the worst particles if any lies outside its tolerance (``mismatches``)."""
+    bad = mismatches(got, want, tolerance)
+    if len(bad):
+        err = np.abs(np.asarray(got, np.float64) - want).max(axis=1)
+        worst = bad[np.argsort(err[bad] / tolerance[bad])[::-1][:5]]
+        raise AssertionError(f"{len(bad)} of {len(want)} particles outside their rounding tolerance; worst: "
+                             + ", ".join(f"#{i} off by {err[i]:.2e} (tolerance {tolerance[i]:.2e})" for i in worst))
