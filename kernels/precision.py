@@ -128,3 +128,11 @@ def box_bound(m_i, m_j):
 def contact_bound(m_i, m_j):
     """Largest closest approach beyond R_i + R_j of a pair the device may still report as colliding (2q)."""
     return CONTACT_BOUND_ULPS * U32 * (m_i + m_j)
+
+
+def relative_toi_rounding(d0, dv, r):
+    """Per row, a change of the contact distance that covers ``toi_from_relative``'s own float32 rounding when it
+    is given the relative start d0 and motion dv (float32 rows) and contact distance r: the contact pad's
+    ``CONTACT_PAD_ULPS`` units of the largest magnitude it touches (the module docstring derives the pad for
+    this noise).  Its root then lies between the first contacts at r + this and at r - this."""
+    return CONTACT_PAD_ULPS * U32 * (np.abs(d0).max(axis=1) + np.abs(dv).max(axis=1) + r)

@@ -5,7 +5,9 @@ import pytest
 from numba import cuda
 
 from kernels import reference as ref
+from kernels.precision import relative_toi_rounding
 from kernels.toi import toi_kernel
+from validation.checks import toi_outside_window
 
 
 def device_toi(d0, dv, r):
@@ -14,6 +16,15 @@ def device_toi(d0, dv, r):
     out = cuda.device_array(len(d0), np.float32)
     toi_kernel[(len(d0) + 31) // 32, 32](cuda.to_device(d0), cuda.to_device(dv), np.float32(r), out)
     return out.copy_to_host().astype(np.float64)
+
+
+def outside_window(got, d0, dv, r):
+    """Rows of the device's times that are not a first contact within their own rounding (the inputs as the
+    device saw them, in float32)."""
+    d0 = np.atleast_2d(np.asarray(d0, np.float32)).astype(np.float64)
+    dv = np.atleast_2d(np.asarray(dv, np.float32)).astype(np.float64)
+    r = np.full(len(d0), float(np.float32(r)))
+    return toi_outside_window(np.atleast_1d(got), d0, dv, r, relative_toi_rounding(d0, dv, r))
 
 
 @pytest.mark.parametrize("d0, dv, r, expected", [
@@ -30,10 +41,8 @@ def device_toi(d0, dv, r):
 ])
 def test_closed_forms(d0, dv, r, expected):
     got = device_toi(d0, dv, r)[0]
-    if np.isinf(expected):
-        assert np.isinf(got)
-    else:
-        assert got == pytest.approx(expected, abs=2e-4)
+    assert np.isinf(got) == np.isinf(expected)
+    assert not len(outside_window(got, d0, dv, r))  # within its own rounding of the first contact
 
 
 def test_far_start_is_stable():
@@ -55,9 +64,28 @@ def test_random_against_reference(rng):
     want = ref.swept_sphere_toi(d0, d0 + dv, np.zeros(3), np.zeros(3), r / 2)
     hit = np.isfinite(want)
     assert 20 < hit.sum() < n  # the sample has both hits and misses
-    # a miss by more than rounding must be a miss and vice versa
-    dmin = ref.min_distance(d0, d0 + dv, np.zeros(3), np.zeros(3))
-    clear = np.abs(dmin - r) > 1e-5
-    assert np.array_equal(np.isfinite(got)[clear], hit[clear])
-    both = hit & np.isfinite(got)
-    assert np.max(np.abs(got[both] - want[both])) < 1e-4
+    # every time, hit or miss, within its own pair's rounding of the first contact
+    assert not len(outside_window(got, d0, dv, r))
+
+
+def test_the_time_window_rejects_wrong_times(rng):
+    """The per-pair window the device's times are held to rejects a time 1e-3 late, the exit root, a clear hit
+    reported as a miss and a clear miss reported as a hit, a time before the step and a NaN."""
+    n = 301
+    d0 = rng.normal(0, 1, (n, 3))
+    dv = rng.normal(0, 2, (n, 3))
+    r = 0.7
+    d0, dv = d0.astype(np.float32).astype(np.float64), dv.astype(np.float32).astype(np.float64)
+    want = ref.swept_sphere_toi(d0, d0 + dv, np.zeros(3), np.zeros(3), r / 2)
+    assert not len(outside_window(want, d0, dv, r))
+    mid = np.flatnonzero(np.isfinite(want) & (want > 0.01) & (want < 0.99))
+    assert len(mid) > 10
+    a, c, b = np.sum(dv * dv, 1), np.sum(d0 * d0, 1) - r * r, np.sum(d0 * dv, 1)
+    exit_root = (-b + np.sqrt(np.maximum(b * b - a * c, 0))) / a
+    k = mid[np.argmax(exit_root[mid] - want[mid])]
+    for name, t, row in (("late", want[mid] + 1e-3, mid), ("exit root", exit_root[[k]], [k]),
+                         ("miss for a hit", np.full(len(mid), np.inf), mid), ("before the step", -want[mid], mid),
+                         ("NaN", np.full(len(mid), np.nan), mid)):
+        assert len(outside_window(t, d0[row], dv[row], r)) == len(row), name
+    clear_miss = np.flatnonzero(ref.min_distance(d0, d0 + dv, np.zeros(3), np.zeros(3)) > 1.01 * r)
+    assert len(outside_window(np.full(len(clear_miss), 0.5), d0[clear_miss], dv[clear_miss], r)) == len(clear_miss)

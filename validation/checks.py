@@ -110,6 +110,23 @@ def spheres_touch_by(d0, dv, r, tau) -> np.ndarray:
     return answer
 
 
+def toi_outside_window(toi, d0, dv, r, dr) -> np.ndarray:
+    """Rows whose time of impact ``toi`` (inf for a miss) is not a first contact within rounding of contact
+    distance r: late (spheres of contact distance r - dr had already touched before toi, beyond ``TOI_SLACK``),
+    early (even spheres of r + dr have not touched by it), or a miss where the r - dr spheres touch in the step.
+    ``dr`` is each row's own rounding (``kernels.precision.relative_toi_rounding``); a later root, such as the
+    exit time, is late."""
+    toi, r, dr = np.asarray(toi, np.float64), np.broadcast_to(r, toi.shape), np.asarray(dr, np.float64)
+    hit = np.isfinite(toi)
+    slack = precision.TOI_SLACK
+    t = np.where(hit, toi, 1.0)
+    inner = np.maximum(r - dr, 0.0)
+    late = hit & (t - slack > 0) & spheres_touch_by(d0, dv, inner, t - slack)
+    early = hit & ~spheres_touch_by(d0, dv, r + dr, np.minimum(t + slack, 1.0))
+    missed = ~hit & spheres_touch_by(d0, dv, inner, np.ones(len(t)))
+    return np.flatnonzero(late | early | missed | ~((toi >= 0) & ((toi <= 1) | ~hit)))
+
+
 def _relative(x0, x1, i, j):
     d0 = x0[i] - x0[j]
     return d0, (x1[i] - x0[i]) - (x1[j] - x0[j])
