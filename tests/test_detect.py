@@ -78,7 +78,11 @@ def test_large_coordinates(rng):
     near = run_all(x0, x1, 0.05)
     far = run_all(x0 + 100.0, x1 + 100.0, 0.05)
     np.testing.assert_array_equal(near.pairs, far.pairs)
-    np.testing.assert_allclose(near.toi, far.toi, atol=1e-4)
+    # centred, the far cloud is the near one: the same float32 inputs (bar a float64 rounding that moves a
+    # coordinate across a float32 boundary, about 2^-22 likely each), so the same times to the last bit
+    for a, b in ((x0, x0 + 100.0), (x1, x1 + 100.0)):
+        np.testing.assert_array_equal((a - near.origin).astype(np.float32), (b - far.origin).astype(np.float32))
+    np.testing.assert_array_equal(near.toi, far.toi)
 
 
 def test_huge_motions(rng):
