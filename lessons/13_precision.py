@@ -9,6 +9,8 @@ What you will learn:
   its own pair's bound, which the checker enforces pair by pair;
 * that the checker can fail: the same near-touching scene run without the pads
   misses pairs, and the checker says which;
+* why the cloth step, which has no certified bound, is checked against its float64 twin within a
+  tolerance of each particle's own, estimated by Monte Carlo arithmetic, and what a flat one let through;
 * that a bare literal like ``1.0`` makes a kernel's arithmetic float64 on a GPU and not in
   the simulator, and how reading the PTX catches it.
 """
@@ -135,6 +137,76 @@ check(precision.contact_bound(1.0, 1.0) < 1e-5, "near the origin the bound is fa
 # constant times the magnitude.  A cloth a metre across pays micrometres; a particle
 # parked a million metres away pays metres, for its own pairs only.  That is why the
 # origin is a median: it keeps M small for the particles that matter.
+
+# %%
+lesson.cell("The cloth step against float64: a tolerance per particle",
+            "A step's rounding differs a thousandfold between particles, so one flat tolerance fits none of them.")
+# The cloth step (lesson 9) has no certified answer to hold it to: it is hundreds of float32 projections in
+# Gauss-Seidel chains and contact rounds, and a rigorous bound through them multiplies every projection's
+# Lipschitz factor (up to about 4.5 in the max norm) until it says nothing.  So the tests compare the device's
+# step with its float64 twin (validation/cloth_reference.py) within a tolerance estimated per particle by Monte
+# Carlo arithmetic: the twin runs 16 more times with every stage's moved particles perturbed by a random
+# fraction of float32's unit roundoff, and a particle may be off by 8 times its largest deviation, plus an ulp.
+# Napkin math for what it must separate: a particle at 0.04 m from the origin rounds by u x 0.04 = 2.4e-9 m;
+# a 1% error in gravity moves a free particle by 0.01 g dt^2 = 2.5e-6 m at dt = 1/200 s.
+from validation import cloth_reference, scenes  # noqa: E402
+
+drape = scenes.drape(nx=4, ny=10, dt=1 / 200)
+x, v = drape.x.copy(), drape.v.copy()
+for _ in range(12):  # the twin (numpy, fast) takes the falling layer onto its table
+    x1, _ = drape.reference_step(x, v)
+    v, x = (x1 - x) / drape.dt, x1
+    drape.step_index += 1
+drape.set_state(x=x, v=v)
+x, v = drape.x.copy(), drape.v.copy()  # as the device holds them, in float32
+
+
+def twin(perturb):
+    return cloth_reference.step(drape, x, v, drape.dt, perturb=perturb)[0]
+
+
+want, stats = drape.reference_step(x, v)
+tolerance = cloth_reference.step_tolerance(drape, twin, seed=13)
+_, got = drape.step()
+err = np.abs(got - want).max(axis=1)
+kept_gravity = drape.gravity
+drape.gravity = tuple(1.01 * np.array(kept_gravity))
+mutant, _ = drape.reference_step(x, v)
+drape.gravity = kept_gravity
+wrong = np.abs(mutant - want).max(axis=1)
+rejected = cloth_reference.mismatches(mutant, want, tolerance)
+FLAT = 2e-5  # the one number the step tests used before
+print(f"a drape of {drape.n} particles, {stats['pairs']} colliding pairs this step: tolerance from "
+      f"{tolerance.min():.1e} to {tolerance.max():.1e} m; the device is off by at most {err.max():.1e} m, "
+      f"{(err / tolerance).max():.2f} of its own tolerance")
+print(f"gravity 1% off moves particles by up to {wrong.max():.1e} m: {len(rejected)} particles beyond their own "
+      f"tolerance, {int((wrong > FLAT).sum())} beyond a flat {FLAT:g}")
+order = np.argsort(tolerance)
+fig, ax = plt().subplots(figsize=(6.2, 3.8))
+ax.semilogy(tolerance[order], "-", color="C0", label="tolerance (8 x rounding spread + ulp)")
+ax.semilogy(np.maximum(err[order], 1e-12), ".", color="C2", label="device minus twin (0 drawn at 1e-12)")
+ax.semilogy(np.maximum(wrong[order], 1e-12), "x", color="C3", ms=4, label="gravity 1% off, minus twin")
+ax.axhline(FLAT, color="gray", ls="--", label=f"flat {FLAT:g} (before)")
+ax.set_xlabel("particle, by its tolerance")
+ax.set_ylabel("distance from the float64 twin (m)")
+ax.set_title("One step of a drape: each particle against its own rounding", fontsize=9)
+ax.grid(True, which="both", alpha=0.3)
+ax.legend(fontsize=7, loc="lower right")
+lesson.save(fig, "13_step_tolerance.png")
+check(stats["pairs"] > 0, "the compared step has contacts")
+check(not len(cloth_reference.mismatches(got, want, tolerance)),
+      "every particle of the device step is within its own tolerance")
+check(len(rejected) > 0, "the step with gravity 1% off is rejected")
+check(not (wrong > FLAT).any(), "the flat tolerance accepted it")
+
+# %% [markdown]
+# Reading the plot: the tolerance climbs three decades from left to right.  On the left are the table's
+# pinned particles: the device and the mutant leave them exactly where they were, and they are drawn at the
+# bottom.  Next come the few falling particles out of contact, which only round: their tolerance is about
+# 1e-8 m, and the wrong gravity (crosses) lands above it, which is where the check rejects it.  On the right is
+# the layer in contact, where a grazing time of impact moves with the square root of a perturbation.  There
+# the tolerance is a thousand times larger and hides a 1% error in gravity.  The device's errors (dots) stay
+# under the line everywhere.  Everything sits below the dashed flat tolerance, which accepted the wrong step.
 
 # %%
 lesson.cell("One more float32 trap: a literal",
