@@ -152,11 +152,7 @@ lesson.cell("The cloth step against float64: a tolerance per particle",
 from validation import cloth_reference, scenes  # noqa: E402
 
 drape = scenes.drape(nx=4, ny=10, dt=1 / 200)
-x, v = drape.x.copy(), drape.v.copy()
-for _ in range(12):  # the twin (numpy, fast) takes the falling layer onto its table
-    x1, _ = drape.reference_step(x, v)
-    v, x = (x1 - x) / drape.dt, x1
-    drape.step_index += 1
+x, v, _ = cloth_reference.advance(drape, drape.x, drape.v, 12)  # the twin (numpy, fast) lands the layer on the table
 drape.set_state(x=x, v=v)
 x, v = drape.x.copy(), drape.v.copy()  # as the device holds them, in float32
 

@@ -102,13 +102,7 @@ def test_the_step_keeps_its_guarantees_over_many_steps(name, steps, scene):
     """On the float64 twin of the step (the device step matches it, above): after the first 10 steps no
     fail-safe freeze, never an end-of-step overlap of a pair that was apart, structural strain within 10%."""
     cloth = scenes.SCENES[name](**scene)
-    x, v = cloth.x.copy(), cloth.v.copy()
-    history = []
-    for _ in range(steps):
-        x1, stats = cloth.reference_step(x, v)
-        v, x = (x1 - x) / cloth.dt, x1
-        cloth.step_index += 1
-        history.append(stats)
+    x, v, history = cloth_reference.advance(cloth, cloth.x, cloth.v, steps)
     assert sum(h["frozen"] for h in history[10:]) == 0
     assert sum(h["end_overlaps"] for h in history) == 0
     assert max(h["max_strain"] for h in history) <= cloth.stretch_limit
@@ -307,11 +301,7 @@ def test_the_contact_rounds_sweep_what_the_twin_sweeps(rng):
 def twin_warmed(name, size, steps, rng):
     """A small scene, slightly perturbed, after ``steps`` steps of the twin: (cloth, x, v)."""
     cloth = scenes.SCENES[name](**size)
-    x, v = cloth.x + rng.normal(0, 1e-4, cloth.x.shape), cloth.v.copy()
-    for _ in range(steps):
-        x1, _ = cloth.reference_step(x, v)
-        v, x = (x1 - x) / cloth.dt, x1
-        cloth.step_index += 1
+    x, v, _ = cloth_reference.advance(cloth, cloth.x + rng.normal(0, 1e-4, cloth.x.shape), cloth.v, steps)
     return cloth, x, v
 
 

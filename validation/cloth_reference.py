@@ -166,6 +166,19 @@ def step(cloth, x: np.ndarray, v: np.ndarray, dt: float, perturb=unperturbed):
     return x1, stats
 
 
+def advance(cloth, x, v, steps: int):
+    """``steps`` steps of the twin from (x, v), each ending as the device's does (v = (x1 - x) / dt, and the
+    cloth's ``step_index`` advanced, which its drive reads): (x, v, each step's stats)."""
+    x, v = np.asarray(x, np.float64), np.asarray(v, np.float64)
+    history = []
+    for _ in range(steps):
+        x1, stats = step(cloth, x, v, cloth.dt)
+        v, x = (x1 - x) / cloth.dt, x1
+        cloth.step_index += 1
+        history.append(stats)
+    return x, v, history
+
+
 def hanging_curtain_bottom_speed(tether_slack: float, steps: int = 30) -> float:
     """The largest speed of the bottom row of a 4 x 60 curtain hung at rest (no drive, no contact) after ``steps``
     steps of this twin, with the tethers allowing ``tether_slack`` of stretch along their path instead of
@@ -176,11 +189,7 @@ def hanging_curtain_bottom_speed(tether_slack: float, steps: int = 30) -> float:
     kept, TETHER_SLACK = TETHER_SLACK, float(tether_slack)
     try:
         tall = scenes.curtain(nx=4, ny=60, close_to=1.0, collisions=False)
-        x, v = tall.x.copy(), tall.v.copy()
-        for _ in range(steps):
-            x1, _ = step(tall, x, v, tall.dt)
-            v, x = (x1 - x) / tall.dt, x1
-            tall.step_index += 1
+        _, v, _ = advance(tall, tall.x, tall.v, steps)
         return float(np.linalg.norm(v[: tall.nx], axis=1).max())
     finally:
         TETHER_SLACK = kept
