@@ -4,7 +4,10 @@ The tiled sweep claims to write exactly what ``strain_limit_color`` (one launch 
 ``tether_limit``, write, with the contact round before applied first by ``apply_projection``: so the
 checks here are equality on random states that break every limit, over grids of awkward sizes that span
 several tiles and end inside one, with the simulator's small blocks and with the GPU's block shape, and the
-mutation: one ring of halo fewer than ``dependency_halo`` derives is caught.
+mutation: one ring of halo fewer than ``dependency_halo`` derives is caught.  Both sweeps are also held to
+the float64 twin within each particle's own rounding (``validation.cloth_reference.step_tolerance``), which
+is all a GPU, fusing multiply-adds differently in the two kernels, can be held to (a stretch limit 0.1% off
+fails it).
 """
 
 import numpy as np
@@ -70,13 +73,44 @@ def colour_by_colour(sheet, nx, ny, n_colours, move):
     return x.copy_to_host()
 
 
-def assert_same_sweep(got, want):
-    """Exactly equal in the simulator (the same float32 operations in the same order); on a GPU the compiler
-    fuses multiply-adds (fma.rn.f32) differently in the two kernels, a few ulp of a coordinate a sweep."""
+def float64_sweep(sheet, nx, ny, n_colours, move):
+    """(run, sheet as the twin's cloth): the float64 twin of ``colour_by_colour`` (the contact moves solved in
+    float64, then ``cloth_reference.strain_sweep``), as a run for ``cloth_reference.step_tolerance``."""
+    from types import SimpleNamespace
+
+    from kernels.response import LEAST_SQUARES_EPS
+    from validation import cloth_reference
+
+    like = SimpleNamespace(colours=spring_colours(nx, ny, L), stretch_limit=STRETCH, origin=np.zeros(3),
+                           _host={"inv_mass": sheet["inv_mass"].astype(np.float64)},
+                           anchor=sheet["anchor"], tether_length=sheet["tether"].astype(np.float64))
+    n6 = sheet["normal"].astype(np.float64)
+    a = n6[:, [0, 3, 4, 3, 1, 5, 4, 5, 2]].reshape(-1, 3, 3) + LEAST_SQUARES_EPS * np.eye(3)
+    touched = np.flatnonzero(n6[:, :3].sum(axis=1) > 0)
+
+    def run(perturb):
+        x = perturb(sheet["x"].astype(np.float64))
+        if move:
+            x[touched] += np.linalg.solve(a[touched], sheet["rhs"][touched].astype(np.float64)[..., None])[..., 0]
+            x = perturb(x, touched)
+        return cloth_reference.strain_sweep(like, x, structural_only=n_colours == N_STRUCTURAL_COLOURS,
+                                            perturb=perturb)
+    return run, like
+
+
+def assert_same_sweep(got, want, sheet, nx, ny, n_colours, move):
+    """Both sweeps within each particle's own rounding of the float64 twin (``cloth_reference.step_tolerance``),
+    and, in the simulator, equal to the last bit (the same float32 operations in the same order; on a GPU the
+    compiler fuses multiply-adds, fma.rn.f32, differently in the two kernels)."""
+    from validation import cloth_reference
+
+    run, like = float64_sweep(sheet, nx, ny, n_colours, move)
+    twin = run(cloth_reference.unperturbed)
+    tolerance = cloth_reference.step_tolerance(like, run)
+    cloth_reference.assert_matches_twin(want, twin, tolerance)
+    cloth_reference.assert_matches_twin(got, twin, tolerance)
     if IS_SIMULATOR:
         np.testing.assert_array_equal(got, want)
-    else:
-        np.testing.assert_allclose(got, want, atol=1e-5, rtol=0)
 
 
 def tiled(sheet, nx, ny, n_colours, move, halo=None, threads=None):
@@ -122,7 +156,7 @@ def test_the_tiled_sweep_writes_what_the_colour_launches_write(rng, n_colours, m
     want = colour_by_colour(sheet, nx, ny, n_colours, move)
     with concurrent_blocks(resident=4, seed=int(rng.integers(1 << 30))) if concurrent else contextlib.nullcontext():
         got, x_in, acc, clear = tiled(sheet, nx, ny, n_colours, move)
-    assert_same_sweep(got, want)
+    assert_same_sweep(got, want, sheet, nx, ny, n_colours, move)
     assert np.abs(want - sheet["x"]).max() > 0.05 * L  # the sweep did move particles
     np.testing.assert_array_equal(x_in, sheet["x"])  # read, never written
     if move:  # the moves are read, never cleared (blocks share halo particles) ...
@@ -141,7 +175,7 @@ def test_any_block_shape_sweeps_the_same(rng, threads):
     for n_colours, move in [(N_COLOURS, False), (N_STRUCTURAL_COLOURS, True)]:
         want = colour_by_colour(sheet, nx, ny, n_colours, move)
         got, _, _, clear = tiled(sheet, nx, ny, n_colours, move, threads=threads)
-        assert_same_sweep(got, want)
+        assert_same_sweep(got, want, sheet, nx, ny, n_colours, move)
         assert not any(c.any() for c in clear)
 
 
@@ -159,7 +193,7 @@ def test_a_grid_smaller_than_a_tile():
     nx, ny = 3, 2
     sheet = random_sheet(np.random.default_rng(5), nx, ny)
     want = colour_by_colour(sheet, nx, ny, N_COLOURS, True)
-    assert_same_sweep(tiled(sheet, nx, ny, N_COLOURS, True)[0], want)
+    assert_same_sweep(tiled(sheet, nx, ny, N_COLOURS, True)[0], want, sheet, nx, ny, N_COLOURS, True)
 
 
 def test_bad_launches_are_refused():
