@@ -145,10 +145,12 @@ lesson.cell("The cloth step against float64: a tolerance per particle",
 # Gauss-Seidel chains and contact rounds, and a rigorous bound through them multiplies every projection's
 # Lipschitz factor (up to about 4.5 in the max norm) until it says nothing.  So the tests compare the device's
 # step with its float64 twin (validation/cloth_reference.py) within a tolerance estimated per particle by Monte
-# Carlo arithmetic: the twin runs 16 more times with every stage's moved particles perturbed by a random
-# fraction of float32's unit roundoff, and a particle may be off by 8 times its largest deviation, plus an ulp.
+# Carlo arithmetic: the twin runs 64 more times with every stage's moved particles perturbed by a random
+# fraction of float32's unit roundoff, and a particle may be off by 8 times (its largest deviation plus one
+# unit roundoff of its coordinate).
 # Napkin math for what it must separate: a particle at 0.04 m from the origin rounds by u x 0.04 = 2.4e-9 m;
-# a 1% error in gravity moves a free particle by 0.01 g dt^2 = 2.5e-6 m at dt = 1/200 s.
+# a 1% error in gravity moves a freely falling particle by 0.01 g dt^2 = 2.5e-6 m at dt = 1/200 s, and one
+# that springs or contacts hold by less.
 from validation import cloth_reference, scenes  # noqa: E402
 
 drape = scenes.drape(nx=4, ny=10, dt=1 / 200)
@@ -197,12 +199,15 @@ check(not (wrong > FLAT).any(), "the flat tolerance accepted it")
 
 # %% [markdown]
 # Reading the plot: the tolerance climbs three decades from left to right.  On the left are the table's
-# pinned particles: the device and the mutant leave them exactly where they were, and they are drawn at the
-# bottom.  Next come the few falling particles out of contact, which only round: their tolerance is about
-# 1e-8 m, and the wrong gravity (crosses) lands above it, which is where the check rejects it.  On the right is
-# the layer in contact, where a grazing time of impact moves with the square root of a perturbation.  There
-# the tolerance is a thousand times larger and hides a 1% error in gravity.  The device's errors (dots) stay
-# under the line everywhere.  Everything sits below the dashed flat tolerance, which accepted the wrong step.
+# pinned particles (the lower layer of the folded sheet), which the device and the mutant leave exactly where
+# they were (drawn at the bottom).  Next come the fold's first free row, out of contact, which only rounds: its
+# tolerance is a few 1e-8 m.  Its springs to the pinned row hold it, so the wrong gravity moves it by about
+# 6e-8 m rather than a free fall's 2.5e-6 m, which still lands above the line: that is where the check rejects
+# it.  On the right are the rest of the fold and the falling layer, in contact or chained to it through the
+# strain limit, where a grazing time of impact moves with the square root of a perturbation.  There the tolerance is a thousand
+# times larger, and it hides a 1% error in gravity, part of which the contacts take up anyway.  The device's
+# errors (dots) stay under the line everywhere.  Everything sits below the dashed flat tolerance, which
+# accepted the wrong step.
 
 # %%
 lesson.cell("One more float32 trap: a literal",

@@ -45,16 +45,27 @@ def strain_tolerance(cloth, tolerance) -> float:
     return float(np.sqrt(3) * (tolerance[s[:, 0]] + tolerance[s[:, 1]]).max() / cloth.rest_length) + 2e-6
 
 
-def assert_same_device_step(a, b, cloth, x, v):
-    """Two device runs of one step from (x, v): equal to the last bit in the simulator (the same Python float32
-    operations in the same order); on a GPU, where atomics sum contacts in no fixed order and two kernels may fuse
-    multiply-adds differently, each within its own rounding of the twin, so within twice that of each other."""
+def device_step_tolerance(cloth):
+    """Taken before a step: on a GPU, where atomics sum contacts in no fixed order and two kernels may fuse
+    multiply-adds differently, two device runs of the step from the cloth's state may each be off the twin by its
+    own rounding, so off each other by twice that; None in the simulator, whose runs are equal to the last bit
+    (the same Python float32 operations in the same order)."""
     import kernels
 
     if kernels.IS_SIMULATOR:
+        return None
+    # 32 draws (half the time of the default's 64 in a GPU call): with the factor two on top, their worst
+    # estimate seen (2.4 of the error, figures/PERF_NOTES.md) leaves a margin of about seven
+    return 2 * cloth_reference.step_tolerance(cloth, twin_step(cloth, cloth.x, cloth.v), trials=32)
+
+
+def assert_same_device_step(a, b, tolerance):
+    """Two device runs of one step: bit-equal where ``tolerance`` is None (``device_step_tolerance``), else each
+    particle within its own."""
+    if tolerance is None:
         np.testing.assert_array_equal(a, b)
     else:
-        cloth_reference.assert_matches_twin(a, b, 2 * cloth_reference.step_tolerance(cloth, twin_step(cloth, x, v)))
+        cloth_reference.assert_matches_twin(a, b, tolerance)
 
 
 def below_table(cloth, x=None) -> int:
@@ -146,11 +157,11 @@ def test_a_step_that_overflows_its_capacity_is_redone(rng):
     tight.set_state(x=roomy.x, v=roomy.v)
     tight.capacity = 2
     tight.captured.invalidate()
-    x, v = roomy.x.copy(), roomy.v.copy()
+    tolerance = device_step_tolerance(roomy)
     _, a = roomy.step()
     _, b = tight.step()
     assert tight.capacity > 2 and roomy.history[-1]["candidates"] > 2
-    assert_same_device_step(b, a, roomy, x, v)
+    assert_same_device_step(b, a, tolerance)
     for key in ("pairs", "frozen", "end_overlaps"):
         assert tight.history[-1][key] == roomy.history[-1][key], key
     assert tight.history[-1]["max_strain"] == pytest.approx(roomy.history[-1]["max_strain"], abs=1e-6)
@@ -362,6 +373,28 @@ def test_the_step_tolerance_rejects_a_slightly_wrong_step(rng, monkeypatch, name
         cloth_reference.assert_matches_twin(moved, want, tolerance)
 
 
+def test_the_gpu_comparison_of_two_device_steps_can_fail(rng, monkeypatch):
+    """The GPU branch of ``device_step_tolerance``, which the simulator never takes: a tolerance per particle, which
+    passes a step moved by less than it and rejects one particle moved by twice its own."""
+    import kernels
+
+    cloth, x, v = twin_warmed("drape", SMALL["drape"], 12, rng)
+    cloth.set_state(x=x, v=v)
+    monkeypatch.setattr(kernels, "IS_SIMULATOR", False)
+    tolerance = device_step_tolerance(cloth)
+    monkeypatch.undo()
+    assert tolerance.shape == (cloth.n,) and np.all(np.isfinite(tolerance) & (tolerance > 0))
+    a, _ = cloth.reference_step(cloth.x, cloth.v)
+    assert_same_device_step(a, a + 0.4 * tolerance[:, None] * rng.choice([-1, 1], a.shape), tolerance)
+    k = int(rng.integers(cloth.n))
+    b = a.copy()
+    b[k, 2] += 2 * tolerance[k]
+    with pytest.raises(AssertionError, match=f"#{k} off by"):
+        assert_same_device_step(a, b, tolerance)
+    with pytest.raises(AssertionError):
+        assert_same_device_step(a, b, None)
+
+
 WIDE_DRAPE = dict(nx=18, ny=20, fold_radius=0.6, dt=1 / 200)  # two tiles each way, tile edges in the falling layer
 
 
@@ -389,10 +422,10 @@ def test_the_tiled_step_takes_the_colour_by_colour_step(size, limit_iterations, 
     # with atomics in no fixed order, so there each step starts both cloths from the same state (a last-bit
     # difference must not compound over steps into a flaky failure)
     for _ in range(8):
-        x, v = colours.x.copy(), colours.v.copy()
+        tolerance = device_step_tolerance(colours)
         _, a = tiled.step()
         _, b = colours.step()
-        assert_same_device_step(a, b, colours, x, v)
+        assert_same_device_step(a, b, tolerance)
         if not kernels.IS_SIMULATOR:
             colours.set_state(x=tiled.x, v=tiled.v)
     assert sum(s["pairs"] for s in tiled.history[-4:]) > 0  # the compared steps had contacts

@@ -75,11 +75,13 @@ def test_duplicate_positions(rng):
 
 def test_large_coordinates(rng):
     x0, x1 = random_motion(rng, 97, box=sparse_box(97), step=0.05)
+    # on a grid of 2^-20: adding 100, the median and the centring are then exact in float64, so the two clouds
+    # reach the device as the same float32 numbers (off the grid, 0.2% of seeds round one coordinate apart)
+    x0, x1 = np.round(x0 * 2**20) / 2**20, np.round(x1 * 2**20) / 2**20
     near = run_all(x0, x1, 0.05)
     far = run_all(x0 + 100.0, x1 + 100.0, 0.05)
     np.testing.assert_array_equal(near.pairs, far.pairs)
-    # centred, the far cloud is the near one: the same float32 inputs (bar a float64 rounding that moves a
-    # coordinate across a float32 boundary, about 2^-22 likely each), so the same times to the last bit
+    # centred, the far cloud is the near one: the same float32 inputs, so the same times to the last bit
     for a, b in ((x0, x0 + 100.0), (x1, x1 + 100.0)):
         np.testing.assert_array_equal((a - near.origin).astype(np.float32), (b - far.origin).astype(np.float32))
     np.testing.assert_array_equal(near.toi, far.toi)

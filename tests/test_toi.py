@@ -5,7 +5,7 @@ import pytest
 from numba import cuda
 
 from kernels import reference as ref
-from kernels.precision import relative_toi_rounding
+from kernels.precision import TOI_SLACK, relative_toi_rounding
 from kernels.toi import toi_kernel
 from validation.checks import toi_outside_window
 
@@ -43,6 +43,7 @@ def test_closed_forms(d0, dv, r, expected):
     got = device_toi(d0, dv, r)[0]
     assert np.isinf(got) == np.isinf(expected)
     assert not len(outside_window(got, d0, dv, r))  # within its own rounding of the first contact
+    assert not len(outside_window(expected, d0, dv, r))  # (and the table's answer is one)
 
 
 def test_far_start_is_stable():
@@ -69,8 +70,10 @@ def test_random_against_reference(rng):
 
 
 def test_the_time_window_rejects_wrong_times(rng):
-    """The per-pair window the device's times are held to rejects a time 1e-3 late, the exit root, a clear hit
-    reported as a miss and a clear miss reported as a hit, a time before the step and a NaN."""
+    """The per-pair window the device's times are held to rejects a time 1e-3 late or early, the exit root, a
+    mid-step contact reported at t = 0, the first contacts of a contact distance four times its rounding off
+    either way (a window four times too wide would pass them), a clear hit reported as a miss and a clear miss
+    as a hit, a time before the step and a NaN."""
     n = 301
     d0 = rng.normal(0, 1, (n, 3))
     dv = rng.normal(0, 2, (n, 3))
@@ -83,7 +86,16 @@ def test_the_time_window_rejects_wrong_times(rng):
     a, c, b = np.sum(dv * dv, 1), np.sum(d0 * d0, 1) - r * r, np.sum(d0 * dv, 1)
     exit_root = (-b + np.sqrt(np.maximum(b * b - a * c, 0))) / a
     k = mid[np.argmax(exit_root[mid] - want[mid])]
-    for name, t, row in (("late", want[mid] + 1e-3, mid), ("exit root", exit_root[[k]], [k]),
+    dr = relative_toi_rounding(d0, dv, np.full(n, r))
+    wide = {}
+    for sign in (-1, 1):  # first contacts at r -+ 4 dr, where they are clearly apart from the true one
+        t = ref.swept_sphere_toi(d0, d0 + dv, np.zeros(3), np.zeros(3), (r + 4 * sign * dr) / 2)
+        rows = mid[np.isfinite(t[mid]) & (np.abs(t[mid] - want[mid]) > 4 * TOI_SLACK)]
+        assert len(rows) > 10
+        wide[sign] = (t[rows], rows)
+    for name, t, row in (("late", want[mid] + 1e-3, mid), ("early", want[mid] - 1e-3, mid),
+                         ("at the start", np.zeros(len(mid)), mid), ("exit root", exit_root[[k]], [k]),
+                         ("4 dr late", *wide[-1]), ("4 dr early", *wide[1]),
                          ("miss for a hit", np.full(len(mid), np.inf), mid), ("before the step", -want[mid], mid),
                          ("NaN", np.full(len(mid), np.nan), mid)):
         assert len(outside_window(t, d0[row], dv[row], r)) == len(row), name

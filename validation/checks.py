@@ -110,21 +110,28 @@ def spheres_touch_by(d0, dv, r, tau) -> np.ndarray:
     return answer
 
 
+def _late_and_early(t, d0, dv, inner, outer):
+    """Masks (late, early) of times of impact t in [0, 1]: late where spheres of contact distance ``inner`` had
+    already touched before t - TOI_SLACK, early where even spheres of ``outer`` have not touched by t + TOI_SLACK.
+    A later root, such as the exit time, is late."""
+    slack = precision.TOI_SLACK
+    late = (t - slack > 0) & spheres_touch_by(d0, dv, inner, t - slack)
+    early = ~spheres_touch_by(d0, dv, outer, np.minimum(t + slack, 1.0))
+    return late, early
+
+
 def toi_outside_window(toi, d0, dv, r, dr) -> np.ndarray:
     """Rows whose time of impact ``toi`` (inf for a miss) is not a first contact within rounding of contact
-    distance r: late (spheres of contact distance r - dr had already touched before toi, beyond ``TOI_SLACK``),
-    early (even spheres of r + dr have not touched by it), or a miss where the r - dr spheres touch in the step.
-    ``dr`` is each row's own rounding (``kernels.precision.relative_toi_rounding``); a later root, such as the
-    exit time, is late."""
-    toi, r, dr = np.asarray(toi, np.float64), np.broadcast_to(r, toi.shape), np.asarray(dr, np.float64)
+    distance r: late or early against contact distances r - dr and r + dr (``_late_and_early``), or a miss
+    where the r - dr spheres touch in the step, or not a time in [0, 1] at all.  ``dr`` is each row's own
+    rounding (``kernels.precision.relative_toi_rounding``)."""
+    toi, dr = np.asarray(toi, np.float64), np.asarray(dr, np.float64)
+    r = np.broadcast_to(np.asarray(r, np.float64), toi.shape)
     hit = np.isfinite(toi)
-    slack = precision.TOI_SLACK
-    t = np.where(hit, toi, 1.0)
     inner = np.maximum(r - dr, 0.0)
-    late = hit & (t - slack > 0) & spheres_touch_by(d0, dv, inner, t - slack)
-    early = hit & ~spheres_touch_by(d0, dv, r + dr, np.minimum(t + slack, 1.0))
-    missed = ~hit & spheres_touch_by(d0, dv, inner, np.ones(len(t)))
-    return np.flatnonzero(late | early | missed | ~((toi >= 0) & ((toi <= 1) | ~hit)))
+    late, early = _late_and_early(np.where(hit, toi, 1.0), d0, dv, inner, r + dr)
+    missed = ~hit & spheres_touch_by(d0, dv, inner, np.ones(len(toi)))
+    return np.flatnonzero((hit & (late | early)) | missed | ~((toi >= 0) & ((toi <= 1) | ~hit)))
 
 
 def _relative(x0, x1, i, j):
@@ -178,12 +185,9 @@ def compare_with_reference(result, x0, x1, radius, exclude=None) -> Comparison:
         d0, dv = _relative(x0, x1, i, j)
         t = np.asarray(result.toi, np.float64)
         contact = ref.contact_distance(radius, i, j)
-        # late: float64's spheres already touched before t - slack
-        late = result.pairs[spheres_touch_by(d0, dv, contact, t - precision.TOI_SLACK)
-                            & (t - precision.TOI_SLACK > 0)]
-        # early: even the inflated spheres have not touched by t + slack
-        inflated = contact + precision.contact_bound(mag[i], mag[j])
-        early = result.pairs[~spheres_touch_by(d0, dv, inflated, np.minimum(t + precision.TOI_SLACK, 1.0))]
+        # late against float64's spheres, early against the spheres inflated by the pair's contact bound
+        is_late, is_early = _late_and_early(t, d0, dv, contact, contact + precision.contact_bound(mag[i], mag[j]))
+        late, early = result.pairs[is_late], result.pairs[is_early]
         common, ir, ip = np.intersect1d(kp, kpr, return_indices=True)
         if len(common):
             max_err = float(np.max(np.abs(t[ir] - toi[ip])))

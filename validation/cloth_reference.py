@@ -15,9 +15,10 @@ factor multiplies) until it says nothing, and one flat number for the scene eith
 accepts a wrong step elsewhere (2e-5 accepts a 10% error in gravity on a small curtain, whose rounding is a
 few 1e-9). So each particle's tolerance is estimated by Monte Carlo arithmetic: the twin runs again with every
 stage's result moved, on the particles the stage moved, by a random fraction of float32's unit roundoff of
-their coordinates (``float32_rounding``), and the particle's tolerance is ``ROUNDING_SAFETY`` times its
-largest deviation over ``SPREAD_TRIALS`` draws, plus an ulp. It is an estimate, not a proof; the measured
-ratio it rests on and what it rejects are in ``figures/PERF_NOTES.md`` and the checker's own tests.
+their coordinates (``float32_rounding``), and the particle's tolerance is ``ROUNDING_SAFETY`` times (its
+largest deviation over ``SPREAD_TRIALS`` draws plus one unit roundoff of its coordinate). It is an estimate,
+not a proof; the measured ratio it rests on and what it rejects are in ``figures/PERF_NOTES.md`` and the
+checker's own tests.
 """
 
 from __future__ import annotations
@@ -195,10 +196,13 @@ def hanging_curtain_bottom_speed(tether_slack: float, steps: int = 30) -> float:
         TETHER_SLACK = kept
 
 
-U32 = 2.0 ** -24  # float32's unit roundoff
-SPREAD_TRIALS = 16
-# how many times its rounding spread a particle may be off: the device's error, in units of the spread of 16 draws,
-# is measured in figures/PERF_NOTES.md ("How close the device step is"), and this leaves a few times its worst
+U32 = 2.0 ** -24  # float32's unit roundoff (half an ulp of 1)
+# draws of the rounding model per tolerance: the spread is the largest of them, and a particle's draws are
+# heavy-tailed (a grazing contact's root moves with the square root of a perturbation), so too few draws can
+# all land low; with 16 one state in a thousand failed at ROUNDING_SAFETY (figures/PERF_NOTES.md)
+SPREAD_TRIALS = 64
+# how many times its own estimate a particle may be off: the device's error in units of the estimate is
+# measured in figures/PERF_NOTES.md ("How close the device step is"), and this leaves several times its worst
 ROUNDING_SAFETY = 8.0
 
 
@@ -213,14 +217,15 @@ def float32_rounding(cloth, rng):
     return perturb
 
 
-def rounding_spread(cloth, run, trials: int = SPREAD_TRIALS, seed: int = 0) -> np.ndarray:
-    """Per particle, the largest distance (max norm) between ``run(unperturbed)`` and ``run(perturb)`` over
-    ``trials`` draws of ``float32_rounding``, where ``run(perturb)`` is a float64 computation of this module
-    (a step, a sweep) that applies ``perturb`` after each of its stages: a Monte Carlo arithmetic estimate
-    (Parker 1997, with a stage rather than each operation as the unit that rounds) of how far float32
-    rounding can move each particle through that computation.  It is large where the computation amplifies
-    rounding (a Gauss-Seidel chain at its limits, a grazing contact) and about one ulp where it does not."""
-    want = run(unperturbed)
+def rounding_spread(cloth, run, trials: int = SPREAD_TRIALS, seed: int = 0, want=None) -> np.ndarray:
+    """Per particle, the largest distance (max norm) between ``run(unperturbed)`` (or ``want``, if given) and
+    ``run(perturb)`` over ``trials`` draws of ``float32_rounding``, where ``run(perturb)`` is a float64
+    computation of this module (a step, a sweep) that applies ``perturb`` after each of its stages: a Monte
+    Carlo arithmetic estimate (Parker 1997, with a stage rather than each operation as the unit that rounds)
+    of how far float32 rounding can move each particle through that computation.  It is large where the
+    computation amplifies rounding (a Gauss-Seidel chain at its limits, a grazing contact) and about a unit
+    roundoff of the coordinate where it does not."""
+    want = run(unperturbed) if want is None else want
     rng = np.random.default_rng(seed)
     spread = np.zeros(len(want))
     for _ in range(trials):
@@ -232,11 +237,11 @@ def step_tolerance(cloth, run, trials: int = SPREAD_TRIALS, seed: int = 0) -> np
     """Per particle, how far a float32 device computation may end from the float64 ``run(unperturbed)``:
     ``ROUNDING_SAFETY`` times (the particle's ``rounding_spread`` plus one unit roundoff of its centred end
     position, the last rounding every computed coordinate gets).  Each particle's own number: a particle that
-    only fell gets about an ulp, one in a grazing contact what its contact amplifies, and the tolerance does
-    not grow with the scene."""
+    only fell gets a few unit roundoffs, one in a grazing contact what its contact amplifies, and the
+    tolerance does not grow with the scene."""
     want = run(unperturbed)
-    ulp = U32 * np.abs(want - cloth.origin).max(axis=1)
-    return ROUNDING_SAFETY * (rounding_spread(cloth, run, trials, seed) + ulp)
+    roundoff = U32 * np.abs(want - cloth.origin).max(axis=1)
+    return ROUNDING_SAFETY * (rounding_spread(cloth, run, trials, seed, want) + roundoff)
 
 
 def mismatches(got: np.ndarray, want: np.ndarray, tolerance: np.ndarray) -> np.ndarray:

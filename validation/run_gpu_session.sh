@@ -34,12 +34,12 @@ timeout ${T_CLOTH_COLOURS:-40} python3 -m validation.run_curtain --nx 160 --ny 1
   --out /tmp/runs/c24c 2>&1 | grep -v "it/s\]" | grep -E "step_ms|max_strain|frozen|graph|eager|wrote|Error|error" | tail -14
 cp /tmp/runs/c24c/*.json "$out/" 2>/dev/null
 # the tiled sweep against the colour launches with real concurrency (256 threads a block, blocks in parallel)
-# (on a GPU each compared step also runs the float64 twin 17 times for its tolerance: about 0.4 s a step)
-timeout ${T_TILED_TESTS:-60} python3 -m pytest -q -p no:cacheprovider -rfs --tb=short -W ignore tests/test_cloth_tiled.py \
+# (on a GPU each compared step also runs the float64 twin 33 times for its tolerance: 0.5 to 1 s a step)
+timeout ${T_TILED_TESTS:-75} python3 -m pytest -q -p no:cacheprovider -rfs --tb=short -W ignore tests/test_cloth_tiled.py \
   tests/test_cloth.py -k "tiled" 2>&1 | tail -6
 timeout ${T_PROFILE:-60} python3 -m validation.profile_frame --sizes 24000,1000000 --out "$out" 2>&1 | tail -45
 # BENCH_ARGS replaces the benchmark's selection (a shorter call when device time is short)
-timeout ${T_BENCH:-165} python3 -m validation.bench ${BENCH_ARGS:---sizes 24000,1000000 --repeats 10 --budget-s 10 \
+timeout ${T_BENCH:-150} python3 -m validation.bench ${BENCH_ARGS:---sizes 24000,1000000 --repeats 10 --budget-s 10 \
   --scenes folded,curtain --methods spatial-hash,spatial-hash-layers,balanced-tiled,hierarchy \
   --graphs spatial-hash,spatial-hash-layers,balanced-direct \
   --peers warp,warp+graph,warp-bvh,warp-bvh+graph,cupy,ipctk --sweeps versions} --out /tmp/runs/bench 2>&1 \
