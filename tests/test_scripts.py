@@ -73,6 +73,8 @@ REFUSED = [
     ("fast_particle", ["--out", "{file}"], "--out"),
     ("profile_frame", ["--frames", "0"], "--frames"), ("profile_frame", ["--method", "bogus"], "--method"),
     ("profile_frame", ["--out", "{file}"], "--out"),
+    ("ingest_gpu_session", ["no/such/folder"], "not a folder"), ("ingest_gpu_session", ["{file}"], "not a folder"),
+    ("ingest_gpu_session", ["."], "none of a GPU session's files"),
     ("ptx_inner_loop", ["--bogus"], "unrecognized"),
     ("ptx_inner_loop", [], "NUMBA_ENABLE_CUDASIM=0"),  # the simulator is on here: said in one line, no traceback
 ]

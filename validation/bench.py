@@ -421,12 +421,7 @@ def main(argv=None):
     args = ap.parse_args(argv)
     cli.check_output_folder(ap, args.out)
     if args.merge:
-        other = json.loads(args.merge.read_text())
-        for run in other["runs"]:
-            recs = [r for r in other["records"] if r["device"] == run["device"] and r.get("scene") in run["scenes"]]
-            path = write(args.out, run, recs, sim=False)
-            print(f"merged {len(recs)} records of {run['device']} ({', '.join(run['scenes'])}, {run['date']}) "
-                  f"into {path}")
+        print("\n".join(merge(json.loads(args.merge.read_text()), args.out)))
         return
     sim = kernels.IS_SIMULATOR
     print(kernels.backend_description())
@@ -569,6 +564,18 @@ def write(out: Path, run: dict, records: list, sim: bool, with_plot: bool = True
     if with_plot:
         plot(data, out, run["device"], sim)
     return path
+
+
+def merge(other: dict, out: Path) -> list[str]:
+    """Write every run of ``other`` (a device call's bench.json) with its records into ``out``'s (``write``);
+    returns a line per run."""
+    lines = []
+    for run in other["runs"]:
+        recs = [r for r in other["records"] if r["device"] == run["device"] and r.get("scene") in run["scenes"]]
+        path = write(out, run, recs, sim=False)
+        lines.append(f"merged {len(recs)} records of {run['device']} ({', '.join(run['scenes'])}, {run['date']}) "
+                     f"into {path}")
+    return lines
 
 
 def _who(r: dict) -> str:

@@ -8,6 +8,8 @@
 #   to 525 s.
 # Usage: bash validation/run_gpu_session.sh OUTDIR   with the wheels (warp-lang, ipctk, hypothesis,
 # sortedcontainers, tqdm, meshio) in the carried folder WHEELS (default .carry/wb).
+# Back on the CPU: python -m validation.ingest_gpu_session OUTDIR --out figures  puts the files in place and
+# prints each target of issues 14 and 15 beside what the call measured.
 set -o pipefail
 out=${1:?output folder}
 export PYTHONUNBUFFERED=1 NUMBA_ENABLE_CUDASIM=0

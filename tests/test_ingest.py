@@ -1,0 +1,85 @@
+"""validation.ingest_gpu_session: a GPU session's files land where the report reads them, once, and its
+numbers are printed beside the issues' targets (met, missed, or not measured)."""
+
+import io
+import json
+import tarfile
+from pathlib import Path
+
+import pytest
+
+from validation import ingest_gpu_session as ingest
+
+FIGURES = Path(__file__).resolve().parents[1] / "figures"
+DEVICE = "NVIDIA H100 80GB HBM3"
+
+
+def fake_session(folder: Path) -> None:
+    """What run_gpu_session.sh returns, built from the stored H100 records with chosen step times."""
+    base = json.loads((FIGURES / "curtain_24000_NVIDIA_H100_80GB_HBM3.json").read_text())
+    for n, sweep, steps, ms in ((24000, "tiled", 300, 0.8), (24000, "colours", 60, 2.0), (1000000, "tiled", 300, 25.0)):
+        rec = dict(base, n=n, sweep=sweep, steps=steps, step_ms_median=ms, max_strain=0.09)
+        (folder / f"curtain_{n}_NVIDIA_H100_80GB_HBM3_{sweep}.json").write_text(json.dumps(rec))
+    bench = json.loads((FIGURES / "bench.json").read_text())
+    runs = [r for r in bench["runs"] if r["device"] == DEVICE]
+    recs = [r for r in bench["records"] if r["device"] == DEVICE]
+    graph = next(r for r in recs if r.get("method") == "spatial-hash+graph")
+    recs.append(dict(graph, scene="curtain", n=24000, device_ms=0.08, replay_ms=0.06))  # one met, one missed
+    (folder / "bench.json").write_text(json.dumps({"runs": runs, "records": recs}))
+    (folder / "profile_NVIDIA_H100_80GB_HBM3.json").write_text(
+        (FIGURES / "profile_NVIDIA_H100_80GB_HBM3.json").read_text())
+    (folder / "session_log.txt").write_text("NVIDIA H100 80GB HBM3, 1980 MHz\n")
+    with tarfile.open(folder / "pictures.tar", "w") as tar:
+        for name in ("./curtain_24000_steps.png", "../outside.png", "sub/../../deep.png"):
+            data = b"\x89PNG fake"
+            info = tarfile.TarInfo(name)
+            info.size = len(data)
+            tar.addfile(info, io.BytesIO(data))
+        link = tarfile.TarInfo("link.png")
+        link.type, link.linkname = tarfile.SYMTYPE, "/etc/passwd"
+        tar.addfile(link)
+
+
+def test_a_session_is_ingested_once_and_read_against_the_targets(tmp_path):
+    session, out = tmp_path / "session", tmp_path / "figures"
+    session.mkdir()
+    out.mkdir()
+    fake_session(session)
+    lines = ingest.ingest(session, out)
+    text = "\n".join(lines)
+    assert (out / "curtain_24000_NVIDIA_H100_80GB_HBM3_tiled.json").exists()
+    assert (out / "bench.json").exists() and (out / "gpu_session_NVIDIA_H100_80GB_HBM3_2026-12-14.txt").exists()
+    # the archive writes plain files by their base names only: nothing above out, no link
+    assert sorted(p.name for p in out.glob("*.png") if not p.name.startswith("bench")) == [
+        "curtain_24000_steps.png", "deep.png", "outside.png"]
+    assert not (tmp_path / "outside.png").exists() and not (out / "link.png").exists()
+    assert "24K curtain step, ms (median over the timed steps): 0.8 (met; target <= 1)" in text
+    assert "1M curtain step, ms (median): 25 (missed; target <= 20)" in text
+    assert "colour launches against the tiled sweep: 2.000 / 0.800 ms = 2.50x" in text
+    assert "24K curtain frame, DetectGraph.run() wall ms: 0.08 (met; target <= 0.1)" in text
+    assert "24K curtain frame, GPU ms (replayed back to back): 0.06 (missed; target <= 0.05)" in text
+    assert "1M folded frame ms: not measured" in text  # the stored H100 runs timed no 1M graph
+    assert "faster" in text or "slower" in text  # against Warp's graph, size by size
+    profile = json.loads((out / "profile_NVIDIA_H100_80GB_HBM3.json").read_text())
+    bench = json.loads((out / "bench.json").read_text())
+    again = "\n".join(ingest.ingest(session, out))  # a second time: nothing doubles
+    assert json.loads((out / "profile_NVIDIA_H100_80GB_HBM3.json").read_text()) == profile
+    assert len(json.loads((out / "bench.json").read_text())["records"]) == len(bench["records"])
+    assert "added 0 of" in again
+
+
+def test_a_missed_guarantee_and_an_empty_folder(tmp_path):
+    session = tmp_path / "s"
+    session.mkdir()
+    with pytest.raises(ValueError, match="none of a GPU session's files"):
+        ingest.ingest(session, tmp_path)
+    with pytest.raises(SystemExit) as stop:
+        ingest.main([str(session), "--out", str(tmp_path / "o")])
+    assert stop.value.code == 2
+    base = json.loads((FIGURES / "curtain_24000_NVIDIA_H100_80GB_HBM3.json").read_text())
+    over = dict(base, sweep="tiled", step_ms_median=0.5, max_strain=0.16, steps=300)
+    lines = ingest.targets([over], None)
+    assert any("24K curtain step guarantees" in line and line.endswith("missed; one graph a step: True") for line in lines)
+    assert "issue 14: no bench.json in this session: nothing of the frame measured" in lines
+    assert ingest._verdict(1.0, 1.0) == "1 (met; target <= 1)" and "missed" in ingest._verdict(1.001, 1.0)
+    assert "missed" in ingest._verdict(0.49, 0.5, "min") and ingest._verdict(None, 1.0) == "not measured"

@@ -1,0 +1,193 @@
+"""Bring one GPU session's files into the figures folder, and print its numbers beside the issues' targets.
+
+    python -m validation.ingest_gpu_session DIR [--out figures]
+
+``DIR`` holds what one call of ``validation/run_gpu_session.sh`` returned (the device tool returns at most 8
+files): the curtain runs' records (``<scene>_<n>_<device>_<sweep>.json``), ``bench.json``,
+``profile_<device>.json``, ``session_log.txt`` and ``pictures.tar``.  Each goes where the report and the notes
+read it:
+
+* the pictures are unpacked (only plain files, by their base names);
+* the curtain records are copied;
+* the benchmark's runs are merged into the ``bench.json`` under ``--out`` (``validation.bench.merge``, which
+  ``python -m validation.bench --merge`` runs, the picture redrawn);
+* the profile's records are added to ``profile_<device>.json`` under ``--out``, once each (running this twice
+  on the same folder changes nothing);
+* the log is kept as ``gpu_session_<device>_<date>.txt``.
+
+Then it prints each target of issues 14 and 15 with what the session measured, or ``not measured``, so a
+closing note can quote them.  ``--out`` defaults to ``out/ingest`` (ignored by git): the committed figures
+are rewritten only on purpose, with ``--out figures``.  A folder that holds none of these files is refused.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import re
+import shutil
+import tarfile
+from pathlib import Path
+
+from validation import cli
+
+CURTAIN_NAME = re.compile(r"^[a-z-]+_\d+_[A-Za-z0-9_]+_(tiled|colours)\.json$")
+
+# issue 15's step targets: (what, n, the record's key, the most it may be)
+STEP_TARGETS = (("24K curtain step, ms (median over the timed steps)", 24000, "step_ms_median", 1.0),
+                ("1M curtain step, ms (median)", 1000000, "step_ms_median", 20.0))
+
+
+def slug(device: str) -> str:
+    return re.sub(r"[^A-Za-z0-9]+", "_", device).strip("_")
+
+
+def curtain_records(folder: Path) -> list[tuple[Path, dict]]:
+    return [(p, json.loads(p.read_text())) for p in sorted(folder.glob("*.json")) if CURTAIN_NAME.match(p.name)]
+
+
+def unpack_pictures(tar_path: Path, out: Path) -> list[str]:
+    """Plain files of the archive, written under ``out`` by their base names (an archive cannot write elsewhere)."""
+    names = []
+    with tarfile.open(tar_path) as tar:
+        for member in tar.getmembers():
+            if not member.isfile():
+                continue
+            name = Path(member.name).name
+            if not re.fullmatch(r"[A-Za-z0-9_.-]+", name):
+                continue
+            with tar.extractfile(member) as src, open(out / name, "wb") as dst:
+                shutil.copyfileobj(src, dst)
+            names.append(name)
+    return names
+
+
+def add_profile(records: list, out: Path) -> tuple[Path, int]:
+    """Append the records not already in ``out/profile_<device>.json``; returns (path, records added)."""
+    path = out / f"profile_{slug(records[0]['device'])}.json"
+    old = json.loads(path.read_text()) if path.exists() else []
+    key = lambda r: (r["device"], r["date"], r["method"], r["n"])  # noqa: E731
+    seen = {key(r) for r in old}
+    new = [r for r in records if key(r) not in seen]
+    path.write_text(json.dumps(old + new, indent=1))
+    return path, len(new)
+
+
+def _verdict(value, bound, sense="max") -> str:
+    if value is None:
+        return "not measured"
+    met = value <= bound if sense == "max" else value >= bound
+    return f"{value:.4g} ({'met' if met else 'missed'}; target {'<=' if sense == 'max' else '>='} {bound:g})"
+
+
+def targets(curtains: list[dict], bench: dict | None) -> list[str]:
+    """One line per target of issues 15 (the cloth step) and 14 (the detection frame)."""
+    lines = []
+    gpu = [c for c in curtains if not c.get("simulator")]
+    for what, n, key, bound in STEP_TARGETS:
+        runs = [c for c in gpu if c["n"] == n and c.get("sweep") == "tiled" and c["steps"] >= 300]
+        lines.append(f"issue 15: {what}: " + _verdict(runs[-1][key] if runs else None, bound))
+        for c in runs[-1:]:
+            ok = (c["max_strain"] <= c["stretch_limit"] and c["frozen_after_step_10"] == 0
+                  and c["end_overlaps_total"] == 0)
+            lines.append(f"issue 15: {what.split(',')[0]} guarantees over {c['steps']} steps: max strain "
+                         f"{c['max_strain']:.4g} (limit {c['stretch_limit']:g}), frozen after step 10 "
+                         f"{c['frozen_after_step_10']}, end overlaps {c['end_overlaps_total']}: "
+                         + ("met" if ok else "missed") + f"; one graph a step: {c.get('uses_graph')}")
+    tiled = [c for c in gpu if c["n"] == 24000 and c.get("sweep") == "tiled"]
+    colours = [c for c in gpu if c["n"] == 24000 and c.get("sweep") == "colours"]
+    if tiled and colours:
+        lines.append(f"issue 15: 24K step, colour launches against the tiled sweep: "
+                     f"{colours[-1]['step_ms_median']:.3f} / {tiled[-1]['step_ms_median']:.3f} ms = "
+                     f"{colours[-1]['step_ms_median'] / tiled[-1]['step_ms_median']:.2f}x")
+    if bench is None:
+        lines.append("issue 14: no bench.json in this session: nothing of the frame measured")
+        return lines
+    recs = bench["records"]
+    name = lambda r: r.get("method") or r.get("peer")  # noqa: E731
+
+    def latest(who, scene, lo, hi):
+        found = [r for r in recs if name(r) == who and r["scene"] == scene and lo <= r["n"] <= hi]
+        return found[-1] if found else None
+
+    h24 = latest("spatial-hash+graph", "curtain", 20000, 30000)
+    lines.append("issue 14: 24K curtain frame, DetectGraph.run() wall ms: "
+                 + _verdict(h24["device_ms"] if h24 else None, 0.10))
+    lines.append("issue 14: 24K curtain frame, GPU ms (replayed back to back): "
+                 + _verdict(h24.get("replay_ms") if h24 else None, 0.05))
+    for scene in ("folded", "curtain"):
+        r = latest("spatial-hash+graph", scene, 900_000, 1_100_000)
+        lines.append(f"issue 14: 1M {scene} frame ms: " + _verdict(r["device_ms"] if r else None, 1.5))
+    for scene in ("folded", "curtain"):
+        for n in sorted({r["n"] for r in recs if r["scene"] == scene and name(r) == "warp+graph"}):
+            ours, warp = latest("spatial-hash+graph", scene, n, n), latest("warp+graph", scene, n, n)
+            if ours and warp and warp.get("device_ms"):
+                lines.append(f"issue 14: {scene} n = {n}: ours {ours['device_ms']:.3f} ms against Warp's graph "
+                             f"{warp['device_ms']:.3f} ms: {'faster' if ours['device_ms'] < warp['device_ms'] else 'slower'}")
+    versions = [v for run in bench["runs"] for v in run.get("count_versions", []) if "error" not in v]
+    for n, bound in ((96000, 0.5), (384000, 0.7)):
+        near = [v for v in versions if 0.9 * n <= v["n"] <= 1.1 * n]
+        best = max(near, key=lambda v: v["roofline_fraction"]) if near else None
+        lines.append(f"issue 14: count pass at {n // 1000}K, fraction of the roofline"
+                     + (f" (best version {best['version']})" if best else "") + ": "
+                     + _verdict(best["roofline_fraction"] if best else None, bound, "min"))
+    return lines
+
+
+def session_files(folder: Path) -> list[Path]:
+    """The files of ``folder`` that this module takes."""
+    named = [folder / n for n in ("bench.json", "pictures.tar", "session_log.txt")]
+    return ([p for p, _ in curtain_records(folder)] + [p for p in named if p.is_file()]
+            + sorted(folder.glob("profile_*.json")))
+
+
+def ingest(folder: Path, out: Path) -> list[str]:
+    """Copy, merge and unpack ``folder`` into ``out`` (see the module docstring); returns what it did, line by line."""
+    if not session_files(folder):
+        raise ValueError(f"{folder} holds none of a GPU session's files (curtain records, bench.json, "
+                         "profile_*.json, pictures.tar, session_log.txt)")
+    done = []
+    curtains = curtain_records(folder)
+    for path, _ in curtains:
+        shutil.copyfile(path, out / path.name)
+        done.append(f"copied {path.name}")
+    bench = None
+    if (folder / "bench.json").exists():
+        from validation.bench import merge
+
+        bench = json.loads((folder / "bench.json").read_text())
+        done += merge(bench, out)
+    for path in sorted(folder.glob("profile_*.json")):
+        records = json.loads(path.read_text())
+        if records:
+            target, added = add_profile(records, out)
+            done.append(f"added {added} of {len(records)} profile records to {target}")
+    if (folder / "pictures.tar").exists():
+        names = unpack_pictures(folder / "pictures.tar", out)
+        done.append(f"unpacked {len(names)} pictures: {', '.join(names)}")
+    log = folder / "session_log.txt"
+    if log.exists():
+        device = curtains[0][1]["device"] if curtains else (bench["runs"][0]["device"] if bench else "device")
+        date = curtains[0][1]["date"][:10] if curtains else (bench["runs"][0]["date"] if bench else "undated")
+        kept = out / f"gpu_session_{slug(device)}_{date}.txt"
+        shutil.copyfile(log, kept)
+        done.append(f"kept the log as {kept.name}")
+    return done + ["", "targets:"] + targets([c for _, c in curtains], bench)
+
+
+def main(argv=None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("folder", type=Path, help="the files one call of validation/run_gpu_session.sh returned")
+    ap.add_argument("--out", type=Path, default=Path("out") / "ingest",
+                    help="where they go (default out/ingest, ignored by git; --out figures on purpose)")
+    args = ap.parse_args(argv)
+    if not args.folder.is_dir():
+        ap.error(f"argument folder: {args.folder} is not a folder")
+    if not session_files(args.folder):
+        ap.error(f"argument folder: {args.folder} holds none of a GPU session's files")
+    cli.check_output_folder(ap, args.out)
+    print("\n".join(ingest(args.folder, args.out)))
+
+
+if __name__ == "__main__":
+    main()
