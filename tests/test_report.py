@@ -54,9 +54,11 @@ def test_report_quick(tmp_path):
     # every row informative: each scene of Sections 3 and 4 really collided
     assert all(r["vf_true"] + r["ee_true"] > 0 for r in rep["triangle_truth"])
     assert all(V.had_contact(r) for r in rep["radius_sweep"])
+    assert all(len(r["twin_checked_steps"]) == 2 and r["twin_outside"] == 0 for r in rep["radius_sweep"])
     assert "skipped" not in rep["real_frames"] and rep["real_frames"]["records"]  # the data travels with the repo
     md = (tmp_path / "report.md").read_text()
     assert "SIMULATOR" in md
+    assert "the device step (the CUDA simulator) was compared with its float64 twin" in md
     first_section = re.search(r"^## (.+)$", md, flags=re.M).group(1)
     assert first_section == "Verdicts" and md.index("| claim of the paper |") < md.index("## 1.")
     assert md.count("**Result:") >= len(rep["verdicts"])  # every verdict closes its section
@@ -207,6 +209,44 @@ def test_a_sweep_run_records_the_steps_freezes_and_overlaps(monkeypatch):
     monkeypatch.setitem(scenes.SCENES, "drape", counted_drape)
     rec = sweep_task(rc.SceneRun("drape", "drape", dict(nx=3, ny=6, dt=1 / 200), 12), 0.4)
     assert (rec["frozen_after_step_10"], rec["end_overlaps_total"], rec["stretch_limit"]) == (4, 3, 0.1)
+
+
+def test_a_sweep_run_compares_its_device_step_with_the_twin(monkeypatch):
+    """sweep_task holds two steps to the twin, particle by particle: a device step one particle of which ends 1e-4
+    off (about a hundred times its tolerance) is counted, and the sentence names the run."""
+    from validation import report_config as rc
+    from validation import scenes
+    from validation.report import sweep_task, twin_agreement
+
+    real_drape = scenes.SCENES["drape"]
+
+    def off_by_one_particle(**kw):
+        cloth = real_drape(**kw)
+        real_step = cloth.step
+
+        def step(*a, **k):
+            start, end = real_step(*a, **k)
+            end = end.copy()
+            end[-1, 2] += 1e-4
+            return start, end
+        cloth.step = step
+        return cloth
+
+    run = rc.SceneRun("drape", "drape", dict(nx=3, ny=6, dt=1 / 200), 12)
+    good = sweep_task(run, 0.4)
+    assert good["twin_checked_steps"] == [6, 11] and good["twin_outside"] == 0 and good["twin_worst"] < 1
+    monkeypatch.setitem(scenes.SCENES, "drape", off_by_one_particle)
+    bad = sweep_task(run, 0.4)
+    assert bad["twin_outside"] == 2 and bad["twin_worst"] > 10  # one particle at each of the two steps
+    said = twin_agreement([good, bad], "the CUDA simulator")
+    assert said.startswith("**At 2 steps of each of 2 runs, the device step (the CUDA simulator)")
+    assert "it did not match in 1 of them:** drape at R/L = 0.4 (2 particles outside" in said
+    assert twin_agreement([good], "x").endswith(f"every particle within it, the worst at {good['twin_worst']:.2g} "
+                                                "of its tolerance.")
+    large = dict(good, twin_checked_steps=[], twin_worst=None, n=24000)
+    assert twin_agreement([good, large], "x").endswith("One run of more than 1000 particles was not compared.")
+    assert twin_agreement([large], "x") == ("The device step was not compared with its float64 twin in this run "
+                                            "(runs of more than 1000 particles are not).")
 
 
 def test_a_stored_skip_reason_is_one_plain_line():

@@ -215,19 +215,41 @@ def truth_task(run: rc.SceneRun, radii, tick=None) -> list[dict]:
     return records
 
 
+def twin_check_steps(run: rc.SceneRun, n: int) -> tuple[int, ...]:
+    """The steps of a sweep run whose device step is compared with its float64 twin: the middle one and the last
+    (the drapes land in their second half); none above ``rc.TWIN_CHECK_MAX_N`` particles."""
+    return tuple(sorted({run.steps // 2, run.steps - 1})) if n <= rc.TWIN_CHECK_MAX_N else ()
+
+
 def sweep_task(run: rc.SceneRun, r_over_l: float, tick=None) -> dict:
-    """Section 4: one scene stepped WITH response at one R/L; the true triangle collisions that got through."""
+    """Section 4: one scene stepped WITH response at one R/L; the true triangle collisions that got through; and
+    at ``twin_check_steps`` the device step against its float64 twin, each particle within its own rounding
+    tolerance (``validation.cloth_reference.step_tolerance``)."""
+    from validation import cloth_reference
     from validation import ground_truth as gt
     from validation import scenes
 
     cloth = scenes.SCENES[run.scene](radius_over_L=r_over_l, **run.size)
     penetrations = 0
-    for _ in range(run.steps):
+    checks = twin_check_steps(run, cloth.n)
+    worst, outside = 0.0, 0
+    for k in range(run.steps):
+        if k in checks:
+            x, v = cloth.x, cloth.v
+            want, _ = cloth.reference_step(x, v)
+            tolerance = cloth_reference.step_tolerance(
+                cloth, lambda perturb: cloth_reference.step(cloth, x, v, cloth.dt, perturb=perturb)[0], seed=k)
         a, b = cloth.step()
+        if k in checks:
+            err = np.abs(b - want).max(axis=1)
+            share = np.divide(err, tolerance, out=np.where(err > 0, np.inf, 0.0), where=tolerance > 0)
+            worst = max(worst, float(share.max()))
+            outside += len(cloth_reference.mismatches(b, want, tolerance))
         truth = gt.triangle_collisions(a, b, cloth.faces)
         penetrations += len(truth.vf) + len(truth.ee)
         _tick(tick)
     rec = {"scene": run.label, "R_over_L": float(r_over_l), "n": cloth.n, "steps": run.steps,
+           "twin_checked_steps": list(checks), "twin_worst": worst if checks else None, "twin_outside": outside,
            "penetrations": penetrations, "detected_pairs": int(sum(h.get("pairs", 0) for h in cloth.history)),
            # the step's own measurements, every step: the largest strain over the run (without the springs between
            # two pinned particles: a curtain's rail squeezes those by design; the limiter cannot touch them), the
@@ -767,6 +789,8 @@ def markdown(rep: dict, figs: dict, out: Path, cfg: rc.ReportConfig) -> str:
                        "fell through", "over table", "layer gap / L", "max strain", "frozen after step 10",
                        "end overlaps"]))
     s.append("\n" + step_guarantees(rep["radius_sweep"]) + "\n")  # every run, with contact or not
+    s.append("\n" + twin_agreement(rep["radius_sweep"], "the CUDA simulator" if run["simulator"] else run["device"])
+             + "\n")
     notes = [cfg.sweep_left_out] if cfg.sweep_left_out else []
     if silent:
         notes.append(f"{', '.join(silent)} never touched itself in its steps at this size, so it is left out.")
@@ -933,6 +957,33 @@ def stored_run_name(r) -> str:
 
 
 DEFAULT_STRETCH_LIMIT = 0.1  # validation.cloth.Cloth's default: the limit of stored runs that did not record theirs
+
+
+def twin_agreement(runs, where: str) -> str:
+    """One sentence on the sweep's device steps against their float64 twin (``sweep_task``): matched within
+    each particle's own rounding tolerance, with the worst particle's share of its tolerance, or the runs that
+    did not, by name; the runs too large to check are said."""
+    checked = [r for r in runs if r.get("twin_checked_steps")]
+    if not checked:
+        return ("The device step was not compared with its float64 twin in this run" +
+                (f" (runs of more than {rc.TWIN_CHECK_MAX_N} particles are not)." if runs else "."))
+    bad = [r for r in checked if r["twin_outside"]]
+    steps = sorted({len(r["twin_checked_steps"]) for r in checked})
+    what = (f"At {' or '.join(map(str, steps))} steps of each of {len(checked)} runs, the device step ({where}) was "
+            "compared with its float64 twin, each particle against its own rounding tolerance "
+            "(`validation.cloth_reference.step_tolerance`)")
+    if bad:
+        line = (f"**{what}: it did not match in {len(bad)} of them:** "
+                + "; ".join(f"{sweep_run_name(r)} ({r['twin_outside']} particles outside, the worst at "
+                            f"{r['twin_worst']:.3g} times its tolerance)" for r in bad) + ".")
+    else:
+        line = (f"{what}: every particle within it, the worst at {max(r['twin_worst'] for r in checked):.2g} of "
+                "its tolerance.")
+    if len(checked) < len(runs):
+        left = len(runs) - len(checked)
+        line += (f" {'One run' if left == 1 else f'{left} runs'} of more than {rc.TWIN_CHECK_MAX_N} particles "
+                 f"{'was' if left == 1 else 'were'} not compared.")
+    return line
 
 
 def step_guarantees(runs, name=sweep_run_name) -> str:

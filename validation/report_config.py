@@ -60,6 +60,12 @@ class Costs:
         return self.truth_ms_per_1k * n / 1000
 
 
+# Section 4 compares a sweep run's device step with its float64 twin at two steps, up to this many particles:
+# each comparison takes 65 numpy steps of the twin (its tolerance), about 20 ms + 0.23 ms a particle each on
+# any machine's CPU (measured at 50 to 1,600 particles with 36 contact rounds): 1.5 s a run at 50 particles,
+# 30 s at 1,000
+TWIN_CHECK_MAX_N = 1000
+TWIN_STEP_MS, TWIN_STEP_MS_PER_1K = 20, 230
 COSTS = {
     # CUDA simulator, one core of a 2-core CPU: every launch runs its threads in Python, one block's threads
     # as greenlets (refitted to one full run's task_seconds after the simulator stopped starting OS threads)
@@ -172,9 +178,11 @@ def truth_run_ms(cfg: ReportConfig, run: SceneRun) -> float:
 
 
 def sweep_run_ms(cfg: ReportConfig, run: SceneRun) -> float:
-    """One radius of one scene."""
+    """One radius of one scene, with two of its steps compared against the float64 twin (65 twin steps each)
+    up to ``TWIN_CHECK_MAX_N`` particles."""
     c = cfg.costs
-    return run.steps * (c.step(run.n) + c.truth(run.n))
+    twin = 2 * 65 * (TWIN_STEP_MS + TWIN_STEP_MS_PER_1K * run.n / 1e3) if run.n <= TWIN_CHECK_MAX_N else 0.0
+    return run.steps * (c.step(run.n) + c.truth(run.n)) + twin
 
 
 def worst_case_ms(cfg: ReportConfig) -> float:
