@@ -188,17 +188,24 @@ def least_squares_move(normal_sum, rhs, i):
     b0 = rhs[i, 0]
     b1 = rhs[i, 1]
     b2 = rhs[i, 2]
-    # the symmetric 3 x 3 solve by the adjugate (A + eps I is positive definite)
-    c00 = a11 * a22 - a12 * a12
-    c01 = a02 * a12 - a01 * a22
-    c02 = a01 * a12 - a02 * a11
-    c11 = a00 * a22 - a02 * a02
-    c12 = a01 * a02 - a00 * a12
-    c22 = a00 * a11 - a01 * a01
-    det = a00 * c00 + a01 * c01 + a02 * c02
-    if det > 0.0:
-        return (True, (c00 * b0 + c01 * b1 + c02 * b2) / det, (c01 * b0 + c11 * b1 + c12 * b2) / det,
-                (c02 * b0 + c12 * b1 + c22 * b2) / det)
+    # A + eps I is positive definite with condition up to (contacts + eps) / eps, so it is solved by L D L^T
+    # (no pivoting needed), whose float32 error grows with that condition.  The adjugate, which this replaced,
+    # forms a determinant of size eps^2 from entries of size 1 and lost four digits of a lone contact's move
+    # (measured: 1.9e-4 relative at worst against 9.4e-6; figures/PERF_NOTES.md)
+    d0 = a00
+    l10 = a01 / d0
+    l20 = a02 / d0
+    d1 = a11 - l10 * a01
+    m12 = a12 - l20 * a01
+    l21 = m12 / d1
+    d2 = a22 - l20 * a02 - l21 * m12
+    if d1 > _ZERO and d2 > _ZERO:
+        y1 = b1 - l10 * b0
+        y2 = b2 - l20 * b0 - l21 * y1
+        z2 = y2 / d2
+        z1 = y1 / d1 - l21 * z2
+        z0 = b0 / d0 - l10 * z1 - l20 * z2
+        return True, z0, z1, z2
     return True, _ZERO, _ZERO, _ZERO
 
 
