@@ -27,12 +27,22 @@ import numpy as np
 
 from kernels import reference as ref
 from kernels.cloth import TETHER_SLACK
+from kernels.precision import relative_toi_rounding
 from kernels.response import CONTACT_SAFETY, LEAST_SQUARES_EPS, SEPARATE_PER_STEP
 from validation.cloth import STRUCTURAL, colour_limits
 
 
-def unperturbed(x: np.ndarray, rows=None) -> np.ndarray:
-    return x
+class Unperturbed:
+    """The exact computation: what every function here does by default (``perturb=unperturbed``)."""
+
+    def __call__(self, y: np.ndarray, rows=None) -> np.ndarray:
+        return y
+
+    def contact_distance(self, r: np.ndarray, p0: np.ndarray, dv: np.ndarray) -> np.ndarray:
+        return r
+
+
+unperturbed = Unperturbed()
 
 
 def strain_sweep(cloth, x1: np.ndarray, structural_only: bool = False, perturb=unperturbed) -> np.ndarray:
@@ -77,14 +87,15 @@ def project(cloth, x0: np.ndarray, x1: np.ndarray, pairs: np.ndarray, perturb=un
     x0 = perturb(x0)
     w = cloth._host["inv_mass"]
     i, j = pairs[:, 0], pairs[:, 1]
-    r = 2 * cloth.radius * (1 + CONTACT_SAFETY)
     p0, p1 = x0[i] - x0[j], x1[i] - x1[j]
     dv = p1 - p0
+    # per pair: the device's root finder rounds as if the contact distance moved (kernels.precision)
+    r = perturb.contact_distance(np.full(len(pairs), 2 * cloth.radius * (1 + CONTACT_SAFETY)), p0, dv)
     d0 = np.linalg.norm(p0, axis=1)
     shell = d0 < r  # began within r: contact at t = 0 along the start direction
     t = np.where(shell, 0.0, ref.swept_sphere_toi(x0[i], x1[i], x0[j], x1[j], r / 2))
     t_hit = np.where(np.isfinite(t), t, 0.0)
-    n = np.where(shell[:, None], p0 / np.where(d0 > 0, d0, 1)[:, None], (p0 + t_hit[:, None] * dv) / r)
+    n = np.where(shell[:, None], p0 / np.where(d0 > 0, d0, 1)[:, None], (p0 + t_hit[:, None] * dv) / r[:, None])
     closing = np.sum(dv * n, axis=1)
     corr = np.zeros_like(p0)
     inelastic = np.isfinite(t) & (closing < 0) & (d0 > 0)
@@ -197,29 +208,54 @@ def hanging_curtain_bottom_speed(tether_slack: float, steps: int = 30) -> float:
 
 
 U32 = 2.0 ** -24  # float32's unit roundoff (half an ulp of 1)
-# draws of the rounding model per tolerance: the spread is the largest of them, and a particle's draws are
-# heavy-tailed (a grazing contact's root moves with the square root of a perturbation), so too few draws can
-# all land low; with 16 one state in a thousand failed at ROUNDING_SAFETY (figures/PERF_NOTES.md)
+# draws of the rounding model per tolerance, half of each kind: the spread is the largest of them, and a
+# particle's draws can be heavy-tailed, so too few can all land low (figures/PERF_NOTES.md)
 SPREAD_TRIALS = 64
 # how many times its own estimate a particle may be off: the device's error in units of the estimate is
 # measured in figures/PERF_NOTES.md ("How close the device step is"), and this leaves several times its worst
 ROUNDING_SAFETY = 8.0
 
 
-def float32_rounding(cloth, rng):
-    """A rounding model of the device's float32 step: each coordinate moved by a uniform random fraction in
-    [-1, 1] of one unit roundoff of its centred value (what one float32 rounding of a stage's result does)."""
-    def perturb(y: np.ndarray, rows=None) -> np.ndarray:
+class Float32Rounding(Unperturbed):
+    """A rounding model of the device's float32 step, one draw of it per instance: each coordinate a stage writes
+    moves by a fraction in [-1, 1] of one unit roundoff of its centred value (what one float32 rounding of the
+    stage's result does), and each contact's distance, as its time of impact is solved, by such a fraction of
+    the root finder's own rounding (``kernels.precision.relative_toi_rounding``: a grazing root's cancellation
+    happens inside the solve, where rounding the positions would not reach it).
+
+    Two kinds of draw.  Fresh: new fractions at every stage, as rounding that varies with the values.
+    ``coherent``: fractions drawn once and kept for every stage, as an iteration that has converged rounds: it
+    repeats the same float32 operations on the same values round after round, so its roundings add up instead
+    of averaging out, and the fixed point it settles on moves by their sum along the iteration's slowest mode.
+    Each kind misses what the other sees (fresh draws alone put the estimate eleven times under a drape's first
+    contact step, coherent ones alone nine times under a perturbed drape's contacts): ``rounding_spread`` takes
+    both (figures/PERF_NOTES.md)."""
+
+    def __init__(self, cloth, rng, coherent: bool):
+        self.origin, self.rng, self.coherent = cloth.origin, rng, coherent
+        self.fraction = self.contact_fraction = None
+
+    def __call__(self, y: np.ndarray, rows=None) -> np.ndarray:
         rows = np.arange(len(y)) if rows is None else rows
+        if not self.coherent or self.fraction is None:
+            self.fraction = self.rng.uniform(-1.0, 1.0, y.shape)
         y = y.copy()
-        y[rows] += U32 * np.abs(y[rows] - cloth.origin) * rng.uniform(-1.0, 1.0, y[rows].shape)
+        y[rows] += U32 * np.abs(y[rows] - self.origin) * self.fraction[rows]
         return y
-    return perturb
+
+    def contact_distance(self, r: np.ndarray, p0: np.ndarray, dv: np.ndarray) -> np.ndarray:
+        if not self.coherent or self.contact_fraction is None or len(self.contact_fraction) != len(r):
+            self.contact_fraction = self.rng.uniform(-1.0, 1.0, len(r))
+        return r + relative_toi_rounding(p0, dv, r) * self.contact_fraction
+
+
+def float32_rounding(cloth, rng, coherent: bool = False) -> Float32Rounding:
+    return Float32Rounding(cloth, rng, coherent)
 
 
 def rounding_spread(cloth, run, trials: int = SPREAD_TRIALS, seed: int = 0, want=None) -> np.ndarray:
     """Per particle, the largest distance (max norm) between ``run(unperturbed)`` (or ``want``, if given) and
-    ``run(perturb)`` over ``trials`` draws of ``float32_rounding``, where ``run(perturb)`` is a float64
+    ``run(perturb)`` over ``trials`` draws of ``float32_rounding``, fresh and coherent in turn, where ``run(perturb)`` is a float64
     computation of this module (a step, a sweep) that applies ``perturb`` after each of its stages: a Monte
     Carlo arithmetic estimate (Parker 1997, with a stage rather than each operation as the unit that rounds)
     of how far float32 rounding can move each particle through that computation.  It is large where the
@@ -228,8 +264,8 @@ def rounding_spread(cloth, run, trials: int = SPREAD_TRIALS, seed: int = 0, want
     want = run(unperturbed) if want is None else want
     rng = np.random.default_rng(seed)
     spread = np.zeros(len(want))
-    for _ in range(trials):
-        spread = np.maximum(spread, np.abs(run(float32_rounding(cloth, rng)) - want).max(axis=1))
+    for k in range(trials):
+        spread = np.maximum(spread, np.abs(run(float32_rounding(cloth, rng, coherent=k % 2 == 1)) - want).max(axis=1))
     return spread
 
 
