@@ -27,7 +27,7 @@ import numpy as np
 
 from kernels import reference as ref
 from kernels.cloth import TETHER_SLACK
-from kernels.precision import relative_toi_rounding
+from kernels.precision import U32, relative_toi_rounding
 from kernels.response import CONTACT_SAFETY, LEAST_SQUARES_EPS, SEPARATE_PER_STEP
 from validation.cloth import STRUCTURAL, colour_limits
 
@@ -207,7 +207,6 @@ def hanging_curtain_bottom_speed(tether_slack: float, steps: int = 30) -> float:
         TETHER_SLACK = kept
 
 
-U32 = 2.0 ** -24  # float32's unit roundoff (half an ulp of 1)
 # draws of the rounding model per tolerance, half of each kind: the spread is the largest of them, and a
 # particle's draws can be heavy-tailed, so too few can all land low (figures/PERF_NOTES.md)
 SPREAD_TRIALS = 64
