@@ -160,12 +160,8 @@ drape.set_state(x=x, v=v)
 x, v = drape.x.copy(), drape.v.copy()  # as the device holds them, in float32
 
 
-def twin(perturb):
-    return cloth_reference.step(drape, x, v, drape.dt, perturb=perturb)[0]
-
-
 want, stats = drape.reference_step(x, v)
-tolerance = cloth_reference.step_tolerance(drape, twin, seed=13)
+tolerance = cloth_reference.step_tolerance(drape, cloth_reference.step_run(drape, x, v), seed=13, want=want)
 _, got = drape.step()
 err = np.abs(got - want).max(axis=1)
 kept_gravity = drape.gravity
@@ -179,13 +175,15 @@ FLAT = 2e-5  # the one number the step tests used before
 print(f"a drape of {drape.n} particles, {stats['pairs']} colliding pairs this step: tolerance from "
       f"{tolerance.min():.1e} to {tolerance.max():.1e} m; the device is off by at most {err.max():.1e} m, "
       f"{(err / tolerance).max():.2f} of its own tolerance")
-print(f"gravity {GRAVITY_ERROR:.0%} off moves particles by up to {wrong.max():.1e} m: {len(rejected)} particles beyond their own "
+print(f"gravity {GRAVITY_ERROR:.0%} off moves particles by up to {wrong.max():.1e} m: {len(rejected)} particles "
+      "beyond their own "
       f"tolerance, {int((wrong > FLAT).sum())} beyond a flat {FLAT:g}")
 order = np.argsort(tolerance)
 fig, ax = plt().subplots(figsize=(6.2, 3.8))
 ax.semilogy(tolerance[order], "-", color="C0", label="tolerance: 8 x (rounding spread + unit roundoff)")
 ax.semilogy(np.maximum(err[order], 1e-12), ".", color="C2", label="device minus twin (0 drawn at 1e-12)")
-ax.semilogy(np.maximum(wrong[order], 1e-12), "x", color="C3", ms=4, label=f"gravity {GRAVITY_ERROR:.0%} off, minus twin")
+ax.semilogy(np.maximum(wrong[order], 1e-12), "x", color="C3", ms=4,
+            label=f"gravity {GRAVITY_ERROR:.0%} off, minus twin")
 ax.axhline(FLAT, color="gray", ls="--", label=f"flat {FLAT:g} (before)")
 ax.set_xlabel("particle, by its tolerance")
 ax.set_ylabel("distance from the float64 twin (m)")

@@ -32,12 +32,6 @@ def test_sheared_quad_picks_short_diagonal():
 SMALL = {"curtain": dict(nx=9, ny=7), "drape": dict(nx=4, ny=10, dt=1 / 200), "twist": dict(nx=9, ny=4)}
 
 
-def twin_step(cloth, x, v):
-    """The float64 twin's step from (x, v) as a run for ``cloth_reference.step_tolerance`` (it takes the rounding
-    model to apply after each stage)."""
-    return lambda perturb: cloth_reference.step(cloth, x, v, cloth.dt, perturb=perturb)[0]
-
-
 def strain_tolerance(cloth, tolerance) -> float:
     """How far the largest structural strain may move when every particle is within its own tolerance (a spring's
     length by at most sqrt(3) times its two ends' max-norm tolerances), plus the device's integer millionths."""
@@ -56,7 +50,7 @@ def device_step_tolerance(cloth):
         return None
     # 32 draws (half the time of the default's 64 in a GPU call): with the factor two on top, their worst
     # estimate seen (2.4 of the error, figures/PERF_NOTES.md) leaves a margin of about seven
-    return 2 * cloth_reference.step_tolerance(cloth, twin_step(cloth, cloth.x, cloth.v), trials=32)
+    return 2 * cloth_reference.step_tolerance(cloth, cloth_reference.step_run(cloth, cloth.x, cloth.v), trials=32)
 
 
 def assert_same_device_step(a, b, tolerance):
@@ -94,7 +88,8 @@ def test_cloth_step_on_the_device_matches_float64(rng, name, size, noise):
     for _ in range(2):
         x, v = cloth.x.copy(), cloth.v.copy()
         want, stats = cloth.reference_step(x, v)
-        tolerance = cloth_reference.step_tolerance(cloth, twin_step(cloth, x, v), seed=int(rng.integers(2**31)))
+        tolerance = cloth_reference.step_tolerance(cloth, cloth_reference.step_run(cloth, x, v), want=want,
+                                                   seed=int(rng.integers(2**31)))
         _, got = cloth.step()
         cloth_reference.assert_matches_twin(got, want, tolerance)  # each particle within its own rounding
         assert cloth.history[-1]["frozen"] == stats["frozen"]
@@ -304,7 +299,8 @@ def test_the_contact_rounds_sweep_what_the_twin_sweeps(rng):
     cloth.set_state(x)
     x, v = cloth.x.copy(), cloth.v.copy()
     want, _ = cloth.reference_step(x, v)
-    tolerance = cloth_reference.step_tolerance(cloth, twin_step(cloth, x, v), seed=int(rng.integers(2**31)))
+    tolerance = cloth_reference.step_tolerance(cloth, cloth_reference.step_run(cloth, x, v), want=want,
+                                               seed=int(rng.integers(2**31)))
     _, got = cloth.step()
     cloth_reference.assert_matches_twin(got, want, tolerance)
 
@@ -326,7 +322,8 @@ def test_the_step_tolerance_rejects_a_slightly_wrong_step(rng, monkeypatch, name
     cloth, x, v = twin_warmed(name, SMALL[name], warm, rng)
     step = cloth.step_index
     want, stats = cloth.reference_step(x, v)
-    tolerance = cloth_reference.step_tolerance(cloth, twin_step(cloth, x, v), seed=int(rng.integers(2**31)))
+    tolerance = cloth_reference.step_tolerance(cloth, cloth_reference.step_run(cloth, x, v), want=want,
+                                               seed=int(rng.integers(2**31)))
 
     def mutant(setting, value):
         kept = getattr(cloth, setting)

@@ -106,7 +106,7 @@ def assert_same_sweep(got, want, sheet, nx, ny, n_colours, move):
 
     run, like = float64_sweep(sheet, nx, ny, n_colours, move)
     twin = run(cloth_reference.unperturbed)
-    tolerance = cloth_reference.step_tolerance(like, run)
+    tolerance = cloth_reference.step_tolerance(like, run, want=twin)
     cloth_reference.assert_matches_twin(want, twin, tolerance)
     cloth_reference.assert_matches_twin(got, twin, tolerance)
     if IS_SIMULATOR:

@@ -254,12 +254,12 @@ def float32_rounding(cloth, rng, coherent: bool = False) -> Float32Rounding:
 
 def rounding_spread(cloth, run, trials: int = SPREAD_TRIALS, seed: int = 0, want=None) -> np.ndarray:
     """Per particle, the largest distance (max norm) between ``run(unperturbed)`` (or ``want``, if given) and
-    ``run(perturb)`` over ``trials`` draws of ``float32_rounding``, fresh and coherent in turn, where ``run(perturb)`` is a float64
-    computation of this module (a step, a sweep) that applies ``perturb`` after each of its stages: a Monte
-    Carlo arithmetic estimate (Parker 1997, with a stage rather than each operation as the unit that rounds)
-    of how far float32 rounding can move each particle through that computation.  It is large where the
-    computation amplifies rounding (a Gauss-Seidel chain at its limits, a grazing contact) and about a unit
-    roundoff of the coordinate where it does not."""
+    ``run(perturb)`` over ``trials`` draws of ``float32_rounding``, fresh and coherent in turn, where
+    ``run(perturb)`` is a float64 computation of this module (a step, a sweep) that applies ``perturb`` after
+    each of its stages: a Monte Carlo arithmetic estimate (Parker 1997, with a stage rather than each
+    operation as the unit that rounds) of how far float32 rounding can move each particle through that
+    computation. It is large where the computation amplifies rounding (a Gauss-Seidel chain at its limits, a
+    grazing contact) and about a unit roundoff of the coordinate where it does not."""
     want = run(unperturbed) if want is None else want
     rng = np.random.default_rng(seed)
     spread = np.zeros(len(want))
@@ -268,13 +268,19 @@ def rounding_spread(cloth, run, trials: int = SPREAD_TRIALS, seed: int = 0, want
     return spread
 
 
-def step_tolerance(cloth, run, trials: int = SPREAD_TRIALS, seed: int = 0) -> np.ndarray:
+def step_run(cloth, x, v):
+    """The twin's step from (x, v) as a ``run`` for ``rounding_spread`` and ``step_tolerance``: its end positions,
+    under the rounding model it is given."""
+    return lambda perturb: step(cloth, x, v, cloth.dt, perturb=perturb)[0]
+
+
+def step_tolerance(cloth, run, trials: int = SPREAD_TRIALS, seed: int = 0, want=None) -> np.ndarray:
     """Per particle, how far a float32 device computation may end from the float64 ``run(unperturbed)``:
     ``ROUNDING_SAFETY`` times (the particle's ``rounding_spread`` plus one unit roundoff of its centred end
     position, the last rounding every computed coordinate gets).  Each particle's own number: a particle that
     only fell gets a few unit roundoffs, one in a grazing contact what its contact amplifies, and the
-    tolerance does not grow with the scene."""
-    want = run(unperturbed)
+    tolerance does not grow with the scene.  ``want``: ``run(unperturbed)``, where the caller has it already."""
+    want = run(unperturbed) if want is None else want
     roundoff = U32 * np.abs(want - cloth.origin).max(axis=1)
     return ROUNDING_SAFETY * (rounding_spread(cloth, run, trials, seed, want) + roundoff)
 

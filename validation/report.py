@@ -215,30 +215,23 @@ def truth_task(run: rc.SceneRun, radii, tick=None) -> list[dict]:
     return records
 
 
-def twin_check_steps(run: rc.SceneRun, n: int) -> tuple[int, ...]:
-    """The steps of a sweep run whose device step is compared with its float64 twin: the middle one and the last
-    (the drapes land in their second half); none above ``rc.TWIN_CHECK_MAX_N`` particles."""
-    return tuple(sorted({run.steps // 2, run.steps - 1})) if n <= rc.TWIN_CHECK_MAX_N else ()
-
-
 def sweep_task(run: rc.SceneRun, r_over_l: float, tick=None) -> dict:
     """Section 4: one scene stepped WITH response at one R/L; the true triangle collisions that got through; and
-    at ``twin_check_steps`` the device step against its float64 twin, each particle within its own rounding
-    tolerance (``validation.cloth_reference.step_tolerance``)."""
+    at ``report_config.twin_check_steps`` the device step against its float64 twin, each particle within its own
+    rounding tolerance (``validation.cloth_reference.step_tolerance``)."""
     from validation import cloth_reference
     from validation import ground_truth as gt
     from validation import scenes
 
     cloth = scenes.SCENES[run.scene](radius_over_L=r_over_l, **run.size)
     penetrations = 0
-    checks = twin_check_steps(run, cloth.n)
+    checks = rc.twin_check_steps(run)
     worst, outside = 0.0, 0
     for k in range(run.steps):
         if k in checks:
             x, v = cloth.x, cloth.v
             want, _ = cloth.reference_step(x, v)
-            tolerance = cloth_reference.step_tolerance(
-                cloth, lambda perturb: cloth_reference.step(cloth, x, v, cloth.dt, perturb=perturb)[0], seed=k)
+            tolerance = cloth_reference.step_tolerance(cloth, cloth_reference.step_run(cloth, x, v), seed=k, want=want)
         a, b = cloth.step()
         if k in checks:
             err = np.abs(b - want).max(axis=1)

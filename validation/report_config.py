@@ -177,11 +177,19 @@ def truth_run_ms(cfg: ReportConfig, run: SceneRun) -> float:
     return run.steps * (c.step(run.n, response=False) + c.truth(run.n) + len(cfg.truth_radii) * c.detect(run.n))
 
 
+def twin_check_steps(run: SceneRun) -> tuple[int, ...]:
+    """The steps of a sweep run whose device step is compared with its float64 twin: the middle one and the last
+    (the drapes land in their second half); none above ``TWIN_CHECK_MAX_N`` particles."""
+    return tuple(sorted({run.steps // 2, run.steps - 1})) if run.n <= TWIN_CHECK_MAX_N else ()
+
+
 def sweep_run_ms(cfg: ReportConfig, run: SceneRun) -> float:
-    """One radius of one scene, with two of its steps compared against the float64 twin (65 twin steps each)
-    up to ``TWIN_CHECK_MAX_N`` particles."""
+    """One radius of one scene, with its ``twin_check_steps`` compared against the float64 twin (the twin's step
+    and the draws of its tolerance, ``cloth_reference.SPREAD_TRIALS``, at each)."""
+    from validation.cloth_reference import SPREAD_TRIALS
+
     c = cfg.costs
-    twin = 2 * 65 * (TWIN_STEP_MS + TWIN_STEP_MS_PER_1K * run.n / 1e3) if run.n <= TWIN_CHECK_MAX_N else 0.0
+    twin = len(twin_check_steps(run)) * (1 + SPREAD_TRIALS) * (TWIN_STEP_MS + TWIN_STEP_MS_PER_1K * run.n / 1e3)
     return run.steps * (c.step(run.n) + c.truth(run.n)) + twin
 
 
