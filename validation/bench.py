@@ -41,7 +41,6 @@ from __future__ import annotations
 import argparse
 import datetime
 import json
-import re
 import time
 from pathlib import Path
 
@@ -53,7 +52,7 @@ import kernels
 from kernels.count_tiled import COUNT_VERSIONS
 from kernels.frame import centred_float32
 from kernels.roofline import TPB_PEAK, aabb_test_peak
-from validation import peers
+from validation import cli, peers
 from validation.checks import assert_matches_reference
 from validation.scenes import RAIL_LEAST_STEPS, curtain
 
@@ -381,8 +380,6 @@ def predicted_s(history: dict, key: str, n: int, runs: int) -> float:
 def main(argv=None):
     from kernels.frame_graph import GRAPH_METHODS
 
-    from validation import cli
-
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sizes", default=None, type=cli.as_text(cli.int_list(minimum=4)),
                     help="comma-separated particle counts, each at least 4 (default: 24K, 96K and 1M on a GPU)")
@@ -586,7 +583,7 @@ def plot(data: dict, out: Path, device: str, sim: bool) -> Path:
     """Writes ``figure()`` to ``DIR/bench_<device>.png`` (``bench_simulator.png`` in the simulator)."""
     from validation.report_figures import save
 
-    slug = "simulator" if sim else re.sub(r"[^A-Za-z0-9]+", "_", device).strip("_")
+    slug = "simulator" if sim else cli.device_slug(device)
     return save(figure(data, device, sim), out / f"bench_{slug}.png")
 
 

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import re
 import tempfile
 from pathlib import Path
 
@@ -139,3 +140,9 @@ def int_between(lo: int, hi: int):
         return value
     parse.__name__ = "integer"
     return parse
+
+
+def device_slug(device: str) -> str:
+    """A device's name as it appears in output file names ("NVIDIA H100 80GB HBM3" -> "NVIDIA_H100_80GB_HBM3"):
+    every script that writes a per-device file and every reader that looks for one uses this."""
+    return re.sub(r"[^A-Za-z0-9]+", "_", device).strip("_")

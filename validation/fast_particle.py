@@ -17,7 +17,6 @@ from __future__ import annotations
 import argparse
 import datetime
 import json
-import re
 import time
 from pathlib import Path
 
@@ -104,7 +103,7 @@ def main(argv=None):
               f"({fast['eager_ratio']:.2f}x), graph {calm['graph_ms']:.3f} -> {fast['graph_ms']:.3f} ms "
               f"({fast['graph_ratio']:.2f}x)" + ("  [simulator: CPU times]" if kernels.IS_SIMULATOR else ""))
     args.out.mkdir(parents=True, exist_ok=True)
-    slug = "simulator" if kernels.IS_SIMULATOR else re.sub(r"[^A-Za-z0-9]+", "_", kernels.device_name()).strip("_")
+    slug = "simulator" if kernels.IS_SIMULATOR else cli.device_slug(kernels.device_name())
     path = args.out / f"fast_particle_{slug}.json"
     path.write_text(json.dumps({"device": kernels.device_name(), "simulator": kernels.IS_SIMULATOR,
                                 "date": datetime.datetime.now().isoformat(timespec="seconds"),

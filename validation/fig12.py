@@ -16,7 +16,6 @@ from __future__ import annotations
 import argparse
 import datetime
 import json
-import re
 from pathlib import Path
 
 import numpy as np
@@ -98,7 +97,7 @@ def main(argv=None):
            "repeats": args.repeats, "scene": "folded sheet, R = 0.4 L, springs excluded", "records": records,
            "slopes": slopes(records)}
     args.out.mkdir(parents=True, exist_ok=True)
-    slug = re.sub(r"[^A-Za-z0-9]+", "_", device).strip("_")
+    slug = cli.device_slug(device)
     path = args.out / f"fig12_{slug}.json"
     path.write_text(json.dumps(out, indent=1))
     print(f"wrote {path}")

@@ -38,10 +38,6 @@ STEP_TARGETS = (("24K curtain step, ms (median over the timed steps)", 24000, "s
                 ("1M curtain step, ms (median)", 1000000, "step_ms_median", 20.0))
 
 
-def slug(device: str) -> str:
-    return re.sub(r"[^A-Za-z0-9]+", "_", device).strip("_")
-
-
 def curtain_records(folder: Path) -> list[tuple[Path, dict]]:
     return [(p, json.loads(p.read_text())) for p in sorted(folder.glob("*.json")) if CURTAIN_NAME.match(p.name)]
 
@@ -64,7 +60,7 @@ def unpack_pictures(tar_path: Path, out: Path) -> list[str]:
 
 def add_profile(records: list, out: Path) -> tuple[Path, int]:
     """Append the records not already in ``out/profile_<device>.json``; returns (path, records added)."""
-    path = out / f"profile_{slug(records[0]['device'])}.json"
+    path = out / f"profile_{cli.device_slug(records[0]['device'])}.json"
     old = json.loads(path.read_text()) if path.exists() else []
     key = lambda r: (r["device"], r["date"], r["method"], r["n"])  # noqa: E731
     seen = {key(r) for r in old}
@@ -169,7 +165,7 @@ def ingest(folder: Path, out: Path) -> list[str]:
     if log.exists():
         device = curtains[0][1]["device"] if curtains else (bench["runs"][0]["device"] if bench else "device")
         date = curtains[0][1]["date"][:10] if curtains else (bench["runs"][0]["date"] if bench else "undated")
-        kept = out / f"gpu_session_{slug(device)}_{date}.txt"
+        kept = out / f"gpu_session_{cli.device_slug(device)}_{date}.txt"
         shutil.copyfile(log, kept)
         done.append(f"kept the log as {kept.name}")
     return done + ["", "targets:"] + targets([c for _, c in curtains], bench)

@@ -144,7 +144,7 @@ def main(argv=None):
         print(proc.stdout[-3000:], proc.stderr[-3000:], file=sys.stderr)
         return proc.returncode
     args.out.mkdir(parents=True, exist_ok=True)
-    slug = re.sub(r"[^A-Za-z0-9]+", "_", kernels.device_name()).strip("_")
+    slug = cli.device_slug(kernels.device_name())
     try:
         records = per_node(proc.stdout, args.frames, kernels.device_name(), args.method,
                            datetime.datetime.now().isoformat(timespec="seconds"))

@@ -666,7 +666,8 @@ def write_figures(rep: dict, out: Path) -> dict:
     if sweep:
         figs["sweep"] = rf.save(rf.radius_sweep_figure(sweep), out / "radius_sweep.png").name
     for k, data in enumerate(rep["timing"]):
-        name = "fig12_this_run.png" if data["source"] == "this run" else f"fig12_{_slug(data['device'])}_stored.png"
+        name = ("fig12_this_run.png" if data["source"] == "this run"
+                else f"fig12_{cli.device_slug(data['device'])}_stored.png")
         figs[("timing", k)] = rf.save(rf.timing_figure(data), out / name).name
     return figs
 
@@ -1061,8 +1062,6 @@ def _bench_data():
     return json.loads(path.read_text()) if path.exists() else None
 
 
-def _slug(device: str) -> str:
-    return re.sub(r"[^A-Za-z0-9]+", "_", device).strip("_")
 
 
 def bench_runs_line(runs, device: str) -> str:
@@ -1158,7 +1157,7 @@ def bench_appendix(out: Path) -> list[str]:
     s = []
     for device in dict.fromkeys(r["device"] for r in data["runs"]):
         runs = [r for r in data["runs"] if r["device"] == device]
-        png = ROOT / "figures" / f"bench_{_slug(device)}.png"
+        png = ROOT / "figures" / f"bench_{cli.device_slug(device)}.png"
         s.append(f"### {device}\n")
         s.append(bench.summary(data, device) + "\n")
         if png.exists():

@@ -24,7 +24,6 @@ from __future__ import annotations
 import argparse
 import datetime
 import json
-import re
 from pathlib import Path
 
 import numpy as np
@@ -104,7 +103,7 @@ def main(argv=None):
     cloth = scenes.SCENES[args.scene](radius_over_L=args.radius_over_L, method=args.method, sweep=args.sweep,
                                       **size)
     args.out.mkdir(parents=True, exist_ok=True)
-    slug = re.sub(r"[^A-Za-z0-9]+", "_", kernels.device_name()).strip("_")
+    slug = cli.device_slug(kernels.device_name())
     stem = f"{args.scene}_{cloth.n}_{slug}_{cloth.sweep}"
     frames_at = set(np.linspace(0, args.steps - 1, args.frames).round().astype(int).tolist()) if args.frames else set()
     ids, faces = subsampled(cloth)
