@@ -198,7 +198,9 @@ def max_strain(x, springs, rest, stats, slot):
         dy = x[a, 1] - x[b, 1]
         dz = x[a, 2] - x[b, 2]
         strain = abs(math.sqrt(dx * dx + dy * dy + dz * dz) / rest[e] - _ONE)
-        cuda.atomic.max(stats, slot, int(min(strain, _STRAIN_CAP) * _STRAIN_SCALE))
+        if not strain <= _STRAIN_CAP:  # a NaN too: min() would keep it in the simulator, drop it on a GPU
+            strain = _STRAIN_CAP
+        cuda.atomic.max(stats, slot, int(strain * _STRAIN_SCALE))
 
 
 @cuda.jit

@@ -11,7 +11,8 @@ What you will learn:
 * how a whole strain sweep fits in one launch: each block sweeps its tile and a halo in shared memory;
 * what the step guarantees, measured on the device every step: no freeze, no overlap, strain within 10%,
   and where to see them tested with contact;
-* what a step costs.
+* what a step costs;
+* how to see the paper's full-size curtain without a GPU: the same step in its float64 twin.
 """
 
 # %% [markdown]
@@ -20,11 +21,12 @@ What you will learn:
 # times, the contacts last.  A last, exact detection checks the result: a pair that still collides
 # keeps its start position (the fail-safe).  The whole step is one CUDA graph on a GPU.  The paper's
 # curtain (Fig. 7) is 160 x 150 = 24,000 particles: use `--n 160` on a GPU (n is the curtain's width; its
-# height is 15/16 of it).  `python -m validation.run_curtain` runs it for 300 steps and draws an animation.
+# height is 15/16 of it).  `python -m validation.run_curtain` runs it for 300 steps and draws an animation (`--engine twin`: on
+# a CPU, through the step's float64 twin; the last cell).
 
 # %%
 import numpy as np
-from _common import Lesson, check
+from _common import ROOT, Lesson, check
 
 import kernels
 from validation import scenes
@@ -223,7 +225,30 @@ cloth.render(lesson.args.out / "09_curtain.png", title=f"curtain, {cloth.n} part
 lesson.show_file(lesson.args.out / "09_curtain.png")
 
 # %% [markdown]
-# What the GPU measured for the 24,000-particle curtain over 300 steps is in `figures/PERF_NOTES.md` (time
-# per step) and in `figures/curtain_*.json` with its animation; the stored run predates the strain fixes
-# described above (its largest strain is over the limit), and `bash validation/run_gpu_session.sh OUT`
-# measures the 24K and the million-particle curtains with this code in one device call.
+# ## The paper's 24,000-particle curtain, at full size
+# The simulator cannot step 24,000 particles 300 times (hours), but the step's float64 twin can, in a few
+# minutes: `python -m validation.run_curtain --engine twin` steps the same scene with
+# `validation.cloth_reference.TwinCloth` (the driver above, with the twin inside) and writes the same record,
+# per-step plot and animation.  The twin matches the device step particle by particle within each particle's
+# own rounding (lesson 13), so its strain, freezes and overlaps are the ones a GPU run will be held to; its
+# times are numpy's on a CPU and say nothing about the GPU.  The stored run is
+# `figures/curtain_24000_float64-twin.json` with its animation `figures/curtain_24000_float64-twin.gif`.
+#
+# What a GPU measured for the same curtain is in `figures/PERF_NOTES.md` and `figures/curtain_*.json`; those
+# runs predate the strain fixes described above (their largest strain is over the limit), and
+# `bash validation/run_gpu_session.sh OUT` measures the 24K and the million-particle curtains with this code
+# in one device call.
+
+# %%
+stored = ROOT / "figures" / "curtain_24000_float64-twin.json"
+if stored.exists():
+    import json
+
+    twin_run = json.loads(stored.read_text())
+    print(f"stored twin run ({twin_run['date'][:10]}): {twin_run['steps']} steps, largest structural strain "
+          f"{100 * twin_run['max_strain']:.2f}% (limit {100 * twin_run['stretch_limit']:.0f}%), fail-safe freezes "
+          f"after step 10: {twin_run['frozen_after_step_10']}, end-of-step overlaps: {twin_run['end_overlaps_total']}, "
+          f"up to {twin_run['pairs_max']} pairs a step")
+    lesson.show_file(stored.with_name(stored.stem + "_final.png"))
+else:
+    print(f"no stored twin run at {stored}: python -m validation.run_curtain --engine twin writes one")

@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+from numba import cuda
 
 from validation import cloth_reference, scenes
 from validation.cloth import SWEEPS
@@ -139,6 +140,33 @@ def test_the_guarantees_hold_on_the_device(size, radius_over_L, steps, stays_on_
     assert sum(s["frozen"] for s in h[10:]) == 0 and sum(s["end_overlaps"] for s in h) == 0
     assert max(s["max_strain"] for s in h) <= cloth.stretch_limit
     assert (below_table(cloth) == 0) == stays_on_top
+    # the twin's driver (``run_curtain --engine twin``) from the same start counts the same step by step
+    twin = cloth_reference.TwinCloth(scenes.drape(radius_over_L=radius_over_L, **size))
+    for _ in range(steps):
+        twin.step()
+    assert [(s["step"], s["pairs"], s["frozen"], s["end_overlaps"]) for s in twin.history] == [
+        (s["step"], s["pairs"], s["frozen"], s["end_overlaps"]) for s in h]
+    # (the largest strain is not compared step by step: over 20 steps float32 moves which spring is the largest)
+    assert twin.guarantees()["max_strain"] <= cloth.stretch_limit
+    assert twin.guarantees().keys() == cloth.guarantees().keys() and twin.step_index == cloth.step_index == steps
+
+
+def test_the_guarantees_count_what_breaks_them():
+    """``guarantees`` (what ``Cloth``, the twin's driver and every stored run report): a freeze is counted from
+    step 10 on, an overlap and the largest strain at any step; no steps is an error, not a run that held."""
+    from validation.cloth import guarantees
+
+    ok = [{"max_strain": 0.05, "frozen": 0, "end_overlaps": 0} for _ in range(20)]
+    assert guarantees(ok, 0.1) == {"max_strain": 0.05, "stretch_limit": 0.1, "frozen_after_step_10": 0,
+                                   "end_overlaps_total": 0}
+    early, late = [dict(s) for s in ok], [dict(s) for s in ok]
+    early[9]["frozen"], late[10]["frozen"] = 4, 3
+    assert guarantees(early, 0.1)["frozen_after_step_10"] == 0 and guarantees(late, 0.1)["frozen_after_step_10"] == 3
+    overlap, stretched = [dict(s) for s in ok], [dict(s) for s in ok]
+    overlap[0]["end_overlaps"], stretched[3]["max_strain"] = 1, 0.12
+    assert guarantees(overlap, 0.1)["end_overlaps_total"] == 1 and guarantees(stretched, 0.1)["max_strain"] == 0.12
+    with pytest.raises(ValueError, match="no steps"):
+        guarantees([], 0.1)
 
 
 def test_a_step_that_overflows_its_capacity_is_redone(rng):
@@ -191,6 +219,39 @@ def test_a_setting_changed_after_construction_records_the_step_again():
         with pytest.raises(AttributeError, match="new Cloth"):
             setattr(cloth, name, getattr(cloth, name))
     assert len(records) == 4
+
+
+@pytest.mark.parametrize("what, bad", [  # each takes the two right maps and spoils them
+    ("NaN", lambda maps: np.where(np.arange(24).reshape(2, 3, 4) == 5, np.nan, maps)),
+    ("inf", lambda maps: np.where(np.arange(24).reshape(2, 3, 4) == 23, np.inf, maps)),
+    ("a map too few", lambda maps: maps[:1]),
+    ("the wrong shape", lambda maps: maps[:, :, :3]),
+])
+def test_a_bad_drive_is_refused_by_name(what, bad):
+    """A drive whose maps are not finite (3, 4) ones, one a group, is refused before it reaches the device, by the
+    device step and its twin alike, instead of surfacing as NaN positions in some kernel."""
+    cloth = scenes.twist(nx=6, ny=3)
+    assert cloth.n_groups == 2
+    good = cloth.drive
+    cloth.drive = lambda step, dt: bad(np.asarray(good(step, dt), np.float64).reshape(2, 3, 4))
+    for step in (lambda: cloth.step(read_back=False), lambda: cloth.reference_step(cloth.x, cloth.v)):
+        with pytest.raises(ValueError, match=r"drive\(1, .*\) must return 2 finite \(3, 4\) affine maps"):
+            step()
+    assert cloth.step_index == 0 and not cloth.history
+
+
+def test_the_strain_of_a_nan_position_is_the_cap():
+    """A NaN position gives the largest strain the statistics hold (the cap), on a GPU as in the simulator,
+    instead of an error in the simulator and the other operand of ``min`` on a GPU."""
+    from kernels.cloth import _STRAIN_CAP, STRAIN_SCALE, max_strain
+    from kernels.inputs import blocks_for
+
+    x = np.array([[0, 0, 0], [1, 0, 0], [np.nan, 0, 0], [2, 0, 0.5]], np.float32)
+    springs = np.array([[0, 1], [1, 2], [1, 3]], np.int32)
+    stats = cuda.to_device(np.zeros(2, np.int64))
+    max_strain[blocks_for(3, 32), 32](cuda.to_device(x), cuda.to_device(springs),
+                                      cuda.to_device(np.ones(3, np.float32)), stats, 1)
+    assert stats.copy_to_host().tolist() == [0, int(_STRAIN_CAP * np.float32(STRAIN_SCALE))]
 
 
 def test_strain_limit_holds(rng):

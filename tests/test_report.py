@@ -300,3 +300,22 @@ def test_stored_cloth_runs_show_their_numbers_still_and_animation(tmp_path):
     assert ("The curtain of 24000 particles on GPU X (2026-12-17), steps 6 to 7 of both runs: 1.1 ms a step tiled, "
             "3.3 ms with a launch a colour (3.00x)." in text)
     assert text.count("ms with a launch a colour") == 1  # no pair of another device or day
+    # a run of the float64 twin (``--engine twin``): its own paragraph and pictures, never a row of step times
+    twin = {"engine": "float64-twin", "device": "CPU (float64 numpy twin)", "date": "2026-12-18T01:00:00",
+            "scene": "curtain", "n": 24000, "steps": 300, "radius_over_L": 0.4, "max_strain": 0.0796,
+            "stretch_limit": 0.1, "frozen_after_step_10": 0, "end_overlaps_total": 0, "pairs_max": 16,
+            "twin_cpu_ms_median": 900.0}
+    (figs / "curtain_24000_float64-twin.json").write_text(json.dumps(twin))
+    (figs / "curtain_24000_float64-twin_final.png").write_bytes(b"png")
+    text = "\n".join(stored_cloth_runs(out, figs))
+    assert len([line for line in text.splitlines() if line.startswith("| curtain")]) == 5  # the device rows only
+    assert "in its float64 twin on a CPU" in text and "(curtain_24000_float64-twin_final.png)" in text
+    assert "held in the one run." in text.split("float64 twin on a CPU")[1]
+    (figs / "curtain_24000_float64-twin.json").write_text(json.dumps(dict(twin, end_overlaps_total=2)))
+    broke = "\n".join(stored_cloth_runs(out, figs)).split("float64 twin on a CPU")[1]
+    assert "broke in the one run checked:** curtain of 24000 particles (300 steps, R = 0.4 L, 2026-12-18) (2 end" in broke
+    empty = tmp_path / "only_twin"
+    empty.mkdir()
+    (empty / "curtain_24000_float64-twin.json").write_text(json.dumps(twin))
+    text = "\n".join(stored_cloth_runs(out, empty))
+    assert "No cloth run is stored" in text and "float64 twin on a CPU" in text

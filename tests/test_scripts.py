@@ -140,6 +140,31 @@ def test_run_curtain_with_contact(tmp_path):
     assert meshio.read(meshes[-1]).points.shape == (40, 3)
 
 
+def test_run_curtain_on_the_float64_twin(tmp_path):
+    """``--engine twin``, how a machine without a GPU draws today's step: the same drape, stepped by the float64
+    twin, lands (pairs counted), keeps the guarantees, and writes its record (CPU times apart from step times,
+    so that the report's table of device runs leaves it out), animation and meshes under its own name."""
+    import json
+
+    from PIL import Image
+
+    from validation.report import _stored_cloth_runs, _stored_twin_runs
+
+    out = run_module("validation.run_curtain", "--scene", "drape", "--nx", "4", "--ny", "10", "--dt", "0.005",
+                     "--steps", "18", "--frames", "3", "--mesh-every", "9", "--engine", "twin", "--out", str(tmp_path))
+    stem = "drape_40_float64-twin"
+    assert "the float64 twin on the CPU" in out and f"wrote {tmp_path / stem}.json" in out
+    rec = json.loads((tmp_path / f"{stem}.json").read_text())
+    assert (rec["engine"], rec["simulator"], rec["steps"]) == ("float64-twin", False, 18)
+    assert rec["pairs_max"] > 0 and 0 < rec["steps_with_contact"] < 18
+    assert rec["max_strain"] <= rec["stretch_limit"] and rec["end_overlaps_total"] == 0
+    assert rec["twin_cpu_ms_median"] > 0 and not {"step_ms_median", "step_ms", "uses_graph", "sweep"} & rec.keys()
+    assert Image.open(tmp_path / f"{stem}.gif").n_frames == 3
+    assert sorted(m.name for m in tmp_path.glob(f"{stem}_step*.ply")) == [f"{stem}_step0009.ply",
+                                                                          f"{stem}_step0018.ply"]
+    assert [p.name for p, _ in _stored_twin_runs(tmp_path)] == [f"{stem}.json"] and not _stored_cloth_runs(tmp_path)
+
+
 def test_run_curtain_colour_launched_sweeps(tmp_path):
     """``--sweep colours`` (what the GPU session times beside the tiled sweep) writes its own record."""
     import json

@@ -181,6 +181,18 @@ DEFAULT_DT = 1 / 400  # s: a cloth step, unless a scene asks for another
 RESPONSE_ROUNDS = 36
 
 
+def guarantees(history: list[dict], stretch_limit: float) -> dict:
+    """A cloth step's three promises over the steps of ``history`` (each step's stats, as ``Cloth.history``
+    holds them): the largest structural strain (against ``stretch_limit``), fail-safe freezes after step 10
+    (particle-steps) and end-of-step overlaps of pairs that were apart (both must be 0).  The keys are the
+    stored runs' own (``validation.run_curtain`` writes them; the report reads them)."""
+    if not history:
+        raise ValueError("no steps taken: a run's guarantees need at least one step")
+    return {"max_strain": float(max(s["max_strain"] for s in history)), "stretch_limit": float(stretch_limit),
+            "frozen_after_step_10": int(sum(s["frozen"] for s in history[10:])),
+            "end_overlaps_total": int(sum(s["end_overlaps"] for s in history))}
+
+
 class Cloth:
     """Grid cloth. ``x`` (n, 3) initial positions, row-major nx x ny; rest spacing ``rest_length``.
 
@@ -448,11 +460,22 @@ class Cloth:
         stride_launch(commit, n, TPB_CLOTH, stream, self._x0, x1, np.float32(1.0 / self.dt), self._x, self._v)
         stride_launch(publish_stats, STAT_SIZE, 32, stream, self._stats_dev, self._stats_mapped)
 
+    def drive_maps(self, step: int, dt: float) -> np.ndarray:
+        """``drive(step, dt)`` checked: (n_groups, 3, 4) finite float64 affine maps (world coordinates), the one
+        reading of the drive that the device step and its float64 twin share.  A wrong shape or a NaN would
+        otherwise surface later, as NaN positions in some kernel, with nothing naming the drive."""
+        got = np.asarray(self.drive(step, dt), np.float64)
+        if got.size != self.n_groups * 12 or not np.all(np.isfinite(got)):
+            raise ValueError(f"drive({step}, {dt}) must return {self.n_groups} finite (3, 4) affine maps (one per "
+                             f"drive group), got shape {got.shape}"
+                             + ("" if got.size != self.n_groups * 12 else " with NaN or inf"))
+        return got.reshape(self.n_groups, 3, 4)
+
     def _write_drive(self, step: int, dt: float) -> None:
         """This step's affine map per drive group, moved into the cloth's centred coordinates, to mapped memory."""
         if self.drive is None or self.n_groups == 0:
             return
-        maps = np.asarray(self.drive(step, dt), np.float64).reshape(self.n_groups, 3, 4)
+        maps = self.drive_maps(step, dt)
         a, b = maps[:, :, :3], maps[:, :, 3]
         # world: y = A x + b.  Centred (c = origin): y - c = A (x_c + c) + b - c
         self._drive[:] = np.concatenate([a, (a @ self.origin + b - self.origin)[:, :, None]], axis=2)
@@ -495,14 +518,8 @@ class Cloth:
     # --- checks -------------------------------------------------------------------------------------------
 
     def guarantees(self) -> dict:
-        """The step's three promises over the steps taken so far, as ``history`` counts them: the largest
-        structural strain (against ``stretch_limit``), fail-safe freezes after step 10 (particle-steps) and
-        end-of-step overlaps of pairs that were apart (both must be 0).  The keys are the stored runs' own
-        (``validation.run_curtain`` writes them; the report reads them)."""
-        h = self.history
-        return {"max_strain": float(max(s["max_strain"] for s in h)), "stretch_limit": self.stretch_limit,
-                "frozen_after_step_10": int(sum(s["frozen"] for s in h[10:])),
-                "end_overlaps_total": int(sum(s["end_overlaps"] for s in h))}
+        """``guarantees`` (the module's function) over the steps taken so far."""
+        return guarantees(self.history, self.stretch_limit)
 
     def reference_step(self, x, v, dt: float | None = None):
         """Float64 numpy twin of ``step`` from state (x, v) (world coordinates): the same forces, integration,

@@ -23,13 +23,15 @@ checker's own tests.
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 
 from kernels import reference as ref
 from kernels.cloth import TETHER_SLACK
 from kernels.precision import U32, relative_toi_rounding
 from kernels.response import CONTACT_SAFETY, LEAST_SQUARES_EPS, SEPARATE_PER_STEP
-from validation.cloth import STRUCTURAL, colour_limits
+from validation.cloth import STRUCTURAL, colour_limits, guarantees
 
 
 class Unperturbed:
@@ -144,7 +146,7 @@ def step(cloth, x: np.ndarray, v: np.ndarray, dt: float, perturb=unperturbed):
     x1 = x + dt * v1
     driven = cloth.drive_groups >= 0
     if cloth.drive is not None and driven.any():
-        maps = np.asarray(cloth.drive(cloth.step_index + 1, dt), np.float64).reshape(cloth.n_groups, 3, 4)
+        maps = cloth.drive_maps(cloth.step_index + 1, dt)
         rest = cloth._d["rest_pos"].copy_to_host().astype(np.float64) + cloth.origin
         g = cloth.drive_groups[driven]
         x1[driven] = np.einsum("kab,kb->ka", maps[g, :, :3], rest[driven]) + maps[g, :, 3]
@@ -178,17 +180,53 @@ def step(cloth, x: np.ndarray, v: np.ndarray, dt: float, perturb=unperturbed):
     return x1, stats
 
 
-def advance(cloth, x, v, steps: int):
-    """``steps`` steps of the twin from (x, v), each ending as the device's does (v = (x1 - x) / dt, and the
-    cloth's ``step_index`` advanced, which its drive reads): (x, v, each step's stats)."""
-    x, v = np.asarray(x, np.float64), np.asarray(v, np.float64)
-    history = []
-    for _ in range(steps):
-        x1, stats = step(cloth, x, v, cloth.dt)
-        v, x = (x1 - x) / cloth.dt, x1
+class TwinCloth:
+    """A ``validation.cloth.Cloth`` stepped by this module's float64 twin on the CPU, behind the device
+    driver's interface (``step()``, ``x``, ``v``, ``history``, ``guarantees()``; anything else, such as ``n``,
+    ``faces`` or ``radius``, is the cloth's own).  ``validation.run_curtain --engine twin`` draws and records
+    through it the step the device runs, on a machine without a GPU: the twin reproduces the device step's
+    positions within each particle's rounding (``step_tolerance``), so its strain, freezes and overlaps are the
+    device's; its ``step_ms`` is the twin's CPU time, no measure of the device.  Each step ends as the
+    device's does: v = (x1 - x) / dt, and the cloth's ``step_index`` (which its drive reads) advanced."""
+
+    def __init__(self, cloth, x=None, v=None):
+        self.cloth = cloth
+        self._x = np.array(cloth.x if x is None else x, np.float64)
+        self._v = np.array(cloth.v if v is None else v, np.float64)
+        self.history: list[dict] = []
+
+    def __getattr__(self, name):  # only for what the twin does not hold itself
+        if name == "cloth":  # not set yet (a copy being built): no recursion
+            raise AttributeError(name)
+        return getattr(self.cloth, name)
+
+    @property
+    def x(self) -> np.ndarray:
+        return self._x.copy()
+
+    @property
+    def v(self) -> np.ndarray:
+        return self._v.copy()
+
+    def step(self, read_back: bool = False):
+        """One twin step; returns (x0, x1) like ``Cloth.step`` if ``read_back``."""
+        cloth, t_start, x0 = self.cloth, time.perf_counter(), self._x
+        x1, stats = step(cloth, x0, self._v, cloth.dt)
+        self._v, self._x = (x1 - x0) / cloth.dt, x1
+        self.history.append({"step": cloth.step_index, **stats, "step_ms": (time.perf_counter() - t_start) * 1e3})
         cloth.step_index += 1
-        history.append(stats)
-    return x, v, history
+        return (x0.copy(), x1.copy()) if read_back else None
+
+    def guarantees(self) -> dict:
+        return guarantees(self.history, self.cloth.stretch_limit)
+
+
+def advance(cloth, x, v, steps: int):
+    """``steps`` steps of the twin (``TwinCloth``) from (x, v): (x, v, each step's stats)."""
+    twin = TwinCloth(cloth, x, v)
+    for _ in range(steps):
+        twin.step()
+    return twin.x, twin.v, twin.history
 
 
 def hanging_curtain_bottom_speed(tether_slack: float, steps: int = 30) -> float:

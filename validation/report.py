@@ -884,18 +884,29 @@ def real_frames_summary(r) -> str:
 CLOTH_STEP_TARGET_MS = {24000: 1.0, 1000000: 20.0}  # issue 15's step-time targets, by particle count
 
 
-def _stored_cloth_runs(folder: Path) -> list[tuple[Path, dict]]:
-    """(path, record) of every ``validation.run_curtain`` record in ``folder`` (``<scene>_<n>_<device>.json``)."""
+def _stored_run_records(folder: Path) -> list[tuple[Path, dict]]:
+    """(path, record) of every ``validation.run_curtain`` record in ``folder``, either engine."""
     runs = []
     for path in sorted(folder.glob("*_*.json")):
         try:
             rec = json.loads(path.read_text())
         except (OSError, ValueError):
             continue
-        if (isinstance(rec, dict) and {"scene", "n", "step_ms_median", "max_strain"} <= rec.keys()
-                and not rec.get("simulator")):  # CPU times of the simulator are no step times
+        if isinstance(rec, dict) and {"scene", "n", "max_strain"} <= rec.keys():
             runs.append((path, rec))
     return runs
+
+
+def _stored_cloth_runs(folder: Path) -> list[tuple[Path, dict]]:
+    """The device runs of ``_stored_run_records`` (``<scene>_<n>_<device>_<sweep>.json``); the simulator's CPU
+    times are no step times, and neither are the float64 twin's."""
+    return [(p, r) for p, r in _stored_run_records(folder)
+            if r.get("engine", "device") == "device" and "step_ms_median" in r and not r.get("simulator")]
+
+
+def _stored_twin_runs(folder: Path) -> list[tuple[Path, dict]]:
+    """The float64 twin's runs of ``_stored_run_records`` (``--engine twin``: ``<scene>_<n>_float64-twin.json``)."""
+    return [(p, r) for p, r in _stored_run_records(folder) if r.get("engine") == "float64-twin"]
 
 
 def sweep_label(r) -> str:
@@ -1028,7 +1039,8 @@ def stored_cloth_runs(out: Path, folder: Path | None = None) -> list[str]:
     runs = _stored_cloth_runs(ROOT / "figures" if folder is None else folder)
     s = ["### The cloth step on a GPU (stored runs of `python -m validation.run_curtain`)\n"]
     if not runs:
-        return s + ["No cloth run is stored in `figures/`; `python -m validation.run_curtain` on a GPU writes one.\n"]
+        return s + ["No cloth run is stored in `figures/`; `python -m validation.run_curtain` on a GPU writes one.\n"] + \
+            stored_twin_runs(out, folder)
     s.append("Each row is one stored run of the whole step (the sweep's workload): the median time of a step over "
              "the steps after the fifth, the largest structural strain over the run against its limit, particles "
              "the fail-safe froze after step 10, and pairs that were apart at a step's start and overlapped at its "
@@ -1042,6 +1054,14 @@ def stored_cloth_runs(out: Path, folder: Path | None = None) -> list[str]:
                        "pairs, most in a step"]))
     s.append("\n" + step_guarantees([r for _, r in runs], name=stored_run_name) + "\n")
     s += ["\n" + line + "\n" for line in sweep_ratio_lines([r for _, r in runs])]
+    s += _pictures(runs, out)
+    return s + stored_twin_runs(out, folder) + ["\n"]
+
+
+def _pictures(runs, out: Path) -> list[str]:
+    """The still and a link to the animation of each run that has them, copied beside the report when it is
+    written elsewhere."""
+    s = []
     for path, r in runs:
         still, anim = path.with_name(path.stem + "_final.png"), path.with_suffix(".gif")
         for f in (still, anim):
@@ -1052,7 +1072,27 @@ def stored_cloth_runs(out: Path, folder: Path | None = None) -> list[str]:
         if anim.exists():
             s.append(f"\n*The {r['scene']} of {r['n']} particles on {r.get('device', '?')}, {str(r.get('date'))[:10]}: "
                      f"[the animation]({anim.name}).*\n")
-    return s + ["\n"]
+    return s
+
+
+def twin_run_name(r) -> str:
+    return f"{r['scene']} of {r['n']} particles ({r['steps']} steps, R = {r['radius_over_L']:g} L, {str(r['date'])[:10]})"
+
+
+def stored_twin_runs(out: Path, folder: Path | None = None) -> list[str]:
+    """The cloth step of today's code in its float64 twin (``python -m validation.run_curtain --engine twin``):
+    its guarantees, with its still and animation.  The twin matches the device step particle by particle
+    (Section 4), so these are the guarantees a GPU run of the same scene is held to; it has no step time."""
+    runs = _stored_twin_runs(ROOT / "figures" if folder is None else folder)
+    if not runs:
+        return []
+    runs.sort(key=lambda pr: str(pr[1].get("date", "")), reverse=True)
+    s = ["\n### The same step in its float64 twin on a CPU (`python -m validation.run_curtain --engine twin`)\n",
+         "The twin reproduces the device step within each particle's own rounding tolerance (Section 4 compares "
+         "them), so its strain, freezes and overlaps are what a GPU run of the same scene will be held to; "
+         "it has no step time (numpy on a CPU). Each file keeps the code of its own day.\n",
+         "\n" + step_guarantees([r for _, r in runs], name=twin_run_name) + "\n"]
+    return s + _pictures(runs, out)
 
 
 # ---------------------------------------------------------------- the stored benchmark ----------------------

@@ -1,13 +1,18 @@
 """Run a cloth scene with detection and response on: time per step, the step's guarantees, an animation.
 
     python -m validation.run_curtain [--scene curtain] [--nx 160 --ny 150] [--steps 300] [--frames 30]
-                                     [--dt 0.0025] [--sweep tiled] [--mesh-every 0] [--out out/curtain]
+                                     [--dt 0.0025] [--sweep tiled] [--mesh-every 0] [--engine device]
+                                     [--out out/curtain]
 
 Every step runs on the device as one captured sequence (``validation.cloth``); the host reads the step's
-statistics from mapped memory and copies positions back only for the frames it draws.  Writes into
-``--out`` (an ignored folder by default):
+statistics from mapped memory and copies positions back only for the frames it draws.  ``--engine twin``
+steps the same cloth with its float64 twin on the CPU instead (``validation.cloth_reference.TwinCloth``):
+the same step within each particle's rounding, so the same strain, freezes, overlaps and pictures, on a
+machine without a GPU (a step of the 24K curtain takes about a second, where the simulator would take
+minutes); its record says ``"engine": "float64-twin"``, its file is ``<scene>_<n>_float64-twin.json`` and
+its times are CPU times of numpy, no step times.  Writes into ``--out`` (an ignored folder by default):
 
-* ``<scene>_<n>_<device>_<sweep>.json`` (``..._tiled.json``, or ``..._colours.json`` with ``--sweep colours``,
+* ``<scene>_<n>_<device>_<sweep>.json`` (the device engine) (``..._tiled.json``, or ``..._colours.json`` with ``--sweep colours``,
   the strain sweeps launched a colour at a time, to measure what the tiled sweep saves; records from before
   the tiled sweep have no suffix): device, date, sizes, every step's time and the
   median over the steps after the first five (compilation and capture), and the guarantees over the whole
@@ -30,9 +35,13 @@ import numpy as np
 from tqdm import tqdm
 
 import kernels
-from validation import cli, scenes
+from validation import cli, cloth_reference, scenes
 from validation.cloth import SWEEPS
 from validation.frames import export_mesh
+
+
+ENGINES = ("device", "twin")
+TWIN = "float64-twin"  # the twin's name in its records and file names
 
 
 def subsampled(cloth, target: int = 80):
@@ -52,7 +61,13 @@ def draw(ax, x, faces, title):
     ax.set_ylabel("y (m)")
     ax.set_zlabel("z (m)")
     ax.set_title(title, fontsize=9)
-    ax.set_box_aspect(np.ptp(x, axis=0) + 1e-9)
+    from matplotlib.ticker import MaxNLocator
+
+    extent = np.ptp(x, axis=0)
+    # a thin axis (a curtain's depth) keeps a fifth of the largest extent, so that its tick labels do not collide
+    ax.set_box_aspect(np.maximum(extent, 0.2 * extent.max()) + 1e-9)
+    for axis in (ax.xaxis, ax.yaxis, ax.zaxis):
+        axis.set_major_locator(MaxNLocator(4))
 
 
 def plot_steps(history, path: Path, title: str) -> Path:
@@ -71,6 +86,7 @@ def plot_steps(history, path: Path, title: str) -> Path:
     axes[2].plot(steps, [h["frozen"] for h in history], color="C3", label="frozen by the fail-safe")
     axes[2].plot(steps, [h["end_overlaps"] for h in history], color="C2", ls="--", label="end-of-step overlaps")
     axes[2].set_ylabel("particles / pairs")
+    axes[2].set_ylim(bottom=0, top=max(1, *(max(h["frozen"], h["end_overlaps"]) for h in history)) * 1.1)
     axes[2].set_xlabel("step")
     for ax in axes:
         ax.grid(True, alpha=0.3)
@@ -95,16 +111,20 @@ def main(argv=None):
                     help="strain sweeps: one tiled launch a sweep (default), or a launch a colour")
     ap.add_argument("--frames", type=cli.nonnegative_int, default=30, help="animation frames (0: no animation)")
     ap.add_argument("--mesh-every", type=cli.nonnegative_int, default=0, help="write a PLY mesh every K steps (0: none)")
+    ap.add_argument("--engine", choices=ENGINES, default=ENGINES[0],
+                    help="device: the step on the GPU (or the simulator); twin: its float64 twin on the CPU")
     ap.add_argument("--out", type=Path, default=Path("out") / "curtain", help="output folder (default out/curtain)")
     args = ap.parse_args(argv)
     cli.check_output_folder(ap, args.out)
-    print(kernels.backend_description())
+    twin = args.engine == "twin"
+    print("the float64 twin on the CPU (numpy)" if twin else kernels.backend_description())
     size = {k: v for k, v in (("nx", args.nx), ("ny", args.ny), ("dt", args.dt)) if v is not None}
-    cloth = scenes.SCENES[args.scene](radius_over_L=args.radius_over_L, method=args.method, sweep=args.sweep,
-                                      **size)
+    device_cloth = scenes.SCENES[args.scene](radius_over_L=args.radius_over_L, method=args.method, sweep=args.sweep,
+                                             **size)
+    cloth = cloth_reference.TwinCloth(device_cloth) if twin else device_cloth
     args.out.mkdir(parents=True, exist_ok=True)
-    slug = cli.device_slug(kernels.device_name())
-    stem = f"{args.scene}_{cloth.n}_{slug}_{cloth.sweep}"
+    stem = (f"{args.scene}_{cloth.n}_{TWIN}" if twin else
+            f"{args.scene}_{cloth.n}_{cli.device_slug(kernels.device_name())}_{cloth.sweep}")
     frames_at = set(np.linspace(0, args.steps - 1, args.frames).round().astype(int).tolist()) if args.frames else set()
     ids, faces = subsampled(cloth)
     frames = []
@@ -116,22 +136,30 @@ def main(argv=None):
             export_mesh(args.out / f"{stem}_step{cloth.step_index:04d}.ply", cloth.x, cloth.faces)
     hist = cloth.history
     timed = hist[min(5, len(hist) - 1):]  # the first steps include compilation and the capture
-    out = {"device": kernels.device_name(), "date": datetime.datetime.now().isoformat(timespec="seconds"),
-           "simulator": kernels.IS_SIMULATOR, "scene": args.scene, "nx": cloth.nx, "ny": cloth.ny, "n": cloth.n,
-           "steps": args.steps, "dt": cloth.dt, "method": args.method, "sweep": cloth.sweep,
-           "radius_over_L": args.radius_over_L,
-           "uses_graph": cloth.captured.uses_graph, "why_eager": cloth.captured.why_eager,
-           "step_ms_median": float(np.median([h["step_ms"] for h in timed])),
-           "step_ms_p90": float(np.percentile([h["step_ms"] for h in timed], 90)),
+    out = {"engine": TWIN if twin else "device",
+           "device": "CPU (float64 numpy twin)" if twin else kernels.device_name(),
+           "date": datetime.datetime.now().isoformat(timespec="seconds"),
+           "simulator": kernels.IS_SIMULATOR and not twin, "scene": args.scene, "nx": cloth.nx, "ny": cloth.ny,
+           "n": cloth.n, "steps": args.steps, "dt": cloth.dt, "radius_over_L": args.radius_over_L,
            **cloth.guarantees(), "frozen_total": int(sum(h["frozen"] for h in hist)),
            "pairs_median": float(np.median([h["pairs"] for h in hist])),
-           "pairs_max": int(max(h["pairs"] for h in hist)), "capacity": cloth.capacity,
+           "pairs_max": int(max(h["pairs"] for h in hist)),
+           "steps_with_contact": int(sum(h["pairs"] > 0 for h in hist)),
            "response_rounds": cloth.response_rounds,
-           "limit_iterations": cloth.limit_iterations,
-           # every step's time, so that runs of different lengths compare over the same steps
-           "step_ms": [round(h["step_ms"], 4) for h in hist]}
+           "limit_iterations": cloth.limit_iterations}
+    if twin:  # CPU times of numpy: kept apart from step times (the report's tables of device runs skip them)
+        out.update({"method": "kernels.reference (float64)",
+                    "twin_cpu_ms_median": float(np.median([h["step_ms"] for h in hist]))})
+    else:
+        out.update({"method": args.method, "sweep": cloth.sweep,"uses_graph": cloth.captured.uses_graph, "why_eager": cloth.captured.why_eager,
+                    "step_ms_median": float(np.median([h["step_ms"] for h in timed])),
+                    "step_ms_p90": float(np.percentile([h["step_ms"] for h in timed], 90)),
+                    "capacity": cloth.capacity,
+                    # every step's time, so that runs of different lengths compare over the same steps
+                    "step_ms": [round(h["step_ms"], 4) for h in hist]})
     (args.out / f"{stem}.json").write_text(json.dumps(out, indent=1))
-    where = "CUDA simulator, CPU times" if kernels.IS_SIMULATOR else kernels.device_name()
+    where = ("float64 twin on the CPU" if twin else
+             "CUDA simulator, CPU times" if kernels.IS_SIMULATOR else kernels.device_name())
     plot_steps(hist, args.out / f"{stem}_steps.png", f"{args.scene}, {cloth.n} particles, R = {args.radius_over_L} L "
                f"({where}): a step's guarantees")
     if frames:
