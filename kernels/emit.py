@@ -14,7 +14,14 @@ Two versions, same output:
   write many outputs.
 
 Both check that they find exactly the hits pass 1 counted and raise a flag
-otherwise (on a GPU an overrun would silently corrupt memory).
+otherwise (on a GPU an overrun would silently corrupt memory).  ``emit_direct``
+sees both directions.  ``emit_paper`` sees a hit counted that is not there (a
+slot's walk ends without its B-th hit) and, for a primitive with at least one
+slot, a hit there that was not counted: the thread of its last slot walks on to
+the end of its partners and flags any further hit, which keeps every thread
+within the (n - 1) / 2 tests of one full walk.  A primitive pass 1 counted no
+hit for has no slot, hence no thread; its missing hits stay unseen, as they would
+in the paper's per-slot pass (seeing them means running pass 1 again).
 
 The flags live in the frame's ``status`` buffer (``kernels.status``):
 ``status[STATUS_MISMATCH]`` = 1 if pass 2 disagrees with pass 1,
@@ -100,6 +107,7 @@ def emit_paper(lo, hi, x0, x1, radius, excl_off, excl_nbr, offsets, balanced, pa
     i = owner_of_slot(offsets, n, s)
     rank = s - offsets[i]
     n_partners = num_partners_balanced(i, n) if balanced else num_partners_unbalanced(i, n)
+    last_slot = s == offsets[i + 1] - 1
     hits = 0
     j = -1
     for k in range(1, n_partners + 1):
@@ -107,6 +115,10 @@ def emit_paper(lo, hi, x0, x1, radius, excl_off, excl_nbr, offsets, balanced, pa
         if is_candidate(lo, hi, excl_off, excl_nbr, i, candidate):
             if hits == rank:
                 j = candidate
+                if not last_slot:
+                    break
+            elif hits > rank:
+                status[STATUS_MISMATCH] = 1  # a hit after i's last counted one: pass 1 counted too few
                 break
             hits += 1
     if j < 0:

@@ -7,6 +7,7 @@ wrong result, then it is run over adversarial random scenes on every method and 
 """
 
 import copy
+import re
 
 import numpy as np
 import pytest
@@ -117,6 +118,64 @@ def test_checker_rejects_an_excluded_pair(good):
     assert len(rejects(res, x0, x1, exclude=springs, field="bad_candidates").bad_candidates) == 3
 
 
+def test_checker_takes_its_bounds_from_the_callers_origin_not_the_results(good):
+    """An invented pair far beyond every float32 bound, in a result that also claims a far origin (which, if the
+    checker believed it, would grow every bound until the pair fit): rejected for the claim itself, and, checked
+    against the origin it claims, still rejected only if the caller says that origin."""
+    res, x0, x1 = good
+    gap = ref.aabb_gap(*ref.swept_sphere_bounds(x0, x1, R), np.arange(len(x0))[:, None], np.arange(len(x0))[None, :])
+    far = np.argwhere(np.triu(gap > 0.1, 1))[0]
+    bad = copy.deepcopy(res)
+    keys = np.concatenate([bad.candidates, [far]])
+    bad.candidates = keys[np.lexsort((keys[:, 1], keys[:, 0]))]
+    bad.origin = np.array([1e7, 0.0, 0.0])
+    with pytest.raises(AssertionError, match=r"says it was centred on \[10000000.0, 0.0, 0.0\]"):
+        compare_with_reference(bad, x0, x1, R)
+    # had the caller really centred on that point, its bounds (about 1 at magnitude 1e7) would be the right ones;
+    # the kept boxes, rounded near the true origin, then give the claim away ...
+    assert len(compare_with_reference(bad, x0, x1, R, origin=bad.origin).bad_boxes) == len(x0)
+    # ... and without them the pair fits those wide bounds: what decides is the origin the caller states
+    assert compare_with_reference(_with(bad, buffers=None), x0, x1, R, origin=bad.origin).ok
+    # a result of device inputs (taken as given: origin zero) checked as if detect had centred it is refused too
+    assert np.any(res.origin != 0)
+    with pytest.raises(AssertionError, match="pass origin= for device inputs"):
+        compare_with_reference(_with(res, origin=np.zeros(3)), x0, x1, R)
+    with pytest.raises(ValueError, match="origin must be three finite numbers"):
+        compare_with_reference(res, x0, x1, R, origin=[0.0, np.nan, 0.0])
+
+
+def _with(res, **fields):
+    out = copy.deepcopy(res)
+    for k, v in fields.items():
+        setattr(out, k, v)
+    return out
+
+
+def test_checker_rejects_results_that_break_the_contract(good):
+    """The host contract before any bound: pairs unique, i < j, in range, sorted; one toi per pair, in [0, 1];
+    every colliding pair also a candidate.  Each broken one way, on a result that is otherwise right."""
+    res, x0, x1 = good
+    n, c, p, t = len(x0), res.candidates, res.pairs, res.toi
+    assert len(c) >= 3 and len(p) >= 2
+    cases = {
+        "candidates must be sorted": _with(res, candidates=c[::-1].copy()),
+        "candidates must be unique pairs": _with(res, candidates=np.repeat(c, 2, axis=0)),
+        "candidates must be unique pairs (i, j) with 0 <= i < j": _with(res, candidates=np.vstack(
+            [c[:1, ::-1], c[1:]])),
+        "candidates must be unique pairs (i, j) with 0 <= i < j < n": _with(res, candidates=np.vstack(
+            [c, [[c[-1, 0], n]]])),
+        "pairs must be sorted": _with(res, pairs=p[::-1].copy(), toi=t[::-1].copy()),
+        "toi must hold one time per pair": _with(res, toi=t[:-1]),
+        "toi must lie in [0, 1]": _with(res, toi=np.where(np.arange(len(t)) == 0, 1.5, t)),
+        "toi must lie in [0, 1] ": _with(res, toi=np.where(np.arange(len(t)) == 0, np.nan, t)),
+        "every colliding pair must also be a candidate": _with(res, candidates=c[~np.isin(
+            c[:, 0] * n + c[:, 1], p[:1, 0] * n + p[:1, 1])]),
+    }
+    for message, bad in cases.items():
+        with pytest.raises(AssertionError, match=re.escape(message.strip())):
+            compare_with_reference(bad, x0, x1, R)
+
+
 @pytest.mark.parametrize("how", ["shrunk", "shifted", "grown"])
 def test_checker_rejects_a_box_beyond_its_bound(good, how):
     res, x0, x1 = good
@@ -142,7 +201,7 @@ def test_checker_rejects_uncentred_results_labelled_as_centred(rng):
     x0, x1 = moving_cloud(rng, n=120)
     far0, far1 = x0 + 1e5, x1 + 1e5
     honest = kernels.detect(far0, far1, R, origin=np.zeros(3))  # uncentred, and says so: loose but certified
-    assert compare_with_reference(honest, far0, far1, R).ok
+    assert compare_with_reference(honest, far0, far1, R, origin=np.zeros(3)).ok
     centred = kernels.detect(far0, far1, R)
     lying = copy.deepcopy(honest)
     lying.origin = centred.origin
@@ -275,7 +334,7 @@ def test_a_tiny_radius_far_from_zero_still_gets_cells(rng):
     got = kernels.detect(x0, x0.copy(), 1e-6, method="spatial-hash", origin=np.zeros(3))
     np.testing.assert_array_equal(got.pairs, base.pairs)
     assert len(got.pairs) == 10
-    assert_matches_reference(got, x0, x0.copy(), 1e-6)
+    assert_matches_reference(got, x0, x0.copy(), 1e-6, origin=np.zeros(3))
 
 
 # --- property: zero false negatives against float64, every method, the graph included ---------------------

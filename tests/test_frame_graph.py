@@ -10,9 +10,10 @@ import pytest
 from numba import cuda
 
 import kernels
-from kernels.emit import emit_direct
+from kernels.emit import emit_direct, emit_paper
 from kernels.status import STATUS_MISMATCH, STATUS_OVERFLOW, STATUS_TOTAL, new_status, raise_on_bad_status
 from kernels.capture import Captured
+from kernels.frame import OriginTracker
 from kernels.frame_graph import GRAPH_METHODS, DetectGraph
 from kernels.inputs import blocks_for
 
@@ -49,6 +50,7 @@ def test_graph_frames_match_detect_and_grow_past_the_capacity(rng, method):
     radius = rng.uniform(0.04, 0.06, n).astype(np.float32)
     springs = np.stack([np.arange(0, n - 1, 3), np.arange(1, n, 3)], 1)
     graph = DetectGraph(n, radius, method, exclude=springs, capacity=3)  # far too small: must grow
+    tracker = OriginTracker()  # the graph's rule for host inputs, followed here on its own
     for frame in range(2):
         x0, x1 = device_frame(rng, n)
         got = graph.run(x0, x1)
@@ -56,7 +58,7 @@ def test_graph_frames_match_detect_and_grow_past_the_capacity(rng, method):
         assert len(want.candidates) > 3 * (frame + 1), "the frame must overflow the first capacity"
         assert got.m == len(want.candidates)
         assert_same(got.to_host(), want)
-        assert_matches_reference(got.to_host(), x0, x1, radius, springs)
+        assert_matches_reference(got.to_host(), x0, x1, radius, springs, origin=tracker(np.float64(x0), np.float64(x1)))
     assert graph.capacity >= len(want.candidates)
 
 
@@ -113,15 +115,19 @@ def test_graph_centres_host_inputs_like_detect(rng, offset):
 
 # --- the flags every emit pass shares -------------------------------------------------------------
 
-def _emit_direct_with(offsets, capacity, lo, hi, x0, x1, radius):
+def _emit_with(offsets, capacity, lo, hi, x0, x1, radius, emit="direct"):
+    """Run one emit pass (``emit_direct``, or ``emit_paper`` over ``offsets[n]`` slots) on given stage buffers."""
     n = lo.shape[0]
     status = new_status()
     pairs = cuda.to_device(np.full((capacity, 2), -7, np.int64))
     toi = cuda.to_device(np.full(capacity, -7.0, np.float32))
     off, nbr = kernels.ExclusionTable([], n).d_off, kernels.ExclusionTable([], n).d_nbr
-    emit_direct[blocks_for(n, 32), 32](cuda.to_device(lo), cuda.to_device(hi), cuda.to_device(x0),
-                                        cuda.to_device(x1), cuda.to_device(radius), off, nbr,
-                                        cuda.to_device(offsets), pairs, toi, status)
+    args = (cuda.to_device(lo), cuda.to_device(hi), cuda.to_device(x0), cuda.to_device(x1), cuda.to_device(radius),
+            off, nbr, cuda.to_device(offsets))
+    if emit == "direct":
+        emit_direct[blocks_for(n, 32), 32](*args, pairs, toi, status)
+    else:
+        emit_paper[blocks_for(max(int(offsets[n]), 1), 32), 32](*args, True, pairs, toi, status)
     cuda.synchronize()
     return np.array(status), pairs.copy_to_host(), toi.copy_to_host()
 
@@ -139,23 +145,46 @@ def test_emit_flags_an_overflow_and_writes_only_what_fits(rng):
     m = int(b["offsets"][n])
     assert m > 10
     capacity = m // 2
-    status, pairs, _ = _emit_direct_with(b["offsets"], capacity, b["lo"].astype(np.float32),
+    status, pairs, _ = _emit_with(b["offsets"], capacity, b["lo"].astype(np.float32),
                                          b["hi"].astype(np.float32), x0, x1, r)
     assert status[STATUS_OVERFLOW] == 1 and status[STATUS_MISMATCH] == 0 and status[STATUS_TOTAL] == m
     np.testing.assert_array_equal(pairs, b["slot_pairs"][:capacity])  # nothing past the capacity was attempted
 
 
-def test_emit_flags_a_count_that_pass_two_cannot_find(rng):
+@pytest.mark.parametrize("emit", ["direct", "paper"])
+@pytest.mark.parametrize("counted", [+1, -1], ids=["one-hit-too-many", "one-hit-too-few"])
+def test_emit_flags_a_count_that_pass_two_does_not_find(rng, emit, counted):
+    """Pass 1's count for one primitive off by one either way, every other count right: the emit raises the
+    mismatch flag (too few counted: it finds a hit with no slot, which it must not drop silently)."""
     n = 83
     b, x0, x1, r = _stage_buffers(rng, n)
     offsets = b["offsets"].copy()
-    owner = int(np.flatnonzero(np.diff(offsets) > 0)[0])
-    offsets[owner + 1:] += 1  # pass 1 "counted" one hit more for this primitive than exists
-    status, _, _ = _emit_direct_with(offsets, int(offsets[n]), b["lo"].astype(np.float32),
-                                     b["hi"].astype(np.float32), x0, x1, r)
+    counts = np.diff(offsets)
+    owner = int(np.flatnonzero(counts >= 2)[0])  # keeps a slot when one is taken away (see the next test)
+    offsets[owner + 1:] += counted
+    status, pairs, _ = _emit_with(offsets, int(offsets[n]), b["lo"].astype(np.float32), b["hi"].astype(np.float32),
+                                  x0, x1, r, emit)
     assert status[STATUS_MISMATCH] == 1 and status[STATUS_OVERFLOW] == 0
     with pytest.raises(RuntimeError, match="different number"):
-        raise_on_bad_status(status, "balanced-direct")
+        raise_on_bad_status(status, f"balanced{'-direct' if emit == 'direct' else ''}")
+    # the right counts raise nothing, and both emits then write every slot pass 1 counted
+    status, pairs, _ = _emit_with(b["offsets"], int(b["offsets"][n]), b["lo"].astype(np.float32),
+                                  b["hi"].astype(np.float32), x0, x1, r, emit)
+    assert status[STATUS_MISMATCH] == 0
+    np.testing.assert_array_equal(pairs, b["slot_pairs"])
+
+
+def test_emit_direct_flags_a_primitive_counted_with_no_hit(rng):
+    """A primitive with one hit that pass 1 counted as none has no slot, so the paper's per-slot emit has no
+    thread to see it (``kernels/emit.py`` says so); the direct emit, one thread a primitive, flags it."""
+    n = 83
+    b, x0, x1, r = _stage_buffers(rng, n)
+    offsets = b["offsets"].copy()
+    owner = int(np.flatnonzero(np.diff(offsets) == 1)[0])
+    offsets[owner + 1:] -= 1
+    status, _, _ = _emit_with(offsets, int(offsets[n]), b["lo"].astype(np.float32), b["hi"].astype(np.float32),
+                              x0, x1, r, "direct")
+    assert status[STATUS_MISMATCH] == 1
 
 
 @skip_on_cudasim

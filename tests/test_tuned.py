@@ -124,9 +124,8 @@ def test_spatial_hash_bucket_collisions(rng):
 def close_result(got, host, x0, x1, radius):
     """Device inputs are used as given (origin zero), host inputs centred on their robust centre: different
     roundings, so each is checked against float64 within its own bounds rather than against the other."""
-    assert_matches_reference(got, x0, x1, radius)
+    assert_matches_reference(got, x0, x1, radius, origin=np.zeros(3))
     assert_matches_reference(host, x0, x1, radius)
-    np.testing.assert_array_equal(got.origin, np.zeros(3))
 
 
 def test_device_inputs_and_outputs(rng):

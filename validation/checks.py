@@ -13,9 +13,12 @@ The device computes in float32 and rounds every comparison outward by its own er
 * with ``keep_buffers`` results, **boxes that contain the exact box** and exceed it by at most
   the per-particle bound.
 
-``M_i`` is the particle's magnitude measured from the origin the result says it used
-(``result.origin``), so a result computed on uncentred coordinates but labelled as centred
-breaks its own, tighter bounds.  Every bound depends on the pair's own particles only: a far
+``M_i`` is the particle's magnitude measured from the origin the *caller* centred the frame on
+(``origin=``: by default the one ``detect`` chooses for host inputs, this frame's robust centre;
+device inputs are taken as given, so their callers pass zeros or their own point), never from
+the result's own word: a result must report that same origin (``result.origin``), or it is
+rejected.  So a result cannot widen its bounds by claiming a far origin, and a result computed
+on uncentred coordinates but labelled as centred breaks the tighter bounds of the centred frame.  Every bound depends on the pair's own particles only: a far
 outlier widens its own pairs' bounds and nobody else's.  Any difference outside these bounds
 is reported as bad and ``assert_matches_reference`` raises.
 """
@@ -29,6 +32,7 @@ import numpy as np
 
 from kernels import precision
 from kernels import reference as ref
+from kernels.frame import robust_centre
 
 
 @dataclass
@@ -139,11 +143,29 @@ def _relative(x0, x1, i, j):
     return d0, (x1[i] - x0[i]) - (x1[j] - x0[j])
 
 
-def compare_with_reference(result, x0, x1, radius, exclude=None) -> Comparison:
-    """Result of ``detect`` (host contract) against the float64 reference, pair by pair (see the module docstring)."""
+def expected_origin(x0, x1, origin=None) -> np.ndarray:
+    """The point the caller centred the frame on: ``origin`` if given (a (3,) point), else the one ``detect``
+    chooses for host inputs (``kernels.frame.robust_centre``; zeros for an empty frame)."""
+    if origin is not None:
+        chosen = np.asarray(origin, np.float64)
+        if chosen.shape != (3,) or not np.all(np.isfinite(chosen)):
+            raise ValueError(f"origin must be three finite numbers, got {origin!r}")
+        return chosen
+    return robust_centre(x0, x1) if len(x0) else np.zeros(3)
+
+
+def compare_with_reference(result, x0, x1, radius, exclude=None, origin=None) -> Comparison:
+    """Result of ``detect`` (host contract) against the float64 reference, pair by pair (see the module docstring).
+    ``origin``: the point the caller had ``detect`` centre on (``expected_origin``); the result must report it."""
     x0 = np.asarray(x0, np.float64)
     x1 = np.asarray(x1, np.float64)
     n = len(x0)
+    origin = expected_origin(x0, x1, origin)
+    claimed = np.asarray(getattr(result, "origin", origin), np.float64)
+    if claimed.shape != (3,) or not np.array_equal(claimed, origin):
+        raise AssertionError(f"the result says it was centred on {claimed.tolist()}, but the caller centred the "
+                             f"frame on {origin.tolist()}: bounds are taken from the caller's origin (pass origin= "
+                             "for device inputs or a fixed or tracked origin)")
     cand, pairs, toi = ref.detect(x0, x1, radius, exclude)
     _check_contract("candidates", result.candidates, max(n, 1))
     _check_contract("pairs", result.pairs, max(n, 1))
@@ -153,7 +175,6 @@ def compare_with_reference(result, x0, x1, radius, exclude=None) -> Comparison:
         raise AssertionError("toi must lie in [0, 1]")
     if len(result.pairs) and not np.all(np.isin(_keys(result.pairs, n), _keys(result.candidates, n))):
         raise AssertionError("every colliding pair must also be a candidate")
-    origin = np.asarray(getattr(result, "origin", np.zeros(3)), np.float64)
     mag = precision.magnitudes(x0 - origin, x1 - origin, radius)
     lo, hi = ref.swept_sphere_bounds(x0, x1, radius)
 
@@ -210,8 +231,8 @@ def check_boxes(lo_dev, hi_dev, x0, x1, radius, origin) -> np.ndarray:
     return np.flatnonzero(bad.any(axis=1))
 
 
-def assert_matches_reference(result, x0, x1, radius, exclude=None) -> Comparison:
-    cmp = compare_with_reference(result, x0, x1, radius, exclude)
+def assert_matches_reference(result, x0, x1, radius, exclude=None, origin=None) -> Comparison:
+    cmp = compare_with_reference(result, x0, x1, radius, exclude, origin)
     if not cmp.ok:
         raise AssertionError(
             f"detect({result.method}) disagrees with the float64 reference: {cmp.summary()}\n"
