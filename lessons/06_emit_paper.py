@@ -12,6 +12,12 @@ What you will learn:
 # Pass 2 repeats pass 1's tests: slot k of thread i walks i's partners again until
 # it has seen B + 1 hits.  The paper accepts this because a 2008 fragment could write
 # only one output.  Then the spheres: d(t) = d0 + t dv, solve |d(t)|^2 = (2R)^2.
+#
+# Two passes that must agree are also two chances to disagree (a bug, or the boxes
+# changed between them).  A slot whose walk ends before its B-th hit raises the
+# frame's mismatch flag; the thread of i's *last* slot walks on to the end of i's
+# partners and raises it if it meets one more hit, which pass 1 failed to count.  That
+# walk is at most (n - 1) / 2 tests, like every other thread's, so the balance holds.
 
 # %%
 import numpy as np

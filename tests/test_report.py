@@ -308,8 +308,10 @@ def test_stored_cloth_runs_show_their_numbers_still_and_animation(tmp_path):
     (figs / "curtain_24000_float64-twin.json").write_text(json.dumps(twin))
     (figs / "curtain_24000_float64-twin_final.png").write_bytes(b"png")
     text = "\n".join(stored_cloth_runs(out, figs))
-    assert len([line for line in text.splitlines() if line.startswith("| curtain")]) == 5  # the device rows only
+    device_part = text.split("float64 twin on a CPU")[0]
+    assert len([line for line in device_part.splitlines() if line.startswith("| curtain")]) == 5
     assert "in its float64 twin on a CPU" in text and "(curtain_24000_float64-twin_final.png)" in text
+    assert "| curtain | 24000 | 0.4 L | 2026-12-18 | 300 | 0.0796 | 0.1 | 0 | 0 | - | 16 |" in text
     assert "held in the one run." in text.split("float64 twin on a CPU")[1]
     (figs / "curtain_24000_float64-twin.json").write_text(json.dumps(dict(twin, end_overlaps_total=2)))
     broke = "\n".join(stored_cloth_runs(out, figs)).split("float64 twin on a CPU")[1]

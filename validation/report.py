@@ -1091,6 +1091,14 @@ def stored_twin_runs(out: Path, folder: Path | None = None) -> list[str]:
          "The twin reproduces the device step within each particle's own rounding tolerance (Section 4 compares "
          "them), so its strain, freezes and overlaps are what a GPU run of the same scene will be held to; "
          "it has no step time (numpy on a CPU). Each file keeps the code of its own day.\n",
+         md_table([{"scene": r["scene"], "n": r["n"], "R": f"{r['radius_over_L']:g} L", "date": str(r["date"])[:10],
+                    "steps": r["steps"], "max_strain": r["max_strain"], "limit": r["stretch_limit"],
+                    "frozen": r["frozen_after_step_10"], "overlaps": r["end_overlaps_total"],
+                    "contact": r.get("steps_with_contact", "-"), "pairs_max": r["pairs_max"]} for _, r in runs],
+                  ["scene", "n", "R", "date", "steps", "max_strain", "limit", "frozen", "overlaps", "contact",
+                   "pairs_max"],
+                  ["scene", "n", "R", "date", "steps", "max strain", "limit", "frozen after step 10", "end overlaps",
+                   "steps with contact", "pairs, most in a step"]),
          "\n" + step_guarantees([r for _, r in runs], name=twin_run_name) + "\n"]
     return s + _pictures(runs, out)
 
