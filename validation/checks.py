@@ -18,9 +18,10 @@ The device computes in float32 and rounds every comparison outward by its own er
 device inputs are taken as given, so their callers pass zeros or their own point), never from
 the result's own word: a result must report that same origin (``result.origin``), or it is
 rejected.  So a result cannot widen its bounds by claiming a far origin, and a result computed
-on uncentred coordinates but labelled as centred breaks the tighter bounds of the centred frame.  Every bound depends on the pair's own particles only: a far
-outlier widens its own pairs' bounds and nobody else's.  Any difference outside these bounds
-is reported as bad and ``assert_matches_reference`` raises.
+on uncentred coordinates but labelled as centred breaks the tighter bounds of the centred frame.
+Every bound depends on the pair's own particles only: a far outlier widens its own pairs' bounds
+and nobody else's.  Any difference outside these bounds is reported as bad and
+``assert_matches_reference`` raises.
 """
 
 from __future__ import annotations

@@ -8,13 +8,13 @@ Every step runs on the device as one captured sequence (``validation.cloth``); t
 statistics from mapped memory and copies positions back only for the frames it draws.  ``--engine twin``
 steps the same cloth with its float64 twin on the CPU instead (``validation.cloth_reference.TwinCloth``):
 the same step within each particle's rounding, so the same strain, freezes, overlaps and pictures, on a
-machine without a GPU (a step of the 24K curtain takes about a second, where the simulator would take
-minutes); its record says ``"engine": "float64-twin"``, its file is ``<scene>_<n>_float64-twin.json`` and
+machine without a GPU (a step of the 24K curtain takes under a second of numpy, where the simulator would
+take minutes); its record says ``"engine": "float64-twin"``, its file is ``<scene>_<n>_float64-twin.json`` and
 its times are CPU times of numpy, no step times.  Writes into ``--out`` (an ignored folder by default):
 
-* ``<scene>_<n>_<device>_<sweep>.json`` (the device engine) (``..._tiled.json``, or ``..._colours.json`` with ``--sweep colours``,
-  the strain sweeps launched a colour at a time, to measure what the tiled sweep saves; records from before
-  the tiled sweep have no suffix): device, date, sizes, every step's time and the
+* ``<scene>_<n>_<device>_<sweep>.json`` for the device engine (``..._tiled.json``, or ``..._colours.json``
+  with ``--sweep colours``, the strain sweeps launched a colour at a time, to measure what the tiled sweep
+  saves; records from before the tiled sweep have no suffix): device, date, sizes, every step's time and the
   median over the steps after the first five (compilation and capture), and the guarantees over the whole
   run: the largest structural strain, fail-safe freezes after step 10, end-of-step overlaps, plus pairs per
   step;
