@@ -17,8 +17,12 @@ DEVICE = "NVIDIA H100 80GB HBM3"
 def fake_session(folder: Path) -> None:
     """What run_gpu_session.sh returns, built from the stored H100 records with chosen step times."""
     base = json.loads((FIGURES / "curtain_24000_NVIDIA_H100_80GB_HBM3.json").read_text())
+    # the 24K step times: the tiled run slows after step 100, the colour-launched one stops at 60; their ratio
+    # must compare the steps both took (1.4 / 1.0), not the two medians (1.4 / 1.6)
+    per_step = {"tiled": [9.0] * 5 + [1.0] * 95 + [1.6] * 200, "colours": [9.0] * 5 + [1.4] * 55}
     for n, sweep, steps, ms in ((24000, "tiled", 300, 0.8), (24000, "colours", 60, 2.0), (1000000, "tiled", 300, 25.0)):
-        rec = dict(base, n=n, sweep=sweep, steps=steps, step_ms_median=ms, max_strain=0.09)
+        rec = dict(base, n=n, sweep=sweep, steps=steps, step_ms_median=ms, max_strain=0.09,
+                   step_ms=per_step[sweep] if n == 24000 else [ms] * steps)
         (folder / f"curtain_{n}_NVIDIA_H100_80GB_HBM3_{sweep}.json").write_text(json.dumps(rec))
     bench = json.loads((FIGURES / "bench.json").read_text())
     runs = [r for r in bench["runs"] if r["device"] == DEVICE]
@@ -55,7 +59,8 @@ def test_a_session_is_ingested_once_and_read_against_the_targets(tmp_path):
     assert not (tmp_path / "outside.png").exists() and not (out / "link.png").exists()
     assert "24K curtain step, ms (median over the timed steps): 0.8 (met; target <= 1)" in text
     assert "1M curtain step, ms (median): 25 (missed; target <= 20)" in text
-    assert "colour launches against the tiled sweep: 2.000 / 0.800 ms = 2.50x" in text
+    assert ("issue 15: The curtain of 24000 particles on NVIDIA H100 80GB HBM3 (2026-12-14), steps 6 to 60 of both "
+            "runs: 1 ms a step tiled, 1.4 ms with a launch a colour (1.40x).") in text
     assert "24K curtain frame, DetectGraph.run() wall ms: 0.08 (met; target <= 0.1)" in text
     assert "24K curtain frame, GPU ms (replayed back to back): 0.06 (missed; target <= 0.05)" in text
     assert "1M folded frame ms: not measured" in text  # the stored H100 runs timed no 1M graph

@@ -54,6 +54,17 @@ def test_bench_code_path(tmp_path):
     assert (tmp_path / "bench_simulator.png").exists() and not (tmp_path / "bench.json").exists()
 
 
+def test_bench_measures_the_small_frames_and_the_count_versions_before_the_large_frames():
+    """A device call cuts the benchmark off at its time limit, so its order decides what survives: every scene
+    at the smallest size, then the count versions (a GPU's), then the larger sizes, whatever order was asked."""
+    from validation.bench import VERSIONS_JOB, plan
+
+    assert plan([1000000, 24000], ["curtain", "folded"], True) == [
+        ("curtain", 24000), ("folded", 24000), VERSIONS_JOB, ("curtain", 1000000), ("folded", 1000000)]
+    assert plan([24000, 1000000], ["folded"], False) == [("folded", 24000), ("folded", 1000000)]
+    assert plan([60], ["folded", "curtain"], True) == [("folded", 60), ("curtain", 60), VERSIONS_JOB]
+
+
 REFUSED = [
     ("bench", ["--sizes", "0"], "--sizes"), ("bench", ["--sizes", "-5"], "--sizes"),
     ("bench", ["--sizes", "4000,x"], "--sizes"), ("bench", ["--methods", "bogus"], "--methods"),
@@ -128,6 +139,7 @@ def test_run_curtain_with_contact(tmp_path):
     rec = json.loads((tmp_path / f"{stem}.json").read_text())
     assert f"wrote {tmp_path / stem}.json" in out
     assert (rec["scene"], rec["n"], rec["steps"], rec["dt"], rec["simulator"]) == ("drape", 40, 18, 0.005, True)
+    assert rec["steps_asked"] == 18 and rec["cut_off"] is None
     assert rec["pairs_max"] > 0, "the drape must touch itself, or the guarantees below are not tested"
     assert rec["max_strain"] <= rec["stretch_limit"] and rec["end_overlaps_total"] == 0
     assert rec["frozen_after_step_10"] == 0 and rec["step_ms_median"] > 0
@@ -163,6 +175,37 @@ def test_run_curtain_on_the_float64_twin(tmp_path):
     assert sorted(m.name for m in tmp_path.glob(f"{stem}_step*.ply")) == [f"{stem}_step0009.ply",
                                                                           f"{stem}_step0018.ply"]
     assert [p.name for p, _ in _stored_twin_runs(tmp_path)] == [f"{stem}.json"] and not _stored_cloth_runs(tmp_path)
+
+
+def test_run_curtain_cut_off_by_a_time_limit_records_the_steps_it_took(tmp_path):
+    """A device call ends a part that outruns its limit with SIGTERM (``timeout``): the run still writes its record,
+    of the steps it took, says it was cut off, and exits with timeout's 124.  Here on the twin's drape, asked for
+    far more steps than it gets; the signal comes once the loop's progress bar has appeared."""
+    import json
+    import signal
+    import time
+
+    env = dict(os.environ, NUMBA_ENABLE_CUDASIM="1", PYTHONPATH=str(ROOT))
+    err_path = tmp_path / "stderr.txt"
+    with open(err_path, "w") as err:
+        proc = subprocess.Popen([sys.executable, "-m", "validation.run_curtain", "--engine", "twin", "--scene", "drape",
+                                 "--nx", "4", "--ny", "10", "--steps", "1000000", "--frames", "2",
+                                 "--out", str(tmp_path / "out")], cwd=ROOT, env=env, stdout=subprocess.PIPE,
+                                stderr=err, stdin=subprocess.DEVNULL, text=True)
+        try:
+            deadline = time.monotonic() + 300
+            while "drape n=40" not in err_path.read_text() and time.monotonic() < deadline:
+                assert proc.poll() is None, err_path.read_text()[-2000:]
+                time.sleep(0.2)
+            time.sleep(1.0)  # some steps
+            proc.send_signal(signal.SIGTERM)
+            out, _ = proc.communicate(timeout=300)
+        finally:
+            proc.kill()
+    assert proc.returncode == 124, (out[-2000:], err_path.read_text()[-2000:])
+    rec = json.loads((tmp_path / "out" / "drape_40_float64-twin.json").read_text())
+    assert rec["cut_off"] == "SIGTERM" and rec["steps_asked"] == 1000000 and 0 < rec["steps"] < 1000000
+    assert "cut off (SIGTERM) after" in out and (tmp_path / "out" / "drape_40_float64-twin_steps.png").exists()
 
 
 def test_run_curtain_colour_launched_sweeps(tmp_path):

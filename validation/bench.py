@@ -425,7 +425,7 @@ def main(argv=None):
     if sim:
         print("validation.bench: no GPU, so this only proves the code path at tiny sizes in the simulator; "
               "its times are Python's, not a GPU's")
-    sizes = [int(s) for s in args.sizes.split(",")] if args.sizes else list(SIM_SIZES if sim else GPU_SIZES)
+    sizes = sorted(int(s) for s in args.sizes.split(",")) if args.sizes else sorted(SIM_SIZES if sim else GPU_SIZES)
     repeats = args.repeats or (1 if sim else 20)
     settle = args.settle if args.settle is not None else (2 if sim else 30)
     peer_names = [p for p in args.peers.split(",") if p]
@@ -450,8 +450,20 @@ def main(argv=None):
                 "block_sweep": sweep, "leaf_sweep": leaves, "count_versions": versions,
                 "skipped": skipped}
 
-    jobs = [(scene, n) for scene in args.scenes.split(",") for n in sizes]
-    for scene, n_target in tqdm(jobs, desc="frames"):
+    def gpu_versions():  # the count pass alone at the sizes its targets name, on folded sheets
+        for n_target in VERSION_SIZES:
+            try:
+                versions.extend(count_versions(Frame("folded", n_target, settle), repeats, peak["tests_per_s"],
+                                               args.versions.split(",")))
+            except Exception as exc:
+                print(f"FAILED: count versions at n={n_target}: {type(exc).__name__}: {exc}")
+        write(args.out, run_record(), records, sim, with_plot=False)
+
+    for job in tqdm(plan(sizes, args.scenes.split(","), "versions" in sweeps and not sim), desc="frames"):
+        if job == VERSIONS_JOB:
+            gpu_versions()
+            continue
+        scene, n_target = job
         frame = Frame(scene, n_target, settle)
         try:
             expected, summary = validate(frame, frame.n <= args.check_up_to)
@@ -527,18 +539,26 @@ def main(argv=None):
                 print(f"FAILED: leaf sweep at n={frame.n}: {type(exc).__name__}: {exc}")
         write(args.out, run_record(), records, sim, with_plot=False)  # what is measured survives a cut-off run
         del frame
-    if "versions" in sweeps and not sim:  # the count pass alone at the sizes its targets name, on folded sheets
-        for n_target in VERSION_SIZES:
-            try:
-                versions += count_versions(Frame("folded", n_target, settle), repeats, peak["tests_per_s"],
-                                            args.versions.split(","))
-            except Exception as exc:
-                print(f"FAILED: count versions at n={n_target}: {type(exc).__name__}: {exc}")
     path = write(args.out, run_record(), records, sim)
     print(f"wrote {path}")
     print(table(records))
     for s in skipped:
         print("skipped:", s)
+
+
+VERSIONS_JOB = "count versions"
+
+
+def plan(sizes, scenes, gpu_versions: bool) -> list:
+    """The run's order: the smallest size first, every scene at it, then (on a GPU) the count versions at
+    ``VERSION_SIZES``, then the larger sizes.  A run cut off by its time limit (``bench.json`` is written after
+    every job) has then measured the small frames' and the count pass's targets before the 1M frames, whose
+    float64 check alone takes a CPU many seconds."""
+    sizes = sorted(sizes)
+    jobs = [(scene, n) for n in sizes for scene in scenes]
+    if gpu_versions:
+        jobs.insert(len(scenes), VERSIONS_JOB)
+    return jobs
 
 
 def _record_key(r: dict) -> tuple:

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import meshio
 import numpy as np
 
 
@@ -32,6 +31,8 @@ def export_mesh(path, x, faces) -> Path:
     The points and faces are checked first (finite (n, 3) points, (f, 3) integer faces indexing them): a
     viewer given an out-of-range index shows garbage or crashes, far from the cause.
     """
+    import meshio  # here, not at the module's top: a run that writes no mesh (a GPU image without meshio) needs none
+
     from kernels.inputs import as_points
     from kernels.triangles import as_faces
 
@@ -44,6 +45,8 @@ def export_mesh(path, x, faces) -> Path:
 
 def read_mesh(path):
     """(points float64, faces int64) of a triangle mesh file (PLY, OBJ, ...)."""
+    import meshio
+
     mesh = meshio.read(path)
     tris = [c.data for c in mesh.cells if c.type == "triangle"]
     if not tris:

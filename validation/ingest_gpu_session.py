@@ -90,12 +90,9 @@ def targets(curtains: list[dict], bench: dict | None) -> list[str]:
                          f"{c['max_strain']:.4g} (limit {c['stretch_limit']:g}), frozen after step 10 "
                          f"{c['frozen_after_step_10']}, end overlaps {c['end_overlaps_total']}: "
                          + ("met" if ok else "missed") + f"; one graph a step: {c.get('uses_graph')}")
-    tiled = [c for c in gpu if c["n"] == 24000 and c.get("sweep") == "tiled"]
-    colours = [c for c in gpu if c["n"] == 24000 and c.get("sweep") == "colours"]
-    if tiled and colours:
-        lines.append(f"issue 15: 24K step, colour launches against the tiled sweep: "
-                     f"{colours[-1]['step_ms_median']:.3f} / {tiled[-1]['step_ms_median']:.3f} ms = "
-                     f"{colours[-1]['step_ms_median'] / tiled[-1]['step_ms_median']:.2f}x")
+    from validation.report import sweep_ratio_lines  # the report's comparison: over the steps both runs took
+
+    lines += [f"issue 15: {line}" for line in sweep_ratio_lines([c for c in gpu if c["n"] == 24000])]
     if bench is None:
         lines.append("issue 14: no bench.json in this session: nothing of the frame measured")
         return lines

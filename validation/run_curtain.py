@@ -17,7 +17,8 @@ its times are CPU times of numpy, no step times.  Writes into ``--out`` (an igno
   saves; records from before the tiled sweep have no suffix): device, date, sizes, every step's time and the
   median over the steps after the first five (compilation and capture), and the guarantees over the whole
   run: the largest structural strain, fail-safe freezes after step 10, end-of-step overlaps, plus pairs per
-  step;
+  step.  A run ended by SIGTERM (a device call's time limit) or Ctrl-C records the steps it took
+  (``"steps"``, beside ``"steps_asked"`` and ``"cut_off"``), writes its pictures and exits with 124;
 * ``<scene>_<n>_<device>_<sweep>_steps.png``: per step, the strain, the colliding pairs and the frozen particles;
 * ``<scene>_<n>_<device>_<sweep>.gif``: the animation (``--frames`` frames, drawn from a grid subsampled to
   about 80 x 80 so that a million particles still draw), and ``..._final.png``, its last frame;
@@ -29,6 +30,7 @@ from __future__ import annotations
 import argparse
 import datetime
 import json
+import signal
 from pathlib import Path
 
 import numpy as np
@@ -38,6 +40,17 @@ import kernels
 from validation import cli, cloth_reference, scenes
 from validation.cloth import SWEEPS
 from validation.frames import export_mesh
+
+
+CUT_OFF_STATUS = 124  # what timeout(1) returns for a command it ended: a run cut short says so
+
+
+class CutOff(Exception):
+    """SIGTERM arrived (a time limit): stop stepping, record the steps taken."""
+
+
+def _raise_cut_off(signum, _frame):
+    raise CutOff(signal.Signals(signum).name)
 
 
 ENGINES = ("device", "twin")
@@ -128,19 +141,31 @@ def main(argv=None):
     frames_at = set(np.linspace(0, args.steps - 1, args.frames).round().astype(int).tolist()) if args.frames else set()
     ids, faces = subsampled(cloth)
     frames = []
-    for k in tqdm(range(args.steps), desc=f"{args.scene} n={cloth.n}", mininterval=2.0):
-        cloth.step(read_back=False)
-        if k in frames_at:
-            frames.append((cloth.step_index, cloth.x[ids].copy()))
-        if args.mesh_every and (k + 1) % args.mesh_every == 0:
-            export_mesh(args.out / f"{stem}_step{cloth.step_index:04d}.ply", cloth.x, cloth.faces)
+    cut_off = None
+    # a device call's time limit ends a long run with SIGTERM: the steps taken so far are still recorded
+    previous = signal.signal(signal.SIGTERM, _raise_cut_off)
+    try:
+        for k in tqdm(range(args.steps), desc=f"{args.scene} n={cloth.n}", mininterval=2.0):
+            cloth.step(read_back=False)
+            if k in frames_at:
+                frames.append((cloth.step_index, cloth.x[ids].copy()))
+            if args.mesh_every and (k + 1) % args.mesh_every == 0:
+                export_mesh(args.out / f"{stem}_step{cloth.step_index:04d}.ply", cloth.x, cloth.faces)
+    except (CutOff, KeyboardInterrupt) as exc:
+        cut_off = str(exc) or type(exc).__name__
+    finally:
+        signal.signal(signal.SIGTERM, previous)
     hist = cloth.history
+    if not hist:
+        print(f"cut off ({cut_off}) before the first step ended: nothing to record")
+        raise SystemExit(CUT_OFF_STATUS)
     timed = hist[min(5, len(hist) - 1):]  # the first steps include compilation and the capture
     out = {"engine": TWIN if twin else "device",
            "device": "CPU (float64 numpy twin)" if twin else kernels.device_name(),
            "date": datetime.datetime.now().isoformat(timespec="seconds"),
            "simulator": kernels.IS_SIMULATOR and not twin, "scene": args.scene, "nx": cloth.nx, "ny": cloth.ny,
-           "n": cloth.n, "steps": args.steps, "dt": cloth.dt, "radius_over_L": args.radius_over_L,
+           "n": cloth.n, "steps": len(hist), "steps_asked": args.steps, "cut_off": cut_off,
+           "dt": cloth.dt, "radius_over_L": args.radius_over_L,
            **cloth.guarantees(), "frozen_total": int(sum(h["frozen"] for h in hist)),
            "pairs_median": float(np.median([h["pairs"] for h in hist])),
            "pairs_max": int(max(h["pairs"] for h in hist)),
@@ -151,13 +176,16 @@ def main(argv=None):
         out.update({"method": "kernels.reference (float64)",
                     "twin_cpu_ms_median": float(np.median([h["step_ms"] for h in hist]))})
     else:
-        out.update({"method": args.method, "sweep": cloth.sweep,"uses_graph": cloth.captured.uses_graph, "why_eager": cloth.captured.why_eager,
+        out.update({"method": args.method, "sweep": cloth.sweep, "uses_graph": cloth.captured.uses_graph,
+                    "why_eager": cloth.captured.why_eager,
                     "step_ms_median": float(np.median([h["step_ms"] for h in timed])),
                     "step_ms_p90": float(np.percentile([h["step_ms"] for h in timed], 90)),
                     "capacity": cloth.capacity,
                     # every step's time, so that runs of different lengths compare over the same steps
                     "step_ms": [round(h["step_ms"], 4) for h in hist]})
-    (args.out / f"{stem}.json").write_text(json.dumps(out, indent=1))
+    (args.out / f"{stem}.json").write_text(json.dumps(out, indent=1))  # first: the pictures take seconds
+    if cut_off:
+        print(f"cut off ({cut_off}) after {len(hist)} of {args.steps} steps: recorded what ran")
     where = ("float64 twin on the CPU" if twin else
              "CUDA simulator, CPU times" if kernels.IS_SIMULATOR else kernels.device_name())
     plot_steps(hist, args.out / f"{stem}_steps.png", f"{args.scene}, {cloth.n} particles, R = {args.radius_over_L} L "
@@ -179,6 +207,8 @@ def main(argv=None):
         plt.close(fig)
     print(json.dumps({k: v for k, v in out.items() if k != "step_ms"}, indent=1))
     print(f"wrote {args.out / stem}.json and its pictures")
+    if cut_off:
+        raise SystemExit(CUT_OFF_STATUS)
 
 
 if __name__ == "__main__":
