@@ -8,6 +8,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -111,6 +112,18 @@ def test_anchor_and_skip_lines():
             {"date": "d", "scenes": ["folded"], "radius_over_L": 0.4, "settle_steps": 30, "repeats": 20}]
     assert report.bench_runs_line(runs, "GPU").count("Stored runs") == 1 and "2 runs: curtain and folded" in \
         report.bench_runs_line(runs, "GPU")
+    assert "medians of 20 runs" in report.bench_runs_line(runs, "GPU")
+    # the records' own repeats, not the last run's: runs of one device differ
+    recs = [{"method": "balanced", "scene": "curtain", "n": 384000, "repeats": 5},
+            {"peer": "warp", "scene": "curtain", "n": 24000, "repeats": 10}]
+    assert "medians of 5 to 10 runs (each record its own count)" in report.bench_runs_line(runs, "GPU", recs)
+    # a skipped item that another run measured is not still skipped; the same n in another scene still is
+    runs[0]["skipped"] = [dict(k, scene="curtain") for k in skipped]
+    runs[1]["skipped"] = [{"peer": "warp", "scene": "folded", "n": 24000, "why": "RuntimeError: no"}]
+    still = report.open_skips(runs, recs)
+    assert len(still) == 4 and {"method": "balanced", "n": 384000, "why": "too slow", "scene": "curtain"} not in still
+    assert {"peer": "warp", "n": 24000, "why": "RuntimeError: no", "scene": "curtain"} not in still
+    assert {"peer": "warp", "scene": "folded", "n": 24000, "why": "RuntimeError: no"} in still
 
 
 def test_classify_collisions_counts_own_and_neighbour_catches():
@@ -179,8 +192,11 @@ def test_the_step_guarantees_sentence_names_every_broken_run():
         [dict(ok, end_overlaps_total=1), old])
     # a run from before the counts is still held to its strain, against the default limit if it has none
     said = step_guarantees([old, dict(old, max_strain=3.9, R_over_L=0.5)])
-    assert ("broke in the one run checked:** drape at R/L = 0.5 (strain 3.9 over its limit 0.1; freezes and overlaps "
-            "not counted). One stored run predates" in said)
+    assert ("broke in the one run checked:** drape at R/L = 0.5 (final-state strain 3.9 over its limit 0.1 (assumed: "
+            "the run did not record one); freezes and overlaps not counted). One stored run predates" in said)
+    said = step_guarantees([dict(old, max_strain=3.9, frozen_total=291)])
+    assert "(final-state strain 3.9 over its limit 0.1 (assumed: the run did not record one); 291 particle-steps " \
+           "frozen over the whole run, overlaps not counted)" in said
     assert step_guarantees([old]).endswith("none of the runs can be checked. One stored run predates the count of "
                                            "freezes and overlaps: its strain held, the rest is not checked.")
     assert "2 stored runs predate the count of freezes and overlaps: their strain" in step_guarantees([old, old])
@@ -321,3 +337,24 @@ def test_stored_cloth_runs_show_their_numbers_still_and_animation(tmp_path):
     (empty / "curtain_24000_float64-twin.json").write_text(json.dumps(twin))
     text = "\n".join(stored_cloth_runs(out, empty))
     assert "No cloth run is stored" in text and "float64 twin on a CPU" in text
+
+
+def test_the_local_radius_a_real_collision_needs_is_the_one_the_table_measures():
+    """Section 6 on the shipped funnel frames: at every factor of the local scheme, the collisions whose needed
+    R/L (``needed_R_over_local_L``) is at most that factor are the ones the table counts as caught, so the
+    closing sentence's 'half the collisions need R/L above ...' speaks of the table's own scheme.  (A measure over
+    the longest incident edge, as before, said 0.500 'within R <= L/2' beside a table that caught 45% there.)"""
+    from validation.ground_truth import FUNNEL_DIR
+    from validation.report import real_frames_summary, real_frames_task
+
+    if not FUNNEL_DIR.exists():
+        pytest.skip(f"{FUNNEL_DIR} not found")
+    r = real_frames_task(crop=0.006, factors=(0.3, 0.5))
+    need = np.array(r["needed_R_over_local_L"])
+    true_total = r["records"][0]["vf_true"] + r["records"][0]["ee_true"]
+    assert len(need) + r["collisions_joining_only_mesh_neighbours"] == true_total
+    for rec in (x for x in r["records"] if x["scheme"] == "local"):
+        assert int((need <= rec["R_over_L"]).sum()) == rec["vf_caught"] + rec["ee_caught"], rec
+    text = real_frames_summary(r)
+    assert f"the hardest {need.max():.3f}" in text
+    assert (", beyond the paper's R <= L/2" in text) == (need.max() > 0.5)

@@ -40,7 +40,11 @@ def test_no_collision_missed():
     ok = [truth("a", 0.3, 10, 5, 8), truth("a", V.CLAIMED, 10, 10, 10), truth("b", V.CLAIMED, 4, 4, 4)]
     assert V.no_collision_missed(ok, S).verdict == V.HOLDS
     only_patch = [truth("a", V.CLAIMED, 10, 9, 10), truth("b", V.CLAIMED, 4, 4, 4)]
-    assert V.no_collision_missed(only_patch, S).verdict == V.PARTLY
+    assert V.no_collision_missed(only_patch, S).verdict == V.PARTLY  # b's own particles catch all
+    # every scene's own particles miss, the neighbourhoods catch all (as they do at R/L = 0.25): no credit
+    patches_only = [truth("a", V.CLAIMED, 10, 9, 10), truth("b", V.CLAIMED, 4, 0, 4)]
+    said = V.no_collision_missed(patches_only, S)
+    assert said.verdict == V.FAILS and "no credit" in said.measured
     one_misses = [truth("a", V.CLAIMED, 10, 9, 9), truth("b", V.CLAIMED, 4, 4, 4)]
     assert V.no_collision_missed(one_misses, S).verdict == V.PARTLY
     all_miss = [truth("a", V.CLAIMED, 10, 9, 9), truth("b", V.CLAIMED, 4, 2, 3)]
@@ -115,6 +119,12 @@ def test_linear_time():
         if r["method"] == "balanced":
             r["stage_ms"]["total"] = {1000: 2.5, 4000: 2.6, 16000: 12.0}[r["n"]]
     assert V.linear_time(bent, S).verdict == V.PARTLY
+    steep = timing(1, 2)
+    for r in steep["records"]:  # flat, then n^2 at the top: under 1.6 overall, quadratic where it counts
+        if r["method"] == "balanced":
+            r["stage_ms"]["total"] = {1000: 2.5, 4000: 2.6, 16000: 0.5 + 2.1 * 16}[r["n"]]
+    said = V.linear_time(steep, S)
+    assert said.verdict == V.FAILS and V.loglog_slope(*V._series(steep["records"], "balanced", V.frame_ms)) < 1.6
 
 
 def work(bal_max=20, bal_min=20, unb_max=40, total=820):
@@ -125,6 +135,8 @@ def work(bal_max=20, bal_min=20, unb_max=40, total=820):
 def test_balanced_work():
     assert V.balanced_work(work(), timing(1.0, 1.8), S).verdict == V.HOLDS
     assert V.balanced_work(work(), timing(1.0, 1.0), S).verdict == V.PARTLY  # balanced, but not faster
+    assert V.balanced_work(work(), timing(3.0, 1.0), S).verdict == V.FAILS  # the unbalanced pass is faster
+    assert V.balanced_work(work(), timing(1.05, 1.0), S).verdict == V.PARTLY  # within noise either way
     assert V.balanced_work(work(), None, S).verdict == V.PARTLY
     assert V.balanced_work(work(bal_max=30, bal_min=10), timing(1.0, 1.8), S).verdict == V.FAILS  # not balanced
     assert V.balanced_work(work(total=800), timing(1.0, 1.8), S).verdict == V.FAILS  # pairs missed

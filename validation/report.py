@@ -300,9 +300,6 @@ def real_frames_task(crop, factors, tick=None) -> dict:
     edges = ipctk.edges(faces.astype(np.int32)).astype(np.int64)
     edge_len = np.linalg.norm(x0[edges[:, 0]] - x0[edges[:, 1]], axis=1)
     median_l = float(np.median(edge_len))
-    local_l = np.zeros(len(x0))  # longest incident edge
-    np.maximum.at(local_l, edges[:, 0], edge_len)
-    np.maximum.at(local_l, edges[:, 1], edge_len)
     degree = np.bincount(edges.ravel(), minlength=len(x0))
     mean_l = (np.bincount(edges[:, 0], edge_len, len(x0)) + np.bincount(edges[:, 1], edge_len, len(x0))) \
         / np.maximum(degree, 1)  # mean incident edge: the local L of a particle
@@ -340,24 +337,26 @@ def real_frames_task(crop, factors, tick=None) -> dict:
                             "flagged_non_colliding_queries": int((vf_hit & ~vf_truth).sum()
                                                                  + (ee_hit & ~ee_truth).sum())})
             _tick(tick)
-    # what a *local* radius would need: per true collision, half the closest approach of its particles over
-    # the local edge length (pairs joined by a mesh edge are excluded from detection, so they catch nothing)
+    # what the table's local scheme would need: per true collision, the smallest factor at which one of its
+    # particle pairs touches, R_i + R_j = factor (mean_i + mean_j) reaching the pair's closest approach (pairs
+    # joined by a mesh edge are excluded from detection, so they catch nothing)
     edge_set = set(map(tuple, np.sort(edges, axis=1).tolist()))
     spans, only_neighbours = [], 0
     for kind in ("vf", "ee"):
         ids, truth = queries[kind]
         for q in ids[truth]:
             a, b = ([q[0]], q[1:]) if kind == "vf" else (q[:2], q[2:])
-            d = [float(ref.min_distance(x0[i], x1[i], x0[j], x1[j])) for i in a for j in b
-                 if i != j and (min(i, j), max(i, j)) not in edge_set]
-            if not d:
+            need = [float(ref.min_distance(x0[i], x1[i], x0[j], x1[j])) / max(mean_l[i] + mean_l[j], 1e-12)
+                    for i in a for j in b if i != j and (min(i, j), max(i, j)) not in edge_set]
+            if not need:
                 only_neighbours += 1
                 continue
-            spans.append(min(d) / 2 / max(local_l[list(a) + list(b)].max(), 1e-12))
+            spans.append(min(need))
     n_queries = {k: int(len(v[1])) for k, v in queries.items()}
     return {"median_edge_length": median_l, "edge_length_range": [float(edge_len.min()), float(edge_len.max())],
             "particles_used": int(len(keep)), "records": records, "queries": n_queries,
             "needed_R_over_local_L_quantiles": [float(v) for v in np.quantile(spans, [0.5, 0.9, 1.0])],
+            "needed_R_over_local_L": sorted(float(v) for v in spans),  # one a collision: the table's local recall
             "collisions_joining_only_mesh_neighbours": only_neighbours}
 
 
@@ -747,7 +746,8 @@ def markdown(rep: dict, figs: dict, out: Path, cfg: rc.ReportConfig) -> str:
     truth, silent = contact_rows(rep["triangle_truth"], lambda r: r["vf_true"] + r["ee_true"] > 0)
     s.append("Scenes run *without* response, so that the cloth really passes through itself; the true vertex-face "
              "(VF) and edge-edge (EE) collisions of every step come from the exact ground truth (ipctk Tight "
-             "Inclusion at 1e-8, which matches all 355 exact answers of the cloth-funnel queries). *Spring-joined*: "
+             "Inclusion at 1e-8, which `tests/test_triangles.py` checks against all 355 exact answers of the cloth-funnel "
+             "queries; this run does not). *Spring-joined*: "
              "collisions between elements some of whose particles a spring joins; the method never reports spring "
              "partners, so it cannot see these by design (tight folds). Of the others, *own* counts those a reported "
              "pair catches between the colliding elements' own particles (Fig. 9's argument), *1-ring* those it "
@@ -798,7 +798,8 @@ def markdown(rep: dict, figs: dict, out: Path, cfg: rc.ReportConfig) -> str:
     if "sweep" in figs:
         s.append(f"\n![radius sweep]({figs['sweep']})\n\n*Figure: left, penetrations against R/L (response on; "
                  "symmetric log scale, 0 at the bottom); right, the resting gap between the drape's layers against "
-                 "2R/L; dotted: the paper's band edges, dashed: sqrt(2)/4.*\n")
+                 "R/L, beside 2R/L (black dotted: the spheres touching); grey dotted: Table 1's band edges, dashed: "
+                 "sqrt(2)/4.*\n")
     s.append("\n")
     s += _sentences(verdicts, S_SWEEP)
     s += stored_cloth_runs(out)
@@ -870,9 +871,9 @@ def real_frames_summary(r) -> str:
     text = ("**Result:** " + "; ".join(
         f"a {sch} R catches at most {100 * b['recall']:.0f}% of the exact collisions (at R/L = {b['R_over_L']:g}), "
         f"flagging {b['flagged_non_colliding_queries']} of the {n_false} non-colliding queries" for sch, b in best.items())
-        + f". Half the collisions need a local R/L (over the longest incident edge) above {q[0]:.3f}, the "
-        f"hardest {q[2]:.3f}")
-    text += (", beyond the paper's R <= L/2" if q[2] > 0.5 + 1e-3 else ", within the paper's R <= L/2")
+        + f". Under the local scheme (R_i = R/L times particle i's mean incident edge), half the collisions "
+        f"need R/L above {q[0]:.3f}, the hardest {q[2]:.3f}")
+    text += (", beyond the paper's R <= L/2" if q[2] > 0.5 else ", within the paper's R <= L/2")
     if r["collisions_joining_only_mesh_neighbours"]:
         text += (f"; {r['collisions_joining_only_mesh_neighbours']} join only mesh neighbours, which the method "
                  "excludes")
@@ -925,8 +926,12 @@ def cloth_run_rows(runs) -> list[dict]:
                      "date": str(r.get("date", "?"))[:10],
                      "steps": r.get("steps"), "step_ms": r["step_ms_median"],
                      "target": "-" if target is None else f"<= {target:g}",
-                     "graph": "yes" if r.get("uses_graph") else "no", "max_strain": r["max_strain"],
-                     "limit": r.get("stretch_limit"), "frozen": r.get("frozen_after_step_10"),
+                     "graph": "yes" if r.get("uses_graph") else "no",
+                     # before the counts (2026-12-13) a record kept its last state's strain and all its freezes
+                     "max_strain": r["max_strain"] if "frozen_after_step_10" in r else f"{r['max_strain']:.4g} (final state)",
+                     "limit": r.get("stretch_limit", f"{DEFAULT_STRETCH_LIMIT:g} (assumed)"),
+                     "frozen": r.get("frozen_after_step_10", f"{r['frozen_total']} (all steps)" if "frozen_total" in r
+                                     else None),
                      "overlaps": r.get("end_overlaps_total"), "pairs_max": r.get("pairs_max")})
     return rows
 
@@ -1002,13 +1007,19 @@ def step_guarantees(runs, name=sweep_run_name) -> str:
     for r in runs:
         counted = {"frozen_after_step_10", "end_overlaps_total"} <= r.keys()
         limit = r.get("stretch_limit", DEFAULT_STRETCH_LIMIT)
-        why = [f"strain {r['max_strain']:.3g} over its limit {limit:.3g}"] if r["max_strain"] > limit else []
+        limit_said = f"{limit:.3g}" if "stretch_limit" in r else f"{limit:.3g} (assumed: the run did not record one)"
+        # records from before the counts stored the strain of the run's last state only (run_curtain of 2026-12-13)
+        strain_said = "strain" if counted else "final-state strain"
+        why = [f"{strain_said} {r['max_strain']:.3g} over its limit {limit_said}"] if r["max_strain"] > limit else []
         if counted:
             why += [f"{r['frozen_after_step_10']} particle-steps frozen after step 10"] if r[
                 "frozen_after_step_10"] else []
             why += [f"{r['end_overlaps_total']} end-of-step overlaps"] if r["end_overlaps_total"] else []
+        uncounted = ("" if counted else
+                     f"; {r['frozen_total']} particle-steps frozen over the whole run, overlaps not counted"
+                     if "frozen_total" in r else "; freezes and overlaps not counted")
         if why:
-            broken.append(f"{name(r)} ({', '.join(why)}{'' if counted else '; freezes and overlaps not counted'})")
+            broken.append(f"{name(r)} ({', '.join(why)}{uncounted})")
         elif not counted:
             unknown.append(r)
     what = ("The cloth step's guarantees (structural strain within the scene's limit, no fail-safe freeze after "
@@ -1112,16 +1123,28 @@ def _bench_data():
 
 
 
-def bench_runs_line(runs, device: str) -> str:
-    """One sentence for a device's stored runs (several runs of one day in one line)."""
+def bench_runs_line(runs, device: str, recs=()) -> str:
+    """One sentence for a device's stored runs (several runs of one day in one line); the repeats behind the
+    medians are the records' own (runs of one device differ), the last run's where no record says."""
     parts = []
     for date in dict.fromkeys(r["date"] for r in runs):
         day = [r for r in runs if r["date"] == date]
         scenes = " and ".join(dict.fromkeys(s for r in day for s in r["scenes"]))
         parts.append(f"{date} ({len(day)} run{'s' if len(day) > 1 else ''}: {scenes} frames)")
     r = runs[-1]
+    repeats = sorted({x["repeats"] for x in recs if x.get("repeats")}) or [r["repeats"]]
+    medians = (f"medians of {repeats[0]} runs" if len(repeats) == 1 else
+               f"medians of {repeats[0]} to {repeats[-1]} runs (each record its own count)")
     return (f"Stored runs on {device}: {'; '.join(parts)}, R = {r['radius_over_L']} L after {r['settle_steps']} "
-            f"settling steps, medians of {r['repeats']} runs (source `figures/bench.json`).")
+            f"settling steps, {medians} (source `figures/bench.json`).")
+
+
+def open_skips(runs, recs) -> list[dict]:
+    """The runs' skipped items less those another run measured (a record of the same method or peer, scene
+    and n): what is still unmeasured."""
+    measured = {(r.get("method") or "peer " + r.get("peer", "?"), r.get("scene"), r["n"]) for r in recs}
+    return [k for run in runs for k in run["skipped"]
+            if (k.get("method") or "peer " + k.get("peer", "?"), k.get("scene"), k["n"]) not in measured]
 
 
 def bench_summary_rows(recs) -> list[dict]:
@@ -1173,7 +1196,8 @@ def bench_summary() -> list[str]:
     for device in dict.fromkeys(r["device"] for r in data["runs"]):
         runs = [r for r in data["runs"] if r["device"] == device]
         recs = [r for r in data["records"] if r["device"] == device]
-        s.append(bench_runs_line(runs, device) + " Times are device_ms: inputs on the GPU, results left there.\n")
+        s.append(bench_runs_line(runs, device, recs) + " Times are device_ms: inputs on the GPU, results left "
+                 "there.\n")
         s.append(md_table(bench_summary_rows(recs), ["frame", "candidates", "best", "best_ms", "eager", "warp", "cupy"],
                           ["frame, n", "candidates", "fastest", "its ms", "eager `spatial-hash` ms",
                            "Warp `HashGrid` ms", "CuPy brute force ms"]))
@@ -1187,10 +1211,10 @@ def bench_summary() -> list[str]:
             lc = runs[-1]["launch_cost"]
             lines.append(f"one launch from Python costs {lc['1_arg_us']:.0f} us with one array argument, "
                          f"{lc['12_args_us']:.0f} us with twelve")
-        skipped = [k for r in runs for k in r["skipped"]]
+        skipped = open_skips(runs, recs)
         if skipped:
-            lines.append(f"{len(skipped)} measurements were skipped for {len(skip_lines(skipped))} reasons "
-                         f"([appendix]({anchor(S_APPENDIX)}))")
+            lines.append(f"{len(skipped)} measurements were skipped and not taken in another run, for "
+                         f"{len(skip_lines(skipped))} reasons ([appendix]({anchor(S_APPENDIX)}))")
         if lines:
             s.append("\nOn " + device + ": " + "; ".join(lines) + ".\n")
     return s
@@ -1214,9 +1238,10 @@ def bench_appendix(out: Path) -> list[str]:
             s.append(f"\n![benchmark on {device}]({png.name})\n\n*Figure: left, time per frame against n on {device} "
                      "(device_ms; dashed: peers); right, the stages at the size nearest 24K (CUDA-event medians).*\n")
         s.append(bench.table([r for r in data["records"] if r["device"] == device]) + "\n")
-        skipped = [k for r in runs for k in r["skipped"]]
+        skipped = open_skips(runs, [r for r in data["records"] if r["device"] == device])
         if skipped:
-            s.append("\nSkipped, each reason once:\n\n" + "\n".join(skip_lines(skipped)) + "\n")
+            s.append("\nSkipped and not measured in another run, each reason once:\n\n"
+                     + "\n".join(skip_lines(skipped)) + "\n")
     return s
 
 

@@ -112,9 +112,12 @@ SIMULATOR = ReportConfig(
     sweep_scenes=(SceneRun("drape-staggered", "drape", dict(_SIM_DRAPE, stagger=True), 20),
                   SceneRun("drape", "drape", _SIM_DRAPE, 20)),
     sweep_radii=(0.25, 0.3, 0.35, 0.375, 0.4, 0.45, 0.5),
-    sweep_left_out=("The curtain and the twist are left out of the sweep in the simulator: at the sizes it can "
-                    "step in this run's budget they touch themselves only in their last few steps (Section 3), "
-                    "too little contact for a radius to show; the GPU run sweeps the 24K curtain."),
+    sweep_left_out=("The curtain and the twist are left out of the sweep in the simulator: Section 3's versions "
+                    "of them, the sizes the simulator can step, are driven harder than any response can follow "
+                    "(the twist at 10 turns a second, the curtain closing to 15% of its width in 10 steps; with "
+                    "response on they stretch 50-70% and end steps overlapping at any number of contact rounds, "
+                    "`figures/PERF_NOTES.md`), so a sweep of the radius there would measure the drive, not the "
+                    "radius; the GPU run sweeps the 24K curtain."),
     timing_sizes=(30, 60, 120), timing_repeats=1, triangles_up_to=10**9, work_sizes=(40, 41),
     funnel_crop=0.008, funnel_factors=(0.1, 0.2, 0.3, 0.4, 0.5))
 

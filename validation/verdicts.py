@@ -104,8 +104,10 @@ def no_collision_missed(truth_records, section: str) -> Verdict:
     spring partners by design), at the smallest R/L >= sqrt(2)/4 of the run, per scene, two ways: caught by
     the colliding elements' own particles (Fig. 9's argument: ``far_caught_own``), and caught by their
     1-ring neighbourhoods (the patches the spheres stand for, where a response acts: ``far_caught_patch``).
-    holds: both catch every one; holds in part: only the neighbourhoods do, or some scenes miss; does
-    not hold: every scene misses some.
+    The claim is judged on the own particles: holds: they catch every one in every scene; holds in part: in
+    some scenes; does not hold: every scene misses some.  The neighbourhoods' count is context, not credit:
+    they catch every collision at R/L = 0.25 too, a radius the paper says penetrates, so they cannot tell the
+    claimed radius from a smaller one.
     """
     claim = "At R = sqrt(2)/4 L every collision is detected (Sec. 3.1)"
     at = [r for r in truth_records if r["R_over_L"] >= CLAIMED - 1e-9]
@@ -122,9 +124,11 @@ def no_collision_missed(truth_records, section: str) -> Verdict:
                                                                for r in rows)
                 + "; their 1-ring neighbourhoods caught " + ", ".join(f"{r['far_caught_patch']} ({r['scene']})"
                                                                       for r in rows))
+    if len(own) == len(rows):
+        return Verdict(claim, measured, HOLDS, section)
     if len(patch) == len(rows):
-        return Verdict(claim, measured, HOLDS if len(own) == len(rows) else PARTLY, section)
-    return Verdict(claim, measured, PARTLY if patch else FAILS, section)
+        measured += " (the neighbourhoods catch every one, as they do at smaller radii: no credit for the claim)"
+    return Verdict(claim, measured, PARTLY if own else FAILS, section)
 
 
 # ------------------------------------------------------------------ 4. Table 1 ------------------------------
@@ -272,7 +276,7 @@ def linear_time(timing: dict | None, section: str, method: str = "balanced") -> 
     top = loglog_slope(ns[-2:], ms[-2:])
     measured = (f"`{method}` on {timing['device']} ({timing['source']}): log-log slope {slope:.2f} over "
                 f"n = {int(ns[0])}..{int(ns[-1])}, {top:.2f} between the two largest sizes")
-    if slope > QUADRATIC_SLOPE:
+    if slope > QUADRATIC_SLOPE or top > QUADRATIC_SLOPE:  # the top alone: fixed costs flatten the small sizes
         return Verdict(claim, measured, FAILS, section)
     if slope > LINEAR_SLOPE or top > LINEAR_SLOPE:
         return Verdict(claim, measured + " (the n^2 pair tests begin to show)", PARTLY, section)
@@ -312,6 +316,8 @@ def balanced_work(work: list[dict], timing: dict | None, section: str) -> Verdic
     t_b, t_u = count_b[list(n_b).index(n)], count_u[list(n_u).index(n)]
     measured += (f"; on {timing['device']} ({timing['source']}) the count pass takes {t_b:.3g} ms balanced, "
                  f"{t_u:.3g} ms unbalanced at n = {int(n)} ({t_u / t_b:.2f}x)")
+    if t_u * FASTER < t_b:
+        return Verdict(claim, measured + ": balanced, but the unbalanced pass is faster", FAILS, section)
     if t_u < FASTER * t_b:
         return Verdict(claim, measured + ": balanced, but not faster", PARTLY, section)
     return Verdict(claim, measured, HOLDS, section)
