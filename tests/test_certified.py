@@ -223,6 +223,63 @@ def test_one_far_particle_costs_only_its_own_precision(rng, far):
         np.testing.assert_array_equal(res.pairs, alone.pairs, err_msg=method)
 
 
+@cuda.jit
+def _magnitudes_on_the_device(x0, x1, radius, out):
+    i = cuda.grid(1)
+    if i < out.shape[0]:
+        out[i] = precision.particle_magnitude(x0, x1, radius, i)
+
+
+def test_the_device_magnitude_is_the_checkers_on_every_axis_and_either_end(rng):
+    """M_i (the pads grow with it) on the device against ``precision.magnitudes``: each particle's largest
+    coordinate put on each axis in turn, at the start or the end of the step, of either sign."""
+    n = 3 * 2 * 2 * 7  # axis x end x sign, 7 of each: not a multiple of the block
+    x0 = rng.uniform(-1, 1, (n, 3)).astype(np.float32)
+    x1 = rng.uniform(-1, 1, (n, 3)).astype(np.float32)
+    for k in range(n):
+        axis, end, sign = k % 3, (k // 3) % 2, (k // 6) % 2
+        (x0, x1)[end][k, axis] = np.float32((-1) ** sign * rng.uniform(10, 100))
+    radius = rng.uniform(0.01, 0.1, n).astype(np.float32)
+    out = cuda.to_device(np.zeros(n, np.float32))
+    _magnitudes_on_the_device[(n + 31) // 32, 32](cuda.to_device(x0), cuda.to_device(x1), cuda.to_device(radius), out)
+    np.testing.assert_allclose(out.copy_to_host(), precision.magnitudes(x0, x1, radius), rtol=2 * 2.0**-24)
+
+
+@pytest.mark.parametrize("axis", [0, 1, 2])
+def test_the_largest_coordinate_sets_the_pad_whichever_axis_it_lies_on(axis):
+    """Near-touching pairs (the adversarial scene) moved together along one axis by up to 1e3 R, so that that
+    axis holds every particle's largest coordinate: the pads grow with it on each axis alike.  (A magnitude
+    that read only x and y still passed the property test, whose shifts move every axis at once; on z, this
+    scene then misses pairs at 3 of its 6 seeds.)"""
+    for seed in range(6):
+        x0, x1 = adversarial_scene(seed, 8, 6)
+        rng = np.random.default_rng(seed)
+        shift = np.zeros_like(x0)
+        shift[:, axis] = np.repeat(rng.uniform(-1e3, 1e3, (len(x0) + 1) // 2), 2)[: len(x0)] * R
+        y0, y1 = x0 + shift, x1 + shift
+        for method in ("balanced", "spatial-hash"):
+            assert_matches_reference(kernels.detect(y0, y1, R, method=method), y0, y1, R)
+
+
+@pytest.mark.parametrize("excluded", [15, 16, 17])
+def test_a_particle_with_as_many_exclusions_as_the_walk_keeps_in_registers(excluded):
+    """One particle excludes 15, 16 or 17 partners, all overlapping it: the spatial hash keeps up to
+    ``EXCL_LOCAL`` (16) of them in registers and reads the rest from the table, so the boundary is where a
+    register copy that stopped one short would leak an excluded pair.  Every method."""
+    from kernels.spatial_hash import EXCL_LOCAL
+
+    assert EXCL_LOCAL == 16
+    rng = np.random.default_rng(excluded)
+    n = 40
+    x0 = rng.uniform(-0.06, 0.06, (n, 3))
+    x1 = x0 + rng.normal(0, 0.01, (n, 3))
+    exclude = np.array([[0, j] for j in range(1, excluded + 1)])
+    for method in kernels.METHODS:
+        res = kernels.detect(x0, x1, 0.05, method=method, exclude=exclude)
+        assert_matches_reference(res, x0, x1, 0.05, exclude)
+        assert not {(0, j) for j in range(1, excluded + 1)} & set(map(tuple, res.candidates.tolist())), method
+
+
 def test_coordinates_far_from_the_origin_keep_their_precision(rng):
     x0, x1 = moving_cloud(rng, n=80)
     near = kernels.detect(x0, x1, R)

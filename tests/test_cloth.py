@@ -93,6 +93,13 @@ def test_cloth_step_on_the_device_matches_float64(rng, name, size, noise):
                                                    seed=int(rng.integers(2**31)))
         _, got = cloth.step()
         cloth_reference.assert_matches_twin(got, want, tolerance)  # each particle within its own rounding
+        # and the velocity the step leaves (the next step's start): (x1 - x0) / dt, x1 within its tolerance and
+        # the float32 subtraction and division rounding on top
+        from kernels.precision import U32
+
+        rounding = 4 * U32 * (np.abs(x - cloth.origin).max(axis=1) + np.abs(want - cloth.origin).max(axis=1))
+        cloth_reference.assert_matches_twin(cloth.v, (want - x) / cloth.dt, (tolerance + rounding) / cloth.dt
+                                            + 4 * U32 * np.abs(want - x).max(axis=1) / cloth.dt)
         assert cloth.history[-1]["frozen"] == stats["frozen"]
         assert abs(cloth.history[-1]["max_strain"] - stats["max_strain"]) <= strain_tolerance(cloth, tolerance)
         assert np.abs(got - x).max() > 1e-6  # it moved
@@ -351,6 +358,30 @@ def test_one_strain_sweep_on_the_device_matches_float64(rng, name, structural_on
     assert np.abs(other - want).max() > 1e-3 * cloth.rest_length  # the two kinds of sweep differ from this state
 
 
+@pytest.mark.parametrize("sweep", SWEEPS)
+def test_a_tether_slack_on_the_device_is_the_twins(rng, monkeypatch, sweep):
+    """The scenes tether with no slack, where any sign or scale of the slack passes the sweep test above; with a
+    slack of 7% (what the curtain once used) the device's tethers must still let a particle as far as the twin's,
+    in the tiled sweep and in the colour launches."""
+    from numba import cuda
+
+    from validation import cloth as cloth_module
+
+    monkeypatch.setattr(cloth_module, "TETHER_SLACK", 0.07)
+    cloth = scenes.curtain(sweep=sweep, **SMALL["curtain"])
+    x = cloth.x + rng.normal(0, 0.3 * cloth.rest_length, cloth.x.shape) * (~cloth.pinned)[:, None]
+    slack_free = cloth_reference.strain_sweep(cloth, x)
+    monkeypatch.setattr(cloth_reference, "TETHER_SLACK", 0.07)
+    want = cloth_reference.strain_sweep(cloth, x)
+    assert np.abs(want - slack_free).max() > 1e-3 * cloth.rest_length  # the slack moves particles from here
+    tolerance = cloth_reference.step_tolerance(
+        cloth, lambda perturb: cloth_reference.strain_sweep(cloth, perturb(x), perturb=perturb),
+        seed=int(rng.integers(2**31)))
+    start = cuda.to_device((x - cloth.origin).astype(np.float32))
+    got = cloth._strain_sweeps(cuda.default_stream(), start, 1)
+    cloth_reference.assert_matches_twin(got.copy_to_host() + cloth.origin, want, tolerance)
+
+
 def test_the_contact_rounds_sweep_what_the_twin_sweeps(rng):
     """A whole step with no sweep before detection and one contact round, from a state whose shear springs are
     far outside their limits: the round's sweep is all the strain limiting the step does, so a device step whose
@@ -528,11 +559,12 @@ def _contact_round_on_the_device(cloth, x0, x1, pairs):
     return d_x1.copy_to_host().astype(np.float64), normal.copy_to_host(), rhs.copy_to_host()
 
 
-@pytest.mark.parametrize("seed", [0, 1])
+@pytest.mark.parametrize("seed", [0, 1, 2])
 def test_one_contact_round_on_the_device_matches_float64(seed):
     # a 7 x 5 grid layer (particle 0 pinned) falling onto a copy of itself below, shifted by random amounts;
-    # half the seeds keep the layers aligned in x, so that contact normals have n_x = 0 exactly (the case a
-    # check of one diagonal entry skipped, while the twin solved it)
+    # seed 0 keeps the layers aligned in x, so that contact normals have n_x = 0 exactly (the case a check of
+    # one diagonal entry skipped, while the twin solved it); seed 2 starts the layers deep inside each other,
+    # half the contact distance apart and still, where a round separates each pair by SEPARATE_PER_STEP r only
     from kernels.reference import candidate_pairs, swept_sphere_bounds
 
     rng = np.random.default_rng(100 + seed)
@@ -544,9 +576,12 @@ def test_one_contact_round_on_the_device_matches_float64(seed):
     bottom = np.column_stack([grid, np.zeros(len(grid))])
     fall = np.zeros(top.shape)
     fall[:, 2] = -rng.uniform(0.6, 1.0, len(top)) * R  # straight down: each pair's normal is (0, 0, 1)
-    if seed:
+    if seed == 1:
         top[:, :2] += rng.uniform(-0.2, 0.2, top[:, :2].shape) * L
         fall += rng.uniform(-0.1, 0.1, top.shape) * L
+    if seed == 2:
+        top[:, 2] = R * rng.uniform(0.9, 1.1, len(top))  # r = 2R: about half of it
+        fall[:] = 0.0
     x0 = np.concatenate([bottom, top])
     x1 = x0 + np.concatenate([np.zeros_like(bottom), fall])
     lo, hi = swept_sphere_bounds(x0, x1, 1.5 * R)
@@ -566,3 +601,10 @@ def test_one_contact_round_on_the_device_matches_float64(seed):
     err = np.linalg.norm(got - want, axis=1)
     assert np.all(err <= bound), f"worst {err.max():.3g} against {bound[err.argmax()]:.3g} at {err.argmax()}"
     assert not normal.any() and not rhs.any()  # the accumulators are left at zero for the next round
+    if seed == 2:  # each stacked pair opened by at most SEPARATE_PER_STEP of r, and most by about that much
+        from kernels.response import SEPARATE_PER_STEP
+
+        below, above = np.arange(len(bottom)), len(bottom) + np.arange(len(top))
+        opened = np.linalg.norm(got[above] - got[below], axis=1) - np.linalg.norm(x0[above] - x0[below], axis=1)
+        assert opened.max() <= SEPARATE_PER_STEP * 2 * R * (1 + 1e-4)
+        assert np.median(opened) >= 0.5 * SEPARATE_PER_STEP * 2 * R
