@@ -83,11 +83,16 @@ TAIL=25 part profile-24K "$profile_24k" python3 -m validation.profile_frame --si
 TAIL=25 part profile-1M "$(( ${T_PROFILE:-60} - profile_24k ))" python3 -m validation.profile_frame --sizes 1000000 \
   --out "$out"
 
-# BENCH_ARGS replaces the benchmark's selection (a shorter call when device time is short)
+# BENCH_ARGS replaces the benchmark's selection (a shorter call when device time is short).  bench.json is
+# rewritten after every frame; a copier brings it to OUTDIR every 10 s, so that a call the device tool ends
+# during the benchmark still returns what it measured
+( while sleep 10; do cp /tmp/runs/bench/bench.json "$out/" 2>/dev/null; done ) &
+copier=$!
 TAIL=50 part bench "${T_BENCH:-180}" python3 -m validation.bench ${BENCH_ARGS:---sizes 24000,1000000 --repeats 10 \
   --budget-s 10 --scenes curtain,folded --methods spatial-hash,spatial-hash-layers,balanced-tiled,hierarchy \
   --graphs spatial-hash,spatial-hash-layers,balanced-direct \
   --peers warp,warp+graph,warp-bvh,warp-bvh+graph,cupy,ipctk --sweeps versions} --out /tmp/runs/bench
+kill "$copier" 2>/dev/null
 cp /tmp/runs/bench/bench.json "$out/" 2>/dev/null  # the picture is redrawn here by bench --merge
 
 TAIL=8 part property-tests "${T_TESTS:-30}" python3 -m pytest -q -p no:cacheprovider -rfs --tb=short -W ignore \
