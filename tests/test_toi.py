@@ -5,8 +5,8 @@ import pytest
 from numba import cuda
 
 from kernels import reference as ref
-from kernels.precision import TOI_SLACK, relative_toi_rounding
-from kernels.toi import toi_kernel
+from kernels.precision import TOI_SLACK, contact_distance_certified, relative_toi_rounding
+from kernels.toi import swept_sphere_toi, toi_kernel
 from validation.checks import toi_outside_window
 
 
@@ -101,3 +101,108 @@ def test_the_time_window_rejects_wrong_times(rng):
         assert len(outside_window(t, d0[row], dv[row], r)) == len(row), name
     clear_miss = np.flatnonzero(ref.min_distance(d0, d0 + dv, np.zeros(3), np.zeros(3)) > 1.01 * r)
     assert len(outside_window(np.full(len(clear_miss), 0.5), d0[clear_miss], dv[clear_miss], r)) == len(clear_miss)
+
+
+# --- the contact pad: large enough where smaller ones miss ------------------------------------------------------
+#
+# A float32 model of the device's time of impact (``swept_sphere_toi`` with ``contact_distance_certified``), op
+# for op in numpy float32: bit for bit the kernel in the simulator (checked below), so it can run the million
+# cases a pad needs to show its margin, which the simulator's one Python thread a case cannot.
+
+def _float32_toi(x0i, x1i, x0j, x1j, ri, rj, pad):
+    """The device's time of impact for pairs (rows) in float32, with the contact pad ``pad`` (a float32 multiple
+    of u; the kernels use ``precision.CONTACT_PAD``); NO_CONTACT is inf."""
+    from kernels.precision import TOI_LIMIT
+
+    f32 = np.float32
+    mi = np.maximum(np.abs(x0i).max(1), np.abs(x1i).max(1)) + ri  # particle_magnitude: max over both ends
+    mj = np.maximum(np.abs(x0j).max(1), np.abs(x1j).max(1)) + rj
+    r = ri + rj + pad * (mi + mj)
+    d0 = x0i - x0j
+    dv = (x1i - x0i) - (x1j - x0j)
+    (d0x, d0y, d0z), (dvx, dvy, dvz) = d0.T, dv.T
+    with np.errstate(all="ignore"):
+        dist0 = np.sqrt(d0x * d0x + d0y * d0y + d0z * d0z)
+        c = (dist0 - r) * (dist0 + r)
+        b = d0x * dvx + d0y * dvy + d0z * dvz
+        a = dvx * dvx + dvy * dvy + dvz * dvz
+        cx, cy, cz = d0y * dvz - d0z * dvy, d0z * dvx - d0x * dvz, d0x * dvy - d0y * dvx
+        cross = np.sqrt(cx * cx + cy * cy + cz * cz)
+        speed = np.sqrt(a)
+        disc = (r * speed - cross) * (r * speed + cross)
+        t = c / (-b + np.sqrt(np.maximum(disc, f32(0))))
+    t = np.where((b >= 0) | (disc < 0) | (t > TOI_LIMIT), np.inf, np.minimum(t, f32(1)))
+    return np.where(c <= 0, f32(0), t)
+
+
+def _closing_cases(rng, n):
+    """n pairs that approach from up to 1000 r away and pass within r (1 - 1e-9 .. 1 - 1e-3) of each other at a
+    time in [0, 1.5], at coordinate magnitudes 1e-3 to 1e3 and radii 1e-5 to 1e-1 of them: (x0i, x1i, x0j, x1j, R)
+    in float64; the grazing, far-closing kind of case where a float32 root lands late or misses."""
+    m = 10.0 ** rng.uniform(-3, 3, n)
+    radius = m * 10.0 ** rng.uniform(-5, -1, n)
+    r = 2 * radius
+    x0i = m[:, None] * rng.uniform(-1, 1, (n, 3))
+    u = rng.normal(size=(n, 3))
+    u /= np.linalg.norm(u, axis=1)[:, None]
+    w = np.cross(u, rng.normal(size=(n, 3)))
+    w /= np.linalg.norm(w, axis=1)[:, None]
+    closest = r * (1 - 10.0 ** rng.uniform(-9, -3, n))
+    t_closest = rng.uniform(0.0, 1.5, n)
+    speed = r * 10.0 ** rng.uniform(0, 3, n) / np.maximum(t_closest, 1e-3)
+    d0 = closest[:, None] * u - (t_closest * speed)[:, None] * w
+    dv = speed[:, None] * w
+    x1i = x0i + rng.normal(0, 0.5, (n, 3)) * speed[:, None]
+    return x0i, x1i, x0i - d0, x1i - (d0 + dv), radius
+
+
+def _misses_and_late(cases, pad):
+    """Pairs float64 sees touching within the step that the float32 model misses, and those it times late."""
+    x0i, x1i, x0j, x1j, radius = cases
+    d0, dv = x0i - x0j, (x1i - x0i) - (x1j - x0j)
+    a, b, c = (dv * dv).sum(1), (d0 * dv).sum(1), (d0 * d0).sum(1) - (2 * radius) ** 2
+    with np.errstate(all="ignore"):
+        root = (-b - np.sqrt(b * b - a * c)) / a
+    want = np.where(c <= 0, 0.0, np.where((b >= 0) | (b * b - a * c < 0) | (root > 1), np.inf, root))
+    f = [np.asarray(v, np.float32) for v in (x0i, x1i, x0j, x1j, radius, radius)]
+    got = _float32_toi(*f, pad)
+    hit = np.isfinite(want)
+    return int((hit & ~np.isfinite(got)).sum()), int((hit & np.isfinite(got) & (got > want + TOI_SLACK)).sum())
+
+
+@cuda.jit
+def _certified_toi_of_pairs(x0, x1, radius, out):
+    k = cuda.grid(1)
+    if k < out.shape[0]:
+        out[k] = swept_sphere_toi(x0, x1, 2 * k, 2 * k + 1, contact_distance_certified(x0, x1, radius, 2 * k, 2 * k + 1))
+
+
+def test_the_float32_model_is_the_device_time_of_impact(rng):
+    """The model, bit for bit, against the kernel (simulator) on cases of the kind below, pads included."""
+    from kernels.precision import CONTACT_PAD
+
+    n = 700
+    x0i, x1i, x0j, x1j, radius = (np.asarray(v, np.float32) for v in _closing_cases(rng, n))
+    x0, x1 = np.empty((2 * n, 3), np.float32), np.empty((2 * n, 3), np.float32)
+    x0[0::2], x0[1::2], x1[0::2], x1[1::2] = x0i, x0j, x1i, x1j
+    out = cuda.to_device(np.zeros(n, np.float32))
+    _certified_toi_of_pairs[(n + 127) // 128, 128](cuda.to_device(x0), cuda.to_device(x1),
+                                                    cuda.to_device(np.repeat(radius, 2)), out)
+    got = out.copy_to_host()
+    want = _float32_toi(x0i, x1i, x0j, x1j, radius, radius, CONTACT_PAD)
+    assert np.isfinite(want).sum() > n // 3 and (want > 0).sum() > n // 3  # hits, not only starting in contact
+    np.testing.assert_array_equal(got, want)
+
+
+def test_the_contact_pad_holds_where_smaller_pads_miss():
+    """A million far-closing, grazing pairs: with 1 ulp of (M_i + M_j) the float32 root misses about a hundred
+    and times some fifty late; with 2 ulps it misses a few in about one draw of a million in three (this fixed
+    draw is one: 3 misses); with 4, and with the kernels' 16, none.  So a pad cut to 2 in ``kernels.precision``
+    fails here, where the property test only tries 0."""
+    from kernels.precision import CONTACT_PAD, U32
+
+    cases = _closing_cases(np.random.default_rng(20261219), 1_000_000)
+    assert _misses_and_late(cases, CONTACT_PAD) == (0, 0)
+    assert _misses_and_late(cases, np.float32(4 * U32)) == (0, 0)
+    assert sum(_misses_and_late(cases, np.float32(2 * U32))) > 0
+    assert sum(_misses_and_late(cases, np.float32(U32))) > 50
