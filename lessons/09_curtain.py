@@ -240,15 +240,20 @@ lesson.show_file(lesson.args.out / "09_curtain.png")
 # in one device call.
 
 # %%
+lesson.cell("The paper's curtain at full size, through the float64 twin",
+            "The stored 300-step run of 160 x 150 particles: the guarantees a GPU run will be held to.")
 stored = ROOT / "figures" / "curtain_24000_float64-twin.json"
 if stored.exists():
     import json
 
     twin_run = json.loads(stored.read_text())
-    print(f"stored twin run ({twin_run['date'][:10]}): {twin_run['steps']} steps, largest structural strain "
-          f"{100 * twin_run['max_strain']:.2f}% (limit {100 * twin_run['stretch_limit']:.0f}%), fail-safe freezes "
-          f"after step 10: {twin_run['frozen_after_step_10']}, end-of-step overlaps: {twin_run['end_overlaps_total']}, "
-          f"up to {twin_run['pairs_max']} pairs a step")
-    lesson.show_file(stored.with_name(stored.stem + "_final.png"))
+    print(f"stored twin run ({twin_run['date'][:10]}): {twin_run['nx']} x {twin_run['ny']} = {twin_run['n']} "
+          f"particles, {twin_run['steps']} steps, largest structural strain {100 * twin_run['max_strain']:.2f}% "
+          f"(limit {100 * twin_run['stretch_limit']:.0f}%), fail-safe freezes after step 10: "
+          f"{twin_run['frozen_after_step_10']}, end-of-step overlaps: {twin_run['end_overlaps_total']}, contact in "
+          f"{twin_run.get('steps_with_contact', '?')} steps, up to {twin_run['pairs_max']} pairs a step")
+    check(twin_run["max_strain"] <= twin_run["stretch_limit"] and twin_run["end_overlaps_total"] == 0
+          and twin_run["frozen_after_step_10"] == 0, "the stored full-size run kept the three guarantees")
+    lesson.show_file(stored.with_name(stored.stem + "_final.png"), written=False)
 else:
     print(f"no stored twin run at {stored}: python -m validation.run_curtain --engine twin writes one")

@@ -91,9 +91,10 @@ class Lesson:
         fig.savefig(path, dpi=110, bbox_inches="tight")
         self.show_file(path)
 
-    def show_file(self, path: Path) -> None:
-        """Say where a figure went; on the page, show it (embedded in the page)."""
-        print(f"saved {path}")
+    def show_file(self, path: Path, written: bool = True) -> None:
+        """Say where a figure went (or, for a stored one the lesson did not write, where it is); on the page,
+        show it (embedded in the page)."""
+        print(f"{'saved' if written else 'see'} {path}")
         if self.notebook:
             from IPython.display import Image, display
 

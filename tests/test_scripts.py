@@ -79,7 +79,10 @@ REFUSED = [
     ("gpu_check", ["--nx", "0"], "--nx"), ("gpu_check", ["--repeats", "-1"], "--repeats"),
     ("gpu_check", ["--radius-over-L", "0"], "--radius"), ("gpu_check", ["--out", "{file}"], "--out"),
     ("run_curtain", ["--steps", "0"], "--steps"), ("run_curtain", ["--nx", "1"], "--nx"),
-    ("run_curtain", ["--radius-over-L", "2"], "--radius"), ("run_curtain", ["--out", "{file}"], "--out"),
+    ("run_curtain", ["--radius-over-L", "2"], "--radius"), ("run_curtain", ["--nx", "4", "--ny", "4", "--out", "{file}"], "--out"),
+    ("run_curtain", ["--engine", "twin", "--sweep", "colours"], "the twin (--engine twin) has neither"),
+    ("run_curtain", ["--engine", "twin", "--method", "spatial-hash"], "the twin (--engine twin) has neither"),
+    ("run_curtain", [], "24000 particles in the CUDA simulator"),  # no GPU here: the paper's curtain, refused
     ("fast_particle", ["--sizes", "0"], "--sizes"), ("fast_particle", ["--repeats", "0"], "--repeats"),
     ("fast_particle", ["--out", "{file}"], "--out"),
     ("profile_frame", ["--frames", "0"], "--frames"), ("profile_frame", ["--method", "bogus"], "--method"),
@@ -166,6 +169,7 @@ def test_run_curtain_on_the_float64_twin(tmp_path):
                      "--steps", "18", "--frames", "3", "--mesh-every", "9", "--engine", "twin", "--out", str(tmp_path))
     stem = "drape_40_float64-twin"
     assert "the float64 twin on the CPU" in out and f"wrote {tmp_path / stem}.json" in out
+    assert "guarantees held: largest strain" in out and "contact in " in out
     rec = json.loads((tmp_path / f"{stem}.json").read_text())
     assert (rec["engine"], rec["simulator"], rec["steps"]) == ("float64-twin", False, 18)
     assert rec["pairs_max"] > 0 and 0 < rec["steps_with_contact"] < 18

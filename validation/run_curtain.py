@@ -57,6 +57,24 @@ ENGINES = ("device", "twin")
 TWIN = "float64-twin"  # the twin's name in its records and file names
 
 
+SIMULATOR_MAX_N = 2000  # more particles than the simulator steps in reasonable time (it runs a thread at a time)
+
+
+def guarantees_line(rec: dict) -> str:
+    """The run's verdict in one line: the three guarantees, and whether contact put them to the test."""
+    broke = ([f"strain {100 * rec['max_strain']:.2f}% over the {100 * rec['stretch_limit']:g}% limit"]
+             if rec["max_strain"] > rec["stretch_limit"] else [])
+    broke += [f"{rec['frozen_after_step_10']} particle-steps frozen after step 10"] if rec["frozen_after_step_10"] else []
+    broke += [f"{rec['end_overlaps_total']} end-of-step overlaps"] if rec["end_overlaps_total"] else []
+    line = (f"guarantees BROKEN: {'; '.join(broke)}" if broke else
+            f"guarantees held: largest strain {100 * rec['max_strain']:.2f}% (limit {100 * rec['stretch_limit']:g}%), "
+            "no freeze after step 10, no end-of-step overlap")
+    if rec["steps_with_contact"]:
+        return line + f"; contact in {rec['steps_with_contact']} of {rec['steps']} steps (up to {rec['pairs_max']} pairs)"
+    return line + (f"; but no contact in its {rec['steps']} steps, so the contact rounds were not tested (a curtain's "
+                   "folds meet only once its rail has gathered them: run more steps)")
+
+
 def subsampled(cloth, target: int = 80):
     """(row-major particle ids, faces) of the cloth's grid subsampled to about target x target."""
     sx, sy = max(1, cloth.nx // target), max(1, cloth.ny // target)
@@ -119,23 +137,32 @@ def main(argv=None):
     ap.add_argument("--steps", type=cli.positive_int, default=300, help="time steps (default 300)")
     ap.add_argument("--radius-over-L", type=cli.radius_over_L, default=0.4, help="R / L, in (0, 0.5] (default 0.4)")
     ap.add_argument("--dt", type=cli.positive_float, default=None, help="time step in s (default: the scene's, 1/400)")
-    ap.add_argument("--method", choices=kernels.GRAPH_METHODS, default="spatial-hash", help="detection method")
-    ap.add_argument("--sweep", choices=SWEEPS, default=SWEEPS[0],
-                    help="strain sweeps: one tiled launch a sweep (default), or a launch a colour")
+    ap.add_argument("--method", choices=kernels.GRAPH_METHODS, default=None,
+                    help="detection method (default spatial-hash; the device engine's only)")
+    ap.add_argument("--sweep", choices=SWEEPS, default=None,
+                    help="strain sweeps: one tiled launch a sweep (default), or a launch a colour (the device "
+                         "engine's only)")
     ap.add_argument("--frames", type=cli.nonnegative_int, default=30, help="animation frames (0: no animation)")
     ap.add_argument("--mesh-every", type=cli.nonnegative_int, default=0, help="write a PLY mesh every K steps (0: none)")
     ap.add_argument("--engine", choices=ENGINES, default=ENGINES[0],
                     help="device: the step on the GPU (or the simulator); twin: its float64 twin on the CPU")
     ap.add_argument("--out", type=Path, default=Path("out") / "curtain", help="output folder (default out/curtain)")
     args = ap.parse_args(argv)
-    cli.check_output_folder(ap, args.out)
     twin = args.engine == "twin"
+    if twin and (args.method or args.sweep):
+        ap.error("--method and --sweep choose the device's kernels; the twin (--engine twin) has neither: it finds "
+                 "the candidates with kernels.reference and sweeps the colours in numpy")
+    args.method, args.sweep = args.method or "spatial-hash", args.sweep or SWEEPS[0]
     print("the float64 twin on the CPU (numpy)" if twin else kernels.backend_description())
     size = {k: v for k, v in (("nx", args.nx), ("ny", args.ny), ("dt", args.dt)) if v is not None}
     device_cloth = scenes.SCENES[args.scene](radius_over_L=args.radius_over_L, method=args.method, sweep=args.sweep,
                                              **size)
+    if kernels.IS_SIMULATOR and not twin and device_cloth.n > SIMULATOR_MAX_N:
+        ap.error(f"{device_cloth.n} particles in the CUDA simulator would take minutes a step (no GPU here): pass "
+                 f"--engine twin for the same step in float64 numpy, or --nx/--ny for at most {SIMULATOR_MAX_N} "
+                 "particles")
+    cli.check_output_folder(ap, args.out)  # (after the refusals above: a refused run writes nothing)
     cloth = cloth_reference.TwinCloth(device_cloth) if twin else device_cloth
-    args.out.mkdir(parents=True, exist_ok=True)
     stem = (f"{args.scene}_{cloth.n}_{TWIN}" if twin else
             f"{args.scene}_{cloth.n}_{cli.device_slug(kernels.device_name())}_{cloth.sweep}")
     frames_at = set(np.linspace(0, args.steps - 1, args.frames).round().astype(int).tolist()) if args.frames else set()
@@ -206,6 +233,7 @@ def main(argv=None):
         fig.savefig(args.out / f"{stem}_final.png", dpi=110, bbox_inches="tight")
         plt.close(fig)
     print(json.dumps({k: v for k, v in out.items() if k != "step_ms"}, indent=1))
+    print(guarantees_line(out))
     print(f"wrote {args.out / stem}.json and its pictures")
     if cut_off:
         raise SystemExit(CUT_OFF_STATUS)
