@@ -417,7 +417,8 @@ def run_tasks(tasks: list[Task], jobs: int, on_done=None) -> None:
 
     total = sum(t.est_s for t in tasks)
     bar = tqdm(total=total, desc="report", unit="s of work", mininterval=1.0, smoothing=0.1,
-               bar_format="{desc}{percentage:3.0f}%|{bar}| {n:.0f}/{total:.0f} estimated s [{elapsed}<{remaining}]")
+               bar_format="{desc}{percentage:3.0f}%|{bar}| {n:.0f}/{total:.0f} estimated s of work, all workers "
+                          "together [{elapsed}<{remaining}]")
     try:
         if jobs <= 1:
             for t in tasks:
@@ -620,7 +621,12 @@ def main(argv=None):
     figures = write_figures(report, out)
     (out / "report.json").write_text(json.dumps(report, indent=1, default=float))
     (out / "report.md").write_text(markdown(report, figures, out, cfg))
-    print(f"wrote {out / 'report.md'}, report.json and {len(figures)} figures in {run['seconds']} s")
+    copied = out.resolve() != (ROOT / "figures").resolve()  # the stored pictures it shows are copied beside it
+    pictures = len([p for p in out.iterdir() if p.suffix in (".png", ".gif")]) if copied else len(figures)
+    stored = (f" (and {pictures - len(figures)} stored pictures it shows, copied beside it)"
+              if pictures > len(figures) else "")
+    print(f"wrote {out / 'report.md'}, report.json and {len(figures)} figures of this run{stored} in "
+          f"{run['seconds']} s")
 
 
 def _methods(records):
