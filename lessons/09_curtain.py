@@ -46,6 +46,12 @@ print(f"curtain {nx} x {ny} = {cloth.n} particles, R = 0.4 L, {steps} steps")
 for _ in range(steps):
     cloth.step(read_back=False)
 check(np.all(np.isfinite(cloth.x)), "the cloth stays finite")
+last = cloth.history[-1]
+print(f"step {last['step']}: {last['candidates']} candidate pairs for the response (radius grown by half), "
+      f"{last['pairs']} left for the exact check, {last['frozen']} frozen by the fail-safe, largest structural "
+      f"strain {100 * last['max_strain']:.2f}%")
+check(all(h["max_strain"] <= cloth.stretch_limit and h["end_overlaps"] == 0 for h in cloth.history),
+      "every step kept the strain within the limit and ended with no new overlap (the exact check's count)")
 
 # %% [markdown]
 # ## Why a tall curtain outruns its strain limiter
