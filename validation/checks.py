@@ -33,7 +33,7 @@ import numpy as np
 
 from kernels import precision
 from kernels import reference as ref
-from kernels.frame import robust_centre
+from kernels.frame import choose_origin
 
 
 @dataclass
@@ -146,13 +146,10 @@ def _relative(x0, x1, i, j):
 
 def expected_origin(x0, x1, origin=None) -> np.ndarray:
     """The point the caller centred the frame on: ``origin`` if given (a (3,) point), else the one ``detect``
-    chooses for host inputs (``kernels.frame.robust_centre``; zeros for an empty frame)."""
-    if origin is not None:
-        chosen = np.asarray(origin, np.float64)
-        if chosen.shape != (3,) or not np.all(np.isfinite(chosen)):
-            raise ValueError(f"origin must be three finite numbers, got {origin!r}")
-        return chosen
-    return robust_centre(x0, x1) if len(x0) else np.zeros(3)
+    chooses for host inputs (``kernels.frame.choose_origin``, the rule itself; zeros for an empty frame)."""
+    if origin is None and not len(x0):
+        return np.zeros(3)
+    return choose_origin(origin, x0, x1)
 
 
 def compare_with_reference(result, x0, x1, radius, exclude=None, origin=None) -> Comparison:

@@ -180,6 +180,9 @@ def step(cloth, x: np.ndarray, v: np.ndarray, dt: float, perturb=unperturbed):
     return x1, stats
 
 
+TWIN_ENGINE = "float64-twin"  # the twin's name in run records and file names (run_curtain writes, the report reads)
+
+
 class TwinCloth:
     """A ``validation.cloth.Cloth`` stepped by this module's float64 twin on the CPU, behind the device
     driver's interface (``step()``, ``x``, ``v``, ``history``, ``guarantees()``; anything else, such as ``n``,

@@ -913,7 +913,9 @@ def _stored_cloth_runs(folder: Path) -> list[tuple[Path, dict]]:
 
 def _stored_twin_runs(folder: Path) -> list[tuple[Path, dict]]:
     """The float64 twin's runs of ``_stored_run_records`` (``--engine twin``: ``<scene>_<n>_float64-twin.json``)."""
-    return [(p, r) for p, r in _stored_run_records(folder) if r.get("engine") == "float64-twin"]
+    from validation.cloth_reference import TWIN_ENGINE
+
+    return [(p, r) for p, r in _stored_run_records(folder) if r.get("engine") == TWIN_ENGINE]
 
 
 def sweep_label(r) -> str:
@@ -921,6 +923,12 @@ def sweep_label(r) -> str:
     if "sweep" not in r:
         return "before the tiled sweep"
     return {"tiled": "tiled", "colours": "a launch a colour"}.get(r["sweep"], str(r["sweep"]))
+
+
+def counts_guarantees(r) -> bool:
+    """Whether a stored cloth run counted its freezes and overlaps (records of 2026-12-13 did not, and kept the
+    strain of their last state only)."""
+    return {"frozen_after_step_10", "end_overlaps_total"} <= r.keys()
 
 
 def cloth_run_rows(runs) -> list[dict]:
@@ -934,7 +942,7 @@ def cloth_run_rows(runs) -> list[dict]:
                      "target": "-" if target is None else f"<= {target:g}",
                      "graph": "yes" if r.get("uses_graph") else "no",
                      # before the counts (2026-12-13) a record kept its last state's strain and all its freezes
-                     "max_strain": r["max_strain"] if "frozen_after_step_10" in r else f"{r['max_strain']:.4g} (final state)",
+                     "max_strain": r["max_strain"] if counts_guarantees(r) else f"{r['max_strain']:.4g} (final state)",
                      "limit": r.get("stretch_limit", f"{DEFAULT_STRETCH_LIMIT:g} (assumed)"),
                      "frozen": r.get("frozen_after_step_10", f"{r['frozen_total']} (all steps)" if "frozen_total" in r
                                      else None),
@@ -1011,7 +1019,7 @@ def step_guarantees(runs, name=sweep_run_name) -> str:
     did not record its own), and is said to be unchecked if its strain held."""
     broken, unknown = [], []
     for r in runs:
-        counted = {"frozen_after_step_10", "end_overlaps_total"} <= r.keys()
+        counted = counts_guarantees(r)
         limit = r.get("stretch_limit", DEFAULT_STRETCH_LIMIT)
         limit_said = f"{limit:.3g}" if "stretch_limit" in r else f"{limit:.3g} (assumed: the run did not record one)"
         # records from before the counts stored the strain of the run's last state only (run_curtain of 2026-12-13)
@@ -1145,12 +1153,16 @@ def bench_runs_line(runs, device: str, recs=()) -> str:
             f"settling steps, {medians} (source `figures/bench.json`).")
 
 
+def _skipped_who(item: dict) -> str:
+    """The method, or 'peer <name>', of a benchmark record or skipped item."""
+    return item.get("method") or "peer " + item.get("peer", "?")
+
+
 def open_skips(runs, recs) -> list[dict]:
     """The runs' skipped items less those another run measured (a record of the same method or peer, scene
     and n): what is still unmeasured."""
-    measured = {(r.get("method") or "peer " + r.get("peer", "?"), r.get("scene"), r["n"]) for r in recs}
-    return [k for run in runs for k in run["skipped"]
-            if (k.get("method") or "peer " + k.get("peer", "?"), k.get("scene"), k["n"]) not in measured]
+    measured = {(_skipped_who(r), r.get("scene"), r["n"]) for r in recs}
+    return [k for run in runs for k in run["skipped"] if (_skipped_who(k), k.get("scene"), k["n"]) not in measured]
 
 
 def bench_summary_rows(recs) -> list[dict]:
@@ -1183,7 +1195,7 @@ def skip_lines(skipped) -> list[str]:
     """Each distinct reason once, with how many items it hit and which."""
     groups: dict[str, dict[str, list]] = {}
     for k in skipped:
-        who = k.get("method") or "peer " + k.get("peer", "?")
+        who = _skipped_who(k)
         groups.setdefault(one_line_reason(k["why"]), {}).setdefault(who, []).append(k["n"])
     lines = []
     for why, items in sorted(groups.items(), key=lambda kv: -sum(len(v) for v in kv[1].values())):

@@ -54,7 +54,7 @@ def _raise_cut_off(signum, _frame):
 
 
 ENGINES = ("device", "twin")
-TWIN = "float64-twin"  # the twin's name in its records and file names
+TWIN = cloth_reference.TWIN_ENGINE
 
 
 SIMULATOR_MAX_N = 2000  # more particles than the simulator steps in reasonable time (it runs a thread at a time)
