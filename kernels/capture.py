@@ -7,7 +7,8 @@ kernel launches (no allocation, no host read).  ``run()`` does:
    kernels and touches every buffer; then it records the same launches into a CUDA graph, through
    ``cuda.core``'s ``GraphBuilder`` (which Numba launches into) or, where that fails, the driver's
    ``cuStreamBeginCapture`` on the same stream (``capture_api`` says which);
-2. every later time, one graph launch for the whole sequence.
+2. every later time, one graph launch for the whole sequence, through the driver's handles directly
+   (``_Replay``: no wrapper's Python work between the frame and the GPU).
 
 Each ``run()`` ends with a synchronize of the stream, so the caller may read mapped host memory the
 kernels wrote.  In the CUDA simulator there are no graphs: every ``run`` launches eagerly, and
@@ -76,13 +77,42 @@ class _DriverGraph:
             pass
 
 
+class _Replay:
+    """A captured graph's executable and its stream as raw driver handles, made once: each replay is then one
+    driver call to launch and one to wait.  cuda.core's ``Graph.launch`` and Numba's ``stream.synchronize`` each
+    wrap those calls in Python work of their own, every frame; at a 24K frame of under 0.1 ms of GPU time that
+    host work is a sizeable part of what a simulation loop waits for."""
+
+    def __init__(self, exec_handle, core_stream):
+        from cuda.bindings import driver
+        self._launch, self._wait = driver.cuGraphLaunch, driver.cuStreamSynchronize
+        self._ok = driver.CUresult.CUDA_SUCCESS
+        self._exec = exec_handle
+        self._stream = driver.CUstream(int(core_stream.handle))
+
+    def _check(self, result, what):
+        if result[0] != self._ok:
+            raise RuntimeError(f"CUDA driver error {result[0].name} in {what}")
+
+    def launch(self) -> None:
+        self._check(self._launch(self._exec, self._stream), "cuGraphLaunch")
+
+    def wait(self) -> None:
+        self._check(self._wait(self._stream), "cuStreamSynchronize")
+
+
+def _exec_handle(graph):
+    """The CUgraphExec inside a captured graph: cuda.core's ``Graph.handle``, or ``_DriverGraph``'s own."""
+    return graph._exec if isinstance(graph, _DriverGraph) else graph.handle
+
+
 class Captured:
     """A fixed sequence of launches (``launch(stream)``), replayed from a CUDA graph after its first run."""
 
     def __init__(self, launch, use_graph: bool = True):
         self._launch = launch
         self._device_api, self.why_eager = _graph_api() if use_graph else (None, "use_graph=False")
-        self._graph = None
+        self._graph = self._replay = None
         self.captures = 0  # how many times the sequence was recorded (1, plus one per invalidate)
         self.capture_api = None  # which of the two capture routes worked
         self._core_stream = None
@@ -104,12 +134,12 @@ class Captured:
 
     def invalidate(self) -> None:
         """The launches changed (a buffer grew): run eagerly once more, then record them again."""
-        self._graph = None
+        self._graph = self._replay = None
 
     def run(self) -> None:
         if self._graph is not None:
-            self._graph.launch(self._core_stream)
-            self.stream.synchronize()
+            self._replay.launch()
+            self._replay.wait()
             return
         self._launch(self.stream)
         self.stream.synchronize()
@@ -125,10 +155,12 @@ class Captured:
         for api, capture in (("cuda.core GraphBuilder", self._capture_with_builder),
                              ("driver stream capture", self._capture_with_driver)):
             try:
-                self._graph = capture()
+                graph = capture()
+                self._replay = _Replay(_exec_handle(graph), self._core_stream)
             except Exception as exc:
                 errors.append(f"{api}: {type(exc).__name__}: {exc}"[:200])
                 continue
+            self._graph = graph  # owns the executable the replay launches
             self.capture_api = api
             self.captures += 1
             return
@@ -151,4 +183,4 @@ class Captured:
     def replay_only(self, times: int) -> None:
         """``times`` graph launches back to back, no synchronize (the benchmark's GPU time per replay)."""
         for _ in range(times):
-            self._graph.launch(self._core_stream)
+            self._replay.launch()

@@ -22,11 +22,22 @@ v2    ``exclusive_scan``          single pass with decoupled look-back (Merrill 
                                   scans its tile, publishes its aggregate, then walks back over
                                   its predecessors' published aggregates until it meets an
                                   inclusive prefix, and publishes its own.  No block waits on a
-                                  block that has not started, so it cannot deadlock.
+                                  block that has not started, so it cannot deadlock.  One thread
+                                  walks back, one predecessor (one atomic round trip) at a time.
+v3    ``exclusive_scan``          v2 with the look-back LOOKBACK predecessors wide: that many
+      (``version=3``, the         threads read one predecessor's state each, in one round trip,
+      default)                    and one thread sums the window up to the nearest inclusive
+                                  prefix (Merrill & Garland's warp-wide look-back).  A block that
+                                  finds its predecessors with aggregates only moves LOOKBACK tiles
+                                  a round trip instead of one.
 ====  ==========================  ===============================================================
 
 Napkin math for v2: a scan of n int32 reads 4n and writes 8n bytes, 12 MB at a million, about
-4 us on an H100; v1 adds a launch per level and a second pass over the output.  The look-back
+4 us on an H100; v1 adds a launch per level and a second pass over the output.  v2's look-back
+costs one atomic round trip (a few hundred cycles) per predecessor read: when the blocks of a
+launch finish together, block k reads up to k predecessors before it meets a prefix, so a
+thousand tiles can spend tens of microseconds looking back; v3 divides those round trips by
+LOOKBACK.  The fused walk of the spatial hash (``kernels.spatial_hash``) looks back the same way.  The look-back
 state (one int64 per tile, and the ticket) must be zero when a scan starts: ``exclusive_scan``
 zeroes it with a one-block launch of its own unless the caller says it already did
 (``state_zeroed=True``: the spatial hash's frame zeroes every counter it uses in its first kernel).
@@ -47,6 +58,7 @@ ITEMS_PER_THREAD = 4 if IS_SIMULATOR else 8  # v2: values per thread; a tile is 
 TILE = TPB_SCAN * ITEMS_PER_THREAD
 # a tile's published state, one int64: (value << 2) | flag
 FLAG_NONE, FLAG_AGGREGATE, FLAG_PREFIX = 0, 1, 2
+LOOKBACK = 32  # v3: predecessors one look-back round reads, a thread each (a warp's worth on a GPU)
 
 
 # --- v1: three phases, recursive ------------------------------------------------------------------------
@@ -154,11 +166,58 @@ def tile_prefix(tiles, tile, aggregate):
     return exclusive
 
 
-@cuda.jit
-def scan_single_pass(values, n_values, out, tiles, ticket):
-    """v2: ``out[0:n_values + 1]`` = exclusive scan of ``values`` padded with one zero (``out[n_values]`` = total).
+@cuda.jit(device=True)
+def block_tile_prefix(tiles, tile, aggregate):
+    """v3's ``tile_prefix``, called by every thread of the block (``tile`` and ``aggregate`` the same in each):
+    publish the aggregate, look back over windows of up to LOOKBACK predecessors, one thread reading each (one
+    round trip a window), publish the inclusive prefix; returns the exclusive prefix of the tile to every thread.
 
-    ``tiles`` (one int64 per tile) and ``ticket`` (int32) must be zero at launch."""
+    Thread 0 sums a window from the nearest predecessor outwards, up to and including the first inclusive
+    prefix.  A predecessor that has not published yet (it has started: its ticket is lower) ends the sum there:
+    what came before it is kept and the next window starts at it, so a block waits only on the one it needs.
+    """
+    window = cuda.shared.array(LOOKBACK, dtype=np.int64)
+    walk = cuda.shared.array(3, dtype=np.int64)  # the exclusive prefix so far, the next window's first tile, done
+    tid = cuda.threadIdx.x
+    width = min(LOOKBACK, cuda.blockDim.x)
+    if tid == 0:
+        cuda.atomic.max(tiles, tile, (aggregate << 2) | (FLAG_PREFIX if tile == 0 else FLAG_AGGREGATE))
+        walk[0] = 0
+        walk[1] = tile - 1
+        walk[2] = 1 if tile == 0 else 0
+    cuda.syncthreads()
+    while walk[2] == 0:
+        nearest = walk[1]
+        if tid < width:
+            p = nearest - tid
+            # a tile before the first reads as an empty prefix (never summed: tile 0 publishes a prefix first)
+            window[tid] = cuda.atomic.max(tiles, p, 0) if p >= 0 else np.int64(FLAG_PREFIX)
+        cuda.syncthreads()
+        if tid == 0:
+            total = np.int64(0)
+            k = 0
+            while k < width:
+                state = window[k]
+                flag = state & 3
+                if flag == FLAG_NONE:
+                    break  # not published yet: keep what is summed, start the next window at it
+                total += state >> 2
+                if flag == FLAG_PREFIX:
+                    walk[2] = 1
+                    break
+                k += 1
+            walk[0] += total
+            walk[1] = nearest - k
+        cuda.syncthreads()
+    exclusive = walk[0]
+    if tid == 0 and tile > 0:
+        cuda.atomic.max(tiles, tile, ((exclusive + aggregate) << 2) | FLAG_PREFIX)
+    return exclusive
+
+
+@cuda.jit(device=True)
+def scan_tile(values, n_values, out, tiles, ticket, wide_lookback):
+    """One block of the single-pass scan: v2 (``wide_lookback`` False) or v3 (True)."""
     shared = cuda.shared.array(TPB_SCAN, dtype=np.int64)
     tile_of_block = cuda.shared.array(1, dtype=np.int32)
     carry = cuda.shared.array(1, dtype=np.int64)
@@ -174,16 +233,34 @@ def scan_single_pass(values, n_values, out, tiles, ticket):
         if g < n_values:
             mine += values[g]
     before, total = block_exclusive_scan(shared, tid, mine)
-    if tid == 0:
-        carry[0] = tile_prefix(tiles, tile, total)
-    cuda.syncthreads()
-    running = carry[0] + before
+    if wide_lookback:
+        exclusive = block_tile_prefix(tiles, tile, total)
+    else:
+        if tid == 0:
+            carry[0] = tile_prefix(tiles, tile, total)
+        cuda.syncthreads()
+        exclusive = carry[0]
+    running = exclusive + before
     for k in range(ITEMS_PER_THREAD):
         g = first + k
         if g <= n_values:
             out[g] = running
             if g < n_values:
                 running += values[g]
+
+
+@cuda.jit
+def scan_single_pass(values, n_values, out, tiles, ticket):
+    """v2: ``out[0:n_values + 1]`` = exclusive scan of ``values`` padded with one zero (``out[n_values]`` = total).
+
+    ``tiles`` (one int64 per tile) and ``ticket`` (int32) must be zero at launch."""
+    scan_tile(values, n_values, out, tiles, ticket, False)
+
+
+@cuda.jit
+def scan_single_pass_wide(values, n_values, out, tiles, ticket):
+    """v3: ``scan_single_pass`` with the look-back LOOKBACK predecessors wide (``block_tile_prefix``)."""
+    scan_tile(values, n_values, out, tiles, ticket, True)
 
 
 @cuda.jit
@@ -205,16 +282,22 @@ def scan_state(workspace, name: str, n_values: int):
             _buffer(workspace, name + "/ticket", 1, np.int32))
 
 
-def exclusive_scan(d_values, n_values, workspace=None, name: str = "offsets", stream=0, state_zeroed=False):
-    """v2: device array of n_values + 1 int64 offsets; ``[-1]`` is the sum.  One launch (two unless
+SINGLE_PASS = {2: scan_single_pass, 3: scan_single_pass_wide}
+
+
+def exclusive_scan(d_values, n_values, workspace=None, name: str = "offsets", stream=0, state_zeroed=False,
+                   version: int = 3):
+    """v3 (or v2): device array of n_values + 1 int64 offsets; ``[-1]`` is the sum.  One launch (two unless
     ``state_zeroed``: the caller zeroed ``scan_state(workspace, name, n_values)`` already), no host round trip.
 
     With a ``Workspace`` (``kernels.workspace``) the buffers are reused between calls under ``name``;
     the launches go to ``stream`` (a graph under construction, for ``kernels.frame_graph``).
     """
+    if version not in SINGLE_PASS:
+        raise ValueError(f"version must be one of {tuple(SINGLE_PASS)} (the single-pass scans), got {version!r}")
     d_out = _buffer(workspace, name, n_values + 1, np.int64)
     tiles, ticket = scan_state(workspace, name, n_values)
     if not state_zeroed:
         stride_launch(zero_scan_state, min(tiles.shape[0], 64 * 256), 256, stream, tiles, ticket)
-    scan_single_pass[tiles.shape[0], TPB_SCAN, stream](d_values, n_values, d_out, tiles, ticket)
+    SINGLE_PASS[version][tiles.shape[0], TPB_SCAN, stream](d_values, n_values, d_out, tiles, ticket)
     return d_out

@@ -30,8 +30,10 @@ particles a few cells away, so this method tests only those:
    from that offset.  The same closed box test and exclusions as the other
    methods, the same emit contract, so the output is the same set of slots.
    ``walk_scan_emit_layers`` (method ``spatial-hash-layers``) is the same launch
-   with three threads a particle, one per layer of the 27 cells, for sizes
-   where one thread a particle leaves the GPU mostly idle.
+   with three threads a particle, one per layer of the 27 cells, and
+   ``walk_scan_emit_rows`` (``spatial-hash-rows``) with nine, one per row of
+   three cells, for sizes where one thread a particle leaves the GPU mostly
+   idle (24K particles are a tenth of an H100's resident threads).
 
 Why it is exact.  Two small boxes that overlap have centres at most
 (w_i + w_j) / 2 <= h apart on every axis, so their cells differ by at most one
@@ -72,7 +74,7 @@ from ._backend import IS_SIMULATOR
 from .bounds import write_swept_bounds
 from .count import is_excluded
 from .emit import check_found, write_pair
-from .scan import block_exclusive_scan, tile_prefix
+from .scan import block_exclusive_scan, block_tile_prefix
 from .status import STATUS_OVERFLOW, STATUS_TOTAL
 
 # block size of the fused bounds + histogram launch; the simulator pays per barrier and per thread,
@@ -81,6 +83,8 @@ TPB_HASH = 32 if IS_SIMULATOR else 128
 TPB_WALK = 32 if IS_SIMULATOR else 128  # the fused walk + scan + emit launch (its shared scan buffer is this long)
 LAYERS = 3  # walk_scan_emit_layers: threads a particle, one per layer of its 27 cells
 TPB_LAYERS = 30 if IS_SIMULATOR else 192  # a multiple of LAYERS
+ROWS = 9  # walk_scan_emit_rows: threads a particle, one per row of three cells (a fixed dz and dy)
+TPB_ROWS = 36 if IS_SIMULATOR else 288  # a multiple of ROWS: 32 particles a block on a GPU
 CACHED_HITS = 16  # hits a walk remembers for its emit; a particle with more walks again (never on a cloth so far)
 EXCL_LOCAL = 16  # excluded partners kept in registers (a cloth particle has 12 springs)
 WALK_COUNT, WALK_WRITE = 0, 1
@@ -329,9 +333,11 @@ def record_hit(mode, x0, x1, radius, i, j, hits, cache, first_slot, end_slot, pa
 @cuda.jit(device=True)
 def neighbour_hits(i, lo, hi, cells, bucket_start, sorted_id, sorted_cells, sorted_boxes, bucket, big_ids, counters,
                    excl_off, excl_nbr, excl_local, n_local, x0, x1, radius, first_slot, end_slot, pairs, toi, cache,
-                   mode, dz_first, dz_last, with_big):
-    """Candidates i owns: (i, j > i) in the cells around a small i's (the layers dz_first..dz_last of the 27:
-    -1..1 for all of them), then, if with_big, i against the big list.
+                   mode, row_first, row_last, with_big):
+    """Candidates i owns: (i, j > i) in the cells around a small i's (the rows row_first..row_last of the 27,
+    a row being three cells of one dz and dy, numbered (dz + 1) * 3 + dy + 1: 0..8 for all of them), then, if
+    with_big, i against the big list.  Rows in order, and dx in order within a row, are the one walk's order
+    whatever the split.
 
     Returns the number found (and, by mode, caches or writes them), or -1 if writing would pass end_slot.
     """
@@ -348,31 +354,31 @@ def neighbour_hits(i, lo, hi, cells, bucket_start, sorted_id, sorted_cells, sort
         cx = cells[i, 0]
         cy = cells[i, 1]
         cz = cells[i, 2]
-        for dz in range(dz_first, dz_last + 1):
+        for row in range(row_first, row_last + 1):
+            dz = np.int32(row >= 3) + np.int32(row >= 6) - 1  # row // 3 - 1 without a signed division
             qz = cz + dz
-            for dy in range(-1, 2):
-                qy = cy + dy
-                for dx in range(-1, 2):
-                    qx = cx + dx
-                    if max(abs(qx), abs(qy), abs(qz)) > CELL_LIMIT:
-                        continue  # beyond the clamp: no particle lives there
-                    # unsigned indices: Numba wraps every signed one for Python's negative indexing (three 64-bit
-                    # instructions per load), and this loop runs for every entry of 27 buckets
-                    b = np.uint64(bucket_of(qx, qy, qz, mask))
-                    for q_signed in range(bucket_start[b], bucket_start[b + np.uint64(1)]):
-                        q = np.uint64(q_signed)
-                        j = sorted_id[q]
-                        # own cell first (two cells may share a bucket), then the box, then the exclusions
-                        if (j > i and sorted_cells[q, 0] == qx and sorted_cells[q, 1] == qy
-                                and sorted_cells[q, 2] == qz
-                                and box_meets(lx, ly, lz, hx, hy, hz, sorted_boxes[q, 0], sorted_boxes[q, 1],
-                                              sorted_boxes[q, 2], sorted_boxes[q, 3], sorted_boxes[q, 4],
-                                              sorted_boxes[q, 5])
-                                and not excluded_local(excl_local, n_local, excl_off, excl_nbr, i, j)):
-                            if not record_hit(mode, x0, x1, radius, i, j, hits, cache, first_slot, end_slot, pairs,
-                                              toi):
-                                return -1
-                            hits += 1
+            qy = cy + (row - (dz + 1) * 3 - 1)
+            for dx in range(-1, 2):
+                qx = cx + dx
+                if max(abs(qx), abs(qy), abs(qz)) > CELL_LIMIT:
+                    continue  # beyond the clamp: no particle lives there
+                # unsigned indices: Numba wraps every signed one for Python's negative indexing (three 64-bit
+                # instructions per load), and this loop runs for every entry of 27 buckets
+                b = np.uint64(bucket_of(qx, qy, qz, mask))
+                for q_signed in range(bucket_start[b], bucket_start[b + np.uint64(1)]):
+                    q = np.uint64(q_signed)
+                    j = sorted_id[q]
+                    # own cell first (two cells may share a bucket), then the box, then the exclusions
+                    if (j > i and sorted_cells[q, 0] == qx and sorted_cells[q, 1] == qy
+                            and sorted_cells[q, 2] == qz
+                            and box_meets(lx, ly, lz, hx, hy, hz, sorted_boxes[q, 0], sorted_boxes[q, 1],
+                                          sorted_boxes[q, 2], sorted_boxes[q, 3], sorted_boxes[q, 4],
+                                          sorted_boxes[q, 5])
+                            and not excluded_local(excl_local, n_local, excl_off, excl_nbr, i, j)):
+                        if not record_hit(mode, x0, x1, radius, i, j, hits, cache, first_slot, end_slot, pairs,
+                                          toi):
+                            return -1
+                        hits += 1
     if not with_big:
         return hits
     for q in range(counters[COUNTER_BIG]):
@@ -392,8 +398,8 @@ def walk_scan_emit_tile(shared, layers, lo, hi, cells, bucket_start, sorted_id, 
                         big_ids, counters, excl_off, excl_nbr, x0, x1, radius, counts, offsets, pairs, toi, status,
                         tiles, ticket):
     """One block of the fused walk, with ``layers`` threads a particle (1: all 27 cells; 3: one layer of 9 each,
-    dz = -1, 0, +1, the last also testing the big list).  ``shared`` is the block's scan buffer (blockDim long,
-    a multiple of ``layers``).
+    dz = -1, 0, +1; 9: one row of 3 each; the last thread also tests the big list).  ``shared`` is the block's
+    scan buffer (blockDim long, a multiple of ``layers``).  The look-back is the scan's v3 (``kernels.scan``).
 
     The block scan runs over the threads' counts in thread order, which is particle order and, within a
     particle, the walk's own order, so on the same grid every pair lands in the same slot whatever
@@ -401,16 +407,15 @@ def walk_scan_emit_tile(shared, layers, lo, hi, cells, bucket_start, sorted_id, 
     thread's inclusive prefix less its first thread's exclusive one.
     """
     tile_of_block = cuda.shared.array(1, dtype=np.int32)
-    carry = cuda.shared.array(1, dtype=np.int64)
     tid = cuda.threadIdx.x
     if tid == 0:
         tile_of_block[0] = cuda.atomic.add(ticket, 0, 1)
     cuda.syncthreads()
     tile = tile_of_block[0]
     layer = tid % layers
-    span = 3 // layers  # layers of cells a thread walks
-    dz_first = layer * span - 1
-    dz_last = dz_first + span - 1
+    span = 9 // layers  # rows of three cells a thread walks
+    row_first = layer * span
+    row_last = row_first + span - 1
     last_layer = layer == layers - 1
     i = tile * (cuda.blockDim.x // layers) + tid // layers
     n = lo.shape[0]
@@ -426,14 +431,12 @@ def walk_scan_emit_tile(shared, layers, lo, hi, cells, bucket_start, sorted_id, 
                 excl_local[k] = excl_nbr[start + k]
         hits = neighbour_hits(i, lo, hi, cells, bucket_start, sorted_id, sorted_cells, sorted_boxes, bucket, big_ids,
                               counters, excl_off, excl_nbr, excl_local, n_local, x0, x1, radius, 0, 0, pairs, toi,
-                              cache, WALK_COUNT, dz_first, dz_last, last_layer)
+                              cache, WALK_COUNT, row_first, row_last, last_layer)
     before, total = block_exclusive_scan(shared, tid, hits)
-    if tid == 0:
-        carry[0] = tile_prefix(tiles, tile, total)
-    cuda.syncthreads()
+    exclusive = block_tile_prefix(tiles, tile, total)  # every thread: the look-back reads a window at a time
     if i >= n:
         return
-    first = carry[0] + before
+    first = exclusive + before
     end = first + hits
     if layer == 0:
         counts[i] = shared[tid + layers - 1] - before
@@ -451,7 +454,7 @@ def walk_scan_emit_tile(shared, layers, lo, hi, cells, bucket_start, sorted_id, 
     else:  # more hits than the cache holds (rare on cloth): walk again, writing
         found = neighbour_hits(i, lo, hi, cells, bucket_start, sorted_id, sorted_cells, sorted_boxes, bucket,
                                big_ids, counters, excl_off, excl_nbr, excl_local, n_local, x0, x1, radius, first,
-                               min(end, capacity), pairs, toi, cache, WALK_WRITE, dz_first, dz_last, last_layer)
+                               min(end, capacity), pairs, toi, cache, WALK_WRITE, row_first, row_last, last_layer)
         check_found(status, found, first, end, min(end, capacity))
 
 
@@ -459,7 +462,7 @@ def walk_scan_emit_tile(shared, layers, lo, hi, cells, bucket_start, sorted_id, 
 def walk_scan_emit(lo, hi, cells, bucket_start, sorted_id, sorted_cells, sorted_boxes, bucket, big_ids, counters,
                    excl_off, excl_nbr, x0, x1, radius, counts, offsets, pairs, toi, status, tiles, ticket):
     """Passes 1, 3 and 2 in one launch: walk once (counting, remembering the first hits), scan the counts with
-    a decoupled look-back (``kernels.scan``), then write the slots from the remembered hits.
+    a decoupled look-back (``kernels.scan``'s v3), then write the slots from the remembered hits.
 
     Tiles are taken in ticket order, so the look-back only ever waits on a block that has started.  The
     counts and offsets are written too (for lessons and checks).  Slots past the output's capacity are not
@@ -484,5 +487,21 @@ def walk_scan_emit_layers(lo, hi, cells, bucket_start, sorted_id, sorted_cells, 
     """
     shared = cuda.shared.array(TPB_LAYERS, dtype=np.int64)
     walk_scan_emit_tile(shared, LAYERS, lo, hi, cells, bucket_start, sorted_id, sorted_cells, sorted_boxes, bucket,
+                        big_ids, counters, excl_off, excl_nbr, x0, x1, radius, counts, offsets, pairs, toi, status,
+                        tiles, ticket)
+
+
+@cuda.jit
+def walk_scan_emit_rows(lo, hi, cells, bucket_start, sorted_id, sorted_cells, sorted_boxes, bucket, big_ids,
+                        counters, excl_off, excl_nbr, x0, x1, radius, counts, offsets, pairs, toi, status, tiles,
+                        ticket):
+    """``walk_scan_emit`` with nine threads a particle, one per row of three cells (the last also tests the big
+    list): nine times the loads in flight of one thread a particle, for frames so small that even three threads
+    a particle leave most of the GPU idle.  Each thread still loads its particle's box and excluded partners (a
+    ninefold read of what one thread would read once: the price of the parallelism).  The same slots as
+    ``walk_scan_emit``; ``tiles`` and ``ticket`` must be zero (one tile a block).
+    """
+    shared = cuda.shared.array(TPB_ROWS, dtype=np.int64)
+    walk_scan_emit_tile(shared, ROWS, lo, hi, cells, bucket_start, sorted_id, sorted_cells, sorted_boxes, bucket,
                         big_ids, counters, excl_off, excl_nbr, x0, x1, radius, counts, offsets, pairs, toi, status,
                         tiles, ticket)

@@ -26,13 +26,21 @@ def fake_session(folder: Path) -> None:
         (folder / f"curtain_{n}_NVIDIA_H100_80GB_HBM3_{sweep}.json").write_text(json.dumps(rec))
     bench = json.loads((FIGURES / "bench.json").read_text())
     runs = [r for r in bench["runs"] if r["device"] == DEVICE]
+    # the stored records less every captured frame of ours but one (so later measurements cannot change what this
+    # test reads), then chosen ones: the best wall time and the best GPU time from two different walks
     recs = [r for r in bench["records"] if r["device"] == DEVICE]
     graph = next(r for r in recs if r.get("method") == "spatial-hash+graph")
-    recs.append(dict(graph, scene="curtain", n=24000, device_ms=0.08, replay_ms=0.06))  # one met, one missed
+    recs = [r for r in recs if r.get("method") not in ingest.OUR_GRAPHS]
+    recs.append(dict(graph, scene="curtain", n=24000, device_ms=0.12, replay_ms=0.045))  # one missed, one met
+    recs.append(dict(graph, method="spatial-hash-rows+graph", scene="curtain", n=24000, device_ms=0.09,
+                     replay_ms=0.07))
     (folder / "bench.json").write_text(json.dumps({"runs": runs, "records": recs}))
     (folder / "profile_NVIDIA_H100_80GB_HBM3.json").write_text(
         (FIGURES / "profile_NVIDIA_H100_80GB_HBM3.json").read_text())
     (folder / "session_log.txt").write_text("NVIDIA H100 80GB HBM3, 1980 MHz\n")
+    (folder / "overhead_NVIDIA_H100_80GB_HBM3.json").write_text(json.dumps([
+        {"device": DEVICE, "date": "2026-12-14T10:00:00", "method": "spatial-hash", "n": 24000, "us": {"run": 90.0}}]))
+    (folder / "walk_detail_NVIDIA_H100_80GB_HBM3.txt").write_text("===== spatial-hash, 1M =====\nncu says\n")
     with tarfile.open(folder / "pictures.tar", "w") as tar:
         for name in ("./curtain_24000_steps.png", "../outside.png", "sub/../../deep.png"):
             data = b"\x89PNG fake"
@@ -61,8 +69,9 @@ def test_a_session_is_ingested_once_and_read_against_the_targets(tmp_path):
     assert "1M curtain step, ms (median): 25 (missed; target <= 20)" in text
     assert ("issue 15: The curtain of 24000 particles on NVIDIA H100 80GB HBM3 (2026-12-14), steps 6 to 60 of both "
             "runs: 1 ms a step tiled, 1.4 ms with a launch a colour (1.40x).") in text
-    assert "24K curtain frame, DetectGraph.run() wall ms: 0.08 (met; target <= 0.1)" in text
-    assert "24K curtain frame, GPU ms (replayed back to back): 0.06 (missed; target <= 0.05)" in text
+    assert "24K curtain frame, DetectGraph.run() wall ms: 0.09 (met; target <= 0.1), spatial-hash-rows+graph" in text
+    assert ("24K curtain frame, GPU ms (replayed back to back): 0.045 (met; target <= 0.05), spatial-hash+graph"
+            in text)
     assert "1M folded frame ms: not measured" in text  # the stored H100 runs timed no 1M graph
     assert "faster" in text or "slower" in text  # against Warp's graph, size by size
     profile = json.loads((out / "profile_NVIDIA_H100_80GB_HBM3.json").read_text())
@@ -71,6 +80,17 @@ def test_a_session_is_ingested_once_and_read_against_the_targets(tmp_path):
     assert json.loads((out / "profile_NVIDIA_H100_80GB_HBM3.json").read_text()) == profile
     assert len(json.loads((out / "bench.json").read_text())["records"]) == len(bench["records"])
     assert "added 0 of" in again
+    assert "already held walk_detail_NVIDIA_H100_80GB_HBM3.txt" in again
+    assert (out / "walk_detail_NVIDIA_H100_80GB_HBM3.txt").read_text().count("ncu says") == 1
+    assert len(json.loads((out / "overhead_NVIDIA_H100_80GB_HBM3.json").read_text())) == 1
+    logs = sorted(p.name for p in out.glob("gpu_session_*.txt"))
+    assert logs == ["gpu_session_NVIDIA_H100_80GB_HBM3_2026-12-14.txt"]  # the same log: kept once
+    (session / "session_log.txt").write_text("a later call of the same day\n")
+    ingest.ingest(session, out)
+    logs = sorted(p.name for p in out.glob("gpu_session_*.txt"))
+    assert logs == ["gpu_session_NVIDIA_H100_80GB_HBM3_2026-12-14.txt",
+                    "gpu_session_NVIDIA_H100_80GB_HBM3_2026-12-14_2.txt"]  # the first call's log not overwritten
+    assert (out / logs[0]).read_text().startswith("NVIDIA H100")
 
 
 def test_a_missed_guarantee_and_an_empty_folder(tmp_path):

@@ -87,6 +87,9 @@ REFUSED = [
     ("fast_particle", ["--out", "{file}"], "--out"),
     ("profile_frame", ["--frames", "0"], "--frames"), ("profile_frame", ["--method", "bogus"], "--method"),
     ("profile_frame", ["--out", "{file}"], "--out"),
+    ("profile_frame", ["--detail", "--sizes", "24000,1000000"], "--detail profiles one size"),
+    ("graph_overhead", ["--methods", "balanced"], "--methods"), ("graph_overhead", ["--methods", ","], "--methods"),
+    ("graph_overhead", ["--repeats", "1"], "--repeats"), ("graph_overhead", ["--out", "{file}"], "--out"),
     ("ingest_gpu_session", ["no/such/folder"], "not a folder"), ("ingest_gpu_session", ["{file}"], "not a folder"),
     ("ingest_gpu_session", ["."], "none of a GPU session's files"),
     ("ptx_inner_loop", ["--bogus"], "unrecognized"),
@@ -220,6 +223,23 @@ def test_run_curtain_colour_launched_sweeps(tmp_path):
                "0", "--sweep", "colours", "--out", str(tmp_path))
     rec = json.loads((tmp_path / "drape_40_CUDA_simulator_CPU_colours.json").read_text())
     assert rec["sweep"] == "colours" and len(rec["step_ms"]) == 2
+
+
+def test_graph_overhead_needs_a_gpu_and_reads_its_columns(capsys, tmp_path):
+    """In the simulator it says why it cannot run (exit 2); its medians and differences come from the columns,
+    and a column without samples is refused rather than read as zero."""
+    from validation import graph_overhead as go
+
+    assert go.main(["--n", "100", "--out", str(tmp_path / "o")]) == 2
+    assert "needs a CUDA GPU" in capsys.readouterr().err
+    samples = {"run": [100.0, 90.0, 95.0], "launch_wait": [60.0, 70.0, 65.0], "wrapped_launch_wait": [80.0],
+               "launch_call": [5.0], "replay_gpu": [40.0, 50.0, 45.0]}
+    med = go.summarise(samples)
+    assert med["run"] == 95.0 and med["python_after_sync"] == 30.0 and med["launch_latency_and_wake"] == 20.0
+    assert "| spatial-hash | 24000 | 95.0 | 65.0 | 80.0 | 5.0 | 45.0 | 30.0 | 20.0 |" in go.table(
+        [{"method": "spatial-hash", "n": 24000, "us": med}])
+    with pytest.raises(ValueError, match="launch_call"):
+        go.summarise(dict(samples, launch_call=[]))
 
 
 def test_profile_frame_profiled_process():

@@ -76,26 +76,39 @@ def test_counts(rng, n, balanced):
 
 @pytest.mark.parametrize("n", [1, 2, TPB_SCAN - 1, TPB_SCAN, TPB_SCAN + 1, TILE - 1, TILE, 3 * TILE + 17,
                                TPB_SCAN * TPB_SCAN + 3])
-@pytest.mark.parametrize("version", ["levels", "single-pass"])
+@pytest.mark.parametrize("version", ["levels", 2, 3])
 def test_scan(rng, n, version):
     values = rng.integers(0, 1000, n).astype(np.int32)
-    scan = exclusive_scan if version == "single-pass" else exclusive_scan_levels
-    got = scan(cuda.to_device(values), n).copy_to_host()
+    if version == "levels":
+        got = exclusive_scan_levels(cuda.to_device(values), n).copy_to_host()
+    else:
+        got = exclusive_scan(cuda.to_device(values), n, version=version).copy_to_host()
     np.testing.assert_array_equal(got, ref.exclusive_scan(values))
 
 
+@pytest.mark.parametrize("version, lookback", [(2, None), (3, None), (3, 2)])
 @pytest.mark.parametrize("resident", [2, 5])
-def test_single_pass_scan_with_its_blocks_at_once(rng, resident):
+def test_single_pass_scan_with_its_blocks_at_once(rng, monkeypatch, resident, version, lookback):
     """The look-back on many tiles with blocks resident at once (``concurrent_blocks``), as on a GPU: a tile then
     finds the one before still without its aggregate (and waits) or with its aggregate but not yet its prefix
-    (and looks further back), which one block after another never shows."""
+    (and looks further back), which one block after another never shows.  v3 with a window of two (the simulator
+    reads the module's LOOKBACK when it runs) also ends windows of aggregates only, and windows cut short at a
+    predecessor that has not published yet."""
+    from kernels import scan
     from kernels._backend import concurrent_blocks
 
+    if lookback is not None:
+        monkeypatch.setattr(scan, "LOOKBACK", lookback)
     n = 11 * TILE + 5
     values = rng.integers(0, 1000, n).astype(np.int32)
     with concurrent_blocks(resident=resident, seed=int(rng.integers(1 << 30))):
-        got = exclusive_scan(cuda.to_device(values), n).copy_to_host()
+        got = exclusive_scan(cuda.to_device(values), n, version=version).copy_to_host()
     np.testing.assert_array_equal(got, ref.exclusive_scan(values))
+
+
+def test_exclusive_scan_refuses_an_unknown_version():
+    with pytest.raises(ValueError, match="version must be one of"):
+        exclusive_scan(cuda.to_device(np.ones(4, np.int32)), 4, version=1)
 
 
 def test_single_pass_scan_reuses_its_state(rng):

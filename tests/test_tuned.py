@@ -304,11 +304,12 @@ def test_eager_frames_grow_their_capacity(rng, method):
     same_result(got, kernels.detect(x0, x1, 0.05, method="balanced"))
 
 
+@pytest.mark.parametrize("method", ["spatial-hash-layers", "spatial-hash-rows"])
 @pytest.mark.parametrize("scene", ["sparse", "one fast", "dense", "excluded grid"])
-def test_spatial_hash_layers_fills_the_same_slots(rng, scene):
-    """Three threads a particle, one per layer of cells: the same pairs in the same slots as the one-thread walk,
-    including big boxes (the last layer's), particles with more hits than a walk caches (written by a second
-    walk of their layer) and exclusions; sizes not a multiple of the block's particles."""
+def test_split_walks_fill_the_same_slots(rng, scene, method):
+    """Three threads a particle (one per layer of cells) or nine (one per row): the same pairs in the same slots
+    as the one-thread walk, including big boxes (the last thread's), particles with more hits than a walk caches
+    (written by a second walk of their part) and exclusions; sizes not a multiple of the block's particles."""
     n = {"sparse": 43, "one fast": 61, "dense": 37, "excluded grid": 42}[scene]
     exclude = None
     if scene == "excluded grid":
@@ -321,7 +322,7 @@ def test_spatial_hash_layers_fills_the_same_slots(rng, scene):
         if scene == "one fast":
             x1[9] = across_the_scene(x0, x1, 9, 10)
     one = kernels.detect(x0, x1, r, method="spatial-hash", exclude=exclude, keep_buffers=True)
-    got = kernels.detect(x0, x1, r, method="spatial-hash-layers", exclude=exclude, keep_buffers=True)
+    got = kernels.detect(x0, x1, r, method=method, exclude=exclude, keep_buffers=True)
     same_result(got, one)
     assert_matches_reference(got, x0, x1, r, exclude)
     assert len(got.candidates) > 0
@@ -337,10 +338,10 @@ def test_spatial_hash_layers_fills_the_same_slots(rng, scene):
 def test_the_spatial_hash_frame_at_the_gpus_launch_shapes(rng, monkeypatch, scene, concurrent):
     """The simulator launches the frame in small blocks (32 threads, a 64-long scan tile, one bucket a particle,
     grid-stride kernels in one block); a GPU launches 128 and 192 threads a block, a 256 x 8 scan tile, two buckets
-    a particle and the grid-stride kernels across many blocks.  Both walks at the GPU's shapes must still give
-    the balanced pass's pairs and times, on 150 particles: two walk blocks and three layer blocks, so the tiles'
-    look-back runs between blocks, and with ``concurrent`` those blocks run at once (``concurrent_blocks``), so
-    a block really waits for the one before and reads its partial totals."""
+    a particle and the grid-stride kernels across many blocks; the row walk 288.  The walks at the GPU's shapes must
+    still give the balanced pass's pairs and times, on 150 particles: two walk blocks, three layer blocks and five
+    row blocks, so the tiles' look-back runs between blocks, and with ``concurrent`` those blocks run at once
+    (``concurrent_blocks``), so a block really waits for the one before and reads its partial totals."""
     import contextlib
 
     from kernels import scan
@@ -350,9 +351,11 @@ def test_the_spatial_hash_frame_at_the_gpus_launch_shapes(rng, monkeypatch, scen
     from kernels.methods import base
     from kernels.methods import spatial_hash as method_sh
     from kernels.methods import spatial_hash_layers as method_layers
+    from kernels.methods import spatial_hash_rows as method_rows
 
     for module, name, value in [(sh, "TPB_HASH", 128), (method_sh, "TPB_HASH", 128), (sh, "TPB_WALK", 128),
                                 (method_sh, "TPB_WALK", 128), (sh, "TPB_LAYERS", 192), (method_layers, "TPB_LAYERS", 192),
+                                (sh, "TPB_ROWS", 288), (method_rows, "TPB_ROWS", 288),
                                 (sh, "BUCKETS_PER_PARTICLE", 2), (scan, "TPB_SCAN", 256), (scan, "ITEMS_PER_THREAD", 8),
                                 (scan, "TILE", 256 * 8)]:
         monkeypatch.setattr(module, name, value)
@@ -376,10 +379,11 @@ def test_the_spatial_hash_frame_at_the_gpus_launch_shapes(rng, monkeypatch, scen
         if scene == "one fast":
             x1[9] = across_the_scene(x0, x1, 9, 10)
     want = kernels.detect(x0, x1, r, method="balanced", exclude=exclude)
-    for method in ("spatial-hash", "spatial-hash-layers"):
+    for method in ("spatial-hash", "spatial-hash-layers", "spatial-hash-rows"):
         with concurrent_blocks(resident=2, seed=rng.integers(1 << 30)) if concurrent else contextlib.nullcontext():
             got = kernels.detect(x0, x1, r, method=method, exclude=exclude)
         same_result(got, want)
         assert_matches_reference(got, x0, x1, r, exclude)
     assert ("walk_scan_emit", 2, 128) in launched and ("walk_scan_emit_layers", 3, 192) in launched
+    assert ("walk_scan_emit_rows", 5, 288) in launched
     assert len(want.candidates) > 0

@@ -13,7 +13,11 @@ read it:
   ``python -m validation.bench --merge`` runs, the picture redrawn);
 * the profile's records are added to ``profile_<device>.json`` under ``--out``, once each (running this twice
   on the same folder changes nothing);
-* the log is kept as ``gpu_session_<device>_<date>.txt``.
+* ``DetectGraph.run()`` taken apart (``overhead_<device>.json``, ``validation.graph_overhead``) is added to the
+  same file under ``--out``, once each record;
+* ncu's sections on the walk (``walk_detail_<device>.txt``, ``validation.profile_frame --detail``) are appended
+  to the same file under ``--out``, unless it already holds them;
+* the log is kept as ``gpu_session_<device>_<date>.txt`` (``_2``, ``_3``... for a later call of the same day).
 
 Then it prints each target of issues 14 and 15 with what the session measured, or ``not measured``, so a
 closing note can quote them.  ``--out`` defaults to ``out/ingest`` (ignored by git): the committed figures
@@ -32,6 +36,9 @@ from pathlib import Path
 from validation import cli
 
 CURTAIN_NAME = re.compile(r"^[a-z-]+_\d+_[A-Za-z0-9_]+_(tiled|colours)\.json$")
+
+# the captured frames that count as ours: the spatial hash with each of its walks
+OUR_GRAPHS = ("spatial-hash+graph", "spatial-hash-layers+graph", "spatial-hash-rows+graph")
 
 # issue 15's step targets: (what, n, the record's key, the most it may be)
 STEP_TARGETS = (("24K curtain step, ms (median over the timed steps)", 24000, "step_ms_median", 1.0),
@@ -58,15 +65,36 @@ def unpack_pictures(tar_path: Path, out: Path) -> list[str]:
     return names
 
 
-def add_profile(records: list, out: Path) -> tuple[Path, int]:
-    """Append the records not already in ``out/profile_<device>.json``; returns (path, records added)."""
-    path = out / f"profile_{cli.device_slug(records[0]['device'])}.json"
+def add_profile(records: list, out: Path, kind: str = "profile") -> tuple[Path, int]:
+    """Append the records not already in ``out/<kind>_<device>.json``; returns (path, records added)."""
+    path = out / f"{kind}_{cli.device_slug(records[0]['device'])}.json"
     old = json.loads(path.read_text()) if path.exists() else []
     key = lambda r: (r["device"], r["date"], r["method"], r["n"])  # noqa: E731
     seen = {key(r) for r in old}
     new = [r for r in records if key(r) not in seen]
     path.write_text(json.dumps(old + new, indent=1))
     return path, len(new)
+
+
+def append_text_once(source: Path, target: Path) -> bool:
+    """Append ``source`` to ``target`` unless ``target`` already holds it; returns whether it was appended."""
+    text = source.read_text()
+    held = target.read_text() if target.exists() else ""
+    if text in held:
+        return False
+    target.write_text(held + text)
+    return True
+
+
+def unused_name(folder: Path, stem: str, suffix: str, content: bytes) -> Path:
+    """``stem + suffix`` in ``folder``, or ``stem_2``, ``stem_3``... if that name holds something else already (a
+    second call of the same day must not overwrite the first's log); a file with this very content is reused."""
+    k = 1
+    while True:
+        path = folder / (f"{stem}{suffix}" if k == 1 else f"{stem}_{k}{suffix}")
+        if not path.exists() or path.read_bytes() == content:
+            return path
+        k += 1
 
 
 def _verdict(value, bound, sense="max") -> str:
@@ -103,20 +131,28 @@ def targets(curtains: list[dict], bench: dict | None) -> list[str]:
         found = [r for r in recs if name(r) == who and r["scene"] == scene and lo <= r["n"] <= hi]
         return found[-1] if found else None
 
-    h24 = latest("spatial-hash+graph", "curtain", 20000, 30000)
+    def best(scene, lo, hi, key="device_ms"):
+        """Our fastest captured frame there (any walk of the spatial hash, the last run of each), or None."""
+        found = [latest(who, scene, lo, hi) for who in OUR_GRAPHS]
+        found = [r for r in found if r and r.get(key)]
+        return min(found, key=lambda r: r[key]) if found else None
+
+    def verdict(rec, key, bound):
+        return _verdict(rec[key] if rec else None, bound) + (f", {name(rec)}" if rec else "")
+
     lines.append("issue 14: 24K curtain frame, DetectGraph.run() wall ms: "
-                 + _verdict(h24["device_ms"] if h24 else None, 0.10))
+                 + verdict(best("curtain", 20000, 30000), "device_ms", 0.10))
     lines.append("issue 14: 24K curtain frame, GPU ms (replayed back to back): "
-                 + _verdict(h24.get("replay_ms") if h24 else None, 0.05))
+                 + verdict(best("curtain", 20000, 30000, "replay_ms"), "replay_ms", 0.05))
     for scene in ("folded", "curtain"):
-        r = latest("spatial-hash+graph", scene, 900_000, 1_100_000)
-        lines.append(f"issue 14: 1M {scene} frame ms: " + _verdict(r["device_ms"] if r else None, 1.5))
+        lines.append(f"issue 14: 1M {scene} frame ms: " + verdict(best(scene, 900_000, 1_100_000), "device_ms", 1.5))
     for scene in ("folded", "curtain"):
         for n in sorted({r["n"] for r in recs if r["scene"] == scene and name(r) == "warp+graph"}):
-            ours, warp = latest("spatial-hash+graph", scene, n, n), latest("warp+graph", scene, n, n)
+            ours, warp = best(scene, n, n), latest("warp+graph", scene, n, n)
             if ours and warp and warp.get("device_ms"):
-                lines.append(f"issue 14: {scene} n = {n}: ours {ours['device_ms']:.3f} ms against Warp's graph "
-                             f"{warp['device_ms']:.3f} ms: {'faster' if ours['device_ms'] < warp['device_ms'] else 'slower'}")
+                lines.append(f"issue 14: {scene} n = {n}: ours ({name(ours)}) {ours['device_ms']:.3f} ms against "
+                             f"Warp's graph {warp['device_ms']:.3f} ms: "
+                             f"{'faster' if ours['device_ms'] < warp['device_ms'] else 'slower'}")
     versions = [v for run in bench["runs"] for v in run.get("count_versions", []) if "error" not in v]
     for n, bound in ((96000, 0.5), (384000, 0.7)):
         near = [v for v in versions if 0.9 * n <= v["n"] <= 1.1 * n]
@@ -131,14 +167,15 @@ def session_files(folder: Path) -> list[Path]:
     """The files of ``folder`` that this module takes."""
     named = [folder / n for n in ("bench.json", "pictures.tar", "session_log.txt")]
     return ([p for p, _ in curtain_records(folder)] + [p for p in named if p.is_file()]
-            + sorted(folder.glob("profile_*.json")))
+            + sorted(folder.glob("profile_*.json")) + sorted(folder.glob("overhead_*.json"))
+            + sorted(folder.glob("walk_detail_*.txt")))
 
 
 def ingest(folder: Path, out: Path) -> list[str]:
     """Copy, merge and unpack ``folder`` into ``out`` (see the module docstring); returns what it did, line by line."""
     if not session_files(folder):
         raise ValueError(f"{folder} holds none of a GPU session's files (curtain records, bench.json, "
-                         "profile_*.json, pictures.tar, session_log.txt)")
+                         "profile_*.json, overhead_*.json, walk_detail_*.txt, pictures.tar, session_log.txt)")
     done = []
     curtains = curtain_records(folder)
     for path, _ in curtains:
@@ -155,6 +192,14 @@ def ingest(folder: Path, out: Path) -> list[str]:
         if records:
             target, added = add_profile(records, out)
             done.append(f"added {added} of {len(records)} profile records to {target}")
+    for path in sorted(folder.glob("overhead_*.json")):
+        records = json.loads(path.read_text())
+        if records:
+            target, added = add_profile(records, out, kind="overhead")
+            done.append(f"added {added} of {len(records)} overhead records to {target}")
+    for path in sorted(folder.glob("walk_detail_*.txt")):
+        appended = append_text_once(path, out / path.name)
+        done.append(f"{'appended' if appended else 'already held'} {path.name}")
     if (folder / "pictures.tar").exists():
         names = unpack_pictures(folder / "pictures.tar", out)
         done.append(f"unpacked {len(names)} pictures: {', '.join(names)}")
@@ -162,7 +207,7 @@ def ingest(folder: Path, out: Path) -> list[str]:
     if log.exists():
         device = curtains[0][1]["device"] if curtains else (bench["runs"][0]["device"] if bench else "device")
         date = curtains[0][1]["date"][:10] if curtains else (bench["runs"][0]["date"] if bench else "undated")
-        kept = out / f"gpu_session_{cli.device_slug(device)}_{date}.txt"
+        kept = unused_name(out, f"gpu_session_{cli.device_slug(device)}_{date}", ".txt", log.read_bytes())
         shutil.copyfile(log, kept)
         done.append(f"kept the log as {kept.name}")
     return done + ["", "targets:"] + targets([c for _, c in curtains], bench)

@@ -8,6 +8,12 @@ per size, each kernel's median duration over ``--frames`` frames in launch order
 ``DIR/profile_<device>.json`` and a Markdown table on stdout (``figures/PERF_NOTES.md`` keeps one).
 The frames are the Fig. 12 folded sheet (every particle in contact), checked against ``detect`` first.
 Needs a GPU and ``ncu`` on the PATH; it says so and exits 2 otherwise.
+
+    python -m validation.profile_frame --detail --sizes 1000000 [--method spatial-hash] [--out DIR]
+
+profiles instead the walk (the frame's costliest node) of one replayed frame with ncu's sections on what
+limits a kernel (speed of light, occupancy, launch statistics, warp states, scheduler, memory workload) and
+appends ncu's report, as text, to ``DIR/walk_detail_<device>.txt``.
 """
 
 from __future__ import annotations
@@ -117,14 +123,45 @@ def table(records) -> str:
     return "\n".join(lines)
 
 
+DETAIL_SECTIONS = ("SpeedOfLight", "Occupancy", "LaunchStats", "WarpStateStats", "SchedulerStats",
+                   "MemoryWorkloadAnalysis")
+
+
+def detail(n: int, method: str, out: Path) -> int:
+    """ncu's sections on the walk kernel of one frame; its report (text) appended to walk_detail_<device>.txt.
+
+    The profiled process launches the walk eagerly (the first run and ``detect``'s check) before it replays the
+    graph: the third walk launched is a graph node's."""
+    import kernels
+
+    sections = [a for name in DETAIL_SECTIONS for a in ("--section", name)]
+    cmd = ["ncu", "--kernel-name", "regex:walk_scan_emit", "--launch-skip", "2", "--launch-count", "1",
+           "--graph-profiling", "node", *sections, sys.executable, "-m", "validation.profile_frame", "--inner",
+           "--sizes", str(n), "--method", method, "--frames", "1"]
+    proc = subprocess.run(cmd, capture_output=True, text=True, env=dict(os.environ, NUMBA_ENABLE_CUDASIM="0"))
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / f"walk_detail_{cli.device_slug(kernels.device_name())}.txt"
+    stamp = datetime.datetime.now().isoformat(timespec="seconds")
+    with path.open("a") as f:
+        f.write(f"\n===== {method}, folded sheet of about {n} particles, {kernels.device_name()}, {stamp}, "
+                f"ncu exit {proc.returncode} =====\n{proc.stdout}\n{proc.stderr[-3000:]}\n")
+    print(proc.stdout[-6000:])
+    print(f"appended to {path}")
+    return proc.returncode
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sizes", type=cli.int_list(minimum=8), default=[24000, 1000000], help="comma-separated particle counts")
     ap.add_argument("--method", default="spatial-hash", help="a graphable method (kernels.GRAPH_METHODS)")
     ap.add_argument("--frames", type=cli.int_between(1, 100), default=5, metavar="N", help="frames per size")
     ap.add_argument("--out", type=Path, default=Path("out"), help="folder for profile_<device>.json")
+    ap.add_argument("--detail", action="store_true",
+                    help="ncu's sections on the walk of one replayed frame, kept as text (one size)")
     ap.add_argument("--inner", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
+    if args.detail and len(args.sizes) != 1:
+        ap.error(f"--detail profiles one size, got {args.sizes}")
     if args.inner:
         return run_frames(args.sizes, args.method, args.frames)
     import kernels
@@ -136,6 +173,8 @@ def main(argv=None):
         print("profile_frame needs a CUDA GPU and Nsight Compute's ncu on the PATH "
               f"({kernels.backend_description()}; ncu: {shutil.which('ncu')})", file=sys.stderr)
         return 2
+    if args.detail:
+        return detail(args.sizes[0], args.method, args.out)
     cmd = ["ncu", "--csv", "--metrics", "gpu__time_duration.sum", "--print-units", "base",
            "--graph-profiling", "node", sys.executable, "-m", "validation.profile_frame", "--inner",
            "--sizes", ",".join(map(str, args.sizes)), "--method", args.method, "--frames", str(args.frames)]

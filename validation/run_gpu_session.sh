@@ -3,10 +3,11 @@
 # under its own time limit so that a call cut short still returns what finished (the device tool returns at most
 # 8 files: the JSON records, the log and one pictures.tar, rewritten after each run that draws):
 #   the 24K curtain's step (issue 15), the 1M curtain's step (issue 15), for the ratio the 24K curtain with the
-#   colour-by-colour sweeps, the tiled sweep's tests, the detection frame's per-node profile at 24K and at 1M
-#   (issue 14), the benchmark's main table (issue 14: every scene at 24K, the count versions, then 1M), the
-#   property tests on the GPU (issue 12).  The parts' limits (T_*) add up to 555 s (526 s with T_TESTS=1): call
-#   it with the tool's timeout at 590 s.  A part's limit of 0 skips it.
+#   colour-by-colour sweeps (COLOUR_STEPS of them, default 60), the tiled sweep's tests, the detection frame's
+#   per-node profile at 24K and at 1M and the row walk's at 24K, ncu's sections on the walk at 24K and 1M,
+#   DetectGraph.run() taken apart (issue 14), the benchmark's main table (issue 14: every scene at 24K, the
+#   count versions, then 1M), the property tests on the GPU (issue 12).  The parts' limits (T_*) add up to
+#   585 s (556 s with T_TESTS=1): call it with the tool's timeout at 590 s.  A part's limit of 0 skips it.
 # Each part ends with a line "== <part>: exit <status> after <s> s of its <limit> s" (124: cut off by its limit;
 # a cut-off curtain run still writes the steps it took, and the benchmark writes after every frame).
 # Usage: bash validation/run_gpu_session.sh OUTDIR   with the wheels (warp-lang, ipctk, hypothesis,
@@ -57,31 +58,44 @@ for wheel in "${WHEELS:-.carry/wb}"/*.whl; do
   fi
 done
 
-part curtain-24K "${T_CLOTH:-80}" python3 -m validation.run_curtain --nx 160 --ny 150 --steps 300 --frames 24 \
+part curtain-24K "${T_CLOTH:-60}" python3 -m validation.run_curtain --nx 160 --ny 150 --steps 300 --frames 24 \
   --out /tmp/runs/c24
 cp /tmp/runs/c24/*.json "$out/" 2>/dev/null
 pictures /tmp/runs/c24/*.png /tmp/runs/c24/*.gif
 
-part curtain-1M "${T_CLOTH_1M:-90}" python3 -m validation.run_curtain --nx 1000 --ny 1000 --steps 300 --frames 0 \
+part curtain-1M "${T_CLOTH_1M:-50}" python3 -m validation.run_curtain --nx 1000 --ny 1000 --steps 300 --frames 0 \
   --out /tmp/runs/c1m
 cp /tmp/runs/c1m/*.json "$out/" 2>/dev/null
 pictures /tmp/runs/c1m/*.png
 
 # the same curtain with the strain sweeps launched a colour at a time: what the tiled sweep saves, in this run
 TAIL=14 part curtain-24K-colours "${T_CLOTH_COLOURS:-40}" python3 -m validation.run_curtain --nx 160 --ny 150 \
-  --steps 60 --frames 0 --sweep colours --out /tmp/runs/c24c
+  --steps "${COLOUR_STEPS:-60}" --frames 0 --sweep colours --out /tmp/runs/c24c
 cp /tmp/runs/c24c/*.json "$out/" 2>/dev/null
 
 # the tiled sweep against the colour launches with real concurrency (256 threads a block, blocks in parallel)
 # (on a GPU each compared step also runs the float64 twin 33 times for its tolerance: 0.5 to 1 s a step)
-TAIL=8 part tiled-tests "${T_TILED_TESTS:-75}" python3 -m pytest -q -p no:cacheprovider -rfs --tb=short -W ignore \
+TAIL=8 part tiled-tests "${T_TILED_TESTS:-45}" python3 -m pytest -q -p no:cacheprovider -rfs --tb=short -W ignore \
   tests/test_cloth_tiled.py tests/test_cloth.py -k "tiled"
 
 # one profiled process a size, so that the 1M frame running long cannot take the 24K table with it
-profile_24k=$(( ${T_PROFILE:-60} * 2 / 5 ))
+profile_24k=$(( ${T_PROFILE:-50} * 2 / 5 ))
 TAIL=25 part profile-24K "$profile_24k" python3 -m validation.profile_frame --sizes 24000 --out "$out"
-TAIL=25 part profile-1M "$(( ${T_PROFILE:-60} - profile_24k ))" python3 -m validation.profile_frame --sizes 1000000 \
+TAIL=25 part profile-1M "$(( ${T_PROFILE:-50} - profile_24k ))" python3 -m validation.profile_frame --sizes 1000000 \
   --out "$out"
+
+# the rows walk's nodes at 24K; ncu's sections on the walk at 24K (rows) and 1M (one thread a particle), as text
+TAIL=12 part profile-24K-rows "${T_PROFILE_ROWS:-25}" python3 -m validation.profile_frame --sizes 24000 \
+  --method spatial-hash-rows --out "$out"
+walk_24k=$(( ${T_WALK_DETAIL:-70} * 2 / 5 ))
+TAIL=6 part walk-detail-24K "$walk_24k" python3 -m validation.profile_frame --detail --sizes 24000 \
+  --method spatial-hash-rows --out "$out"
+TAIL=6 part walk-detail-1M "$(( ${T_WALK_DETAIL:-70} - walk_24k ))" python3 -m validation.profile_frame --detail \
+  --sizes 1000000 --out "$out"
+
+# DetectGraph.run() taken apart at 24K: the host's share of a captured frame
+TAIL=8 part overhead "${T_OVERHEAD:-35}" python3 -m validation.graph_overhead --n 24000 \
+  --methods spatial-hash,spatial-hash-rows --out "$out"
 
 # BENCH_ARGS replaces the benchmark's selection (a shorter call when device time is short).  bench.json is
 # rewritten after every frame; a copier brings it to OUTDIR every 10 s, so that a call the device tool ends
@@ -90,7 +104,7 @@ TAIL=25 part profile-1M "$(( ${T_PROFILE:-60} - profile_24k ))" python3 -m valid
 copier=$!
 TAIL=50 part bench "${T_BENCH:-180}" python3 -m validation.bench ${BENCH_ARGS:---sizes 24000,1000000 --repeats 10 \
   --budget-s 10 --scenes curtain,folded --methods spatial-hash,spatial-hash-layers,balanced-tiled,hierarchy \
-  --graphs spatial-hash,spatial-hash-layers,balanced-direct \
+  --graphs spatial-hash,spatial-hash-layers,spatial-hash-rows,balanced-direct \
   --peers warp,warp+graph,warp-bvh,warp-bvh+graph,cupy,ipctk --sweeps versions} --out /tmp/runs/bench
 kill "$copier" 2>/dev/null
 cp /tmp/runs/bench/bench.json "$out/" 2>/dev/null  # the picture is redrawn here by bench --merge

@@ -26,4 +26,4 @@ def count_grid(lo, hi, cells, bucket_start, sorted_id, sorted_cells, sorted_boxe
         excl_local = cuda.local.array(1, dtype=np.int32)  # not read: n_local says the table is searched
         counts[i] = neighbour_hits(i, lo, hi, cells, bucket_start, sorted_id, sorted_cells, sorted_boxes, bucket,
                                    big_ids, counters, excl_off, excl_nbr, excl_local, SEARCH_THE_TABLE, lo, hi, counts,
-                                   0, 0, counts, counts, cache, WALK_COUNT, -1, 1, True)  # all 27 cells, big list
+                                   0, 0, counts, counts, cache, WALK_COUNT, 0, 8, True)  # rows 0..8: all 27 cells, big list

@@ -1,0 +1,31 @@
+"""``spatial-hash-rows``: ``spatial-hash`` with its walk split over nine threads a particle, one per row of three
+of the 27 cells (``kernels.spatial_hash.walk_scan_emit_rows``).  The same grid, the same six launches, the same
+output slot for slot.  Napkin math: 24K particles at nine threads each are 216K threads, about 80% of the
+270K an H100 keeps resident (132 SMs x 2048), where one thread a particle fills a tenth of it; at a million
+particles one thread each already fills the GPU, and nine only add the ninefold loads of each particle's box
+and exclusions, so this split is for small frames.
+"""
+
+from __future__ import annotations
+
+from ..spatial_hash import ROWS, TPB_ROWS, walk_scan_emit_rows
+from .spatial_hash import SpatialHash
+
+
+class SpatialHashRows(SpatialHash):
+    name = "spatial-hash-rows"
+    order = 4  # beside spatial-hash (ties go by name)
+    summary = ("spatial-hash with nine threads a particle, one per row of three of its 27 cells | "
+               "the same grid and output, nine times the loads in flight (for small frames)")
+
+    def walk_blocks(self, n: int) -> int:
+        per_block = TPB_ROWS // ROWS
+        return (n + per_block - 1) // per_block
+
+    def count_scan_emit(self, frame, counts, offsets, pairs, toi):
+        frame.launch(walk_scan_emit_rows, ROWS * frame.n, TPB_ROWS, frame.lo, frame.hi, *frame.extra["walk"],
+                     frame.excl_off, frame.excl_nbr, frame.x0, frame.x1, frame.radius, counts, offsets, pairs, toi,
+                     frame.status, *frame.extra["scan"])
+
+
+METHOD = SpatialHashRows()
