@@ -34,6 +34,9 @@ def fake_session(folder: Path) -> None:
     recs.append(dict(graph, scene="curtain", n=24000, device_ms=0.12, replay_ms=0.045))  # one missed, one met
     recs.append(dict(graph, method="spatial-hash-rows+graph", scene="curtain", n=24000, device_ms=0.09,
                      replay_ms=0.07))
+    runs[-1] = dict(runs[-1], scan_versions=[
+        {"version": "v2", "frame_n": 24000, "n_values": 65536, "error": "differs from numpy: not timed"},
+        {"version": "v3", "frame_n": 24000, "n_values": 65536, "tiles": 32, "scan_us": 4.25}])
     (folder / "bench.json").write_text(json.dumps({"runs": runs, "records": recs}))
     (folder / "profile_NVIDIA_H100_80GB_HBM3.json").write_text(
         (FIGURES / "profile_NVIDIA_H100_80GB_HBM3.json").read_text())
@@ -74,6 +77,8 @@ def test_a_session_is_ingested_once_and_read_against_the_targets(tmp_path):
             in text)
     assert "1M folded frame ms: not measured" in text  # the stored H100 runs timed no 1M graph
     assert "faster" in text or "slower" in text  # against Warp's graph, size by size
+    assert ("scan v2 alone, the bucket table of a 24000-particle frame: differs from numpy: not timed" in text
+            and "scan v3 alone, the bucket table of a 24000-particle frame: 4.2 us for 65536 values (32 tiles)" in text)
     profile = json.loads((out / "profile_NVIDIA_H100_80GB_HBM3.json").read_text())
     bench = json.loads((out / "bench.json").read_text())
     again = "\n".join(ingest.ingest(session, out))  # a second time: nothing doubles

@@ -106,6 +106,26 @@ def test_single_pass_scan_with_its_blocks_at_once(rng, monkeypatch, resident, ve
     np.testing.assert_array_equal(got, ref.exclusive_scan(values))
 
 
+@cuda.jit
+def _scan_that_writes_zeros(values, n_values, out, tiles, ticket):
+    for g in range(cuda.grid(1), n_values + 1, cuda.gridsize(1)):
+        out[g] = 0
+
+
+def test_the_benchmarks_scan_sweep_checks_before_it_times(monkeypatch):
+    """``validation.bench.scan_versions`` times each single-pass scan only once it matched numpy; a wrong one is
+    reported with its error and no time."""
+    from kernels import scan
+    from validation.bench import scan_versions
+
+    recs = scan_versions(1, (100,))
+    assert [r["version"] for r in recs] == ["v2", "v3"] and all(r["scan_us"] > 0 for r in recs)
+    monkeypatch.setitem(scan.SINGLE_PASS, 3, _scan_that_writes_zeros)
+    recs = scan_versions(1, (100,))
+    assert "scan_us" in recs[0] and recs[1] == {"version": "v3", "n_values": recs[0]["n_values"],
+                                                "error": "differs from numpy: not timed"}
+
+
 def test_exclusive_scan_refuses_an_unknown_version():
     with pytest.raises(ValueError, match="version must be one of"):
         exclusive_scan(cuda.to_device(np.ones(4, np.int32)), 4, version=1)

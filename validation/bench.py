@@ -62,7 +62,8 @@ PEERS = ("cupy", "warp", "warp+graph", "warp-bvh", "warp-bvh+graph", "ckdtree", 
 SIM_SIZES = (60, 150)
 SHAPES = {4000: (64, 63), 24000: (160, 150), 96000: (320, 300), 384000: (640, 600), 1000000: (1000, 1000)}
 ALL_PAIRS = ("unbalanced", "balanced", "balanced-direct", "balanced-tiled")
-SWEEPS = ("versions", "blocks", "leaves", "none")  # --sweeps: the extra measurements
+SWEEPS = ("versions", "blocks", "leaves", "scans", "none")  # --sweeps: the extra measurements
+SCAN_SIZES = (24000, 1000000)  # --sweeps scans: the spatial hash's bucket scan for frames of these sizes
 METHODS = kernels.METHODS + kernels.TOPOLOGY_METHODS
 RADIUS_OVER_L = 0.4
 
@@ -355,6 +356,44 @@ def count_versions(frame: Frame, repeats: int, peak_tests_per_s: float, versions
     return out
 
 
+def scan_versions(repeats: int, frame_sizes=SCAN_SIZES) -> list[dict]:
+    """The single-pass scans alone (``kernels.scan.SINGLE_PASS``: v2, one predecessor a look-back round; v3,
+    LOOKBACK of them) on the bucket table of a frame of each size (random counts 0..3, as a cloth's buckets
+    hold), each checked against numpy's cumulative sum before it is timed; the look-back state is zeroed
+    before each timed launch, outside its events."""
+    from kernels import scan
+    from kernels.spatial_hash import bucket_table_size
+
+    rng = np.random.default_rng(20261222)
+    out = []
+    for n_frame in frame_sizes:
+        n = bucket_table_size(n_frame)
+        values = rng.integers(0, 4, n).astype(np.int32)
+        want = np.concatenate([[0], np.cumsum(values, dtype=np.int64)])
+        d_values, d_out = cuda.to_device(values), cuda.device_array(n + 1, np.int64)
+        tiles, ticket = cuda.device_array(scan.scan_tiles(n), np.int64), cuda.device_array(1, np.int32)
+        for version, kernel in scan.SINGLE_PASS.items():
+            def once():
+                kernel[tiles.shape[0], scan.TPB_SCAN](d_values, n, d_out, tiles, ticket)
+
+            def zeroed():
+                scan.zero_scan_state[min(tiles.shape[0], 64 * 256) // 256 + 1, 256](tiles, ticket)
+                cuda.synchronize()
+
+            zeroed()
+            once()
+            if not np.array_equal(d_out.copy_to_host(), want):
+                out.append({"version": f"v{version}", "n_values": n, "error": "differs from numpy: not timed"})
+                continue
+            times = []
+            for _ in range(repeats):
+                zeroed()
+                times.append(_event_ms(once))
+            out.append({"version": f"v{version}", "frame_n": n_frame, "n_values": n, "tiles": int(tiles.shape[0]),
+                        "scan_us": float(np.median(times)) * 1e3})
+    return out
+
+
 def leaf_sweep(frame: Frame, repeats: int, sizes=(1, 2, 4, 8, 16)) -> list[dict]:
     """The hierarchy's depth parameter: device time per frame against the leaf block's side."""
     out = []
@@ -391,7 +430,8 @@ def main(argv=None):
                          "none)")
     ap.add_argument("--sweeps", default="versions", type=cli.as_text(cli.choice_list(SWEEPS, allow_empty=True)),
                     help="extra measurements: versions (the count pass's versions alone at 96K and 384K), blocks "
-                         "(block sizes of the tiled count), leaves (the hierarchy's leaf size); 'none' for none")
+                         "(block sizes of the tiled count), leaves (the hierarchy's leaf size), scans (the single-pass "
+                         "scans alone on the bucket tables of 24K and 1M frames); 'none' for none")
     ap.add_argument("--versions", default=",".join(COUNT_VERSIONS),
                     type=cli.as_text(cli.choice_list(COUNT_VERSIONS)),
                     help="which count-pass versions the versions sweep times (each checked against v1's counts, "
@@ -434,7 +474,7 @@ def main(argv=None):
     date = datetime.date.today().isoformat()
     started = datetime.datetime.now().isoformat(timespec="seconds")
     records, skipped, history = [], [], {}
-    sweep, leaves, versions = [], [], []
+    sweep, leaves, versions, scans = [], [], [], []
     try:
         peak = roofline(max(3, repeats))
     except Exception as exc:
@@ -447,7 +487,7 @@ def main(argv=None):
         return {"device": device, "date": date, "started": started, "simulator": sim, "repeats": repeats,
                 "settle_steps": settle, "scenes": args.scenes.split(","), "radius_over_L": RADIUS_OVER_L, "roofline": peak,
                 "launch_cost": launch,
-                "block_sweep": sweep, "leaf_sweep": leaves, "count_versions": versions,
+                "block_sweep": sweep, "leaf_sweep": leaves, "count_versions": versions, "scan_versions": scans,
                 "skipped": skipped}
 
     def gpu_versions():  # the count pass alone at the sizes its targets name, on folded sheets
@@ -459,6 +499,14 @@ def main(argv=None):
                 print(f"FAILED: count versions at n={n_target}: {type(exc).__name__}: {exc}")
         write(args.out, run_record(), records, sim, with_plot=False)
 
+    if "scans" in sweeps:  # first: a few seconds, and the look-back's cost alone
+        try:
+            scans.extend(scan_versions(repeats, (200, 700) if sim else SCAN_SIZES))
+            for v in scans:
+                print(f"scan {v['version']}: " + (v["error"] if "error" in v else
+                      f"{v['n_values']} values ({v['tiles']} tiles) in {v['scan_us']:.1f} us"))
+        except Exception as exc:
+            print(f"FAILED: scan versions: {type(exc).__name__}: {exc}")
     for job in tqdm(plan(sizes, args.scenes.split(","), "versions" in sweeps and not sim), desc="frames"):
         if job == VERSIONS_JOB:
             gpu_versions()

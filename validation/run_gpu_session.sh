@@ -105,7 +105,7 @@ copier=$!
 TAIL=50 part bench "${T_BENCH:-180}" python3 -m validation.bench ${BENCH_ARGS:---sizes 24000,1000000 --repeats 10 \
   --budget-s 10 --scenes curtain,folded --methods spatial-hash,spatial-hash-layers,balanced-tiled,hierarchy \
   --graphs spatial-hash,spatial-hash-layers,spatial-hash-rows,balanced-direct \
-  --peers warp,warp+graph,warp-bvh,warp-bvh+graph,cupy,ipctk --sweeps versions} --out /tmp/runs/bench
+  --peers warp,warp+graph,warp-bvh,warp-bvh+graph,cupy,ipctk --sweeps versions,scans} --out /tmp/runs/bench
 kill "$copier" 2>/dev/null
 cp /tmp/runs/bench/bench.json "$out/" 2>/dev/null  # the picture is redrawn here by bench --merge
 
