@@ -316,9 +316,9 @@ def excluded_local(excl_local, n_local, excl_off, excl_nbr, i, j):
 
 
 @cuda.jit(device=True, inline=True)
-def record_hit(mode, x0, x1, radius, i, j, hits, cache, first_slot, end_slot, pairs, toi):
-    """Mode WALK_COUNT: remember j in the cache (the first CACHED_HITS of them); WALK_WRITE: write the slot
-    (False if it would pass end_slot: the count disagreed)."""
+def record_hit(mode, i, j, hits, cache, first_slot, end_slot, pairs):
+    """Mode WALK_COUNT: remember j in the cache (the first CACHED_HITS of them); WALK_WRITE: write the slot's
+    pair, its time of impact left to the caller (False if it would pass end_slot: the count disagreed)."""
     if mode == WALK_COUNT:
         if hits < CACHED_HITS:
             cache[hits] = j
@@ -326,20 +326,23 @@ def record_hit(mode, x0, x1, radius, i, j, hits, cache, first_slot, end_slot, pa
     slot = first_slot + hits
     if slot >= end_slot:
         return False
-    write_pair(x0, x1, radius, i, j, slot, pairs, toi)
+    pairs[slot, 0] = min(i, j)
+    pairs[slot, 1] = max(i, j)
     return True
 
 
 @cuda.jit(device=True)
 def neighbour_hits(i, lo, hi, cells, bucket_start, sorted_id, sorted_cells, sorted_boxes, bucket, big_ids, counters,
-                   excl_off, excl_nbr, excl_local, n_local, x0, x1, radius, first_slot, end_slot, pairs, toi, cache,
-                   mode, row_first, row_last, with_big):
+                   excl_off, excl_nbr, excl_local, n_local, first_slot, end_slot, pairs, cache, mode, row_first,
+                   row_last, with_big):
     """Candidates i owns: (i, j > i) in the cells around a small i's (the rows row_first..row_last of the 27,
     a row being three cells of one dz and dy, numbered (dz + 1) * 3 + dy + 1: 0..8 for all of them), then, if
     with_big, i against the big list.  Rows in order, and dx in order within a row, are the one walk's order
     whatever the split.
 
-    Returns the number found (and, by mode, caches or writes them), or -1 if writing would pass end_slot.
+    Returns the number found (and, by mode, caches them or writes their pairs into slots first_slot...), or -1
+    if writing would pass end_slot.  The times of impact are the caller's: computed inside this loop, their
+    registers would add to the walk's.
     """
     lx = lo[i, 0]
     ly = lo[i, 1]
@@ -375,8 +378,7 @@ def neighbour_hits(i, lo, hi, cells, bucket_start, sorted_id, sorted_cells, sort
                                           sorted_boxes[q, 2], sorted_boxes[q, 3], sorted_boxes[q, 4],
                                           sorted_boxes[q, 5])
                             and not excluded_local(excl_local, n_local, excl_off, excl_nbr, i, j)):
-                        if not record_hit(mode, x0, x1, radius, i, j, hits, cache, first_slot, end_slot, pairs,
-                                          toi):
+                        if not record_hit(mode, i, j, hits, cache, first_slot, end_slot, pairs):
                             return -1
                         hits += 1
     if not with_big:
@@ -387,7 +389,7 @@ def neighbour_hits(i, lo, hi, cells, bucket_start, sorted_id, sorted_cells, sort
         if (j != i and (small or j > i)
                 and box_meets(lx, ly, lz, hx, hy, hz, lo[j, 0], lo[j, 1], lo[j, 2], hi[j, 0], hi[j, 1], hi[j, 2])
                 and not excluded_local(excl_local, n_local, excl_off, excl_nbr, i, j)):
-            if not record_hit(mode, x0, x1, radius, i, j, hits, cache, first_slot, end_slot, pairs, toi):
+            if not record_hit(mode, i, j, hits, cache, first_slot, end_slot, pairs):
                 return -1
             hits += 1
     return hits
@@ -430,8 +432,8 @@ def walk_scan_emit_tile(shared, layers, lo, hi, cells, bucket_start, sorted_id, 
             for k in range(n_local):
                 excl_local[k] = excl_nbr[start + k]
         hits = neighbour_hits(i, lo, hi, cells, bucket_start, sorted_id, sorted_cells, sorted_boxes, bucket, big_ids,
-                              counters, excl_off, excl_nbr, excl_local, n_local, x0, x1, radius, 0, 0, pairs, toi,
-                              cache, WALK_COUNT, row_first, row_last, last_layer)
+                              counters, excl_off, excl_nbr, excl_local, n_local, 0, 0, pairs, cache, WALK_COUNT,
+                              row_first, row_last, last_layer)
     before, total = block_exclusive_scan(shared, tid, hits)
     exclusive = block_tile_prefix(tiles, tile, total)  # every thread: the look-back reads a window at a time
     if i >= n:
@@ -453,9 +455,14 @@ def walk_scan_emit_tile(shared, layers, lo, hi, cells, bucket_start, sorted_id, 
                 write_pair(x0, x1, radius, i, cache[k], first + k, pairs, toi)
     else:  # more hits than the cache holds (rare on cloth): walk again, writing
         found = neighbour_hits(i, lo, hi, cells, bucket_start, sorted_id, sorted_cells, sorted_boxes, bucket,
-                               big_ids, counters, excl_off, excl_nbr, excl_local, n_local, x0, x1, radius, first,
-                               min(end, capacity), pairs, toi, cache, WALK_WRITE, row_first, row_last, last_layer)
+                               big_ids, counters, excl_off, excl_nbr, excl_local, n_local, first, min(end, capacity),
+                               pairs, cache, WALK_WRITE, row_first, row_last, last_layer)
         check_found(status, found, first, end, min(end, capacity))
+        # the times of impact after the walk, not inside it: the walk's live registers and the time of impact's
+        # do not add up, so the kernel needs fewer registers a thread and more of its blocks fit an SM
+        written = found if found >= 0 else min(end, capacity) - first
+        for s in range(first, first + written):
+            write_pair(x0, x1, radius, pairs[s, 0], pairs[s, 1], s, pairs, toi)
 
 
 @cuda.jit
