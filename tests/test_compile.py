@@ -5,9 +5,12 @@ The simulator runs kernels as Python and accepts what a GPU compiler may reject;
 """
 
 import os
+import shutil
 import subprocess
 import sys
 from pathlib import Path
+
+import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -64,3 +67,34 @@ def test_a_kernel_left_out_of_the_compile_check_is_named():
             "del all_cases[roofline.touch_one]\n"
             "print(uncovered_kernels(all_cases))\n")
     assert without_the_simulator("-c", code).strip() == "['kernels.roofline.touch_one']"
+
+
+def test_kernel_resources_reads_ptxas_and_counts_blocks_an_sm():
+    """validation.kernel_resources: ptxas's report parsed (registers, stack, spills, shared memory), and the
+    blocks an SM holds worked out from it, each limit able to bind."""
+    from validation.kernel_resources import blocks_per_sm, parse_ptxas
+
+    report = """ptxas info    : Compiling entry function 'k' for 'sm_90'
+ptxas info    : Function properties for k
+    128 bytes stack frame, 4 bytes spill stores, 8 bytes spill loads
+ptxas info    : Used 96 registers, used 1 barriers, 128 bytes cumulative stack size, 1312 bytes smem"""
+    assert parse_ptxas(report) == {"registers": 96, "stack_bytes": 128, "spill_stores": 4, "spill_loads": 8,
+                                   "shared_bytes": 1312}
+    assert parse_ptxas("ptxas info    : Used 30 registers, used 0 barriers")["shared_bytes"] == 0
+    with pytest.raises(ValueError, match="one 'Used N registers'"):
+        parse_ptxas("nothing here")
+    assert blocks_per_sm(96, 128) == 5 and blocks_per_sm(69, 128) == 7  # registers bind (69 counts as 72)
+    assert blocks_per_sm(16, 128) == 16  # threads bind: 2048 an SM
+    assert blocks_per_sm(16, 32) == 32  # the block count binds
+    assert blocks_per_sm(16, 128, shared_bytes=60 * 1024) == 3  # shared memory binds
+    with pytest.raises(ValueError):
+        blocks_per_sm(0, 128)
+
+
+@pytest.mark.skipif(shutil.which("ptxas") is None, reason="needs CUDA's ptxas (a toolkit, not a GPU)")
+def test_kernel_resources_on_the_walk():
+    """With ptxas at hand: the walk fits at least 6 blocks of 128 an SM (its times of impact are computed after
+    its loop, which kept it under 72 registers a thread)."""
+    out = without_the_simulator("-m", "validation.kernel_resources", "walk_scan_emit")
+    row = next(line for line in out.splitlines() if line.startswith("| `walk_scan_emit`"))
+    assert int(row.split("|")[2]) <= 72 and int(row.split("|")[7].split()[0]) >= 6, row

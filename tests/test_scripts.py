@@ -308,3 +308,17 @@ def test_profile_frame_reads_ncu_per_node_and_refuses_what_does_not_fit():
         per_node(_ncu_csv([(40, [[], []])]), 2, "G", "m", "d")
     with pytest.raises(ValueError, match="'msec'"):
         per_node(_ncu_csv([(40, [frame(1, 2)])], unit="msec"), 1, "G", "m", "d")
+
+
+def test_the_readme_lists_every_method():
+    """The README's method table and its ``kernels.METHODS`` line name exactly the registry's methods."""
+    import re
+
+    import kernels
+
+    readme = (ROOT / "README.md").read_text()
+    table = set(re.findall(r"^\| `([a-z-]+)` \| ", readme.split("| method | count pass |")[1].split("\n\n")[0], re.M))
+    every = set(kernels.METHODS) | set(kernels.TOPOLOGY_METHODS)
+    assert table == every, table ^ every
+    line = readme.split("kernels.METHODS #")[1].split("# plus")[0]
+    assert set(re.findall(r'"([a-z-]+)"', line)) == set(kernels.METHODS)
