@@ -322,3 +322,16 @@ def test_the_readme_lists_every_method():
     assert table == every, table ^ every
     line = readme.split("kernels.METHODS #")[1].split("# plus")[0]
     assert set(re.findall(r'"([a-z-]+)"', line)) == set(kernels.METHODS)
+
+
+def test_a_peer_agrees_between_the_float64_count_and_ours():
+    """A peer's candidate count agrees from the float64 reference's count up to ours (ours adds the extras within
+    their certified bounds); below the reference it missed pairs, above ours it found more than any exact test."""
+    from validation.bench import Frame, run_peer
+
+    frame = Frame("folded", 60, settle=2)
+    found = run_peer("ckdtree", frame, 0, 1)["candidates"]
+    assert found > 0 and run_peer("ckdtree", frame, found, 1)["agrees"]
+    assert run_peer("ckdtree", frame, found + 2, 1, reference_candidates=found - 1)["agrees"]
+    assert not run_peer("ckdtree", frame, found + 2, 1, reference_candidates=found + 1)["agrees"]
+    assert not run_peer("ckdtree", frame, found - 1, 1)["agrees"]

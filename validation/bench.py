@@ -145,6 +145,7 @@ def validate(frame: Frame, check_reference: bool) -> tuple[np.ndarray, dict]:
         cmp = assert_matches_reference(res, frame.x0.astype(np.float64), frame.x1.astype(np.float64), frame.radius,
                                        frame.springs)
         summary["reference"] = cmp.summary()
+        summary["reference_candidates"] = cmp.n_candidates
     return res, summary
 
 
@@ -223,10 +224,17 @@ def time_graph(frame: Frame, method: str, repeats: int) -> dict:
             "candidates": len(got.candidates), "pairs": len(got.pairs), "repeats": repeats}
 
 
-def run_peer(name: str, frame: Frame, expected_candidates: int, repeats: int) -> dict:
-    """Time one peer; its candidate count must match (plus overlapping springs where it cannot exclude)."""
+def run_peer(name: str, frame: Frame, expected_candidates: int, repeats: int,
+             reference_candidates: int | None = None) -> dict:
+    """Time one peer; its candidate count must match ours (plus overlapping springs where it cannot exclude).
+
+    With ``reference_candidates`` (the float64 reference's count, where the frame was checked) a count between it
+    and ours agrees too: ours holds, besides the reference's, the extras within their certified float32 bounds
+    (the checker's), which a peer testing the boxes as they are need not find."""
     n = frame.n
-    raw = expected_candidates + peers.overlapping_springs(frame.x0, frame.x1, frame.radius, frame.springs)
+    springs = peers.overlapping_springs(frame.x0, frame.x1, frame.radius, frame.springs)
+    raw = expected_candidates + springs
+    least = expected_candidates if reference_candidates is None else reference_candidates
     if name == "cupy":
         import cupy as cp
 
@@ -250,10 +258,10 @@ def run_peer(name: str, frame: Frame, expected_candidates: int, repeats: int) ->
         want, gpu = expected_candidates, False
     elif name == "ipctk":
         fn = lambda: peers.ipctk_lbvh(frame.x0, frame.x1, frame.radius, frame.faces)  # noqa: E731
-        want, gpu = raw, False
+        want, gpu, least = raw, False, least + springs
     elif name == "fcl":
         fn = lambda: peers.fcl_manager(frame.x0, frame.x1, frame.radius)  # noqa: E731
-        want, gpu = raw, False
+        want, gpu, least = raw, False, least + springs
     else:
         raise ValueError(f"unknown peer {name!r}")
     found = fn()  # warm-up (Warp and CuPy compile here) and the check
@@ -266,7 +274,8 @@ def run_peer(name: str, frame: Frame, expected_candidates: int, repeats: int) ->
         times.append((time.perf_counter() - t) * 1e3)
     ms = float(np.median(times))
     return {"peer": name, "n": n, "total_ms": ms, "device_ms": ms if gpu else None, "on": "GPU" if gpu else "CPU",
-            "candidates": int(found), "expected": int(want), "agrees": int(found) == int(want),
+            "candidates": int(found), "expected": int(want), "expected_at_least": int(least),
+            "agrees": int(least) <= int(found) <= int(want),
             "repeats": repeats, "timing": "wall clock after a synchronize" if gpu else "wall clock"}
 
 
@@ -561,7 +570,8 @@ def main(argv=None):
                                 "why": f"predicted over {args.budget_s:.0f} s"})
                 continue
             try:
-                rec = run_peer(name, frame, len(expected.candidates), peer_repeats)
+                rec = run_peer(name, frame, len(expected.candidates), peer_repeats,
+                               summary.get("reference_candidates"))
             except Exception as exc:  # a peer that cannot run here is reported, not fatal
                 skipped.append({"peer": name, "scene": scene, "n": frame.n,
                                 "why": f"{type(exc).__name__}: {exc}"[:300]})
@@ -749,6 +759,12 @@ def summary(data: dict, device: str) -> str:
     return "\n".join(f"- {line}" for line in lines) if lines else "No benchmark records."
 
 
+def _expected(peer: dict) -> str:
+    """What a peer's count should have been: ours, or the range from the float64 reference's count to ours."""
+    least = peer.get("expected_at_least", peer["expected"])
+    return str(peer["expected"]) if least == peer["expected"] else f"{least} to {peer['expected']}"
+
+
 def table(records: list) -> str:
     """Markdown table of the records; a date column when they come from more than one day's runs."""
     when = lambda r: r.get("started", r.get("date", ""))[:16].replace("T", " ")  # noqa: E731
@@ -760,7 +776,7 @@ def table(records: list) -> str:
         count = f"{r['stage_ms']['count']:.3f}" if "count" in r.get("stage_ms", {}) else "-"
         tps = f"{r['tests_per_s']:.2e}" if r.get("tests_per_s") else "-"
         roof = f"{100 * r['roofline_fraction']:.0f}%" if r.get("roofline_fraction") else "-"
-        cand = str(r["candidates"]) + ("" if r.get("agrees", True) else f" (expected {r['expected']})")
+        cand = str(r["candidates"]) + ("" if r.get("agrees", True) else f" (expected {_expected(r)})")
         lines.append(f"| {r['scene']} | {_who(r)} | {r['n']} | {dev} | {r['total_ms']:.3f} | {count} | {tps} | "
                      f"{roof} | {cand} |" + (f" {when(r)} |" if dated else ""))
     return "\n".join(lines)
