@@ -4,7 +4,9 @@ What you will learn:
 * how an exclusive prefix sum turns per-thread hit counts into each thread's first
   output slot, and the total m into the size of the output;
 * the relation table: for slot k, the owning primitive i and the rank B of the hit;
-* why the multi-block scan needs a second level (block totals) for any n.
+* why the multi-block scan needs a second level (block totals) for any n;
+* the single pass with a decoupled look-back, and why reading 32 predecessors at once
+  beats reading them one at a time.
 """
 
 # %% [markdown]
@@ -19,7 +21,9 @@ from _common import Lesson, check
 from numba import cuda
 
 from kernels import reference as ref
-from kernels.scan import TPB_SCAN, add_block_offsets, exclusive_scan_levels, scan_blocks
+from kernels._backend import concurrent_blocks
+from kernels.scan import (LOOKBACK, TILE, TPB_SCAN, add_block_offsets, block_tile_prefix, exclusive_scan,
+                          exclusive_scan_levels, scan_blocks, tile_prefix)
 
 lesson = Lesson(__doc__, default_n=12)
 
@@ -60,3 +64,35 @@ check(np.array_equal(got, ref.exclusive_scan(values)), f"multi-block scan of {bi
 # ``kernels.scan.exclusive_scan``, a single pass with decoupled look-back (each
 # block publishes its total and reads its predecessors'), one launch for any n, the
 # same offsets.  Lesson 6 uses (owner, rank) to find pairs.
+
+# %% [markdown]
+# One launch instead of levels: each block takes the next tile by an atomic ticket,
+# scans it, publishes its total (an *aggregate*), then looks back over its
+# predecessors' published states, adding aggregates until it meets an *inclusive
+# prefix*, and publishes its own prefix.  Napkin math: a look-back read is an atomic
+# round trip to L2, a few hundred cycles.  When the blocks of a launch finish their
+# tiles together, block k may meet only aggregates for a long way back, so v2 (one
+# thread reading one predecessor a round trip) pays up to k round trips, while v3
+# (``block_tile_prefix``: LOOKBACK threads each read one predecessor, and one thread
+# sums the window up to the nearest prefix) pays k / LOOKBACK.  A predecessor that has
+# not published yet ends a window early: what came before it is kept, and the next
+# window starts at it.
+
+# %%
+lesson.cell("One pass, looking back one predecessor or a window at a time",
+            f"v2 reads one predecessor a round trip, v3 a window of {LOOKBACK}; with blocks running at once "
+            "(as on a GPU) both give the same offsets.")
+lesson.show_kernel(tile_prefix, block_tile_prefix, reference=ref.exclusive_scan)
+n_big = 9 * TILE + 7
+values = rng.integers(0, 100, n_big).astype(np.int32)
+for version in (2, 3):
+    with concurrent_blocks(resident=4, seed=5):  # four blocks at once: some find their predecessor unpublished
+        got = exclusive_scan(cuda.to_device(values), n_big, version=version).copy_to_host()
+    check(np.array_equal(got, ref.exclusive_scan(values)),
+          f"single-pass scan v{version} of {n_big} values in {-(-(n_big + 1) // TILE)} tiles, 4 blocks at once")
+
+# %% [markdown]
+# ``python -m validation.bench --sweeps scans`` times v2 and v3 alone on the bucket
+# tables of 24K and 1M frames on a GPU (``figures/PERF_NOTES.md`` keeps the numbers);
+# the spatial hash's walk (lesson 10) looks back the same way, v3, inside its one
+# fused launch.
