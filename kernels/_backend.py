@@ -501,3 +501,27 @@ def backend_description() -> str:
     why = ("no CUDA GPU was found, so the CUDA simulator was switched on"
            if FELL_BACK_TO_SIMULATOR else "NUMBA_ENABLE_CUDASIM=1 is set")
     return f"running in the CUDA simulator on the CPU ({why}); sizes are kept small and timings are not GPU timings"
+
+
+def register_cap(variable: str, default: int | None) -> int | None:
+    """A kernel's register cap: the environment variable ``variable`` if set (an integer from 16 to 255, or 0
+    for none: the compiler's own choice), else ``default``.  A cap trades spills for occupancy, so it is a
+    measured setting (``figures/PERF_NOTES.md``), and the variable lets one run measure the other side."""
+    text = os.environ.get(variable)
+    if text is None:
+        return default
+    try:
+        value = int(text)
+    except ValueError:
+        value = -1
+    if value != 0 and not 16 <= value <= 255:
+        raise ValueError(f"{variable} must be 0 (no cap) or a register count from 16 to 255, got {text!r}")
+    return value or None
+
+
+def jit_kernel(max_registers: int | None = None):
+    """``cuda.jit`` with at most ``max_registers`` registers a thread (None: no cap).  The simulator's jit takes
+    no such option and has no registers to cap, so it gets plain ``cuda.jit``."""
+    if IS_SIMULATOR or max_registers is None:
+        return cuda.jit
+    return cuda.jit(max_registers=max_registers)

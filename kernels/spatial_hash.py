@@ -70,7 +70,7 @@ import math
 import numpy as np
 from numba import cuda, float64
 
-from ._backend import IS_SIMULATOR
+from ._backend import IS_SIMULATOR, jit_kernel, register_cap
 from .bounds import write_swept_bounds
 from .count import is_excluded
 from .emit import check_found, write_pair
@@ -85,6 +85,10 @@ LAYERS = 3  # walk_scan_emit_layers: threads a particle, one per layer of its 27
 TPB_LAYERS = 30 if IS_SIMULATOR else 192  # a multiple of LAYERS
 ROWS = 9  # walk_scan_emit_rows: threads a particle, one per row of three cells (a fixed dz and dy)
 TPB_ROWS = 36 if IS_SIMULATOR else 288  # a multiple of ROWS: 32 particles a block on a GPU
+# the one- and three-thread walks need 69 registers a thread (validation.kernel_resources): 7 blocks of 128 an SM;
+# capped at 64 they spill 12 bytes and fit 8 (the 1M walk waits on its loads: more warps hide more of the wait).
+# KERNELS_WALK_MAX_REGISTERS=0 lifts the cap (the other side of the measurement), another value sets it
+WALK_MAX_REGISTERS = register_cap("KERNELS_WALK_MAX_REGISTERS", 64)
 CACHED_HITS = 16  # hits a walk remembers for its emit; a particle with more walks again (never on a cloth so far)
 EXCL_LOCAL = 16  # excluded partners kept in registers (a cloth particle has 12 springs)
 WALK_COUNT, WALK_WRITE = 0, 1
@@ -465,7 +469,7 @@ def walk_scan_emit_tile(shared, layers, lo, hi, cells, bucket_start, sorted_id, 
             write_pair(x0, x1, radius, pairs[s, 0], pairs[s, 1], s, pairs, toi)
 
 
-@cuda.jit
+@jit_kernel(WALK_MAX_REGISTERS)
 def walk_scan_emit(lo, hi, cells, bucket_start, sorted_id, sorted_cells, sorted_boxes, bucket, big_ids, counters,
                    excl_off, excl_nbr, x0, x1, radius, counts, offsets, pairs, toi, status, tiles, ticket):
     """Passes 1, 3 and 2 in one launch: walk once (counting, remembering the first hits), scan the counts with
@@ -482,7 +486,7 @@ def walk_scan_emit(lo, hi, cells, bucket_start, sorted_id, sorted_cells, sorted_
                         tiles, ticket)
 
 
-@cuda.jit
+@jit_kernel(WALK_MAX_REGISTERS)
 def walk_scan_emit_layers(lo, hi, cells, bucket_start, sorted_id, sorted_cells, sorted_boxes, bucket, big_ids,
                           counters, excl_off, excl_nbr, x0, x1, radius, counts, offsets, pairs, toi, status, tiles,
                           ticket):

@@ -98,3 +98,19 @@ def test_kernel_resources_on_the_walk():
     out = without_the_simulator("-m", "validation.kernel_resources", "walk_scan_emit")
     row = next(line for line in out.splitlines() if line.startswith("| `walk_scan_emit`"))
     assert int(row.split("|")[2]) <= 72 and int(row.split("|")[7].split()[0]) >= 6, row
+
+
+def test_a_register_cap_comes_from_its_default_or_the_environment(monkeypatch):
+    """``kernels._backend.register_cap``: the default when the variable is unset, 0 lifts the cap, a count sets it,
+    anything else is refused by name (never silently uncapped)."""
+    from kernels._backend import register_cap
+
+    monkeypatch.delenv("KERNELS_TEST_CAP", raising=False)
+    assert register_cap("KERNELS_TEST_CAP", 64) == 64 and register_cap("KERNELS_TEST_CAP", None) is None
+    for text, want in (("0", None), ("48", 48), ("255", 255)):
+        monkeypatch.setenv("KERNELS_TEST_CAP", text)
+        assert register_cap("KERNELS_TEST_CAP", 64) == want
+    for text in ("8", "256", "-1", "many", ""):
+        monkeypatch.setenv("KERNELS_TEST_CAP", text)
+        with pytest.raises(ValueError, match="KERNELS_TEST_CAP must be 0"):
+            register_cap("KERNELS_TEST_CAP", 64)

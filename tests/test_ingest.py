@@ -70,6 +70,7 @@ def test_a_session_is_ingested_once_and_read_against_the_targets(tmp_path):
     assert not (tmp_path / "outside.png").exists() and not (out / "link.png").exists()
     assert "24K curtain step, ms (median over the timed steps): 0.8 (met; target <= 1)" in text
     assert "1M curtain step, ms (median): 25 (missed; target <= 20)" in text
+    assert "step with a launch a colour" not in text  # the colour-launched run took 60 steps, not 300
     assert ("issue 15: The curtain of 24000 particles on NVIDIA H100 80GB HBM3 (2026-12-14), steps 6 to 60 of both "
             "runs: 1 ms a step tiled, 1.4 ms with a launch a colour (1.40x).") in text
     assert "24K curtain frame, DetectGraph.run() wall ms: 0.09 (met; target <= 0.1), spatial-hash-rows+graph" in text
@@ -96,6 +97,18 @@ def test_a_session_is_ingested_once_and_read_against_the_targets(tmp_path):
     assert logs == ["gpu_session_NVIDIA_H100_80GB_HBM3_2026-12-14.txt",
                     "gpu_session_NVIDIA_H100_80GB_HBM3_2026-12-14_2.txt"]  # the first call's log not overwritten
     assert (out / logs[0]).read_text().startswith("NVIDIA H100")
+
+
+def test_a_whole_colour_launched_run_is_read_against_the_step_target():
+    base = json.loads((FIGURES / "curtain_24000_NVIDIA_H100_80GB_HBM3.json").read_text())
+    runs = [dict(base, sweep="tiled", steps=300, step_ms_median=1.03, max_strain=0.08),
+            dict(base, sweep="colours", steps=300, step_ms_median=0.96, max_strain=0.12)]
+    lines = ingest.targets(runs, None)
+    assert "issue 15: 24K curtain step, ms (median over the timed steps): 1.03 (missed; target <= 1)" in lines
+    assert ("issue 15: 24K curtain step with a launch a colour, ms (median over the timed steps): 0.96 (met; "
+            "target <= 1)") in lines
+    assert any(line.startswith("issue 15: 24K curtain step with a launch a colour guarantees over 300 steps")
+               and "missed" in line for line in lines)  # its strain, 12%, broke the limit
 
 
 def test_a_missed_guarantee_and_an_empty_folder(tmp_path):

@@ -52,6 +52,7 @@ import kernels
 from kernels.count_tiled import COUNT_VERSIONS
 from kernels.frame import centred_float32
 from kernels.roofline import TPB_PEAK, aabb_test_peak
+from kernels.spatial_hash import WALK_MAX_REGISTERS
 from validation import cli, peers
 from validation.checks import assert_matches_reference
 from validation.scenes import RAIL_LEAST_STEPS, curtain
@@ -496,6 +497,7 @@ def main(argv=None):
         return {"device": device, "date": date, "started": started, "simulator": sim, "repeats": repeats,
                 "settle_steps": settle, "scenes": args.scenes.split(","), "radius_over_L": RADIUS_OVER_L, "roofline": peak,
                 "launch_cost": launch,
+                "walk_max_registers": WALK_MAX_REGISTERS,
                 "block_sweep": sweep, "leaf_sweep": leaves, "count_versions": versions, "scan_versions": scans,
                 "skipped": skipped}
 

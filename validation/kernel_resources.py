@@ -9,7 +9,8 @@ registers, 2048 threads, 32 blocks and 228 KB of shared memory, registers alloca
 256 (8 a thread); a kernel whose loop waits on memory hides that wait only with the warps that fit, so its
 register count is often what bounds it.  ptxas is CUDA's own assembler, the step a GPU driver runs on
 PTX; a PTX newer than this ptxas reads is relabelled to its version first (Numba writes a recent ``.version``
-line whatever the kernel uses).
+line whatever the kernel uses).  A kernel compiled with ``max_registers`` is assembled with that cap, as the
+driver assembles it.
 """
 
 from __future__ import annotations
@@ -53,13 +54,15 @@ def blocks_per_sm(registers: int, threads_per_block: int, shared_bytes: int = 0)
     return min(by_registers, by_threads, SM_BLOCKS, by_shared)
 
 
-def assemble(ptx: str) -> str:
-    """ptxas -v's report for this PTX (sm_90), relabelling a ``.version`` newer than this ptxas reads."""
+def assemble(ptx: str, max_registers: int | None = None) -> str:
+    """ptxas -v's report for this PTX (sm_90; at most ``max_registers`` a thread, as the kernel's ``max_registers``
+    asks the driver), relabelling a ``.version`` newer than this ptxas reads."""
+    cap = [f"-maxrregcount={max_registers}"] if max_registers else []
     with tempfile.TemporaryDirectory() as tmp:
         src = Path(tmp) / "k.ptx"
         for _ in range(2):
             src.write_text(ptx)
-            proc = subprocess.run(["ptxas", "-arch=sm_90", "-v", str(src), "-o", str(Path(tmp) / "k.cubin")],
+            proc = subprocess.run(["ptxas", "-arch=sm_90", "-v", *cap, str(src), "-o", str(Path(tmp) / "k.cubin")],
                                   capture_output=True, text=True)
             newest = re.search(r"Unsupported \.version [\d.]+; current version is '([\d.]+)'", proc.stderr)
             if proc.returncode == 0 or not newest:
@@ -107,7 +110,7 @@ def main(argv=None) -> int:
     for kernel, args in chosen.items():
         name = kernel.py_func.__name__
         ptx, _ = cuda.compile_ptx(kernel.py_func, tuple(numba.typeof(a) for a in args), cc=(9, 0))
-        r = parse_ptxas(assemble(ptx))
+        r = parse_ptxas(assemble(ptx, getattr(kernel, "targetoptions", {}).get("max_registers")))
         tpb = block_size(name)
         fits = f"{blocks_per_sm(r['registers'], tpb, r['shared_bytes'])} ({tpb} threads)" if tpb else "-"
         print(f"| `{name}` | {r['registers']} | {r['stack_bytes']} | {r['spill_stores']}/{r['spill_loads']} | "

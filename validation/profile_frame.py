@@ -114,9 +114,11 @@ def per_node(ncu_stdout: str, frames: int, device: str, method: str, date: str) 
 def table(records) -> str:
     lines = []
     for rec in records:
+        cap = rec.get("walk_max_registers")
         lines.append(f"\n{rec['method']}, folded sheet, n = {rec['n']} ({rec['device']}, {rec['date'][:10]}): "
                      f"{rec['kernels']} kernels, {rec['total_us']:.1f} us of kernel time (medians of "
-                     f"{rec['frames']} frames)\n")
+                     f"{rec['frames']} frames; the walk "
+                     + (f"capped at {cap} registers" if cap else "without a register cap") + ")\n")
         lines.append("| # | kernel | grid x block | us |\n| --- | --- | --- | --- |")
         for k, node in enumerate(rec["nodes"]):
             lines.append(f"| {k} | `{node['kernel']}` | {node['launch']} | {node['us']:.1f} |")
@@ -187,6 +189,10 @@ def main(argv=None):
     try:
         records = per_node(proc.stdout, args.frames, kernels.device_name(), args.method,
                            datetime.datetime.now().isoformat(timespec="seconds"))
+        from kernels.spatial_hash import WALK_MAX_REGISTERS
+
+        for rec in records:  # the profiled process inherits this one's environment, so the same cap
+            rec["walk_max_registers"] = WALK_MAX_REGISTERS
         if len(records) != len(args.sizes):
             raise ValueError(f"ncu's table held {len(records)} of the {len(args.sizes)} sizes")
     except ValueError as err:  # keep what ncu said, so that the device time is not lost with the table

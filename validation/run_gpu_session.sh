@@ -73,6 +73,11 @@ TAIL=14 part curtain-24K-colours "${T_CLOTH_COLOURS:-40}" python3 -m validation.
   --steps "${COLOUR_STEPS:-60}" --frames 0 --sweep colours --out /tmp/runs/c24c
 cp /tmp/runs/c24c/*.json "$out/" 2>/dev/null
 
+# the 1M curtain with a launch a colour, for the ratio at 1M (0, its default, skips it)
+TAIL=14 part curtain-1M-colours "${T_CLOTH_1M_COLOURS:-0}" python3 -m validation.run_curtain --nx 1000 --ny 1000 \
+  --steps 300 --frames 0 --sweep colours --out /tmp/runs/c1mc
+cp /tmp/runs/c1mc/*.json "$out/" 2>/dev/null
+
 # the tiled sweep against the colour launches with real concurrency (256 threads a block, blocks in parallel)
 # (on a GPU each compared step also runs the float64 twin 33 times for its tolerance: 0.5 to 1 s a step)
 TAIL=8 part tiled-tests "${T_TILED_TESTS:-45}" python3 -m pytest -q -p no:cacheprovider -rfs --tb=short -W ignore \
@@ -83,6 +88,11 @@ profile_24k=$(( ${T_PROFILE:-50} * 2 / 5 ))
 TAIL=25 part profile-24K "$profile_24k" python3 -m validation.profile_frame --sizes 24000 --out "$out"
 TAIL=25 part profile-1M "$(( ${T_PROFILE:-50} - profile_24k ))" python3 -m validation.profile_frame --sizes 1000000 \
   --out "$out"
+
+# the 1M frame's nodes with the walk's register cap lifted: the other side of kernels.spatial_hash.WALK_MAX_REGISTERS
+# (0, its default, skips it)
+TAIL=12 part profile-1M-uncapped "${T_PROFILE_UNCAPPED:-0}" env KERNELS_WALK_MAX_REGISTERS=0 \
+  python3 -m validation.profile_frame --sizes 1000000 --out "$out"
 
 # the rows walk's nodes at 24K; ncu's sections on the walk at 24K (rows) and 1M (one thread a particle), as text
 TAIL=12 part profile-24K-rows "${T_PROFILE_ROWS:-25}" python3 -m validation.profile_frame --sizes 24000 \
