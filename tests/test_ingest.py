@@ -36,7 +36,8 @@ def fake_session(folder: Path) -> None:
                      replay_ms=0.07))
     runs[-1] = dict(runs[-1], scan_versions=[
         {"version": "v2", "frame_n": 24000, "n_values": 65536, "error": "differs from numpy: not timed"},
-        {"version": "v3", "frame_n": 24000, "n_values": 65536, "tiles": 32, "scan_us": 4.25}])
+        {"version": "v3", "frame_n": 24000, "n_values": 65536, "tiles": 32, "scan_us": 4.25, "zero_us": 1.5,
+         "timing": "graph replays"}])
     (folder / "bench.json").write_text(json.dumps({"runs": runs, "records": recs}))
     (folder / "profile_NVIDIA_H100_80GB_HBM3.json").write_text(
         (FIGURES / "profile_NVIDIA_H100_80GB_HBM3.json").read_text())
@@ -79,7 +80,8 @@ def test_a_session_is_ingested_once_and_read_against_the_targets(tmp_path):
     assert "1M folded frame ms: not measured" in text  # the stored H100 runs timed no 1M graph
     assert "faster" in text or "slower" in text  # against Warp's graph, size by size
     assert ("scan v2 alone, the bucket table of a 24000-particle frame: differs from numpy: not timed" in text
-            and "scan v3 alone, the bucket table of a 24000-particle frame: 4.2 us for 65536 values (32 tiles)" in text)
+            and "scan v3 alone, the bucket table of a 24000-particle frame: 4.2 us for 65536 values (32 tiles); "
+                "graph replays, the zeroing's 1.5 us included" in text)
     profile = json.loads((out / "profile_NVIDIA_H100_80GB_HBM3.json").read_text())
     bench = json.loads((out / "bench.json").read_text())
     again = "\n".join(ingest.ingest(session, out))  # a second time: nothing doubles

@@ -369,12 +369,18 @@ def count_versions(frame: Frame, repeats: int, peak_tests_per_s: float, versions
 def scan_versions(repeats: int, frame_sizes=SCAN_SIZES) -> list[dict]:
     """The single-pass scans alone (``kernels.scan.SINGLE_PASS``: v2, one predecessor a look-back round; v3,
     LOOKBACK of them) on the bucket table of a frame of each size (random counts 0..3, as a cloth's buckets
-    hold), each checked against numpy's cumulative sum before it is timed; the look-back state is zeroed
-    before each timed launch, outside its events."""
+    hold), each checked against numpy's cumulative sum before it is timed.
+
+    Each version is captured as a graph with the launch that zeroes its look-back state (``kernels.capture``),
+    and timed as 20 replays back to back between CUDA events: an eager launch from Python costs more than
+    these kernels take (tens of microseconds), so events around one would time the launch.  ``scan_us``
+    therefore holds the two nodes; ``zero_us``, timed the same way alone, is the zeroing's share."""
     from kernels import scan
+    from kernels.capture import Captured
     from kernels.spatial_hash import bucket_table_size
 
     rng = np.random.default_rng(20261222)
+    replays = 20
     out = []
     for n_frame in frame_sizes:
         n = bucket_table_size(n_frame)
@@ -382,25 +388,37 @@ def scan_versions(repeats: int, frame_sizes=SCAN_SIZES) -> list[dict]:
         want = np.concatenate([[0], np.cumsum(values, dtype=np.int64)])
         d_values, d_out = cuda.to_device(values), cuda.device_array(n + 1, np.int64)
         tiles, ticket = cuda.device_array(scan.scan_tiles(n), np.int64), cuda.device_array(1, np.int32)
+        zero_grid = min(tiles.shape[0], 64 * 256) // 256 + 1
+
+        def per_replay_us(captured):
+            captured.run()  # eager, then captured
+            captured.run()  # replayed
+            if kernels.IS_SIMULATOR or not captured.uses_graph:
+                return float(np.median([_event_ms(captured.run) for _ in range(repeats)])) * 1e3
+            start, stop = cuda.event(timing=True), cuda.event(timing=True)
+            times = []
+            for _ in range(repeats):
+                start.record(stream=captured.stream)
+                captured.replay_only(replays)
+                stop.record(stream=captured.stream)
+                stop.synchronize()
+                times.append(cuda.event_elapsed_time(start, stop) * 1e3 / replays)
+            return float(np.median(times))
+
+        zero_us = per_replay_us(Captured(lambda stream: scan.zero_scan_state[zero_grid, 256, stream](tiles, ticket)))
         for version, kernel in scan.SINGLE_PASS.items():
-            def once():
-                kernel[tiles.shape[0], scan.TPB_SCAN](d_values, n, d_out, tiles, ticket)
+            def launches(stream, kernel=kernel):
+                scan.zero_scan_state[zero_grid, 256, stream](tiles, ticket)
+                kernel[tiles.shape[0], scan.TPB_SCAN, stream](d_values, n, d_out, tiles, ticket)
 
-            def zeroed():
-                scan.zero_scan_state[min(tiles.shape[0], 64 * 256) // 256 + 1, 256](tiles, ticket)
-                cuda.synchronize()
-
-            zeroed()
-            once()
+            captured = Captured(launches)
+            captured.run()
             if not np.array_equal(d_out.copy_to_host(), want):
                 out.append({"version": f"v{version}", "n_values": n, "error": "differs from numpy: not timed"})
                 continue
-            times = []
-            for _ in range(repeats):
-                zeroed()
-                times.append(_event_ms(once))
             out.append({"version": f"v{version}", "frame_n": n_frame, "n_values": n, "tiles": int(tiles.shape[0]),
-                        "scan_us": float(np.median(times)) * 1e3})
+                        "scan_us": per_replay_us(captured), "zero_us": zero_us,
+                        "timing": "graph replays" if captured.uses_graph else "eager (no graphs here)"})
     return out
 
 

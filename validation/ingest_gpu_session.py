@@ -161,7 +161,10 @@ def targets(curtains: list[dict], bench: dict | None) -> list[str]:
         for v in run.get("scan_versions", []):
             lines.append(f"issue 14: scan {v['version']} alone, the bucket table of a {v.get('frame_n', '?')}-particle "
                          "frame: " + (v["error"] if "error" in v else
-                                      f"{v['scan_us']:.1f} us for {v['n_values']} values ({v['tiles']} tiles)"))
+                                      f"{v['scan_us']:.1f} us for {v['n_values']} values ({v['tiles']} tiles)"
+                                      + (f"; {v['timing']}, the zeroing's {v['zero_us']:.1f} us included"
+                                         if "zero_us" in v else "; one eager launch between events, its launch "
+                                         "cost included")))
     versions = [v for run in bench["runs"] for v in run.get("count_versions", []) if "error" not in v]
     for n, bound in ((96000, 0.5), (384000, 0.7)):
         near = [v for v in versions if 0.9 * n <= v["n"] <= 1.1 * n]
