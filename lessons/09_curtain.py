@@ -8,7 +8,8 @@ What you will learn:
 * why a tall curtain can fall faster than Gauss-Seidel can hold it, and how tethers catch it;
 * why a wide curtain's rail is bounded by its speed, not by its duration;
 * how a contact round tells "no contact" from a contact straight along an axis;
-* how a whole strain sweep fits in one launch: each block sweeps its tile and a halo in shared memory;
+* how a whole strain sweep fits in one launch (each block sweeps its tile and a halo in shared memory), and
+  why on a GPU the eight launches a sweep it replaces were still faster;
 * what the step guarantees, measured on the device every step: no freeze, no overlap, strain within 10%,
   and where to see them tested with contact;
 * what a step costs;
@@ -152,8 +153,8 @@ lesson.show_kernel(apply_projection, checked_against="validation.cloth_reference
 # 16 x 16 tile plus that halo into shared memory can sweep every colour by itself, with a barrier between
 # colours, and write back only its tile: no block waits for another, one launch a sweep.  A round's
 # contact move is per particle, so it folds into the next round's sweep, and a round is two launches: 98 a
-# step.  The price is recomputing the halo (1.56 or 2.25 times the tile's work).  The check: one sweep both
-# ways, from a state that breaks every limit.
+# step.  The price is recomputing the halo (1.56 or 2.25 times the tile's work), in about one block an SM at
+# 24K particles.  The check: one sweep both ways, from a state that breaks every limit.
 
 # %%
 lesson.cell("The tiled sweep writes what the colour launches write",
@@ -187,10 +188,15 @@ print(f"median step: {timed['colours']:.2f} ms a colour at a time, {timed['tiled
 lesson.show_kernel(sweep_tiled, checked_against="strain_limit_color launch by launch (tests/test_cloth_tiled.py)")
 
 # %% [markdown]
-# On a GPU the ratio shows what the 227 launches saved were costing, against the halo's extra work.  In the
-# simulator it measures Python instead (each of a step's 325 or 98 launches starts its simulated threads
-# anew), which is no guide to the GPU's.  `bash
-# validation/run_gpu_session.sh OUT` times both forms of the 24K curtain in one call (`figures/PERF_NOTES.md`).
+# On a GPU the ratio shows what the 227 launches saved were costing, against the halo's extra work.  On the
+# H100 the napkin math was wrong: the colour launches won, at 24K and by more at 1M (`figures/PERF_NOTES.md`
+# has both runs).  A kernel node replayed inside a graph costs about a microsecond, not the 3-5 us that
+# ncu's per-kernel times suggested (those include each small kernel's own ramp and drain), so the 227
+# launches cost less than recomputing the halos, which at 1M is most of the sweep's memory traffic.  The step
+# therefore launches a colour at a time by default (`validation.cloth.SWEEPS`), and the tiled sweep stays as
+# the version beside it, checked to write the same positions.  In the simulator the ratio measures Python
+# instead (each of a step's 325 or 98 launches starts its simulated threads anew), which is no guide to the
+# GPU's.  `bash validation/run_gpu_session.sh OUT` times both forms of the 24K curtain in one call.
 
 # %% [markdown]
 # ## The guarantees, where the cloth touches

@@ -214,7 +214,7 @@ def test_a_setting_changed_after_construction_records_the_step_again():
     cloth.gravity = [0, 0, -1]  # the same value: nothing to record
     cloth.drag = 0.01
     cloth.response_rounds = 2
-    cloth.sweep = "colours"
+    cloth.sweep = "tiled"  # not the default: a change to record
     assert len(records) == 4
     assert cloth.gravity == (0.0, 0.0, -1.0) and cloth.response_rounds == 2
     cloth.step(read_back=False)
@@ -502,7 +502,7 @@ def test_the_tiled_step_takes_the_colour_by_colour_step(size, limit_iterations, 
     import kernels
 
     size = dict(size, limit_iterations=limit_iterations, response_rounds=response_rounds)
-    tiled, colours = (scenes.drape(sweep=sweep, **size) for sweep in SWEEPS)
+    tiled, colours = (scenes.drape(sweep=sweep, **size) for sweep in ("tiled", "colours"))
     for cloth in (tiled, colours):
         thrown = np.zeros((cloth.n, 3))
         thrown[cloth.upper_layer, 2] = -1.0  # m/s: in contact within a few steps

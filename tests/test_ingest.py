@@ -69,9 +69,10 @@ def test_a_session_is_ingested_once_and_read_against_the_targets(tmp_path):
     assert sorted(p.name for p in out.glob("*.png") if not p.name.startswith("bench")) == [
         "curtain_24000_steps.png", "deep.png", "outside.png"]
     assert not (tmp_path / "outside.png").exists() and not (out / "link.png").exists()
-    assert "24K curtain step, ms (median over the timed steps): 0.8 (met; target <= 1)" in text
-    assert "1M curtain step, ms (median): 25 (missed; target <= 20)" in text
-    assert "step with a launch a colour" not in text  # the colour-launched run took 60 steps, not 300
+    # the default sweep (a launch a colour) ran 60 steps only: its target is unmeasured, the tiled run's is read
+    assert "issue 15: 24K curtain step, ms (median over the timed steps): not measured" in text
+    assert "24K curtain step with the tiled sweep, ms (median over the timed steps): 0.8 (met; target <= 1)" in text
+    assert "1M curtain step with the tiled sweep, ms (median): 25 (missed; target <= 20)" in text
     assert ("issue 15: The curtain of 24000 particles on NVIDIA H100 80GB HBM3 (2026-12-14), steps 6 to 60 of both "
             "runs: 1 ms a step tiled, 1.4 ms with a launch a colour (1.40x).") in text
     assert "24K curtain frame, DetectGraph.run() wall ms: 0.09 (met; target <= 0.1), spatial-hash-rows+graph" in text
@@ -101,16 +102,16 @@ def test_a_session_is_ingested_once_and_read_against_the_targets(tmp_path):
     assert (out / logs[0]).read_text().startswith("NVIDIA H100")
 
 
-def test_a_whole_colour_launched_run_is_read_against_the_step_target():
+def test_both_sweeps_are_read_against_the_step_target():
     base = json.loads((FIGURES / "curtain_24000_NVIDIA_H100_80GB_HBM3.json").read_text())
     runs = [dict(base, sweep="tiled", steps=300, step_ms_median=1.03, max_strain=0.08),
             dict(base, sweep="colours", steps=300, step_ms_median=0.96, max_strain=0.12)]
     lines = ingest.targets(runs, None)
-    assert "issue 15: 24K curtain step, ms (median over the timed steps): 1.03 (missed; target <= 1)" in lines
-    assert ("issue 15: 24K curtain step with a launch a colour, ms (median over the timed steps): 0.96 (met; "
+    assert "issue 15: 24K curtain step, ms (median over the timed steps): 0.96 (met; target <= 1)" in lines
+    assert ("issue 15: 24K curtain step with the tiled sweep, ms (median over the timed steps): 1.03 (missed; "
             "target <= 1)") in lines
-    assert any(line.startswith("issue 15: 24K curtain step with a launch a colour guarantees over 300 steps")
-               and "missed" in line for line in lines)  # its strain, 12%, broke the limit
+    assert any(line.startswith("issue 15: 24K curtain step guarantees over 300 steps")
+               and "missed" in line for line in lines)  # the default's strain, 12%, broke the limit
 
 
 def test_a_missed_guarantee_and_an_empty_folder(tmp_path):
@@ -122,7 +123,7 @@ def test_a_missed_guarantee_and_an_empty_folder(tmp_path):
         ingest.main([str(session), "--out", str(tmp_path / "o")])
     assert stop.value.code == 2
     base = json.loads((FIGURES / "curtain_24000_NVIDIA_H100_80GB_HBM3.json").read_text())
-    over = dict(base, sweep="tiled", step_ms_median=0.5, max_strain=0.16, steps=300)
+    over = dict(base, sweep="colours", step_ms_median=0.5, max_strain=0.16, steps=300)
     lines = ingest.targets([over], None)
     assert any("24K curtain step guarantees" in line and line.endswith("missed; one graph a step: True") for line in lines)
     assert "issue 14: no bench.json in this session: nothing of the frame measured" in lines

@@ -80,7 +80,7 @@ REFUSED = [
     ("gpu_check", ["--radius-over-L", "0"], "--radius"), ("gpu_check", ["--out", "{file}"], "--out"),
     ("run_curtain", ["--steps", "0"], "--steps"), ("run_curtain", ["--nx", "1"], "--nx"),
     ("run_curtain", ["--radius-over-L", "2"], "--radius"), ("run_curtain", ["--nx", "4", "--ny", "4", "--out", "{file}"], "--out"),
-    ("run_curtain", ["--engine", "twin", "--sweep", "colours"], "the twin (--engine twin) has neither"),
+    ("run_curtain", ["--engine", "twin", "--sweep", "tiled"], "the twin (--engine twin) has neither"),
     ("run_curtain", ["--engine", "twin", "--method", "spatial-hash"], "the twin (--engine twin) has neither"),
     ("run_curtain", [], "24000 particles in the CUDA simulator"),  # no GPU here: the paper's curtain, refused
     ("fast_particle", ["--sizes", "0"], "--sizes"), ("fast_particle", ["--repeats", "0"], "--repeats"),
@@ -141,7 +141,7 @@ def test_run_curtain_with_contact(tmp_path):
 
     out = run_module("validation.run_curtain", "--scene", "drape", "--nx", "4", "--ny", "10", "--dt", "0.005",
                      "--steps", "18", "--frames", "3", "--mesh-every", "9", "--out", str(tmp_path))
-    stem = "drape_40_CUDA_simulator_CPU_tiled"
+    stem = "drape_40_CUDA_simulator_CPU_colours"
     rec = json.loads((tmp_path / f"{stem}.json").read_text())
     assert f"wrote {tmp_path / stem}.json" in out
     assert (rec["scene"], rec["n"], rec["steps"], rec["dt"], rec["simulator"]) == ("drape", 40, 18, 0.005, True)
@@ -149,7 +149,7 @@ def test_run_curtain_with_contact(tmp_path):
     assert rec["pairs_max"] > 0, "the drape must touch itself, or the guarantees below are not tested"
     assert rec["max_strain"] <= rec["stretch_limit"] and rec["end_overlaps_total"] == 0
     assert rec["frozen_after_step_10"] == 0 and rec["step_ms_median"] > 0
-    assert rec["sweep"] == "tiled" and len(rec["step_ms"]) == 18
+    assert rec["sweep"] == "colours" and len(rec["step_ms"]) == 18
     assert rec["step_ms_median"] == pytest.approx(float(np.median(rec["step_ms"][5:])), rel=1e-3)
     assert Image.open(tmp_path / f"{stem}.gif").n_frames == 3
     assert (tmp_path / f"{stem}_final.png").stat().st_size > 0 and (tmp_path / f"{stem}_steps.png").stat().st_size > 0
@@ -215,14 +215,14 @@ def test_run_curtain_cut_off_by_a_time_limit_records_the_steps_it_took(tmp_path)
     assert "cut off (SIGTERM) after" in out and (tmp_path / "out" / "drape_40_float64-twin_steps.png").exists()
 
 
-def test_run_curtain_colour_launched_sweeps(tmp_path):
-    """``--sweep colours`` (what the GPU session times beside the tiled sweep) writes its own record."""
+def test_run_curtain_tiled_sweeps(tmp_path):
+    """``--sweep tiled`` (what the GPU session times beside the default, a launch a colour) writes its own record."""
     import json
 
     run_module("validation.run_curtain", "--scene", "drape", "--nx", "4", "--ny", "10", "--steps", "2", "--frames",
-               "0", "--sweep", "colours", "--out", str(tmp_path))
-    rec = json.loads((tmp_path / "drape_40_CUDA_simulator_CPU_colours.json").read_text())
-    assert rec["sweep"] == "colours" and len(rec["step_ms"]) == 2
+               "0", "--sweep", "tiled", "--out", str(tmp_path))
+    rec = json.loads((tmp_path / "drape_40_CUDA_simulator_CPU_tiled.json").read_text())
+    assert rec["sweep"] == "tiled" and len(rec["step_ms"]) == 2
 
 
 def test_graph_overhead_needs_a_gpu_and_reads_its_columns(capsys, tmp_path):

@@ -61,9 +61,11 @@ from kernels.status import STATUS_TOTAL, grown_capacity, host_view, new_status, 
 from .grids import triangulate_grid
 
 STRUCTURAL, SHEAR, BEND = 0, 1, 2
-# how a strain sweep is launched: "tiled", one launch a sweep (kernels.cloth_tiled), or "colours", a launch a
-# colour (kernels.cloth.strain_limit_color); the same positions either way, the second kept to measure the first
-SWEEPS = ("tiled", "colours")
+# how a strain sweep is launched: "colours", a launch a colour (kernels.cloth.strain_limit_color), or "tiled", one
+# launch a sweep (kernels.cloth_tiled); the same positions either way.  Inside a CUDA graph a launch costs about a
+# microsecond, less than the tiled sweep's halo work (1.56 to 2.25 times the tile's own), so the colour launches
+# are the default, measured faster at 24K and at 1M (figures/PERF_NOTES.md); the tiled sweep is kept beside them
+SWEEPS = ("colours", "tiled")
 # the step's statistics, one int64 each, in mapped memory
 STAT_FROZEN, STAT_OVERLAPS, STAT_STRAIN, STAT_SIZE = 0, 1, 2, 4
 
@@ -211,7 +213,7 @@ class Cloth:
                  stretch_limit: float = 0.1, limit_iterations: int = 4, response_rounds: int = RESPONSE_ROUNDS,
                  drive: Callable[[int, float], np.ndarray] | None = None, drive_groups=None, drag: float = 0.002,
                  method: str = "spatial-hash", candidate_margin: float = 0.5, use_graph: bool = True,
-                 sweep: str = "tiled"):
+                 sweep: str = "colours"):
         check_grid_side("nx", nx)
         check_grid_side("ny", ny)
         x = as_points("x", x)

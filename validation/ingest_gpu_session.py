@@ -108,12 +108,14 @@ def targets(curtains: list[dict], bench: dict | None) -> list[str]:
     """One line per target of issues 15 (the cloth step) and 14 (the detection frame)."""
     lines = []
     gpu = [c for c in curtains if not c.get("simulator")]
-    for (what, n, key, bound), sweep in ((t, s) for t in STEP_TARGETS for s in ("tiled", "colours")):
+    from validation.cloth import SWEEPS  # the default first
+
+    for (what, n, key, bound), sweep in ((t, s) for t in STEP_TARGETS for s in SWEEPS):
         runs = [c for c in gpu if c["n"] == n and c.get("sweep") == sweep and c["steps"] >= 300]
-        if sweep != "tiled" and not runs:
-            continue  # the colour-launched sweep is reported where it ran the whole 300 steps
-        if sweep != "tiled":
-            what = what.replace(" step,", " step with a launch a colour,")
+        if sweep != SWEEPS[0] and not runs:
+            continue  # the other sweep is reported where it ran the whole 300 steps
+        if sweep != SWEEPS[0]:
+            what = what.replace(" step,", f" step with the {sweep} sweep,")
         lines.append(f"issue 15: {what}: " + _verdict(runs[-1][key] if runs else None, bound))
         for c in runs[-1:]:
             ok = (c["max_strain"] <= c["stretch_limit"] and c["frozen_after_step_10"] == 0

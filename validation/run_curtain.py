@@ -1,7 +1,7 @@
 """Run a cloth scene with detection and response on: time per step, the step's guarantees, an animation.
 
     python -m validation.run_curtain [--scene curtain] [--nx 160 --ny 150] [--steps 300] [--frames 30]
-                                     [--dt 0.0025] [--sweep tiled] [--mesh-every 0] [--engine device]
+                                     [--dt 0.0025] [--sweep colours] [--mesh-every 0] [--engine device]
                                      [--out out/curtain]
 
 Every step runs on the device as one captured sequence (``validation.cloth``); the host reads the step's
@@ -12,9 +12,9 @@ machine without a GPU (a step of the 24K curtain takes under a second of numpy, 
 take minutes); its record says ``"engine": "float64-twin"``, its file is ``<scene>_<n>_float64-twin.json`` and
 its times are CPU times of numpy, no step times.  Writes into ``--out`` (an ignored folder by default):
 
-* ``<scene>_<n>_<device>_<sweep>.json`` for the device engine (``..._tiled.json``, or ``..._colours.json``
-  with ``--sweep colours``, the strain sweeps launched a colour at a time, to measure what the tiled sweep
-  saves; records from before the tiled sweep have no suffix): device, date, sizes, every step's time and the
+* ``<scene>_<n>_<device>_<sweep>.json`` for the device engine (``..._colours.json``, the strain sweeps launched
+  a colour at a time, or ``..._tiled.json`` with ``--sweep tiled``, one launch a sweep, the version kept beside
+  it; records from before the tiled sweep have no suffix): device, date, sizes, every step's time and the
   median over the steps after the first five (compilation and capture), and the guarantees over the whole
   run: the largest structural strain, fail-safe freezes after step 10, end-of-step overlaps, plus pairs per
   step.  A run ended by SIGTERM (a device call's time limit) or Ctrl-C records the steps it took
@@ -140,7 +140,7 @@ def main(argv=None):
     ap.add_argument("--method", choices=kernels.GRAPH_METHODS, default=None,
                     help="detection method (default spatial-hash; the device engine's only)")
     ap.add_argument("--sweep", choices=SWEEPS, default=None,
-                    help="strain sweeps: one tiled launch a sweep (default), or a launch a colour (the device "
+                    help="strain sweeps: a launch a colour (default), or one tiled launch a sweep (the device "
                          "engine's only)")
     ap.add_argument("--frames", type=cli.nonnegative_int, default=30, help="animation frames (0: no animation)")
     ap.add_argument("--mesh-every", type=cli.nonnegative_int, default=0, help="write a PLY mesh every K steps (0: none)")

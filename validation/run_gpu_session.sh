@@ -3,7 +3,7 @@
 # under its own time limit so that a call cut short still returns what finished (the device tool returns at most
 # 8 files: the JSON records, the log and one pictures.tar, rewritten after each run that draws):
 #   the 24K curtain's step (issue 15), the 1M curtain's step (issue 15), for the ratio the 24K curtain with the
-#   colour-by-colour sweeps (COLOUR_STEPS of them, default 60), the tiled sweep's tests, the detection frame's
+#   tiled sweeps (TILED_STEPS of them, default 60), the tiled sweep's tests, the detection frame's
 #   per-node profile at 24K and at 1M and the row walk's at 24K, ncu's sections on the walk at 24K and 1M,
 #   DetectGraph.run() taken apart (issue 14), the benchmark's main table (issue 14: every scene at 24K, the
 #   count versions, then 1M), the property tests on the GPU (issue 12).  The parts' limits (T_*) add up to
@@ -68,15 +68,15 @@ part curtain-1M "${T_CLOTH_1M:-50}" python3 -m validation.run_curtain --nx 1000 
 cp /tmp/runs/c1m/*.json "$out/" 2>/dev/null
 pictures /tmp/runs/c1m/*.png
 
-# the same curtain with the strain sweeps launched a colour at a time: what the tiled sweep saves, in this run
-TAIL=14 part curtain-24K-colours "${T_CLOTH_COLOURS:-40}" python3 -m validation.run_curtain --nx 160 --ny 150 \
-  --steps "${COLOUR_STEPS:-60}" --frames 0 --sweep colours --out /tmp/runs/c24c
-cp /tmp/runs/c24c/*.json "$out/" 2>/dev/null
+# the same curtain with the tiled sweep (one launch a sweep), the version beside the default, in this run
+TAIL=14 part curtain-24K-tiled "${T_CLOTH_TILED:-40}" python3 -m validation.run_curtain --nx 160 --ny 150 \
+  --steps "${TILED_STEPS:-60}" --frames 0 --sweep tiled --out /tmp/runs/c24t
+cp /tmp/runs/c24t/*.json "$out/" 2>/dev/null
 
-# the 1M curtain with a launch a colour, for the ratio at 1M (0, its default, skips it)
-TAIL=14 part curtain-1M-colours "${T_CLOTH_1M_COLOURS:-0}" python3 -m validation.run_curtain --nx 1000 --ny 1000 \
-  --steps 300 --frames 0 --sweep colours --out /tmp/runs/c1mc
-cp /tmp/runs/c1mc/*.json "$out/" 2>/dev/null
+# the 1M curtain with the tiled sweep, for the ratio at 1M (0, its default, skips it)
+TAIL=14 part curtain-1M-tiled "${T_CLOTH_1M_TILED:-0}" python3 -m validation.run_curtain --nx 1000 --ny 1000 \
+  --steps 300 --frames 0 --sweep tiled --out /tmp/runs/c1mt
+cp /tmp/runs/c1mt/*.json "$out/" 2>/dev/null
 
 # the tiled sweep against the colour launches with real concurrency (256 threads a block, blocks in parallel)
 # (on a GPU each compared step also runs the float64 twin 33 times for its tolerance: 0.5 to 1 s a step)
