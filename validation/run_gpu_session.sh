@@ -6,7 +6,7 @@
 #   tiled sweeps (TILED_STEPS of them, default 60), the tiled sweep's tests, the detection frame's
 #   per-node profile at 24K and at 1M and the row walk's at 24K, ncu's sections on the walk at 24K and 1M,
 #   DetectGraph.run() taken apart (issue 14), the benchmark's main table (issue 14: every scene at 24K, the
-#   count versions, then 1M), the property tests on the GPU (issue 12).  The parts' limits (T_*) add up to
+#   count versions, then 1M), the property tests and the graph-capture tests on the GPU (issue 12).  The parts' limits (T_*) add up to
 #   585 s (556 s with T_TESTS=1): call it with the tool's timeout at 590 s.  A part's limit of 0 skips it.
 # Each part ends with a line "== <part>: exit <status> after <s> s of its <limit> s" (124: cut off by its limit;
 # a cut-off curtain run still writes the steps it took, and the benchmark writes after every frame).
@@ -119,6 +119,8 @@ TAIL=50 part bench "${T_BENCH:-180}" python3 -m validation.bench ${BENCH_ARGS:--
 kill "$copier" 2>/dev/null
 cp /tmp/runs/bench/bench.json "$out/" 2>/dev/null  # the picture is redrawn here by bench --merge
 
+# the property tests and the capture tests that only a GPU runs (the graph replayed through the driver's handles,
+# both capture routes)
 TAIL=8 part property-tests "${T_TESTS:-30}" python3 -m pytest -q -p no:cacheprovider -rfs --tb=short -W ignore \
-  tests/test_certified.py -k "float64_finds or device_inputs"
+  tests/test_certified.py tests/test_frame_graph.py -k "float64_finds or device_inputs or on_a_gpu"
 } 2>&1 | tee "$log"
