@@ -136,19 +136,28 @@ class Captured:
         """The launches changed (a buffer grew): run eagerly once more, then record them again."""
         self._graph = self._replay = None
 
-    def run(self) -> None:
+    def run(self, record: bool = True) -> None:
+        """Replay the graph; before there is one, launch eagerly and then (unless ``record`` is False: the caller
+        first checks what the launches produced) record them."""
         if self._graph is not None:
             self._replay.launch()
             self._replay.wait()
             return
         self._launch(self.stream)
         self.stream.synchronize()
-        if self._device_api is not None:
-            try:
-                self._capture()
-            except Exception as exc:  # keep working eagerly, and say why
-                self._device_api, self._graph = None, None
-                self.why_eager = f"capture failed: {type(exc).__name__}: {exc}"[:300]
+        if record:
+            self.record()
+
+    def record(self) -> None:
+        """Record the launches into a graph now, without running them (an eager run has just left every buffer
+        as a replay will).  Nothing to do without a graph API or with a graph already recorded."""
+        if self._device_api is None or self._graph is not None:
+            return
+        try:
+            self._capture()
+        except Exception as exc:  # keep working eagerly, and say why
+            self._device_api, self._graph, self._replay = None, None, None
+            self.why_eager = f"capture failed: {type(exc).__name__}: {exc}"[:300]
 
     def _capture(self) -> None:
         errors = []

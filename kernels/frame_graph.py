@@ -150,14 +150,19 @@ class DetectGraph:
             self.load(x0, x1)
         flags = self._flags
         flags[:] = 0
-        self.captured.run()
+        recording = not self.captured.uses_graph  # the first frame: eager, recorded once it is known to fit
+        self.captured.run(record=False)
         if overflowed(flags):
             # not returned: grow to fit this frame with room to spare and run it again eagerly (which allocates
-            # the bigger output outside any capture); the graph is recorded again then
+            # the bigger output outside any capture); the graph is recorded after that run, not before, so a
+            # frame that overflows costs no recording of launches about to be discarded
             self.capacity = grown_capacity(int(flags[STATUS_TOTAL]), self.capacity)
             self.captured.invalidate()
             flags[:] = 0
-            self.captured.run()
+            self.captured.run(record=False)
+            recording = True
+        if recording:
+            self.captured.record()
         m = int(flags[STATUS_TOTAL])
         raise_on_bad_status(flags, self.method)
         return DeviceDetectResult(self._slots, self._toi, m, {}, self.method, self._device_name, self.origin)

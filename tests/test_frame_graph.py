@@ -216,3 +216,44 @@ def test_driver_capture_route_matches_detect_on_a_gpu(rng, monkeypatch):
     assert graph.uses_graph, graph.why_eager
     assert graph.capture_api == "driver stream capture"
     assert_same(got, detect_like(got, x0, x1, 0.05, "spatial-hash"))
+
+
+class _ReplayByRelaunching:
+    """Stands in for a recorded graph where there are none (the simulator): a replay launches the sequence again."""
+
+    def __init__(self, captured):
+        self.captured = captured
+
+    def launch(self):
+        self.captured._launch(self.captured.stream)
+
+    def wait(self):
+        self.captured.stream.synchronize()
+
+
+def test_a_frame_is_recorded_once_it_fits(rng, monkeypatch):
+    """DetectGraph records its graph after the first frame that fits its output, not before: a first frame that
+    overflows grows the output and is rerun, and only then recorded (one recording, not one thrown away); a later
+    frame that overflows is recorded again once.  The recording is faked (a replay relaunches), so this runs
+    wherever the simulator does; the real capture is ``test_graph_is_captured_and_replayed_on_a_gpu``."""
+    def fake_capture(self):
+        self._graph, self._replay = "recorded", _ReplayByRelaunching(self)
+        self.captures += 1
+        self.capture_api = "fake"
+
+    monkeypatch.setattr(Captured, "_capture", fake_capture)
+    n = 301
+    x0, x1 = device_frame(rng, n)
+    graph = DetectGraph(n, 0.05, "spatial-hash", capacity=8)
+    graph.captured._device_api = "a graph API"  # as on a GPU: recording is possible
+    for _ in range(3):
+        got = graph.run(x0, x1).to_host()
+    assert graph.uses_graph and graph.captures == 1 and graph.capacity > 8
+    assert_same(got, detect_like(got, x0, x1, 0.05, "spatial-hash"))
+    wider = graph.capacity
+    got = graph.run(x0, x1 + 0.0).to_host()  # replayed: fits, no recording
+    assert graph.captures == 1
+    dense0, dense1 = x0 * 0.5, x1 * 0.5  # the same particles closer together: more pairs than the output holds
+    got = graph.run(dense0, dense1).to_host()
+    assert graph.capacity > wider and graph.captures == 2
+    assert_same(got, detect_like(got, dense0, dense1, 0.05, "spatial-hash"))
