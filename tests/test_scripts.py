@@ -88,6 +88,8 @@ REFUSED = [
     ("profile_frame", ["--frames", "0"], "--frames"), ("profile_frame", ["--method", "bogus"], "--method"),
     ("profile_frame", ["--out", "{file}"], "--out"),
     ("profile_frame", ["--detail", "--sizes", "24000,1000000"], "--detail profiles one size"),
+    ("profile_frame", ["--count-version", "v6"], "--count-version goes with --detail"),
+    ("profile_frame", ["--detail", "--sizes", "1000", "--count-version", "v9"], "--count-version goes with --detail"),
     ("graph_overhead", ["--methods", "balanced"], "--methods"), ("graph_overhead", ["--methods", ","], "--methods"),
     ("graph_overhead", ["--repeats", "1"], "--repeats"), ("graph_overhead", ["--out", "{file}"], "--out"),
     ("ingest_gpu_session", ["no/such/folder"], "not a folder"), ("ingest_gpu_session", ["{file}"], "not a folder"),
@@ -240,6 +242,12 @@ def test_graph_overhead_needs_a_gpu_and_reads_its_columns(capsys, tmp_path):
         [{"method": "spatial-hash", "n": 24000, "us": med}])
     with pytest.raises(ValueError, match="launch_call"):
         go.summarise(dict(samples, launch_call=[]))
+
+
+def test_profile_frame_profiled_count_pass():
+    """What ``profile_frame --detail --count-version`` runs under ncu, here in the simulator: one count pass."""
+    out = run_module("validation.profile_frame", "--detail", "--inner", "--sizes", "300", "--count-version", "v6")
+    assert "profiled the count pass v6 at n = 288: 276 candidates" in out
 
 
 def test_profile_frame_profiled_process():

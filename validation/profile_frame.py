@@ -13,7 +13,9 @@ Needs a GPU and ``ncu`` on the PATH; it says so and exits 2 otherwise.
 
 profiles instead the walk (the frame's costliest node) of one replayed frame with ncu's sections on what
 limits a kernel (speed of light, occupancy, launch statistics, warp states, scheduler, memory workload) and
-appends ncu's report, as text, to ``DIR/walk_detail_<device>.txt``.
+appends ncu's report, as text, to ``DIR/walk_detail_<device>.txt``; with ``--count-version v6`` (any of
+``kernels.count_tiled.COUNT_VERSIONS``) the same sections on the all-pairs count pass of that version, once,
+on the folded sheet of that size.
 """
 
 from __future__ import annotations
@@ -129,23 +131,50 @@ DETAIL_SECTIONS = ("SpeedOfLight", "Occupancy", "LaunchStats", "WarpStateStats",
                    "MemoryWorkloadAnalysis")
 
 
-def detail(n: int, method: str, out: Path) -> int:
-    """ncu's sections on the walk kernel of one frame; its report (text) appended to walk_detail_<device>.txt.
+def run_count(n_target: int, version: str) -> None:
+    """The profiled process of ``--count-version``: that version's count pass, once, on the folded sheet."""
+    from numba import cuda
+
+    from kernels.bounds import TPB_BOUNDS, swept_sphere_bounds
+    from kernels.count_tiled import launch_count_version
+    from kernels.inputs import blocks_for
+    from kernels.status import new_status
+    from validation.bench import Frame
+
+    frame = Frame("folded", n_target, 0)
+    d_r = cuda.to_device(np.full(frame.n, frame.radius, np.float32))
+    d_lo, d_hi = cuda.device_array((frame.n, 3), np.float32), cuda.device_array((frame.n, 3), np.float32)
+    swept_sphere_bounds[blocks_for(frame.n, TPB_BOUNDS), TPB_BOUNDS](frame.d_x0, frame.d_x1, d_r, d_lo, d_hi,
+                                                                    new_status())
+    d_counts = cuda.device_array(frame.n, np.int32)
+    launch_count_version(version, d_lo, d_hi, frame.table.d_off, frame.table.d_nbr, d_counts)
+    cuda.synchronize()
+    print(f"profiled the count pass {version} at n = {frame.n}: {int(d_counts.copy_to_host().sum())} candidates",
+          flush=True)
+
+
+def detail(n: int, method: str, out: Path, count_version: str | None = None) -> int:
+    """ncu's sections on the walk kernel of one frame (or on one count pass, ``count_version``); its report (text)
+    appended to walk_detail_<device>.txt.
 
     The profiled process launches the walk eagerly (the first run and ``detect``'s check) before it replays the
-    graph: the third walk launched is a graph node's."""
+    graph: the third walk launched is a graph node's.  A count pass is the only ``count_balanced*`` kernel its
+    process launches."""
     import kernels
 
     sections = [a for name in DETAIL_SECTIONS for a in ("--section", name)]
-    cmd = ["ncu", "--kernel-name", "regex:walk_scan_emit", "--launch-skip", "2", "--launch-count", "1",
-           "--graph-profiling", "node", *sections, sys.executable, "-m", "validation.profile_frame", "--inner",
-           "--sizes", str(n), "--method", method, "--frames", "1"]
+    target = (["--kernel-name", "regex:count_balanced", "--launch-count", "1"] if count_version else
+              ["--kernel-name", "regex:walk_scan_emit", "--launch-skip", "2", "--launch-count", "1"])
+    inner = ["--count-version", count_version] if count_version else ["--method", method, "--frames", "1"]
+    cmd = ["ncu", *target, "--graph-profiling", "node", *sections, sys.executable, "-m", "validation.profile_frame",
+           "--detail", "--inner", "--sizes", str(n), *inner]
     proc = subprocess.run(cmd, capture_output=True, text=True, env=dict(os.environ, NUMBA_ENABLE_CUDASIM="0"))
     out.mkdir(parents=True, exist_ok=True)
     path = out / f"walk_detail_{cli.device_slug(kernels.device_name())}.txt"
     stamp = datetime.datetime.now().isoformat(timespec="seconds")
     with path.open("a") as f:
-        f.write(f"\n===== {method}, folded sheet of about {n} particles, {kernels.device_name()}, {stamp}, "
+        what = f"count pass {count_version}" if count_version else method
+        f.write(f"\n===== {what}, folded sheet of about {n} particles, {kernels.device_name()}, {stamp}, "
                 f"ncu exit {proc.returncode} =====\n{proc.stdout}\n{proc.stderr[-3000:]}\n")
     print(proc.stdout[-6000:])
     print(f"appended to {path}")
@@ -160,11 +189,18 @@ def main(argv=None):
     ap.add_argument("--out", type=Path, default=Path("out"), help="folder for profile_<device>.json")
     ap.add_argument("--detail", action="store_true",
                     help="ncu's sections on the walk of one replayed frame, kept as text (one size)")
+    ap.add_argument("--count-version", default=None, help="with --detail: the all-pairs count pass of this version")
     ap.add_argument("--inner", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.detail and len(args.sizes) != 1:
         ap.error(f"--detail profiles one size, got {args.sizes}")
+    from kernels.count_tiled import COUNT_VERSIONS
+
+    if args.count_version is not None and (not args.detail or args.count_version not in COUNT_VERSIONS):
+        ap.error(f"--count-version goes with --detail and is one of {COUNT_VERSIONS}, got {args.count_version!r}")
     if args.inner:
+        if args.count_version:
+            return run_count(args.sizes[0], args.count_version)
         return run_frames(args.sizes, args.method, args.frames)
     import kernels
 
@@ -176,7 +212,7 @@ def main(argv=None):
               f"({kernels.backend_description()}; ncu: {shutil.which('ncu')})", file=sys.stderr)
         return 2
     if args.detail:
-        return detail(args.sizes[0], args.method, args.out)
+        return detail(args.sizes[0], args.method, args.out, args.count_version)
     cmd = ["ncu", "--csv", "--metrics", "gpu__time_duration.sum", "--print-units", "base",
            "--graph-profiling", "node", sys.executable, "-m", "validation.profile_frame", "--inner",
            "--sizes", ",".join(map(str, args.sizes)), "--method", args.method, "--frames", str(args.frames)]

@@ -6,8 +6,9 @@
 #   tiled sweeps (TILED_STEPS of them, default 60), the tiled sweep's tests, the detection frame's
 #   per-node profile at 24K and at 1M and the row walk's at 24K, ncu's sections on the walk at 24K and 1M,
 #   DetectGraph.run() taken apart (issue 14), the benchmark's main table (issue 14: every scene at 24K, the
-#   count versions, then 1M), the property tests and the graph-capture tests on the GPU (issue 12).  The parts' limits (T_*) add up to
-#   585 s (556 s with T_TESTS=1): call it with the tool's timeout at 590 s.  A part's limit of 0 skips it.
+#   count versions, then 1M), the property tests and the graph-capture tests on the GPU (issue 12).  The parts'
+#   limits (T_*) add up to 585 s (556 s with T_TESTS=1): call it with the tool's timeout at 590 s.  A part's
+#   limit of 0 skips it; profile-1M-uncapped and curtain-1M-tiled are 0 unless asked for.
 # Each part ends with a line "== <part>: exit <status> after <s> s of its <limit> s" (124: cut off by its limit;
 # a cut-off curtain run still writes the steps it took, and the benchmark writes after every frame).
 # Usage: bash validation/run_gpu_session.sh OUTDIR   with the wheels (warp-lang, ipctk, hypothesis,
