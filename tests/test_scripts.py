@@ -343,3 +343,25 @@ def test_a_peer_agrees_between_the_float64_count_and_ours():
     assert run_peer("ckdtree", frame, found + 2, 1, reference_candidates=found - 1)["agrees"]
     assert not run_peer("ckdtree", frame, found + 2, 1, reference_candidates=found + 1)["agrees"]
     assert not run_peer("ckdtree", frame, found - 1, 1)["agrees"]
+
+
+def test_the_benchmark_summary_names_the_fastest_peer_and_each_graph_once():
+    """``validation.bench.summary`` (the report's benchmark lines): ours against CuPy and against the fastest other
+    GPU peer, named (slower said as slower), from each record's latest run; one line per captured method."""
+    from validation.bench import summary
+
+    dev = "GPU X"
+    run = {"device": dev, "roofline": {"tests_per_s": 1e12}, "launch_cost": {"1_arg_us": 20.0, "12_args_us": 70.0}}
+    ours = {"device": dev, "scene": "curtain", "n": 100, "candidates": 5, "method": "spatial-hash+graph",
+            "device_ms": 0.1, "total_ms": 1.0, "replay_ms": 0.08}
+    peer = {"device": dev, "scene": "curtain", "n": 100, "on": "GPU"}
+    # ours ran twice (the later run, 0.2 ms, is the one read: no best-of-all-runs), the BVH peer twice too
+    records = [ours, dict(ours, device_ms=0.2, replay_ms=0.15), dict(peer, peer="cupy", device_ms=40.0),
+               dict(peer, peer="warp", device_ms=0.9), dict(peer, peer="warp-bvh+graph", device_ms=0.3),
+               dict(peer, peer="warp-bvh+graph", device_ms=0.5)]
+    text = summary({"runs": [run], "records": records}, dev)
+    assert "best `spatial-hash+graph`, 0.200 ms device time" in text and "200.0x faster than cupy (40.00 ms)" in text
+    assert "2.5x faster than the fastest other GPU peer, warp-bvh+graph (0.50 ms)" in text
+    assert text.count("`spatial-hash+graph` (curtain, n = 100)") == 1 and "0.200 ms a frame" in text
+    slow = summary({"runs": [run], "records": [ours, dict(peer, peer="warp-bvh+graph", device_ms=0.05)]}, dev)
+    assert "2.0x slower than warp-bvh+graph (0.05 ms)" in slow

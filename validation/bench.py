@@ -745,14 +745,26 @@ def summary(data: dict, device: str) -> str:
     for scene in sorted({r["scene"] for r in recs}):
         methods = [r for r in recs if r.get("method") and r["scene"] == scene]
         for n in sorted({r["n"] for r in methods}):
-            at = [r for r in methods if r["n"] == n]
+            last = {}  # each method's latest record at this size (runs are in order), then the fastest of those
+            for r in methods:
+                if r["n"] == n:
+                    last[r["method"]] = r
+            at = list(last.values())
             best = min(at, key=lambda r: r["device_ms"])
             text = (f"{scene}, n = {n} ({at[0]['candidates']} candidates): best `{best['method']}`, "
                     f"{best['device_ms']:.3f} ms device time, {best['total_ms']:.2f} ms numpy to numpy")
-            for peer in ("cupy", "warp"):
-                p = next((r for r in recs if r.get("peer") == peer and r["n"] == n and r["scene"] == scene), None)
-                if p and p["device_ms"]:
-                    text += f"; {p['device_ms'] / best['device_ms']:.1f}x faster than {peer} ({p['device_ms']:.2f} ms)"
+            latest = {}  # each GPU peer's last record here (runs are in order)
+            for r in recs:
+                if r.get("peer") and r.get("on") == "GPU" and r["n"] == n and r["scene"] == scene and r["device_ms"]:
+                    latest[r["peer"]] = r
+            cupy = latest.pop("cupy", None)
+            if cupy:
+                text += f"; {cupy['device_ms'] / best['device_ms']:.1f}x faster than cupy ({cupy['device_ms']:.2f} ms)"
+            if latest:  # against the fastest of the others (Warp's, eager or captured), named
+                p = min(latest.values(), key=lambda r: r["device_ms"])
+                ratio = p["device_ms"] / best["device_ms"]
+                text += (f"; {ratio:.1f}x faster than the fastest other GPU peer, {p['peer']} ({p['device_ms']:.2f} ms)"
+                         if ratio >= 1 else f"; {1 / ratio:.1f}x slower than {p['peer']} ({p['device_ms']:.2f} ms)")
             lines.append(text)
     roof = run["roofline"]["tests_per_s"]
     for method in ("balanced", "balanced-tiled"):
@@ -768,10 +780,13 @@ def summary(data: dict, device: str) -> str:
         if "error" not in v:
             lines.append(f"count pass {v['version']} alone ({v['scene']}, n = {v['n']}): {v['count_ms']:.3f} ms, "
                          f"{100 * v['roofline_fraction']:.0f}% of the roofline")
-    for r in recs:
+    latest_graphs = {}
+    for r in recs:  # in order: each captured method's last record at a scene and size
         if r.get("method", "").endswith("+graph") and r.get("replay_ms"):
-            lines.append(f"`{r['method']}` ({r['scene']}, n = {r['n']}): {r['device_ms']:.3f} ms a frame with its "
-                         f"sync and read of m; {r['replay_ms']:.3f} ms of GPU time when replayed back to back")
+            latest_graphs[(r["method"], r["scene"], r["n"])] = r
+    for r in latest_graphs.values():
+        lines.append(f"`{r['method']}` ({r['scene']}, n = {r['n']}): {r['device_ms']:.3f} ms a frame with its "
+                     f"sync and read of m; {r['replay_ms']:.3f} ms of GPU time when replayed back to back")
     if "launch_cost" in run:
         lc = run["launch_cost"]
         lines.append(f"one launch from Python costs {lc['1_arg_us']:.0f} us with one array argument and "
