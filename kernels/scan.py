@@ -36,9 +36,8 @@ Napkin math for v2: a scan of n int32 reads 4n and writes 8n bytes, 12 MB at a m
 4 us on an H100; v1 adds a launch per level and a second pass over the output.  v2's look-back
 costs one atomic round trip (a few hundred cycles) per predecessor read: when the blocks of a
 launch finish together, block k may read up to k predecessors before it meets a prefix; v3
-divides those round trips by LOOKBACK.  Whether they are what a scan waits on is a measurement
-(``figures/PERF_NOTES.md``: for the spatial hash's bucket scan they were not, and v3 took the
-same time as v2).  The fused walk of the spatial hash (``kernels.spatial_hash``) looks back the
+divides those round trips by LOOKBACK.  Whether they are what a scan waits on is a measurement,
+in ``figures/PERF_NOTES.md`` beside v2's and v3's times.  The fused walk of the spatial hash (``kernels.spatial_hash``) looks back the
 same way, v3.  The look-back state (one int64 per tile, and the ticket) must be zero when a
 scan starts: ``exclusive_scan`` zeroes it with a one-block launch of its own unless the caller
 says it already did (``state_zeroed=True``: the spatial hash's frame zeroes every counter it

@@ -5,8 +5,9 @@ What you will learn:
   output slot, and the total m into the size of the output;
 * the relation table: for slot k, the owning primitive i and the rank B of the hit;
 * why the multi-block scan needs a second level (block totals) for any n;
-* the single pass with a decoupled look-back, and why reading 32 predecessors at once
-  beats reading them one at a time.
+* the single pass with a decoupled look-back, and when reading 32 predecessors at once
+  beats reading them one at a time (when the look-back's round trips are what a scan waits
+  on, which for this project's bucket scan they turned out not to be).
 """
 
 # %% [markdown]

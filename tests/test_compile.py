@@ -15,11 +15,11 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def without_the_simulator(*args: str) -> str:
+def without_the_simulator(*args: str, **env: str) -> str:
     """Run ``python *args`` in a fresh interpreter with the simulator off (a process that imported Numba with it
     on cannot switch); returns its output, failing the test on a non-zero exit.  The compile check takes about
     30 s on an idle 2-core machine; ten times that is the limit."""
-    env = dict(os.environ, NUMBA_ENABLE_CUDASIM="0", PYTHONPATH=str(ROOT))
+    env = dict(os.environ, NUMBA_ENABLE_CUDASIM="0", PYTHONPATH=str(ROOT), **env)
     proc = subprocess.run([sys.executable, *args], cwd=ROOT, env=env, capture_output=True, text=True, timeout=300,
                           stdin=subprocess.DEVNULL)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
@@ -93,11 +93,19 @@ ptxas info    : Used 96 registers, used 1 barriers, 128 bytes cumulative stack s
 
 @pytest.mark.skipif(shutil.which("ptxas") is None, reason="needs CUDA's ptxas (a toolkit, not a GPU)")
 def test_kernel_resources_on_the_walk():
-    """With ptxas at hand: the walk fits at least 6 blocks of 128 an SM (its times of impact are computed after
-    its loop, which kept it under 72 registers a thread)."""
-    out = without_the_simulator("-m", "validation.kernel_resources", "walk_scan_emit")
-    row = next(line for line in out.splitlines() if line.startswith("| `walk_scan_emit`"))
-    assert int(row.split("|")[2]) <= 72 and int(row.split("|")[7].split()[0]) >= 6, row
+    """With ptxas at hand: without its register cap the walk needs at most 72 registers a thread, so 7 blocks of
+    128 fit an SM (its times of impact are computed after its loop: inside it, 96 and 5 blocks); with the cap of
+    64, 8 blocks fit for a few spilled bytes."""
+    def walk_row(out):
+        row = next(line for line in out.splitlines() if line.startswith("| `walk_scan_emit` "))
+        cells = [c.strip() for c in row.split("|")]
+        return int(cells[2]), cells[4], int(cells[7].split()[0])
+
+    registers, _, blocks = walk_row(without_the_simulator("-m", "validation.kernel_resources", "walk_scan_emit",
+                                                          KERNELS_WALK_MAX_REGISTERS="0"))
+    assert registers <= 72 and blocks >= 7, (registers, blocks)
+    registers, spills, blocks = walk_row(without_the_simulator("-m", "validation.kernel_resources", "walk_scan_emit"))
+    assert registers <= 64 and blocks == 8 and max(int(b) for b in spills.split("/")) <= 32, (registers, spills)
 
 
 def test_a_register_cap_comes_from_its_default_or_the_environment(monkeypatch):

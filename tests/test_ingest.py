@@ -78,6 +78,7 @@ def test_a_session_is_ingested_once_and_read_against_the_targets(tmp_path):
     assert "24K curtain frame, DetectGraph.run() wall ms: 0.09 (met; target <= 0.1), spatial-hash-rows+graph" in text
     assert ("24K curtain frame, GPU ms (replayed back to back): 0.045 (met; target <= 0.05), spatial-hash+graph"
             in text)
+    assert "the 24K wall and GPU bests are two walks: no one configuration was measured at both" in text
     assert "1M folded frame ms: not measured" in text  # the stored H100 runs timed no 1M graph
     assert "faster" in text or "slower" in text  # against Warp's graph, size by size
     assert ("scan v2 alone, the bucket table of a 24000-particle frame: differs from numpy: not timed" in text

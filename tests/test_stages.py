@@ -122,7 +122,7 @@ def test_the_benchmarks_scan_sweep_checks_before_it_times(monkeypatch):
     assert [r["version"] for r in recs] == ["v2", "v3"] and all(r["scan_us"] > 0 for r in recs)
     monkeypatch.setitem(scan.SINGLE_PASS, 3, _scan_that_writes_zeros)
     recs = scan_versions(1, (100,))
-    assert "scan_us" in recs[0] and recs[1] == {"version": "v3", "n_values": recs[0]["n_values"],
+    assert "scan_us" in recs[0] and recs[1] == {"version": "v3", "frame_n": 100, "n_values": recs[0]["n_values"],
                                                 "error": "differs from numpy: not timed"}
 
 

@@ -324,6 +324,8 @@ def test_split_walks_fill_the_same_slots(rng, scene, method):
     one = kernels.detect(x0, x1, r, method="spatial-hash", exclude=exclude, keep_buffers=True)
     got = kernels.detect(x0, x1, r, method=method, exclude=exclude, keep_buffers=True)
     same_result(got, one)
+    for key in ("slot_pairs", "slot_toi", "counts", "offsets"):  # slot for slot, not only the same set
+        np.testing.assert_array_equal(got.buffers[key], one.buffers[key], err_msg=key)
     assert_matches_reference(got, x0, x1, r, exclude)
     assert len(got.candidates) > 0
     if scene == "one fast":

@@ -414,10 +414,16 @@ def scan_versions(repeats: int, frame_sizes=SCAN_SIZES) -> list[dict]:
             captured = Captured(launches)
             captured.run()
             if not np.array_equal(d_out.copy_to_host(), want):
-                out.append({"version": f"v{version}", "n_values": n, "error": "differs from numpy: not timed"})
+                out.append({"version": f"v{version}", "frame_n": n_frame, "n_values": n,
+                            "error": "differs from numpy: not timed"})
+                continue
+            us = per_replay_us(captured)
+            if not np.array_equal(d_out.copy_to_host(), want):  # the replays too
+                out.append({"version": f"v{version}", "frame_n": n_frame, "n_values": n,
+                            "error": "its replays differ from numpy: not reported"})
                 continue
             out.append({"version": f"v{version}", "frame_n": n_frame, "n_values": n, "tiles": int(tiles.shape[0]),
-                        "scan_us": per_replay_us(captured), "zero_us": zero_us,
+                        "scan_us": us, "zero_us": zero_us,
                         "timing": "graph replays" if captured.uses_graph else "eager (no graphs here)"})
     return out
 
@@ -757,6 +763,7 @@ def summary(data: dict, device: str) -> str:
             for r in recs:
                 if r.get("peer") and r.get("on") == "GPU" and r["n"] == n and r["scene"] == scene and r["device_ms"]:
                     latest[r["peer"]] = r
+            latest = {k: r for k, r in latest.items() if r.get("agrees", True)}  # a peer's wrong count is no time
             cupy = latest.pop("cupy", None)
             if cupy:
                 text += f"; {cupy['device_ms'] / best['device_ms']:.1f}x faster than cupy ({cupy['device_ms']:.2f} ms)"

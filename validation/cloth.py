@@ -10,9 +10,10 @@ the step takes them as given.  Each step, in order:
    into mapped memory before the step);
 2. ``limit_iterations`` sweeps of strain limiting (``kernels.cloth``: Gauss-Seidel over eight colours
    of structural and shear springs, then the tethers to the pinned particles) keep springs within
-   ``stretch_limit`` of their rest length.  Each sweep is one launch (``kernels.cloth_tiled``: a block
-   sweeps its own tile and a halo in shared memory), or with ``sweep="colours"`` a launch a colour, the
-   same positions, kept to measure the difference;
+   ``stretch_limit`` of their rest length.  Each sweep is a launch a colour (``kernels.cloth``), or with
+   ``sweep="tiled"`` one launch (``kernels.cloth_tiled``: a block sweeps its own tile and a halo in shared
+   memory), the same positions: inside the step's graph a launch costs less than the halos, so the colour
+   launches are the default and the tiled sweep the version kept beside them;
 3. detection (``kernels.detect.launch_frame``, the frame ``DetectGraph`` captures) with a radius
    grown by ``candidate_margin``: the pairs whose spheres could meet during the step, even after the
    response has moved them a little;

@@ -16,8 +16,8 @@ clock drift touches every column alike, this times (medians, microseconds):
 - ``launch_call``: the host time of the launch call alone;
 - ``replay_gpu``: back-to-back replays timed with CUDA events, divided by their number: the GPU's own time.
 
-``run - launch_wait`` is the Python after the sync; ``launch_wait - replay_gpu`` the launch latency and the
-wake-up from the sync.  Writes ``DIR/overhead_<device>.json`` (added to what is there) and a table on stdout.
+``run - launch_wait`` is the Python after the sync; ``launch_wait - replay_gpu`` the launch call (of which
+``launch_call`` is the host's share), the latency until the GPU starts, and the wake-up from the sync.  Writes ``DIR/overhead_<device>.json`` (added to what is there) and a table on stdout.
 Needs a GPU (the simulator has no graphs): it says so and exits 2 otherwise.
 """
 

@@ -146,10 +146,12 @@ def targets(curtains: list[dict], bench: dict | None) -> list[str]:
     def verdict(rec, key, bound):
         return _verdict(rec[key] if rec else None, bound) + (f", {name(rec)}" if rec else "")
 
-    lines.append("issue 14: 24K curtain frame, DetectGraph.run() wall ms: "
-                 + verdict(best("curtain", 20000, 30000), "device_ms", 0.10))
-    lines.append("issue 14: 24K curtain frame, GPU ms (replayed back to back): "
-                 + verdict(best("curtain", 20000, 30000, "replay_ms"), "replay_ms", 0.05))
+    wall, gpu = best("curtain", 20000, 30000), best("curtain", 20000, 30000, "replay_ms")
+    lines.append("issue 14: 24K curtain frame, DetectGraph.run() wall ms: " + verdict(wall, "device_ms", 0.10))
+    lines.append("issue 14: 24K curtain frame, GPU ms (replayed back to back): " + verdict(gpu, "replay_ms", 0.05))
+    if wall and gpu and name(wall) != name(gpu):
+        lines.append("issue 14: (the 24K wall and GPU bests are two walks: no one configuration was measured "
+                     "at both)")
     for scene in ("folded", "curtain"):
         lines.append(f"issue 14: 1M {scene} frame ms: " + verdict(best(scene, 900_000, 1_100_000), "device_ms", 1.5))
     for scene in ("folded", "curtain"):
