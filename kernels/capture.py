@@ -8,7 +8,7 @@ kernel launches (no allocation, no host read).  ``run()`` does:
    ``cuda.core``'s ``GraphBuilder`` (which Numba launches into) or, where that fails, the driver's
    ``cuStreamBeginCapture`` on the same stream (``capture_api`` says which);
 2. every later time, one graph launch for the whole sequence, through the driver's handles directly
-   (``_Replay``: no wrapper's Python work between the frame and the GPU).
+   (``_Replay``).
 
 Each ``run()`` ends with a synchronize of the stream, so the caller may read mapped host memory the
 kernels wrote.  In the CUDA simulator there are no graphs: every ``run`` launches eagerly, and
@@ -79,9 +79,10 @@ class _DriverGraph:
 
 class _Replay:
     """A captured graph's executable and its stream as raw driver handles, made once: each replay is then one
-    driver call to launch and one to wait.  cuda.core's ``Graph.launch`` and Numba's ``stream.synchronize`` each
-    wrap those calls in Python work of their own, every frame; at a 24K frame of under 0.1 ms of GPU time that
-    host work is a sizeable part of what a simulation loop waits for."""
+    driver call to launch and one to wait, the same two calls for both capture routes.  cuda.core's
+    ``Graph.launch`` and Numba's ``stream.synchronize`` wrap those calls in Python work of their own every frame;
+    ``validation.graph_overhead`` measures both paths side by side (the wrappers' share turned out small:
+    ``figures/PERF_NOTES.md``)."""
 
     def __init__(self, exec_handle, core_stream):
         from cuda.bindings import driver

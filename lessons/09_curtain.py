@@ -190,9 +190,10 @@ lesson.show_kernel(sweep_tiled, checked_against="strain_limit_color launch by la
 # %% [markdown]
 # On a GPU the ratio shows what the 227 launches saved were costing, against the halo's extra work.  On the
 # H100 the napkin math was wrong: the colour launches won, at 24K and by more at 1M (`figures/PERF_NOTES.md`
-# has both runs).  A kernel node replayed inside a graph costs about a microsecond, not the 3-5 us that
-# ncu's per-kernel times suggested (those include each small kernel's own ramp and drain), so the 227
-# launches cost less than recomputing the halos, which at 1M is most of the sweep's memory traffic.  The step
+# has both runs).  A kernel node replayed inside a graph costs well under the 3-5 us that ncu's per-kernel
+# times suggested (those include each small kernel's own ramp and drain: the detection frame's six nodes
+# replay in 132 us against 166 us summed under ncu), so the 227 launches cost less than recomputing the
+# halos, which at 1M is most of the sweep's memory traffic.  The step
 # therefore launches a colour at a time by default (`validation.cloth.SWEEPS`), and the tiled sweep stays as
 # the version beside it, checked to write the same positions.  In the simulator the ratio measures Python
 # instead (each of a step's 325 or 98 launches starts its simulated threads anew), which is no guide to the

@@ -63,9 +63,9 @@ from .grids import triangulate_grid
 
 STRUCTURAL, SHEAR, BEND = 0, 1, 2
 # how a strain sweep is launched: "colours", a launch a colour (kernels.cloth.strain_limit_color), or "tiled", one
-# launch a sweep (kernels.cloth_tiled); the same positions either way.  Inside a CUDA graph a launch costs about a
-# microsecond, less than the tiled sweep's halo work (1.56 to 2.25 times the tile's own), so the colour launches
-# are the default, measured faster at 24K and at 1M (figures/PERF_NOTES.md); the tiled sweep is kept beside them
+# launch a sweep (kernels.cloth_tiled); the same positions either way.  Inside a CUDA graph a launch costs less
+# than the tiled sweep's halo work (1.56 to 2.25 times the tile's own), so the colour launches are the default,
+# measured faster at 24K and at 1M (figures/PERF_NOTES.md); the tiled sweep is kept beside them
 SWEEPS = ("colours", "tiled")
 # the step's statistics, one int64 each, in mapped memory
 STAT_FROZEN, STAT_OVERLAPS, STAT_STRAIN, STAT_SIZE = 0, 1, 2, 4
