@@ -130,6 +130,28 @@ def _event_ms(fn) -> float:
     return cuda.event_elapsed_time(start, stop)
 
 
+def graph_replay_ms(captured, repeats: int, replays: int = 20) -> float:
+    """The GPU's own time for one replay of ``captured``'s graph: ``replays`` launched back to back between CUDA
+    events on its stream (no sync between them), the median over ``repeats`` such runs, divided by ``replays``."""
+    start, stop = cuda.event(timing=True), cuda.event(timing=True)
+    times = []
+    for _ in range(repeats):
+        start.record(stream=captured.stream)
+        captured.replay_only(replays)
+        stop.record(stream=captured.stream)
+        stop.synchronize()
+        times.append(cuda.event_elapsed_time(start, stop))
+    return float(np.median(times)) / replays
+
+
+def _latest_by(records, key) -> dict:
+    """The last record of each ``key(record)`` (records and runs are kept in order, so the latest measurement)."""
+    latest = {}
+    for r in records:
+        latest[key(r)] = r
+    return latest
+
+
 def _wall_ms(fn) -> float:
     cuda.synchronize()
     t = time.perf_counter()
@@ -212,9 +234,7 @@ def time_graph(frame: Frame, method: str, repeats: int) -> dict:
     wall_device_ms = float(np.median([_wall_ms(graph.run) for _ in range(repeats)]))
     replay_ms = None
     if graph.uses_graph:
-        k = 20
-        replay = lambda: graph.captured.replay_only(k)  # noqa: E731
-        replay_ms = float(np.median([events_ms(replay) for _ in range(max(3, repeats // 4))])) / k
+        replay_ms = graph_replay_ms(graph.captured, max(3, repeats // 4))
         graph.run()  # leave the buffers consistent with the flags
     total_ms = float(np.median([_wall_ms(lambda: graph.run(frame.x0, frame.x1).to_host()) for _ in range(repeats)]))
     return {"method": method + "+graph", "n": frame.n, "stage_ms": {"graph": device_ms}, "device_ms": device_ms,
@@ -380,7 +400,6 @@ def scan_versions(repeats: int, frame_sizes=SCAN_SIZES) -> list[dict]:
     from kernels.spatial_hash import bucket_table_size
 
     rng = np.random.default_rng(20261222)
-    replays = 20
     out = []
     for n_frame in frame_sizes:
         n = bucket_table_size(n_frame)
@@ -395,15 +414,7 @@ def scan_versions(repeats: int, frame_sizes=SCAN_SIZES) -> list[dict]:
             captured.run()  # replayed
             if kernels.IS_SIMULATOR or not captured.uses_graph:
                 return float(np.median([_event_ms(captured.run) for _ in range(repeats)])) * 1e3
-            start, stop = cuda.event(timing=True), cuda.event(timing=True)
-            times = []
-            for _ in range(repeats):
-                start.record(stream=captured.stream)
-                captured.replay_only(replays)
-                stop.record(stream=captured.stream)
-                stop.synchronize()
-                times.append(cuda.event_elapsed_time(start, stop) * 1e3 / replays)
-            return float(np.median(times))
+            return graph_replay_ms(captured, repeats) * 1e3
 
         zero_us = per_replay_us(Captured(lambda stream: scan.zero_scan_state[zero_grid, 256, stream](tiles, ticket)))
         for version, kernel in scan.SINGLE_PASS.items():
@@ -751,18 +762,13 @@ def summary(data: dict, device: str) -> str:
     for scene in sorted({r["scene"] for r in recs}):
         methods = [r for r in recs if r.get("method") and r["scene"] == scene]
         for n in sorted({r["n"] for r in methods}):
-            last = {}  # each method's latest record at this size (runs are in order), then the fastest of those
-            for r in methods:
-                if r["n"] == n:
-                    last[r["method"]] = r
-            at = list(last.values())
+            # each method's latest record at this size, then the fastest of those
+            at = list(_latest_by((r for r in methods if r["n"] == n), lambda r: r["method"]).values())
             best = min(at, key=lambda r: r["device_ms"])
             text = (f"{scene}, n = {n} ({at[0]['candidates']} candidates): best `{best['method']}`, "
                     f"{best['device_ms']:.3f} ms device time, {best['total_ms']:.2f} ms numpy to numpy")
-            latest = {}  # each GPU peer's last record here (runs are in order)
-            for r in recs:
-                if r.get("peer") and r.get("on") == "GPU" and r["n"] == n and r["scene"] == scene and r["device_ms"]:
-                    latest[r["peer"]] = r
+            latest = _latest_by((r for r in recs if r.get("peer") and r.get("on") == "GPU" and r["n"] == n
+                                 and r["scene"] == scene and r["device_ms"]), lambda r: r["peer"])
             latest = {k: r for k, r in latest.items() if r.get("agrees", True)}  # a peer's wrong count is no time
             cupy = latest.pop("cupy", None)
             if cupy:
@@ -780,17 +786,14 @@ def summary(data: dict, device: str) -> str:
             top = max(fr, key=lambda r: r["roofline_fraction"])
             lines.append(f"`{method}` count pass: up to {100 * top['roofline_fraction']:.0f}% of the measured "
                          f"AABB-test roofline ({roof:.3g} tests/s), {top['tests_per_s']:.3g} tests/s at n = {top['n']}")
-    latest_versions = {}
-    for v in [v for r in runs for v in r.get("count_versions", [])]:  # runs are in order: later ones win
-        latest_versions[(v["version"], v.get("scene"), v["n"])] = v
+    latest_versions = _latest_by((v for r in runs for v in r.get("count_versions", [])),
+                                 lambda v: (v["version"], v.get("scene"), v["n"]))
     for v in latest_versions.values():
         if "error" not in v:
             lines.append(f"count pass {v['version']} alone ({v['scene']}, n = {v['n']}): {v['count_ms']:.3f} ms, "
                          f"{100 * v['roofline_fraction']:.0f}% of the roofline")
-    latest_graphs = {}
-    for r in recs:  # in order: each captured method's last record at a scene and size
-        if r.get("method", "").endswith("+graph") and r.get("replay_ms"):
-            latest_graphs[(r["method"], r["scene"], r["n"])] = r
+    latest_graphs = _latest_by((r for r in recs if r.get("method", "").endswith("+graph") and r.get("replay_ms")),
+                               lambda r: (r["method"], r["scene"], r["n"]))
     for r in latest_graphs.values():
         lines.append(f"`{r['method']}` ({r['scene']}, n = {r['n']}): {r['device_ms']:.3f} ms a frame with its "
                      f"sync and read of m; {r['replay_ms']:.3f} ms of GPU time when replayed back to back")

@@ -50,10 +50,8 @@ def summarise(samples: dict[str, list[float]]) -> dict[str, float]:
 
 def measure(n_target: int, method: str, repeats: int) -> dict:
     """One method's columns on the curtain frame of about n_target particles (GPU only)."""
-    from numba import cuda
-
     from kernels.frame_graph import DetectGraph
-    from validation.bench import Frame
+    from validation.bench import Frame, graph_replay_ms
 
     frame = Frame("curtain", n_target, settle=30)
     graph = DetectGraph(frame.n, frame.radius, method, exclude=frame.table)
@@ -66,7 +64,6 @@ def measure(n_target: int, method: str, repeats: int) -> dict:
     replay, wrapped, core_stream = captured._replay, captured._graph, captured._core_stream
     samples = {c: [] for c in COLUMNS}
     k = 20
-    start, stop = cuda.event(timing=True), cuda.event(timing=True)
     for _ in range(repeats):
         t = time.perf_counter()
         graph.run()
@@ -83,12 +80,7 @@ def measure(n_target: int, method: str, repeats: int) -> dict:
         replay.launch()
         samples["launch_call"].append((time.perf_counter() - t) * 1e6)
         replay.wait()
-        start.record(stream=graph.stream)
-        for _ in range(k):
-            replay.launch()
-        stop.record(stream=graph.stream)
-        stop.synchronize()
-        samples["replay_gpu"].append(cuda.event_elapsed_time(start, stop) * 1e3 / k)
+        samples["replay_gpu"].append(graph_replay_ms(captured, 1, k) * 1e3)
     graph.run()  # the flags again consistent with the buffers
     return {"method": method, "n": frame.n, "frame": frame.label, "repeats": repeats, "us": summarise(samples)}
 

@@ -58,14 +58,22 @@ class SpatialHash(Method):
         frame.extra = dict(walk=(cells, bucket_start, sorted_id, sorted_cells, sorted_boxes, bucket, big_ids, counters),
                            grid=grid, counters=counters, scan=(walk_tiles, walk_ticket))
 
+    threads_per_particle = 1  # the split walks (spatial-hash-layers, -rows) set more, and their own walk()
+
+    def walk(self):
+        """The walk kernel and its block size (read when called, so a test may set the module's constant)."""
+        return walk_scan_emit, TPB_WALK
+
     def walk_blocks(self, n: int) -> int:
         """Blocks (so look-back tiles) of the walk launch."""
-        return (n + TPB_WALK - 1) // TPB_WALK
+        per_block = self.walk()[1] // self.threads_per_particle
+        return (n + per_block - 1) // per_block
 
     def count_scan_emit(self, frame, counts, offsets, pairs, toi):
-        frame.launch(walk_scan_emit, frame.n, TPB_WALK, frame.lo, frame.hi, *frame.extra["walk"], frame.excl_off,
-                     frame.excl_nbr, frame.x0, frame.x1, frame.radius, counts, offsets, pairs, toi, frame.status,
-                     *frame.extra["scan"])
+        kernel, tpb = self.walk()
+        frame.launch(kernel, self.threads_per_particle * frame.n, tpb, frame.lo, frame.hi, *frame.extra["walk"],
+                     frame.excl_off, frame.excl_nbr, frame.x0, frame.x1, frame.radius, counts, offsets, pairs, toi,
+                     frame.status, *frame.extra["scan"])
 
 
 METHOD = SpatialHash()

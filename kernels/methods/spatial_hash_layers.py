@@ -16,14 +16,10 @@ class SpatialHashLayers(SpatialHash):
     summary = ("spatial-hash with three threads a particle, one per layer of its 27 cells | "
                "the same grid and output, three times the loads in flight")
 
-    def walk_blocks(self, n: int) -> int:
-        per_block = TPB_LAYERS // LAYERS
-        return (n + per_block - 1) // per_block
+    threads_per_particle = LAYERS
 
-    def count_scan_emit(self, frame, counts, offsets, pairs, toi):
-        frame.launch(walk_scan_emit_layers, LAYERS * frame.n, TPB_LAYERS, frame.lo, frame.hi, *frame.extra["walk"],
-                     frame.excl_off, frame.excl_nbr, frame.x0, frame.x1, frame.radius, counts, offsets, pairs, toi,
-                     frame.status, *frame.extra["scan"])
+    def walk(self):
+        return walk_scan_emit_layers, TPB_LAYERS
 
 
 METHOD = SpatialHashLayers()

@@ -19,14 +19,10 @@ class SpatialHashRows(SpatialHash):
     summary = ("spatial-hash with nine threads a particle, one per row of three of its 27 cells | "
                "the same grid and output, nine times the loads in flight (for small frames)")
 
-    def walk_blocks(self, n: int) -> int:
-        per_block = TPB_ROWS // ROWS
-        return (n + per_block - 1) // per_block
+    threads_per_particle = ROWS
 
-    def count_scan_emit(self, frame, counts, offsets, pairs, toi):
-        frame.launch(walk_scan_emit_rows, ROWS * frame.n, TPB_ROWS, frame.lo, frame.hi, *frame.extra["walk"],
-                     frame.excl_off, frame.excl_nbr, frame.x0, frame.x1, frame.radius, counts, offsets, pairs, toi,
-                     frame.status, *frame.extra["scan"])
+    def walk(self):
+        return walk_scan_emit_rows, TPB_ROWS
 
 
 METHOD = SpatialHashRows()
