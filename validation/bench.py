@@ -351,22 +351,29 @@ def block_sweep(frame: Frame, repeats: int, sizes=(64, 128, 256, 512, 1024)) -> 
     return out
 
 
+def device_boxes(frame: Frame):
+    """The frame's swept boxes on the device, as stage 1 writes them (what a count pass alone starts from)."""
+    from kernels.bounds import TPB_BOUNDS, swept_sphere_bounds
+    from kernels.inputs import blocks_for
+    from kernels.status import new_status
+
+    d_r = cuda.to_device(np.full(frame.n, frame.radius, np.float32))
+    d_lo, d_hi = cuda.device_array((frame.n, 3), np.float32), cuda.device_array((frame.n, 3), np.float32)
+    swept_sphere_bounds[blocks_for(frame.n, TPB_BOUNDS), TPB_BOUNDS](frame.d_x0, frame.d_x1, d_r, d_lo, d_hi,
+                                                                    new_status())
+    return d_lo, d_hi
+
+
 def count_versions(frame: Frame, repeats: int, peak_tests_per_s: float, versions=None) -> list[dict]:
     """Pass 1 alone as each of ``versions`` (default: every one in ``kernels.count_tiled.COUNT_VERSIONS``),
     llm.c-style: each checked against v1's counts (v1 is the validated ``balanced`` pass, always computed)
     before it is timed."""
-    from kernels.bounds import TPB_BOUNDS, swept_sphere_bounds
     from kernels.count_tiled import launch_count_version
-    from kernels.inputs import blocks_for
-    from kernels.status import new_status
 
     versions = list(COUNT_VERSIONS if versions is None else versions)
 
     n = frame.n
-    d_r = cuda.to_device(np.full(n, frame.radius, np.float32))
-    d_lo, d_hi = cuda.device_array((n, 3), np.float32), cuda.device_array((n, 3), np.float32)
-    swept_sphere_bounds[blocks_for(n, TPB_BOUNDS), TPB_BOUNDS](frame.d_x0, frame.d_x1, d_r, d_lo, d_hi,
-                                                              new_status())
+    d_lo, d_hi = device_boxes(frame)
     off, nbr = frame.table.d_off, frame.table.d_nbr
     outputs, out = {}, []
     for version in ["v1"] + [v for v in versions if v != "v1"]:

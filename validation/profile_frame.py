@@ -135,17 +135,11 @@ def run_count(n_target: int, version: str) -> None:
     """The profiled process of ``--count-version``: that version's count pass, once, on the folded sheet."""
     from numba import cuda
 
-    from kernels.bounds import TPB_BOUNDS, swept_sphere_bounds
     from kernels.count_tiled import launch_count_version
-    from kernels.inputs import blocks_for
-    from kernels.status import new_status
-    from validation.bench import Frame
+    from validation.bench import Frame, device_boxes
 
     frame = Frame("folded", n_target, 0)
-    d_r = cuda.to_device(np.full(frame.n, frame.radius, np.float32))
-    d_lo, d_hi = cuda.device_array((frame.n, 3), np.float32), cuda.device_array((frame.n, 3), np.float32)
-    swept_sphere_bounds[blocks_for(frame.n, TPB_BOUNDS), TPB_BOUNDS](frame.d_x0, frame.d_x1, d_r, d_lo, d_hi,
-                                                                    new_status())
+    d_lo, d_hi = device_boxes(frame)
     d_counts = cuda.device_array(frame.n, np.int32)
     launch_count_version(version, d_lo, d_hi, frame.table.d_off, frame.table.d_nbr, d_counts)
     cuda.synchronize()
