@@ -1,10 +1,10 @@
 """GPU particle-based self-collision detection for cloth (Ji & Liu 2011), in Numba CUDA.
 
-Importing this package picks the CUDA backend first (see ``_backend``): a real
+Importing this package picks the CUDA backend first (see ``backend``): a real
 GPU when the driver reports one, otherwise the CUDA simulator.
 """
 
-from ._backend import IS_SIMULATOR, backend_description, device_name  # noqa: F401  (must be first)
+from .backend import IS_SIMULATOR, backend_description, device_name  # noqa: F401  (must be first)
 from .detect import (GRAPH_METHODS, METHODS, TOPOLOGY_METHODS, DetectResult, DeviceDetectResult,  # noqa: E402,F401
                      ExclusionTable, Workspace, detect)
 from .triangles import TriangleResult, detect_triangles  # noqa: E402,F401

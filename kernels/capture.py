@@ -19,7 +19,7 @@ from __future__ import annotations
 
 from numba import cuda
 
-from ._backend import IS_SIMULATOR
+from .backend import IS_SIMULATOR
 
 
 def _graph_api():
@@ -81,7 +81,7 @@ class _Replay:
     """A captured graph's executable and its stream as raw driver handles, made once: each replay is then one
     driver call to launch and one to wait, the same two calls for both capture routes.  cuda.core's
     ``Graph.launch`` and Numba's ``stream.synchronize`` wrap those calls in Python work of their own every frame;
-    ``validation.graph_overhead`` measures both paths side by side (the wrappers' share turned out small:
+    ``validation.bench.graph_overhead`` measures both paths side by side (the wrappers' share turned out small:
     ``figures/PERF_NOTES.md``)."""
 
     def __init__(self, exec_handle, core_stream):

@@ -51,7 +51,7 @@ with their device and date, not here).  In short:
 v2's tile saves little: v1's partner loads are already coalesced (a warp reads 32
 consecutive boxes for each k) and hit L1.  v4 was predicted to reach half the roofline
 and did no better than v1.  The PTX says why
-(``NUMBA_ENABLE_CUDASIM=0 python -m validation.ptx_inner_loop`` compiles for sm_90
+(``NUMBA_ENABLE_CUDASIM=0 python -m validation.bench.ptx_inner_loop`` compiles for sm_90
 without a GPU):
 Numba wraps every *signed* index for Python's negative indexing, a shift, an and
 and an add in 64 bits per load, so v4 spends 51 instructions (39 of them 64-bit)
@@ -95,7 +95,7 @@ from numba import cuda, uint32
 
 from .count import count_balanced, is_excluded, num_partners_balanced
 from .emit import check_found, writable_end, write_pair
-from ._backend import IS_SIMULATOR
+from .backend import IS_SIMULATOR
 from .inputs import blocks_for
 
 TPB_TILED = 128

@@ -37,7 +37,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ._backend import device_name
+from .backend import device_name
 from .bounds import TPB_BOUNDS
 from .count import TPB_COUNT
 from .count_tiled import TPB_TILED

@@ -54,7 +54,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ._backend import device_name
+from .backend import device_name
 from .detect import MIN_CAPACITY, DeviceDetectResult, block_sizes, launch_frame
 from .frame import OriginTracker, frame_points, frame_radius
 from .methods import GRAPH_METHODS, Frame, get

@@ -126,7 +126,7 @@ SIMULATOR_STRIDE_THREADS = 2
 
 def stride_launch(kernel, items: int, tpb: int, stream, *args) -> None:
     """Launch a grid-stride kernel over ``items``: a thread an item on a GPU, one small block in the simulator."""
-    from ._backend import IS_SIMULATOR
+    from .backend import IS_SIMULATOR
 
     if IS_SIMULATOR:
         kernel[1, SIMULATOR_STRIDE_THREADS, stream](*args)

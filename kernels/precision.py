@@ -87,7 +87,7 @@ FLOAT32_RANGE = 1.0e37
 MAGNITUDE_LIMIT = np.float32(2 * FLOAT32_RANGE)
 
 # float32 zero and one for kernels: Numba types a bare 0.0 or 1.0 as float64, which turns float32 arithmetic
-# into float64 on a GPU (validation.compile_check refuses it), while the simulator under NumPy 2 keeps float32
+# into float64 on a GPU (validation.bench.compile_check refuses it), while the simulator under NumPy 2 keeps float32
 ZERO = np.float32(0.0)
 ONE = np.float32(1.0)
 

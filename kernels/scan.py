@@ -49,7 +49,7 @@ from __future__ import annotations
 import numpy as np
 from numba import cuda
 
-from ._backend import IS_SIMULATOR
+from .backend import IS_SIMULATOR
 from .inputs import stride_launch
 
 # The simulator runs each CUDA thread in Python and pays a switch per thread at every

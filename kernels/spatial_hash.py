@@ -70,7 +70,7 @@ import math
 import numpy as np
 from numba import cuda, float64
 
-from ._backend import IS_SIMULATOR, jit_kernel, register_cap
+from .backend import IS_SIMULATOR, jit_kernel, register_cap
 from .bounds import write_swept_bounds
 from .count import is_excluded
 from .emit import check_found, write_pair
@@ -85,7 +85,7 @@ LAYERS = 3  # walk_scan_emit_layers: threads a particle, one per layer of its 27
 TPB_LAYERS = 30 if IS_SIMULATOR else 192  # a multiple of LAYERS
 ROWS = 9  # walk_scan_emit_rows: threads a particle, one per row of three cells (a fixed dz and dy)
 TPB_ROWS = 36 if IS_SIMULATOR else 288  # a multiple of ROWS: 32 particles a block on a GPU
-# the one- and three-thread walks need 69 registers a thread (validation.kernel_resources); capped at 64, the
+# the one- and three-thread walks need 69 registers a thread (validation.bench.kernel_resources); capped at 64, the
 # one-thread walk fits 8 blocks of 128 an SM instead of 7 for 12 spilled bytes, the three-thread one 5 of 192
 # instead of 4 for 16/48 (the 1M walk waits on its loads: more warps hide more of the wait).
 # KERNELS_WALK_MAX_REGISTERS=0 lifts the cap (the other side of the measurement), another value sets it

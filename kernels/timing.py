@@ -12,7 +12,7 @@ import time
 
 from numba import cuda
 
-from ._backend import IS_SIMULATOR
+from .backend import IS_SIMULATOR
 
 
 class StageTimer:

@@ -22,7 +22,7 @@ from _common import Lesson, check, plt
 import kernels
 from kernels import reference as ref
 from kernels.triangles import count_triangles_balanced, is_triangle_candidate, share_a_vertex, swept_triangle_bounds
-from validation.fig12 import sheet_of
+from validation.bench.fig12 import sheet_of
 
 lesson = Lesson(__doc__, default_n=60, gpu_n=8000, min_n=8, why_min="the smallest folded sheet has 8 particles")
 

@@ -22,7 +22,7 @@ from _common import Lesson, check
 from numba import cuda
 
 from kernels import reference as ref
-from kernels._backend import concurrent_blocks
+from kernels.backend import concurrent_blocks
 from kernels.scan import (LOOKBACK, TILE, TPB_SCAN, add_block_offsets, block_tile_prefix, exclusive_scan,
                           exclusive_scan_levels, scan_blocks, tile_prefix)
 

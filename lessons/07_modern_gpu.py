@@ -19,7 +19,7 @@ from _common import Lesson, check, plt
 import kernels
 from kernels import reference as ref
 from kernels.emit import emit_direct
-from validation.fig12 import sheet_of
+from validation.bench.fig12 import sheet_of
 
 lesson = Lesson(__doc__, default_n=60, gpu_n=24000, min_n=8, why_min="the smallest folded sheet has 8 particles")
 

@@ -22,7 +22,7 @@ from _common import Lesson, check, plt
 
 import kernels
 from kernels.hierarchy import GridTree, box_meets_node, flag_colliding, refit_level
-from validation import scenes
+from validation.sim import scenes
 
 lesson = Lesson(__doc__, default_n=4, gpu_n=64, min_n=3,
                 why_min="a narrower drape's layers never meet within the steps the lesson runs")
@@ -76,4 +76,4 @@ lesson.save(fig, "08_flagged_fraction.png")
 # once it is through, nothing is flagged again.  Exact, because a pair of overlapping boxes flags both of
 # its particles.  Whether it pays in time is a GPU question: the traversal costs
 # n log n box tests and several launches; compare the `hierarchy` line with the
-# others in the Fig. 12 sweep (`python -m validation.fig12` on a GPU).
+# others in the Fig. 12 sweep (`python -m validation.bench.fig12` on a GPU).

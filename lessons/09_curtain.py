@@ -22,7 +22,7 @@ What you will learn:
 # times, the contacts last.  A last, exact detection checks the result: a pair that still collides
 # keeps its start position (the fail-safe).  The whole step is one CUDA graph on a GPU.  The paper's
 # curtain (Fig. 7) is 160 x 150 = 24,000 particles: use `--n 160` on a GPU (n is the curtain's width; its
-# height is 15/16 of it).  `python -m validation.run_curtain` runs it for 300 steps and draws an animation (`--engine twin`: on
+# height is 15/16 of it).  `python -m validation.sim.run` runs it for 300 steps and draws an animation (`--engine twin`: on
 # a CPU, through the step's float64 twin; the last cell).
 
 # %%
@@ -30,7 +30,7 @@ import numpy as np
 from _common import ROOT, Lesson, check
 
 import kernels
-from validation import scenes
+from validation.sim import scenes
 
 lesson = Lesson(__doc__, default_n=10, gpu_n=160, min_n=2, why_min="the curtain needs two columns of particles")
 
@@ -69,13 +69,13 @@ check(all(h["max_strain"] <= cloth.stretch_limit and h["end_overlaps"] == 0 for 
 # then lands on a few springs at once.  A tether, the distance from each particle to its nearest pinned one,
 # bounds the whole column in one launch, but only if it allows no stretch along its path (Kim et al. 2012
 # publish it at the rest distance): a tether with the limiters' 7% lets the fall
-# happen.  The float64 twin (`validation.cloth_reference`), 4 x 60 curtain, no drive, 30 steps, collisions off,
+# happen.  The float64 twin (`validation.sim.twin`), 4 x 60 curtain, no drive, 30 steps, collisions off,
 # so no contact rounds: its six sweeps a step reach about 12 of its 60 rows:
 
 # %%
 lesson.cell("Tethers catch the fall",
             "A curtain hung at rest: the bottom row's speed after 30 steps, tethers at 0% and at 7% slack.")
-from validation import cloth_reference  # noqa: E402
+from validation.sim import twin as cloth_reference  # noqa: E402
 
 held = cloth_reference.hanging_curtain_bottom_speed(0.0)
 fell = cloth_reference.hanging_curtain_bottom_speed(0.07)
@@ -120,7 +120,7 @@ lesson.cell("A contact along z is still a contact",
 from numba import cuda  # noqa: E402
 
 from kernels.inputs import stride_launch  # noqa: E402
-from kernels.response import CONTACT_SAFETY, TPB_RESPONSE, apply_projection, project_contacts  # noqa: E402
+from kernels.cloth.response import CONTACT_SAFETY, TPB_RESPONSE, apply_projection, project_contacts  # noqa: E402
 
 R = 0.4 * scenes.SPACING
 x0 = np.array([[0.0, 0.0, 0.0], [0.0, 0.0, 2.2 * R]])  # the lower one pinned, the upper falling
@@ -136,7 +136,7 @@ gap = float(d_x1.copy_to_host()[1, 2]) / (2 * R)
 print(f"the upper particle ends {gap:.4f} x 2R above the lower one (the goal: {1 + CONTACT_SAFETY:.2f}, less the "
       "solve's 1% damping of its correction)")
 check(gap > 1.0, "the falling particle ends clear of the pinned one")
-lesson.show_kernel(apply_projection, checked_against="validation.cloth_reference.project (tests/test_cloth.py)")
+lesson.show_kernel(apply_projection, checked_against="validation.sim.twin.project (tests/test_cloth.py)")
 
 # %% [markdown]
 # ## One launch a sweep: a tile and its halo
@@ -149,7 +149,7 @@ lesson.show_kernel(apply_projection, checked_against="validation.cloth_reference
 # A colour moves a particle only by its partner, one grid step away.  So after the four structural colours a
 # particle depends only on particles within 2 steps of it, and after all eight within 5; a tile starts at an
 # even row and column, and the particles that reach 5 sit one step inside its edge, so a halo of 2 and 4 rings
-# does (`kernels.cloth_tiled.dependency_halo` derives both from the colour table).  A block that loads its own
+# does (`kernels.cloth.sweep_tiled.dependency_halo` derives both from the colour table).  A block that loads its own
 # 16 x 16 tile plus that halo into shared memory can sweep every colour by itself, with a barrier between
 # colours, and write back only its tile: no block waits for another, one launch a sweep.  A round's
 # contact move is per particle, so it folds into the next round's sweep, and a round is two launches: 98 a
@@ -159,7 +159,7 @@ lesson.show_kernel(apply_projection, checked_against="validation.cloth_reference
 # %%
 lesson.cell("The tiled sweep writes what the colour launches write",
             "One full sweep and one structural sweep, tiled and colour by colour, from the same perturbed state.")
-from kernels.cloth_tiled import HALOS, N_COLOURS, N_STRUCTURAL_COLOURS, TILE, sweep_tiled  # noqa: E402
+from kernels.cloth.sweep_tiled import HALOS, N_COLOURS, N_STRUCTURAL_COLOURS, TILE, sweep_tiled  # noqa: E402
 
 # a sheet of two tiles each way (whatever --n is), so that the blocks' halos overlap their neighbours' tiles
 tiles = {sweep: scenes.curtain(nx=2 * TILE + 2, ny=2 * TILE + 1, sweep=sweep) for sweep in ("tiled", "colours")}
@@ -194,10 +194,10 @@ lesson.show_kernel(sweep_tiled, checked_against="strain_limit_color launch by la
 # times suggested (those include each small kernel's own ramp and drain: the detection frame's six nodes
 # replay in 132 us against 166 us summed under ncu), so the 227 launches cost less than recomputing the
 # halos, which at 1M is most of the sweep's memory traffic.  The step
-# therefore launches a colour at a time by default (`validation.cloth.SWEEPS`), and the tiled sweep stays as
+# therefore launches a colour at a time by default (`validation.sim.cloth.SWEEPS`), and the tiled sweep stays as
 # the version beside it, checked to write the same positions.  In the simulator the ratio measures Python
 # instead (each of a step's 325 or 98 launches starts its simulated threads anew), which is no guide to the
-# GPU's.  `bash validation/run_gpu_session.sh OUT` times both forms of the 24K curtain in one call.
+# GPU's.  `bash validation/bench/run_gpu_session.sh OUT` times both forms of the 24K curtain in one call.
 
 # %% [markdown]
 # ## The guarantees, where the cloth touches
@@ -240,8 +240,8 @@ lesson.show_file(lesson.args.out / "09_curtain.png")
 # %% [markdown]
 # ## The paper's 24,000-particle curtain, at full size
 # The simulator cannot step 24,000 particles 300 times (hours), but the step's float64 twin can, in a few
-# minutes: `python -m validation.run_curtain --engine twin` steps the same scene with
-# `validation.cloth_reference.TwinCloth` (the driver above, with the twin inside) and writes the same record,
+# minutes: `python -m validation.sim.run --engine twin` steps the same scene with
+# `validation.sim.twin.TwinCloth` (the driver above, with the twin inside) and writes the same record,
 # per-step plot and animation.  The twin matches the device step particle by particle within each particle's
 # own rounding (lesson 13), so its strain, freezes and overlaps are the ones a GPU run will be held to; its
 # times are numpy's on a CPU and say nothing about the GPU.  The stored run is
@@ -249,7 +249,7 @@ lesson.show_file(lesson.args.out / "09_curtain.png")
 #
 # What a GPU measured for the same curtain is in `figures/PERF_NOTES.md` and `figures/curtain_*.json`; those
 # runs predate the strain fixes described above (their largest strain is over the limit), and
-# `bash validation/run_gpu_session.sh OUT` measures the 24K and the million-particle curtains with this code
+# `bash validation/bench/run_gpu_session.sh OUT` measures the 24K and the million-particle curtains with this code
 # in one device call.
 
 # %%
@@ -269,4 +269,4 @@ if stored.exists():
           and twin_run["frozen_after_step_10"] == 0, "the stored full-size run kept the three guarantees")
     lesson.show_file(stored.with_name(stored.stem + "_final.png"), written=False)
 else:
-    print(f"no stored twin run at {stored}: python -m validation.run_curtain --engine twin writes one")
+    print(f"no stored twin run at {stored}: python -m validation.sim.run --engine twin writes one")

@@ -43,7 +43,7 @@ import kernels
 from kernels import reference as ref
 from kernels.spatial_hash import bucket_of, bucket_table_size, neighbour_hits, walk_scan_emit, walk_scan_emit_tile
 from validation.checks import assert_matches_reference
-from validation.fig12 import sheet_of
+from validation.bench.fig12 import sheet_of
 
 lesson = Lesson(__doc__, default_n=60, gpu_n=20000, min_n=8, why_min="the smallest folded sheet has 8 particles")
 

@@ -30,7 +30,7 @@ from numba import cuda
 import kernels
 from kernels.frame_graph import DetectGraph
 from kernels.roofline import touch_one, touch_twelve
-from validation.fig12 import sheet_of
+from validation.bench.fig12 import sheet_of
 
 lesson = Lesson(__doc__, default_n=40, gpu_n=24000, min_n=24,
                 why_min="a smaller sheet has too few candidates to overflow the 16 slots the graph starts with")

@@ -30,9 +30,9 @@ import kernels
 from kernels import reference
 from kernels.count_tiled import (COUNT_VERSIONS, TPB_TILED, count_balanced_tiled_x4_aos, launch_count_version,
                                  load_tile_aos, owned_hit_at)
-from validation.bench import _event_ms, roofline
-from validation.fig12 import sheet_of
-from validation.ptx_inner_loop import counts_from_a_fresh_interpreter
+from validation.bench.benchmark import _event_ms, roofline
+from validation.bench.fig12 import sheet_of
+from validation.bench.ptx_inner_loop import counts_from_a_fresh_interpreter
 
 lesson = Lesson(__doc__, default_n=97, gpu_n=4001, min_n=8,  # the check runs the float64 reference: O(n^2) on the CPU
                 why_min="the smallest folded sheet has 8 particles")
@@ -74,7 +74,7 @@ check(want.sum() > 0, f"the frame has candidates to count ({want.sum()})")
 # %%
 lesson.cell("Step 3: where the instructions go (PTX, compiled on the CPU)",
             "v3-v5 compiled for sm_90 without a GPU: the instructions each spends loading one tile partner.")
-# ``validation.ptx_inner_loop`` compiles v3-v5 for sm_90 without a GPU and counts the
+# ``validation.bench.ptx_inner_loop`` compiles v3-v5 for sm_90 without a GPU and counts the
 # instructions each spends, per tile partner, before its first box test.  It runs in a
 # fresh interpreter because PTX needs the real compiler, not the simulator.
 counts, table_text = counts_from_a_fresh_interpreter()

@@ -144,7 +144,7 @@ lesson.cell("The cloth step against float64: a tolerance per particle",
 # The cloth step (lesson 9) has no certified answer to hold it to: it is hundreds of float32 projections in
 # Gauss-Seidel chains and contact rounds, and a rigorous bound through them multiplies every projection's
 # Lipschitz factor (up to about 4.5 in the max norm) until it says nothing.  So the tests compare the device's
-# step with its float64 twin (validation/cloth_reference.py) within a tolerance estimated per particle by Monte
+# step with its float64 twin (validation/sim/twin.py) within a tolerance estimated per particle by Monte
 # Carlo arithmetic: the twin runs 64 more times with every stage's moved particles perturbed by a random
 # fraction of float32's unit roundoff (half the draws keep their fractions from stage to stage, as the roundings
 # of an iteration that has converged repeat), and a particle may be off by 8 times (its largest deviation plus
@@ -152,7 +152,8 @@ lesson.cell("The cloth step against float64: a tolerance per particle",
 # Napkin math for what it must separate: a particle at 0.04 m from the origin rounds by u x 0.04 = 2.4e-9 m;
 # a 5% error in gravity moves a freely falling particle by 0.05 g dt^2 = 1.2e-5 m at dt = 1/200 s, and one
 # that springs or contacts hold by less.
-from validation import cloth_reference, scenes  # noqa: E402
+from validation.sim import scenes  # noqa: E402
+from validation.sim import twin as cloth_reference
 
 drape = scenes.drape(nx=4, ny=10, dt=1 / 200)
 x, v, _ = cloth_reference.advance(drape, drape.x, drape.v, 12)  # the twin (numpy, fast) lands the layer on the table
@@ -217,15 +218,15 @@ lesson.cell("One more float32 trap: a literal",
 # float32 the author meant.  The simulator runs the same line in NumPy 2, where a Python float takes the
 # other operand's type, so it stays float32 and every test passes.  This project's cloth kernels (the strain
 # sweeps and contact rounds) once ran in float64 on the GPU exactly this way (figures/PERF_NOTES.md has the
-# count); the fix is a module-level np.float32 constant, and validation.compile_check reads every kernel's PTX
+# count); the fix is a module-level np.float32 constant, and validation.bench.compile_check reads every kernel's PTX
 # for `.f64`.
 # Below, the same one-line kernel both ways, compiled for sm_90 in a fresh interpreter (no GPU needed: PTX is
 # the compiler's output, not the card's).
 TRAP = '''
 import numpy as np
 from numba import cuda, float32
-from validation.ptx_inner_loop import _compile_without_a_gpu
-from validation.compile_check import float64_instructions
+from validation.bench.ptx_inner_loop import _compile_without_a_gpu
+from validation.bench.compile_check import float64_instructions
 _compile_without_a_gpu()
 ONE = np.float32(1.0)
 

@@ -217,11 +217,11 @@ def main(argv=None) -> int:
         ap.error(f"the page build needs the docs extra ({exc.name} is missing): pip install -e '.[docs]'")
 
     sys.path.insert(0, str(ROOT))
-    from kernels import _backend  # decides GPU or simulator, and sets NUMBA_ENABLE_CUDASIM for the kernels
+    from kernels import backend  # decides GPU or simulator, and sets NUMBA_ENABLE_CUDASIM for the kernels
 
-    device = _backend.backend_description()
+    device = backend.backend_description()
     print(device)
-    if _backend.IS_SIMULATOR:
+    if backend.IS_SIMULATOR:
         os.environ["NUMBA_ENABLE_CUDASIM"] = "1"  # inherited by every lesson's kernel process
     pages = []
     total = time.perf_counter()

@@ -19,7 +19,7 @@ import kernels
 from kernels import precision
 from kernels import reference as ref
 from kernels.frame_graph import DetectGraph
-from validation import scenes
+from validation.sim import scenes
 from validation.checks import assert_matches_reference, compare_with_reference
 from validation.frames import export_mesh
 from validation.grids import flat_grid, grid_springs

@@ -4,8 +4,9 @@ import numpy as np
 import pytest
 from numba import cuda
 
-from validation import cloth_reference, scenes
-from validation.cloth import SWEEPS
+from validation.sim import twin as cloth_reference
+from validation.sim import scenes
+from validation.sim.cloth import SWEEPS
 from validation.frames import export_mesh, load_frame, read_mesh, save_frame
 from validation.grids import flat_grid, triangulate_grid
 
@@ -161,7 +162,7 @@ def test_the_guarantees_hold_on_the_device(size, radius_over_L, steps, stays_on_
 def test_the_guarantees_count_what_breaks_them():
     """``guarantees`` (what ``Cloth``, the twin's driver and every stored run report): a freeze is counted from
     step 10 on, an overlap and the largest strain at any step; no steps is an error, not a run that held."""
-    from validation.cloth import guarantees
+    from validation.sim.cloth import guarantees
 
     ok = [{"max_strain": 0.05, "frozen": 0, "end_overlaps": 0} for _ in range(20)]
     assert guarantees(ok, 0.1) == {"max_strain": 0.05, "stretch_limit": 0.1, "frozen_after_step_10": 0,
@@ -250,7 +251,7 @@ def test_a_bad_drive_is_refused_by_name(what, bad):
 def test_the_strain_of_a_nan_position_is_the_cap():
     """A NaN position gives the largest strain the statistics hold (the cap), on a GPU as in the simulator,
     instead of an error in the simulator and the other operand of ``min`` on a GPU."""
-    from kernels.cloth import _STRAIN_CAP, STRAIN_SCALE, max_strain
+    from kernels.cloth.step import _STRAIN_CAP, STRAIN_SCALE, max_strain
     from kernels.inputs import blocks_for
 
     x = np.array([[0, 0, 0], [1, 0, 0], [np.nan, 0, 0], [2, 0, 0.5]], np.float32)
@@ -324,7 +325,7 @@ def test_tethers_catch_a_hanging_curtain_at_once():
     about 12 rows, so below them only the tethers hold it.  At the rest distance (``TETHER_SLACK`` = 0) they
     do; tethers that allow the limiters' 7% let the rows below the sweeps' reach fall freely (g t = 0.74 m/s
     after 30 steps) until the springs take it, and in a tall curtain the catch overshoots the strain limit."""
-    from validation.cloth_reference import TETHER_SLACK, hanging_curtain_bottom_speed
+    from validation.sim.twin import TETHER_SLACK, hanging_curtain_bottom_speed
 
     assert TETHER_SLACK == 0.0
     assert hanging_curtain_bottom_speed(TETHER_SLACK) < 0.05
@@ -365,7 +366,7 @@ def test_a_tether_slack_on_the_device_is_the_twins(rng, monkeypatch, sweep):
     in the tiled sweep and in the colour launches."""
     from numba import cuda
 
-    from validation import cloth as cloth_module
+    from validation.sim import cloth as cloth_module
 
     monkeypatch.setattr(cloth_module, "TETHER_SLACK", 0.07)
     cloth = scenes.curtain(sweep=sweep, **SMALL["curtain"])
@@ -548,7 +549,7 @@ def _contact_round_on_the_device(cloth, x0, x1, pairs):
     """One contact round of the step's kernels (project_contacts, then apply_projection) on (x0, x1, pairs)."""
     from numba import cuda
 
-    from kernels.response import launch_contact_round
+    from kernels.cloth.response import launch_contact_round
 
     n = len(x0)
     d_x1 = cuda.to_device(x1.astype(np.float32))
@@ -602,7 +603,7 @@ def test_one_contact_round_on_the_device_matches_float64(seed):
     assert np.all(err <= bound), f"worst {err.max():.3g} against {bound[err.argmax()]:.3g} at {err.argmax()}"
     assert not normal.any() and not rhs.any()  # the accumulators are left at zero for the next round
     if seed == 2:  # each stacked pair opened by at most SEPARATE_PER_STEP of r, and most by about that much
-        from kernels.response import SEPARATE_PER_STEP
+        from kernels.cloth.response import SEPARATE_PER_STEP
 
         below, above = np.arange(len(bottom)), len(bottom) + np.arange(len(top))
         opened = np.linalg.norm(got[above] - got[below], axis=1) - np.linalg.norm(x0[above] - x0[below], axis=1)

@@ -1,11 +1,11 @@
-"""The tiled strain sweep (``kernels.cloth_tiled``) against the colour-by-colour launches it replaces.
+"""The tiled strain sweep (``kernels.cloth.sweep_tiled``) against the colour-by-colour launches it replaces.
 
 The tiled sweep claims to write exactly what ``strain_limit_color`` (one launch a colour), then
 ``tether_limit``, write, with the contact round before applied first by ``apply_projection``: so the
 checks here are equality on random states that break every limit, over grids of awkward sizes that span
 several tiles and end inside one, with the simulator's small blocks and with the GPU's block shape, and the
 mutation: one ring of halo fewer than ``dependency_halo`` derives is caught.  Both sweeps are also held to
-the float64 twin within each particle's own rounding (``validation.cloth_reference.step_tolerance``), which
+the float64 twin within each particle's own rounding (``validation.sim.twin.step_tolerance``), which
 is all a GPU, fusing multiply-adds differently in the two kernels, can be held to (a stretch limit 0.1% off
 fails it).
 """
@@ -14,12 +14,12 @@ import numpy as np
 import pytest
 from numba import cuda
 
-from kernels.cloth import strain_limit_color, tether_limit
-from kernels._backend import IS_SIMULATOR
-from kernels.cloth_tiled import COLOURS, HALOS, N_COLOURS, N_STRUCTURAL_COLOURS, TILE, TPB_TILE, launch_sweep_tiled
+from kernels.cloth.step import strain_limit_color, tether_limit
+from kernels.backend import IS_SIMULATOR
+from kernels.cloth.sweep_tiled import COLOURS, HALOS, N_COLOURS, N_STRUCTURAL_COLOURS, TILE, TPB_TILE, launch_sweep_tiled
 from kernels.inputs import stride_launch
-from kernels.response import apply_projection
-from validation.cloth import STRUCTURAL, colour_limits, spring_colours
+from kernels.cloth.response import apply_projection
+from validation.sim.cloth import STRUCTURAL, colour_limits, spring_colours
 
 L = 0.1
 STRETCH = 0.1
@@ -78,8 +78,8 @@ def float64_sweep(sheet, nx, ny, n_colours, move):
     float64, then ``cloth_reference.strain_sweep``), as a run for ``cloth_reference.step_tolerance``."""
     from types import SimpleNamespace
 
-    from kernels.response import LEAST_SQUARES_EPS
-    from validation import cloth_reference
+    from kernels.cloth.response import LEAST_SQUARES_EPS
+    from validation.sim import twin as cloth_reference
 
     like = SimpleNamespace(colours=spring_colours(nx, ny, L), stretch_limit=STRETCH, origin=np.zeros(3),
                            _host={"inv_mass": sheet["inv_mass"].astype(np.float64)},
@@ -102,7 +102,7 @@ def assert_same_sweep(got, want, sheet, nx, ny, n_colours, move):
     """Both sweeps within each particle's own rounding of the float64 twin (``cloth_reference.step_tolerance``),
     and, in the simulator, equal to the last bit (the same float32 operations in the same order; on a GPU the
     compiler fuses multiply-adds, fma.rn.f32, differently in the two kernels)."""
-    from validation import cloth_reference
+    from validation.sim import twin as cloth_reference
 
     run, like = float64_sweep(sheet, nx, ny, n_colours, move)
     twin = run(cloth_reference.unperturbed)
@@ -149,7 +149,7 @@ def test_the_tiled_sweep_writes_what_the_colour_launches_write(rng, n_colours, m
     (``concurrent_blocks``), so a block reads its halo while its neighbours write their tiles, as on a GPU."""
     import contextlib
 
-    from kernels._backend import concurrent_blocks
+    from kernels.backend import concurrent_blocks
 
     nx, ny = TILE + 13, 2 * TILE + 5
     sheet = random_sheet(rng, nx, ny)

@@ -1,7 +1,7 @@
 """Every kernel of the kernels package compiles for a real GPU (sm_90 PTX) as float32, checked without one.
 
 The simulator runs kernels as Python and accepts what a GPU compiler may reject; this runs
-``validation.compile_check`` in a fresh interpreter with the simulator off (no GPU needed).
+``validation.bench.compile_check`` in a fresh interpreter with the simulator off (no GPU needed).
 """
 
 import os
@@ -27,13 +27,13 @@ def without_the_simulator(*args: str, **env: str) -> str:
 
 
 def test_every_kernel_compiles_for_sm90():
-    assert "kernels compile for sm_90" in without_the_simulator("-m", "validation.compile_check")
+    assert "kernels compile for sm_90" in without_the_simulator("-m", "validation.bench.compile_check")
 
 
 def test_the_float64_reading_finds_float64_instructions_only():
     """compile_check's float64 rule reads PTX: it must flag an instruction on .f64 (predicated or not) and pass
     declarations, labels, comments and float32 work."""
-    from validation.compile_check import float64_instructions
+    from validation.bench.compile_check import float64_instructions
 
     ptx = """
 .visible .entry kernel(
@@ -58,9 +58,9 @@ $L__BB0_1:
 def test_a_kernel_left_out_of_the_compile_check_is_named():
     """The completeness rule: drop one kernel from ``cases`` and ``uncovered_kernels`` names exactly it (and with
     all of them in, none).  Needs the simulator off, as the check itself runs."""
-    code = ("from validation.ptx_inner_loop import _compile_without_a_gpu\n"
+    code = ("from validation.bench.ptx_inner_loop import _compile_without_a_gpu\n"
             "_compile_without_a_gpu()\n"
-            "from validation.compile_check import cases, uncovered_kernels\n"
+            "from validation.bench.compile_check import cases, uncovered_kernels\n"
             "from kernels import roofline\n"
             "all_cases = cases()\n"
             "assert uncovered_kernels(all_cases) == [], uncovered_kernels(all_cases)\n"
@@ -70,9 +70,9 @@ def test_a_kernel_left_out_of_the_compile_check_is_named():
 
 
 def test_kernel_resources_reads_ptxas_and_counts_blocks_an_sm():
-    """validation.kernel_resources: ptxas's report parsed (registers, stack, spills, shared memory), and the
+    """validation.bench.kernel_resources: ptxas's report parsed (registers, stack, spills, shared memory), and the
     blocks an SM holds worked out from it, each limit able to bind."""
-    from validation.kernel_resources import blocks_per_sm, parse_ptxas
+    from validation.bench.kernel_resources import blocks_per_sm, parse_ptxas
 
     report = """ptxas info    : Compiling entry function 'k' for 'sm_90'
 ptxas info    : Function properties for k
@@ -101,17 +101,17 @@ def test_kernel_resources_on_the_walk():
         cells = [c.strip() for c in row.split("|")]
         return int(cells[2]), cells[4], int(cells[7].split()[0])
 
-    registers, _, blocks = walk_row(without_the_simulator("-m", "validation.kernel_resources", "walk_scan_emit",
+    registers, _, blocks = walk_row(without_the_simulator("-m", "validation.bench.kernel_resources", "walk_scan_emit",
                                                           KERNELS_WALK_MAX_REGISTERS="0"))
     assert registers <= 72 and blocks >= 7, (registers, blocks)
-    registers, spills, blocks = walk_row(without_the_simulator("-m", "validation.kernel_resources", "walk_scan_emit"))
+    registers, spills, blocks = walk_row(without_the_simulator("-m", "validation.bench.kernel_resources", "walk_scan_emit"))
     assert registers <= 64 and blocks == 8 and max(int(b) for b in spills.split("/")) <= 32, (registers, spills)
 
 
 def test_a_register_cap_comes_from_its_default_or_the_environment(monkeypatch):
-    """``kernels._backend.register_cap``: the default when the variable is unset, 0 lifts the cap, a count sets it,
+    """``kernels.backend.register_cap``: the default when the variable is unset, 0 lifts the cap, a count sets it,
     anything else is refused by name (never silently uncapped)."""
-    from kernels._backend import register_cap
+    from kernels.backend import register_cap
 
     monkeypatch.delenv("KERNELS_TEST_CAP", raising=False)
     assert register_cap("KERNELS_TEST_CAP", 64) == 64 and register_cap("KERNELS_TEST_CAP", None) is None

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 import kernels
-from validation import scenes
+from validation.sim import scenes
 from validation.checks import assert_matches_reference
 from validation.grids import flat_grid, grid_springs
 

@@ -1,4 +1,4 @@
-"""validation.ingest_gpu_session: a GPU session's files land where the report reads them, once, and its
+"""validation.bench.ingest_gpu_session: a GPU session's files land where the report reads them, once, and its
 numbers are printed beside the issues' targets (met, missed, or not measured)."""
 
 import io
@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from validation import ingest_gpu_session as ingest
+from validation.bench import ingest_gpu_session as ingest
 
 FIGURES = Path(__file__).resolve().parents[1] / "figures"
 DEVICE = "NVIDIA H100 80GB HBM3"

@@ -25,7 +25,7 @@ def git_status():
 
 
 def headings(md: str) -> set:
-    from validation.report import anchor
+    from validation.report.core import anchor
 
     return {anchor(h) for h in re.findall(r"^#+ (.+)$", md, flags=re.M)}
 
@@ -43,7 +43,7 @@ def test_report_quick(tmp_path):
                 "real_frames"):
         assert key in rep, key
     assert rep["run"]["simulator"] is True and rep["run"]["seed"] == 2011
-    from validation import verdicts as V
+    from validation.report import verdicts as V
 
     assert rep["verdicts"] and all(set(v) == {"claim", "measured", "verdict", "section"} and v["verdict"] in V.VERDICTS
                                    for v in rep["verdicts"])
@@ -99,7 +99,7 @@ def test_report_help_and_plan():
 
 
 def test_anchor_and_skip_lines():
-    from validation import report
+    from validation.report import core as report
 
     assert report.anchor(report.S_SQRT2) == "#2-the-sqrt24-threshold-fig-9"
     skipped = [{"method": "balanced", "n": 384000, "why": "too slow"}, {"method": "balanced", "n": 1000000, "why": "too slow"},
@@ -131,7 +131,7 @@ def test_classify_collisions_counts_own_and_neighbour_catches():
     spring-joined; the check fails when nothing is reported."""
     import numpy as np
 
-    from validation.report import classify_collisions, one_ring
+    from validation.report.core import classify_collisions, one_ring
 
     class Truth:
         vf = np.array([[0, 0]])
@@ -150,10 +150,10 @@ def test_classify_collisions_counts_own_and_neighbour_catches():
 
 def test_the_sweeps_strain_is_the_runs_largest_without_the_rail():
     # the rail squeezes its own springs towards 30% of their length
-    from validation import report_config as rc
-    from validation.report import sweep_task
+    from validation.report import config as rc
+    from validation.report.core import sweep_task
 
-    from validation import scenes
+    from validation.sim import scenes
 
     made = []
 
@@ -173,7 +173,7 @@ def test_the_sweeps_strain_is_the_runs_largest_without_the_rail():
 
 
 def test_the_step_guarantees_sentence_names_every_broken_run():
-    from validation.report import step_guarantees
+    from validation.report.core import step_guarantees
 
     ok = dict(scene="drape", R_over_L=0.4, max_strain=0.084, stretch_limit=0.1, frozen_after_step_10=0,
               end_overlaps_total=0)
@@ -204,9 +204,9 @@ def test_the_step_guarantees_sentence_names_every_broken_run():
 
 def test_a_sweep_run_records_the_steps_freezes_and_overlaps(monkeypatch):
     """sweep_task sums what the step counted: freezes from step 10 on only, overlaps over the whole run."""
-    from validation import report_config as rc
-    from validation import scenes
-    from validation.report import sweep_task
+    from validation.report import config as rc
+    from validation.sim import scenes
+    from validation.report.core import sweep_task
 
     real_drape = scenes.SCENES["drape"]
 
@@ -230,9 +230,9 @@ def test_a_sweep_run_records_the_steps_freezes_and_overlaps(monkeypatch):
 def test_a_sweep_run_compares_its_device_step_with_the_twin(monkeypatch):
     """sweep_task holds two steps to the twin, particle by particle: a device step one particle of which ends 1e-4
     off (about a hundred times its tolerance) is counted, and the sentence names the run."""
-    from validation import report_config as rc
-    from validation import scenes
-    from validation.report import sweep_task, twin_agreement
+    from validation.report import config as rc
+    from validation.sim import scenes
+    from validation.report.core import sweep_task, twin_agreement
 
     real_drape = scenes.SCENES["drape"]
 
@@ -266,7 +266,7 @@ def test_a_sweep_run_compares_its_device_step_with_the_twin(monkeypatch):
 
 
 def test_a_stored_skip_reason_is_one_plain_line():
-    from validation.report import skip_lines
+    from validation.report.core import skip_lines
 
     why = "FAILED TypingError: Failed in cuda mode pipeline\n\x1b[1mnon-precise type\x1b[0m\nFile \"x.py\", line 5"
     lines = skip_lines([{"method": "spatial-hash+graph", "n": 24000, "why": why},
@@ -276,7 +276,7 @@ def test_a_stored_skip_reason_is_one_plain_line():
 
 
 def test_stored_cloth_runs_show_their_numbers_still_and_animation(tmp_path):
-    from validation.report import stored_cloth_runs
+    from validation.report.core import stored_cloth_runs
 
     figs, out = tmp_path / "figs", tmp_path / "out"
     figs.mkdir(), out.mkdir()
@@ -345,7 +345,7 @@ def test_the_local_radius_a_real_collision_needs_is_the_one_the_table_measures()
     closing sentence's 'half the collisions need R/L above ...' speaks of the table's own scheme.  (A measure over
     the longest incident edge, as before, said 0.500 'within R <= L/2' beside a table that caught 45% there.)"""
     from validation.ground_truth import FUNNEL_DIR
-    from validation.report import real_frames_summary, real_frames_task
+    from validation.report.core import real_frames_summary, real_frames_task
 
     if not FUNNEL_DIR.exists():
         pytest.skip(f"{FUNNEL_DIR} not found")

@@ -5,7 +5,7 @@ one title, plain numbers on log axes."""
 import numpy as np
 import pytest
 
-from validation import report_figures as rf
+from validation.report import figures as rf
 
 
 def legend_texts(fig) -> set:
@@ -113,7 +113,7 @@ def test_the_check_rejects_a_bad_figure():
 
 
 def test_bench_figure():
-    from validation import bench
+    from validation.bench import benchmark as bench
 
     recs = []
     for scene in ("curtain", "folded"):

@@ -57,7 +57,7 @@ def test_bench_code_path(tmp_path):
 def test_bench_measures_the_small_frames_and_the_count_versions_before_the_large_frames():
     """A device call cuts the benchmark off at its time limit, so its order decides what survives: every scene
     at the smallest size, then the count versions (a GPU's), then the larger sizes, whatever order was asked."""
-    from validation.bench import VERSIONS_JOB, plan
+    from validation.bench.benchmark import VERSIONS_JOB, plan
 
     assert plan([1000000, 24000], ["curtain", "folded"], True) == [
         ("curtain", 24000), ("folded", 24000), VERSIONS_JOB, ("curtain", 1000000), ("folded", 1000000)]
@@ -66,36 +66,36 @@ def test_bench_measures_the_small_frames_and_the_count_versions_before_the_large
 
 
 REFUSED = [
-    ("bench", ["--sizes", "0"], "--sizes"), ("bench", ["--sizes", "-5"], "--sizes"),
-    ("bench", ["--sizes", "4000,x"], "--sizes"), ("bench", ["--methods", "bogus"], "--methods"),
-    ("bench", ["--peers", "cupy,nobody"], "--peers"), ("bench", ["--versions", "v9"], "--versions"),
-    ("bench", ["--scenes", "moon"], "--scenes"),
-    ("bench", ["--graphs", "balanced"], "--graphs"), ("bench", ["--sweeps", "everything"], "--sweeps"), ("bench", ["--repeats", "0"], "--repeats"),
-    ("bench", ["--budget-s", "-1"], "--budget-s"), ("bench", ["--settle", "-2"], "--settle"),
-    ("bench", ["--merge", "no/such/file.json"], "--merge"), ("bench", ["--out", "{file}"], "--out"),
+    ("bench.benchmark", ["--sizes", "0"], "--sizes"), ("bench.benchmark", ["--sizes", "-5"], "--sizes"),
+    ("bench.benchmark", ["--sizes", "4000,x"], "--sizes"), ("bench.benchmark", ["--methods", "bogus"], "--methods"),
+    ("bench.benchmark", ["--peers", "cupy,nobody"], "--peers"), ("bench.benchmark", ["--versions", "v9"], "--versions"),
+    ("bench.benchmark", ["--scenes", "moon"], "--scenes"),
+    ("bench.benchmark", ["--graphs", "balanced"], "--graphs"), ("bench.benchmark", ["--sweeps", "everything"], "--sweeps"), ("bench.benchmark", ["--repeats", "0"], "--repeats"),
+    ("bench.benchmark", ["--budget-s", "-1"], "--budget-s"), ("bench.benchmark", ["--settle", "-2"], "--settle"),
+    ("bench.benchmark", ["--merge", "no/such/file.json"], "--merge"), ("bench.benchmark", ["--out", "{file}"], "--out"),
     ("demo", ["--nx", "1"], "--nx"), ("demo", ["--ny", "-5"], "--ny"), ("demo", ["--radius-over-L", "0.7"], "--radius"),
     ("demo", ["--radius-over-L", "nan"], "--radius"),
-    ("fig12", ["--sizes", "0"], "--sizes"), ("fig12", ["--repeats", "0"], "--repeats"), ("fig12", ["--out", "{file}"], "--out"),
-    ("gpu_check", ["--nx", "0"], "--nx"), ("gpu_check", ["--repeats", "-1"], "--repeats"),
-    ("gpu_check", ["--radius-over-L", "0"], "--radius"), ("gpu_check", ["--out", "{file}"], "--out"),
-    ("run_curtain", ["--steps", "0"], "--steps"), ("run_curtain", ["--nx", "1"], "--nx"),
-    ("run_curtain", ["--radius-over-L", "2"], "--radius"), ("run_curtain", ["--nx", "4", "--ny", "4", "--out", "{file}"], "--out"),
-    ("run_curtain", ["--engine", "twin", "--sweep", "tiled"], "the twin (--engine twin) has neither"),
-    ("run_curtain", ["--engine", "twin", "--method", "spatial-hash"], "the twin (--engine twin) has neither"),
-    ("run_curtain", [], "24000 particles in the CUDA simulator"),  # no GPU here: the paper's curtain, refused
-    ("fast_particle", ["--sizes", "0"], "--sizes"), ("fast_particle", ["--repeats", "0"], "--repeats"),
-    ("fast_particle", ["--out", "{file}"], "--out"),
-    ("profile_frame", ["--frames", "0"], "--frames"), ("profile_frame", ["--method", "bogus"], "--method"),
-    ("profile_frame", ["--out", "{file}"], "--out"),
-    ("profile_frame", ["--detail", "--sizes", "24000,1000000"], "--detail profiles one size"),
-    ("profile_frame", ["--count-version", "v6"], "--count-version goes with --detail"),
-    ("profile_frame", ["--detail", "--sizes", "1000", "--count-version", "v9"], "--count-version goes with --detail"),
-    ("graph_overhead", ["--methods", "balanced"], "--methods"), ("graph_overhead", ["--methods", ","], "--methods"),
-    ("graph_overhead", ["--repeats", "1"], "--repeats"), ("graph_overhead", ["--out", "{file}"], "--out"),
-    ("ingest_gpu_session", ["no/such/folder"], "not a folder"), ("ingest_gpu_session", ["{file}"], "not a folder"),
-    ("ingest_gpu_session", ["."], "none of a GPU session's files"),
-    ("ptx_inner_loop", ["--bogus"], "unrecognized"),
-    ("ptx_inner_loop", [], "NUMBA_ENABLE_CUDASIM=0"),  # the simulator is on here: said in one line, no traceback
+    ("bench.fig12", ["--sizes", "0"], "--sizes"), ("bench.fig12", ["--repeats", "0"], "--repeats"), ("bench.fig12", ["--out", "{file}"], "--out"),
+    ("bench.gpu_check", ["--nx", "0"], "--nx"), ("bench.gpu_check", ["--repeats", "-1"], "--repeats"),
+    ("bench.gpu_check", ["--radius-over-L", "0"], "--radius"), ("bench.gpu_check", ["--out", "{file}"], "--out"),
+    ("sim.run", ["--steps", "0"], "--steps"), ("sim.run", ["--nx", "1"], "--nx"),
+    ("sim.run", ["--radius-over-L", "2"], "--radius"), ("sim.run", ["--nx", "4", "--ny", "4", "--out", "{file}"], "--out"),
+    ("sim.run", ["--engine", "twin", "--sweep", "tiled"], "the twin (--engine twin) has neither"),
+    ("sim.run", ["--engine", "twin", "--method", "spatial-hash"], "the twin (--engine twin) has neither"),
+    ("sim.run", [], "24000 particles in the CUDA simulator"),  # no GPU here: the paper's curtain, refused
+    ("bench.fast_particle", ["--sizes", "0"], "--sizes"), ("bench.fast_particle", ["--repeats", "0"], "--repeats"),
+    ("bench.fast_particle", ["--out", "{file}"], "--out"),
+    ("bench.profile_frame", ["--frames", "0"], "--frames"), ("bench.profile_frame", ["--method", "bogus"], "--method"),
+    ("bench.profile_frame", ["--out", "{file}"], "--out"),
+    ("bench.profile_frame", ["--detail", "--sizes", "24000,1000000"], "--detail profiles one size"),
+    ("bench.profile_frame", ["--count-version", "v6"], "--count-version goes with --detail"),
+    ("bench.profile_frame", ["--detail", "--sizes", "1000", "--count-version", "v9"], "--count-version goes with --detail"),
+    ("bench.graph_overhead", ["--methods", "balanced"], "--methods"), ("bench.graph_overhead", ["--methods", ","], "--methods"),
+    ("bench.graph_overhead", ["--repeats", "1"], "--repeats"), ("bench.graph_overhead", ["--out", "{file}"], "--out"),
+    ("bench.ingest_gpu_session", ["no/such/folder"], "not a folder"), ("bench.ingest_gpu_session", ["{file}"], "not a folder"),
+    ("bench.ingest_gpu_session", ["."], "none of a GPU session's files"),
+    ("bench.ptx_inner_loop", ["--bogus"], "unrecognized"),
+    ("bench.ptx_inner_loop", [], "NUMBA_ENABLE_CUDASIM=0"),  # the simulator is on here: said in one line, no traceback
 ]
 
 
@@ -141,7 +141,7 @@ def test_run_curtain_with_contact(tmp_path):
     import meshio
     from PIL import Image
 
-    out = run_module("validation.run_curtain", "--scene", "drape", "--nx", "4", "--ny", "10", "--dt", "0.005",
+    out = run_module("validation.sim.run", "--scene", "drape", "--nx", "4", "--ny", "10", "--dt", "0.005",
                      "--steps", "18", "--frames", "3", "--mesh-every", "9", "--out", str(tmp_path))
     stem = "drape_40_CUDA_simulator_CPU_colours"
     rec = json.loads((tmp_path / f"{stem}.json").read_text())
@@ -168,9 +168,9 @@ def test_run_curtain_on_the_float64_twin(tmp_path):
 
     from PIL import Image
 
-    from validation.report import _stored_cloth_runs, _stored_twin_runs
+    from validation.report.core import _stored_cloth_runs, _stored_twin_runs
 
-    out = run_module("validation.run_curtain", "--scene", "drape", "--nx", "4", "--ny", "10", "--dt", "0.005",
+    out = run_module("validation.sim.run", "--scene", "drape", "--nx", "4", "--ny", "10", "--dt", "0.005",
                      "--steps", "18", "--frames", "3", "--mesh-every", "9", "--engine", "twin", "--out", str(tmp_path))
     stem = "drape_40_float64-twin"
     assert "the float64 twin on the CPU" in out and f"wrote {tmp_path / stem}.json" in out
@@ -197,7 +197,7 @@ def test_run_curtain_cut_off_by_a_time_limit_records_the_steps_it_took(tmp_path)
     env = dict(os.environ, NUMBA_ENABLE_CUDASIM="1", PYTHONPATH=str(ROOT))
     err_path = tmp_path / "stderr.txt"
     with open(err_path, "w") as err:
-        proc = subprocess.Popen([sys.executable, "-m", "validation.run_curtain", "--engine", "twin", "--scene", "drape",
+        proc = subprocess.Popen([sys.executable, "-m", "validation.sim.run", "--engine", "twin", "--scene", "drape",
                                  "--nx", "4", "--ny", "10", "--steps", "1000000", "--frames", "2",
                                  "--out", str(tmp_path / "out")], cwd=ROOT, env=env, stdout=subprocess.PIPE,
                                 stderr=err, stdin=subprocess.DEVNULL, text=True)
@@ -221,7 +221,7 @@ def test_run_curtain_tiled_sweeps(tmp_path):
     """``--sweep tiled`` (what the GPU session times beside the default, a launch a colour) writes its own record."""
     import json
 
-    run_module("validation.run_curtain", "--scene", "drape", "--nx", "4", "--ny", "10", "--steps", "2", "--frames",
+    run_module("validation.sim.run", "--scene", "drape", "--nx", "4", "--ny", "10", "--steps", "2", "--frames",
                "0", "--sweep", "tiled", "--out", str(tmp_path))
     rec = json.loads((tmp_path / "drape_40_CUDA_simulator_CPU_tiled.json").read_text())
     assert rec["sweep"] == "tiled" and len(rec["step_ms"]) == 2
@@ -230,7 +230,7 @@ def test_run_curtain_tiled_sweeps(tmp_path):
 def test_graph_overhead_needs_a_gpu_and_reads_its_columns(capsys, tmp_path):
     """In the simulator it says why it cannot run (exit 2); its medians and differences come from the columns,
     and a column without samples is refused rather than read as zero."""
-    from validation import graph_overhead as go
+    from validation.bench import graph_overhead as go
 
     assert go.main(["--n", "100", "--out", str(tmp_path / "o")]) == 2
     assert "needs a CUDA GPU" in capsys.readouterr().err
@@ -246,14 +246,14 @@ def test_graph_overhead_needs_a_gpu_and_reads_its_columns(capsys, tmp_path):
 
 def test_profile_frame_profiled_count_pass():
     """What ``profile_frame --detail --count-version`` runs under ncu, here in the simulator: one count pass."""
-    out = run_module("validation.profile_frame", "--detail", "--inner", "--sizes", "300", "--count-version", "v6")
+    out = run_module("validation.bench.profile_frame", "--detail", "--inner", "--sizes", "300", "--count-version", "v6")
     assert "profiled the count pass v6 at n = 288: 276 candidates" in out
 
 
 def test_profile_frame_profiled_process():
     """What profile_frame runs under ncu, here in the simulator: the frames are checked against detect and
     replayed, and each size says its real particle count (which the table's rows take)."""
-    out = run_module("validation.profile_frame", "--inner", "--sizes", "40,150", "--frames", "2")
+    out = run_module("validation.bench.profile_frame", "--inner", "--sizes", "40,150", "--frames", "2")
     assert "profiled n = 40: " in out and "profiled n = 144: " in out
 
 
@@ -261,7 +261,7 @@ def test_profile_frame_launches_the_markers_the_parser_reads(monkeypatch):
     """The profiled process and per_node share one protocol: a marker before each frame and after each size's
     last, so (frames + 1) markers a size, and every marker after that size's check and capture."""
     import kernels.roofline
-    from validation.profile_frame import run_frames
+    from validation.bench.profile_frame import run_frames
 
     launched = []
 
@@ -293,7 +293,7 @@ def _ncu_csv(frames_of_sizes, unit="nsecond"):
 
 
 def test_profile_frame_reads_ncu_per_node_and_refuses_what_does_not_fit():
-    from validation.profile_frame import per_node
+    from validation.bench.profile_frame import per_node
 
     frame = lambda a, b: [("hash_cells", a), ("scan_counts", b)]  # noqa: E731
     text = _ncu_csv([(23980, [frame(1000, 3000), frame(1200, 2000), frame(5000, 2500)]),
@@ -335,7 +335,7 @@ def test_the_readme_lists_every_method():
 def test_a_peer_agrees_between_the_float64_count_and_ours():
     """A peer's candidate count agrees from the float64 reference's count up to ours (ours adds the extras within
     their certified bounds); below the reference it missed pairs, above ours it found more than any exact test."""
-    from validation.bench import Frame, run_peer
+    from validation.bench.benchmark import Frame, run_peer
 
     frame = Frame("folded", 60, settle=2)
     found = run_peer("ckdtree", frame, 0, 1)["candidates"]
@@ -348,7 +348,7 @@ def test_a_peer_agrees_between_the_float64_count_and_ours():
 def test_the_benchmark_summary_names_the_fastest_peer_and_each_graph_once():
     """``validation.bench.summary`` (the report's benchmark lines): ours against CuPy and against the fastest other
     GPU peer, named (slower said as slower), from each record's latest run; one line per captured method."""
-    from validation.bench import summary
+    from validation.bench.benchmark import summary
 
     dev = "GPU X"
     run = {"device": dev, "roofline": {"tests_per_s": 1e12}, "launch_cost": {"1_arg_us": 20.0, "12_args_us": 70.0}}

@@ -1,4 +1,4 @@
-"""The project's fixes to the CUDA simulator (``kernels._backend``): each is checked to be in force and to matter."""
+"""The project's fixes to the CUDA simulator (``kernels.backend``): each is checked to be in force and to matter."""
 
 import numpy as np
 import pytest
@@ -6,7 +6,7 @@ from numba import cuda
 
 from kernels import spatial_hash
 from kernels.spatial_hash import block_maximum, box_meets
-from kernels._backend import _SWAPPED_FOR_THE_LAUNCH, IS_SIMULATOR
+from kernels.backend import _SWAPPED_FOR_THE_LAUNCH, IS_SIMULATOR
 
 pytestmark = pytest.mark.skipif(not IS_SIMULATOR, reason="fixes to the CUDA simulator only")
 
@@ -383,7 +383,7 @@ def _wait_for_the_block_before(ticket, flags, spins):
 def test_concurrent_blocks_show_a_race_between_blocks():
     """One block after another, the unguarded count is exact; with blocks resident at once (``concurrent_blocks``)
     it loses updates, as on a GPU."""
-    from kernels._backend import concurrent_blocks
+    from kernels.backend import concurrent_blocks
 
     counter = np.zeros(1, np.int64)
     _unguarded_count[8, 4](counter)
@@ -398,7 +398,7 @@ def test_concurrent_blocks_let_a_block_wait_for_another():
     """A block that waits on another through an atomic really waits when blocks run at once (never one after
     another: there the block before has always finished); the ticket keeps it from waiting on one not yet
     started, so it cannot deadlock however few are resident."""
-    from kernels._backend import concurrent_blocks
+    from kernels.backend import concurrent_blocks
 
     spins = []
     for resident, concurrent in [(1, False), (2, True), (5, True)]:

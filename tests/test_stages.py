@@ -95,7 +95,7 @@ def test_single_pass_scan_with_its_blocks_at_once(rng, monkeypatch, resident, ve
     reads the module's LOOKBACK when it runs) also ends windows of aggregates only, and windows cut short at a
     predecessor that has not published yet."""
     from kernels import scan
-    from kernels._backend import concurrent_blocks
+    from kernels.backend import concurrent_blocks
 
     if lookback is not None:
         monkeypatch.setattr(scan, "LOOKBACK", lookback)
@@ -116,7 +116,7 @@ def test_the_benchmarks_scan_sweep_checks_before_it_times(monkeypatch):
     """``validation.bench.scan_versions`` times each single-pass scan only once it matched numpy; a wrong one is
     reported with its error and no time."""
     from kernels import scan
-    from validation.bench import scan_versions
+    from validation.bench.benchmark import scan_versions
 
     recs = scan_versions(1, (100,))
     assert [r["version"] for r in recs] == ["v2", "v3"] and all(r["scan_us"] > 0 for r in recs)

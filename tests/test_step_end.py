@@ -10,7 +10,7 @@ import numpy as np
 from numba import cuda
 
 from kernels.inputs import blocks_for
-from kernels.response import apply_freeze, count_end_overlaps, freeze_colliding
+from kernels.cloth.response import apply_freeze, count_end_overlaps, freeze_colliding
 
 TPB = 32
 

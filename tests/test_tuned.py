@@ -220,8 +220,8 @@ def test_warp_peer_matches_spatial_hash():
     there is a GPU (the device the benchmark times it on), else on Warp's CPU device."""
     pytest.importorskip("warp")
     from kernels.frame import centred_float32
-    from validation.fig12 import sheet_of
-    from validation.peers_warp import WarpBvh, WarpHashGrid
+    from validation.bench.fig12 import sheet_of
+    from validation.bench.peers_warp import WarpBvh, WarpHashGrid
 
     x0, x1, springs, _ = sheet_of(300)
     _, a, b = centred_float32(x0, x1)
@@ -265,7 +265,7 @@ def test_v5_and_the_hash_walk_spend_few_instructions_on_loading_a_partner():
     the six loads of a tile partner share one address, where v4 wraps every signed index in 64 bits; the
     spatial hash's walk reads each bucket entry through unsigned indices too (signed ones: 3 wraps, 34
     instructions before the entry's first box test)."""
-    from validation.ptx_inner_loop import counts_from_a_fresh_interpreter
+    from validation.bench.ptx_inner_loop import counts_from_a_fresh_interpreter
 
     counts, _ = counts_from_a_fresh_interpreter(timeout_s=240)
     assert counts["v4"]["shared_loads"] == counts["v5"]["shared_loads"] == 6
@@ -347,7 +347,7 @@ def test_the_spatial_hash_frame_at_the_gpus_launch_shapes(rng, monkeypatch, scen
     import contextlib
 
     from kernels import scan
-    from kernels._backend import concurrent_blocks
+    from kernels.backend import concurrent_blocks
     from kernels import spatial_hash as sh
     from kernels.inputs import blocks_for
     from kernels.methods import base

@@ -2,7 +2,7 @@
 
 import pytest
 
-from validation import verdicts as V
+from validation.report import verdicts as V
 
 S = "section"
 

@@ -30,7 +30,7 @@ def folded_sheet(nx: int, ny: int, spacing: float = 0.1, gap: float = 0.12, fall
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(prog="python -m validation.demo", description=__doc__.splitlines()[0])
     ap.add_argument("--nx", type=cli.grid_side, default=7, help="particles along x (at least 2)")
     ap.add_argument("--ny", type=cli.grid_side, default=5, help="particles along y (at least 2)")
     ap.add_argument("--method", choices=kernels.METHODS, default="balanced")

@@ -1,7 +1,7 @@
 """The puzzles' checker: run a kernel in the CUDA simulator on counted arrays, compare with the spec, print the cost.
 
 How the counting works.  The simulator runs every CUDA thread in turn (as a greenlet, see
-``kernels._backend``) and hands the kernel ``FakeCUDAArray`` objects; ``CountingArray`` is one of those
+``kernels.backend``) and hands the kernel ``FakeCUDAArray`` objects; ``CountingArray`` is one of those
 whose ``__getitem__`` / ``__setitem__`` note which simulated thread (the ``blockIdx`` and ``threadIdx``
 that the simulator keeps on ``threading.current_thread()``) read or wrote which array, and refuse an index
 outside the array

@@ -1,8 +1,8 @@
 """Bring one GPU session's files into the figures folder, and print its numbers beside the issues' targets.
 
-    python -m validation.ingest_gpu_session DIR [--out figures]
+    python -m validation.bench.ingest_gpu_session DIR [--out figures]
 
-``DIR`` holds what one call of ``validation/run_gpu_session.sh`` returned (the device tool returns at most 8
+``DIR`` holds what one call of ``validation/bench/run_gpu_session.sh`` returned (the device tool returns at most 8
 files): the curtain runs' records (``<scene>_<n>_<device>_<sweep>.json``), ``bench.json``,
 ``profile_<device>.json``, ``session_log.txt`` and ``pictures.tar``.  Each goes where the report and the notes
 read it:
@@ -13,9 +13,9 @@ read it:
   ``python -m validation.bench --merge`` runs, the picture redrawn);
 * the profile's records are added to ``profile_<device>.json`` under ``--out``, once each (running this twice
   on the same folder changes nothing);
-* ``DetectGraph.run()`` taken apart (``overhead_<device>.json``, ``validation.graph_overhead``) is added to the
+* ``DetectGraph.run()`` taken apart (``overhead_<device>.json``, ``validation.bench.graph_overhead``) is added to the
   same file under ``--out``, once each record;
-* ncu's sections on the walk (``walk_detail_<device>.txt``, ``validation.profile_frame --detail``) are appended
+* ncu's sections on the walk (``walk_detail_<device>.txt``, ``validation.bench.profile_frame --detail``) are appended
   to the same file under ``--out``, unless it already holds them;
 * the log is kept as ``gpu_session_<device>_<date>.txt`` (``_2``, ``_3``... for a later call of the same day).
 
@@ -108,7 +108,7 @@ def targets(curtains: list[dict], bench: dict | None) -> list[str]:
     """One line per target of issues 15 (the cloth step) and 14 (the detection frame)."""
     lines = []
     gpu = [c for c in curtains if not c.get("simulator")]
-    from validation.cloth import SWEEPS  # the default first
+    from validation.sim.cloth import SWEEPS  # the default first
 
     for (what, n, key, bound), sweep in ((t, s) for t in STEP_TARGETS for s in SWEEPS):
         runs = [c for c in gpu if c["n"] == n and c.get("sweep") == sweep and c["steps"] >= 300]
@@ -124,7 +124,7 @@ def targets(curtains: list[dict], bench: dict | None) -> list[str]:
                          f"{c['max_strain']:.4g} (limit {c['stretch_limit']:g}), frozen after step 10 "
                          f"{c['frozen_after_step_10']}, end overlaps {c['end_overlaps_total']}: "
                          + ("met" if ok else "missed") + f"; one graph a step: {c.get('uses_graph')}")
-    from validation.report import sweep_ratio_lines  # the report's comparison: over the steps both runs took
+    from validation.report.core import sweep_ratio_lines  # the report's comparison: over the steps both runs took
 
     lines += [f"issue 15: {line}" for line in sweep_ratio_lines([c for c in gpu if c["n"] == 24000])]
     if bench is None:
@@ -199,7 +199,7 @@ def ingest(folder: Path, out: Path) -> list[str]:
         done.append(f"copied {path.name}")
     bench = None
     if (folder / "bench.json").exists():
-        from validation.bench import merge
+        from validation.bench.benchmark import merge
 
         bench = json.loads((folder / "bench.json").read_text())
         done += merge(bench, out)
@@ -230,8 +230,8 @@ def ingest(folder: Path, out: Path) -> list[str]:
 
 
 def main(argv=None) -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("folder", type=Path, help="the files one call of validation/run_gpu_session.sh returned")
+    ap = argparse.ArgumentParser(prog="python -m validation.bench.ingest_gpu_session", description=__doc__.splitlines()[0])
+    ap.add_argument("folder", type=Path, help="the files one call of validation/bench/run_gpu_session.sh returned")
     ap.add_argument("--out", type=Path, default=Path("out") / "ingest",
                     help="where they go (default out/ingest, ignored by git; --out figures on purpose)")
     args = ap.parse_args(argv)

@@ -1,6 +1,6 @@
 """Per-node GPU time of a captured detection frame, measured by Nsight Compute (``ncu``) on a GPU.
 
-    python -m validation.profile_frame [--sizes 24000,1000000] [--method spatial-hash] [--frames 5] [--out DIR]
+    python -m validation.bench.profile_frame [--sizes 24000,1000000] [--method spatial-hash] [--frames 5] [--out DIR]
 
 Runs itself under ``ncu --metrics gpu__time_duration.sum`` (one metric: one pass, so each kernel is
 timed as it runs, replayed from the frame's CUDA graph node by node), then reads ncu's CSV and writes,
@@ -9,7 +9,7 @@ per size, each kernel's median duration over ``--frames`` frames in launch order
 The frames are the Fig. 12 folded sheet (every particle in contact), checked against ``detect`` first.
 Needs a GPU and ``ncu`` on the PATH; it says so and exits 2 otherwise.
 
-    python -m validation.profile_frame --detail --sizes 1000000 [--method spatial-hash] [--out DIR]
+    python -m validation.bench.profile_frame --detail --sizes 1000000 [--method spatial-hash] [--out DIR]
 
 profiles instead the walk (the frame's costliest node) of one replayed frame with ncu's sections on what
 limits a kernel (speed of light, occupancy, launch statistics, warp states, scheduler, memory workload) and
@@ -45,7 +45,7 @@ def run_frames(sizes, method: str, frames: int) -> None:
     from kernels.frame_graph import DetectGraph
     from kernels.roofline import touch_one
     from numba import cuda
-    from validation.fig12 import sheet_of
+    from validation.bench.fig12 import sheet_of
 
     marker = cuda.to_device(np.zeros(4, np.float32))
     for n_target in sizes:
@@ -136,7 +136,7 @@ def run_count(n_target: int, version: str) -> None:
     from numba import cuda
 
     from kernels.count_tiled import launch_count_version
-    from validation.bench import Frame, device_boxes
+    from validation.bench.benchmark import Frame, device_boxes
 
     frame = Frame("folded", n_target, 0)
     d_lo, d_hi = device_boxes(frame)
@@ -160,7 +160,7 @@ def detail(n: int, method: str, out: Path, count_version: str | None = None) -> 
     target = (["--kernel-name", "regex:count_balanced", "--launch-count", "1"] if count_version else
               ["--kernel-name", "regex:walk_scan_emit", "--launch-skip", "2", "--launch-count", "1"])
     inner = ["--count-version", count_version] if count_version else ["--method", method, "--frames", "1"]
-    cmd = ["ncu", *target, "--graph-profiling", "node", *sections, sys.executable, "-m", "validation.profile_frame",
+    cmd = ["ncu", *target, "--graph-profiling", "node", *sections, sys.executable, "-m", "validation.bench.profile_frame",
            "--detail", "--inner", "--sizes", str(n), *inner]
     proc = subprocess.run(cmd, capture_output=True, text=True, env=dict(os.environ, NUMBA_ENABLE_CUDASIM="0"))
     out.mkdir(parents=True, exist_ok=True)
@@ -176,7 +176,7 @@ def detail(n: int, method: str, out: Path, count_version: str | None = None) -> 
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(prog="python -m validation.bench.profile_frame", description=__doc__.splitlines()[0])
     ap.add_argument("--sizes", type=cli.int_list(minimum=8), default=[24000, 1000000], help="comma-separated particle counts")
     ap.add_argument("--method", default="spatial-hash", help="a graphable method (kernels.GRAPH_METHODS)")
     ap.add_argument("--frames", type=cli.int_between(1, 100), default=5, metavar="N", help="frames per size")
@@ -208,7 +208,7 @@ def main(argv=None):
     if args.detail:
         return detail(args.sizes[0], args.method, args.out, args.count_version)
     cmd = ["ncu", "--csv", "--metrics", "gpu__time_duration.sum", "--print-units", "base",
-           "--graph-profiling", "node", sys.executable, "-m", "validation.profile_frame", "--inner",
+           "--graph-profiling", "node", sys.executable, "-m", "validation.bench.profile_frame", "--inner",
            "--sizes", ",".join(map(str, args.sizes)), "--method", args.method, "--frames", str(args.frames)]
     proc = subprocess.run(cmd, capture_output=True, text=True, env=dict(os.environ, NUMBA_ENABLE_CUDASIM="0"))
     if proc.returncode != 0:

@@ -1,9 +1,9 @@
-"""The cloth step in float64 numpy, for checking ``validation.cloth.Cloth.step`` (the device's float32 step).
+"""The cloth step in float64 numpy, for checking ``validation.sim.cloth.Cloth.step`` (the device's float32 step).
 
-The same sequence as the device (see ``validation.cloth``): forces and symplectic Euler, the drive, the
+The same sequence as the device (see ``validation.sim.cloth``): forces and symplectic Euler, the drive, the
 strain-limiting sweeps (the same eight spring colours in the same order, then the tethers), candidates
 from ``kernels.reference`` with the radius grown by the margin, the contact rounds (one sweep of the
-structural springs, then the same inelastic projection as ``kernels.response`` with each particle's contacts solved together
+structural springs, then the same inelastic projection as ``kernels.cloth.response`` with each particle's contacts solved together
 by least squares), the exact check, the fail-safe and the end-of-step overlaps.  Whole-array numpy.
 
 How close the device must come (``step_tolerance``, ``assert_matches_twin``). The device computes the step in
@@ -28,10 +28,10 @@ import time
 import numpy as np
 
 from kernels import reference as ref
-from kernels.cloth import TETHER_SLACK
+from kernels.cloth.step import TETHER_SLACK
 from kernels.precision import U32, relative_toi_rounding
-from kernels.response import CONTACT_SAFETY, LEAST_SQUARES_EPS, SEPARATE_PER_STEP
-from validation.cloth import STRUCTURAL, colour_limits, guarantees
+from kernels.cloth.response import CONTACT_SAFETY, LEAST_SQUARES_EPS, SEPARATE_PER_STEP
+from validation.sim.cloth import STRUCTURAL, colour_limits, guarantees
 
 
 class Unperturbed:
@@ -184,9 +184,9 @@ TWIN_ENGINE = "float64-twin"  # the twin's name in run records and file names (r
 
 
 class TwinCloth:
-    """A ``validation.cloth.Cloth`` stepped by this module's float64 twin on the CPU, behind the device
+    """A ``validation.sim.cloth.Cloth`` stepped by this module's float64 twin on the CPU, behind the device
     driver's interface (``step()``, ``x``, ``v``, ``history``, ``guarantees()``; anything else, such as ``n``,
-    ``faces`` or ``radius``, is the cloth's own).  ``validation.run_curtain --engine twin`` draws and records
+    ``faces`` or ``radius``, is the cloth's own).  ``validation.sim.run --engine twin`` draws and records
     through it the step the device runs, on a machine without a GPU: the twin reproduces the device step's
     positions within each particle's rounding (``step_tolerance``), so its strain, freezes and overlaps are the
     device's; its ``step_ms`` is the twin's CPU time, no measure of the device.  Each step ends as the
@@ -236,7 +236,7 @@ def hanging_curtain_bottom_speed(tether_slack: float, steps: int = 30) -> float:
     """The largest speed of the bottom row of a 4 x 60 curtain hung at rest (no drive, no contact) after ``steps``
     steps of this twin, with the tethers allowing ``tether_slack`` of stretch along their path instead of
     ``TETHER_SLACK``: what the slack does to a cloth below the sweeps' reach (lesson 9 and its test)."""
-    from validation import scenes
+    from validation.sim import scenes
 
     global TETHER_SLACK
     kept, TETHER_SLACK = TETHER_SLACK, float(tether_slack)

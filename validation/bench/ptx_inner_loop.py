@@ -1,6 +1,6 @@
 """How many instructions the tiled count passes (and the hash walk) spend per partner before its first box test.
 
-    NUMBA_ENABLE_CUDASIM=0 python -m validation.ptx_inner_loop   (no GPU needed: it compiles PTX for sm_90)
+    NUMBA_ENABLE_CUDASIM=0 python -m validation.bench.ptx_inner_loop   (no GPU needed: it compiles PTX for sm_90)
 
 Reads the PTX Numba generates for the shared-memory count versions (``kernels/count_tiled.py``)
 and counts, in the loop over a tile's partners, the instructions from the loop's head to the first
@@ -35,7 +35,7 @@ WIDE = re.compile(r"\.(s64|u64|b64)\b")
 
 def _compile_without_a_gpu():
     if os.environ.get("NUMBA_ENABLE_CUDASIM") != "0":  # the simulator compiles nothing; kernels picks it without a GPU
-        raise RuntimeError("run it as NUMBA_ENABLE_CUDASIM=0 python -m validation.ptx_inner_loop (set before numba "
+        raise RuntimeError("run it as NUMBA_ENABLE_CUDASIM=0 python -m validation.bench.ptx_inner_loop (set before numba "
                            "is imported: the simulator has no PTX)")
     from numba import cuda  # noqa: F401  (imports numba.cuda.dispatcher)
     dispatcher = sys.modules["numba.cuda.dispatcher"]
@@ -58,7 +58,7 @@ def ptx_of(kernel_name: str, module: str = "kernels.count_tiled") -> str:
     if module == "kernels.roofline":
         sig = (boxes, types.int64, types.int64[:])
     elif module == "kernels.spatial_hash":  # the walk's many arguments: the compile check's own
-        from validation.compile_check import cases
+        from validation.bench.compile_check import cases
         sig = tuple(numba.typeof(a) for a in cases()[kernel])
     else:
         sig = (boxes, boxes, types.int64[:], types.int32[:], types.int32[:])
@@ -105,8 +105,8 @@ def counts_from_a_fresh_interpreter(timeout_s: float = 300) -> tuple[dict, str]:
     import json
     import subprocess
     from pathlib import Path
-    out = subprocess.run([sys.executable, "-m", "validation.ptx_inner_loop", "--json"],
-                         cwd=Path(__file__).resolve().parents[1], env=dict(os.environ, NUMBA_ENABLE_CUDASIM="0"),
+    out = subprocess.run([sys.executable, "-m", "validation.bench.ptx_inner_loop", "--json"],
+                         cwd=Path(__file__).resolve().parents[2], env=dict(os.environ, NUMBA_ENABLE_CUDASIM="0"),
                          capture_output=True, text=True, timeout=timeout_s)
     if out.returncode != 0:
         raise RuntimeError(f"the PTX probe failed: {out.stderr[-2000:]}")
@@ -117,7 +117,7 @@ def counts_from_a_fresh_interpreter(timeout_s: float = 300) -> tuple[dict, str]:
 def main(argv=None) -> dict:
     import argparse
     import json
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap = argparse.ArgumentParser(prog="python -m validation.bench.ptx_inner_loop", description=__doc__.split("\n\n")[0])
     ap.add_argument("--json", action="store_true", help="print the counts as JSON only")
     args = ap.parse_args(argv)
     try:

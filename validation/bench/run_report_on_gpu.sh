@@ -1,9 +1,9 @@
 #!/usr/bin/env bash
 # What a device-tool run of the report executes: the carried wheels the GPU image lacks (ipctk, python-fcl,
-# meshio, Warp), then the full-size report (configuration 'gpu' of validation/report_config.py; its plan and
+# meshio, Warp), then the full-size report (configuration 'gpu' of validation/report/config.py; its plan and
 # estimated duration are printed first). WITH_BENCH=1 runs the benchmark's folded-sheet frames before it
 # (run_on_gpu.sh --scenes curtain does the curtain in a call of its own: one call holds ten minutes).
-# Usage: bash validation/run_report_on_gpu.sh OUTDIR   (everything ends up in OUTDIR/all.tar; the report in r/)
+# Usage: bash validation/bench/run_report_on_gpu.sh OUTDIR   (everything ends up in OUTDIR/all.tar; the report in r/)
 #   REPORT_ARGS  extra arguments of python -m validation.report (e.g. "--jobs 4" or "--config gpu-quick")
 #   REPORT_TIMEOUT  seconds (default 540: the report must finish inside one ten-minute call)
 out=${1:?output folder}

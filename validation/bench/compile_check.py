@@ -1,6 +1,6 @@
 """Compile every kernel of the ``kernels`` package for a real GPU (sm_90 PTX), without a GPU.
 
-    NUMBA_ENABLE_CUDASIM=0 python -m validation.compile_check
+    NUMBA_ENABLE_CUDASIM=0 python -m validation.bench.compile_check
 
 The simulator runs kernels as Python, so it accepts code a GPU compiler rejects (an atomic on a type the
 hardware lacks, a math function libdevice does not have, a type that does not unify).  GPU time is
@@ -40,8 +40,10 @@ def float64_instructions(ptx: str) -> list[str]:
 def cases():
     import numpy as np
 
-    from kernels import (bounds, cloth, cloth_tiled, count, count_tiled, emit, hierarchy, response, roofline, scan,
-                         spatial_hash as sh, toi, triangles)
+    from kernels import bounds, count, count_tiled, emit, hierarchy, roofline, scan, spatial_hash as sh, toi, triangles
+    from kernels.cloth import response
+    from kernels.cloth import step as cloth
+    from kernels.cloth import sweep_tiled as cloth_tiled
 
     f32 = lambda *s: np.zeros(s, np.float32)  # noqa: E731
     f64 = lambda *s: np.zeros(s, np.float64)  # noqa: E731
@@ -134,7 +136,7 @@ def uncovered_kernels(covered) -> list[str]:
 
 
 def main() -> int:
-    from validation.ptx_inner_loop import _compile_without_a_gpu
+    from validation.bench.ptx_inner_loop import _compile_without_a_gpu
 
     try:
         _compile_without_a_gpu()
@@ -147,7 +149,7 @@ def main() -> int:
     failed = []
     for name in uncovered_kernels(cases()):  # a new kernel must be compiled here too
         failed.append(name)
-        print(f"FAILED {name}: a kernel that validation.compile_check.cases does not compile (add its arguments)")
+        print(f"FAILED {name}: a kernel that validation.bench.compile_check.cases does not compile (add its arguments)")
     for kernel, args in cases().items():
         name = kernel.py_func.__name__
         t = time.perf_counter()

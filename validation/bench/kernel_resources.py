@@ -1,8 +1,8 @@
 """Registers, stack and shared memory per kernel, and the occupancy they allow, read from ptxas without a GPU.
 
-    NUMBA_ENABLE_CUDASIM=0 python -m validation.kernel_resources [KERNEL ...]   (needs CUDA's ptxas on the PATH)
+    NUMBA_ENABLE_CUDASIM=0 python -m validation.bench.kernel_resources [KERNEL ...]   (needs CUDA's ptxas on the PATH)
 
-Compiles each kernel of ``validation.compile_check.cases`` (or the ones named) to sm_90 PTX as the compile
+Compiles each kernel of ``validation.bench.compile_check.cases`` (or the ones named) to sm_90 PTX as the compile
 check does, assembles it with ``ptxas -v``, and prints what ptxas says each thread needs and, from that and
 the kernel's block size, how many of its blocks one SM can hold.  Napkin math for an H100 SM: 65536
 registers, 2048 threads, 32 blocks and 228 KB of shared memory, registers allocated to a warp in steps of
@@ -85,7 +85,7 @@ def block_size(name: str) -> int | None:
 
 def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else argv
-    from validation.ptx_inner_loop import _compile_without_a_gpu
+    from validation.bench.ptx_inner_loop import _compile_without_a_gpu
 
     try:
         _compile_without_a_gpu()
@@ -98,12 +98,12 @@ def main(argv=None) -> int:
     import numba
     from numba import cuda
 
-    from validation.compile_check import cases
+    from validation.bench.compile_check import cases
 
     chosen = {k: a for k, a in cases().items() if not argv or k.py_func.__name__ in argv}
     unknown = set(argv) - {k.py_func.__name__ for k in chosen}
     if unknown:
-        print(f"no kernel called {sorted(unknown)} in validation.compile_check.cases", file=sys.stderr)
+        print(f"no kernel called {sorted(unknown)} in validation.bench.compile_check.cases", file=sys.stderr)
         return 2
     print("| kernel | registers | stack (bytes) | spills (st/ld bytes) | shared (bytes) | block | blocks an SM |")
     print("| --- | --- | --- | --- | --- | --- | --- |")

@@ -11,7 +11,7 @@ reference copy committed in ``figures/`` is rewritten only on purpose, with ``--
 On a CUDA GPU it runs the full-size configuration (the paper's 24K curtain in the radius sweep);
 without one the same kernels run in the CUDA simulator at reduced sizes where every scene still
 collides, and the report says so at the top.  Every size, step count and radius is in
-``validation/report_config.py``; ``--plan`` prints what a run will do and how long it should take.
+``validation/report/config.py``; ``--plan`` prints what a run will do and how long it should take.
 """
 
 from __future__ import annotations
@@ -33,10 +33,10 @@ from pathlib import Path
 import numpy as np
 
 from validation import cli
-from validation import report_config as rc
-from validation import verdicts as V
+from validation.report import config as rc
+from validation.report import verdicts as V
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 DEFAULT_OUT = ROOT / "out" / "report"  # untracked (.gitignore): a run never dirties the checkout
 DEFAULT_SEED = 2011  # the paper's year; --seed varies it (the random cloud of Section 1 is the only random input)
 
@@ -191,7 +191,7 @@ def truth_task(run: rc.SceneRun, radii, tick=None) -> list[dict]:
     how the particle pairs see the exact triangle truth of every step."""
     import kernels
     from validation import ground_truth as gt
-    from validation import scenes
+    from validation.sim import scenes
 
     cloth = scenes.SCENES[run.scene](collisions=False, **run.size)
     springs = set(map(tuple, np.sort(cloth.springs, axis=1).tolist()))
@@ -218,10 +218,10 @@ def truth_task(run: rc.SceneRun, radii, tick=None) -> list[dict]:
 def sweep_task(run: rc.SceneRun, r_over_l: float, tick=None) -> dict:
     """Section 4: one scene stepped WITH response at one R/L; the true triangle collisions that got through; and
     at ``report_config.twin_check_steps`` the device step against its float64 twin, each particle within its own
-    rounding tolerance (``validation.cloth_reference.step_tolerance``)."""
-    from validation import cloth_reference
+    rounding tolerance (``validation.sim.twin.step_tolerance``)."""
+    from validation.sim import twin as cloth_reference
     from validation import ground_truth as gt
-    from validation import scenes
+    from validation.sim import scenes
 
     cloth = scenes.SCENES[run.scene](radius_over_L=r_over_l, **run.size)
     penetrations = 0
@@ -276,7 +276,7 @@ def work_task(sizes, tick=None) -> list[dict]:
 
 
 def timing_task(sizes, repeats: int, triangles_up_to: int, tick=None) -> list[dict]:
-    from validation import fig12
+    from validation.bench import fig12
 
     records = fig12.run(list(sizes), repeats, triangles_up_to)
     _tick(tick)
@@ -467,7 +467,7 @@ def parse_args(argv=None) -> argparse.Namespace:
     ap = argparse.ArgumentParser(
         prog="python -m validation.report", description=__doc__.split("\n\n")[0],
         formatter_class=argparse.RawDescriptionHelpFormatter,
-        epilog="configurations (sizes, steps, radii, per-step costs): validation/report_config.py\n"
+        epilog="configurations (sizes, steps, radii, per-step costs): validation/report/config.py\n"
                f"  {', '.join(rc.CONFIGS)}; the default is 'gpu' on a CUDA GPU, 'simulator' without one\n"
                "  (with --quick: their '-quick' versions)")
     ap.add_argument("--quick", action="store_true",
@@ -500,7 +500,7 @@ def default_jobs() -> int:
 
 
 def print_plan(cfg: rc.ReportConfig, jobs: int, simulator: bool) -> None:
-    print(f"configuration '{cfg.name}' (validation/report_config.py), {jobs} worker process(es):")
+    print(f"configuration '{cfg.name}' (validation/report/config.py), {jobs} worker process(es):")
     for run in cfg.truth_scenes:
         print(f"  triangle truth: {run.label} {run.size} (n = {run.n}), {run.steps} steps, R/L "
               f"{[round(r, 4) for r in cfg.truth_radii]}")
@@ -662,7 +662,7 @@ def collect(tasks: list[Task], partial_ok: bool = False) -> dict:
 # ---------------------------------------------------------------- figures and text --------------------------
 
 def write_figures(rep: dict, out: Path) -> dict:
-    from validation import report_figures as rf
+    from validation.report import figures as rf
 
     figs = {}
     if rep.get("fcl_toi_diffs"):
@@ -705,12 +705,12 @@ def markdown(rep: dict, figs: dict, out: Path, cfg: rc.ReportConfig) -> str:
     counts = {k: sum(v["verdict"] == k for v in verdicts) for k in V.VERDICTS}
     s = ["# Validation report: particle-based self-collision detection (Ji & Liu 2011)\n",
          f"**Run:** {run['date']}, commit `{run['commit']}`, configuration `{run['config']}` "
-         f"(`validation/report_config.py`), seed {run['seed']}, on {where}; {run['seconds']} s with "
+         f"(`validation/report/config.py`), seed {run['seed']}, on {where}; {run['seconds']} s with "
          f"{run['jobs']} worker process(es). Command: `{run['command'].strip()}`. Every number below comes from "
          "this run unless a table or figure names a stored run.\n",
          f"## {S_VERDICTS}\n",
          f"{len(verdicts)} claims: " + ", ".join(f"{counts[k]} {k}" for k in V.VERDICTS if counts[k]) + ". Each "
-         "verdict is a small rule over the section's numbers, its thresholds named in `validation/verdicts.py`; "
+         "verdict is a small rule over the section's numbers, its thresholds named in `validation/report/verdicts.py`; "
          "'holds in part' says which part does not.\n",
          verdict_table(verdicts)]
 
@@ -892,7 +892,7 @@ CLOTH_STEP_TARGET_MS = {24000: 1.0, 1000000: 20.0}  # issue 15's step-time targe
 
 
 def _stored_run_records(folder: Path) -> list[tuple[Path, dict]]:
-    """(path, record) of every ``validation.run_curtain`` record in ``folder``, either engine."""
+    """(path, record) of every ``validation.sim.run`` record in ``folder``, either engine."""
     runs = []
     for path in sorted(folder.glob("*_*.json")):
         try:
@@ -913,7 +913,7 @@ def _stored_cloth_runs(folder: Path) -> list[tuple[Path, dict]]:
 
 def _stored_twin_runs(folder: Path) -> list[tuple[Path, dict]]:
     """The float64 twin's runs of ``_stored_run_records`` (``--engine twin``: ``<scene>_<n>_float64-twin.json``)."""
-    from validation.cloth_reference import TWIN_ENGINE
+    from validation.sim.twin import TWIN_ENGINE
 
     return [(p, r) for p, r in _stored_run_records(folder) if r.get("engine") == TWIN_ENGINE]
 
@@ -980,7 +980,7 @@ def stored_run_name(r) -> str:
             f"{sweep_label(r)})")
 
 
-DEFAULT_STRETCH_LIMIT = 0.1  # validation.cloth.Cloth's default: the limit of stored runs that did not record theirs
+DEFAULT_STRETCH_LIMIT = 0.1  # validation.sim.cloth.Cloth's default: the limit of stored runs that did not record theirs
 
 
 def twin_agreement(runs, where: str) -> str:
@@ -995,7 +995,7 @@ def twin_agreement(runs, where: str) -> str:
     steps = sorted({len(r["twin_checked_steps"]) for r in checked})
     what = (f"At {' or '.join(map(str, steps))} steps of each of {len(checked)} runs, the device step ({where}) was "
             "compared with its float64 twin, each particle against its own rounding tolerance "
-            "(`validation.cloth_reference.step_tolerance`)")
+            "(`validation.sim.twin.step_tolerance`)")
     if bad:
         line = (f"**{what}: it did not match in {len(bad)} of them:** "
                 + "; ".join(f"{sweep_run_name(r)} ({r['twin_outside']} particles outside, the worst at "
@@ -1013,7 +1013,7 @@ def twin_agreement(runs, where: str) -> str:
 def step_guarantees(runs, name=sweep_run_name) -> str:
     """One sentence on the cloth step's guarantees over the runs (``Cloth.guarantees``: structural strain
     within the scene's limit, no fail-safe freeze after step 10, no end-of-step overlap), naming (``name``) every
-    run that broke one.  The sweep's records, and the stored GPU runs of ``validation.run_curtain``, whose
+    run that broke one.  The sweep's records, and the stored GPU runs of ``validation.sim.run``, whose
     records name the radius differently (hence ``name``) and, from before the step counted its freezes and
     overlaps, lack those counts: such a run is checked on its strain alone (against the default limit where it
     did not record its own), and is said to be unchecked if its strain held."""
@@ -1058,13 +1058,13 @@ def step_guarantees(runs, name=sweep_run_name) -> str:
 
 
 def stored_cloth_runs(out: Path, folder: Path | None = None) -> list[str]:
-    """Section 4b: the cloth step's stored GPU runs (``python -m validation.run_curtain``, kept in ``folder``,
+    """Section 4b: the cloth step's stored GPU runs (``python -m validation.sim.run``, kept in ``folder``,
     figures/ by default), a still and the animation of each run that has them (copied beside the report when
     it is written elsewhere)."""
     runs = _stored_cloth_runs(ROOT / "figures" if folder is None else folder)
-    s = ["### The cloth step on a GPU (stored runs of `python -m validation.run_curtain`)\n"]
+    s = ["### The cloth step on a GPU (stored runs of `python -m validation.sim.run`)\n"]
     if not runs:
-        return s + ["No cloth run is stored in `figures/`; `python -m validation.run_curtain` on a GPU writes one.\n"] + \
+        return s + ["No cloth run is stored in `figures/`; `python -m validation.sim.run` on a GPU writes one.\n"] + \
             stored_twin_runs(out, folder)
     s.append("Each row is one stored run of the whole step (the sweep's workload): the median time of a step over "
              "the steps after the fifth, the largest structural strain over the run against its limit, particles "
@@ -1105,14 +1105,14 @@ def twin_run_name(r) -> str:
 
 
 def stored_twin_runs(out: Path, folder: Path | None = None) -> list[str]:
-    """The cloth step of today's code in its float64 twin (``python -m validation.run_curtain --engine twin``):
+    """The cloth step of today's code in its float64 twin (``python -m validation.sim.run --engine twin``):
     its guarantees, with its still and animation.  The twin matches the device step particle by particle
     (Section 4), so these are the guarantees a GPU run of the same scene is held to; it has no step time."""
     runs = _stored_twin_runs(ROOT / "figures" if folder is None else folder)
     if not runs:
         return []
     runs.sort(key=lambda pr: str(pr[1].get("date", "")), reverse=True)
-    s = ["\n### The same step in its float64 twin on a CPU (`python -m validation.run_curtain --engine twin`)\n",
+    s = ["\n### The same step in its float64 twin on a CPU (`python -m validation.sim.run --engine twin`)\n",
          "The twin reproduces the device step within each particle's own rounding tolerance (Section 4 compares "
          "them), so its strain, freezes and overlaps are what a GPU run of the same scene will be held to; "
          "it has no step time (numpy on a CPU). Each file keeps the code of its own day.\n",
@@ -1239,7 +1239,7 @@ def bench_summary() -> list[str]:
 
 
 def bench_appendix(out: Path) -> list[str]:
-    from validation import bench
+    from validation.bench import benchmark as bench
 
     data = _bench_data()
     if data is None:

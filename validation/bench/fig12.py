@@ -1,6 +1,6 @@
 """The paper's Fig. 12: detection time per frame against particle count, per method and per stage.
 
-    python -m validation.fig12 [--sizes 1000,2000,...] [--repeats 10] [--out DIR]
+    python -m validation.bench.fig12 [--sizes 1000,2000,...] [--repeats 10] [--out DIR]
 
 Each size is the demo's folded sheet (two layers of a square grid, springs
 excluded, R = 0.4 L), so the candidate count grows linearly with n like a real
@@ -24,7 +24,7 @@ from tqdm import tqdm
 import kernels
 from validation import cli
 from validation.demo import folded_sheet
-from validation.verdicts import frame_ms as device_ms, loglog_slope  # noqa: F401  (one copy, in verdicts)
+from validation.report.verdicts import frame_ms as device_ms, loglog_slope  # noqa: F401  (one copy, in verdicts)
 from validation.grids import flat_grid, triangulate_grid
 
 
@@ -78,7 +78,7 @@ def slopes(records, stage: str | None = None) -> dict:
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(prog="python -m validation.bench.fig12", description=__doc__.splitlines()[0])
     ap.add_argument("--sizes", default="1000,2000,4000,8000,16000,24000,48000", type=cli.as_text(cli.int_list(8)),
                     help="comma-separated particle counts, each at least 8")
     ap.add_argument("--repeats", type=cli.positive_int, default=10)

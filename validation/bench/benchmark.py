@@ -53,9 +53,10 @@ from kernels.count_tiled import COUNT_VERSIONS
 from kernels.frame import centred_float32
 from kernels.roofline import TPB_PEAK, aabb_test_peak
 from kernels.spatial_hash import WALK_MAX_REGISTERS
-from validation import cli, peers
+from validation import cli
+from validation.bench import peers
 from validation.checks import assert_matches_reference
-from validation.scenes import RAIL_LEAST_STEPS, curtain
+from validation.sim.scenes import RAIL_LEAST_STEPS, curtain
 
 GPU_SIZES = (24000, 96000, 1000000)  # the main table; 4K and 384K by --sizes
 VERSION_SIZES = (96000, 384000)  # the count pass's versions alone, on folded sheets (--sweeps versions)
@@ -96,7 +97,7 @@ class Frame:
             self.grid, self.radius = (nx, ny), cloth.radius
             self.springs, self.faces, self.table = cloth.springs, cloth.faces, cloth.exclusion
         elif scene == "folded":
-            from validation.fig12 import sheet_of
+            from validation.bench.fig12 import sheet_of
 
             x0, x1, self.springs, self.faces = sheet_of(n_target)
             nx = max(2, int(round(np.sqrt(n_target / 2))))
@@ -263,7 +264,7 @@ def run_peer(name: str, frame: Frame, expected_candidates: int, repeats: int,
         fn = lambda: int(peers.cupy_brute_force(frame.d_x0, frame.d_x1, frame.radius, d_keys)[0].shape[0])  # noqa
         want, gpu = expected_candidates, True
     elif name.startswith("warp"):
-        from validation.peers_warp import WarpBvh, WarpHashGrid
+        from validation.bench.peers_warp import WarpBvh, WarpHashGrid
 
         peer = (WarpBvh if name.startswith("warp-bvh") else WarpHashGrid)(frame.x0, frame.x1, frame.radius,
                                                                            frame.table.off, frame.table.nbr)
@@ -471,7 +472,7 @@ def predicted_s(history: dict, key: str, n: int, runs: int) -> float:
 def main(argv=None):
     from kernels.frame_graph import GRAPH_METHODS
 
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(prog="python -m validation.bench", description=__doc__.splitlines()[0])
     ap.add_argument("--sizes", default=None, type=cli.as_text(cli.int_list(minimum=4)),
                     help="comma-separated particle counts, each at least 4 (default: 24K, 96K and 1M on a GPU)")
     ap.add_argument("--repeats", type=cli.positive_int, default=None,
@@ -703,7 +704,7 @@ def _who(r: dict) -> str:
 
 def plot(data: dict, out: Path, device: str, sim: bool) -> Path:
     """Writes ``figure()`` to ``DIR/bench_<device>.png`` (``bench_simulator.png`` in the simulator)."""
-    from validation.report_figures import save
+    from validation.report.figures import save
 
     slug = "simulator" if sim else cli.device_slug(device)
     return save(figure(data, device, sim), out / f"bench_{slug}.png")
@@ -712,7 +713,7 @@ def plot(data: dict, out: Path, device: str, sim: bool) -> Path:
 def figure(data: dict, device: str, sim: bool):
     """One row per scene: time per frame against n (methods solid, peers dashed), and the stages at 24K.
     Legends sit under their panels, off the data."""
-    from validation.report_figures import plain_numbers, pyplot
+    from validation.report.figures import plain_numbers, pyplot
 
     plt = pyplot()
     recs = [r for r in data["records"] if r["device"] == device]

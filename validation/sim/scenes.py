@@ -1,6 +1,6 @@
 """Cloth scenes used by the tests, lessons, report and benchmarks.
 
-Every scene returns a :class:`validation.cloth.Cloth` with ``x``, ``v``, ``faces``,
+Every scene returns a :class:`validation.sim.cloth.Cloth` with ``x``, ``v``, ``faces``,
 ``springs``, ``rest_length`` and ``step(dt=None) -> (x0, x1)``.  Keyword arguments
 (``radius_over_L``, ``collisions``, ``dt``, ``method``, ...) go to ``Cloth``.
 

@@ -24,7 +24,7 @@ CLAIMED = math.sqrt(2) / 4
 class SceneRun:
     """One simulated scene: ``scenes.SCENES[scene](**size)`` stepped ``steps`` times."""
     label: str  # as the tables name it
-    scene: str  # a key of validation.scenes.SCENES
+    scene: str  # a key of validation.sim.scenes.SCENES
     size: dict = field(default_factory=dict)  # keyword arguments of the scene: grid, dt, drive
     steps: int = 20
 
@@ -189,7 +189,7 @@ def twin_check_steps(run: SceneRun) -> tuple[int, ...]:
 def sweep_run_ms(cfg: ReportConfig, run: SceneRun) -> float:
     """One radius of one scene, with its ``twin_check_steps`` compared against the float64 twin (the twin's step
     and the draws of its tolerance, ``cloth_reference.SPREAD_TRIALS``, at each)."""
-    from validation.cloth_reference import SPREAD_TRIALS
+    from validation.sim.twin import SPREAD_TRIALS
 
     c = cfg.costs
     twin = len(twin_check_steps(run)) * (1 + SPREAD_TRIALS) * (TWIN_STEP_MS + TWIN_STEP_MS_PER_1K * run.n / 1e3)

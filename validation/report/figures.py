@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from validation.verdicts import CLAIMED, TABLE1
+from validation.report.verdicts import CLAIMED, TABLE1
 
 
 def pyplot():
@@ -107,7 +107,7 @@ def radius_sweep_figure(records):
 def timing_figure(data: dict):
     """Section 5: detection time per frame against n for one device's Fig. 12 sweep (log-log), a line
     proportional to n for reference."""
-    from validation.verdicts import frame_ms, loglog_slope
+    from validation.report.verdicts import frame_ms, loglog_slope
 
     plt = pyplot()
     fig, ax = plt.subplots(figsize=(8, 4.4), layout="constrained")

@@ -1,6 +1,6 @@
 """One particle that moves far: does the spatial hash's frame keep its cost? (issue 12's "no cliff")
 
-    python -m validation.fast_particle [--sizes 24000,1000000] [--repeats 20] [--move 1000] [--out DIR]
+    python -m validation.bench.fast_particle [--sizes 24000,1000000] [--repeats 20] [--move 1000] [--out DIR]
 
 Per size, the Fig. 12 folded sheet (every particle in contact) twice: as is, and with one particle
 moved ``--move`` spring lengths during the step.  Both frames are checked against the float64
@@ -28,7 +28,7 @@ from kernels.frame import centred_float32
 from kernels.frame_graph import DetectGraph
 from validation import cli
 from validation.checks import assert_matches_reference
-from validation.fig12 import sheet_of
+from validation.bench.fig12 import sheet_of
 
 SPACING = 0.01
 RADIUS = 0.4 * SPACING
@@ -83,7 +83,7 @@ def measure(n_target: int, move: float, repeats: int, check: bool) -> list[dict]
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(prog="python -m validation.bench.fast_particle", description=__doc__.splitlines()[0])
     ap.add_argument("--sizes", type=cli.int_list(minimum=8), default=None,
                     help="comma-separated particle counts (default 24000,1000000 on a GPU, 200,600 in the simulator)")
     ap.add_argument("--move", type=cli.positive_float, default=1000.0, help="how far the one particle moves, in spring lengths")

@@ -1,12 +1,12 @@
 """Run a cloth scene with detection and response on: time per step, the step's guarantees, an animation.
 
-    python -m validation.run_curtain [--scene curtain] [--nx 160 --ny 150] [--steps 300] [--frames 30]
+    python -m validation.sim.run [--scene curtain] [--nx 160 --ny 150] [--steps 300] [--frames 30]
                                      [--dt 0.0025] [--sweep colours] [--mesh-every 0] [--engine device]
                                      [--out out/curtain]
 
-Every step runs on the device as one captured sequence (``validation.cloth``); the host reads the step's
+Every step runs on the device as one captured sequence (``validation.sim.cloth``); the host reads the step's
 statistics from mapped memory and copies positions back only for the frames it draws.  ``--engine twin``
-steps the same cloth with its float64 twin on the CPU instead (``validation.cloth_reference.TwinCloth``):
+steps the same cloth with its float64 twin on the CPU instead (``validation.sim.twin.TwinCloth``):
 the same step within each particle's rounding, so the same strain, freezes, overlaps and pictures, on a
 machine without a GPU (a step of the 24K curtain takes under a second of numpy, where the simulator would
 take minutes); its record says ``"engine": "float64-twin"``, its file is ``<scene>_<n>_float64-twin.json`` and
@@ -37,8 +37,10 @@ import numpy as np
 from tqdm import tqdm
 
 import kernels
-from validation import cli, cloth_reference, scenes
-from validation.cloth import SWEEPS
+from validation import cli
+from validation.sim import twin as cloth_reference
+from validation.sim import scenes
+from validation.sim.cloth import SWEEPS
 from validation.frames import export_mesh
 
 
@@ -130,7 +132,7 @@ def plot_steps(history, path: Path, title: str) -> Path:
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(prog="python -m validation.sim.run", description=__doc__.splitlines()[0])
     ap.add_argument("--scene", choices=sorted(scenes.SCENES), default="curtain")
     ap.add_argument("--nx", type=cli.grid_side, default=None, help="grid width (default: the scene's; 160 for the curtain)")
     ap.add_argument("--ny", type=cli.grid_side, default=None, help="grid height (default: the scene's)")

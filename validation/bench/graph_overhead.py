@@ -1,6 +1,6 @@
 """Where the wall time of one captured frame goes beyond the GPU's own: ``DetectGraph.run()`` taken apart.
 
-    python -m validation.graph_overhead [--n 24000] [--methods spatial-hash,spatial-hash-rows] [--repeats 300]
+    python -m validation.bench.graph_overhead [--n 24000] [--methods spatial-hash,spatial-hash-rows] [--repeats 300]
                                         [--out DIR]
 
 A 24K frame replays in well under 0.1 ms of GPU time, so the host's part of ``run()`` (launching the graph,
@@ -51,7 +51,7 @@ def summarise(samples: dict[str, list[float]]) -> dict[str, float]:
 def measure(n_target: int, method: str, repeats: int) -> dict:
     """One method's columns on the curtain frame of about n_target particles (GPU only)."""
     from kernels.frame_graph import DetectGraph
-    from validation.bench import Frame, graph_replay_ms
+    from validation.bench.benchmark import Frame, graph_replay_ms
 
     frame = Frame("curtain", n_target, settle=30)
     graph = DetectGraph(frame.n, frame.radius, method, exclude=frame.table)
@@ -97,7 +97,7 @@ def table(records) -> str:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(prog="python -m validation.bench.graph_overhead", description=__doc__.splitlines()[0])
     ap.add_argument("--n", type=cli.int_between(8, 10_000_000), default=24000, help="particles (about)")
     ap.add_argument("--methods", default="spatial-hash,spatial-hash-rows", help="comma-separated graphable methods")
     ap.add_argument("--repeats", type=cli.int_between(3, 100_000), default=300, metavar="N", help="rounds")

@@ -8,17 +8,17 @@ the step takes them as given.  Each step, in order:
 1. ``predict``: keep the start state, gather spring forces and integrate (symplectic Euler) to the end
    positions x1; driven particles go to their targets (an affine map per drive group, written by the host
    into mapped memory before the step);
-2. ``limit_iterations`` sweeps of strain limiting (``kernels.cloth``: Gauss-Seidel over eight colours
+2. ``limit_iterations`` sweeps of strain limiting (``kernels.cloth.step``: Gauss-Seidel over eight colours
    of structural and shear springs, then the tethers to the pinned particles) keep springs within
-   ``stretch_limit`` of their rest length.  Each sweep is a launch a colour (``kernels.cloth``), or with
-   ``sweep="tiled"`` one launch (``kernels.cloth_tiled``: a block sweeps its own tile and a halo in shared
+   ``stretch_limit`` of their rest length.  Each sweep is a launch a colour (``kernels.cloth.step``), or with
+   ``sweep="tiled"`` one launch (``kernels.cloth.sweep_tiled``: a block sweeps its own tile and a halo in shared
    memory), the same positions: inside the step's graph a launch costs less than the halos, so the colour
    launches are the default and the tiled sweep the version kept beside them;
 3. detection (``kernels.detect.launch_frame``, the frame ``DetectGraph`` captures) with a radius
    grown by ``candidate_margin``: the pairs whose spheres could meet during the step, even after the
    response has moved them a little;
 4. ``response_rounds`` rounds of: one sweep of the structural springs and the tethers, then inelastic contact
-   projections over those candidates (``kernels.response``: the approaching motion after the time of
+   projections over those candidates (``kernels.cloth.response``: the approaching motion after the time of
    impact removed, each particle's contacts solved together), so that contact and strain limit converge
    together instead of undoing each other, the contacts last.  Tiled, a round is two launches (the sweep
    also applies the round before's contact moves);
@@ -46,24 +46,24 @@ from numba import cuda
 
 import kernels
 from kernels.capture import Captured
-from kernels.cloth import (STRAIN_AIM, STRAIN_SCALE, TETHER_SLACK, TPB_CLOTH, commit, copy_points, max_strain,
+from kernels.cloth.step import (STRAIN_AIM, STRAIN_SCALE, TETHER_SLACK, TPB_CLOTH, commit, copy_points, max_strain,
                            predict, publish_stats, strain_limit_color, tether_limit)
-from kernels.cloth_tiled import N_COLOURS, N_STRUCTURAL_COLOURS, launch_sweep_tiled
+from kernels.cloth.sweep_tiled import N_COLOURS, N_STRUCTURAL_COLOURS, launch_sweep_tiled
 from kernels.detect import block_sizes, launch_frame
 from kernels.frame import robust_centre
 from kernels.inputs import as_number, as_points, stride_launch
 from kernels.methods import Frame
 from kernels.methods import get as get_method
-from kernels.response import (TPB_RESPONSE, apply_freeze, apply_projection, count_end_overlaps, freeze_colliding,
+from kernels.cloth.response import (TPB_RESPONSE, apply_freeze, apply_projection, count_end_overlaps, freeze_colliding,
                               launch_contact_round, launch_project_contacts)
 from scipy import ndimage
 from kernels.status import STATUS_TOTAL, grown_capacity, host_view, new_status, overflowed, raise_on_bad_status
 
-from .grids import triangulate_grid
+from ..grids import triangulate_grid
 
 STRUCTURAL, SHEAR, BEND = 0, 1, 2
-# how a strain sweep is launched: "colours", a launch a colour (kernels.cloth.strain_limit_color), or "tiled", one
-# launch a sweep (kernels.cloth_tiled); the same positions either way.  Inside a CUDA graph a launch costs less
+# how a strain sweep is launched: "colours", a launch a colour (kernels.cloth.step.strain_limit_color), or "tiled", one
+# launch a sweep (kernels.cloth.sweep_tiled); the same positions either way.  Inside a CUDA graph a launch costs less
 # than the tiled sweep's halo work (1.56 to 2.25 times the tile's own), so the colour launches are the default,
 # measured faster at 24K and at 1M (figures/PERF_NOTES.md); the tiled sweep is kept beside them
 SWEEPS = ("colours", "tiled")
@@ -114,7 +114,7 @@ def spring_colours(nx: int, ny: int, spacing: float):
 def colour_limits(kind: int, stretch_limit: float) -> tuple[float, float]:
     """(stretch, compress) a strain sweep allows a colour of springs, as fractions of the rest length: both
     ``STRAIN_AIM`` x the limit for structural springs; shear springs are held against stretch only (compress 1:
-    any shortening), since a curtain squeezed by its rail shears (see ``kernels.cloth``)."""
+    any shortening), since a curtain squeezed by its rail shears (see ``kernels.cloth.step``)."""
     aim = stretch_limit * STRAIN_AIM
     return (aim, aim) if kind == STRUCTURAL else (aim, 1.0)
 
@@ -188,7 +188,7 @@ def guarantees(history: list[dict], stretch_limit: float) -> dict:
     """A cloth step's three promises over the steps of ``history`` (each step's stats, as ``Cloth.history``
     holds them): the largest structural strain (against ``stretch_limit``), fail-safe freezes after step 10
     (particle-steps) and end-of-step overlaps of pairs that were apart (both must be 0).  The keys are the
-    stored runs' own (``validation.run_curtain`` writes them; the report reads them)."""
+    stored runs' own (``validation.sim.run`` writes them; the report reads them)."""
     if not history:
         raise ValueError("no steps taken: a run's guarantees need at least one step")
     return {"max_strain": float(max(s["max_strain"] for s in history)), "stretch_limit": float(stretch_limit),
@@ -298,7 +298,7 @@ class Cloth:
         self._x0, self._v0, self._x1 = f32(), f32(), f32()
         self._x1_spare = f32()  # the tiled sweep writes one buffer while it reads the other
         # the contact rounds' accumulators, two sets: with the tiled sweep, one round's moves are read while the
-        # next round's are summed (kernels.cloth_tiled)
+        # next round's are summed (kernels.cloth.sweep_tiled)
         self._contacts = [(cuda.to_device(np.zeros((n, 6), np.float32)), cuda.to_device(np.zeros((n, 3), np.float32)))
                           for _ in range(2)]
         self._frozen = cuda.to_device(np.zeros(n, np.int8))
@@ -381,7 +381,7 @@ class Cloth:
         """Strain-limiting sweeps of x1: the eight spring colours (or only the four structural ones, as the contact
         rounds sweep), then the tethers.  Returns the buffer that holds the result: x1 itself for the colour-by-
         colour launches, x1 or the step's other buffer for the tiled sweep (each of its sweeps writes the other).
-        ``move``, ``clear``: the contact accumulators a tiled sweep applies first and clears (``kernels.cloth_tiled``;
+        ``move``, ``clear``: the contact accumulators a tiled sweep applies first and clears (``kernels.cloth.sweep_tiled``;
         the colour path leaves that to ``apply_projection``)."""
         d = self._d
         if self.sweep == "tiled":
@@ -528,7 +528,7 @@ class Cloth:
         """Float64 numpy twin of ``step`` from state (x, v) (world coordinates): the same forces, integration,
         drive, strain sweeps, candidates (``kernels.reference``, radius grown by the margin), contact rounds,
         exact check and fail-safe.  Returns (x1, stats) with stats like ``history``'s."""
-        from validation import cloth_reference
+        from validation.sim import twin as cloth_reference
 
         return cloth_reference.step(self, np.asarray(x, np.float64), np.asarray(v, np.float64),
                                     self.dt if dt is None else float(dt))

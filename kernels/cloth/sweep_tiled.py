@@ -1,7 +1,7 @@
 """A strain sweep in one launch: each block owns a tile of the cloth grid and sweeps every colour of it in
 shared memory, recomputing a halo around it instead of waiting for the other blocks.
 
-Why.  A sweep of ``kernels.cloth`` is one launch per spring colour (eight, or the four structural ones a
+Why.  A sweep of ``kernels.cloth.step`` is one launch per spring colour (eight, or the four structural ones a
 contact round sweeps) plus one for the tethers, because colour k + 1 must see colour k's result everywhere.
 The curtain's step runs 6 full sweeps and 36 contact rounds, and each round was also two launches of
 contacts: 325 launches a step.  Inside a CUDA graph a small kernel still costs a few microseconds of launch latency
@@ -23,13 +23,13 @@ write their tiles, so a sweep reads one buffer and writes another (the step alte
 
 The tethers come last in a sweep and pull a particle towards its anchor, a pinned particle that no sweep
 moves, so they fuse in at no halo cost.  So does the previous contact round's least-squares move
-(``kernels.response.least_squares_move``: each particle by its own accumulators), which comes before the
+(``kernels.cloth.response.least_squares_move``: each particle by its own accumulators), which comes before the
 sweep: a contact round becomes this launch and ``project_contacts``, two launches instead of seven.  The
 move reads one set of accumulators while ``project_contacts`` of this round fills the other (the rounds
 alternate), because a halo particle's accumulators are read by several blocks and cleared by none of them.
 
 The result is the same positions as ``strain_limit_color`` launch by launch (``tests/test_cloth_tiled.py``
-checks it, and that one ring of halo too few is not), so the float64 twin (``validation.cloth_reference``)
+checks it, and that one ring of halo too few is not), so the float64 twin (``validation.sim.twin``)
 needs no change.
 """
 
@@ -37,10 +37,10 @@ from __future__ import annotations
 
 from numba import cuda, float32
 
-from .cloth import project_spring, tether_to
+from .step import project_spring, tether_to
 from .response import clear_contacts, has_contacts, least_squares_move
 
-# The colours, in the order of ``validation.cloth.spring_colours`` (tests/test_cloth_tiled.py checks that they
+# The colours, in the order of ``validation.sim.cloth.spring_colours`` (tests/test_cloth_tiled.py checks that they
 # are its springs): (dr, dc) from a spring's first particle to its second, whether the first particle's column
 # (1) or row (0) picks it, and the parity that does.  Structural along x and y, even then odd; then the shear
 # diagonals (r, c)-(r + 1, c + 1) and (r, c)-(r + 1, c - 1), one parity then the other.
@@ -172,7 +172,7 @@ def launch_sweep_tiled(stream, x_in, x_out, nx: int, ny: int, inv_mass, colour_r
     the next round fills, cleared.  ``halo`` defaults to ``dependency_halo(n_colours)``, the least that is exact
     (tests pass fewer).  ``threads``: the block's shape, by default ``TPB_TILE`` on a GPU and
     ``SIMULATOR_TILE_THREADS`` in the simulator (tests run the GPU's shape in the simulator too)."""
-    from ._backend import IS_SIMULATOR
+    from ..backend import IS_SIMULATOR
 
     halo = HALOS[n_colours] if halo is None else int(halo)
     if x_in is x_out:

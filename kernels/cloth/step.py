@@ -17,7 +17,7 @@ kinds of constraint, both projections of positions:
   of its first particle's column or row) such that no particle has two springs of one colour, so a
   colour's springs can be projected in parallel without atomics, each moving its two ends by their
   inverse-mass shares, and each colour sees the previous ones' result.  Launched this way a sweep is eight
-  launches (``kernels.cloth_tiled`` does the same sweep in one); it converges several times faster per
+  launches (``kernels.cloth.sweep_tiled`` does the same sweep in one); it converges several times faster per
   sweep than a Jacobi sweep over all springs;
 * ``tether_limit``: each free particle stays within its rest distance (straight across the rest grid,
   which is the path length when the anchor is in the same column, as in a curtain) from its nearest
@@ -42,8 +42,8 @@ import math
 import numpy as np
 from numba import cuda
 
-from .precision import ONE as _ONE
-from .precision import ZERO as _ZERO
+from ..precision import ONE as _ONE
+from ..precision import ZERO as _ZERO
 
 TPB_CLOTH = 128
 STRAIN_SCALE = 1e6  # strain as an integer (millionths) for an atomic maximum

@@ -1,6 +1,6 @@
 """Run ``detect`` at full size on a real GPU, check it against the float64 reference, time each stage.
 
-    python -m validation.gpu_check [--nx 160 --ny 75] [--repeats 20] [--out DIR]
+    python -m validation.bench.gpu_check [--nx 160 --ny 75] [--repeats 20] [--out DIR]
 
 The scene is the demo's folded sheet at 2 x nx x ny particles (24,000 by
 default, the size of the paper's curtain).  Each method is run once to compile,
@@ -26,7 +26,7 @@ from validation.demo import folded_sheet
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(prog="python -m validation.bench.gpu_check", description=__doc__.splitlines()[0])
     ap.add_argument("--nx", type=cli.grid_side, default=160)
     ap.add_argument("--ny", type=cli.grid_side, default=75)
     ap.add_argument("--repeats", type=cli.positive_int, default=20)

@@ -11,9 +11,9 @@
 #   limit of 0 skips it; profile-1M-uncapped and curtain-1M-tiled are 0 unless asked for.
 # Each part ends with a line "== <part>: exit <status> after <s> s of its <limit> s" (124: cut off by its limit;
 # a cut-off curtain run still writes the steps it took, and the benchmark writes after every frame).
-# Usage: bash validation/run_gpu_session.sh OUTDIR   with the wheels (warp-lang, ipctk, hypothesis,
+# Usage: bash validation/bench/run_gpu_session.sh OUTDIR   with the wheels (warp-lang, ipctk, hypothesis,
 # sortedcontainers, tqdm, meshio) in the carried folder WHEELS (default .carry/wb).
-# Back on the CPU: python -m validation.ingest_gpu_session OUTDIR --out figures  puts the files in place and
+# Back on the CPU: python -m validation.bench.ingest_gpu_session OUTDIR --out figures  puts the files in place and
 # prints each target of issues 14 and 15 beside what the call measured.
 set -o pipefail
 out=${1:?output folder}
@@ -59,23 +59,23 @@ for wheel in "${WHEELS:-.carry/wb}"/*.whl; do
   fi
 done
 
-part curtain-24K "${T_CLOTH:-60}" python3 -m validation.run_curtain --nx 160 --ny 150 --steps 300 --frames 24 \
+part curtain-24K "${T_CLOTH:-60}" python3 -m validation.sim.run --nx 160 --ny 150 --steps 300 --frames 24 \
   --out /tmp/runs/c24
 cp /tmp/runs/c24/*.json "$out/" 2>/dev/null
 pictures /tmp/runs/c24/*.png /tmp/runs/c24/*.gif
 
-part curtain-1M "${T_CLOTH_1M:-50}" python3 -m validation.run_curtain --nx 1000 --ny 1000 --steps 300 --frames 0 \
+part curtain-1M "${T_CLOTH_1M:-50}" python3 -m validation.sim.run --nx 1000 --ny 1000 --steps 300 --frames 0 \
   --out /tmp/runs/c1m
 cp /tmp/runs/c1m/*.json "$out/" 2>/dev/null
 pictures /tmp/runs/c1m/*.png
 
 # the same curtain with the tiled sweep (one launch a sweep), the version beside the default, in this run
-TAIL=14 part curtain-24K-tiled "${T_CLOTH_TILED:-40}" python3 -m validation.run_curtain --nx 160 --ny 150 \
+TAIL=14 part curtain-24K-tiled "${T_CLOTH_TILED:-40}" python3 -m validation.sim.run --nx 160 --ny 150 \
   --steps "${TILED_STEPS:-60}" --frames 0 --sweep tiled --out /tmp/runs/c24t
 cp /tmp/runs/c24t/*.json "$out/" 2>/dev/null
 
 # the 1M curtain with the tiled sweep, for the ratio at 1M (0, its default, skips it)
-TAIL=14 part curtain-1M-tiled "${T_CLOTH_1M_TILED:-0}" python3 -m validation.run_curtain --nx 1000 --ny 1000 \
+TAIL=14 part curtain-1M-tiled "${T_CLOTH_1M_TILED:-0}" python3 -m validation.sim.run --nx 1000 --ny 1000 \
   --steps 300 --frames 0 --sweep tiled --out /tmp/runs/c1mt
 cp /tmp/runs/c1mt/*.json "$out/" 2>/dev/null
 
@@ -86,26 +86,26 @@ TAIL=8 part tiled-tests "${T_TILED_TESTS:-45}" python3 -m pytest -q -p no:cachep
 
 # one profiled process a size, so that the 1M frame running long cannot take the 24K table with it
 profile_24k=$(( ${T_PROFILE:-50} * 2 / 5 ))
-TAIL=25 part profile-24K "$profile_24k" python3 -m validation.profile_frame --sizes 24000 --out "$out"
-TAIL=25 part profile-1M "$(( ${T_PROFILE:-50} - profile_24k ))" python3 -m validation.profile_frame --sizes 1000000 \
+TAIL=25 part profile-24K "$profile_24k" python3 -m validation.bench.profile_frame --sizes 24000 --out "$out"
+TAIL=25 part profile-1M "$(( ${T_PROFILE:-50} - profile_24k ))" python3 -m validation.bench.profile_frame --sizes 1000000 \
   --out "$out"
 
 # the 1M frame's nodes with the walk's register cap lifted: the other side of kernels.spatial_hash.WALK_MAX_REGISTERS
 # (0, its default, skips it)
 TAIL=12 part profile-1M-uncapped "${T_PROFILE_UNCAPPED:-0}" env KERNELS_WALK_MAX_REGISTERS=0 \
-  python3 -m validation.profile_frame --sizes 1000000 --out "$out"
+  python3 -m validation.bench.profile_frame --sizes 1000000 --out "$out"
 
 # the rows walk's nodes at 24K; ncu's sections on the walk at 24K (rows) and 1M (one thread a particle), as text
-TAIL=12 part profile-24K-rows "${T_PROFILE_ROWS:-25}" python3 -m validation.profile_frame --sizes 24000 \
+TAIL=12 part profile-24K-rows "${T_PROFILE_ROWS:-25}" python3 -m validation.bench.profile_frame --sizes 24000 \
   --method spatial-hash-rows --out "$out"
 walk_24k=$(( ${T_WALK_DETAIL:-70} * 2 / 5 ))
-TAIL=6 part walk-detail-24K "$walk_24k" python3 -m validation.profile_frame --detail --sizes 24000 \
+TAIL=6 part walk-detail-24K "$walk_24k" python3 -m validation.bench.profile_frame --detail --sizes 24000 \
   --method spatial-hash-rows --out "$out"
-TAIL=6 part walk-detail-1M "$(( ${T_WALK_DETAIL:-70} - walk_24k ))" python3 -m validation.profile_frame --detail \
+TAIL=6 part walk-detail-1M "$(( ${T_WALK_DETAIL:-70} - walk_24k ))" python3 -m validation.bench.profile_frame --detail \
   --sizes 1000000 --out "$out"
 
 # DetectGraph.run() taken apart at 24K: the host's share of a captured frame
-TAIL=8 part overhead "${T_OVERHEAD:-35}" python3 -m validation.graph_overhead --n 24000 \
+TAIL=8 part overhead "${T_OVERHEAD:-35}" python3 -m validation.bench.graph_overhead --n 24000 \
   --methods spatial-hash,spatial-hash-rows --out "$out"
 
 # BENCH_ARGS replaces the benchmark's selection (a shorter call when device time is short).  bench.json is

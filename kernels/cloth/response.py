@@ -10,10 +10,10 @@ through.  The move is shared by inverse mass.  A pair whose end positions are st
 
 Each particle may sit in several contacts.  All projections of a round are computed from the same
 positions (Jacobi) and accumulated per particle as a small least-squares system (``least_squares_move``,
-which ``apply_projection`` applies, or the tiled sweep of ``kernels.cloth_tiled`` as it loads the next round):
+which ``apply_projection`` applies, or the tiled sweep of ``kernels.cloth.sweep_tiled`` as it loads the next round):
 with one contact that is the contact's correction; with several it satisfies all of them where they
 agree, where a plain average (position-based dynamics' usual choice) would close only a fraction of a
-resting particle's pocket per round.  The cloth step (``validation.cloth``) interleaves these rounds
+resting particle's pocket per round.  The cloth step (``validation.sim.cloth``) interleaves these rounds
 with strain-limiting sweeps, so that neither undoes the other, and runs a fixed number of them on a
 candidate list detected once per step with an inflated radius; a pair that began the step closer than
 r is moved apart along its start direction, at most ``SEPARATE_PER_STEP`` r a step.
@@ -34,10 +34,10 @@ import math
 import numpy as np
 from numba import cuda
 
-from .inputs import stride_launch
-from .precision import ONE as _ONE
-from .precision import ZERO as _ZERO
-from .toi import NO_CONTACT, toi_from_relative
+from ..inputs import stride_launch
+from ..precision import ONE as _ONE
+from ..precision import ZERO as _ZERO
+from ..toi import NO_CONTACT, toi_from_relative
 
 TPB_RESPONSE = 128
 # project to r (1 + this): clear of the detection's float32 pad (a few 1e-6 r) and of what the strain sweep that

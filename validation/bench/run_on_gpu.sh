@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # What a device-tool run of the benchmark executes (see README, "Benchmarks"): install the carried
 # wheels (Warp 1.0.2, ipctk, python-fcl: the GPU image lacks them), check the new kernels on the GPU
-# with their simulator tests if GPU_TESTS=1, then run the benchmark.  Usage: bash validation/run_on_gpu.sh OUTDIR [bench args]
+# with their simulator tests if GPU_TESTS=1, then run the benchmark.  Usage: bash validation/bench/run_on_gpu.sh OUTDIR [bench args]
 # The wheels (ignored folder .whl/, carried to the device), fetched once where pip works:
 #   python3 -m pip download --no-deps --only-binary=:all: --python-version 3.12 --implementation cp \
 #     --platform manylinux_2_28_x86_64 --platform manylinux_2_17_x86_64 --platform manylinux2014_x86_64 -d .whl \

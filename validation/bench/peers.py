@@ -12,7 +12,7 @@ GPU peers (inputs already on the device; wall-clock after a synchronize):
 * ``cupy_brute_force``: what a user writes first: all n^2 box tests by
   broadcasting, in row chunks, then ``nonzero``, the exclusion by key lookup,
   and the textbook time of impact on the candidates;
-* ``warp_hash_grid`` (``validation.peers_warp``): NVIDIA Warp's ``HashGrid``
+* ``warp_hash_grid`` (``validation.bench.peers_warp``): NVIDIA Warp's ``HashGrid``
   neighbour query with a conservative radius, then the same box test.
 
 CPU peers (float64 copies of the same coordinates):

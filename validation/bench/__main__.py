@@ -1,0 +1,3 @@
+from validation.bench.benchmark import main
+
+main()

@@ -1,0 +1,1 @@
+"""The validation report, the suite's main job (``python -m validation.report``)."""

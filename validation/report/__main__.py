@@ -1,0 +1,3 @@
+from validation.report.core import main
+
+main()
