@@ -6,8 +6,8 @@ GPU when the driver reports one, otherwise the CUDA simulator.
 
 from .backend import IS_SIMULATOR, backend_description, device_name  # noqa: F401  (must be first)
 from .detect import (GRAPH_METHODS, METHODS, TOPOLOGY_METHODS, DetectResult, DeviceDetectResult,  # noqa: E402,F401
-                     ExclusionTable, Workspace, detect)
+                     ExclusionTable, Workspace, block_sizes, detect, launch_detection)
 from .triangles import TriangleResult, detect_triangles  # noqa: E402,F401
 
-__all__ = ["detect", "DetectResult", "DeviceDetectResult", "Workspace", "ExclusionTable", "METHODS", "TOPOLOGY_METHODS",
+__all__ = ["detect", "launch_detection", "block_sizes", "DetectResult", "DeviceDetectResult", "Workspace", "ExclusionTable", "METHODS", "TOPOLOGY_METHODS",
            "GRAPH_METHODS", "detect_triangles", "TriangleResult", "IS_SIMULATOR", "device_name", "backend_description"]

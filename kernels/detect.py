@@ -19,7 +19,7 @@ method               count pass                          emit pass
 ``balanced-direct``  paper's Algorithm 1                 one thread per primitive
 ``balanced-tiled``   Algorithm 1, shared-memory tiles    direct, same tiles
 ``spatial-hash``     27 cells of a uniform grid (O(n))   direct, same cells
-``spatial-hash-      the same, three threads a particle  direct, same slots
+``spatial-hash-      the same, three threads a particle  direct, same slot ranges
 layers``             (one per layer of cells)
 ===================  ==================================  ============================
 
@@ -179,6 +179,17 @@ def launch_frame(method, frame: Frame, capacity: int | None = None) -> Launched:
         method.emit(frame, offsets, m, pairs, toi)
     timer.mark("emit")
     return Launched(counts, offsets, pairs, toi, m)
+
+
+def launch_detection(method, x0, x1, radius, table: ExclusionTable, status, ws: Workspace, tpb: dict, stream,
+                     capacity: int) -> Launched:
+    """One frame over device arrays that already came through the input boundary (``kernels.frame``), launched on
+    ``stream`` into an output of fixed ``capacity``, nothing read back: what a captured graph records.
+    ``DetectGraph`` and the cloth step (``validation.sim.cloth``) both detect this way.  ``method``: a name of
+    ``GRAPH_METHODS`` or its ``Method``; ``tpb``: ``block_sizes(...)``; ``status``: the frame's flags."""
+    chosen = get(method) if isinstance(method, str) else method
+    frame = Frame(x0.shape[0], x0, x1, radius, table.d_off, table.d_nbr, status, ws, tpb, stream=stream)
+    return launch_frame(chosen, frame, capacity=capacity)
 
 
 def run_eager(method, build_frame, ws) -> tuple[Launched, int, Frame]:

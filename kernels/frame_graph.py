@@ -55,9 +55,9 @@ from __future__ import annotations
 import numpy as np
 
 from .backend import device_name
-from .detect import MIN_CAPACITY, DeviceDetectResult, block_sizes, launch_frame
+from .detect import MIN_CAPACITY, DeviceDetectResult, block_sizes, launch_detection
 from .frame import OriginTracker, frame_points, frame_radius
-from .methods import GRAPH_METHODS, Frame, get
+from .methods import GRAPH_METHODS, get
 from .capture import Captured
 from .status import STATUS_TOTAL, grown_capacity, host_view, overflowed, raise_on_bad_status
 from .workspace import ExclusionTable, Workspace
@@ -128,9 +128,8 @@ class DetectGraph:
 
     def _launch_frame(self, stream) -> None:
         """The frame, as launches only: no allocation after the first call, no host read."""
-        frame = Frame(self.n, self.x0, self.x1, self.d_r, self.table.d_off, self.table.d_nbr, self._status, self.ws,
-                      self.tpb, stream=stream)
-        out = launch_frame(self._method, frame, capacity=self.capacity)
+        out = launch_detection(self._method, self.x0, self.x1, self.d_r, self.table, self._status, self.ws, self.tpb,
+                               stream, self.capacity)
         self._slots, self._toi = out.pairs, out.toi
 
     def load(self, x0, x1) -> None:

@@ -409,8 +409,10 @@ def walk_scan_emit_tile(shared, layers, lo, hi, cells, bucket_start, sorted_id, 
     scan buffer (blockDim long, a multiple of ``layers``).  The look-back is the scan's v3 (``kernels.scan``).
 
     The block scan runs over the threads' counts in thread order, which is particle order and, within a
-    particle, the walk's own order, so on the same grid every pair lands in the same slot whatever
-    ``layers`` is.  After the scan ``shared`` holds the inclusive prefixes, so a particle's count is its last
+    particle, the walk's own order, so on the same sorted grid every pair lands in the same slot whatever
+    ``layers`` is.  The counting sort scatters with atomics, so on a GPU two frames of the same input may order a
+    cell's particles differently: a particle's slot range (its count and offset) is the same every time, the
+    order of the pairs inside it follows the sort (in the simulator, whose atomics run in one order, it is fixed).  After the scan ``shared`` holds the inclusive prefixes, so a particle's count is its last
     thread's inclusive prefix less its first thread's exclusive one.
     """
     tile_of_block = cuda.shared.array(1, dtype=np.int32)
@@ -510,7 +512,7 @@ def walk_scan_emit_rows(lo, hi, cells, bucket_start, sorted_id, sorted_cells, so
     """``walk_scan_emit`` with nine threads a particle, one per row of three cells (the last also tests the big
     list): nine times the loads in flight of one thread a particle, for frames so small that even three threads
     a particle leave most of the GPU idle.  Each thread still loads its particle's box and excluded partners (a
-    ninefold read of what one thread would read once: the price of the parallelism).  The same slots as
+    ninefold read of what one thread would read once: the price of the parallelism).  The same slot ranges as
     ``walk_scan_emit``; ``tiles`` and ``ticket`` must be zero (one tile a block).
     """
     shared = cuda.shared.array(TPB_ROWS, dtype=np.int64)

@@ -75,10 +75,8 @@ check(all(h["max_strain"] <= cloth.stretch_limit and h["end_overlaps"] == 0 for 
 # %%
 lesson.cell("Tethers catch the fall",
             "A curtain hung at rest: the bottom row's speed after 30 steps, tethers at 0% and at 7% slack.")
-from validation.sim import twin as cloth_reference  # noqa: E402
-
-held = cloth_reference.hanging_curtain_bottom_speed(0.0)
-fell = cloth_reference.hanging_curtain_bottom_speed(0.07)
+held = scenes.hanging_curtain_bottom_speed(0.0)
+fell = scenes.hanging_curtain_bottom_speed(0.07)
 print(f"bottom row after 30 steps: {held:.3f} m/s with tethers at the rest distance, {fell:.2f} m/s with 7% "
       f"slack (free fall: g t = {9.81 * 30 / 400:.2f} m/s)")
 check(held < 0.05 < 0.5 < fell, "tethers at the rest distance hold the curtain; with slack it falls freely")
@@ -194,7 +192,7 @@ lesson.show_kernel(sweep_tiled, checked_against="strain_limit_color launch by la
 # times suggested (those include each small kernel's own ramp and drain: the detection frame's six nodes
 # replay in 132 us against 166 us summed under ncu), so the 227 launches cost less than recomputing the
 # halos, which at 1M is most of the sweep's memory traffic.  The step
-# therefore launches a colour at a time by default (`validation.sim.cloth.SWEEPS`), and the tiled sweep stays as
+# therefore launches a colour at a time by default (`validation.sim.model.SWEEPS`), and the tiled sweep stays as
 # the version beside it, checked to write the same positions.  In the simulator the ratio measures Python
 # instead (each of a step's 325 or 98 launches starts its simulated threads anew), which is no guide to the
 # GPU's.  `bash validation/bench/run_gpu_session.sh OUT` times both forms of the 24K curtain in one call.

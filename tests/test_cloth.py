@@ -6,7 +6,7 @@ from numba import cuda
 
 from validation.sim import twin as cloth_reference
 from validation.sim import scenes
-from validation.sim.cloth import SWEEPS
+from validation.sim.model import SWEEPS
 from validation.frames import export_mesh, load_frame, read_mesh, save_frame
 from validation.grids import flat_grid, triangulate_grid
 
@@ -162,7 +162,7 @@ def test_the_guarantees_hold_on_the_device(size, radius_over_L, steps, stays_on_
 def test_the_guarantees_count_what_breaks_them():
     """``guarantees`` (what ``Cloth``, the twin's driver and every stored run report): a freeze is counted from
     step 10 on, an overlap and the largest strain at any step; no steps is an error, not a run that held."""
-    from validation.sim.cloth import guarantees
+    from validation.sim.model import guarantees
 
     ok = [{"max_strain": 0.05, "frozen": 0, "end_overlaps": 0} for _ in range(20)]
     assert guarantees(ok, 0.1) == {"max_strain": 0.05, "stretch_limit": 0.1, "frozen_after_step_10": 0,
@@ -198,7 +198,7 @@ def test_a_step_that_overflows_its_capacity_is_redone(rng):
     assert tight.history[-1]["max_strain"] == pytest.approx(roomy.history[-1]["max_strain"], abs=1e-6)
     assert roomy.history[-1]["pairs"] > 0 and roomy.history[-1]["max_strain"] > 0
     for cloth in (roomy, tight):
-        assert not cloth._stats_dev.copy_to_host().any()  # the next step's atomics start from zero
+        assert not cloth.buffers.stats_dev.copy_to_host().any()  # the next step's atomics start from zero
 
 
 def test_a_setting_changed_after_construction_records_the_step_again():
@@ -325,9 +325,10 @@ def test_tethers_catch_a_hanging_curtain_at_once():
     about 12 rows, so below them only the tethers hold it.  At the rest distance (``TETHER_SLACK`` = 0) they
     do; tethers that allow the limiters' 7% let the rows below the sweeps' reach fall freely (g t = 0.74 m/s
     after 30 steps) until the springs take it, and in a tall curtain the catch overshoots the strain limit."""
-    from validation.sim.twin import TETHER_SLACK, hanging_curtain_bottom_speed
+    from kernels.cloth.step import TETHER_SLACK
+    from validation.sim.scenes import hanging_curtain_bottom_speed
 
-    assert TETHER_SLACK == 0.0
+    assert TETHER_SLACK == 0.0 and scenes.curtain(nx=3, ny=3).model.tether_slack == TETHER_SLACK
     assert hanging_curtain_bottom_speed(TETHER_SLACK) < 0.05
     assert hanging_curtain_bottom_speed(0.07) > 0.5  # the mutation: the same check sees the old fall
 
@@ -360,19 +361,15 @@ def test_one_strain_sweep_on_the_device_matches_float64(rng, name, structural_on
 
 
 @pytest.mark.parametrize("sweep", SWEEPS)
-def test_a_tether_slack_on_the_device_is_the_twins(rng, monkeypatch, sweep):
+def test_a_tether_slack_on_the_device_is_the_twins(rng, sweep):
     """The scenes tether with no slack, where any sign or scale of the slack passes the sweep test above; with a
     slack of 7% (what the curtain once used) the device's tethers must still let a particle as far as the twin's,
     in the tiled sweep and in the colour launches."""
     from numba import cuda
 
-    from validation.sim import cloth as cloth_module
-
-    monkeypatch.setattr(cloth_module, "TETHER_SLACK", 0.07)
-    cloth = scenes.curtain(sweep=sweep, **SMALL["curtain"])
+    cloth = scenes.curtain(sweep=sweep, tether_slack=0.07, **SMALL["curtain"])
     x = cloth.x + rng.normal(0, 0.3 * cloth.rest_length, cloth.x.shape) * (~cloth.pinned)[:, None]
-    slack_free = cloth_reference.strain_sweep(cloth, x)
-    monkeypatch.setattr(cloth_reference, "TETHER_SLACK", 0.07)
+    slack_free = cloth_reference.strain_sweep(scenes.curtain(sweep=sweep, **SMALL["curtain"]), x)
     want = cloth_reference.strain_sweep(cloth, x)
     assert np.abs(want - slack_free).max() > 1e-3 * cloth.rest_length  # the slack moves particles from here
     tolerance = cloth_reference.step_tolerance(
@@ -443,11 +440,11 @@ def test_the_step_tolerance_rejects_a_slightly_wrong_step(rng, monkeypatch, name
         monkeypatch.undo()
     if name == "twist":
         drive = cloth.drive
-        object.__setattr__(cloth, "drive", lambda k, dt: drive(k, 1.01 * dt))  # (drive is not a setting)
+        cloth.drive = lambda k, dt: drive(k, 1.01 * dt)  # (drive is not a setting: nothing recorded again)
         try:
             wrong["drive 1% ahead"] = cloth.reference_step(x, v)[0]
         finally:
-            object.__setattr__(cloth, "drive", drive)
+            cloth.drive = drive
     assert cloth.step_index == step
     for what, got in wrong.items():
         assert len(cloth_reference.mismatches(got, want, tolerance)), what
@@ -527,7 +524,7 @@ def test_the_tiled_step_takes_the_colour_by_colour_step(size, limit_iterations, 
 
 def rail_end_peak_speed(cloth) -> float:
     """The fastest any pinned particle of a curtain moves over its rail's whole close, in m/s."""
-    rest = cloth._d["rest_pos"].copy_to_host().astype(np.float64)[cloth.pinned] + cloth.origin
+    rest = cloth.model.rest_positions[cloth.pinned]
     at = [np.einsum("ab,kb->ka", m[0, :, :3], rest) + m[0, :, 3]
           for m in (cloth.drive(s, cloth.dt) for s in range(cloth.close_steps + 2))]
     return float(max(np.linalg.norm(b - a, axis=1).max() for a, b in zip(at, at[1:])) / cloth.dt)
@@ -556,7 +553,7 @@ def _contact_round_on_the_device(cloth, x0, x1, pairs):
     normal, rhs = cuda.to_device(np.zeros((n, 6), np.float32)), cuda.to_device(np.zeros((n, 3), np.float32))
     m_of = cuda.to_device(np.array([0, len(pairs)], np.int64))
     launch_contact_round(0, cuda.to_device(x0.astype(np.float32)), d_x1, cuda.to_device(pairs.astype(np.int32)),
-                         m_of, cloth._d["inv_mass"], cloth._d["r"], normal, rhs, len(pairs))
+                         m_of, cloth.device.inv_mass, cloth.device.radius, normal, rhs, len(pairs))
     return d_x1.copy_to_host().astype(np.float64), normal.copy_to_host(), rhs.copy_to_host()
 
 

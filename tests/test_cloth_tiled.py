@@ -14,12 +14,12 @@ import numpy as np
 import pytest
 from numba import cuda
 
-from kernels.cloth.step import strain_limit_color, tether_limit
+from kernels.cloth.step import TETHER_SLACK, strain_limit_color, tether_limit
 from kernels.backend import IS_SIMULATOR
 from kernels.cloth.sweep_tiled import COLOURS, HALOS, N_COLOURS, N_STRUCTURAL_COLOURS, TILE, TPB_TILE, launch_sweep_tiled
 from kernels.inputs import stride_launch
 from kernels.cloth.response import apply_projection
-from validation.sim.cloth import STRUCTURAL, colour_limits, spring_colours
+from validation.sim.model import STRUCTURAL, colour_limits, spring_colours
 
 L = 0.1
 STRETCH = 0.1
@@ -81,9 +81,11 @@ def float64_sweep(sheet, nx, ny, n_colours, move):
     from kernels.cloth.response import LEAST_SQUARES_EPS
     from validation.sim import twin as cloth_reference
 
-    like = SimpleNamespace(colours=spring_colours(nx, ny, L), stretch_limit=STRETCH, origin=np.zeros(3),
-                           _host={"inv_mass": sheet["inv_mass"].astype(np.float64)},
-                           anchor=sheet["anchor"], tether_length=sheet["tether"].astype(np.float64))
+    # the twin reads only the model's public fields: the ones a strain sweep and the rounding model need
+    model = SimpleNamespace(colours=spring_colours(nx, ny, L), stretch_limit=STRETCH, origin=np.zeros(3),
+                            inv_mass=sheet["inv_mass"].astype(np.float64), anchor=sheet["anchor"],
+                            tether_length=sheet["tether"].astype(np.float64), tether_slack=TETHER_SLACK)
+    like = SimpleNamespace(model=model)
     n6 = sheet["normal"].astype(np.float64)
     a = n6[:, [0, 3, 4, 3, 1, 5, 4, 5, 2]].reshape(-1, 3, 3) + LEAST_SQUARES_EPS * np.eye(3)
     touched = np.flatnonzero(n6[:, :3].sum(axis=1) > 0)

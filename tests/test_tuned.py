@@ -307,9 +307,12 @@ def test_eager_frames_grow_their_capacity(rng, method):
 @pytest.mark.parametrize("method", ["spatial-hash-layers", "spatial-hash-rows"])
 @pytest.mark.parametrize("scene", ["sparse", "one fast", "dense", "excluded grid"])
 def test_split_walks_fill_the_same_slots(rng, scene, method):
-    """Three threads a particle (one per layer of cells) or nine (one per row): the same pairs in the same slots
-    as the one-thread walk, including big boxes (the last thread's), particles with more hits than a walk caches
-    (written by a second walk of their part) and exclusions; sizes not a multiple of the block's particles."""
+    """Three threads a particle (one per layer of cells) or nine (one per row): the same pairs in the same slot
+    ranges as the one-thread walk (each particle's count and offset, and inside its range the same pairs and
+    times), including big boxes (the last thread's), particles with more hits than a walk caches (written by a
+    second walk of their part) and exclusions; sizes not a multiple of the block's particles.  Inside a range
+    the order follows the counting sort, whose atomics a GPU runs in no fixed order, so the test sorts each
+    range; in the simulator the two walks fill the very same slots, which it checks too."""
     n = {"sparse": 43, "one fast": 61, "dense": 37, "excluded grid": 42}[scene]
     exclude = None
     if scene == "excluded grid":
@@ -324,14 +327,38 @@ def test_split_walks_fill_the_same_slots(rng, scene, method):
     one = kernels.detect(x0, x1, r, method="spatial-hash", exclude=exclude, keep_buffers=True)
     got = kernels.detect(x0, x1, r, method=method, exclude=exclude, keep_buffers=True)
     same_result(got, one)
-    for key in ("slot_pairs", "slot_toi", "counts", "offsets"):  # slot for slot, not only the same set
+    for key in ("counts", "offsets"):  # each particle's slot range
         np.testing.assert_array_equal(got.buffers[key], one.buffers[key], err_msg=key)
+    for key, a, b in zip(("owner", "pairs", "toi"), slots_by_owner(got.buffers), slots_by_owner(one.buffers)):
+        np.testing.assert_array_equal(a, b, err_msg=key)
+    if kernels.IS_SIMULATOR:  # one order of atomics: slot for slot
+        for key in ("slot_pairs", "slot_toi"):
+            np.testing.assert_array_equal(got.buffers[key], one.buffers[key], err_msg=key)
     assert_matches_reference(got, x0, x1, r, exclude)
     assert len(got.candidates) > 0
     if scene == "one fast":
         assert got.buffers["big"] == 1 and np.any(got.candidates == 9)
     if scene == "dense":  # some particle needed the second walk
         assert np.bincount(got.candidates[:, 0]).max() > kernels.spatial_hash.CACHED_HITS
+
+
+def slots_by_owner(buffers):
+    """(owner, pairs, toi) of every slot, each particle's range sorted by pair: what a walk promises whatever
+    order its counting sort's atomics ran in."""
+    counts = buffers["counts"]
+    owner = np.repeat(np.arange(len(counts)), counts)
+    pairs, toi = buffers["slot_pairs"][:len(owner)], buffers["slot_toi"][:len(owner)]
+    order = np.lexsort((pairs[:, 1], pairs[:, 0], owner))
+    return owner[order], pairs[order], toi[order]
+
+
+def test_the_slot_range_check_sees_a_pair_moved_to_another_owner():
+    """``slots_by_owner`` must tell two fillings apart that hold the same pairs in other particles' ranges."""
+    one = {"counts": np.array([2, 1]), "slot_pairs": np.array([[0, 1], [0, 2], [1, 2]]), "slot_toi": np.zeros(3)}
+    shuffled = {**one, "slot_pairs": one["slot_pairs"][[1, 0, 2]]}
+    moved = {**one, "counts": np.array([1, 2])}
+    assert all(np.array_equal(a, b) for a, b in zip(slots_by_owner(one), slots_by_owner(shuffled)))
+    assert not all(np.array_equal(a, b) for a, b in zip(slots_by_owner(one), slots_by_owner(moved)))
 
 
 @pytest.mark.skipif(not kernels.IS_SIMULATOR, reason="the simulator's own launch shapes are what it replaces")

@@ -40,7 +40,7 @@ from numba import cuda, float32
 from .step import project_spring, tether_to
 from .response import clear_contacts, has_contacts, least_squares_move
 
-# The colours, in the order of ``validation.sim.cloth.spring_colours`` (tests/test_cloth_tiled.py checks that they
+# The colours, in the order of ``validation.sim.model.spring_colours`` (tests/test_cloth_tiled.py checks that they
 # are its springs): (dr, dc) from a spring's first particle to its second, whether the first particle's column
 # (1) or row (0) picks it, and the parity that does.  Structural along x and y, even then odd; then the shear
 # diagonals (r, c)-(r + 1, c + 1) and (r, c)-(r + 1, c - 1), one parity then the other.

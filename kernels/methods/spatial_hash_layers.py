@@ -1,6 +1,6 @@
 """``spatial-hash-layers``: ``spatial-hash`` with its walk split over three threads a particle, one per layer of
 the 27 cells (``kernels.spatial_hash.walk_scan_emit_layers``).  The same grid, the same six launches, the same
-output slot for slot; only the walk's parallelism differs: at 24K particles one thread a particle leaves most
+slot range per particle (the order inside one follows the counting sort's atomics); only the walk's parallelism differs: at 24K particles one thread a particle leaves most
 of a large GPU idle while each walk waits on its chain of loads.
 """
 

@@ -108,7 +108,7 @@ def targets(curtains: list[dict], bench: dict | None) -> list[str]:
     """One line per target of issues 15 (the cloth step) and 14 (the detection frame)."""
     lines = []
     gpu = [c for c in curtains if not c.get("simulator")]
-    from validation.sim.cloth import SWEEPS  # the default first
+    from validation.sim.model import SWEEPS  # the default first
 
     for (what, n, key, bound), sweep in ((t, s) for t in STEP_TARGETS for s in SWEEPS):
         runs = [c for c in gpu if c["n"] == n and c.get("sweep") == sweep and c["steps"] >= 300]

@@ -40,7 +40,7 @@ import kernels
 from validation import cli
 from validation.sim import twin as cloth_reference
 from validation.sim import scenes
-from validation.sim.cloth import SWEEPS
+from validation.sim.model import SWEEPS
 from validation.frames import export_mesh
 
 

@@ -18,7 +18,9 @@ import numpy as np
 
 from kernels.inputs import as_number
 
-from .cloth import DEFAULT_DT, Cloth, check_count, check_grid_side
+from . import twin
+from .cloth import Cloth
+from .model import DEFAULT_DT, check_count, check_grid_side
 
 SPACING = 0.01  # rest length L of a structural spring, metres
 
@@ -88,9 +90,8 @@ def curtain(nx: int = 160, ny: int = 150, close_to: float = 0.6, close_steps: in
         squeeze = 1.0 - (1.0 - close_to) * u * u * (3.0 - 2.0 * u)
         return np.array([[[squeeze, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0]]], np.float64)
 
-    cloth = Cloth(x, nx, ny, L, pinned=pinned, drive=drive, drive_groups=np.where(pinned, 0, -1), **kw)
-    cloth.close_steps = int(close_steps)
-    return cloth
+    return Cloth(x, nx, ny, L, pinned=pinned, drive=drive, drive_groups=np.where(pinned, 0, -1),
+                 scene={"close_steps": int(close_steps)}, **kw)
 
 
 def drape(nx: int = 16, ny: int = 24, fold_radius: float = 1.0, stagger: bool = False, **kw) -> Cloth:
@@ -110,9 +111,8 @@ def drape(nx: int = 16, ny: int = 24, fold_radius: float = 1.0, stagger: bool = 
     shift = (L / 2) * theta / np.pi if stagger else np.zeros(ny)  # sheared in gradually through the fold
     x = np.stack([ix.ravel() * L + shift[iy.ravel()], y[iy.ravel()], z[iy.ravel()]], axis=1)
     pinned = s[iy.ravel()] < s0  # the lower layer lies on a table
-    cloth = Cloth(x, nx, ny, L, pinned=pinned, **kw)
-    cloth.upper_layer = s[iy.ravel()] > s0 + np.pi * rho  # the part that falls onto the table layer
-    return cloth
+    # upper_layer: the part that falls onto the table layer
+    return Cloth(x, nx, ny, L, pinned=pinned, scene={"upper_layer": s[iy.ravel()] > s0 + np.pi * rho}, **kw)
 
 
 def twist(nx: int = 40, ny: int = 10, turns_per_second: float = 0.5, slack: float = 0.3, **kw) -> Cloth:
@@ -142,3 +142,12 @@ def twist(nx: int = 40, ny: int = 10, turns_per_second: float = 0.5, slack: floa
 
 
 SCENES = {"curtain": curtain, "drape": drape, "twist": twist}
+
+
+def hanging_curtain_bottom_speed(tether_slack: float, steps: int = 30) -> float:
+    """The largest speed of the bottom row of a 4 x 60 curtain hung at rest (no drive, no contact) after ``steps``
+    steps of the float64 twin, with the tethers allowing ``tether_slack`` of stretch along their path instead of
+    none: what the slack does to a cloth below the sweeps' reach (lesson 9 and its test)."""
+    tall = curtain(nx=4, ny=60, close_to=1.0, collisions=False, tether_slack=tether_slack)
+    _, v, _ = twin.advance(tall, tall.x, tall.v, steps)
+    return float(np.linalg.norm(v[: tall.nx], axis=1).max())

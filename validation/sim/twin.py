@@ -28,10 +28,10 @@ import time
 import numpy as np
 
 from kernels import reference as ref
-from kernels.cloth.step import TETHER_SLACK
-from kernels.precision import U32, relative_toi_rounding
 from kernels.cloth.response import CONTACT_SAFETY, LEAST_SQUARES_EPS, SEPARATE_PER_STEP
-from validation.sim.cloth import STRUCTURAL, colour_limits, guarantees
+from kernels.precision import U32, relative_toi_rounding
+
+from .model import STRUCTURAL, ClothModel, ClothView, StepSettings, colour_limits, guarantees
 
 
 class Unperturbed:
@@ -47,16 +47,18 @@ class Unperturbed:
 unperturbed = Unperturbed()
 
 
-def strain_sweep(cloth, x1: np.ndarray, structural_only: bool = False, perturb=unperturbed) -> np.ndarray:
+def strain_sweep(cloth: ClothView, x1: np.ndarray, structural_only: bool = False, perturb=unperturbed) -> np.ndarray:
     """One sweep: every colour of springs (or only the structural ones, as a contact round sweeps) projected in
     turn (Gauss-Seidel), then the tethers.  ``perturb(x, rows)`` is applied after each colour and after the
-    tethers to the particles they moved (``rounding_spread`` passes a rounding model; by default nothing)."""
+    tethers to the particles they moved (``rounding_spread`` passes a rounding model; by default nothing).
+    ``cloth``: anything with a ``model`` (a ``Cloth``, a ``TwinCloth``)."""
+    model = cloth.model
     x1 = x1.copy()
-    w = cloth._host["inv_mass"]
-    for springs, rest, kind in cloth.colours:
+    w = model.inv_mass
+    for springs, rest, kind in model.colours:
         if structural_only and kind != STRUCTURAL:
             continue
-        stretch, compress = colour_limits(kind, cloth.stretch_limit)
+        stretch, compress = colour_limits(kind, model.stretch_limit)
         a, b = springs[:, 0], springs[:, 1]
         wa, wb = w[a], w[b]
         ws = wa + wb
@@ -69,30 +71,30 @@ def strain_sweep(cloth, x1: np.ndarray, structural_only: bool = False, perturb=u
         x1[b] -= wb[:, None] * s
         moved = np.any(s != 0, axis=1)
         x1 = perturb(x1, np.concatenate([a[moved], b[moved]]))
-    free = cloth.anchor >= 0
+    free = model.anchor >= 0
     if free.any():
-        i, p = np.flatnonzero(free), cloth.anchor[free]
+        i, p = np.flatnonzero(free), model.anchor[free]
         d = x1[i] - x1[p]
         dist = np.linalg.norm(d, axis=1)
-        reach = cloth.tether_length[free] * (1 + TETHER_SLACK)
+        reach = model.tether_length[free] * (1 + model.tether_slack)
         over = dist > reach
         x1[i[over]] = x1[p[over]] + d[over] * (reach[over] / dist[over])[:, None]
         x1 = perturb(x1, i[over])
     return x1
 
 
-def project(cloth, x0: np.ndarray, x1: np.ndarray, pairs: np.ndarray, perturb=unperturbed) -> np.ndarray:
+def project(cloth: ClothView, x0: np.ndarray, x1: np.ndarray, pairs: np.ndarray, perturb=unperturbed) -> np.ndarray:
     """One round of inelastic projections over the candidate pairs, each particle's contacts solved together.
     ``perturb`` as for ``strain_sweep``: to the start positions the round reads, and to the particles it moves."""
     if len(pairs) == 0:
         return x1
     x0 = perturb(x0)
-    w = cloth._host["inv_mass"]
+    w = cloth.model.inv_mass
     i, j = pairs[:, 0], pairs[:, 1]
     p0, p1 = x0[i] - x0[j], x1[i] - x1[j]
     dv = p1 - p0
     # per pair: the device's root finder rounds as if the contact distance moved (kernels.precision)
-    r = perturb.contact_distance(np.full(len(pairs), 2 * cloth.radius * (1 + CONTACT_SAFETY)), p0, dv)
+    r = perturb.contact_distance(np.full(len(pairs), 2 * cloth.settings.radius * (1 + CONTACT_SAFETY)), p0, dv)
     d0 = np.linalg.norm(p0, axis=1)
     shell = d0 < r  # began within r: contact at t = 0 along the start direction
     t = np.where(shell, 0.0, ref.swept_sphere_toi(x0[i], x1[i], x0[j], x1[j], r / 2))
@@ -128,80 +130,86 @@ def project(cloth, x0: np.ndarray, x1: np.ndarray, pairs: np.ndarray, perturb=un
     return perturb(out, touched)
 
 
-def step(cloth, x: np.ndarray, v: np.ndarray, dt: float, perturb=unperturbed):
-    """(x1, stats) of one step of ``cloth`` from (x, v), in float64 (see the module docstring).  ``perturb``
-    is applied to the positions after every stage that moves them (``rounding_spread``)."""
-    h = cloth._host
-    a, b = cloth.springs[:, 0], cloth.springs[:, 1]
+def step(cloth: ClothView, x: np.ndarray, v: np.ndarray, dt: float, perturb=unperturbed):
+    """(x1, stats) of one step of ``cloth`` (its ``model``, ``settings`` and ``step_index``) from (x, v), in
+    float64 (see the module docstring).  ``perturb`` is applied to the positions after every stage that moves
+    them (``rounding_spread``)."""
+    model, s = cloth.model, cloth.settings
+    a, b = model.springs[:, 0], model.springs[:, 1]
     d = x[b] - x[a]
     length = np.linalg.norm(d, axis=1)
     u = d / length[:, None]
     closing = np.sum((v[b] - v[a]) * u, axis=1)
-    mag = h["k"] * (length - h["rest"]) + h["damp"] * closing
+    mag = model.spring_k * (length - model.spring_rest) + model.spring_damp * closing
     f = np.zeros_like(x)
     np.add.at(f, a, mag[:, None] * u)
     np.add.at(f, b, -mag[:, None] * u)
-    w = h["inv_mass"][:, None]
-    v1 = (v + dt * (f * w + np.array(cloth.gravity))) * (1.0 - cloth.drag) * (w > 0)
+    w = model.inv_mass[:, None]
+    v1 = (v + dt * (f * w + np.array(s.gravity))) * (1.0 - s.drag) * (w > 0)
     x1 = x + dt * v1
-    driven = cloth.drive_groups >= 0
-    if cloth.drive is not None and driven.any():
-        maps = cloth.drive_maps(cloth.step_index + 1, dt)
-        rest = cloth._d["rest_pos"].copy_to_host().astype(np.float64) + cloth.origin
-        g = cloth.drive_groups[driven]
+    driven = model.drive_groups >= 0
+    if model.drive is not None and driven.any():
+        maps = model.drive_maps(cloth.step_index + 1, dt)
+        rest = model.rest_positions
+        g = model.drive_groups[driven]
         x1[driven] = np.einsum("kab,kb->ka", maps[g, :, :3], rest[driven]) + maps[g, :, 3]
-    x1 = perturb(x1, np.flatnonzero((h["inv_mass"] > 0) | driven))
-    for _ in range(cloth.limit_iterations):
+    x1 = perturb(x1, np.flatnonzero((model.inv_mass > 0) | driven))
+    for _ in range(s.limit_iterations):
         x1 = strain_sweep(cloth, x1, perturb=perturb)
     stats = {"candidates": 0, "pairs": 0, "frozen": 0, "end_overlaps": 0}
-    if cloth.collisions:
-        lo, hi = ref.swept_sphere_bounds(x, x1, cloth.radius * (1 + cloth.candidate_margin))
-        candidates = ref.candidate_pairs(lo, hi, cloth.springs)
+    if s.collisions:
+        lo, hi = ref.swept_sphere_bounds(x, x1, s.radius * (1 + model.candidate_margin))
+        candidates = ref.candidate_pairs(lo, hi, model.springs)
         stats["candidates"] = len(candidates)
-        for _ in range(cloth.response_rounds):
+        for _ in range(s.response_rounds):
             swept = strain_sweep(cloth, x1, structural_only=True, perturb=perturb)
             x1 = project(cloth, x, swept, candidates, perturb=perturb)
-        cand, pairs, _ = ref.detect(x, x1, cloth.radius, cloth.springs)
+        cand, pairs, _ = ref.detect(x, x1, s.radius, model.springs)
         stats["pairs"] = len(cand)
         # the fail-safe is for pairs that were apart at the start and meet during the step
-        apart = np.linalg.norm(x[pairs[:, 0]] - x[pairs[:, 1]], axis=1) >= 2 * cloth.radius
+        apart = np.linalg.norm(x[pairs[:, 0]] - x[pairs[:, 1]], axis=1) >= 2 * s.radius
         stuck = np.unique(pairs[apart])
-        stuck = stuck[h["inv_mass"][stuck] > 0]
+        stuck = stuck[model.inv_mass[stuck] > 0]
         x1[stuck] = x[stuck]
         stats["frozen"] = len(stuck)
         if len(cand):
             i, j = cand[:, 0], cand[:, 1]
-            r = 2 * cloth.radius
+            r = 2 * s.radius
             stats["end_overlaps"] = int(np.sum((np.linalg.norm(x[i] - x[j], axis=1) >= r)
                                                & (np.linalg.norm(x1[i] - x1[j], axis=1) < r)))
-    s = cloth.springs[cloth.spring_kind == 0]
-    s = s[~(cloth.pinned[s[:, 0]] & cloth.pinned[s[:, 1]])]
-    stats["max_strain"] = float(np.abs(np.linalg.norm(x1[s[:, 0]] - x1[s[:, 1]], axis=1) / cloth.rest_length - 1).max())
+    stats["max_strain"] = float(np.abs(model.strain(x1)[free_structural(model)]).max())
     return x1, stats
+
+
+def free_structural(model: ClothModel) -> np.ndarray:
+    """Which of the structural springs (in ``model.strain``'s order) have a free end: those the step measures."""
+    s = model.springs[model.spring_kind == STRUCTURAL]
+    return ~(model.pinned[s[:, 0]] & model.pinned[s[:, 1]])
 
 
 TWIN_ENGINE = "float64-twin"  # the twin's name in run records and file names (run_curtain writes, the report reads)
 
 
-class TwinCloth:
-    """A ``validation.sim.cloth.Cloth`` stepped by this module's float64 twin on the CPU, behind the device
-    driver's interface (``step()``, ``x``, ``v``, ``history``, ``guarantees()``; anything else, such as ``n``,
-    ``faces`` or ``radius``, is the cloth's own).  ``validation.sim.run --engine twin`` draws and records
-    through it the step the device runs, on a machine without a GPU: the twin reproduces the device step's
-    positions within each particle's rounding (``step_tolerance``), so its strain, freezes and overlaps are the
-    device's; its ``step_ms`` is the twin's CPU time, no measure of the device.  Each step ends as the
-    device's does: v = (x1 - x) / dt, and the cloth's ``step_index`` (which its drive reads) advanced."""
+class TwinCloth(ClothView):
+    """A cloth stepped by this module's float64 twin on the CPU, behind the device driver's interface (``step()``,
+    ``x``, ``v``, ``history``, ``guarantees()``, and the model's fields).  Made from a ``Cloth`` (its model, its
+    settings and its state now), or from a model and settings alone.  ``validation.sim.run --engine twin`` draws
+    and records through it the step the device runs, on a machine without a GPU: the twin reproduces the device
+    step's positions within each particle's rounding (``step_tolerance``), so its strain, freezes and overlaps
+    are the device's; its ``step_ms`` is the twin's CPU time, no measure of the device.  Each step ends as the
+    device's does: v = (x1 - x) / dt, and ``step_index`` (which the drive reads) advanced."""
 
-    def __init__(self, cloth, x=None, v=None):
-        self.cloth = cloth
-        self._x = np.array(cloth.x if x is None else x, np.float64)
-        self._v = np.array(cloth.v if v is None else v, np.float64)
+    def __init__(self, cloth: ClothView | None = None, x=None, v=None, *, model: ClothModel | None = None,
+                 settings: StepSettings | None = None):
+        self.model = cloth.model if model is None else model
+        self.settings = cloth.settings if settings is None else settings
+        self.step_index = 0 if cloth is None else cloth.step_index
+        if x is None:
+            x = self.model.rest_positions if cloth is None else cloth.x
+        if v is None:
+            v = np.zeros((self.model.n, 3)) if cloth is None else cloth.v
+        self._x, self._v = np.array(x, np.float64), np.array(v, np.float64)
         self.history: list[dict] = []
-
-    def __getattr__(self, name):  # only for what the twin does not hold itself
-        if name == "cloth":  # not set yet (a copy being built): no recursion
-            raise AttributeError(name)
-        return getattr(self.cloth, name)
 
     @property
     def x(self) -> np.ndarray:
@@ -213,39 +221,26 @@ class TwinCloth:
 
     def step(self, read_back: bool = False):
         """One twin step; returns (x0, x1) like ``Cloth.step`` if ``read_back``."""
-        cloth, t_start, x0 = self.cloth, time.perf_counter(), self._x
-        x1, stats = step(cloth, x0, self._v, cloth.dt)
-        self._v, self._x = (x1 - x0) / cloth.dt, x1
-        self.history.append({"step": cloth.step_index, **stats, "step_ms": (time.perf_counter() - t_start) * 1e3})
-        cloth.step_index += 1
+        t_start, x0, dt = time.perf_counter(), self._x, self.settings.dt
+        x1, stats = step(self, x0, self._v, dt)
+        self._v, self._x = (x1 - x0) / dt, x1
+        self.history.append({"step": self.step_index, **stats, "step_ms": (time.perf_counter() - t_start) * 1e3})
+        self.step_index += 1
         return (x0.copy(), x1.copy()) if read_back else None
 
     def guarantees(self) -> dict:
-        return guarantees(self.history, self.cloth.stretch_limit)
+        return guarantees(self.history, self.stretch_limit)
 
 
-def advance(cloth, x, v, steps: int):
-    """``steps`` steps of the twin (``TwinCloth``) from (x, v): (x, v, each step's stats)."""
+def advance(cloth: ClothView, x, v, steps: int):
+    """``steps`` steps of the twin (``TwinCloth``) from (x, v): (x, v, each step's stats).  The cloth's
+    ``step_index`` advances with them, so that its drive continues from there; its state does not (give it the
+    result with ``set_state``)."""
     twin = TwinCloth(cloth, x, v)
     for _ in range(steps):
         twin.step()
+    cloth.step_index = twin.step_index
     return twin.x, twin.v, twin.history
-
-
-def hanging_curtain_bottom_speed(tether_slack: float, steps: int = 30) -> float:
-    """The largest speed of the bottom row of a 4 x 60 curtain hung at rest (no drive, no contact) after ``steps``
-    steps of this twin, with the tethers allowing ``tether_slack`` of stretch along their path instead of
-    ``TETHER_SLACK``: what the slack does to a cloth below the sweeps' reach (lesson 9 and its test)."""
-    from validation.sim import scenes
-
-    global TETHER_SLACK
-    kept, TETHER_SLACK = TETHER_SLACK, float(tether_slack)
-    try:
-        tall = scenes.curtain(nx=4, ny=60, close_to=1.0, collisions=False)
-        _, v, _ = advance(tall, tall.x, tall.v, steps)
-        return float(np.linalg.norm(v[: tall.nx], axis=1).max())
-    finally:
-        TETHER_SLACK = kept
 
 
 # draws of the rounding model per tolerance, half of each kind: the spread is the largest of them, and a
@@ -271,8 +266,8 @@ class Float32Rounding(Unperturbed):
     contact step, coherent ones alone nine times under a perturbed drape's contacts): ``rounding_spread`` takes
     both (figures/PERF_NOTES.md)."""
 
-    def __init__(self, cloth, rng, coherent: bool):
-        self.origin, self.rng, self.coherent = cloth.origin, rng, coherent
+    def __init__(self, cloth: ClothView, rng, coherent: bool):
+        self.origin, self.rng, self.coherent = cloth.model.origin, rng, coherent
         self.fraction = self.contact_fraction = None
 
     def __call__(self, y: np.ndarray, rows=None) -> np.ndarray:
@@ -312,7 +307,7 @@ def rounding_spread(cloth, run, trials: int = SPREAD_TRIALS, seed: int = 0, want
 def step_run(cloth, x, v):
     """The twin's step from (x, v) as a ``run`` for ``rounding_spread`` and ``step_tolerance``: its end positions,
     under the rounding model it is given."""
-    return lambda perturb: step(cloth, x, v, cloth.dt, perturb=perturb)[0]
+    return lambda perturb: step(cloth, x, v, cloth.settings.dt, perturb=perturb)[0]
 
 
 def step_tolerance(cloth, run, trials: int = SPREAD_TRIALS, seed: int = 0, want=None) -> np.ndarray:
@@ -322,7 +317,7 @@ def step_tolerance(cloth, run, trials: int = SPREAD_TRIALS, seed: int = 0, want=
     only fell gets a few unit roundoffs, one in a grazing contact what its contact amplifies, and the
     tolerance does not grow with the scene.  ``want``: ``run(unperturbed)``, where the caller has it already."""
     want = run(unperturbed) if want is None else want
-    roundoff = U32 * np.abs(want - cloth.origin).max(axis=1)
+    roundoff = U32 * np.abs(want - cloth.model.origin).max(axis=1)
     return ROUNDING_SAFETY * (rounding_spread(cloth, run, trials, seed, want) + roundoff)
 
 
