@@ -2,6 +2,7 @@
 bad arguments before doing any work (argparse's one line and exit status 2)."""
 
 import importlib
+import json
 import os
 import subprocess
 import sys
@@ -365,3 +366,32 @@ def test_the_benchmark_summary_names_the_fastest_peer_and_each_graph_once():
     assert text.count("`spatial-hash+graph` (curtain, n = 100)") == 1 and "0.200 ms a frame" in text
     slow = summary({"runs": [run], "records": [ours, dict(peer, peer="warp-bvh+graph", device_ms=0.05)]}, dev)
     assert "2.0x slower than warp-bvh+graph (0.05 ms)" in slow
+
+
+def test_the_gpu_suite_record_reads_junit_and_is_green_only_when_it_should_be(tmp_path, capsys):
+    """``validation.bench.gpu_tests``: refused in the simulator; a junit file read into counts, skips and
+    failures; green only with no failure and every skip explained by the simulator or a missing extra."""
+    from validation.bench import gpu_tests
+
+    if __import__("kernels").IS_SIMULATOR:
+        with pytest.raises(SystemExit) as stop:
+            gpu_tests.main(["--out", str(tmp_path / "o")])
+        assert stop.value.code == 2 and "needs a CUDA GPU" in capsys.readouterr().err
+    junit = tmp_path / "j.xml"
+    junit.write_text('<testsuites><testsuite name="pytest">'
+                     '<testcase classname="tests.a" name="ok"/>'
+                     '<testcase classname="tests.a" name="sim"><skipped message="holds only in the CUDA simulator"/></testcase>'
+                     '<testcase classname="tests.b" name="page"><skipped message="jupytext is not installed"/></testcase>'
+                     '</testsuite></testsuites>')
+    counts = gpu_tests.parse_junit(junit)
+    assert (counts["passed"], counts["failed"], counts["skipped"]) == (1, 0, 2)
+    assert gpu_tests.verdict(counts)["green"]
+    broken = dict(counts, failed=1, failures=[{"test": "tests.c::x", "message": ["boom"]}])
+    assert not gpu_tests.verdict(broken)["green"]  # a failure turns it
+    odd = dict(counts, skips=counts["skips"] + [{"test": "tests.d::y", "reason": "flaky on Tuesdays"}])
+    assert not gpu_tests.verdict(odd)["green"]  # so does a skip that names neither
+    record = {"device": "dev", "date": "2026-12-23", "commit": "abc", **counts, **gpu_tests.verdict(counts)}
+    (tmp_path / "rec.json").write_text(json.dumps(record))
+    gpu_tests.merge(tmp_path / "rec.json", tmp_path / "figs")
+    gpu_tests.merge(tmp_path / "rec.json", tmp_path / "figs")  # the same run twice: kept once
+    assert len(json.loads((tmp_path / "figs" / "gpu_tests.json").read_text())) == 1
