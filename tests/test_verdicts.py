@@ -3,6 +3,7 @@
 import pytest
 
 from validation.report import verdicts as V
+from validation.runs import frame_ms, loglog_slope
 
 S = "section"
 
@@ -124,7 +125,7 @@ def test_linear_time():
         if r["method"] == "balanced":
             r["stage_ms"]["total"] = {1000: 2.5, 4000: 2.6, 16000: 0.5 + 2.1 * 16}[r["n"]]
     said = V.linear_time(steep, S)
-    assert said.verdict == V.FAILS and V.loglog_slope(*V._series(steep["records"], "balanced", V.frame_ms)) < 1.6
+    assert said.verdict == V.FAILS and loglog_slope(*V._series(steep["records"], "balanced", frame_ms)) < 1.6
 
 
 def work(bal_max=20, bal_min=20, unb_max=40, total=820):

@@ -24,7 +24,7 @@ from tqdm import tqdm
 import kernels
 from validation import cli
 from validation.demo import folded_sheet
-from validation.report.verdicts import frame_ms as device_ms, loglog_slope  # noqa: F401  (one copy, in verdicts)
+from validation.runs import frame_ms as device_ms, loglog_slope  # noqa: F401  (one copy, in validation.runs)
 from validation.grids import flat_grid, triangulate_grid
 
 

@@ -124,7 +124,7 @@ def targets(curtains: list[dict], bench: dict | None) -> list[str]:
                          f"{c['max_strain']:.4g} (limit {c['stretch_limit']:g}), frozen after step 10 "
                          f"{c['frozen_after_step_10']}, end overlaps {c['end_overlaps_total']}: "
                          + ("met" if ok else "missed") + f"; one graph a step: {c.get('uses_graph')}")
-    from validation.report.core import sweep_ratio_lines  # the report's comparison: over the steps both runs took
+    from validation.runs import sweep_ratio_lines  # the report's comparison: over the steps both runs took
 
     lines += [f"issue 15: {line}" for line in sweep_ratio_lines([c for c in gpu if c["n"] == 24000])]
     if bench is None:

@@ -35,6 +35,7 @@ import numpy as np
 from validation import cli
 from validation.report import config as rc
 from validation.report import verdicts as V
+from validation.runs import sweep_ratio_lines
 
 ROOT = Path(__file__).resolve().parents[2]
 DEFAULT_OUT = ROOT / "out" / "report"  # untracked (.gitignore): a run never dirties the checkout
@@ -948,27 +949,6 @@ def cloth_run_rows(runs) -> list[dict]:
                                      else None),
                      "overlaps": r.get("end_overlaps_total"), "pairs_max": r.get("pairs_max")})
     return rows
-
-
-def sweep_ratio_lines(runs, skip: int = 5) -> list[str]:
-    """A sentence for each stored pair of runs of one scene, size, device and day, one tiled and one launched a
-    colour at a time: their median step over the steps both ran (after the first ``skip``, as ``step_ms_median``
-    skips compilation and capture), so that a 60-step run and a 300-step one compare like for like."""
-    def same_day(r):
-        return r["scene"], r["n"], r.get("device"), str(r.get("date"))[:10]
-
-    lines = []
-    for tiled in (r for r in runs if r.get("sweep") == "tiled" and r.get("step_ms")):
-        key = same_day(tiled)
-        for colours in (r for r in runs if r.get("sweep") == "colours" and r.get("step_ms") and same_day(r) == key):
-            both = min(len(tiled["step_ms"]), len(colours["step_ms"]))
-            if both <= skip:
-                continue
-            a, b = (float(np.median(r["step_ms"][skip:both])) for r in (tiled, colours))
-            lines.append(f"The {key[0]} of {key[1]} particles on {key[2]} ({key[3]}), steps {skip + 1} to {both} "
-                         f"of both runs: {a:.3g} ms a step tiled, {b:.3g} ms with a launch a colour "
-                         f"({b / a:.2f}x).")
-    return lines
 
 
 def sweep_run_name(r) -> str:

@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from validation.report.verdicts import CLAIMED, TABLE1
+from validation.runs import frame_ms, loglog_slope
 
 
 def pyplot():
@@ -107,8 +108,6 @@ def radius_sweep_figure(records):
 def timing_figure(data: dict):
     """Section 5: detection time per frame against n for one device's Fig. 12 sweep (log-log), a line
     proportional to n for reference."""
-    from validation.report.verdicts import frame_ms, loglog_slope
-
     plt = pyplot()
     fig, ax = plt.subplots(figsize=(8, 4.4), layout="constrained")
     methods = sorted({r["method"] for r in data["records"]})

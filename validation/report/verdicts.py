@@ -15,6 +15,8 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from validation.runs import frame_ms, loglog_slope
+
 HOLDS, PARTLY, FAILS, UNMEASURED = "holds", "holds in part", "does not hold", "not measured"
 VERDICTS = (HOLDS, PARTLY, FAILS, UNMEASURED)
 
@@ -248,19 +250,6 @@ def first_clean_radius(records, scene: str) -> float | None:
 def _series(records, method: str, value) -> tuple[np.ndarray, np.ndarray]:
     rs = sorted((r for r in records if r["method"] == method), key=lambda r: r["n"])
     return np.array([r["n"] for r in rs], float), np.array([value(r) for r in rs], float)
-
-
-def loglog_slope(ns, ms) -> float:
-    ns, ms = np.asarray(ns, float), np.asarray(ms, float)
-    keep = ms > 0
-    if keep.sum() < 2:
-        return float("nan")
-    return float(np.polyfit(np.log(ns[keep]), np.log(ms[keep]), 1)[0])
-
-
-def frame_ms(record) -> float:
-    """What a simulation loop with its data on the device pays: the total minus the upload."""
-    return record["stage_ms"]["total"] - record["stage_ms"].get("upload", 0.0)
 
 
 def linear_time(timing: dict | None, section: str, method: str = "balanced") -> Verdict:
