@@ -25,7 +25,7 @@ def git_status():
 
 
 def headings(md: str) -> set:
-    from validation.report.core import anchor
+    from validation.report.markdown import anchor
 
     return {anchor(h) for h in re.findall(r"^#+ (.+)$", md, flags=re.M)}
 
@@ -99,28 +99,30 @@ def test_report_help_and_plan():
 
 
 def test_anchor_and_skip_lines():
-    from validation.report import core as report
+    from validation.report.markdown import S_SQRT2, anchor
+    from validation.report.render_stored import bench_runs_line, skip_lines
+    from validation.report.stored import open_skips
 
-    assert report.anchor(report.S_SQRT2) == "#2-the-sqrt24-threshold-fig-9"
+    assert anchor(S_SQRT2) == "#2-the-sqrt24-threshold-fig-9"
     skipped = [{"method": "balanced", "n": 384000, "why": "too slow"}, {"method": "balanced", "n": 1000000, "why": "too slow"},
                {"peer": "warp", "n": 4000, "why": "RuntimeError: no"}, {"peer": "warp", "n": 24000, "why": "RuntimeError: no"},
                {"peer": "warp", "n": 96000, "why": "RuntimeError: no"}]
-    lines = report.skip_lines(skipped)
+    lines = skip_lines(skipped)
     assert lines == ["- RuntimeError: no: 3 items (peer warp at n = 4000, 24000, 96000)",
                      "- too slow: 2 items (balanced at n = 384000, 1000000)"]
     runs = [{"date": "d", "scenes": ["curtain"], "radius_over_L": 0.4, "settle_steps": 30, "repeats": 20},
             {"date": "d", "scenes": ["folded"], "radius_over_L": 0.4, "settle_steps": 30, "repeats": 20}]
-    assert report.bench_runs_line(runs, "GPU").count("Stored runs") == 1 and "2 runs: curtain and folded" in \
-        report.bench_runs_line(runs, "GPU")
-    assert "medians of 20 runs" in report.bench_runs_line(runs, "GPU")
+    assert bench_runs_line(runs, "GPU").count("Stored runs") == 1 and "2 runs: curtain and folded" in \
+        bench_runs_line(runs, "GPU")
+    assert "medians of 20 runs" in bench_runs_line(runs, "GPU")
     # the records' own repeats, not the last run's: runs of one device differ
     recs = [{"method": "balanced", "scene": "curtain", "n": 384000, "repeats": 5},
             {"peer": "warp", "scene": "curtain", "n": 24000, "repeats": 10}]
-    assert "medians of 5 to 10 runs (each record its own count)" in report.bench_runs_line(runs, "GPU", recs)
+    assert "medians of 5 to 10 runs (each record its own count)" in bench_runs_line(runs, "GPU", recs)
     # a skipped item that another run measured is not still skipped; the same n in another scene still is
     runs[0]["skipped"] = [dict(k, scene="curtain") for k in skipped]
     runs[1]["skipped"] = [{"peer": "warp", "scene": "folded", "n": 24000, "why": "RuntimeError: no"}]
-    still = report.open_skips(runs, recs)
+    still = open_skips(runs, recs)
     assert len(still) == 4 and {"method": "balanced", "n": 384000, "why": "too slow", "scene": "curtain"} not in still
     assert {"peer": "warp", "n": 24000, "why": "RuntimeError: no", "scene": "curtain"} not in still
     assert {"peer": "warp", "scene": "folded", "n": 24000, "why": "RuntimeError: no"} in still
@@ -131,7 +133,7 @@ def test_classify_collisions_counts_own_and_neighbour_catches():
     spring-joined; the check fails when nothing is reported."""
     import numpy as np
 
-    from validation.report.core import classify_collisions, one_ring
+    from validation.report.tasks import classify_collisions, one_ring
 
     class Truth:
         vf = np.array([[0, 0]])
@@ -151,7 +153,7 @@ def test_classify_collisions_counts_own_and_neighbour_catches():
 def test_the_sweeps_strain_is_the_runs_largest_without_the_rail():
     # the rail squeezes its own springs towards 30% of their length
     from validation.report import config as rc
-    from validation.report.core import sweep_task
+    from validation.report.tasks import sweep_task
 
     from validation.sim import scenes
 
@@ -173,7 +175,7 @@ def test_the_sweeps_strain_is_the_runs_largest_without_the_rail():
 
 
 def test_the_step_guarantees_sentence_names_every_broken_run():
-    from validation.report.core import step_guarantees
+    from validation.report.render_stored import step_guarantees
 
     ok = dict(scene="drape", R_over_L=0.4, max_strain=0.084, stretch_limit=0.1, frozen_after_step_10=0,
               end_overlaps_total=0)
@@ -206,7 +208,7 @@ def test_a_sweep_run_records_the_steps_freezes_and_overlaps(monkeypatch):
     """sweep_task sums what the step counted: freezes from step 10 on only, overlaps over the whole run."""
     from validation.report import config as rc
     from validation.sim import scenes
-    from validation.report.core import sweep_task
+    from validation.report.tasks import sweep_task
 
     real_drape = scenes.SCENES["drape"]
 
@@ -232,7 +234,8 @@ def test_a_sweep_run_compares_its_device_step_with_the_twin(monkeypatch):
     off (about a hundred times its tolerance) is counted, and the sentence names the run."""
     from validation.report import config as rc
     from validation.sim import scenes
-    from validation.report.core import sweep_task, twin_agreement
+    from validation.report.render import twin_agreement
+    from validation.report.tasks import sweep_task
 
     real_drape = scenes.SCENES["drape"]
 
@@ -266,7 +269,7 @@ def test_a_sweep_run_compares_its_device_step_with_the_twin(monkeypatch):
 
 
 def test_a_stored_skip_reason_is_one_plain_line():
-    from validation.report.core import skip_lines
+    from validation.report.render_stored import skip_lines
 
     why = "FAILED TypingError: Failed in cuda mode pipeline\n\x1b[1mnon-precise type\x1b[0m\nFile \"x.py\", line 5"
     lines = skip_lines([{"method": "spatial-hash+graph", "n": 24000, "why": why},
@@ -276,7 +279,7 @@ def test_a_stored_skip_reason_is_one_plain_line():
 
 
 def test_stored_cloth_runs_show_their_numbers_still_and_animation(tmp_path):
-    from validation.report.core import stored_cloth_runs
+    from validation.report.render_stored import cloth_runs_section
 
     figs, out = tmp_path / "figs", tmp_path / "out"
     figs.mkdir(), out.mkdir()
@@ -290,7 +293,7 @@ def test_stored_cloth_runs_show_their_numbers_still_and_animation(tmp_path):
     (figs / "curtain_24000_GPU_X.gif").write_bytes(b"gif")
     (figs / "fast_particle_GPU_X.json").write_text(json.dumps({"device": "GPU X", "n": 24000}))  # not a cloth run
     (figs / "curtain_96_simulator.json").write_text(json.dumps(dict(rec, simulator=True, n=96)))  # CPU times
-    text = "\n".join(stored_cloth_runs(out, figs))
+    text = "\n".join(cloth_runs_section(out, figs))
     rows = [line for line in text.splitlines() if line.startswith("| curtain")]
     assert ("| curtain | 24000 | - | tiled | GPU X | 2026-12-17 | 300 | 0.83 | <= 1 | yes | 0.093 | 0.1 | 0 | 0 | 17 |"
             in rows)
@@ -299,11 +302,11 @@ def test_stored_cloth_runs_show_their_numbers_still_and_animation(tmp_path):
     assert len(rows) == 3
     assert "(curtain_24000_GPU_X_final.png)" in text and "(curtain_24000_GPU_X.gif)" in text
     assert (out / "curtain_24000_GPU_X.gif").exists() and (out / "curtain_24000_GPU_X_final.png").exists()
-    assert "No cloth run" in "\n".join(stored_cloth_runs(out, tmp_path / "out"))
+    assert "No cloth run" in "\n".join(cloth_runs_section(out, tmp_path / "out"))
     assert "held in all 3 runs." in text  # the guarantees' sentence, as the sweep has it
     (figs / "curtain_1000000_GPU_X.json").write_text(json.dumps(dict(rec, n=10**6, max_strain=0.16)))
     (figs / "curtain_24000_GPU_Z.json").write_text(json.dumps({k: v for k, v in rec.items() if k != "stretch_limit"}))
-    text = "\n".join(stored_cloth_runs(out, figs))
+    text = "\n".join(cloth_runs_section(out, figs))
     assert ("broke in 1 of the 5 runs checked:** curtain of 1000000 particles on GPU X (2026-12-17, before the tiled "
             "sweep) (strain 0.16 over its limit 0.1)." in text)
     assert "One stored run predates the count" not in text  # GPU Z lacks only its limit: checked against 0.1
@@ -312,7 +315,7 @@ def test_stored_cloth_runs_show_their_numbers_still_and_animation(tmp_path):
     (figs / "curtain_24000_GPU_X.json").write_text(json.dumps(dict(steps, sweep="tiled")))
     (figs / "curtain_24000_GPU_X_colours.json").write_text(json.dumps(
         dict(steps, sweep="colours", steps=7, step_ms=[9.0] * 5 + [3.0, 3.6])))
-    text = "\n".join(stored_cloth_runs(out, figs))
+    text = "\n".join(cloth_runs_section(out, figs))
     assert ("The curtain of 24000 particles on GPU X (2026-12-17), steps 6 to 7 of both runs: 1.1 ms a step tiled, "
             "3.3 ms with a launch a colour (3.00x)." in text)
     assert text.count("ms with a launch a colour") == 1  # no pair of another device or day
@@ -323,19 +326,19 @@ def test_stored_cloth_runs_show_their_numbers_still_and_animation(tmp_path):
             "twin_cpu_ms_median": 900.0}
     (figs / "curtain_24000_float64-twin.json").write_text(json.dumps(twin))
     (figs / "curtain_24000_float64-twin_final.png").write_bytes(b"png")
-    text = "\n".join(stored_cloth_runs(out, figs))
+    text = "\n".join(cloth_runs_section(out, figs))
     device_part = text.split("float64 twin on a CPU")[0]
     assert len([line for line in device_part.splitlines() if line.startswith("| curtain")]) == 5
     assert "in its float64 twin on a CPU" in text and "(curtain_24000_float64-twin_final.png)" in text
     assert "| curtain | 24000 | 0.4 L | 2026-12-18 | 300 | 0.0796 | 0.1 | 0 | 0 | - | 16 |" in text
     assert "held in the one run." in text.split("float64 twin on a CPU")[1]
     (figs / "curtain_24000_float64-twin.json").write_text(json.dumps(dict(twin, end_overlaps_total=2)))
-    broke = "\n".join(stored_cloth_runs(out, figs)).split("float64 twin on a CPU")[1]
+    broke = "\n".join(cloth_runs_section(out, figs)).split("float64 twin on a CPU")[1]
     assert "broke in the one run checked:** curtain of 24000 particles (300 steps, R = 0.4 L, 2026-12-18) (2 end" in broke
     empty = tmp_path / "only_twin"
     empty.mkdir()
     (empty / "curtain_24000_float64-twin.json").write_text(json.dumps(twin))
-    text = "\n".join(stored_cloth_runs(out, empty))
+    text = "\n".join(cloth_runs_section(out, empty))
     assert "No cloth run is stored" in text and "float64 twin on a CPU" in text
 
 
@@ -345,7 +348,8 @@ def test_the_local_radius_a_real_collision_needs_is_the_one_the_table_measures()
     closing sentence's 'half the collisions need R/L above ...' speaks of the table's own scheme.  (A measure over
     the longest incident edge, as before, said 0.500 'within R <= L/2' beside a table that caught 45% there.)"""
     from validation.ground_truth import FUNNEL_DIR
-    from validation.report.core import real_frames_summary, real_frames_task
+    from validation.report.render import real_frames_summary
+    from validation.report.tasks import real_frames_task
 
     if not FUNNEL_DIR.exists():
         pytest.skip(f"{FUNNEL_DIR} not found")
@@ -358,3 +362,42 @@ def test_the_local_radius_a_real_collision_needs_is_the_one_the_table_measures()
     text = real_frames_summary(r)
     assert f"the hardest {need.max():.3f}" in text
     assert (", beyond the paper's R <= L/2" in text) == (need.max() > 0.5)
+
+
+def test_the_reports_modules_import_one_way_and_stay_readable():
+    """validation/report/ split by role (issue 30): no module over 700 lines, imports among its modules running one
+    way (no cycle, at the top or inside a function), no private name imported from another module, and
+    validation/runs.py (which the benchmarking tools read too) importing nothing of the report, the bench or sim."""
+    import ast
+
+    package = ROOT / "validation" / "report"
+    graph, private = {}, []
+    for path in sorted(package.glob("*.py")):
+        assert len(path.read_text().splitlines()) <= 700, path.name
+        tree = ast.parse(path.read_text())
+        deps = set()
+        for node in ast.walk(tree):
+            if isinstance(node, ast.ImportFrom) and node.module and node.module.startswith("validation.report"):
+                names = [a.name for a in node.names]
+                deps |= {node.module} if node.module != "validation.report" else {f"validation.report.{n}" for n in names}
+                private += [f"{path.name}: {n}" for n in names if n.startswith("_")]
+            elif isinstance(node, ast.Import):
+                deps |= {a.name for a in node.names if a.name.startswith("validation.report.")}
+        graph[f"validation.report.{path.stem}"] = deps
+    assert not private, private
+    done, visiting = set(), []
+
+    def visit(module):  # depth first: a module met again while its own imports are open closes a cycle
+        assert module not in visiting, " -> ".join(visiting[visiting.index(module):] + [module])
+        if module not in done:
+            visiting.append(module)
+            for dep in graph.get(module, ()):
+                visit(dep)
+            visiting.pop()
+            done.add(module)
+    for module in graph:
+        visit(module)
+    runs = ast.parse((ROOT / "validation" / "runs.py").read_text())
+    imported = {n.module for n in ast.walk(runs) if isinstance(n, ast.ImportFrom)} | {
+        a.name for n in ast.walk(runs) if isinstance(n, ast.Import) for a in n.names}
+    assert not {m for m in imported if m and m.startswith(("validation.report", "validation.bench", "validation.sim"))}

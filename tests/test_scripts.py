@@ -168,7 +168,7 @@ def test_run_curtain_on_the_float64_twin(tmp_path):
 
     from PIL import Image
 
-    from validation.report.core import _stored_cloth_runs, _stored_twin_runs
+    from validation.report.stored import device_runs, twin_runs
 
     out = run_module("validation.sim.run", "--scene", "drape", "--nx", "4", "--ny", "10", "--dt", "0.005",
                      "--steps", "18", "--frames", "3", "--mesh-every", "9", "--engine", "twin", "--out", str(tmp_path))
@@ -183,7 +183,7 @@ def test_run_curtain_on_the_float64_twin(tmp_path):
     assert Image.open(tmp_path / f"{stem}.gif").n_frames == 3
     assert sorted(m.name for m in tmp_path.glob(f"{stem}_step*.ply")) == [f"{stem}_step0009.ply",
                                                                           f"{stem}_step0018.ply"]
-    assert [p.name for p, _ in _stored_twin_runs(tmp_path)] == [f"{stem}.json"] and not _stored_cloth_runs(tmp_path)
+    assert [p.name for p, _ in twin_runs(tmp_path)] == [f"{stem}.json"] and not device_runs(tmp_path)
 
 
 def test_run_curtain_cut_off_by_a_time_limit_records_the_steps_it_took(tmp_path):

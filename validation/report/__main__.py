@@ -1,3 +1,3 @@
-from validation.report.core import main
+from validation.report.cli import main
 
 main()

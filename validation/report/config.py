@@ -189,7 +189,7 @@ def twin_check_steps(run: SceneRun) -> tuple[int, ...]:
 def sweep_run_ms(cfg: ReportConfig, run: SceneRun) -> float:
     """One radius of one scene, with its ``twin_check_steps`` compared against the float64 twin (the twin's step
     and the draws of its tolerance, ``cloth_reference.SPREAD_TRIALS``, at each)."""
-    from validation.sim.twin import SPREAD_TRIALS
+    from validation.sim.twin import SPREAD_TRIALS  # heavy (the cloth and its kernels): only once a sweep is estimated
 
     c = cfg.costs
     twin = len(twin_check_steps(run)) * (1 + SPREAD_TRIALS) * (TWIN_STEP_MS + TWIN_STEP_MS_PER_1K * run.n / 1e3)

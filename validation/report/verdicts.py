@@ -5,6 +5,7 @@ Every rule takes the numbers a section of ``validation.report`` computed and ret
 (``holds``, ``holds in part``, ``does not hold``, or ``not measured`` when the run had no data
 for it) and the section it comes from.  The rules are written so that each can come out
 either way; the thresholds they use are named constants below, with the reason for each.
+``compute_verdicts``, at the end, applies every rule to one report's numbers: the table report.md opens with.
 No numba here: the rules are tested without the simulator.
 """
 
@@ -15,6 +16,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from validation.report.markdown import S_FCL, S_SQRT2, S_SWEEP, S_TIMING, S_TRUTH
 from validation.runs import frame_ms, loglog_slope
 
 HOLDS, PARTLY, FAILS, UNMEASURED = "holds", "holds in part", "does not hold", "not measured"
@@ -347,3 +349,45 @@ def particles_vs_triangles(workload: dict | None, timing: dict | None, section: 
     if time_ratio < FASTER:
         return Verdict(claim, measured + ": fewer tests, but no faster", PARTLY, section)
     return Verdict(claim, measured, HOLDS, section)
+
+
+# ------------------------------------------------------------------ the table ------------------------------
+
+def latest_gpu_timing(timing: list[dict]) -> dict | None:
+    gpu = [d for d in timing if not d["simulator"]]
+    this_run = [d for d in gpu if d["source"] == "this run"]
+    return (this_run or sorted(gpu, key=lambda d: d["date"]))[-1] if gpu else None
+
+
+def workload(records) -> dict | None:
+    """Candidates of the particles and of the triangles on the largest frame this run timed both on."""
+    both = sorted({r["n"] for r in records if r["method"] == "balanced"}
+                  & {r["n"] for r in records if r["method"] == "triangles"})
+    if not both:
+        return None
+    n = both[-1]
+    part = next(r for r in records if r["method"] == "balanced" and r["n"] == n)
+    tri = next(r for r in records if r["method"] == "triangles" and r["n"] == n)
+    return {"n": n, "candidates": part["candidates"], "triangle_candidates": tri["candidates"],
+            "faces": tri["primitives"]}
+
+
+def contact_rows(records, has_contact):
+    """(rows to show, scenes left out because they never touched themselves)."""
+    scenes = dict.fromkeys(r["scene"] for r in records)
+    silent = [s for s in scenes if not any(has_contact(r) for r in records if r["scene"] == s)]
+    return [r for r in records if r["scene"] not in silent], silent
+
+
+def compute_verdicts(rep: dict) -> list[Verdict]:
+    """The verdicts table: every rule above on one report's numbers, in the order of its sections."""
+    gpu = latest_gpu_timing(rep["timing"])
+    sweep, _ = contact_rows(rep["radius_sweep"], had_contact)
+    truth, _ = contact_rows(rep["triangle_truth"], lambda r: r["vf_true"] + r["ee_true"] > 0)
+    this_run = next((d for d in rep["timing"] if d["source"] == "this run"), None)
+    return ([fcl_agreement(rep["fcl"], S_FCL), fig9_threshold(rep["sqrt2_over_4"], S_SQRT2),
+             no_collision_missed(truth, S_TRUTH)]
+            + [table1_band(sweep, band, S_SWEEP) for band in TABLE1]
+            + [linear_time(gpu, S_TIMING), balanced_work(rep["work_per_thread"], gpu, S_TIMING),
+               particles_vs_triangles(workload(this_run["records"]) if this_run else None, gpu, S_TIMING)])
+

@@ -1,0 +1,35 @@
+"""The report's Markdown building blocks: the sections' headings (the verdicts name their section by its
+heading), the link target GitHub gives a heading, and tables."""
+
+from __future__ import annotations
+
+import re
+
+S_VERDICTS = "Verdicts"
+S_FCL = "1. Agreement with FCL (swept spheres)"
+S_SQRT2 = "2. The sqrt(2)/4 threshold (Fig. 9)"
+S_TRUTH = "3. Triangle truth: what the particles catch"
+S_SWEEP = "4. Table 1 measured: the radius sweep"
+S_TIMING = "5. Time per frame (Fig. 12), balanced work, particles against triangles"
+S_REAL = "6. Real frames (cloth-funnel, 9450 vertices)"
+S_APPENDIX = "Appendix: the stored benchmark in full"
+
+
+def anchor(heading: str) -> str:
+    """The link target GitHub gives a heading: lower case, punctuation dropped, spaces to hyphens."""
+    return "#" + re.sub(r"[^\w\- ]", "", heading.lower()).replace(" ", "-")
+
+
+def link(heading: str) -> str:
+    return f"[Section {heading.split('.')[0]}]({anchor(heading)})" if heading[0].isdigit() else \
+        f"[{heading}]({anchor(heading)})"
+
+
+def md_table(rows, cols, headers=None) -> str:
+    headers = headers or cols
+    head = "| " + " | ".join(headers) + " |\n| " + " | ".join("---" for _ in cols) + " |\n"
+    def fmt(v) -> str:
+        text = f"{v:.4g}" if isinstance(v, float) else "-" if v is None else str(v)
+        return text.replace("|", "\\|")  # a bare | would end the cell
+    return head + "".join("| " + " | ".join(fmt(r.get(c)) for c in cols) + " |\n" for r in rows)
+
