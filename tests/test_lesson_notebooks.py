@@ -26,9 +26,10 @@ from lessons import build  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 LESSONS = build.lesson_files()
-# measured: `python -m lessons.build --only 05 06` (two kernel starts, both lessons, the HTML) took 5 s on 2 idle
-# cores in the simulator; the timeout is ten times that, for a loaded machine
-BUILD_05_06_S = 5
+# measured in the simulator on 2 cores: `python -m lessons.build --only 05 06` (two kernel starts, both lessons, the
+# HTML) took 6 s (5 s of CPU), 11 s while other jobs shared the cores, 19 s inside a suite on a machine at load 8;
+# the timeout is ten times the first
+BUILD_05_06_S = 6
 
 
 def cell_calls(tree: ast.AST) -> list[ast.Call]:
