@@ -19,8 +19,7 @@ def load_all():
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m lessons.puzzles",  # not "__main__.py", argparse's guess under -m
-                                 description="Check the collision puzzles (lessons/puzzles/p*.py) in the CUDA "
+    ap = argparse.ArgumentParser(prog="python -m lessons.puzzles", description="Check the collision puzzles (lessons/puzzles/p*.py) in the CUDA "
                                              "simulator: yours against the numpy spec, then fresh random sizes.")
     ap.add_argument("names", nargs="*", metavar="NAME", help="puzzles to check, by name or number (default: all)")
     ap.add_argument("--solutions", action="store_true", help="check the project's own kernels instead of yours")
