@@ -21,6 +21,8 @@ from __future__ import annotations
 
 from numba import cuda
 
+from .example_args import i64
+
 TPB_COUNT = 128
 
 
@@ -139,3 +141,9 @@ def count_balanced_mapped(lo, hi, ids, excl_off, excl_nbr, counts):
             if is_candidate_mapped(lo, hi, ids, excl_off, excl_nbr, i, partner(i, k, n)):
                 hits += 1
         counts[i] = hits
+
+
+def compile_examples() -> dict:
+    """Example arguments of this module's kernels that no method launches (the lessons' harnesses), for
+    ``validation.bench.compile_check``."""
+    return {work_per_thread: (True, i64(4)), list_partners: (True, i64(4, 3))}

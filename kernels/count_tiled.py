@@ -97,6 +97,7 @@ from .count import count_balanced, is_excluded, num_partners_balanced
 from .emit import check_found, writable_end, write_pair
 from .backend import IS_SIMULATOR
 from .inputs import blocks_for
+from .example_args import BOXES, COUNTS, EXCLUSIONS
 
 TPB_TILED = 128
 TILE_FIELDS = 6  # lo x, y, z, hi x, y, z
@@ -605,3 +606,11 @@ def launch_count_version(version: str, d_lo, d_hi, d_off, d_nbr, d_counts, threa
 
 COUNT_VERSIONS = ("v1", "v2", "v3", "v4", "v5", "v6")
 _UNUSED: list = []
+
+
+def compile_examples() -> dict:
+    """Example arguments of this module's kernels that no method launches (v3-v6 of ``COUNT_VERSIONS``), for
+    ``validation.bench.compile_check``."""
+    count_args = (BOXES, BOXES, *EXCLUSIONS, COUNTS)
+    return {count_balanced_tiled_x2: count_args, count_balanced_tiled_x4: count_args,
+            count_balanced_tiled_x4_aos: count_args, count_balanced_tiled_x4_split: count_args, zero_counts: (COUNTS,)}

@@ -9,22 +9,39 @@ Every method (``kernels.methods``: one file each) fills in the same three hooks,
 before the emit, so the output is sized exactly), ``kernels.frame_graph.DetectGraph`` captures
 the same call as a CUDA graph (with a capacity fixed ahead instead of m).
 
-Methods (``METHODS``), all with the same output:
+Methods (``kernels.methods``: ``METHODS``, and ``TOPOLOGY_METHODS``, which also need the cloth grid), all
+with the same output:
 
-===================  ==================================  ============================
-method               count pass                          emit pass
-===================  ==================================  ============================
-``unbalanced``       thread i: all j > i                 paper's (one thread per slot)
-``balanced``         paper's Algorithm 1                 paper's (one thread per slot)
-``balanced-direct``  paper's Algorithm 1                 one thread per primitive
-``balanced-tiled``   Algorithm 1, shared-memory tiles    direct, same tiles
-``spatial-hash``     27 cells of a uniform grid (O(n))   direct, same cells
-``spatial-hash-      the same, three threads a particle  direct, same slots
-layers``             (one per layer of cells)
-===================  ==================================  ============================
+.. BEGIN method table: generated from kernels/methods by ``python -m kernels.methods``; do not edit by hand
 
-``hierarchy`` (``TOPOLOGY_METHODS``) also needs the cloth grid.  All methods
-share the bounds computation, so they return identical sets.
+=======================  ======================================  ==============================  ================
+method                   count pass                              emit pass                       work
+=======================  ======================================  ==============================  ================
+``unbalanced``           thread i tests every j > i (Fig. 3)     the paper's, one thread per     n(n-1)/2,
+                                                                 slot                            unbalanced
+``balanced``             the paper's Algorithm 1 (Fig. 4)        the paper's (Algorithm 2), one  n(n-1)/2
+                                                                 thread per slot
+``balanced-direct``      Algorithm 1                             one thread per primitive        n(n-1)/2
+                                                                 writes all its hits from its
+                                                                 scan offset
+``balanced-tiled``       Algorithm 1 with partner boxes staged   direct, same tiles              n(n-1)/2
+                         in shared-memory tiles
+``spatial-hash``         beyond the paper: 27 cells of a         direct, same cells, in the      O(n) on cloth
+                         uniform grid (cell = largest box side   same launch as the count and
+                         of the bulk), big boxes against all     its scan
+``spatial-hash-layers``  the same walk split over three threads  direct, same slots (three       O(n) on cloth
+                         a particle, one per layer of cells      times the loads in flight)
+``spatial-hash-rows``    the same walk split over nine threads   direct, same slots (nine times  O(n) on cloth
+                         a particle, one per row of three cells  the loads in flight)
+                         (for small frames)
+``hierarchy``            quadtree culling over the cloth grid    direct                          needs ``grid=``
+                         (Fig. 5), then Algorithm 1 on the
+                         flagged set
+=======================  ======================================  ==============================  ================
+
+.. END method table
+
+All methods share the bounds computation, so they return identical sets.
 
 Precision: the kernels compute in float32 and round every comparison outward by its own error
 bound (``kernels.precision``), so no method misses a pair that float64 finds; ``result.origin``
@@ -38,13 +55,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .backend import device_name
-from .bounds import TPB_BOUNDS
-from .count import TPB_COUNT
-from .count_tiled import TPB_TILED
-from .emit import TPB_EMIT
 from .frame import frame_input
 from .hierarchy import check_leaf_size, grid_shape
-from .methods import GRAPH_METHODS, METHODS, TOPOLOGY_METHODS, Frame, get  # noqa: F401  (re-exported)
+from .methods import GRAPH_METHODS, METHODS, TOPOLOGY_METHODS, Frame, Method, block_defaults, get  # noqa: F401
 from .scan import exclusive_scan
 from .status import STATUS_TOTAL, grown_capacity, overflowed, raise_on_bad_status
 from .timing import StageTimer
@@ -117,13 +130,14 @@ def sorted_result(slots, slot_toi, timings, method, device, origin, buffers=None
     return DetectResult(candidates, candidates[hit], cand_toi[hit], timings, method, device, buffers or {}, origin)
 
 
-def block_sizes(threads_per_block: int | None) -> dict[str, int]:
-    """Each stage's block size: the module defaults, or ``threads_per_block`` for all (checked)."""
+def block_sizes(threads_per_block: int | None, method: Method | None = None) -> dict[str, int]:
+    """Each stage's block size: ``method``'s keys (``Method.block_sizes``; without a method, every registered
+    method's) with their defaults, or ``threads_per_block`` for all (checked)."""
     if threads_per_block is not None and (isinstance(threads_per_block, bool) or int(threads_per_block) !=
                                           threads_per_block or not 1 <= threads_per_block <= 1024):
         raise ValueError(f"threads_per_block must be an integer in [1, 1024], got {threads_per_block!r}")
-    return {k: int(threads_per_block or v) for k, v in
-            (("bounds", TPB_BOUNDS), ("count", TPB_COUNT), ("emit", TPB_EMIT), ("tiled", TPB_TILED))}
+    defaults = block_defaults() if method is None else method.block_sizes
+    return {k: int(threads_per_block or v) for k, v in defaults.items()}
 
 
 @dataclass
@@ -217,7 +231,8 @@ def detect(x0, x1, radius, method: str = "balanced", exclude=None, *,
     exclude: optional (e, 2) index pairs never reported (springs, for example), or an
     ``ExclusionTable`` built once for many calls.
     threads_per_block overrides every stage's block size (results do not depend on it).
-    keep_buffers=True adds each stage's device output to ``result.buffers`` (for lessons).
+    keep_buffers=True adds each stage's device output to ``result.buffers`` (for lessons), and the method's
+    own (``Method.debug_buffers``).
     method="hierarchy" culls with a quadtree over the cloth grid first (``kernels.hierarchy``):
     it needs grid=(nx, ny) with the particles row-major (index = iy * nx + ix); leaf_size is
     the side of the tree's leaf blocks (a power of two).
@@ -230,7 +245,7 @@ def detect(x0, x1, radius, method: str = "balanced", exclude=None, *,
     chosen = get(method)
     if output not in ("host", "device"):
         raise ValueError(f"output must be 'host' or 'device', got {output!r}")
-    tpb = block_sizes(threads_per_block)
+    tpb = block_sizes(threads_per_block, chosen)
     leaf_size = check_leaf_size(leaf_size)
     ws = workspace or Workspace()
     timer = StageTimer(enabled=stage_timing)
@@ -269,9 +284,7 @@ def detect(x0, x1, radius, method: str = "balanced", exclude=None, *,
                    "slot_pairs": slots, "slot_toi": slot_toi, "origin": inp.origin,
                    "subset": (frame.ids.copy_to_host()[:n] if n else np.zeros(0, np.int64))
                    if frame.ids is not None else None}
-        if "grid" in frame.extra:  # the spatial hashes
-            buffers["cell_size"] = float(frame.extra["grid"].copy_to_host()[0])
-            buffers["big"] = int(frame.extra["counters"].copy_to_host()[1])
+        buffers.update(chosen.debug_buffers(frame))  # the method's own (the spatial hashes': cell size, big boxes)
     result = sorted_result(slots, slot_toi, {}, method, device_name(), inp.origin, buffers)
     timer.mark("host_sort")
     result.timings = timer.result()

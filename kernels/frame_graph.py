@@ -87,7 +87,7 @@ class DetectGraph:
             raise ValueError(f"n must be an integer >= 2, got {n!r}")
         if capacity is not None and (isinstance(capacity, bool) or int(capacity) != capacity or capacity < 1):
             raise ValueError(f"capacity must be a positive integer, got {capacity!r}")
-        self.tpb = block_sizes(threads_per_block)
+        self.tpb = block_sizes(threads_per_block, chosen)
         self.n = n = int(n)
         self.method = method
         self._method = chosen

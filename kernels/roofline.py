@@ -16,6 +16,8 @@ from __future__ import annotations
 import numpy as np
 from numba import cuda
 
+from .example_args import f32, i64
+
 TPB_PEAK = 256
 # partners start just clear of the own box (a gap of 0.45% of its side) and slide in by 0.1% a round,
 # so tests miss for four rounds and hit after: both outcomes occur
@@ -109,3 +111,10 @@ def touch_twelve(a, b, c, d, e, f, g, h, i, j, k, m):
     """The same with twelve array arguments, as many as the emit kernels take."""
     if cuda.grid(1) == 0:
         a[0] = b[0] + c[0] + d[0] + e[0] + f[0] + g[0] + h[0] + i[0] + j[0] + k[0] + m[0]
+
+
+def compile_examples() -> dict:
+    """Example arguments of this module's kernels (the roofline and the launch cost), for
+    ``validation.bench.compile_check``."""
+    return {aabb_test_peak: (f32(4, 6), 8, i64(4)), touch_one: (f32(1),),
+            touch_twelve: tuple(f32(1) for _ in range(12))}

@@ -51,6 +51,7 @@ from numba import cuda
 
 from .backend import IS_SIMULATOR
 from .inputs import stride_launch
+from .example_args import i32, i64
 
 # The simulator runs each CUDA thread in Python and pays a switch per thread at every
 # barrier, so it gets smaller blocks; results do not depend on the block size.
@@ -302,3 +303,11 @@ def exclusive_scan(d_values, n_values, workspace=None, name: str = "offsets", st
         stride_launch(zero_scan_state, min(tiles.shape[0], 64 * 256), 256, stream, tiles, ticket)
     SINGLE_PASS[version][tiles.shape[0], TPB_SCAN, stream](d_values, n_values, d_out, tiles, ticket)
     return d_out
+
+
+def compile_examples() -> dict:
+    """Example arguments of the scan's kernels (every method's frame launches them; they belong to none), for
+    ``validation.bench.compile_check``."""
+    return {scan_blocks: (i32(4), 4, i64(5), i64(1)), add_block_offsets: (i64(5), i64(1)),
+            scan_single_pass: (i32(4), 4, i64(5), i64(1), i32(1)),
+            scan_single_pass_wide: (i32(4), 4, i64(5), i64(1), i32(1)), zero_scan_state: (i64(1), i32(1))}

@@ -75,3 +75,9 @@ def toi_kernel(d0, dv, r, out):
     k = cuda.grid(1)
     if k < d0.shape[0]:
         out[k] = toi_from_relative(d0[k, 0], d0[k, 1], d0[k, 2], dv[k, 0], dv[k, 1], dv[k, 2], r)
+
+
+def compile_examples() -> dict:
+    """Example arguments of this module's test harness, for ``validation.bench.compile_check``."""
+    f32 = lambda *shape: np.zeros(shape, np.float32)  # noqa: E731
+    return {toi_kernel: (f32(4, 3), f32(4, 3), np.float32(0.1), f32(4))}

@@ -21,6 +21,7 @@ from numba import cuda
 from .bounds import TPB_BOUNDS
 from .count import TPB_COUNT, aabb_overlap, num_partners_balanced, partner
 from .emit import TPB_EMIT
+from .example_args import POINTS, f32, i32, i64
 from .frame import frame_points
 from .inputs import as_number, blocks_for
 from .precision import BOX_PAD
@@ -153,3 +154,12 @@ def detect_triangles(x0, x1, faces, thickness: float = 0.0) -> TriangleResult:
     pairs = pairs[np.lexsort((pairs[:, 1], pairs[:, 0]))]
     timer.mark("host_sort")
     return TriangleResult(pairs, timer.result())
+
+
+def compile_examples() -> dict:
+    """Example arguments of this module's kernels (the naive triangle workload), for
+    ``validation.bench.compile_check``."""
+    boxes, faces = f32(2, 3), i32(2, 3)
+    return {swept_triangle_bounds: (POINTS, POINTS, faces, np.float32(0.1), boxes, boxes),
+            count_triangles_balanced: (boxes, boxes, faces, i32(2)),
+            emit_triangles_direct: (boxes, boxes, faces, i64(3), i64(1, 2))}

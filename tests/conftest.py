@@ -36,3 +36,68 @@ def random_motion(rng, n, box=1.0, step=0.1):
     x0 = rng.uniform(-box, box, (n, 3))
     x1 = x0 + rng.normal(0.0, step, (n, 3))
     return x0, x1
+
+
+# A method with a kernel of its own, as a user outside this repository would write one: two files' worth (its
+# kernel and its method; here one module), nothing of the project edited.  ``tiny_method_package`` writes it into
+# a temporary package; the tests register it for their own duration only (``kernels.methods.registered``).
+TINY_METHOD = '''"""``pairs-above``: thread i loops over every j > i itself (its own kernel); the paper's emit walks the same j."""
+
+from numba import cuda
+
+from kernels.count import is_candidate
+from kernels.emit import TPB_EMIT, emit_paper
+from kernels.example_args import BOXES, COUNTS, EXCLUSIONS
+from kernels.methods import Method
+
+
+@cuda.jit
+def count_pairs_above(lo, hi, excl_off, excl_nbr, counts):
+    i = cuda.grid(1)
+    n = lo.shape[0]
+    if i < n:
+        hits = 0
+        for j in range(i + 1, n):
+            if is_candidate(lo, hi, excl_off, excl_nbr, i, j):
+                hits += 1
+        counts[i] = hits
+
+
+class PairsAbove(Method):
+    name = "pairs-above"
+    order = 50
+    graphable = False  # the paper's emit: a thread a slot, so m first
+    emit_needs_m = True
+    all_pairs = True
+    block_sizes = dict(Method.block_sizes, pairs_above=64, emit=TPB_EMIT)
+    count_pass = "thread i loops over every j > i"
+    emit_pass = "the paper's, one thread per slot"
+    work = "n(n-1)/2, unbalanced"
+
+    def count(self, frame, counts):
+        frame.launch(count_pairs_above, frame.n, frame.tpb["pairs_above"], frame.lo, frame.hi, frame.excl_off,
+                     frame.excl_nbr, counts)
+
+    def emit(self, frame, offsets, m, pairs, toi):
+        if m:  # balanced=False: slot k of i is its k-th hit among j = i + 1, i + 2, ...
+            frame.launch(emit_paper, m, frame.tpb["emit"], frame.lo, frame.hi, frame.x0, frame.x1, frame.radius,
+                         frame.excl_off, frame.excl_nbr, offsets, False, pairs, toi, frame.status)
+
+    def debug_buffers(self, frame):
+        return {"pairs_above_block": frame.tpb["pairs_above"]}
+
+    def compile_examples(self):
+        return {**super().compile_examples(), count_pairs_above: (BOXES, BOXES, *EXCLUSIONS, COUNTS)}
+
+
+METHOD = PairsAbove()
+'''
+
+
+def tiny_method_package(folder: Path) -> str:
+    """Write ``TINY_METHOD`` as module ``pairs_above`` of a package ``tiny_methods`` in ``folder`` (put ``folder`` on
+    sys.path to import it); returns the module's name."""
+    (folder / "tiny_methods").mkdir()
+    (folder / "tiny_methods" / "__init__.py").write_text("")
+    (folder / "tiny_methods" / "pairs_above.py").write_text(TINY_METHOD)
+    return "tiny_methods.pairs_above"

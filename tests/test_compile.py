@@ -69,6 +69,25 @@ def test_a_kernel_left_out_of_the_compile_check_is_named():
     assert without_the_simulator("-c", code).strip() == "['kernels.roofline.touch_one']"
 
 
+def test_a_method_from_a_temporary_package_compiles_for_sm90(tmp_path):
+    """The compile check finds a registered method's kernel from its ``compile_examples()`` alone (the method of
+    ``tests/test_detect.py``'s temporary package, registered in a fresh interpreter) and compiles it."""
+    from conftest import tiny_method_package
+
+    module = tiny_method_package(tmp_path)
+    code = ("import sys\n"
+            f"sys.path.insert(0, {str(tmp_path)!r})\n"
+            "from validation.bench.ptx_inner_loop import _compile_without_a_gpu\n"
+            "_compile_without_a_gpu()\n"
+            f"import {module} as tiny\n"
+            "from kernels.methods import registered\n"
+            "from validation.bench.compile_check import main\n"
+            "with registered(tiny.METHOD):\n"
+            "    sys.exit(main(['count_pairs_above']))\n")
+    out = without_the_simulator("-c", code)
+    assert "ok count_pairs_above" in out and "all 1 kernels compile for sm_90" in out, out
+
+
 def test_kernel_resources_reads_ptxas_and_counts_blocks_an_sm():
     """validation.bench.kernel_resources: ptxas's report parsed (registers, stack, spills, shared memory), and the
     blocks an SM holds worked out from it, each limit able to bind."""

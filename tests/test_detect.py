@@ -200,3 +200,61 @@ def test_per_particle_radii(rng):
 def test_bad_per_particle_radii(radius, message):
     with pytest.raises(ValueError, match=message):
         kernels.detect(GOOD, GOOD + 0.1, radius)
+
+
+def test_a_method_from_a_temporary_package_needs_no_other_file(tmp_path, monkeypatch, rng):
+    """Issue 30: a method with a new kernel is its kernel and its method, nothing else edited.  One written into a
+    temporary package and registered: ``detect`` with it matches the float64 reference (and the other methods),
+    ``threads_per_block`` reaches its own block-size key (its debug buffer says which size its count ran with),
+    the compile check's discovery finds its kernel's example, and the benchmark knows it is all-pairs.  The
+    registry is as before afterwards."""
+    import importlib
+
+    from kernels.detect import block_sizes
+    from kernels.methods import REGISTRY, registered
+    from validation.bench.compile_check import cases
+    from validation.bench.benchmark import Frame, is_all_pairs, time_method, validate
+
+    from conftest import tiny_method_package
+
+    monkeypatch.syspath_prepend(str(tmp_path))
+    tiny = importlib.import_module(tiny_method_package(tmp_path))
+    before = dict(REGISTRY)
+    n = 60
+    x0, x1 = random_motion(rng, n, box=sparse_box(n, per_50=0.4), step=0.05)
+    springs = np.array([[0, 1], [1, 2], [5, 9], [10, 40]])
+    with registered(tiny.METHOD):
+        res = kernels.detect(x0, x1, 0.05, method="pairs-above", exclude=springs, keep_buffers=True)
+        assert_matches_reference(res, x0, x1, 0.05, springs)
+        want = kernels.detect(x0, x1, 0.05, method="balanced", exclude=springs)
+        np.testing.assert_array_equal(res.candidates, want.candidates)
+        np.testing.assert_array_equal(res.toi, want.toi)
+        assert res.buffers["pairs_above_block"] == 64 and len(res.candidates) > 0
+        small = kernels.detect(x0, x1, 0.05, method="pairs-above", exclude=springs, keep_buffers=True,
+                               threads_per_block=16)
+        assert small.buffers["pairs_above_block"] == 16
+        np.testing.assert_array_equal(small.candidates, res.candidates)
+        assert block_sizes(None)["pairs_above"] == 64 and block_sizes(None, tiny.METHOD) == {
+            "bounds": 128, "pairs_above": 64, "emit": 128}
+        assert cases()[tiny.count_pairs_above] == tiny.METHOD.compile_examples()[tiny.count_pairs_above]
+        assert is_all_pairs("pairs-above") and not is_all_pairs("spatial-hash")
+        frame = Frame("folded", 40, settle=0)
+        rec = time_method(frame, "pairs-above", validate(frame, False)[0], 1)
+        assert rec["count_tests"] == frame.n * (frame.n - 1) / 2 and rec["candidates"] > 0
+    assert REGISTRY == before and "pairs_above" not in block_sizes(None)
+    with pytest.raises(ValueError, match="pairs-above"):
+        kernels.detect(x0, x1, 0.05, method="pairs-above")
+
+
+def test_the_registry_refuses_a_taken_name_and_a_block_key_with_another_default():
+    from kernels.methods import Method, get, register
+
+    with pytest.raises(ValueError, match="already registered"):
+        register(get("balanced"))
+
+    class Clashing(Method):
+        name = "clashing"
+        block_sizes = {"count": 7}
+
+    with pytest.raises(ValueError, match="other defaults"):
+        register(Clashing())

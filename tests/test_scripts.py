@@ -318,16 +318,20 @@ def test_profile_frame_reads_ncu_per_node_and_refuses_what_does_not_fit():
         per_node(_ncu_csv([(40, [frame(1, 2)])], unit="msec"), 1, "G", "m", "d")
 
 
-def test_the_readme_lists_every_method():
-    """The README's method table and its ``kernels.METHODS`` line name exactly the registry's methods."""
+def test_the_method_tables_are_generated_from_the_registry():
+    """The README's method table and ``kernels.detect``'s docstring's are what the registry generates (each method's
+    ``count_pass``, ``emit_pass`` and ``work``), and the README's ``kernels.METHODS`` line names its methods."""
     import re
 
     import kernels
+    from kernels.methods import REGENERATE, method_table, stale_tables
 
-    readme = (ROOT / "README.md").read_text()
-    table = set(re.findall(r"^\| `([a-z-]+)` \| ", readme.split("| method | count pass |")[1].split("\n\n")[0], re.M))
+    stale = stale_tables()
+    assert not stale, f"the method table of {stale} differs from the registry's: run `{REGENERATE}` to regenerate it"
     every = set(kernels.METHODS) | set(kernels.TOPOLOGY_METHODS)
-    assert table == every, table ^ every
+    assert set(re.findall(r"^\| `([a-z-]+)` \| ", method_table("markdown"), re.M)) == every
+    assert set(re.findall(r"^``([a-z-]+)``  ", method_table("rst"), re.M)) == every
+    readme = (ROOT / "README.md").read_text()
     line = readme.split("kernels.METHODS #")[1].split("# plus")[0]
     assert set(re.findall(r'"([a-z-]+)"', line)) == set(kernels.METHODS)
 

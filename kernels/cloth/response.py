@@ -38,6 +38,7 @@ from ..inputs import stride_launch
 from ..precision import ONE as _ONE
 from ..precision import ZERO as _ZERO
 from ..toi import NO_CONTACT, toi_from_relative
+from ..example_args import POINTS, RADII, f32, i8, i64
 
 TPB_RESPONSE = 128
 # project to r (1 + this): clear of the detection's float32 pad (a few 1e-6 r) and of what the strain sweep that
@@ -295,3 +296,15 @@ def count_end_overlaps(x0, x1, pairs, m_of, radius, stats, slot):
             d1 += w * w
         if d0 >= r * r and d1 < r * r:
             cuda.atomic.add(stats, slot, 1)
+
+
+def compile_examples() -> dict:
+    """Example arguments of the contact response's kernels (the cloth's), for ``validation.bench.compile_check``."""
+    pts, rad, pairs = POINTS, RADII, i64(3, 2)
+    return {
+        project_contacts: (pts, pts, pairs, i64(5), rad, rad, f32(4, 6), pts),
+        apply_projection: (pts, f32(4, 6), pts),
+        freeze_colliding: (pts, pairs, f32(3), i64(5), rad, rad, i8(4)),
+        apply_freeze: (pts, pts, i8(4), i64(4), 0),
+        count_end_overlaps: (pts, pts, pairs, i64(5), rad, i64(4), 1),
+    }

@@ -44,6 +44,7 @@ from numba import cuda
 
 from ..precision import ONE as _ONE
 from ..precision import ZERO as _ZERO
+from ..example_args import POINTS, RADII, f32, i32, i64
 
 TPB_CLOTH = 128
 STRAIN_SCALE = 1e6  # strain as an integer (millionths) for an atomic maximum
@@ -212,3 +213,18 @@ def publish_stats(stats, mapped):
     for k in range(cuda.grid(1), stats.shape[0], cuda.gridsize(1)):
         mapped[k] = stats[k]
         stats[k] = 0
+
+
+def compile_examples() -> dict:
+    """Example arguments of the step's kernels (the cloth's, no method's), for ``validation.bench.compile_check``."""
+    pts, rad = POINTS, RADII
+    return {
+        predict: (pts, pts, i64(5), i32(8), f32(8), f32(8), f32(8), rad, np.float32(0), np.float32(0),
+                  np.float32(-9.8), np.float32(1e-3), np.float32(0.002), i32(4), pts, f32(1, 3, 4), pts, pts, pts),
+        strain_limit_color: (pts, i32(2, 2), f32(2), np.float32(0.07), np.float32(1.0), rad),
+        tether_limit: (pts, i32(4), f32(4), np.float32(0.1)),
+        copy_points: (pts, pts),
+        commit: (pts, pts, np.float32(400.0), pts, pts),
+        max_strain: (pts, i32(2, 2), f32(2), i64(4), 2),
+        publish_stats: (i64(4), i64(4)),
+    }

@@ -39,6 +39,7 @@ from numba import cuda, float32
 
 from .step import project_spring, tether_to
 from .response import clear_contacts, has_contacts, least_squares_move
+from ..example_args import POINTS, RADII, f32, i32
 
 # The colours, in the order of ``validation.sim.cloth.spring_colours`` (tests/test_cloth_tiled.py checks that they
 # are its springs): (dr, dc) from a spring's first particle to its second, whether the first particle's column
@@ -187,3 +188,10 @@ def launch_sweep_tiled(stream, x_in, x_out, nx: int, ny: int, inv_mass, colour_r
     sweep_tiled[blocks, threads, stream](x_in, x_out, nx, ny, inv_mass, colour_rest, colour_limits, n_colours, halo,
                                          anchor, tether, slack, move_sum, move_rhs, move is not None, clear_sum,
                                          clear_rhs, clear is not None)
+
+
+def compile_examples() -> dict:
+    """Example arguments of the tiled sweep (the cloth's), for ``validation.bench.compile_check``."""
+    pts, rad = POINTS, RADII
+    return {sweep_tiled: (pts, pts, 2, 2, rad, f32(8), f32(8, 2), 4, 2, i32(4), f32(4), float32(0.0), f32(4, 6), pts,
+                          True, f32(4, 6), pts, True)}

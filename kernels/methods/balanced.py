@@ -2,8 +2,9 @@
 
 from __future__ import annotations
 
-from ..count import count_balanced
-from ..emit import emit_paper
+from ..count import TPB_COUNT, count_balanced
+from ..emit import TPB_EMIT, emit_paper
+from ..example_args import BOXES, COUNTS, EXCLUSIONS, OFFSETS, POINTS, RADII, SLOTS, STATUS
 from .base import Method
 
 
@@ -12,7 +13,11 @@ class Balanced(Method):
     order = 1
     graphable = False  # its emit needs m threads: a launch size only the host can choose, after reading m
     emit_needs_m = True
-    summary = "the paper's Algorithm 1 (Fig. 4) | the paper's (Algorithm 2), one thread per slot"
+    all_pairs = True
+    block_sizes = dict(Method.block_sizes, count=TPB_COUNT, emit=TPB_EMIT)
+    count_pass = "the paper's Algorithm 1 (Fig. 4)"
+    emit_pass = "the paper's (Algorithm 2), one thread per slot"
+    work = "n(n-1)/2"
     count_kernel = staticmethod(count_balanced)
     balanced = True
 
@@ -26,6 +31,10 @@ class Balanced(Method):
         if m:
             frame.launch(emit_paper, m, frame.tpb["emit"], frame.lo, frame.hi, frame.x0, frame.x1, frame.radius,
                          frame.excl_off, frame.excl_nbr, offsets, self.balanced, pairs, toi, frame.status)
+
+    def compile_examples(self):
+        return {**super().compile_examples(), self.count_kernel: (BOXES, BOXES, *EXCLUSIONS, COUNTS),
+                emit_paper: (BOXES, BOXES, POINTS, POINTS, RADII, *EXCLUSIONS, OFFSETS, True, *SLOTS, STATUS)}
 
 
 METHOD = Balanced()

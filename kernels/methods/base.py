@@ -20,6 +20,20 @@ every launch size must be fixed by n, and nothing may be read back mid-frame.  `
 emit's launch size is m (the paper's one thread per slot), so the driver must read m first; every
 other method writes into an output of fixed capacity and reports m (and any overflow) through the
 status flags.  ``needs_grid``: the method needs the cloth's grid topology (``grid=(nx, ny)``).
+
+Every other fact about a method lives here too, so that a new method is two files (its kernels and its
+method) and nothing else is edited:
+
+* ``all_pairs``: its count pass tests every pair (the benchmark scales its budget by n^2 and reports
+  AABB tests per second for it);
+* ``block_sizes``: the ``frame.tpb`` keys its hooks read, with their defaults (``threads_per_block``
+  overrides each; ``kernels.detect.block_sizes``);
+* ``debug_buffers(frame)``: its own host buffers for ``detect(..., keep_buffers=True)``;
+* ``compile_examples()``: example arguments of the kernels its hooks launch, from which
+  ``validation.bench.compile_check`` compiles each for sm_90 (kernels of no method keep theirs in a
+  ``compile_examples()`` of their own module);
+* ``count_pass``, ``emit_pass``, ``work``: its row of the method tables in the README and in
+  ``kernels.detect``'s docstring, which are generated from the registry (``python -m kernels.methods``).
 """
 
 from __future__ import annotations
@@ -28,6 +42,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..bounds import TPB_BOUNDS, swept_sphere_bounds
+from ..example_args import BOXES, POINTS, RADII, STATUS
 from ..inputs import blocks_for
 from ..timing import StageTimer
 
@@ -74,11 +90,14 @@ class Method:
     emit_needs_m: bool = False
     fused: bool = False
     needs_grid: bool = False
-    summary: str = ""  # one line for tables: what its count and emit passes do
+    all_pairs: bool = False  # its count pass tests all n(n-1)/2 pairs
+    block_sizes: dict = {"bounds": TPB_BOUNDS}  # the frame.tpb keys its hooks read, and their defaults
+    # its row of the method tables (Markdown inline code in backticks)
+    count_pass: str = ""
+    emit_pass: str = ""
+    work: str = ""
 
     def prepare(self, frame: Frame) -> None:
-        from ..bounds import swept_sphere_bounds
-
         lo, hi = frame.boxes()
         frame.launch(swept_sphere_bounds, frame.n, frame.tpb["bounds"], frame.x0, frame.x1, frame.radius, lo, hi,
                      frame.status)
@@ -92,6 +111,15 @@ class Method:
 
     def count_scan_emit(self, frame: Frame, counts, offsets, pairs, toi) -> None:
         raise NotImplementedError
+
+    def debug_buffers(self, frame: Frame) -> dict:
+        """The method's own host buffers for ``keep_buffers=True``, after the frame (beside the stages' own)."""
+        return {}
+
+    def compile_examples(self) -> dict:
+        """{kernel: example arguments} for every kernel the hooks launch: host arrays of the dtypes and ranks
+        the hooks pass (``numba.typeof`` of them is the signature the compile check compiles)."""
+        return {swept_sphere_bounds: (POINTS, POINTS, RADII, BOXES, BOXES, STATUS)}
 
     def __repr__(self):
         return f"<method {self.name!r}>"

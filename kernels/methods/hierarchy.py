@@ -6,9 +6,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..count import count_balanced_mapped
-from ..emit import emit_direct_mapped
-from ..hierarchy import GridTree, colliding_set, gather_particles
+from ..count import TPB_COUNT, count_balanced_mapped
+from ..emit import TPB_EMIT, emit_direct_mapped
+from ..example_args import BOXES, COUNTS, EXCLUSIONS, OFFSETS, POINTS, RADII, SLOTS, STATUS, f32, i8, i64
+from ..hierarchy import (GridTree, colliding_set, copy_leaves, flag_colliding, gather_particles, refit_level,
+                         scatter_flagged)
 from .base import Method
 
 
@@ -17,7 +19,10 @@ class Hierarchy(Method):
     order = 5
     graphable = False  # the flagged set's size, read on the host, sizes the passes' launches
     needs_grid = True
-    summary = "quadtree culling over the cloth grid (Fig. 5), then Algorithm 1 on the flagged set | direct"
+    block_sizes = dict(Method.block_sizes, count=TPB_COUNT, emit=TPB_EMIT)
+    count_pass = "quadtree culling over the cloth grid (Fig. 5), then Algorithm 1 on the flagged set"
+    emit_pass = "direct"
+    work = "needs `grid=`"
 
     def __init__(self):
         self._trees: dict[tuple, GridTree] = {}
@@ -54,6 +59,17 @@ class Hierarchy(Method):
     def emit(self, frame, offsets, m, pairs, toi):
         frame.launch(emit_direct_mapped, frame.n, frame.tpb["emit"], frame.lo, frame.hi, frame.x0, frame.x1,
                      frame.radius, frame.ids, frame.excl_off, frame.excl_nbr, offsets, pairs, toi, frame.status)
+
+    def compile_examples(self):
+        tree = (BOXES, BOXES, i64(3, 2), i64(4))  # the nodes' boxes, each level's (nx, ny) and first node
+        return {**super().compile_examples(),
+                copy_leaves: (BOXES, BOXES, BOXES, BOXES), refit_level: (*tree, 1),
+                flag_colliding: (BOXES, BOXES, *EXCLUSIONS, *tree, 1, 0, 1, i8(4)),
+                scatter_flagged: (i8(4), i64(5), i64(4)),
+                gather_particles: (i64(2), POINTS, POINTS, BOXES, BOXES, RADII, f32(2, 3), f32(2, 3), f32(2, 3),
+                                   f32(2, 3), f32(2)),
+                count_balanced_mapped: (BOXES, BOXES, i64(4), *EXCLUSIONS, COUNTS),
+                emit_direct_mapped: (BOXES, BOXES, POINTS, POINTS, RADII, i64(4), *EXCLUSIONS, OFFSETS, *SLOTS, STATUS)}
 
 
 METHOD = Hierarchy()

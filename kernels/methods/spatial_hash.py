@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..count import TPB_COUNT
+from ..example_args import BOXES, COUNTS, EXCLUSIONS, OFFSETS, POINTS, RADII, SLOTS, STATUS, f32, f64, i32, i64
 from ..inputs import stride_launch
 from ..scan import exclusive_scan, scan_state
 from ..spatial_hash import (SIDE_BINS, TPB_HASH, TPB_WALK, bounds_and_cell_size, bucket_table_size, hash_cells,
@@ -19,8 +21,11 @@ class SpatialHash(Method):
     name = "spatial-hash"
     order = 4
     fused = True
-    summary = ("27 cells of a uniform grid (cell = largest box side of the bulk), big boxes against all | "
-               "in the same launch as the count and its scan")
+    block_sizes = {"count": TPB_COUNT}  # its own bounds kernel and walk have fixed block sizes (TPB_HASH, TPB_WALK)
+    count_pass = ("beyond the paper: 27 cells of a uniform grid (cell = largest box side of the bulk), "
+                  "big boxes against all")
+    emit_pass = "direct, same cells, in the same launch as the count and its scan"
+    work = "O(n) on cloth"
 
     def prepare(self, frame):
         n, ws = frame.n, frame.ws
@@ -58,6 +63,11 @@ class SpatialHash(Method):
         frame.extra = dict(walk=(cells, bucket_start, sorted_id, sorted_cells, sorted_boxes, bucket, big_ids, counters),
                            grid=grid, counters=counters, scan=(walk_tiles, walk_ticket))
 
+    def debug_buffers(self, frame):
+        """The grid's cell size and how many boxes went to the list of big ones."""
+        return {"cell_size": float(frame.extra["grid"].copy_to_host()[0]),
+                "big": int(frame.extra["counters"].copy_to_host()[1])}
+
     threads_per_particle = 1  # the split walks (spatial-hash-layers, -rows) set more, and their own walk()
 
     def walk(self):
@@ -74,6 +84,16 @@ class SpatialHash(Method):
         frame.launch(kernel, self.threads_per_particle * frame.n, tpb, frame.lo, frame.hi, *frame.extra["walk"],
                      frame.excl_off, frame.excl_nbr, frame.x0, frame.x1, frame.radius, counts, offsets, pairs, toi,
                      frame.status, *frame.extra["scan"])
+
+    def compile_examples(self):
+        walk = (i32(4, 3), i64(9), i32(4), i32(4, 3), f32(4, 6), i32(4), i32(4), i32(2))
+        return {reset_frame_counters: (i32(2), i32(256), i32(256), i64(1), i32(1), i64(1), i32(1)),
+                bounds_and_cell_size: (POINTS, POINTS, RADII, BOXES, BOXES, STATUS, i32(2), i32(256), i32(256), f64(2),
+                                       i32(8)),
+                hash_cells: (BOXES, BOXES, f64(2), i32(4, 3), i32(4), i32(4), i32(8), i32(4), i32(2)),
+                scatter_to_buckets: (i32(4), i32(4), i64(9), i32(4, 3), BOXES, BOXES, i32(4), i32(4, 3), f32(4, 6)),
+                self.walk()[0]: (BOXES, BOXES, *walk, *EXCLUSIONS, POINTS, POINTS, RADII, COUNTS, OFFSETS, *SLOTS,
+                                 STATUS, i64(1), i32(1))}
 
 
 METHOD = SpatialHash()

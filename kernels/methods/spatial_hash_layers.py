@@ -13,8 +13,8 @@ from .spatial_hash import SpatialHash
 class SpatialHashLayers(SpatialHash):
     name = "spatial-hash-layers"
     order = 4  # beside spatial-hash (ties go by name)
-    summary = ("spatial-hash with three threads a particle, one per layer of its 27 cells | "
-               "the same grid and output, three times the loads in flight")
+    count_pass = "the same walk split over three threads a particle, one per layer of cells"
+    emit_pass = "direct, same slots (three times the loads in flight)"
 
     threads_per_particle = LAYERS
 

@@ -16,8 +16,9 @@ from .spatial_hash import SpatialHash
 class SpatialHashRows(SpatialHash):
     name = "spatial-hash-rows"
     order = 4  # beside spatial-hash (ties go by name)
-    summary = ("spatial-hash with nine threads a particle, one per row of three of its 27 cells | "
-               "the same grid and output, nine times the loads in flight (for small frames)")
+    count_pass = ("the same walk split over nine threads a particle, one per row of three cells "
+                  "(for small frames)")
+    emit_pass = "direct, same slots (nine times the loads in flight)"
 
     threads_per_particle = ROWS
 

@@ -9,7 +9,9 @@ from .balanced import Balanced
 class Unbalanced(Balanced):
     name = "unbalanced"
     order = 0
-    summary = "thread i tests every j > i (Fig. 3) | the paper's, one thread per slot"
+    count_pass = "thread i tests every j > i (Fig. 3)"
+    emit_pass = "the paper's, one thread per slot"
+    work = "n(n-1)/2, unbalanced"
     count_kernel = staticmethod(count_unbalanced)
     balanced = False
 

@@ -51,6 +51,7 @@ from tqdm import tqdm
 import kernels
 from kernels.count_tiled import COUNT_VERSIONS
 from kernels.frame import centred_float32
+from kernels.methods import get
 from kernels.roofline import TPB_PEAK, aabb_test_peak
 from kernels.spatial_hash import WALK_MAX_REGISTERS
 from validation import cli
@@ -63,11 +64,15 @@ VERSION_SIZES = (96000, 384000)  # the count pass's versions alone, on folded sh
 PEERS = ("cupy", "warp", "warp+graph", "warp-bvh", "warp-bvh+graph", "ckdtree", "ipctk", "fcl")
 SIM_SIZES = (60, 150)
 SHAPES = {4000: (64, 63), 24000: (160, 150), 96000: (320, 300), 384000: (640, 600), 1000000: (1000, 1000)}
-ALL_PAIRS = ("unbalanced", "balanced", "balanced-direct", "balanced-tiled")
 SWEEPS = ("versions", "blocks", "leaves", "scans", "none")  # --sweeps: the extra measurements
 SCAN_SIZES = (24000, 1000000)  # --sweeps scans: the spatial hash's bucket scan for frames of these sizes
 METHODS = kernels.METHODS + kernels.TOPOLOGY_METHODS
 RADIUS_OVER_L = 0.4
+
+
+def is_all_pairs(method: str) -> bool:
+    """Whether ``method``'s count pass tests all n(n-1)/2 pairs (``Method.all_pairs``: its registry entry says)."""
+    return get(method).all_pairs
 
 
 def shape_for(n: int) -> tuple[int, int]:
@@ -193,7 +198,7 @@ def time_method(frame: Frame, method: str, expected, repeats: int) -> dict:
                                                                 stage_timing=False))
                                 for _ in range(repeats)]))
     n = frame.n
-    tests = n * (n - 1) / 2 if method in ALL_PAIRS else None
+    tests = n * (n - 1) / 2 if is_all_pairs(method) else None
     count_ms = stage_ms.get("count", 0.0)
     return {"method": method, "n": n, "stage_ms": stage_ms, "device_ms": device_ms, "wall_device_ms": wall_device_ms,
             "total_ms": total_ms, "count_tests": tests,
@@ -597,13 +602,13 @@ def main(argv=None):
         for method in args.methods.split(","):
             measure(method, predicted_s(history, (scene, method), frame.n, runs),
                     f"predicted over {args.budget_s:.0f} s for its runs at this size (all-pairs work grows as n^2)",
-                    lambda: time_method(frame, method, expected, repeats), method in ALL_PAIRS)
+                    lambda: time_method(frame, method, expected, repeats), is_all_pairs(method))
         for method in [m for m in args.graphs.split(",") if m]:
             label = method + "+graph"
             measure(label, max(predicted_s(history, (scene, method), frame.n, runs),
                                predicted_s(history, (scene, label), frame.n, runs)),
                     f"predicted over {args.budget_s:.0f} s for its runs at this size",
-                    lambda: time_graph(frame, method, repeats), method in ALL_PAIRS)
+                    lambda: time_graph(frame, method, repeats), is_all_pairs(method))
         for name in peer_names:
             key = (scene, "peer:" + name)
             peer_repeats = repeats if name == "cupy" or name.startswith("warp") else max(3, min(repeats, 5))

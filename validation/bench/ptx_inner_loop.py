@@ -57,9 +57,9 @@ def ptx_of(kernel_name: str, module: str = "kernels.count_tiled") -> str:
     boxes = types.float32[:, :]
     if module == "kernels.roofline":
         sig = (boxes, types.int64, types.int64[:])
-    elif module == "kernels.spatial_hash":  # the walk's many arguments: the compile check's own
-        from validation.bench.compile_check import cases
-        sig = tuple(numba.typeof(a) for a in cases()[kernel])
+    elif module == "kernels.spatial_hash":  # the walk's many arguments: its method's compile example
+        from kernels.methods import get
+        sig = tuple(numba.typeof(a) for a in get("spatial-hash").compile_examples()[kernel])
     else:
         sig = (boxes, boxes, types.int64[:], types.int32[:], types.int32[:])
     ptx, _ = cuda.compile_ptx(kernel.py_func, sig, cc=(9, 0))
