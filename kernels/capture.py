@@ -133,6 +133,24 @@ class Captured:
     def uses_graph(self) -> bool:
         return self._graph is not None
 
+    # what a tool that takes a replay apart needs (validation.bench.graph_overhead); None before a graph is recorded
+    @property
+    def replay(self):
+        """The recorded graph's driver handles: ``launch()`` and ``wait()``, the two calls each ``run`` makes."""
+        return self._replay
+
+    @property
+    def graph(self):
+        """The recorded graph itself (cuda.core's, or the driver capture's): its ``launch(core_stream)`` is the same
+        replay through cuda.core's wrapper."""
+        return self._graph
+
+    @property
+    def core_stream(self):
+        """The cuda.core stream the graph replays on (``stream`` is the same stream for Numba); None without a graph
+        API."""
+        return self._core_stream
+
     def invalidate(self) -> None:
         """The launches changed (a buffer grew): run eagerly once more, then record them again."""
         self._graph = self._replay = None

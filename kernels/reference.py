@@ -49,7 +49,8 @@ def partner_lists(n: int, balanced: bool) -> list[np.ndarray]:
     return [(i + np.arange(1, k + 1)) % n for i, k in enumerate(tests_per_thread(n, balanced))]
 
 
-def _excluded_keys(exclude, n):
+def excluded_keys(exclude, n):
+    """Sorted unique keys i * n + j (i < j) of the excluded pairs."""
     if exclude is None or len(exclude) == 0:
         return np.zeros(0, np.int64)
     e = np.sort(np.asarray(exclude, np.int64), axis=1)
@@ -69,7 +70,7 @@ def candidate_pairs(lo, hi, exclude=None, chunk: int = 2048) -> np.ndarray:
         pairs = _overlapping_rows(lo, hi, np.arange(n), chunk)
     pairs = pairs.astype(np.int64)
     keys = pairs[:, 0] * n + pairs[:, 1]
-    pairs = pairs[~np.isin(keys, _excluded_keys(exclude, n))]
+    pairs = pairs[~np.isin(keys, excluded_keys(exclude, n))]
     return pairs[np.lexsort((pairs[:, 1], pairs[:, 0]))]
 
 

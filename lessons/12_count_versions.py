@@ -30,7 +30,7 @@ import kernels
 from kernels import reference
 from kernels.count_tiled import (COUNT_VERSIONS, TPB_TILED, count_balanced_tiled_x4_aos, launch_count_version,
                                  load_tile_aos, owned_hit_at)
-from validation.bench.benchmark import _event_ms, roofline
+from validation.bench.benchmark import event_ms, roofline
 from validation.bench.fig12 import sheet_of
 from validation.bench.ptx_inner_loop import counts_from_a_fresh_interpreter
 
@@ -118,7 +118,7 @@ for size in sizes:
         run = lambda: launch_count_version(version, b_lo, b_hi, t.d_off, t.d_nbr, out, TPB)  # noqa: E731
         if not kernels.IS_SIMULATOR:
             run()  # warm-up: the first launch compiles
-        ms = float(np.median([_event_ms(run) for _ in range(REPEATS)]))
+        ms = float(np.median([event_ms(run) for _ in range(REPEATS)]))
         rows[version].append((len(a0), ms, tests / (ms * 1e-3) / peak["tests_per_s"]))
         if kernels.IS_SIMULATOR:
             print(f"n = {len(a0):7d} {version}: {ms:9.1f} ms of simulated threads (the simulator: not a GPU time)")

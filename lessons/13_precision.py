@@ -225,9 +225,9 @@ lesson.cell("One more float32 trap: a literal",
 TRAP = '''
 import numpy as np
 from numba import cuda, float32
-from validation.bench.ptx_inner_loop import _compile_without_a_gpu
+from validation.bench.ptx import compile_without_a_gpu
 from validation.bench.compile_check import float64_instructions
-_compile_without_a_gpu()
+compile_without_a_gpu()
 ONE = np.float32(1.0)
 
 def clamp_with_a_literal(x, limit):

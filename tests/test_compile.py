@@ -58,8 +58,8 @@ $L__BB0_1:
 def test_a_kernel_left_out_of_the_compile_check_is_named():
     """The completeness rule: drop one kernel from ``cases`` and ``uncovered_kernels`` names exactly it (and with
     all of them in, none).  Needs the simulator off, as the check itself runs."""
-    code = ("from validation.bench.ptx_inner_loop import _compile_without_a_gpu\n"
-            "_compile_without_a_gpu()\n"
+    code = ("from validation.bench.ptx import compile_without_a_gpu\n"
+            "compile_without_a_gpu()\n"
             "from validation.bench.compile_check import cases, uncovered_kernels\n"
             "from kernels import roofline\n"
             "all_cases = cases()\n"
@@ -77,8 +77,8 @@ def test_a_method_from_a_temporary_package_compiles_for_sm90(tmp_path):
     module = tiny_method_package(tmp_path)
     code = ("import sys\n"
             f"sys.path.insert(0, {str(tmp_path)!r})\n"
-            "from validation.bench.ptx_inner_loop import _compile_without_a_gpu\n"
-            "_compile_without_a_gpu()\n"
+            "from validation.bench.ptx import compile_without_a_gpu\n"
+            "compile_without_a_gpu()\n"
             f"import {module} as tiny\n"
             "from kernels.methods import registered\n"
             "from validation.bench.compile_check import main\n"

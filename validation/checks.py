@@ -181,7 +181,7 @@ def compare_with_reference(result, x0, x1, radius, exclude=None, origin=None) ->
     missed_c = _pairs_of(np.setdiff1d(kc, kr), n)
     extra_c = _pairs_of(np.setdiff1d(kr, kc), n)
     i, j = extra_c[:, 0], extra_c[:, 1]
-    excluded = np.isin(_keys(extra_c, n), ref._excluded_keys(exclude, n)) if len(extra_c) else np.zeros(0, bool)
+    excluded = np.isin(_keys(extra_c, n), ref.excluded_keys(exclude, n)) if len(extra_c) else np.zeros(0, bool)
     beyond = ref.aabb_gap(lo, hi, i, j) > precision.box_bound(mag[i], mag[j]) if len(extra_c) else excluded
     bad_c = extra_c[excluded | beyond]
 

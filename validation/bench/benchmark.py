@@ -123,7 +123,8 @@ class Frame:
         return {"grid": self.grid} if method in kernels.TOPOLOGY_METHODS else {}
 
 
-def _event_ms(fn) -> float:
+def event_ms(fn) -> float:
+    """Milliseconds of ``fn()`` between two CUDA events (wall clock in the simulator)."""
     if kernels.IS_SIMULATOR:
         t = time.perf_counter()
         fn()
@@ -192,7 +193,7 @@ def time_method(frame: Frame, method: str, expected, repeats: int) -> dict:
         on_device()
     stages = [on_device().timings for _ in range(repeats)]
     stage_ms = {k: float(np.median([s[k] for s in stages])) for k in stages[0]}
-    device_ms = float(np.median([_event_ms(lambda: on_device(stage_timing=False)) for _ in range(repeats)]))
+    device_ms = float(np.median([event_ms(lambda: on_device(stage_timing=False)) for _ in range(repeats)]))
     wall_device_ms = float(np.median([_wall_ms(lambda: on_device(stage_timing=False)) for _ in range(repeats)]))
     total_ms = float(np.median([_wall_ms(lambda: kernels.detect(frame.x0, frame.x1, frame.radius, **kw,
                                                                 stage_timing=False))
@@ -319,7 +320,7 @@ def roofline(repeats: int) -> dict:
     blocks = (threads + TPB_PEAK - 1) // TPB_PEAK
     launch = lambda: aabb_test_peak[blocks, TPB_PEAK](boxes, rounds, hits)  # noqa: E731
     launch()
-    ms = float(np.median([_event_ms(launch) for _ in range(repeats)]))
+    ms = float(np.median([event_ms(launch) for _ in range(repeats)]))
     tests = threads * rounds * 4
     return {"threads": threads, "rounds": rounds, "tests": tests, "ms": ms, "tests_per_s": tests / (ms * 1e-3)}
 
@@ -333,7 +334,7 @@ def launch_cost(launches: int = 200) -> dict:
     out = {}
     for name, kernel, args in (("1_arg", touch_one, arrays[:1]), ("12_args", touch_twelve, arrays)):
         kernel[1, 32](*args)
-        ms = float(np.median([_event_ms(lambda: [kernel[1, 32](*args) for _ in range(launches)])
+        ms = float(np.median([event_ms(lambda: [kernel[1, 32](*args) for _ in range(launches)])
                               for _ in range(5)]))
         out[name + "_us"] = 1e3 * ms / launches
     return out
@@ -391,7 +392,7 @@ def count_versions(frame: Frame, repeats: int, peak_tests_per_s: float, versions
         if not np.array_equal(outputs[version], outputs["v1"]):
             out.append({"version": version, "n": n, "error": "counts differ from v1: not timed"})
             continue
-        ms = float(np.median([_event_ms(lambda: launch_count_version(version, d_lo, d_hi, off, nbr, d_counts))
+        ms = float(np.median([event_ms(lambda: launch_count_version(version, d_lo, d_hi, off, nbr, d_counts))
                               for _ in range(repeats)]))
         tests = n * (n - 1) / 2
         out.append({"version": version, "scene": frame.scene, "n": n, "count_ms": ms,
@@ -426,7 +427,7 @@ def scan_versions(repeats: int, frame_sizes=SCAN_SIZES) -> list[dict]:
             captured.run()  # eager, then captured
             captured.run()  # replayed
             if kernels.IS_SIMULATOR or not captured.uses_graph:
-                return float(np.median([_event_ms(captured.run) for _ in range(repeats)])) * 1e3
+                return float(np.median([event_ms(captured.run) for _ in range(repeats)])) * 1e3
             return graph_replay_ms(captured, repeats) * 1e3
 
         zero_us = per_replay_us(Captured(lambda stream: scan.zero_scan_state[zero_grid, 256, stream](tiles, ticket)))
@@ -461,7 +462,7 @@ def leaf_sweep(frame: Frame, repeats: int, sizes=(1, 2, 4, 8, 16)) -> list[dict]
                                       exclude=frame.table, grid=frame.grid, leaf_size=leaf, output="device",
                                       workspace=ws, stage_timing=False)
         call()
-        ms = float(np.median([_event_ms(call) for _ in range(repeats)]))
+        ms = float(np.median([event_ms(call) for _ in range(repeats)]))
         out.append({"scene": frame.scene, "n": frame.n, "leaf_size": leaf, "device_ms": ms})
     return out
 

@@ -28,6 +28,8 @@ import pkgutil
 import sys
 import time
 
+from validation.bench.ptx import compile_ptx, compile_without_a_gpu
+
 
 # kernels whose float64 arithmetic is on purpose, and why
 FLOAT64_BY_DESIGN = {
@@ -83,16 +85,11 @@ def uncovered_kernels(covered) -> list[str]:
 def main(argv=None) -> int:
     """Compile every kernel of ``cases`` (or those named in ``argv``); 0 if all compile as float32 only."""
     argv = sys.argv[1:] if argv is None else argv
-    from validation.bench.ptx_inner_loop import _compile_without_a_gpu
-
     try:
-        _compile_without_a_gpu()
+        compile_without_a_gpu()
     except RuntimeError as exc:
         print(exc, file=sys.stderr)
         return 2
-    import numba
-    from numba import cuda
-
     failed = []
     every = cases()
     for name in [] if argv else uncovered_kernels(every):  # a new kernel must be compiled here too
@@ -107,7 +104,7 @@ def main(argv=None) -> int:
         name = kernel.py_func.__name__
         t = time.perf_counter()
         try:
-            ptx, _ = cuda.compile_ptx(kernel.py_func, tuple(numba.typeof(a) for a in args), cc=(9, 0))
+            ptx = compile_ptx(kernel, args)
         except Exception as exc:  # report every kernel, not just the first
             failed.append(name)
             print(f"FAILED {name}: {type(exc).__name__}: {str(exc).splitlines()[0][:300]}")

@@ -61,7 +61,7 @@ def measure(n_target: int, method: str, repeats: int) -> dict:
     captured = graph.captured
     if not captured.uses_graph:
         raise RuntimeError(f"the frame was not captured: {captured.why_eager}")
-    replay, wrapped, core_stream = captured._replay, captured._graph, captured._core_stream
+    replay, wrapped, core_stream = captured.replay, captured.graph, captured.core_stream
     samples = {c: [] for c in COLUMNS}
     k = 20
     for _ in range(repeats):

@@ -22,6 +22,9 @@ import sys
 import tempfile
 from pathlib import Path
 
+from validation.bench.compile_check import cases
+from validation.bench.ptx import compile_ptx, compile_without_a_gpu
+
 # one H100 (sm_90) SM
 SM_REGISTERS, SM_THREADS, SM_BLOCKS, SM_SHARED = 65536, 2048, 32, 228 * 1024
 REGISTER_STEP = 8  # registers a thread, as allocated (a warp's 256 in steps)
@@ -85,21 +88,14 @@ def block_size(name: str) -> int | None:
 
 def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else argv
-    from validation.bench.ptx_inner_loop import _compile_without_a_gpu
-
     try:
-        _compile_without_a_gpu()
+        compile_without_a_gpu("NUMBA_ENABLE_CUDASIM=0 python -m validation.bench.kernel_resources")
     except RuntimeError as exc:
         print(exc, file=sys.stderr)
         return 2
     if shutil.which("ptxas") is None:
         print("kernel_resources needs CUDA's ptxas on the PATH (a CUDA toolkit; no GPU needed)", file=sys.stderr)
         return 2
-    import numba
-    from numba import cuda
-
-    from validation.bench.compile_check import cases
-
     chosen = {k: a for k, a in cases().items() if not argv or k.py_func.__name__ in argv}
     unknown = set(argv) - {k.py_func.__name__ for k in chosen}
     if unknown:
@@ -109,7 +105,7 @@ def main(argv=None) -> int:
     print("| --- | --- | --- | --- | --- | --- | --- |")
     for kernel, args in chosen.items():
         name = kernel.py_func.__name__
-        ptx, _ = cuda.compile_ptx(kernel.py_func, tuple(numba.typeof(a) for a in args), cc=(9, 0))
+        ptx = compile_ptx(kernel, args)
         r = parse_ptxas(assemble(ptx, getattr(kernel, "targetoptions", {}).get("max_registers")))
         tpb = block_size(name)
         fits = f"{blocks_per_sm(r['registers'], tpb, r['shared_bytes'])} ({tpb} threads)" if tpb else "-"

@@ -16,9 +16,7 @@ arrays through unsigned indices for the same reason, so no entry pays for a sign
 
 PTX is not SASS (ptxas fuses and schedules further), but the counts show where a version's
 instructions go without a GPU, which is how v5 was written when no device machine could be had.
-
-Compiling without a GPU needs one trick: Numba asks the current device for its compute capability
-when it types a call to a device function; ``_compile_without_a_gpu`` answers (9, 0) for it.
+Compiling without a GPU takes one trick: ``validation.bench.ptx.compile_without_a_gpu``.
 """
 
 from __future__ import annotations
@@ -27,31 +25,17 @@ import os
 import re
 import sys
 
+from validation.bench.ptx import CC, compile_ptx, compile_without_a_gpu
+
 # the versions that load a partner's whole box before testing it (v2 interleaves its loads with the tests)
 KERNELS = {"v3": "count_balanced_tiled_x2", "v4": "count_balanced_tiled_x4", "v5": "count_balanced_tiled_x4_aos"}
 INSTRUCTION = re.compile(r"^\s+(@%p\d+\s+)?([a-z][a-z0-9._]*)")
 WIDE = re.compile(r"\.(s64|u64|b64)\b")
 
 
-def _compile_without_a_gpu():
-    if os.environ.get("NUMBA_ENABLE_CUDASIM") != "0":  # the simulator compiles nothing; kernels picks it without a GPU
-        raise RuntimeError("run it as NUMBA_ENABLE_CUDASIM=0 python -m validation.bench.ptx_inner_loop (set before numba "
-                           "is imported: the simulator has no PTX)")
-    from numba import cuda  # noqa: F401  (imports numba.cuda.dispatcher)
-    dispatcher = sys.modules["numba.cuda.dispatcher"]
-    if not hasattr(dispatcher, "get_current_device"):
-        raise RuntimeError("this numba-cuda no longer looks up the device where expected; update the probe")
-
-    class Hopper:
-        compute_capability = (9, 0)
-
-    dispatcher.get_current_device = lambda: Hopper()
-
-
 def ptx_of(kernel_name: str, module: str = "kernels.count_tiled") -> str:
     import importlib
 
-    import numba
     from numba import cuda, types
     kernel = getattr(importlib.import_module(module), kernel_name)
     boxes = types.float32[:, :]
@@ -59,10 +43,10 @@ def ptx_of(kernel_name: str, module: str = "kernels.count_tiled") -> str:
         sig = (boxes, types.int64, types.int64[:])
     elif module == "kernels.spatial_hash":  # the walk's many arguments: its method's compile example
         from kernels.methods import get
-        sig = tuple(numba.typeof(a) for a in get("spatial-hash").compile_examples()[kernel])
+        return compile_ptx(kernel, get("spatial-hash").compile_examples()[kernel])
     else:
         sig = (boxes, boxes, types.int64[:], types.int32[:], types.int32[:])
-    ptx, _ = cuda.compile_ptx(kernel.py_func, sig, cc=(9, 0))
+    ptx, _ = cuda.compile_ptx(kernel.py_func, sig, cc=CC)
     return ptx
 
 
@@ -121,7 +105,7 @@ def main(argv=None) -> dict:
     ap.add_argument("--json", action="store_true", help="print the counts as JSON only")
     args = ap.parse_args(argv)
     try:
-        _compile_without_a_gpu()
+        compile_without_a_gpu("NUMBA_ENABLE_CUDASIM=0 python -m validation.bench.ptx_inner_loop")
     except RuntimeError as exc:  # the wrong environment: one line, argparse's exit status
         ap.error(str(exc))
     result = {}
