@@ -30,7 +30,8 @@ import kernels
 from kernels import reference
 from kernels.count_tiled import (COUNT_VERSIONS, TPB_TILED, count_balanced_tiled_x4_aos, launch_count_version,
                                  load_tile_aos, owned_hit_at)
-from validation.bench.benchmark import event_ms, roofline
+from validation.bench.sweeps import roofline
+from validation.bench.timing import event_ms
 from validation.bench.fig12 import sheet_of
 from validation.bench.ptx_inner_loop import counts_from_a_fresh_interpreter
 

@@ -213,7 +213,8 @@ def test_a_method_from_a_temporary_package_needs_no_other_file(tmp_path, monkeyp
     from kernels.detect import block_sizes
     from kernels.methods import REGISTRY, registered
     from validation.bench.compile_check import cases
-    from validation.bench.benchmark import Frame, is_all_pairs, time_method, validate
+    from validation.bench.frames import Frame
+    from validation.bench.timing import is_all_pairs, time_method, validate
 
     from conftest import tiny_method_package
 

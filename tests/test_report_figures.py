@@ -113,7 +113,7 @@ def test_the_check_rejects_a_bad_figure():
 
 
 def test_bench_figure():
-    from validation.bench import benchmark as bench
+    from validation.bench import records as bench
 
     recs = []
     for scene in ("curtain", "folded"):

@@ -339,7 +339,8 @@ def test_the_method_tables_are_generated_from_the_registry():
 def test_a_peer_agrees_between_the_float64_count_and_ours():
     """A peer's candidate count agrees from the float64 reference's count up to ours (ours adds the extras within
     their certified bounds); below the reference it missed pairs, above ours it found more than any exact test."""
-    from validation.bench.benchmark import Frame, run_peer
+    from validation.bench.frames import Frame
+    from validation.bench.timing import run_peer
 
     frame = Frame("folded", 60, settle=2)
     found = run_peer("ckdtree", frame, 0, 1)["candidates"]
@@ -350,9 +351,9 @@ def test_a_peer_agrees_between_the_float64_count_and_ours():
 
 
 def test_the_benchmark_summary_names_the_fastest_peer_and_each_graph_once():
-    """``validation.bench.summary`` (the report's benchmark lines): ours against CuPy and against the fastest other
+    """``validation.bench.records.summary`` (the report's benchmark lines): ours against CuPy and against the fastest other
     GPU peer, named (slower said as slower), from each record's latest run; one line per captured method."""
-    from validation.bench.benchmark import summary
+    from validation.bench.records import summary
 
     dev = "GPU X"
     run = {"device": dev, "roofline": {"tests_per_s": 1e12}, "launch_cost": {"1_arg_us": 20.0, "12_args_us": 70.0}}

@@ -113,10 +113,10 @@ def _scan_that_writes_zeros(values, n_values, out, tiles, ticket):
 
 
 def test_the_benchmarks_scan_sweep_checks_before_it_times(monkeypatch):
-    """``validation.bench.scan_versions`` times each single-pass scan only once it matched numpy; a wrong one is
+    """``validation.bench.sweeps.scan_versions`` times each single-pass scan only once it matched numpy; a wrong one is
     reported with its error and no time."""
     from kernels import scan
-    from validation.bench.benchmark import scan_versions
+    from validation.bench.sweeps import scan_versions
 
     recs = scan_versions(1, (100,))
     assert [r["version"] for r in recs] == ["v2", "v3"] and all(r["scan_us"] > 0 for r in recs)

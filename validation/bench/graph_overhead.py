@@ -51,7 +51,8 @@ def summarise(samples: dict[str, list[float]]) -> dict[str, float]:
 def measure(n_target: int, method: str, repeats: int) -> dict:
     """One method's columns on the curtain frame of about n_target particles (GPU only)."""
     from kernels.frame_graph import DetectGraph
-    from validation.bench.benchmark import Frame, graph_replay_ms
+    from validation.bench.frames import Frame
+    from validation.bench.timing import graph_replay_ms
 
     frame = Frame("curtain", n_target, settle=30)
     graph = DetectGraph(frame.n, frame.radius, method, exclude=frame.table)

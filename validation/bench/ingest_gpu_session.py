@@ -9,7 +9,7 @@ read it:
 
 * the pictures are unpacked (only plain files, by their base names);
 * the curtain records are copied;
-* the benchmark's runs are merged into the ``bench.json`` under ``--out`` (``validation.bench.merge``, which
+* the benchmark's runs are merged into the ``bench.json`` under ``--out`` (``validation.bench.records.merge``, which
   ``python -m validation.bench --merge`` runs, the picture redrawn);
 * the profile's records are added to ``profile_<device>.json`` under ``--out``, once each (running this twice
   on the same folder changes nothing);
@@ -199,7 +199,7 @@ def ingest(folder: Path, out: Path) -> list[str]:
         done.append(f"copied {path.name}")
     bench = None
     if (folder / "bench.json").exists():
-        from validation.bench.benchmark import merge
+        from validation.bench.records import merge
 
         bench = json.loads((folder / "bench.json").read_text())
         done += merge(bench, out)

@@ -136,7 +136,7 @@ def run_count(n_target: int, version: str) -> None:
     from numba import cuda
 
     from kernels.count_tiled import launch_count_version
-    from validation.bench.benchmark import Frame, device_boxes
+    from validation.bench.frames import Frame, device_boxes
 
     frame = Frame("folded", n_target, 0)
     d_lo, d_hi = device_boxes(frame)
