@@ -4,7 +4,7 @@
 total m, so the host needs at most one number to size the output (the paper read
 the whole count buffer back instead).
 
-Two versions, the same output:
+Three versions, the same output:
 
 ====  ==========================  ===============================================================
 ver.  function                    what it does

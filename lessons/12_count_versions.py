@@ -3,9 +3,9 @@
 What you will learn:
 * how far the balanced count pass (lesson 04) is from the GPU's ceiling: the AABB-test
   roofline, a kernel that does only box tests on data in registers;
-* five versions of the same pass side by side (``kernels/count_tiled.py``): shared-memory
-  tiles, register blocking, broadcasts, and one checker that every version must pass
-  before it is timed;
+* six versions of the same pass side by side (v1-v6, ``kernels/count_tiled.py``):
+  shared-memory tiles, register blocking, broadcasts, a split over more blocks, and one
+  checker that every version must pass before it is timed;
 * how to read the PTX that Numba generates, without a GPU, to see where a kernel's
   instructions go, and why v4, predicted to reach half the roofline, reached a fifth:
   Numba wraps every signed index for Python's negative indexing;

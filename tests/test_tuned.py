@@ -389,3 +389,32 @@ def test_the_spatial_hash_frame_at_the_gpus_launch_shapes(rng, monkeypatch, scen
     assert ("walk_scan_emit", 2, 128) in launched and ("walk_scan_emit_layers", 3, 192) in launched
     assert ("walk_scan_emit_rows", 5, 288) in launched
     assert len(want.candidates) > 0
+
+
+def test_the_prose_counts_as_many_versions_as_the_code_has():
+    """The versions tables of ``kernels/scan.py`` and ``kernels/count_tiled.py`` have a row per version the code has
+    (``SINGLE_PASS`` plus the three-phase scan; ``COUNT_VERSIONS``), and the counts said in words (the scan's
+    docstring, lesson 12's, the README's lesson table) are those numbers."""
+    import re
+    from pathlib import Path
+
+    from kernels import count_tiled, scan
+
+    root = Path(__file__).resolve().parents[1]
+    words = {2: "two", 3: "three", 4: "four", 5: "five", 6: "six", 7: "seven", 8: "eight", 9: "nine"}
+
+    def rows(doc):  # the first column of the table's body: between its second and third rules
+        rules = [k for k, line in enumerate(doc.splitlines()) if line.startswith("====")]
+        body = doc.splitlines()[rules[1] + 1:rules[2]]
+        return [line.split()[0] for line in body if re.match(r"v\d+\s", line)]
+
+    scans = ["v1"] + [f"v{v}" for v in scan.SINGLE_PASS]
+    assert rows(scan.__doc__) == scans
+    assert f"{words[len(scans)].capitalize()} versions, the same output" in scan.__doc__
+    assert rows(count_tiled.__doc__) == list(count_tiled.COUNT_VERSIONS)
+    lesson = (root / "lessons" / "12_count_versions.py").read_text()
+    assert f"* {words[len(count_tiled.COUNT_VERSIONS)]} versions of the same pass side by side" in lesson
+    span = f"v1-{count_tiled.COUNT_VERSIONS[-1]}"
+    assert f"({span}, ``kernels/count_tiled.py``)" in lesson
+    assert f"`12_count_versions.py` | the count pass against its roofline; {span} side by side" in (
+        root / "README.md").read_text()
