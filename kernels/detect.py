@@ -29,10 +29,11 @@ method                   count pass                              emit pass      
 ``spatial-hash``         beyond the paper: 27 cells of a         direct, same cells, in the      O(n) on cloth
                          uniform grid (cell = largest box side   same launch as the count and
                          of the bulk), big boxes against all     its scan
-``spatial-hash-layers``  the same walk split over three threads  direct, same slots (three       O(n) on cloth
-                         a particle, one per layer of cells      times the loads in flight)
-``spatial-hash-rows``    the same walk split over nine threads   direct, same slots (nine times  O(n) on cloth
-                         a particle, one per row of three cells  the loads in flight)
+``spatial-hash-layers``  the same walk split over three threads  direct, same slot ranges        O(n) on cloth
+                         a particle, one per layer of cells      (three times the loads in
+                                                                 flight)
+``spatial-hash-rows``    the same walk split over nine threads   direct, same slot ranges (nine  O(n) on cloth
+                         a particle, one per row of three cells  times the loads in flight)
                          (for small frames)
 ``hierarchy``            quadtree culling over the cloth grid    direct                          needs ``grid=``
                          (Fig. 5), then Algorithm 1 on the

@@ -14,7 +14,7 @@ class SpatialHashLayers(SpatialHash):
     name = "spatial-hash-layers"
     order = 4  # beside spatial-hash (ties go by name)
     count_pass = "the same walk split over three threads a particle, one per layer of cells"
-    emit_pass = "direct, same slots (three times the loads in flight)"
+    emit_pass = "direct, same slot ranges (three times the loads in flight)"
 
     threads_per_particle = LAYERS
 

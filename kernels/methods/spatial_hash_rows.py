@@ -18,7 +18,7 @@ class SpatialHashRows(SpatialHash):
     order = 4  # beside spatial-hash (ties go by name)
     count_pass = ("the same walk split over nine threads a particle, one per row of three cells "
                   "(for small frames)")
-    emit_pass = "direct, same slots (nine times the loads in flight)"
+    emit_pass = "direct, same slot ranges (nine times the loads in flight)"
 
     threads_per_particle = ROWS
 
