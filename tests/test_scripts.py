@@ -319,16 +319,20 @@ def test_profile_frame_reads_ncu_per_node_and_refuses_what_does_not_fit():
         per_node(_ncu_csv([(40, [frame(1, 2)])], unit="msec"), 1, "G", "m", "d")
 
 
-def test_the_readme_lists_every_method():
-    """The README's method table and its ``kernels.METHODS`` line name exactly the registry's methods."""
+def test_the_method_tables_are_generated_from_the_registry():
+    """The README's method table and ``kernels.detect``'s docstring's are what the registry generates (each method's
+    ``count_pass``, ``emit_pass`` and ``work``), and the README's ``kernels.METHODS`` line names its methods."""
     import re
 
     import kernels
+    from kernels.methods import REGENERATE, method_table, stale_tables
 
-    readme = (ROOT / "README.md").read_text()
-    table = set(re.findall(r"^\| `([a-z-]+)` \| ", readme.split("| method | count pass |")[1].split("\n\n")[0], re.M))
+    stale = stale_tables()
+    assert not stale, f"the method table of {stale} differs from the registry's: run `{REGENERATE}` to regenerate it"
     every = set(kernels.METHODS) | set(kernels.TOPOLOGY_METHODS)
-    assert table == every, table ^ every
+    assert set(re.findall(r"^\| `([a-z-]+)` \| ", method_table("markdown"), re.M)) == every
+    assert set(re.findall(r"^``([a-z-]+)``  ", method_table("rst"), re.M)) == every
+    readme = (ROOT / "README.md").read_text()
     line = readme.split("kernels.METHODS #")[1].split("# plus")[0]
     assert set(re.findall(r'"([a-z-]+)"', line)) == set(kernels.METHODS)
 
@@ -336,7 +340,8 @@ def test_the_readme_lists_every_method():
 def test_a_peer_agrees_between_the_float64_count_and_ours():
     """A peer's candidate count agrees from the float64 reference's count up to ours (ours adds the extras within
     their certified bounds); below the reference it missed pairs, above ours it found more than any exact test."""
-    from validation.bench.benchmark import Frame, run_peer
+    from validation.bench.frames import Frame
+    from validation.bench.timing import run_peer
 
     frame = Frame("folded", 60, settle=2)
     found = run_peer("ckdtree", frame, 0, 1)["candidates"]
@@ -347,9 +352,9 @@ def test_a_peer_agrees_between_the_float64_count_and_ours():
 
 
 def test_the_benchmark_summary_names_the_fastest_peer_and_each_graph_once():
-    """``validation.bench.summary`` (the report's benchmark lines): ours against CuPy and against the fastest other
+    """``validation.bench.records.summary`` (the report's benchmark lines): ours against CuPy and against the fastest other
     GPU peer, named (slower said as slower), from each record's latest run; one line per captured method."""
-    from validation.bench.benchmark import summary
+    from validation.bench.records import summary
 
     dev = "GPU X"
     run = {"device": dev, "roofline": {"tests_per_s": 1e12}, "launch_cost": {"1_arg_us": 20.0, "12_args_us": 70.0}}

@@ -51,7 +51,8 @@ def summarise(samples: dict[str, list[float]]) -> dict[str, float]:
 def measure(n_target: int, method: str, repeats: int) -> dict:
     """One method's columns on the curtain frame of about n_target particles (GPU only)."""
     from kernels.frame_graph import DetectGraph
-    from validation.bench.benchmark import Frame, graph_replay_ms
+    from validation.bench.frames import Frame
+    from validation.bench.timing import graph_replay_ms
 
     frame = Frame("curtain", n_target, settle=30)
     graph = DetectGraph(frame.n, frame.radius, method, exclude=frame.table)
@@ -61,7 +62,7 @@ def measure(n_target: int, method: str, repeats: int) -> dict:
     captured = graph.captured
     if not captured.uses_graph:
         raise RuntimeError(f"the frame was not captured: {captured.why_eager}")
-    replay, wrapped, core_stream = captured._replay, captured._graph, captured._core_stream
+    replay, wrapped, core_stream = captured.replay, captured.graph, captured.core_stream
     samples = {c: [] for c in COLUMNS}
     k = 20
     for _ in range(repeats):
