@@ -63,7 +63,7 @@ def who(r: dict) -> str:
 
 def plot(data: dict, out: Path, device: str, sim: bool) -> Path:
     """Writes ``figure()`` to ``DIR/bench_<device>.png`` (``bench_simulator.png`` in the simulator)."""
-    from validation.report.figures import save
+    from validation.plots import save
 
     slug = "simulator" if sim else cli.device_slug(device)
     return save(figure(data, device, sim), out / f"bench_{slug}.png")
@@ -72,7 +72,7 @@ def plot(data: dict, out: Path, device: str, sim: bool) -> Path:
 def figure(data: dict, device: str, sim: bool):
     """One row per scene: time per frame against n (methods solid, peers dashed), and the stages at 24K.
     Legends sit under their panels, off the data."""
-    from validation.report.figures import plain_numbers, pyplot
+    from validation.plots import plain_numbers, pyplot
 
     plt = pyplot()
     recs = [r for r in data["records"] if r["device"] == device]

@@ -108,7 +108,7 @@ class Cloth(ClothView):
         self._stats = self.buffers.stats  # numpy views of the mapped memory, made once
         self._flags = self.buffers.flags
         self.exclusion = kernels.ExclusionTable(model.springs, n)
-        self.tpb = kernels.block_sizes(None)
+        self.tpb = kernels.block_sizes(None, get_method(method))
         self.captured = Captured(self._launch_step, use_graph=use_graph)
         self.step_index = 0
         self.history: list[dict] = []
