@@ -16,6 +16,15 @@ nearly equal).  Two rewrites keep it stable:
 * the smaller root in the "citardauq" form ``t = c / (-b + sqrt(disc))``: for an
   approaching pair ``b < 0``, so the denominator adds two positive numbers;
 * ``c`` itself as ``(|d0| - r)(|d0| + r)``.
+
+Those are products of up to four lengths, which float32 cannot hold at every scale: in metres they
+overflow above about 1e9 and lose their digits (then flush to zero) below about 1e-9, where a zero
+discriminant turned the root into ``c / (-b)``, about twice the true time.  So every length is first
+divided by a power of two near the largest of them (``s = max(|d0_k|, |dv_k|, r)``, scaled into
+[1/2, 1)).  Multiplying by a power of two is exact, so the scaled pair is the same pair, and the root,
+a ratio, is unchanged; every intermediate then lies between the rounding noise that matters and 16,
+whatever the scene's size: the time of impact is the same float32 number at every power-of-two scale
+of the scene (``kernels.precision``, "Scale").
 """
 
 from __future__ import annotations
@@ -30,11 +39,26 @@ from .precision import TOI_LIMIT
 from .precision import ZERO as _ZERO
 
 NO_CONTACT = np.float32(np.inf)  # toi value meaning "the spheres do not meet in [0, 1]"
+# the scale 2^-e stays a finite float32 (2^125 at most) for lengths below the domain too (kernels.precision: there
+# s >= 2^-99), whose results the status flags refuse anyway
+_SMALLEST_EXPONENT = -125
 
 
 @cuda.jit(device=True)
 def toi_from_relative(d0x, d0y, d0z, dvx, dvy, dvz, r):
     """First t in [0, 1] with |d0 + t dv| = r; 0 if already touching; NO_CONTACT if never."""
+    # every length over a power of two near the largest (exact): no square overflows or underflows at any scale
+    s = max(max(max(abs(d0x), abs(d0y)), max(abs(d0z), r)), max(max(abs(dvx), abs(dvy)), abs(dvz)))
+    _, e = math.frexp(s)  # s = m 2^e, m in [1/2, 1)
+    shift = -max(e, _SMALLEST_EXPONENT)
+    p = np.float32(math.ldexp(_ONE, shift))  # 2^-e, exact
+    d0x *= p
+    d0y *= p
+    d0z *= p
+    dvx *= p
+    dvy *= p
+    dvz *= p
+    r *= p
     dist0 = math.sqrt(d0x * d0x + d0y * d0y + d0z * d0z)
     c = (dist0 - r) * (dist0 + r)
     if c <= _ZERO:

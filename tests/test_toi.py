@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 from numba import cuda
 
+import kernels
 from kernels import reference as ref
 from kernels.precision import TOI_SLACK, contact_distance_certified, relative_toi_rounding
 from kernels.toi import swept_sphere_toi, toi_kernel
@@ -74,7 +75,7 @@ def test_the_time_window_rejects_wrong_times(rng):
     mid-step contact reported at t = 0, the first contacts of a contact distance four times its rounding off
     either way (a window four times too wide would pass them), a clear hit reported as a miss and a clear miss
     as a hit, a time before the step and a NaN."""
-    n = 301
+    n = 901  # (301 drew as few as 9 mid-step contacts on some seeds, under the 10 asserted below)
     d0 = rng.normal(0, 1, (n, 3))
     dv = rng.normal(0, 2, (n, 3))
     r = 0.7
@@ -120,6 +121,9 @@ def _float32_toi(x0i, x1i, x0j, x1j, ri, rj, pad):
     r = ri + rj + pad * (mi + mj)
     d0 = x0i - x0j
     dv = (x1i - x0i) - (x1j - x0j)
+    # every length over the power of two 2^e with max(|d0_k|, |dv_k|, r) in [2^(e-1), 2^e): exact
+    scale = np.ldexp(f32(1), -np.maximum(np.frexp(np.maximum(np.abs(np.hstack([d0, dv])).max(1), r))[1], -125))
+    d0, dv, r = d0 * scale[:, None], dv * scale[:, None], r * scale
     (d0x, d0y, d0z), (dvx, dvy, dvz) = d0.T, dv.T
     with np.errstate(all="ignore"):
         dist0 = np.sqrt(d0x * d0x + d0y * d0y + d0z * d0z)
@@ -177,21 +181,65 @@ def _certified_toi_of_pairs(x0, x1, radius, out):
         out[k] = swept_sphere_toi(x0, x1, 2 * k, 2 * k + 1, contact_distance_certified(x0, x1, radius, 2 * k, 2 * k + 1))
 
 
-def test_the_float32_model_is_the_device_time_of_impact(rng):
-    """The model, bit for bit, against the kernel (simulator) on cases of the kind below, pads included."""
-    from kernels.precision import CONTACT_PAD
-
-    n = 700
-    x0i, x1i, x0j, x1j, radius = (np.asarray(v, np.float32) for v in _closing_cases(rng, n))
+def _device_certified_toi(x0i, x1i, x0j, x1j, radius):
+    """The device's certified time of impact (``swept_sphere_toi`` with ``contact_distance_certified``) of each
+    row's pair, from float32 rows."""
+    n = len(x0i)
     x0, x1 = np.empty((2 * n, 3), np.float32), np.empty((2 * n, 3), np.float32)
     x0[0::2], x0[1::2], x1[0::2], x1[1::2] = x0i, x0j, x1i, x1j
     out = cuda.to_device(np.zeros(n, np.float32))
     _certified_toi_of_pairs[(n + 127) // 128, 128](cuda.to_device(x0), cuda.to_device(x1),
-                                                    cuda.to_device(np.repeat(radius, 2)), out)
-    got = out.copy_to_host()
+                                                    cuda.to_device(np.repeat(np.asarray(radius, np.float32), 2)), out)
+    return out.copy_to_host()
+
+
+@pytest.mark.skipif(not kernels.IS_SIMULATOR,
+                    reason="bit-for-bit float32 model holds only in the CUDA simulator: a GPU contracts to FMA")
+def test_the_float32_model_is_the_device_time_of_impact(rng):
+    """The model, bit for bit, against the kernel (simulator) on cases of the kind below, pads included, at their
+    own scale and scaled by 2^-90 and 2^90 (the scale-free root: the same bits at every scale)."""
+    from kernels.precision import CONTACT_PAD
+
+    n = 700
+    x0i, x1i, x0j, x1j, radius = (np.asarray(v, np.float32) for v in _closing_cases(rng, n))
     want = _float32_toi(x0i, x1i, x0j, x1j, radius, radius, CONTACT_PAD)
     assert np.isfinite(want).sum() > n // 3 and (want > 0).sum() > n // 3  # hits, not only starting in contact
-    np.testing.assert_array_equal(got, want)
+    np.testing.assert_array_equal(_device_certified_toi(x0i, x1i, x0j, x1j, radius), want)
+    for k in (-90, 90):
+        scaled = [np.ldexp(v, k).astype(np.float32) for v in (x0i, x1i, x0j, x1j, radius)]
+        np.testing.assert_array_equal(_float32_toi(*scaled, scaled[-1], CONTACT_PAD), want, err_msg=f"2^{k}")
+    some = slice(0, 120)  # the simulator's kernel at the two scales, on fewer rows
+    for k in (-90, 90):
+        scaled = [np.ldexp(v[some], k).astype(np.float32) for v in (x0i, x1i, x0j, x1j, radius)]
+        np.testing.assert_array_equal(_device_certified_toi(*scaled), want[some], err_msg=f"2^{k}")
+
+
+@pytest.mark.parametrize("power", [0, -12, 12])
+def test_the_device_time_of_impact_is_certified_against_float64(rng, power):
+    """What the model test above checks bit for bit in the simulator, checked on whatever runs the kernel (a GPU
+    too, which contracts to FMA and so rounds differently): against float64 on the same float32 inputs, at the
+    cases' own scale and at 1e-12 and 1e12 times it, no pair float64 sees touching is missed, no time is later
+    than float64's first root (+ TOI_SLACK), and none comes before the first contact of the spheres inflated by the
+    pair's contact bound."""
+    from kernels.precision import contact_bound, magnitudes
+    from validation.checks import _late_and_early, spheres_touch_by
+
+    n = 700
+    cases = _closing_cases(rng, n)
+    x0i, x1i, x0j, x1j, radius = (np.asarray(v * 10.0 ** power, np.float32) for v in cases)
+    got = _device_certified_toi(x0i, x1i, x0j, x1j, radius).astype(np.float64)
+    x0i, x1i, x0j, x1j, radius = (v.astype(np.float64) for v in (x0i, x1i, x0j, x1j, radius))
+    d0, dv = x0i - x0j, (x1i - x0i) - (x1j - x0j)
+    contact = 2 * radius
+    reach = contact + contact_bound(magnitudes(x0i, x1i, radius), magnitudes(x0j, x1j, radius))
+    touches = spheres_touch_by(d0, dv, contact, np.ones(n))
+    hit = np.isfinite(got)
+    assert touches.sum() > n // 3 and (hit & (got > 0)).sum() > n // 3  # hits, not only starting in contact
+    assert not np.any(touches & ~hit), "missed"
+    assert not np.any(hit & ~spheres_touch_by(d0, dv, reach, np.ones(n))), "a contact beyond the bound"
+    late, early = _late_and_early(np.where(hit, got, 1.0), d0, dv, contact, reach)
+    assert not np.any(hit & late), "later than float64's first contact"
+    assert not np.any(hit & early), "before the inflated spheres' first contact"
 
 
 def test_the_contact_pad_holds_where_smaller_pads_miss():
