@@ -10,9 +10,10 @@ Two things beyond the paper, both in the one device function every bounds kernel
 * the box is rounded *outward* by ``BOX_PAD_ULPS`` float32 ulps of the particle's magnitude
   (``kernels.precision``), so a box computed in float32 always contains the exact float64 box
   and no overlap float64 sees can be lost;
-* the inputs are checked where they are read: a NaN or inf position, a radius that is not a
-  positive finite number, or a box that overflows float32 sets a flag in the frame's status
-  buffer (``kernels.status``), so device arrays are checked on the device, for free.
+* the inputs are checked where they are read: a NaN or inf position, a radius outside the
+  certified domain (``kernels.precision``: 2^-100 to 1e37), or a particle whose magnitude passes
+  ``MAGNITUDE_LIMIT`` sets a flag in the frame's status buffer (``kernels.status``), so device
+  arrays are checked on the device, for free.
 """
 
 from __future__ import annotations
@@ -21,7 +22,7 @@ import math
 
 from numba import cuda
 
-from .precision import BOX_PAD, MAGNITUDE_LIMIT, particle_magnitude
+from .precision import BOX_PAD, MAGNITUDE_LIMIT, RADIUS_MAX32, RADIUS_MIN32, particle_magnitude
 from .status import STATUS_BAD_RADIUS, STATUS_BAD_RANGE, STATUS_BAD_X0, STATUS_BAD_X1, flag
 
 TPB_BOUNDS = 128
@@ -30,7 +31,7 @@ TPB_BOUNDS = 128
 @cuda.jit(device=True, inline=True)
 def check_inputs(x0, x1, radius, i, magnitude, status):
     r = radius[i]
-    if not (r > 0.0 and math.isfinite(r)):  # NaN fails both comparisons
+    if not (RADIUS_MIN32 <= r <= RADIUS_MAX32):  # the certified domain (kernels.precision); NaN fails it too
         flag(status, STATUS_BAD_RADIUS)
     for a in range(3):
         if not math.isfinite(x0[i, a]):

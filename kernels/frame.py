@@ -26,7 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .inputs import as_device_points, as_device_radii, as_points, as_radii, is_device_array
-from .precision import FLOAT32_RANGE
+from .precision import COORDINATE_LIMIT, RADIUS_MAX, RADIUS_MIN
 from .workspace import ExclusionTable, Workspace
 
 SAMPLE_ROWS = 4096  # rows of each end sampled for the origin: a median over a million rows would cost more than a frame
@@ -82,15 +82,14 @@ class FrameInput:
 
 
 def check_float32_radius(r) -> None:
-    """A host radius (scalar or array, already positive and finite) must also be a normal float32 in range."""
-    smallest, largest = float(np.min(r)), float(np.max(r))
-    tiny = float(np.finfo(np.float32).tiny)
-    if smallest < tiny:
-        raise ValueError(f"radius {smallest!r} is below float32's smallest normal number ({tiny:.3g}): "
-                         "the device would see zero")
-    if largest > FLOAT32_RANGE:
-        raise ValueError(f"radius {largest!r} is beyond float32's range for collision detection "
-                         f"(R <= {FLOAT32_RANGE:.0e})")
+    """A host radius (scalar or array, already positive and finite) must also lie in the certified domain,
+    [RADIUS_MIN, RADIUS_MAX] (``kernels.precision``, "The domain": below it the float32 pads would be subnormal)."""
+    r = np.asarray(r, np.float64)
+    for k, bad in ((np.argmin(r), np.min(r) < RADIUS_MIN), (np.argmax(r), np.max(r) > RADIUS_MAX)):
+        if bad:
+            name = "radius" if r.ndim == 0 else f"radius[{int(k)}]"
+            raise ValueError(f"{name} = {float(r.flat[int(k)])!r} lies outside the certified domain of radii "
+                             f"[2^-100 = {RADIUS_MIN:.3g}, {RADIUS_MAX:.0e}] (kernels.precision)")
 
 
 def centre_and_round(x0: np.ndarray, x1: np.ndarray, origin: np.ndarray):
@@ -101,11 +100,11 @@ def centre_and_round(x0: np.ndarray, x1: np.ndarray, origin: np.ndarray):
     y0 = x0 - origin
     y1 = x1 - origin
     for name, y in (("x0", y0), ("x1", y1)):
-        if len(y) and np.abs(y).max() > FLOAT32_RANGE:
+        if len(y) and np.abs(y).max() > COORDINATE_LIMIT:
             row = int(np.argmax(np.abs(y).max(axis=1)))
             raise ValueError(f"{name}[{row}] = {(y[row] + origin).tolist()} lies {np.abs(y[row]).max():.3g} from the "
-                             f"origin chosen for the frame (the bulk's median, {origin.tolist()}): beyond float32's "
-                             f"range for collision detection (|x - origin| <= {FLOAT32_RANGE:.0e})")
+                             f"origin chosen for the frame ({origin.tolist()}): outside the certified domain "
+                             f"(|x - origin| <= {COORDINATE_LIMIT:.0e}, kernels.precision)")
     return y0.astype(np.float32), y1.astype(np.float32)
 
 
@@ -165,7 +164,7 @@ def frame_points(x0, x1, ws: Workspace, *, into=None, n: int | None = None, orig
 
 
 def host_radius(radius, n: int):
-    """A host radius (scalar or (n,)) checked for the device: positive, finite, a normal float32 in range."""
+    """A host radius (scalar or (n,)) checked for the device: positive, finite, in the certified domain."""
     r = as_radii(radius, n)
     if n:
         check_float32_radius(r)

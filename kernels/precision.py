@@ -65,9 +65,51 @@ millimetres.  A particle parked 1e6 m away has ``M ~ 1e6``: its own bounds grow 
 2 m, and nobody else's change: an outlier loses its own precision only (the origin is a robust
 centre of the bulk, ``kernels.frame.robust_centre``).
 
-**The range.**  Coordinates farther than ``FLOAT32_RANGE`` from the origin, or radii beyond it, are
-refused on the host (``kernels.frame``); on the device a particle whose magnitude passes
-``MAGNITUDE_LIMIT`` sets a status flag.
+**Scale.**  The bounds above are relative: they are multiples of ``u M``, and they hold at every size of
+scene only if float32 behaves at every size as the model ``fl(a op b) = (a op b)(1 + d)`` says, which it
+does not near the ends of its range: below 2^-126 numbers lose digits (subnormal) and flush to zero
+below 2^-149; above 2^128 they overflow.  The time of impact multiplies up to four lengths
+(``(r|dv| - |d0 x dv|)(r|dv| + |d0 x dv|)``), so formed directly it broke for lengths below about 1e-9
+(the discriminant lost its digits, then was 0, and the root came out as ``c / (-b)``, about twice
+the true time) and above about 1e9 (it overflowed: times of 0, pairs dropped).  ``kernels.toi`` therefore
+first divides d0, dv and r by ``2^e``, the power of two with ``s = max(|d0_k|, |dv_k|, r)`` in
+``[2^(e-1), 2^e)``.  Scaling by a power of two is exact (no rounding, for numbers that stay normal),
+the root is a ratio of lengths and does not change, and the model's error analysis holds as it is
+for the scaled pair, because after scaling
+
+* every input lies in (-1, 1), so no intermediate exceeds 16 and nothing overflows;
+* nothing that matters underflows.  With ``s <= 2 (M_i + M_j)`` and ``r >= q = 16u (M_i + M_j) >= 8u s``,
+  the scaled ``r >= 4u = 2^-22``.  A pair whose relative motion over the step is below ``q / 4`` (scaled
+  ``|dv| < 2^-24``) is settled by ``c``: if float64's spheres touch within the step, the device's start
+  distance lies within ``q / 4`` plus its rounding (about 5u (M_i + M_j)) of R_i + R_j, inside the pad,
+  so ``c <= 0`` and the time is 0; any other answer for such a pair is an extra within its bound, since
+  the spheres inflated by ``2q`` already touch at the start.  Every other pair has ``r |dv| >= 2^-46`` and
+  ``(r |dv|)^2 >= 2^-92``, far above 2^-126.  Smaller numbers (a component of d0 or dv near zero, a
+  discriminant that cancels to near zero) may be subnormal or zero: each then carries an absolute error
+  of at most 2^-150 (of the scaled pair), against rounding noise of at least ``u 2^-46 = 2^-70`` in the
+  quantities it is compared with, which the contact pad was measured to cover.
+
+So the computed time of impact of a pair is the same float32 number for the pair scaled by any power
+of two inside the domain below, and the certificate, with its relative bounds, holds at every scale.
+The other stages compare or round single coordinates (boxes, magnitudes, pads), which scale exactly
+as long as they stay normal, which the domain guarantees.
+
+**The domain.**  The certificate holds for
+
+    |x - origin| <= COORDINATE_LIMIT = 1e37  (every coordinate, after centring),
+    RADIUS_MIN = 2^-100 (about 7.9e-31) <= R <= RADIUS_MAX = 1e37,
+
+checked where the inputs enter (``kernels.frame``: a ``ValueError`` naming the value) and, for device
+arrays, on the device (``kernels.bounds``: a radius outside [RADIUS_MIN, RADIUS_MAX], a NaN or inf, or a
+magnitude above ``MAGNITUDE_LIMIT = 2e37`` sets a status flag, and the frame raises ``ValueError``
+naming the array).  The lower end keeps the pads normal numbers: ``M >= R >= 2^-100``, so the box pad
+``8u M >= 2^-121`` and the contact pad ``16u (M_i + M_j) >= 2^-119`` (a subnormal pad would lose the digits
+it is there to add).  A coordinate may still be tiny or zero: its rounding error (at most 2^-150 when
+subnormal) is far below ``u M``.  The upper end keeps every box, difference and sum below float32's
+largest number (``|dv_k| <= 4 M <= 8e37 < 3.4e38``).  Lengths from 1e-12 to 1e12, and anything a
+simulation in metres meets, lie well inside.  The bounds stay relative to ``M``: a scene of size
+1e-9 that sits 1 from the origin is certified to about ``u``, not ``u 1e-9`` (``detect`` centres host
+inputs on their bulk; device inputs are taken as given).
 """
 
 from __future__ import annotations
@@ -81,10 +123,17 @@ BOX_BOUND_ULPS = 16  # what the checker allows per particle for an extra candida
 CONTACT_PAD_ULPS = 16
 CONTACT_BOUND_ULPS = 2 * CONTACT_PAD_ULPS  # an extra pair's closest approach beyond R_i + R_j, per unit M_i + M_j
 TOI_SLACK = 2.0 ** -20  # rounding of the final division of the root (t <= 1): about 16u
-# Largest |coordinate| after centring, and largest radius, the host accepts; the device flags a particle whose
-# magnitude M (coordinate plus radius) passes twice that.  Boxes and their sides then stay finite in float32.
-FLOAT32_RANGE = 1.0e37
-MAGNITUDE_LIMIT = np.float32(2 * FLOAT32_RANGE)
+# The certified domain (the module docstring's "The domain"): the largest |coordinate| after centring, and the
+# radii, the host accepts; the device flags a radius outside [RADIUS_MIN, RADIUS_MAX] and a particle whose
+# magnitude M (coordinate plus radius) passes MAGNITUDE_LIMIT.  Boxes and their sides then stay finite, and the
+# pads normal numbers, in float32.
+COORDINATE_LIMIT = 1.0e37
+RADIUS_MIN = 2.0 ** -100
+RADIUS_MAX = COORDINATE_LIMIT
+FLOAT32_RANGE = COORDINATE_LIMIT  # (its former name)
+MAGNITUDE_LIMIT = np.float32(COORDINATE_LIMIT + RADIUS_MAX)
+RADIUS_MIN32 = np.float32(RADIUS_MIN)  # exact: a power of two
+RADIUS_MAX32 = np.float32(RADIUS_MAX)
 
 # float32 zero and one for kernels: Numba types a bare 0.0 or 1.0 as float64, which turns float32 arithmetic
 # into float64 on a GPU (validation.compile_check refuses it), while the simulator under NumPy 2 keeps float32

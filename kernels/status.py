@@ -11,8 +11,8 @@ STATUS_TOTAL        m, the number of slots (written by the emit pass, so a captu
                     that never read m before its emit learns it here)
 STATUS_BAD_X0       a row of x0 holds NaN or inf (device inputs are checked here, on the device)
 STATUS_BAD_X1       the same for x1
-STATUS_BAD_RADIUS   a radius is not a positive finite number
-STATUS_BAD_RANGE    a box overflowed float32 (coordinates too large for the device)
+STATUS_BAD_RADIUS   a radius lies outside the certified domain [2^-100, 1e37] (or is NaN)
+STATUS_BAD_RANGE    a particle's |coordinate| + R passes 2e37 (outside the certified domain)
 ==================  ========================================================================
 """
 
@@ -34,9 +34,11 @@ INPUT_FLAGS = (STATUS_BAD_X0, STATUS_BAD_X1, STATUS_BAD_RADIUS, STATUS_BAD_RANGE
 _INPUT_ERRORS = (
     (STATUS_BAD_X0, "x0 (a device array) holds NaN or inf"),
     (STATUS_BAD_X1, "x1 (a device array) holds NaN or inf"),
-    (STATUS_BAD_RADIUS, "radius (a device array) must be a positive finite number for every particle"),
-    (STATUS_BAD_RANGE, "x0/x1 are too large for float32: a swept box overflowed (keep |coordinate| + R "
-                       "below 1e37, near the origin)"),
+    (STATUS_BAD_RADIUS, "radius (a device array) must lie in the certified domain [2^-100, 1e37] for every "
+                        "particle (kernels.precision): a radius is below 2^-100 = 7.9e-31, above 1e37, zero, negative "
+                        "or NaN"),
+    (STATUS_BAD_RANGE, "x0/x1 (device arrays) are too large: a particle's largest |coordinate| plus its radius "
+                       "passes 2e37, outside the certified domain (kernels.precision)"),
 )
 
 

@@ -308,7 +308,8 @@ def test_duplicate_points_and_exact_touching(rng):
     ("inf_x1", r"x1 \(a device array\) holds NaN or inf"),
     ("zero_radius", "radius"),
     ("negative_radius", "radius"),
-    ("huge", "too large for float32"),
+    ("huge", r"x0/x1 \(device arrays\) are too large"),
+    ("tiny_radius", r"radius \(a device array\) must lie in the certified domain"),
 ])
 def test_bad_device_inputs_are_refused(rng, method, what, message):
     nx, ny = 6, 5
@@ -324,6 +325,8 @@ def test_bad_device_inputs_are_refused(rng, method, what, message):
         radius[3] = 0.0
     elif what == "negative_radius":
         radius[5] = -0.01
+    elif what == "tiny_radius":
+        radius[6] = 1e-45  # a float32 (subnormal), but below the domain's 2^-100, as the host refuses it
     else:
         x1[2, 0] = 3e38
     d_x0, d_x1, d_r = cuda.to_device(x0), cuda.to_device(x1), cuda.to_device(radius)
