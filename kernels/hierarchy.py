@@ -43,8 +43,10 @@ def grid_shape(grid, n: int) -> tuple[int, int]:
         items = tuple(grid)
     except TypeError:
         raise ValueError(f"grid must be two positive integers (nx, ny), got {grid!r}") from None
-    if len(items) != 2 or not all(_is_integer(g) and g >= 1 for g in items):
-        raise ValueError(f"grid must be two positive integers (nx, ny), got {grid!r}")
+    smallest = 0 if n == 0 else 1  # an empty cloth has a side of zero; any other, two positive sides
+    if len(items) != 2 or not all(_is_integer(g) and g >= smallest for g in items):
+        raise ValueError(f"grid must be two positive integers (nx, ny) (a side may be 0 only for n = 0), "
+                         f"got {grid!r}")
     nx, ny = (int(g) for g in items)
     if nx * ny != n:
         raise ValueError(f"grid {nx} x {ny} = {nx * ny} particles, but x0 has {n}")

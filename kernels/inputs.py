@@ -16,11 +16,30 @@ def as_points(name: str, value) -> np.ndarray:
         raise ValueError(f"{name} must hold real numbers (float32/float64), got dtype {arr.dtype}")
     if arr.ndim != 2 or arr.shape[1] != 3:
         raise ValueError(f"{name} must have shape (n, 3), got {arr.shape}")
+    if np.issubdtype(arr.dtype, np.integer):
+        check_exact_in_float64(name, arr)
     arr = arr.astype(np.float64, copy=False)
     if not np.all(np.isfinite(arr)):
         bad = np.argwhere(~np.isfinite(arr))[0]
         raise ValueError(f"{name} holds NaN or inf (first at row {bad[0]}, column {bad[1]})")
     return arr
+
+
+FLOAT64_EXACT_INTEGERS = 2 ** 53  # every integer up to this magnitude is a float64; above, only some are
+
+
+def check_exact_in_float64(name: str, arr: np.ndarray) -> None:
+    """Integer coordinates must be float64 numbers (the reference, and what the caller means, is float64):
+    ValueError naming the first one that float64 would round."""
+    if not arr.size:
+        return
+    big = (arr > FLOAT64_EXACT_INTEGERS) | (arr < -FLOAT64_EXACT_INTEGERS)
+    for row, col in np.argwhere(big):
+        value = int(arr[row, col])
+        if int(float(value)) != value:
+            raise ValueError(f"{name}[{row}, {col}] = {value} is an integer that float64 cannot hold exactly (it would "
+                             f"be rounded to {int(float(value))}): pass float64 coordinates, or integers within "
+                             f"+-2^53")
 
 
 def is_device_array(value) -> bool:
@@ -100,17 +119,20 @@ def as_radii(value, n: int):
 
 def as_index_pairs(name: str, value, n: int) -> np.ndarray:
     """(e, 2) int64 pairs of indices in [0, n), or ValueError."""
-    arr = np.asarray(value)
+    try:
+        arr = np.asarray(value)
+    except Exception as exc:  # ragged lists and the like
+        raise ValueError(f"{name} must be an (e, 2) array of integer indices: {exc}") from exc
     if arr.size == 0:
         return np.zeros((0, 2), dtype=np.int64)
     if not np.issubdtype(arr.dtype, np.integer) or arr.dtype == np.bool_:
         raise ValueError(f"{name} must hold integer indices, got dtype {arr.dtype}")
     if arr.ndim != 2 or arr.shape[1] != 2:
         raise ValueError(f"{name} must have shape (e, 2), got {arr.shape}")
-    arr = arr.astype(np.int64)
-    if arr.min() < 0 or arr.max() >= n:
-        raise ValueError(f"{name} indices must lie in [0, {n}), found range [{arr.min()}, {arr.max()}]")
-    return arr
+    lowest, highest = int(arr.min()), int(arr.max())  # in the array's own dtype: a uint64 above 2^63 stays itself
+    if lowest < 0 or highest >= n:
+        raise ValueError(f"{name} indices must lie in [0, {n}), found range [{lowest}, {highest}]")
+    return arr.astype(np.int64)
 
 
 def blocks_for(n: int, tpb: int) -> int:

@@ -345,7 +345,7 @@ ONE_FAR[2, 0] = 1e39
 
 
 @pytest.mark.parametrize("call, message", [
-    (lambda: kernels.detect(np.zeros((0, 3)), np.zeros((0, 3)), 0.1, method="hierarchy", grid=(0, 0)), "grid"),
+    (lambda: kernels.detect(POINTS, POINTS, 0.1, method="hierarchy", grid=(0, 6)), "grid"),
     (lambda: kernels.detect(POINTS, POINTS, 0.1, method="hierarchy", grid=(-2, -3)), "grid"),
     (lambda: kernels.detect(POINTS, POINTS, 0.1, method="hierarchy", grid=(3.9, 2.1)), "grid"),
     (lambda: kernels.detect(POINTS, POINTS, 0.1, method="hierarchy", grid=(3, 2, 1)), "grid"),
