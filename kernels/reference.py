@@ -1,8 +1,9 @@
 """Float64 numpy reference for every stage of the particle pipeline.
 
 Written for clarity and independence from the kernels: whole-array numpy, the
-textbook quadratic for the time of impact, and brute force over all pairs (in
-row chunks, so 24K particles fit in memory).  Tests and the validation report
+quadratic for the time of impact in forms that do not cancel (exact rational
+arithmetic where float64 is within its rounding of a contact decision), and brute
+force over all pairs (in row chunks, so 24K particles fit in memory).  Tests and the validation report
 compare the GPU stages against these functions.
 """
 
@@ -138,22 +139,75 @@ def exclusive_scan(values) -> np.ndarray:
     return np.concatenate([[0], np.cumsum(np.asarray(values, np.int64))])
 
 
+# Whether float64 is sure of a contact decision: the closest approach (or the start distance) is farther from
+# the contact distance than this many units of the pair's scale.  float64's own error in either is a few 2^-52 of
+# it; rows within the band are decided in exact rational arithmetic on the float64 inputs.
+UNSURE_BAND = 2.0 ** -40
+
+
 def swept_sphere_toi(x0i, x1i, x0j, x1j, radius) -> np.ndarray:
     """First t in [0, 1] with |d(t)| = 2R (0 if touching at t=0); inf if none. Vectorised.
 
     ``radius`` may be one value per row (then 2 * radius is that row's contact distance).
+
+    The quadratic |d0 + t dv|^2 = r^2 is ``a t^2 + 2 b t + c = 0`` (a = dv.dv, b = d0.dv, c = d0.d0 - r^2), solved
+    in forms that do not cancel when the spheres start far apart compared with r (the textbook b^2 - a c subtracts
+    two numbers near (|d0| |dv|)^2 and kept nothing of a pair 1e6 r away that touches by 1e-4 r):
+    ``c = (|d0| - r)(|d0| + r)``; the discriminant by Lagrange's identity, ``b^2 - a c = r^2 a - |d0 x dv|^2 =
+    (r|dv| - |d0 x dv|)(r|dv| + |d0 x dv|)``; the first root as ``c / (-b + sqrt(b^2 - a c))`` (b < 0 for an
+    approaching pair: a sum of two positive numbers).  Whether the spheres touch at the start, and within the
+    step, is decided by the closest approach; where float64 is within ``UNSURE_BAND`` of the answer, in exact
+    rational arithmetic on the float64 inputs (``_exact_contact``).
     """
-    d0 = np.asarray(x0i, np.float64) - np.asarray(x0j, np.float64)
-    dv = (np.asarray(x1i, np.float64) - x0i) - (np.asarray(x1j, np.float64) - x0j)
-    r = 2.0 * radius
+    x0i, x1i, x0j, x1j = np.broadcast_arrays(*(np.asarray(v, np.float64) for v in (x0i, x1i, x0j, x1j)))
+    shape = x0i.shape[:-1]
+    x0i, x1i, x0j, x1j = (v.reshape(-1, 3) for v in (x0i, x1i, x0j, x1j))
+    r = np.broadcast_to(2.0 * np.asarray(radius, np.float64), shape).reshape(-1)
+    d0 = x0i - x0j
+    move_i, move_j = x1i - x0i, x1j - x0j
+    dv = move_i - move_j
     a = np.sum(dv * dv, axis=-1)
     b = np.sum(d0 * dv, axis=-1)
-    c = np.sum(d0 * d0, axis=-1) - r * r
-    disc = b * b - a * c
+    dist0 = np.linalg.norm(d0, axis=-1)
+    c = (dist0 - r) * (dist0 + r)
+    speed = np.sqrt(a)
+    cross = np.linalg.norm(np.cross(d0, dv), axis=-1)
+    disc = (r * speed - cross) * (r * speed + cross)
     with np.errstate(divide="ignore", invalid="ignore"):
-        t = (-b - np.sqrt(np.maximum(disc, 0.0))) / a
-    t = np.where((a > 0) & (disc >= 0) & (b < 0) & (t <= 1.0), t, np.inf)
-    return np.where(c <= 0, 0.0, t)
+        root = c / (-b + np.sqrt(np.maximum(disc, 0.0)))
+        closest_t = np.clip(np.where(a > 0, -b / a, 0.0), 0.0, 1.0)
+    closest = np.linalg.norm(d0 + closest_t[:, None] * dv, axis=-1)
+    start, touch = dist0 <= r, closest <= r
+    scale = dist0 + np.linalg.norm(move_i, axis=-1) + np.linalg.norm(move_j, axis=-1) + r
+    unsure = (np.abs(dist0 - r) <= UNSURE_BAND * scale) | (np.abs(closest - r) <= UNSURE_BAND * scale)
+    for k in np.flatnonzero(unsure):
+        start[k], touch[k], root[k] = _exact_contact(x0i[k], x1i[k], x0j[k], x1j[k], r[k])
+    # a touching pair's root is in [0, 1] up to rounding; a grazing one whose float64 discriminant rounded below 0
+    # touches at its closest approach
+    t = np.where(np.isfinite(root), np.clip(root, 0.0, 1.0), closest_t)
+    t = np.where(start, 0.0, np.where(touch, t, np.inf))
+    return t.reshape(shape)
+
+
+def _exact_contact(x0i, x1i, x0j, x1j, r) -> tuple[bool, bool, float]:
+    """(touching at the start, touching within the step, the first root) of one pair, the decisions exact on the
+    float64 inputs (rational arithmetic), the root from the exact a, b, c rounded once to float64."""
+    from fractions import Fraction
+
+    q = lambda v: [Fraction(float(x)) for x in v]  # noqa: E731
+    p0i, p1i, p0j, p1j = q(x0i), q(x1i), q(x0j), q(x1j)
+    d0 = [u - w for u, w in zip(p0i, p0j)]
+    dv = [(u1 - u0) - (w1 - w0) for u0, u1, w0, w1 in zip(p0i, p1i, p0j, p1j)]
+    rr = Fraction(float(r)) ** 2
+    a = sum(v * v for v in dv)
+    b = sum(u * v for u, v in zip(d0, dv))
+    c = sum(u * u for u in d0) - rr
+    t_star = Fraction(0) if a == 0 else min(max(-b / a, Fraction(0)), Fraction(1))
+    touch = sum((u + t_star * v) ** 2 for u, v in zip(d0, dv)) <= rr
+    disc = b * b - a * c
+    if c <= 0 or not touch:
+        return c <= 0, touch, (0.0 if c <= 0 else np.inf)
+    return False, True, float(c) / (-float(b) + float(np.sqrt(float(disc))))
 
 
 def min_distance(x0i, x1i, x0j, x1j) -> np.ndarray:
