@@ -266,7 +266,10 @@ def test_the_ends_of_the_domain_are_accepted():
 def test_a_cloth_below_the_domain_is_refused_by_its_own_detection():
     """The cloth detects on device arrays, checked on the device: a radius below 2^-100 raises at the first step,
     naming the radius, rather than detecting with pads that float32 rounds to subnormal numbers."""
-    from validation.cloth import Cloth
+    try:
+        from validation.sim.cloth import Cloth  # where main's restructure puts it
+    except ImportError:
+        from validation.cloth import Cloth
     from validation.grids import flat_grid
 
     spacing = 1e-31
