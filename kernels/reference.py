@@ -143,6 +143,7 @@ def exclusive_scan(values) -> np.ndarray:
 # the contact distance than this many units of the pair's scale.  float64's own error in either is a few 2^-52 of
 # it; rows within the band are decided in exact rational arithmetic on the float64 inputs.
 UNSURE_BAND = 2.0 ** -40
+_NEXT, _AFTER = [1, 2, 0], [2, 0, 1]  # the cross product's index pattern
 
 
 def swept_sphere_toi(x0i, x1i, x0j, x1j, radius) -> np.ndarray:
@@ -166,20 +167,22 @@ def swept_sphere_toi(x0i, x1i, x0j, x1j, radius) -> np.ndarray:
     d0 = x0i - x0j
     move_i, move_j = x1i - x0i, x1j - x0j
     dv = move_i - move_j
-    a = np.sum(dv * dv, axis=-1)
-    b = np.sum(d0 * dv, axis=-1)
-    dist0 = np.linalg.norm(d0, axis=-1)
+    dot = lambda u, v: np.einsum("ij,ij->i", u, v)  # noqa: E731  (row-wise, faster than sum or norm here)
+    a, b = dot(dv, dv), dot(d0, dv)
+    dist0 = np.sqrt(dot(d0, d0))
     c = (dist0 - r) * (dist0 + r)
-    speed = np.sqrt(a)
-    cross = np.linalg.norm(np.cross(d0, dv), axis=-1)
-    disc = (r * speed - cross) * (r * speed + cross)
+    cross = d0[:, _NEXT] * dv[:, _AFTER] - d0[:, _AFTER] * dv[:, _NEXT]  # d0 x dv
+    speed_r = np.sqrt(a) * r
+    cross = np.sqrt(dot(cross, cross))
+    disc = (speed_r - cross) * (speed_r + cross)
     with np.errstate(divide="ignore", invalid="ignore"):
         root = c / (-b + np.sqrt(np.maximum(disc, 0.0)))
         closest_t = np.clip(np.where(a > 0, -b / a, 0.0), 0.0, 1.0)
-    closest = np.linalg.norm(d0 + closest_t[:, None] * dv, axis=-1)
+    nearest = d0 + closest_t[:, None] * dv
+    closest = np.sqrt(dot(nearest, nearest))
     start, touch = dist0 <= r, closest <= r
-    scale = dist0 + np.linalg.norm(move_i, axis=-1) + np.linalg.norm(move_j, axis=-1) + r
-    unsure = (np.abs(dist0 - r) <= UNSURE_BAND * scale) | (np.abs(closest - r) <= UNSURE_BAND * scale)
+    band = UNSURE_BAND * (dist0 + np.sqrt(dot(move_i, move_i)) + np.sqrt(dot(move_j, move_j)) + r)
+    unsure = (np.abs(dist0 - r) <= band) | (np.abs(closest - r) <= band)
     for k in np.flatnonzero(unsure):
         start[k], touch[k], root[k] = _exact_contact(x0i[k], x1i[k], x0j[k], x1j[k], r[k])
     # a touching pair's root is in [0, 1] up to rounding; a grazing one whose float64 discriminant rounded below 0
