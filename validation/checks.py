@@ -22,6 +22,11 @@ on uncentred coordinates but labelled as centred breaks the tighter bounds of th
 Every bound depends on the pair's own particles only: a far outlier widens its own pairs' bounds
 and nobody else's.  Any difference outside these bounds is reported as bad and
 ``assert_matches_reference`` raises.
+
+The expected pairs are ``kernels.reference.detect``'s, whose time of impact does not cancel when a pair
+starts far apart and whose contact decisions are exact (rational arithmetic on the float64 inputs) where
+float64 is within its rounding of touching: a pair the device drops is a miss at every distance and scale
+(``tests/test_scale.py`` plants such errors on pairs 1e4 to 1e6 r apart).
 """
 
 from __future__ import annotations
