@@ -311,6 +311,9 @@ def test_duplicate_points_and_exact_touching(rng):
     ("huge", r"x0/x1 \(device arrays\) are too large"),
     ("tiny_radius", r"radius \(a device array\) must lie in the certified domain"),
 ])
+# an inf coordinate makes the spatial hash's cell centre inf - inf: NaN, as on a GPU, but the simulator's numpy
+# scalars also warn about it; the frame is refused all the same (what this test checks), so the warning is expected
+@pytest.mark.filterwarnings("ignore:invalid value encountered in scalar add:RuntimeWarning")
 def test_bad_device_inputs_are_refused(rng, method, what, message):
     nx, ny = 6, 5
     n = nx * ny

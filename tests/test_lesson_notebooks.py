@@ -95,7 +95,7 @@ def page_text(path: Path) -> str:
 
 
 def test_the_fastest_lessons_build_to_pages(tmp_path):
-    env = dict(os.environ, NUMBA_ENABLE_CUDASIM="1")
+    env = dict(os.environ)  # the caller's choice of simulator (conftest)
     proc = subprocess.run([sys.executable, "-m", "lessons.build", "--out", str(tmp_path), "--only", "05", "06"],
                           cwd=ROOT, env=env, capture_output=True, text=True, timeout=10 * BUILD_05_06_S,
                           stdin=subprocess.DEVNULL)

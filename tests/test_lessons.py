@@ -12,6 +12,8 @@ from pathlib import Path
 
 import pytest
 
+import kernels
+
 ROOT = Path(__file__).resolve().parents[1]
 LESSONS = sorted((ROOT / "lessons").glob("[0-9][0-9]_*.py"))
 
@@ -29,13 +31,13 @@ def test_lessons_exist():
 
 @pytest.mark.parametrize("path", LESSONS, ids=[p.stem for p in LESSONS])
 def test_lesson_runs(path, tmp_path):
-    env = dict(os.environ, NUMBA_ENABLE_CUDASIM="1")
+    env = dict(os.environ)  # the caller's choice of simulator (conftest)
     proc = subprocess.run([sys.executable, str(path), "--out", str(tmp_path)], cwd=ROOT, env=env,
                           capture_output=True, text=True, timeout=max(60, 10 * MEASURED_S[path.stem[:2]]),
                           stdin=subprocess.DEVNULL)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     assert "check passed" in proc.stdout and "CHECK FAILED" not in proc.stdout
-    assert "simulator" in proc.stdout  # it says where it runs
+    assert kernels.backend_description() in proc.stdout  # it says where it runs
     assert "What you will learn" in proc.stdout  # the run opens with what the lesson teaches
     headings = re.findall(r"^=== (\d+)\. (.+) ===$", proc.stdout, re.M)
     assert len(headings) >= 2 and [int(k) for k, _ in headings] == list(range(1, len(headings) + 1))

@@ -264,16 +264,17 @@ def test_the_ends_of_the_domain_are_accepted():
 
 
 def test_a_cloth_below_the_domain_is_refused_by_its_own_detection():
-    """The cloth detects on device arrays, checked on the device: a radius below 2^-100 raises at the first step,
-    naming the radius, rather than detecting with pads that float32 rounds to subnormal numbers."""
-    try:
-        from validation.sim.cloth import Cloth  # where main's restructure puts it
-    except ImportError:
-        from validation.cloth import Cloth
+    """A cloth whose radius lies below 2^-100 is refused when it is made, naming the radius; and its detection,
+    which takes device arrays, checks them on the device too: radii below the domain put there behind the host's
+    back raise at the step, naming the radius, rather than detecting with pads float32 rounds to subnormals."""
     from validation.grids import flat_grid
+    from validation.sim.cloth import Cloth
 
     spacing = 1e-31
-    cloth = Cloth(flat_grid(3, 3, spacing=spacing), 3, 3, rest_length=spacing, use_graph=False)
+    with pytest.raises(ValueError, match=r"radius .* lies outside the certified domain"):
+        Cloth(flat_grid(3, 3, spacing=spacing), 3, 3, rest_length=spacing, use_graph=False)
+    cloth = Cloth(flat_grid(3, 3, spacing=1e-2), 3, 3, rest_length=1e-2, use_graph=False)
+    cloth.device.set_radius(cloth.model, 4e-32)
     with pytest.raises(ValueError, match=r"radius \(a device array\) must lie in the certified domain"):
         cloth.step()
 

@@ -11,11 +11,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+import kernels
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
 def run_module(*args, timeout=500):  # the slowest, the bench's code path, takes about 10 s (35 s before greenlets)
-    env = dict(os.environ, NUMBA_ENABLE_CUDASIM="1", PYTHONPATH=str(ROOT))
+    env = dict(os.environ, PYTHONPATH=str(ROOT))  # the caller's choice of simulator (conftest)
     proc = subprocess.run([sys.executable, "-m", *args], cwd=ROOT, env=env, capture_output=True, text=True,
                           timeout=timeout, stdin=subprocess.DEVNULL)
     assert proc.returncode == 0, f"{args} failed:\n{proc.stdout[-3000:]}\n{proc.stderr[-3000:]}"
@@ -27,6 +29,8 @@ def test_demo():
     assert "simulator" in out and "colliding pairs" in out and "(all within the certified bounds: True)" in out
 
 
+@pytest.mark.skipif(not kernels.IS_SIMULATOR, reason="the benchmark's code path in the CUDA simulator at n = 60; on a GPU "
+                    "the benchmark itself checks every method against float64 before it times it")
 def test_bench_code_path(tmp_path):
     """The benchmark in the simulator: every method checked and timed, CPU peers checked, a labelled file."""
     import json
@@ -66,6 +70,9 @@ def test_bench_measures_the_small_frames_and_the_count_versions_before_the_large
     assert plan([60], ["folded", "curtain"], True) == [("folded", 60), ("curtain", 60), VERSIONS_JOB]
 
 
+# what only the simulator refuses: a 24K curtain (hours there, seconds on a GPU), the PTX probe (needs the simulator off)
+ONLY_IN_THE_SIMULATOR = pytest.mark.skipif(not kernels.IS_SIMULATOR, reason="refused only in the CUDA simulator")
+
 REFUSED = [
     ("bench.benchmark", ["--sizes", "0"], "--sizes"), ("bench.benchmark", ["--sizes", "-5"], "--sizes"),
     ("bench.benchmark", ["--sizes", "4000,x"], "--sizes"), ("bench.benchmark", ["--methods", "bogus"], "--methods"),
@@ -83,7 +90,7 @@ REFUSED = [
     ("sim.run", ["--radius-over-L", "2"], "--radius"), ("sim.run", ["--nx", "4", "--ny", "4", "--out", "{file}"], "--out"),
     ("sim.run", ["--engine", "twin", "--sweep", "tiled"], "the twin (--engine twin) has neither"),
     ("sim.run", ["--engine", "twin", "--method", "spatial-hash"], "the twin (--engine twin) has neither"),
-    ("sim.run", [], "24000 particles in the CUDA simulator"),  # no GPU here: the paper's curtain, refused
+    pytest.param("sim.run", [], "24000 particles in the CUDA simulator", marks=ONLY_IN_THE_SIMULATOR),  # the paper's curtain
     ("bench.fast_particle", ["--sizes", "0"], "--sizes"), ("bench.fast_particle", ["--repeats", "0"], "--repeats"),
     ("bench.fast_particle", ["--out", "{file}"], "--out"),
     ("bench.profile_frame", ["--frames", "0"], "--frames"), ("bench.profile_frame", ["--method", "bogus"], "--method"),
@@ -96,11 +103,16 @@ REFUSED = [
     ("bench.ingest_gpu_session", ["no/such/folder"], "not a folder"), ("bench.ingest_gpu_session", ["{file}"], "not a folder"),
     ("bench.ingest_gpu_session", ["."], "none of a GPU session's files"),
     ("bench.ptx_inner_loop", ["--bogus"], "unrecognized"),
-    ("bench.ptx_inner_loop", [], "NUMBA_ENABLE_CUDASIM=0"),  # the simulator is on here: said in one line, no traceback
+    pytest.param("bench.ptx_inner_loop", [], "NUMBA_ENABLE_CUDASIM=0", marks=ONLY_IN_THE_SIMULATOR),  # in one line
 ]
 
 
-@pytest.mark.parametrize("module,args,says", REFUSED, ids=[f"{m} {' '.join(a)}" for m, a, _ in REFUSED])
+def _refused_id(case) -> str:
+    module, args = (case.values if hasattr(case, "values") else case)[:2]
+    return f"{module} {' '.join(args)}"
+
+
+@pytest.mark.parametrize("module,args,says", REFUSED, ids=[_refused_id(c) for c in REFUSED])
 def test_refuses_bad_arguments(module, args, says, tmp_path, capsys, monkeypatch):
     """In this process (the modules are imported once): main() must stop in argument parsing, before any work."""
     a_file = tmp_path / "a_file"
@@ -195,7 +207,7 @@ def test_run_curtain_cut_off_by_a_time_limit_records_the_steps_it_took(tmp_path)
     import signal
     import time
 
-    env = dict(os.environ, NUMBA_ENABLE_CUDASIM="1", PYTHONPATH=str(ROOT))
+    env = dict(os.environ, PYTHONPATH=str(ROOT))  # the caller's choice of simulator (conftest)
     err_path = tmp_path / "stderr.txt"
     with open(err_path, "w") as err:
         proc = subprocess.Popen([sys.executable, "-m", "validation.sim.run", "--engine", "twin", "--scene", "drape",
@@ -233,8 +245,9 @@ def test_graph_overhead_needs_a_gpu_and_reads_its_columns(capsys, tmp_path):
     and a column without samples is refused rather than read as zero."""
     from validation.bench import graph_overhead as go
 
-    assert go.main(["--n", "100", "--out", str(tmp_path / "o")]) == 2
-    assert "needs a CUDA GPU" in capsys.readouterr().err
+    if kernels.IS_SIMULATOR:
+        assert go.main(["--n", "100", "--out", str(tmp_path / "o")]) == 2
+        assert "needs a CUDA GPU" in capsys.readouterr().err
     samples = {"run": [100.0, 90.0, 95.0], "launch_wait": [60.0, 70.0, 65.0], "wrapped_launch_wait": [80.0],
                "launch_call": [5.0], "replay_gpu": [40.0, 50.0, 45.0]}
     med = go.summarise(samples)

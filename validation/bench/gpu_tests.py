@@ -22,6 +22,7 @@ import os
 import re
 import subprocess
 import sys
+import tempfile
 import time
 import xml.etree.ElementTree as ET
 from pathlib import Path
@@ -71,7 +72,7 @@ def git_commit() -> str:
 def run_suite(out: Path, workers: int, extra: list[str]) -> dict:
     import kernels
 
-    junit = out / "gpu_tests_junit.xml"
+    junit = Path(tempfile.mkdtemp()) / "junit.xml"  # not in out: a device call returns only a few files
     cmd = [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "-rfs", "--tb=short",
            f"--junitxml={junit}", *(["-n", str(workers), "--dist", "loadfile"] if workers > 1 else []), *extra]
     env = dict(os.environ, NUMBA_ENABLE_CUDASIM="0")

@@ -1,20 +1,26 @@
 #!/usr/bin/env bash
-# One device call that gathers, most important first, what this session's issues measure on a GPU, each part
-# under its own time limit so that a call cut short still returns what finished (the device tool returns at most
-# 8 files: the JSON records, the log and one pictures.tar, rewritten after each run that draws):
-#   the 24K curtain's step (issue 15), the 1M curtain's step (issue 15), for the ratio the 24K curtain with the
-#   tiled sweeps (TILED_STEPS of them, default 60), the tiled sweep's tests, the detection frame's
-#   per-node profile at 24K and at 1M and the row walk's at 24K, ncu's sections on the walk at 24K and 1M,
-#   DetectGraph.run() taken apart (issue 14), the benchmark's main table (issue 14: every scene at 24K, the
-#   count versions, then 1M), the property tests and the graph-capture tests on the GPU (issue 12).  The parts'
-#   limits (T_*) add up to 585 s (556 s with T_TESTS=1): call it with the tool's timeout at 590 s.  A part's
-#   limit of 0 skips it; profile-1M-uncapped and curtain-1M-tiled are 0 unless asked for.
+# The one device call for everything this repository measures on a GPU, each part under its own time limit so
+# that a call cut short still returns what finished (the device tool returns at most 8 files: the JSON records,
+# the log and one pictures.tar, rewritten after each run that draws).  The parts, in order:
+#   suite            the test suite with the simulator off (python -m validation.bench.gpu_tests): gpu_tests.json
+#   curtain-24K, curtain-1M, curtain-24K-tiled, curtain-1M-tiled   the cloth step (validation.sim.run)
+#   tiled-tests      the tiled sweep against the colour launches, blocks really in parallel
+#   profile-*, walk-detail-*, overhead    the detection frame's per-node profile, ncu's sections, DetectGraph.run()
+#   bench            the benchmark (BENCH_ARGS replaces its selection): bench.json
+#   bench-base       the same benchmark run from another checkout (BASE, a folder the call carries, such as the
+#                    code before a change: git archive REV kernels validation pyproject.toml | tar -x -C .carry/base):
+#                    bench_base.json, so that before and after are timed on one device in one call
+#   property-tests   the property and capture tests only a GPU runs (they are also in the suite)
+#   report           the validation report (REPORT_ARGS, e.g. "--config gpu --jobs 12"): report.tar
+# Each part's limit is T_<PART> in seconds (0 skips it; suite, bench-base, report and the 1M tiled and uncapped
+# runs are 0 unless asked for); the defaults add up to about 585 s: call it with the tool's timeout at 590 s.
 # Each part ends with a line "== <part>: exit <status> after <s> s of its <limit> s" (124: cut off by its limit;
 # a cut-off curtain run still writes the steps it took, and the benchmark writes after every frame).
-# Usage: bash validation/bench/run_gpu_session.sh OUTDIR   with the wheels (warp-lang, ipctk, hypothesis,
-# sortedcontainers, tqdm, meshio) in the carried folder WHEELS (default .carry/wb).
+# Usage: bash validation/bench/run_gpu_session.sh OUTDIR   with the wheels the GPU image lacks (greenlet, ipctk,
+# python-fcl, meshio; warp-lang 1.0.2 for the Warp peers) in the carried folder WHEELS (default .whl), fetched
+# where pip works as the device tool's README says (cp312, manylinux, --no-deps).
 # Back on the CPU: python -m validation.bench.ingest_gpu_session OUTDIR --out figures  puts the files in place and
-# prints each target of issues 14 and 15 beside what the call measured.
+# prints each target of the open issues beside what the call measured.
 set -o pipefail
 out=${1:?output folder}
 export PYTHONUNBUFFERED=1 NUMBA_ENABLE_CUDASIM=0
@@ -49,7 +55,7 @@ pictures() { mkdir -p /tmp/pics; cp "$@" /tmp/pics/ 2>/dev/null; tar -C /tmp/pic
 {
 nvidia-smi --query-gpu=name,clocks.sm,clocks.max.sm --format=csv,noheader
 # one wheel at a time: a wheel pip refuses costs only what needs it, and says so here
-for wheel in "${WHEELS:-.carry/wb}"/*.whl; do
+for wheel in "${WHEELS:-.whl}"/*.whl; do
   if python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --target /tmp/site "$wheel" \
        > /tmp/pip.txt 2>&1; then
     echo "installed $(basename "$wheel")"
@@ -58,6 +64,9 @@ for wheel in "${WHEELS:-.carry/wb}"/*.whl; do
     grep -v -i warn /tmp/pip.txt | tail -n 3
   fi
 done
+
+# the suite first: a GPU's rounding (FMA) and atomics (any order) are what the simulator cannot show
+TAIL=12 part suite "${T_SUITE:-0}" python3 -m validation.bench.gpu_tests --workers "${SUITE_WORKERS:-8}" --out "$out"
 
 part curtain-24K "${T_CLOTH:-60}" python3 -m validation.sim.run --nx 160 --ny 150 --steps 300 --frames 24 \
   --out /tmp/runs/c24
@@ -120,8 +129,20 @@ TAIL=50 part bench "${T_BENCH:-180}" python3 -m validation.bench ${BENCH_ARGS:--
 kill "$copier" 2>/dev/null
 cp /tmp/runs/bench/bench.json "$out/" 2>/dev/null  # the picture is redrawn here by bench --merge
 
+# the same benchmark from another checkout (BASE), for a before-and-after on one device
+if [ -n "${BASE:-}" ]; then
+  TAIL=30 part bench-base "${T_BENCH_BASE:-0}" env PYTHONPATH="/tmp/site:$PWD/$BASE" bash -c "cd '$BASE' && python3 -m \
+    validation.bench ${BENCH_ARGS:---sizes 24000,1000000 --repeats 10 --budget-s 10 --scenes curtain,folded} \
+    --out /tmp/runs/bench_base"
+  cp /tmp/runs/bench_base/bench.json "$out/bench_base.json" 2>/dev/null
+fi
+
 # the property tests and the capture tests that only a GPU runs (the graph replayed through the driver's handles,
 # both capture routes)
 TAIL=8 part property-tests "${T_TESTS:-30}" python3 -m pytest -q -p no:cacheprovider -rfs --tb=short -W ignore \
   tests/test_certified.py tests/test_frame_graph.py -k "float64_finds or device_inputs or on_a_gpu"
+
+# the validation report (REPORT_ARGS), as one tar of its folder
+TAIL=20 part report "${T_REPORT:-0}" python3 -m validation.report --out /tmp/runs/report ${REPORT_ARGS:-}
+[ -d /tmp/runs/report ] && tar -C /tmp/runs -cf "$out/report.tar" report
 } 2>&1 | tee "$log"

@@ -20,7 +20,7 @@ import numpy as np
 from scipy import ndimage
 
 from kernels.cloth.step import STRAIN_AIM, TETHER_SLACK
-from kernels.frame import centre_and_round, robust_centre
+from kernels.frame import centre_and_round, check_float32_radius, robust_centre
 from kernels.inputs import as_number, as_points
 
 from ..grids import triangulate_grid
@@ -264,8 +264,15 @@ class StepSettings:
 # Each setting's check.  Setting one on a Cloth records its step again: a replayed CUDA graph keeps the value it
 # was recorded with, while the simulator, which launches every step anew, would honour the change, and the two
 # would silently part.
+def check_radius(value) -> float:
+    """A positive radius inside the certified domain (``kernels.precision``: 2^-100 <= R <= 1e37), or ValueError."""
+    radius = as_number("radius", value, positive=True)
+    check_float32_radius(radius)
+    return radius
+
+
 RECORDED_SETTINGS = {
-    "radius": lambda v: as_number("radius", v, positive=True),
+    "radius": check_radius,
     "dt": lambda v: as_number("dt", v, positive=True),
     "gravity": check_gravity,
     "drag": lambda v: as_number("drag", v, positive=False),
