@@ -24,6 +24,7 @@ import numpy as np
 from _common import Lesson, check
 
 import kernels
+from kernels import precision
 from kernels import reference as ref
 from kernels.emit import emit_paper, owner_of_slot
 from kernels.toi import toi_from_relative
@@ -68,15 +69,23 @@ check(lone not in set(map(tuple, res.pairs)), "and it is not among the colliding
 print(f"{len(b['slot_pairs'])} candidate slots, {len(res.pairs)} of them collisions")
 
 # %%
-lesson.cell("One time of impact by hand", "At the reported t the two centres are exactly 2R apart.")
+lesson.cell("One time of impact by hand", "At the reported t the two centres are 2R apart, give or take the pad.")
 lesson.show_kernel(toi_from_relative, reference=ref.swept_sphere_toi)
 i, j = res.pairs[0]
 t = res.toi[0]
 d = (x0[i] - x0[j]) + t * ((x1[i] - x0[i]) - (x1[j] - x0[j]))
-print(f"pair ({i}, {j}): at t = {t:.6f} the centres are {np.linalg.norm(d):.6f} apart; 2R = {2 * R}")
-check(abs(np.linalg.norm(d) - 2 * R) < 1e-5 or t == 0.0, "the spheres touch at the reported time")
+# The device solves with the contact distance inflated by its own rounding bound (lesson 13), so its t comes a
+# little early, never late: at t the centres are between 2R and 2R plus that pair's certified bound apart.
+m = precision.magnitudes(x0 - res.origin, x1 - res.origin, R)
+pad = precision.contact_bound(m[i], m[j])
+print(f"pair ({i}, {j}): at t = {t:.6f} the centres are {np.linalg.norm(d):.6f} apart; 2R = {2 * R}, the pad "
+      f"{pad:.1e}")
+check(t == 0.0 or -1e-6 * R <= np.linalg.norm(d) - 2 * R <= pad, "the spheres touch at the reported time")
 t_ref = ref.swept_sphere_toi(x0[i], x1[i], x0[j], x1[j], R)
-check(abs(t - t_ref) < 1e-5, "the closed-form (float64) root agrees")
+t_early = ref.swept_sphere_toi(x0[i], x1[i], x0[j], x1[j], R + pad / 2)
+print(f"float64: t = {t_ref:.6f} at 2R, {t_early:.6f} at 2R + the pad")
+check(t_early - precision.TOI_SLACK <= t <= t_ref + precision.TOI_SLACK,
+      "the closed-form (float64) root agrees: never later, early by at most the pad's closing time")
 
 # %% [markdown]
 # The fold closes straight down, so every slot of the sheet is a collision; the resting

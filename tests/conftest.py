@@ -13,6 +13,17 @@ import pytest  # noqa: E402
 import kernels  # noqa: E402
 
 skip_on_cudasim = pytest.mark.skipif(kernels.IS_SIMULATOR, reason="needs a real CUDA GPU")
+ROOT = Path(__file__).resolve().parents[1]
+# what a script run by a test writes into its file names: where it ran (cli.device_slug of kernels.device_name)
+DEVICE_SLUG = __import__("validation.cli", fromlist=["device_slug"]).device_slug(kernels.device_name())
+
+
+def subprocess_env(**extra) -> dict:
+    """The environment for a subprocess a test starts: the caller's choice of simulator (set above, or by the
+    caller), the checkout first on the path, and whatever the caller's path held after it (on a GPU machine the
+    carried wheels' folder: ipctk, fcl, meshio live there)."""
+    path = os.pathsep.join(p for p in (str(ROOT), os.environ.get("PYTHONPATH", "")) if p)
+    return dict(os.environ, PYTHONPATH=path, **extra)
 
 
 @pytest.fixture

@@ -456,7 +456,8 @@ def test_no_method_misses_what_float64_finds(scene):
     check_every_method(*scene)
 
 
-@pytest.mark.skipif(not kernels.IS_SIMULATOR, reason="patches module constants, which a GPU compiles into its kernels")
+@pytest.mark.skipif(not kernels.IS_SIMULATOR, reason="patches module constants, which the CUDA simulator reads at each launch and a GPU compiles into "
+                    "its kernels: simulator only")
 def test_the_property_catches_kernels_that_do_not_round_outward(rng, monkeypatch):
     """Without the pads (plain float32), the same scenes make the device miss pairs: the property test can fail."""
     import kernels.bounds

@@ -11,6 +11,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from conftest import subprocess_env
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -19,7 +20,7 @@ def without_the_simulator(*args: str, **env: str) -> str:
     """Run ``python *args`` in a fresh interpreter with the simulator off (a process that imported Numba with it
     on cannot switch); returns its output, failing the test on a non-zero exit.  The compile check takes about
     30 s on an idle 2-core machine; ten times that is the limit."""
-    env = dict(os.environ, NUMBA_ENABLE_CUDASIM="0", PYTHONPATH=str(ROOT), **env)
+    env = subprocess_env(NUMBA_ENABLE_CUDASIM="0", **env)
     proc = subprocess.run([sys.executable, *args], cwd=ROOT, env=env, capture_output=True, text=True, timeout=300,
                           stdin=subprocess.DEVNULL)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]

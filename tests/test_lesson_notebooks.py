@@ -7,6 +7,7 @@ Lesson 03's page is checked in detail in test_lesson_pages.py; the two files are
 machines) these tests are skipped, not failed."""
 
 import ast
+import importlib.util
 import html
 import os
 import re
@@ -16,13 +17,16 @@ from pathlib import Path
 
 import pytest
 
+from conftest import subprocess_env
+from lessons import build
+
 DOCS_EXTRA = "the lesson pages need the docs extra (pip install -e '.[docs]')"
-for _module in ("jupytext", "nbformat", "nbclient", "nbconvert", "ipykernel"):
-    pytest.importorskip(_module, reason=f"{DOCS_EXTRA}: {_module} is not installed")
-
-import jupytext  # noqa: E402
-
-from lessons import build  # noqa: E402
+# each test skips, saying which module is missing (a skip at collection would give its reason to no test)
+_MISSING = next((m for m in ("jupytext", "nbformat", "nbclient", "nbconvert", "ipykernel")
+                 if importlib.util.find_spec(m) is None), None)
+pytestmark = pytest.mark.skipif(_MISSING is not None, reason=f"{DOCS_EXTRA}: {_MISSING} is not installed")
+if _MISSING is None:
+    import jupytext
 
 ROOT = Path(__file__).resolve().parents[1]
 LESSONS = build.lesson_files()
@@ -95,7 +99,7 @@ def page_text(path: Path) -> str:
 
 
 def test_the_fastest_lessons_build_to_pages(tmp_path):
-    env = dict(os.environ)  # the caller's choice of simulator (conftest)
+    env = subprocess_env()
     proc = subprocess.run([sys.executable, "-m", "lessons.build", "--out", str(tmp_path), "--only", "05", "06"],
                           cwd=ROOT, env=env, capture_output=True, text=True, timeout=10 * BUILD_05_06_S,
                           stdin=subprocess.DEVNULL)

@@ -12,6 +12,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from conftest import subprocess_env
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -31,7 +32,7 @@ def page_text(path: Path) -> str:
 
 def test_build_renders_a_lesson_page(tmp_path):
     needs_docs_extra()
-    env = dict(os.environ)  # the caller's choice of simulator (conftest)
+    env = subprocess_env()
     proc = subprocess.run([sys.executable, "-m", "lessons.build", "--out", str(tmp_path), "--only", "03"], cwd=ROOT,
                           env=env, capture_output=True, text=True, timeout=10 * BUILD_ONE_S, stdin=subprocess.DEVNULL)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]

@@ -13,6 +13,7 @@ from pathlib import Path
 import pytest
 
 import kernels
+from conftest import subprocess_env
 
 ROOT = Path(__file__).resolve().parents[1]
 LESSONS = sorted((ROOT / "lessons").glob("[0-9][0-9]_*.py"))
@@ -31,7 +32,7 @@ def test_lessons_exist():
 
 @pytest.mark.parametrize("path", LESSONS, ids=[p.stem for p in LESSONS])
 def test_lesson_runs(path, tmp_path):
-    env = dict(os.environ)  # the caller's choice of simulator (conftest)
+    env = subprocess_env()
     proc = subprocess.run([sys.executable, str(path), "--out", str(tmp_path)], cwd=ROOT, env=env,
                           capture_output=True, text=True, timeout=max(60, 10 * MEASURED_S[path.stem[:2]]),
                           stdin=subprocess.DEVNULL)

@@ -10,9 +10,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import subprocess_env
 
 ROOT = Path(__file__).resolve().parents[1]
-ENV = dict(os.environ, PYTHONPATH=str(ROOT))  # the caller's choice of simulator (conftest)
+ENV = subprocess_env()
 
 
 def report(*args, timeout):
@@ -42,7 +43,7 @@ def test_report_quick(tmp_path):
     for key in ("verdicts", "fcl", "sqrt2_over_4", "triangle_truth", "radius_sweep", "work_per_thread", "timing",
                 "real_frames"):
         assert key in rep, key
-    assert rep["run"]["simulator"] is True and rep["run"]["seed"] == 2011
+    assert rep["run"]["simulator"] is __import__("kernels").IS_SIMULATOR and rep["run"]["seed"] == 2011
     from validation.report import verdicts as V
 
     assert rep["verdicts"] and all(set(v) == {"claim", "measured", "verdict", "section"} and v["verdict"] in V.VERDICTS

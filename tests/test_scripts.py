@@ -12,12 +12,13 @@ import numpy as np
 import pytest
 
 import kernels
+from conftest import DEVICE_SLUG, subprocess_env
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
 def run_module(*args, timeout=500):  # the slowest, the bench's code path, takes about 10 s (35 s before greenlets)
-    env = dict(os.environ, PYTHONPATH=str(ROOT))  # the caller's choice of simulator (conftest)
+    env = subprocess_env()
     proc = subprocess.run([sys.executable, "-m", *args], cwd=ROOT, env=env, capture_output=True, text=True,
                           timeout=timeout, stdin=subprocess.DEVNULL)
     assert proc.returncode == 0, f"{args} failed:\n{proc.stdout[-3000:]}\n{proc.stderr[-3000:]}"
@@ -26,7 +27,7 @@ def run_module(*args, timeout=500):  # the slowest, the bench's code path, takes
 
 def test_demo():
     out = run_module("validation.demo")
-    assert "simulator" in out and "colliding pairs" in out and "(all within the certified bounds: True)" in out
+    assert kernels.backend_description() in out and "colliding pairs" in out and "(all within the certified bounds: True)" in out
 
 
 @pytest.mark.skipif(not kernels.IS_SIMULATOR, reason="the benchmark's code path in the CUDA simulator at n = 60; on a GPU "
@@ -156,10 +157,10 @@ def test_run_curtain_with_contact(tmp_path):
 
     out = run_module("validation.sim.run", "--scene", "drape", "--nx", "4", "--ny", "10", "--dt", "0.005",
                      "--steps", "18", "--frames", "3", "--mesh-every", "9", "--out", str(tmp_path))
-    stem = "drape_40_CUDA_simulator_CPU_colours"
+    stem = f"drape_40_{DEVICE_SLUG}_colours"
     rec = json.loads((tmp_path / f"{stem}.json").read_text())
     assert f"wrote {tmp_path / stem}.json" in out
-    assert (rec["scene"], rec["n"], rec["steps"], rec["dt"], rec["simulator"]) == ("drape", 40, 18, 0.005, True)
+    assert (rec["scene"], rec["n"], rec["steps"], rec["dt"], rec["simulator"]) == ("drape", 40, 18, 0.005, kernels.IS_SIMULATOR)
     assert rec["steps_asked"] == 18 and rec["cut_off"] is None
     assert rec["pairs_max"] > 0, "the drape must touch itself, or the guarantees below are not tested"
     assert rec["max_strain"] <= rec["stretch_limit"] and rec["end_overlaps_total"] == 0
@@ -207,7 +208,7 @@ def test_run_curtain_cut_off_by_a_time_limit_records_the_steps_it_took(tmp_path)
     import signal
     import time
 
-    env = dict(os.environ, PYTHONPATH=str(ROOT))  # the caller's choice of simulator (conftest)
+    env = subprocess_env()
     err_path = tmp_path / "stderr.txt"
     with open(err_path, "w") as err:
         proc = subprocess.Popen([sys.executable, "-m", "validation.sim.run", "--engine", "twin", "--scene", "drape",
@@ -236,7 +237,7 @@ def test_run_curtain_tiled_sweeps(tmp_path):
 
     run_module("validation.sim.run", "--scene", "drape", "--nx", "4", "--ny", "10", "--steps", "2", "--frames",
                "0", "--sweep", "tiled", "--out", str(tmp_path))
-    rec = json.loads((tmp_path / "drape_40_CUDA_simulator_CPU_tiled.json").read_text())
+    rec = json.loads((tmp_path / f"drape_40_{DEVICE_SLUG}_tiled.json").read_text())
     assert rec["sweep"] == "tiled" and len(rec["step_ms"]) == 2
 
 
