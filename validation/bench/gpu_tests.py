@@ -62,6 +62,10 @@ def verdict(counts: dict) -> dict:
 
 
 def git_commit() -> str:
+    """The commit the suite ran on: ``GIT_COMMIT`` if the caller set it (a device machine's copy of the checkout may
+    carry stale git metadata), else ``git rev-parse``."""
+    if os.environ.get("GIT_COMMIT"):
+        return os.environ["GIT_COMMIT"]
     try:
         return subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True,
                               check=True).stdout.strip()
