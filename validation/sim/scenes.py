@@ -6,6 +6,8 @@ Every scene returns a :class:`validation.sim.cloth.Cloth` with ``x``, ``v``, ``f
 
 * ``curtain``: the paper's Fig. 7: a curtain hanging from a rail, with folds; the
   rail closes over the first steps, which pushes the folds into each other.
+* ``gathered-curtain``: the same curtain hung from hooks and drawn aside on its rail until its pleats
+  stack against each other (Table 1 at the paper's scale: the folds really press together).
 * ``drape``: a sheet folded over itself; the lower half lies pinned on a table,
   the upper half falls onto it (heavy face-to-face contact).
 * ``twist``: a strip twisted about its long axis by rotating one end (tight,
@@ -94,6 +96,58 @@ def curtain(nx: int = 160, ny: int = 150, close_to: float = 0.6, close_steps: in
                  scene={"close_steps": int(close_steps)}, **kw)
 
 
+GATHER_WIND = 2.0  # m/s^2 along the rail, towards the gathered end: what presses the hanging pleats together
+
+
+def gathered_curtain(nx: int = 160, ny: int = 150, hooks_every: int = 8, close_to: float = 0.2,
+                     close_steps: int | None = None, wind: float = GATHER_WIND, **kw) -> Cloth:
+    """Fig. 7's curtain drawn aside on its rail until its pleats stack: the paper-scale scene of Table 1.
+
+    The curtain hangs in the same sine folds as ``curtain``, but only from hooks (every ``hooks_every``-th particle
+    of the top row, and the last one); the fabric between two hooks is free.  Over ``close_steps`` the hooks slide
+    along the rail to its left end (x scaled towards the first hook, a smoothstep: no jump in speed), to
+    ``close_to`` of the rail's width, so that the spans between them hang in loops that crowd each other; a
+    steady draught along the rail towards that end (``wind``, m/s^2, added to gravity) keeps the hanging pleats
+    leaning on each other, so the folds press together over the whole height of the stack instead of only at the
+    rail.  ``close_steps`` defaults to ``rail_close_steps`` (the far hook never faster than
+    ``RAIL_PEAK_SPEED``: for a 160-wide curtain drawn to 20%, 560 steps).  The hooks stay apart: two hooks end
+    ``hooks_every`` columns x ``close_to`` of the spacing apart, more than 2R at R = L/2 for the defaults, so no
+    contact is ever asked between two particles that cannot move (a pinned pair cannot be pushed apart).
+
+    The scene's facts: ``close_steps``, ``hooks`` (the pinned particles) and ``anchor_x`` (the rail's end)."""
+    kw.setdefault("limit_iterations", 6)
+    check_grid_side("nx", nx), check_grid_side("ny", ny)
+    check_count("hooks_every", hooks_every, 1)
+    if not 0.0 < as_number("close_to", close_to, positive=True) <= 1.0:
+        raise ValueError(f"close_to must lie in (0, 1] (the rail's final width over its first), got {close_to!r}")
+    as_number("wind", wind, positive=False)
+    L = SPACING
+    fx, fy = _folded_polyline(nx, L, amplitude=3 * L, wavelength=16 * L)
+    fx = fx - fx[0]
+    if close_steps is None:
+        # the far hook moves (1 - close_to) of the width (the rail closes towards its first hook)
+        width = float(fx[-1])
+        peak = 1.5 * (1.0 - close_to) * width / kw.get("dt", DEFAULT_DT)
+        close_steps = max(RAIL_LEAST_STEPS // 2, int(np.ceil(peak / RAIL_PEAK_SPEED)))
+    check_count("close_steps", close_steps, 1)
+    ix, iy = np.meshgrid(np.arange(nx), np.arange(ny))
+    x = np.stack([fx[ix.ravel()], fy[ix.ravel()], -(ny - 1 - iy.ravel()) * L], axis=1)
+    top = iy.ravel() == ny - 1
+    hook_column = (ix.ravel() % hooks_every == 0) | (ix.ravel() == nx - 1)
+    pinned = top & hook_column
+    g = kw.pop("gravity", (0.0, 0.0, -9.81))
+    kw["gravity"] = (float(g[0]) - float(wind), float(g[1]), float(g[2]))
+
+    def drive(step: int, dt: float) -> np.ndarray:
+        """The hooks slide to the rail's left end: x scaled towards x = 0 (the first hook) over close_steps."""
+        u = min(step / close_steps, 1.0)
+        squeeze = 1.0 - (1.0 - close_to) * u * u * (3.0 - 2.0 * u)
+        return np.array([[[squeeze, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0]]], np.float64)
+
+    return Cloth(x, nx, ny, L, pinned=pinned, drive=drive, drive_groups=np.where(pinned, 0, -1),
+                 scene={"close_steps": int(close_steps), "hooks": pinned, "anchor_x": 0.0}, **kw)
+
+
 def drape(nx: int = 16, ny: int = 24, fold_radius: float = 1.0, stagger: bool = False, **kw) -> Cloth:
     """``stagger=True`` shifts the falling layer by half a cell in x and y, so its particles fall onto the
     centres of the table layer's quads, the worst case of Fig. 9: they are L/sqrt(2) from the nearest
@@ -141,7 +195,7 @@ def twist(nx: int = 40, ny: int = 10, turns_per_second: float = 0.5, slack: floa
                  **kw)
 
 
-SCENES = {"curtain": curtain, "drape": drape, "twist": twist}
+SCENES = {"curtain": curtain, "gathered-curtain": gathered_curtain, "drape": drape, "twist": twist}
 
 
 def hanging_curtain_bottom_speed(tether_slack: float, steps: int = 30) -> float:
