@@ -12,6 +12,10 @@ S_TRUTH = "3. Triangle truth: what the particles catch"
 S_SWEEP = "4. Table 1 measured: the radius sweep"
 S_TIMING = "5. Time per frame (Fig. 12), balanced work, particles against triangles"
 S_REAL = "6. Real frames (cloth-funnel, 9450 vertices)"
+S_STEP = "7. The cloth step: detection's share and the rate"
+S_QUADTREE = "8. The quadtree (Sec. 2.1, 3.3)"
+S_DT = "9. The time step (Sec. 3.3)"
+S_DESIGN = "10. Design statements and claims not tested"
 S_APPENDIX = "Appendix: the stored benchmark in full"
 
 
