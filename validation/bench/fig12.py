@@ -43,7 +43,12 @@ def sheet_of(n: int, spacing: float = 0.01):
 
 
 
-def run(sizes, repeats: int, triangles_up_to: int):
+# the methods whose work is n(n-1)/2 box tests on this sheet (the hierarchy flags every particle of a folded
+# sheet, so it is all-pairs here too): ``run`` times them up to ``all_pairs_up_to`` only, where n^2 has taken over
+ALL_PAIRS = ("unbalanced", "balanced", "balanced-direct", "balanced-tiled", "hierarchy")
+
+
+def run(sizes, repeats: int, triangles_up_to: int, all_pairs_up_to: int | None = None):
     records = []
     for n_target in tqdm(sizes, desc="sizes"):
         x0, x1, springs, faces = sheet_of(n_target)
@@ -52,6 +57,8 @@ def run(sizes, repeats: int, triangles_up_to: int):
         nx = max(2, int(round(np.sqrt(n_target / 2))))
         extra = {"hierarchy": dict(grid=(nx, n // nx))}
         for method in kernels.METHODS + kernels.TOPOLOGY_METHODS:
+            if all_pairs_up_to is not None and method in ALL_PAIRS and n > all_pairs_up_to:
+                continue
             kw = extra.get(method, {})
             kernels.detect(x0, x1, radius, method=method, exclude=table, **kw)
             runs = [kernels.detect(x0, x1, radius, method=method, exclude=table, **kw) for _ in range(repeats)]
@@ -84,6 +91,8 @@ def main(argv=None):
     ap.add_argument("--repeats", type=cli.positive_int, default=10)
     ap.add_argument("--triangles-up-to", type=cli.nonnegative_int, default=24000,
                     help="time the triangle workload up to this n")
+    ap.add_argument("--all-pairs-up-to", type=cli.nonnegative_int, default=None,
+                    help="time the all-pairs methods (fig12.ALL_PAIRS) up to this n only (default: at every size)")
     ap.add_argument("--out", type=Path, default=Path("out") / "fig12",
                     help="output folder (default out/fig12: ignored by git; the committed runs in figures/ "
                          "are written there on purpose)")
@@ -91,7 +100,7 @@ def main(argv=None):
     cli.check_output_folder(ap, args.out)
     print(kernels.backend_description())
     sizes = [int(s) for s in args.sizes.split(",")]
-    records = run(sizes, args.repeats, args.triangles_up_to)
+    records = run(sizes, args.repeats, args.triangles_up_to, args.all_pairs_up_to)
     device = kernels.device_name()
     out = {"device": device, "date": datetime.date.today().isoformat(), "simulator": kernels.IS_SIMULATOR,
            "repeats": args.repeats, "scene": "folded sheet, R = 0.4 L, springs excluded", "records": records,

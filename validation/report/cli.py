@@ -1,6 +1,7 @@
 """The validation report: does the particle method do what Ji & Liu (2011) claim?
 
-    python -m validation.report [--quick] [--out DIR] [--seed N] [--jobs N] [--config NAME] [--plan]
+    python -m validation.report [--quick] [--out DIR] [--seed N] [--jobs N] [--config NAME] [--plan] [--force]
+    python -m validation.report --merge DIR [DIR ...] --out DIR
 
 It opens with a table of verdicts (each claim of the paper, what this run measured, holds / holds in
 part / does not hold, and the section with the numbers); every section then ends with a sentence
@@ -8,9 +9,12 @@ computed from its numbers.  Writes ``report.md``, ``report.json`` (the same numb
 the table) and the figures into ``--out``, by default ``out/report/``, which git ignores; the
 reference copy committed in ``figures/`` is rewritten only on purpose, with ``--out figures``.
 
-On a CUDA GPU it runs the full-size configuration (the paper's 24K curtain in the radius sweep);
-without one the same kernels run in the CUDA simulator at reduced sizes where every scene still
-collides, and the report says so at the top.  Every size, step count and radius is in
+On a CUDA GPU it runs the full-size configuration (the paper's 24K curtain drawn aside on its rail in
+the radius sweep); without one the same kernels run in the CUDA simulator at reduced sizes where every
+scene still collides, and the report says so at the top.  A ``gpu`` configuration asked for on a machine
+without a GPU is refused (exit status 2) unless ``--force`` is added: in the simulator it would take hours.
+``--merge`` makes one report of several runs' folders (the reference report is ``gpu`` and
+``gpu-extended`` merged), measuring nothing.  Every size, step count and radius is in
 ``validation/report/config.py``; ``--plan`` prints what a run will do and how long it should take.
 """
 
@@ -29,10 +33,14 @@ from pathlib import Path
 import kernels
 from validation.cli import check_output_folder, positive_int
 from validation.report import config as rc
-from validation.report.pool import Task, build_tasks, collect, run_tasks, timing_task_of
+from validation.report.markdown import SECTION_OF_TASK
+from validation.report.measures import add_deviations, load_shapes, save_shapes
+from validation.report.pool import Task, build_tasks, collect, final_shapes, run_tasks, timed_tasks_of
 from validation.report.render import report_markdown, write_figures
 from validation.report.stored import FIGURES, ROOT, timing_sweeps
 from validation.report.verdicts import compute_verdicts
+
+SHAPES = "final_shapes.npz"  # the runs' final shapes, subsampled: the pictures' and --merge's source
 
 DEFAULT_OUT = ROOT / "out" / "report"  # untracked (.gitignore): a run never dirties the checkout
 DEFAULT_SEED = 2011  # the paper's year; --seed varies it (the random cloud of Section 1 is the only random input)
@@ -41,18 +49,32 @@ DEFAULT_SEED = 2011  # the paper's year; --seed varies it (the random cloud of S
 def main(argv=None):
     """The plan, then every task, then report.json, report.md and the figures in ``--out``."""
     args = parse_args(argv)
+    if args.merge:
+        merge_main(args, argv)
+        return
     jobs = args.jobs or default_jobs()
     cfg = rc.CONFIGS[args.config or rc.default_name(kernels.IS_SIMULATOR, args.quick)]
     if args.plan:
         print_plan(cfg, jobs, kernels.IS_SIMULATOR)
         return
-    print(kernels.backend_description())
+    print(where_line(cfg, args.force))
     print_plan(cfg, jobs, kernels.IS_SIMULATOR)
     t0 = time.time()
     run = run_record(cfg, args, jobs, argv)
     tasks = measure(cfg, args.seed, jobs, run, args.out)
-    report = assemble(run, tasks, t0)
+    report = assemble(run, tasks, t0, args.out)
     write_report(report, cfg, args.out)
+
+
+def where_line(cfg: rc.ReportConfig, forced: bool) -> str:
+    """The one line a run starts with: where the kernels run, and at which sizes."""
+    if not kernels.IS_SIMULATOR:
+        return f"running on GPU: {kernels.device_name()}; configuration '{cfg.name}'"
+    if cfg.name in rc.GPU_CONFIGS:
+        return (f"running in the CUDA simulator on the CPU with configuration '{cfg.name}' at its full GPU sizes "
+                f"(--force): expect hours; its timings are CPU times, not GPU timings")
+    return (f"running in the CUDA simulator on the CPU with configuration '{cfg.name}' (the sizes of "
+            "validation/report/config.py for the simulator); its timings are CPU times, not GPU timings")
 
 
 def parse_args(argv=None) -> argparse.Namespace:
@@ -63,7 +85,8 @@ def parse_args(argv=None) -> argparse.Namespace:
                f"  {', '.join(rc.CONFIGS)}; the default is 'gpu' on a CUDA GPU, 'simulator' without one\n"
                "  (with --quick: their '-quick' versions)")
     ap.add_argument("--quick", action="store_true",
-                    help="the smallest meaningful run (about a minute on 2 CPU cores in the simulator)")
+                    help="the smallest meaningful run (about a minute on 2 CPU cores in the simulator); the claims its "
+                         "sizes cannot decide say 'not measured at quick sizes'")
     ap.add_argument("--out", type=Path, default=DEFAULT_OUT,
                     help="folder for report.md, report.json and the figures (default: out/report/, untracked; "
                          "--out figures rewrites the committed reference report)")
@@ -76,10 +99,31 @@ def parse_args(argv=None) -> argparse.Namespace:
                          "1 runs everything in this process)")
     ap.add_argument("--plan", action="store_true",
                     help="print what the configuration runs and its estimated duration, then stop (runs nothing)")
+    ap.add_argument("--force", action="store_true",
+                    help="run a gpu configuration in the CUDA simulator anyway (hours; refused without this)")
+    ap.add_argument("--merge", type=Path, nargs="+", default=None, metavar="DIR",
+                    help="make one report of the runs written into these folders (each with its report.json), "
+                         "measuring nothing: how the reference report joins 'gpu' and 'gpu-extended'")
     args = ap.parse_args(argv)
+    if args.merge:
+        for folder in args.merge:
+            if not (folder / "report.json").is_file():
+                refuse(f"--merge: {folder / 'report.json'} not found")
+    if args.quick and args.config:
+        refuse("--quick picks a configuration itself (its '-quick' version): give --quick or --config, not both")
+    name = args.config or rc.default_name(kernels.IS_SIMULATOR, args.quick)
+    if not args.plan and not args.merge and kernels.IS_SIMULATOR and name in rc.GPU_CONFIGS and not args.force:
+        refuse(f"configuration '{name}' is sized for a GPU and this machine has none (the CUDA simulator would take "
+               "hours): use --config simulator, or add --force")
     if not args.plan:
         check_output_folder(ap, args.out)
     return args
+
+
+def refuse(message: str) -> None:
+    """One line on stderr and exit status 2, before any work (``validation.cli``'s convention)."""
+    print(f"python -m validation.report: error: {message}", file=sys.stderr)
+    raise SystemExit(2)
 
 
 def timing_shares_workers(simulator: bool, jobs: int) -> bool:
@@ -119,14 +163,15 @@ def git_commit() -> str:
 def run_record(cfg: rc.ReportConfig, args: argparse.Namespace, jobs: int, argv) -> dict:
     """The run, as report.json's ``run`` and report.md's first line say it (its seconds come at the end)."""
     return {"date": datetime.datetime.now().isoformat(timespec="seconds"), "device": kernels.device_name(),
-            "simulator": kernels.IS_SIMULATOR, "config": cfg.name, "quick": args.quick, "seed": args.seed,
+            "simulator": kernels.IS_SIMULATOR, "config": cfg.name, "quick": cfg.name.endswith("-quick"),
+            "seed": args.seed,
             "jobs": jobs, "commit": git_commit(), "python": platform.python_version(),
             "command": "python -m validation.report " + " ".join(sys.argv[1:] if argv is None else argv)}
 
 
 def measure(cfg: rc.ReportConfig, seed: int, jobs: int, run: dict, out: Path) -> list[Task]:
     """Every task of the configuration, run; report.json is written after each one, so that a run cut short
-    keeps what it measured.  On a GPU the timings run last and alone, not beside other work."""
+    keeps what it measured.  On a GPU the timed tasks run last and alone, not beside other work."""
     timing_in_pool = timing_shares_workers(kernels.IS_SIMULATOR, jobs)
     tasks = build_tasks(cfg, seed, timing_in_pool)
 
@@ -136,29 +181,71 @@ def measure(cfg: rc.ReportConfig, seed: int, jobs: int, run: dict, out: Path) ->
                                                     default=float))
     run_tasks(tasks, jobs, on_done=save)
     if not timing_in_pool:
-        timing = timing_task_of(cfg)
-        run_tasks([timing], 1)
-        tasks.append(timing)
+        for timed in timed_tasks_of(cfg):
+            run_tasks([timed], 1)
+            tasks.append(timed)
+            save()
     return tasks
 
 
-def assemble(run: dict, tasks: list[Task], t0: float) -> dict:
-    """report.json's content: the run, each section's numbers, the Fig. 12 sweeps (the stored GPU runs and this
-    run's) and the verdicts."""
+def section_seconds(tasks: list[Task]) -> list[dict]:
+    """Per section: its tasks, their seconds added up (what one worker would take) and the wall-clock span from
+    the first one's start to the last one's end (what the run took for it, the workers sharing it)."""
+    out = {}
+    for t in tasks:
+        if t.seconds is None:
+            continue
+        section = SECTION_OF_TASK[t.key[0]]
+        rec = out.setdefault(section, {"section": section, "tasks": 0, "task_seconds": 0.0, "start": t.started,
+                                       "end": t.started + t.seconds})
+        rec["tasks"] += 1
+        rec["task_seconds"] += t.seconds
+        rec["start"], rec["end"] = min(rec["start"], t.started), max(rec["end"], t.started + t.seconds)
+    return [{"section": r["section"], "tasks": r["tasks"], "task_seconds": round(r["task_seconds"], 1),
+             "wall_seconds": round(r["end"] - r["start"], 1)} for r in out.values()]
+
+
+def assemble(run: dict, tasks: list[Task], t0: float, out: Path | None = None) -> dict:
+    """report.json's content: the run, each section's numbers (the final shapes' distortion against the good band's
+    run and across time steps included), the Fig. 12 sweeps (the stored GPU runs and this run's) and the
+    verdicts; the final shapes themselves go to ``out/final_shapes.npz`` for the pictures and --merge."""
     report = {"run": run} | collect(tasks)
-    this_run = {"device": kernels.device_name(), "date": datetime.date.today().isoformat(),
-                "simulator": kernels.IS_SIMULATOR, "records": report.pop("timing_records"), "source": "this run"}
+    shapes = final_shapes(tasks)
+    add_final_shape_numbers(report, shapes)
+    if out is not None and shapes:
+        save_shapes(out / SHAPES, shapes)
+    records = report.pop("timing_records", None)
+    this_run = None if records is None else {
+        "device": kernels.device_name(), "date": datetime.date.today().isoformat(), "simulator": kernels.IS_SIMULATOR,
+        "records": records, "source": "this run"}
     report["timing"] = timing_sweeps(this_run)
-    report["verdicts"] = [v.as_record() for v in compute_verdicts(report)]
     run["seconds"] = round(time.time() - t0, 1)
     # measured against estimated, per task: what to plug into config.COSTS for this machine
     run["task_seconds"] = [{"task": " ".join(map(str, t.key)), "estimated": round(t.est_s, 1),
                             "measured": round(t.seconds, 1)} for t in tasks if t.seconds is not None]
+    run["section_seconds"] = section_seconds(tasks)
+    report["verdicts"] = [v.as_record() for v in compute_verdicts(report)]
     return report
 
 
-def write_report(report: dict, cfg: rc.ReportConfig, out: Path) -> None:
-    figures = write_figures(report, out)
+def add_final_shape_numbers(report: dict, shapes: dict) -> None:
+    """Each sweep run's final shape against its scene's run in the good band; each time step's against the
+    smallest dt's."""
+    sweep = {(scene, value): (s["x"], s["rest_length"]) for (kind, scene, value), s in shapes.items() if kind == "sweep"}
+    add_deviations(report.get("radius_sweep", []), sweep)
+    steps = {(scene, value): (s["x"], s["rest_length"]) for (kind, scene, value), s in shapes.items()
+             if kind == "time_step"}
+    add_deviations(report.get("time_step", []), steps, key="dt", reference=lambda dts: min(dts) if dts else None)
+
+
+def write_report(report: dict, cfg: rc.ReportConfig, out: Path, shapes_from: list[Path] | None = None) -> None:
+    sources, shapes = shapes_from or [out], {}
+    for folder in sources:
+        if (folder / SHAPES).exists():
+            shapes.update(load_shapes(folder / SHAPES))
+    if shapes and all(folder.resolve() != out.resolve() for folder in sources):
+        save_shapes(out / SHAPES, shapes)
+    figures = write_figures(report, out, shapes)
     (out / "report.json").write_text(json.dumps(report, indent=1, default=float))
     (out / "report.md").write_text(report_markdown(report, figures, out, cfg))
     copied = out.resolve() != FIGURES.resolve()  # the stored pictures it shows are copied beside it
@@ -167,3 +254,73 @@ def write_report(report: dict, cfg: rc.ReportConfig, out: Path) -> None:
               if pictures > len(figures) else "")
     print(f"wrote {out / 'report.md'}, report.json and {len(figures)} figures of this run{stored} in "
           f"{report['run']['seconds']} s")
+    for rec in report["run"].get("section_seconds", []):
+        print(f"  {rec['section']:<58} {rec['wall_seconds']:7.1f} s wall ({rec['tasks']} tasks, "
+              f"{rec['task_seconds']:.1f} s of work)")
+
+
+# ---------------------------------------------------------------- --merge ----------------------------------
+
+def merge_reports(reports: list[dict]) -> dict:
+    """One report of several runs' (each a report.json's content): each section's numbers from the run that has
+    them (the later where two do), the Fig. 12 sweeps of the runs joined into one 'this run' sweep (a later run's
+    record of a method and n replacing an earlier one's), the runs listed in ``run``, the verdicts computed anew."""
+    out: dict = {}
+    for rep in reports:
+        for key, value in rep.items():
+            if key in ("run", "timing", "verdicts", "finished") or value in (None, [], {}):
+                continue
+            out[key] = value
+    records: dict = {}
+    stored: dict = {}
+    for rep in reports:
+        for sweep in rep.get("timing", []):
+            if sweep["source"] == "this run":
+                for r in sweep["records"]:
+                    records[(r["method"], r["n"])] = dict(r)
+                this = sweep
+            else:
+                stored[sweep["source"]] = sweep
+    runs = [rep["run"] for rep in reports]
+    last = runs[-1]
+    out["run"] = {"date": max(r["date"] for r in runs), "device": last["device"],
+                  "simulator": any(r["simulator"] for r in runs), "config": " + ".join(r["config"] for r in runs),
+                  "quick": any(r.get("quick") for r in runs), "seed": runs[0]["seed"],
+                  "jobs": max(r["jobs"] for r in runs), "commit": " / ".join(dict.fromkeys(r["commit"] for r in runs)),
+                  "python": last.get("python"), "seconds": round(sum(r.get("seconds", 0) for r in runs), 1),
+                  "command": "python -m validation.report --merge (" + "; ".join(r["command"] for r in runs) + ")",
+                  "merged": runs,
+                  "section_seconds": [dict(s, config=r["config"]) for r in runs for s in r.get("section_seconds", [])]}
+    timing = list(stored.values())
+    if records:
+        timing.append({"device": this["device"], "date": max(r["date"] for r in runs)[:10],
+                       "simulator": out["run"]["simulator"], "records": sorted(records.values(),
+                                                                               key=lambda r: (r["method"], r["n"])),
+                       "source": "this run"})
+    for sweep in timing:
+        sweep.pop("slopes", None)
+    out["timing"] = timing_sweeps(None) if not timing else _with_slopes(timing)
+    out["verdicts"] = [v.as_record() for v in compute_verdicts(out)]
+    return out
+
+
+def _with_slopes(timing: list[dict]) -> list[dict]:
+    from validation.runs import loglog_slope
+
+    for data in timing:
+        methods = sorted({r["method"] for r in data["records"]})
+        data["slopes"] = {}
+        for m in methods:
+            rs = sorted((r for r in data["records"] if r["method"] == m), key=lambda r: r["n"])
+            data["slopes"][m] = loglog_slope([r["n"] for r in rs], [r["stage_ms"]["total"] - r["stage_ms"].get(
+                "upload", 0.0) for r in rs])
+    return timing
+
+
+def merge_main(args: argparse.Namespace, argv) -> None:
+    reports = [json.loads((folder / "report.json").read_text()) for folder in args.merge]
+    merged = merge_reports(reports)
+    merged["run"]["command"] = ("python -m validation.report " + " ".join(sys.argv[1:] if argv is None else argv)
+                                + " (" + "; ".join(r["run"]["command"] for r in reports) + ")")
+    cfg = rc.CONFIGS.get(reports[0]["run"]["config"], rc.GPU)
+    write_report(merged, cfg, args.out, shapes_from=list(args.merge))

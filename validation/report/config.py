@@ -1,8 +1,11 @@
 """What ``python -m validation.report`` runs: every size, step count and radius, in one place.
 
-Four configurations: ``gpu`` (the default on a CUDA GPU: full size, the paper's 24K curtain in
-the radius sweep), ``simulator`` (the default without one: the same kernels in the CUDA
-simulator, at sizes where every scene still collides), and a ``-quick`` version of each.
+Five configurations: ``gpu`` (the default on a CUDA GPU: full size, the paper's 24K curtain drawn aside on its
+rail in the radius sweep, the cloth step timed; under 8 minutes on one H100 with 12 worker processes),
+``gpu-extended`` (the studies that do not fit beside it, in one run of under 10 minutes: Fig. 12 to 1M, the
+quadtree's depth at 96K to 1M, the time-step sweep), ``simulator`` (the default without a GPU: the same
+kernels in the CUDA simulator, at sizes where every scene still collides), and a ``-quick`` version of the
+first and the third.  The committed reference report is ``gpu`` and ``gpu-extended`` merged (``--merge``).
 ``python -m validation.report --plan`` prints what a configuration will run and how long it
 should take, from the per-step costs in ``COSTS`` (plug in new measurements there when the
 cloth step or the ground truth gets faster).
@@ -27,10 +30,41 @@ class SceneRun:
     scene: str  # a key of validation.sim.scenes.SCENES
     size: dict = field(default_factory=dict)  # keyword arguments of the scene: grid, dt, drive
     steps: int = 20
+    radii: tuple | None = None  # the sweep's R/L for this scene (None: the configuration's sweep_radii)
+    truth_every: int = 1  # the sweep checks the exact triangle truth every k-th step (and the last)
 
     @property
     def n(self) -> int:
         return self.size.get("nx", 16) * self.size.get("ny", 24)
+
+
+@dataclass(frozen=True)
+class TimeStepStudy:
+    """Section 9: ``run``'s scene at ``r_over_l`` for ``sim_time`` simulated seconds at each dt."""
+    run: SceneRun
+    dts: tuple[float, ...]
+    r_over_l: float
+    sim_time: float
+    truth_every: int = 1
+
+
+@dataclass(frozen=True)
+class QuadtreeStudy:
+    """Section 8: the hierarchy on partly folded sheets of these sizes at these leaf sizes."""
+    sizes: tuple[int, ...]
+    folded_share: float
+    leaf_sizes: tuple[int, ...]
+    repeats: int
+    balanced_up_to: int
+
+
+@dataclass(frozen=True)
+class StepTiming:
+    """Section 7: ``run``'s scene stepped ``steps`` times at ``r_over_l``, then its detection timed alone."""
+    run: SceneRun
+    r_over_l: float
+    steps: int
+    repeats: int
 
 
 @dataclass(frozen=True)
@@ -65,6 +99,10 @@ class Costs:
 # any machine's CPU (measured at 50 to 1,600 particles with 36 contact rounds): 1.5 s a run at 50 particles,
 # 30 s at 1,000
 TWIN_CHECK_MAX_N = 1000
+# the truth of a step in heavy contact costs more than the per-particle cost below (measured on sparse contact):
+# a 24K gathered curtain's stack, in the float64 twin, took about this many times the sparse step's
+TRUTH_IN_CONTACT = 2.0
+ALL_PAIRS_TESTS_PER_MS = 2e8  # the untiled balanced count on an H100, box tests a millisecond (figures/bench.json)
 TWIN_STEP_MS, TWIN_STEP_MS_PER_1K = 20, 230
 COSTS = {
     # CUDA simulator, one core of a 2-core CPU: every launch runs its threads in Python, one block's threads
@@ -97,29 +135,49 @@ class ReportConfig:
     work_sizes: tuple[int, int]  # Section 5: an even and an odd n for the work per thread of the count passes
     funnel_crop: float | None  # Section 6: keep particles within this distance of the queries (None: all 9450)
     funnel_factors: tuple[float, ...]
+    all_pairs_up_to: int | None = None  # Section 5: the all-pairs methods are timed up to this n (None: every size)
+    step_timing: StepTiming | None = None  # Section 7
+    quadtree: QuadtreeStudy | None = None  # Section 8
+    time_step: TimeStepStudy | None = None  # Section 9
+    # which kinds of task the configuration runs (gpu-extended runs only its studies and Fig. 12)
+    tasks: frozenset = frozenset({"fcl", "worst", "truth", "sweep", "work", "real", "timing", "step_timing",
+                                  "quadtree", "time_step"})
+
+    def radii_of(self, run: SceneRun) -> tuple[float, ...]:
+        return self.sweep_radii if run.radii is None else run.radii
 
 
 # The scene settings below were checked to collide within their steps (Sections 3 and 4 need contact).
 _SIM_DRAPE = dict(nx=5, ny=10, dt=1 / 200)  # the falling half lands on the table by step 13
 _SIM_TWIST = dict(nx=16, ny=4, turns_per_second=10, slack=0.5, dt=1 / 200)  # crosses itself from step 8 on
 _SIM_CURTAIN = dict(nx=32, ny=3, close_to=0.15, close_steps=10, dt=1 / 200)  # from step 2
+# The gathered curtain at a size the simulator steps (checked in the float64 twin: far penetrations 133, 36, 1, 0, 0
+# at R/L 0.2, 0.3, 0.35, 0.4, 0.5 over 45 steps, strain 7.3% at most, no freeze, no end overlap)
+_SIM_GATHERED = dict(nx=24, ny=8, hooks_every=4, close_to=0.35, close_steps=30, dt=1 / 200)
+_SIM_RADII = (0.25, 0.3, 0.35, 0.375, 0.4, 0.45, 0.5)
 
 SIMULATOR = ReportConfig(
     name="simulator", costs=COSTS["simulator"], fcl_n=200, fcl_near=30, bisection_iters=24,
     truth_scenes=(SceneRun("drape", "drape", _SIM_DRAPE, 20), SceneRun("twist", "twist", _SIM_TWIST, 40),
                   SceneRun("curtain", "curtain", _SIM_CURTAIN, 24)),
     truth_radii=(0.25, 0.3, CLAIMED, 0.4, 0.5),
-    sweep_scenes=(SceneRun("drape-staggered", "drape", dict(_SIM_DRAPE, stagger=True), 20),
+    sweep_scenes=(SceneRun("gathered-curtain", "gathered-curtain", _SIM_GATHERED, 45, radii=(0.2, 0.3, 0.35, 0.4, 0.5)),
+                  SceneRun("drape-staggered", "drape", dict(_SIM_DRAPE, stagger=True), 20),
                   SceneRun("drape", "drape", _SIM_DRAPE, 20)),
-    sweep_radii=(0.25, 0.3, 0.35, 0.375, 0.4, 0.45, 0.5),
-    sweep_left_out=("The curtain and the twist are left out of the sweep in the simulator: Section 3's versions "
+    sweep_radii=_SIM_RADII,
+    sweep_left_out=("The closing curtain and the twist are left out of the sweep in the simulator: Section 3's versions "
                     "of them, the sizes the simulator can step, are driven harder than any response can follow "
                     "(the twist at 10 turns a second, the curtain closing to 15% of its width in 10 steps; with "
                     "response on they stretch 50-70% and end steps overlapping at any number of contact rounds, "
                     "`figures/PERF_NOTES.md`), so a sweep of the radius there would measure the drive, not the "
-                    "radius; the GPU run sweeps the 24K curtain."),
+                    "radius. The gathered curtain stands for them at 24 x 8 particles; the GPU run sweeps it at 24K."),
     timing_sizes=(30, 60, 120), timing_repeats=1, triangles_up_to=10**9, work_sizes=(40, 41),
-    funnel_crop=0.008, funnel_factors=(0.1, 0.2, 0.3, 0.4, 0.5))
+    funnel_crop=0.008, funnel_factors=(0.1, 0.2, 0.3, 0.4, 0.5),
+    step_timing=StepTiming(SceneRun("gathered-curtain", "gathered-curtain",
+                                    dict(nx=8, ny=6, hooks_every=4, close_to=0.5, close_steps=8), 12), 0.35, 12, 2),
+    quadtree=QuadtreeStudy(sizes=(300,), folded_share=0.1, leaf_sizes=(1, 4), repeats=1, balanced_up_to=10**9),
+    time_step=TimeStepStudy(SceneRun("drape-staggered", "drape", dict(nx=5, ny=10, stagger=True)),
+                            dts=(1 / 800, 1 / 400, 1 / 200, 1 / 100, 1 / 50), r_over_l=0.35, sim_time=0.1))
 
 SIMULATOR_QUICK = ReportConfig(
     name="simulator-quick", costs=COSTS["simulator"], fcl_n=100, fcl_near=10, bisection_iters=14,
@@ -129,30 +187,59 @@ SIMULATOR_QUICK = ReportConfig(
     sweep_radii=(0.25, 0.35, 0.45),
     sweep_left_out="The quick run sweeps only the staggered drape, the worst case of Fig. 9, at three radii.",
     timing_sizes=(30, 60), timing_repeats=1, triangles_up_to=10**9, work_sizes=(20, 21),
-    funnel_crop=0.006, funnel_factors=(0.2, 0.4))
+    funnel_crop=0.006, funnel_factors=(0.2, 0.4),
+    # the studies at sizes that only prove their code runs (their verdicts say "not measured at quick sizes")
+    step_timing=StepTiming(SceneRun("gathered-curtain", "gathered-curtain",
+                                    dict(nx=6, ny=4, hooks_every=4, close_to=0.5, close_steps=4), 4), 0.35, 4, 1),
+    quadtree=QuadtreeStudy(sizes=(120,), folded_share=0.2, leaf_sizes=(4,), repeats=1, balanced_up_to=10**9),
+    time_step=TimeStepStudy(SceneRun("drape-staggered", "drape", dict(nx=4, ny=6, stagger=True)),
+                            dts=(1 / 200, 1 / 100), r_over_l=0.35, sim_time=0.04))
 
 # The 24K curtain: the paper's Fig. 7-8 size; its rail closes to 30% of its width over 60 steps, so the folds
 # press into each other from about step 25 on (seen on a 48 x 4 strip of it in the simulator's float64 twin; the
-# drape and the twist below were checked at their full sizes: they cross themselves from steps 25 and 2).
+# drape and the twist below were checked at their full sizes: they cross themselves from steps 25 and 2).  Run
+# without response (Section 3), so the rail's speed does not matter there.
 _CURTAIN_24K = dict(nx=160, ny=150, close_to=0.3, close_steps=60)
-# With response on, the sweep keeps the scene's own rail (closing to 60% over 220 steps, its ends never above
-# scenes.RAIL_PEAK_SPEED), which the strain limiter follows (7.96% over the 300 steps in the float64 twin, at
-# R = 0.2, 0.4 and 0.5 L); its folds touch late (at 0.4 L in 142 of the 300 steps, at 0.2 L never), so it runs 300
-# steps.  The rail above would drag the curtain at 4 m/s, past any limiter.
-_CURTAIN_24K_SWEEP = dict(nx=160, ny=150)
+# Table 1 at the paper's scale: the 24K curtain hung from a hook every 8 columns and drawn aside to 20% of its
+# rail's width over 424 steps (its far hook at 1.4 m/s at most, scenes.GATHER_PEAK_SPEED), with a draught along the
+# rail, then 56 steps of rest: its pleats stack and press together (`validation.sim.scenes.gathered_curtain`).  The
+# exact triangle truth checks every 10th step (and the last): 48 of the 480, at about 0.5-3 s each on a CPU core.
+_GATHERED_24K = dict(nx=160, ny=150, hooks_every=8, close_to=0.2)
+GATHERED_24K = SceneRun("gathered-curtain", "gathered-curtain", _GATHERED_24K, 480, truth_every=10)
+_GPU_RADII = (0.2, 0.25, 0.3, 0.35, 0.375, 0.4, 0.45, 0.5)
 
 GPU = ReportConfig(
     name="gpu", costs=COSTS["gpu"], fcl_n=4000, fcl_near=200, bisection_iters=30,
     truth_scenes=(SceneRun("curtain", "curtain", _CURTAIN_24K, 100), SceneRun("drape", "drape", dict(nx=16, ny=24), 40),
                   SceneRun("twist", "twist", dict(nx=40, ny=10, turns_per_second=10, slack=0.5, dt=1 / 200), 40)),
     truth_radii=(0.2, 0.25, 0.3, CLAIMED, 0.4, 0.45, 0.5),
-    sweep_scenes=(SceneRun("curtain", "curtain", _CURTAIN_24K_SWEEP, 300),
+    sweep_scenes=(GATHERED_24K,
                   SceneRun("drape-staggered", "drape", dict(nx=16, ny=24, stagger=True), 60),
                   SceneRun("drape", "drape", dict(nx=16, ny=24), 60)),
-    sweep_radii=(0.2, 0.25, 0.3, 0.35, 0.375, 0.4, 0.45, 0.5),
-    sweep_left_out="The twist is left out of the sweep: its contact is the curtain's kind, at a fortieth of the size.",
+    sweep_radii=_GPU_RADII,
+    sweep_left_out=("The twist and the closing curtain are left out of the sweep: their contact is the gathered "
+                    "curtain's kind, and Section 3 runs them without response."),
     timing_sizes=(1000, 2000, 4000, 8000, 16000, 24000), timing_repeats=10, triangles_up_to=24000,
-    work_sizes=(1000, 1001), funnel_crop=None, funnel_factors=(0.1, 0.2, 0.3, 0.4, 0.5))
+    work_sizes=(1000, 1001), funnel_crop=None, funnel_factors=(0.1, 0.2, 0.3, 0.4, 0.5),
+    step_timing=StepTiming(SceneRun("gathered-curtain", "gathered-curtain", _GATHERED_24K, 480), 0.35, 480, 20),
+    tasks=frozenset({"fcl", "worst", "truth", "sweep", "work", "real", "timing", "step_timing"}))
+
+# The studies that do not fit beside the gpu run's 8 minutes; merged with it into the reference report.  Fig. 12 to
+# 1M: the all-pairs passes to 192K (their n^2 shows from about 96K; at 1M one frame would take seconds), the grid
+# and the triangles' workload beyond; the quadtree on sheets with a tenth of the cloth folded over, 96K to 1M, at
+# six depths; the time step on the staggered drape.
+GPU_EXTENDED = ReportConfig(
+    name="gpu-extended", costs=COSTS["gpu"], fcl_n=0, fcl_near=0, bisection_iters=0, truth_scenes=(),
+    truth_radii=(), sweep_scenes=(), sweep_radii=(), sweep_left_out="",
+    timing_sizes=(1000, 4000, 16000, 24000, 48000, 96000, 192000, 384000, 1000000), timing_repeats=5,
+    triangles_up_to=96000, work_sizes=(1000, 1001), funnel_crop=None, funnel_factors=(),
+    all_pairs_up_to=192000,
+    quadtree=QuadtreeStudy(sizes=(96000, 384000, 1000000), folded_share=0.1, leaf_sizes=(1, 2, 4, 8, 16, 32),
+                           repeats=5, balanced_up_to=384000),
+    time_step=TimeStepStudy(SceneRun("drape-staggered", "drape", dict(nx=16, ny=24, stagger=True)),
+                            dts=(1 / 1600, 1 / 800, 1 / 400, 1 / 200, 1 / 100, 1 / 50), r_over_l=0.35,
+                            sim_time=0.15),
+    tasks=frozenset({"timing", "quadtree", "time_step"}))
 
 GPU_QUICK = ReportConfig(
     name="gpu-quick", costs=COSTS["gpu"], fcl_n=1000, fcl_near=40, bisection_iters=24,
@@ -162,9 +249,13 @@ GPU_QUICK = ReportConfig(
     sweep_radii=(0.25, 0.3, 0.35, 0.4, 0.5),
     sweep_left_out="The quick run sweeps only the staggered drape, the worst case of Fig. 9.",
     timing_sizes=(1000, 4000, 16000), timing_repeats=5, triangles_up_to=16000, work_sizes=(1000, 1001),
-    funnel_crop=None, funnel_factors=(0.2, 0.4))
+    funnel_crop=None, funnel_factors=(0.2, 0.4),
+    step_timing=StepTiming(SceneRun("gathered-curtain", "gathered-curtain",
+                                    dict(nx=32, ny=12, hooks_every=4, close_to=0.35, close_steps=40)), 0.35, 60, 10),
+    tasks=frozenset({"fcl", "worst", "truth", "sweep", "work", "real", "timing", "step_timing"}))
 
-CONFIGS = {c.name: c for c in (GPU, GPU_QUICK, SIMULATOR, SIMULATOR_QUICK)}
+CONFIGS = {c.name: c for c in (GPU, GPU_EXTENDED, GPU_QUICK, SIMULATOR, SIMULATOR_QUICK)}
+GPU_CONFIGS = tuple(name for name in CONFIGS if name.startswith("gpu"))  # refused on a CPU without --force
 
 
 def default_name(simulator: bool, quick: bool) -> str:
@@ -193,7 +284,33 @@ def sweep_run_ms(cfg: ReportConfig, run: SceneRun) -> float:
 
     c = cfg.costs
     twin = len(twin_check_steps(run)) * (1 + SPREAD_TRIALS) * (TWIN_STEP_MS + TWIN_STEP_MS_PER_1K * run.n / 1e3)
-    return run.steps * (c.step(run.n) + c.truth(run.n)) + twin
+    truths = -(-run.steps // run.truth_every) + 1
+    return run.steps * c.step(run.n) + truths * c.truth(run.n) * TRUTH_IN_CONTACT + twin
+
+
+def time_step_ms(cfg: ReportConfig, dt: float) -> float:
+    """One dt of the time-step study: its steps, each with the triangle truth (every truth_every-th)."""
+    st, c = cfg.time_step, cfg.costs
+    steps = max(2, round(st.sim_time / dt))
+    return steps * c.step(st.run.n) + (steps / st.truth_every) * c.truth(st.run.n) * TRUTH_IN_CONTACT
+
+
+def quadtree_ms(cfg: ReportConfig) -> float:
+    """The quadtree study: per size, each leaf size's warm-up and repeats, and the balanced pass's (whose n^2
+    dominates at the top; a GPU tests about 2e11 box pairs a second with the untiled count)."""
+    q, c = cfg.quadtree, cfg.costs
+    ms = 0.0
+    for n in q.sizes:
+        ms += len(q.leaf_sizes) * (q.repeats + 1) * c.detect(n)
+        if n <= q.balanced_up_to:
+            ms += (q.repeats + 1) * (c.detect(n) + (n * n / 2 / ALL_PAIRS_TESTS_PER_MS if cfg.costs is COSTS["gpu"]
+                                                    else 0.0))
+    return ms
+
+
+def step_timing_ms(cfg: ReportConfig) -> float:
+    st, c = cfg.step_timing, cfg.costs
+    return st.steps * c.step(st.run.n) + 2 * (st.repeats + 1) * c.detect(st.run.n) + 8000 * (c is COSTS["gpu"])
 
 
 def worst_case_ms(cfg: ReportConfig) -> float:
@@ -216,28 +333,59 @@ def real_frames_ms(cfg: ReportConfig) -> float:
 
 
 def timing_ms(cfg: ReportConfig) -> float:
-    """The Fig. 12 sweep: eight methods (and the triangles), a warm-up and the repeats, at every size."""
-    return sum(8 * (cfg.timing_repeats + 1) * cfg.costs.detect(n) for n in cfg.timing_sizes)
+    """The Fig. 12 sweep: eight methods (and the triangles), a warm-up and the repeats, at every size; on a GPU the
+    all-pairs methods' n^2 box tests (five of them, up to ``all_pairs_up_to``) and the triangles' (2n faces)."""
+    gpu = cfg.costs is COSTS["gpu"]
+    ms = 0.0
+    for n in cfg.timing_sizes:
+        all_pairs = cfg.all_pairs_up_to is None or n <= cfg.all_pairs_up_to
+        methods = 3 + (5 if all_pairs else 0) + (n <= cfg.triangles_up_to)
+        ms += methods * (cfg.timing_repeats + 1) * cfg.costs.detect(n)
+        if gpu:
+            ms += (cfg.timing_repeats + 1) * ((5 * n * n / 2 if all_pairs else 0.0)
+                                             + (2 * n * 2 * n / 2 if n <= cfg.triangles_up_to else 0.0)
+                                             ) / ALL_PAIRS_TESTS_PER_MS
+    return ms
 
 
 def plan(cfg: ReportConfig, jobs: int, timing_alone: bool) -> list[tuple[str, float]]:
-    """(stage, estimated seconds) of a run: the stages share ``jobs`` worker processes, the Fig. 12 timing runs
-    on its own afterwards when ``timing_alone`` (on a GPU, so that nothing else shares the device)."""
-    tasks = {"triangle truth (Section 3)": [truth_run_ms(cfg, r) for r in cfg.truth_scenes],
-             "radius sweep (Section 4)": [sweep_run_ms(cfg, r) for r in cfg.sweep_scenes for _ in cfg.sweep_radii],
-             "worst cases (Section 2)": [worst_case_ms(cfg)] * 3,
-             "FCL (Section 1)": [fcl_ms(cfg)],
-             "work per thread (Section 5)": [work_ms(cfg)],
-             "real frames (Section 6)": [real_frames_ms(cfg)]}
-    alone = timing_ms(cfg) / 1e3 if timing_alone else 0.0
+    """(stage, estimated seconds) of a run: the stages share ``jobs`` worker processes; the timed stages (Fig. 12,
+    the cloth step, the quadtree) run on their own afterwards when ``timing_alone`` (on a GPU, so that nothing
+    else shares the device)."""
+    want = cfg.tasks
+    tasks = {}
+    if "truth" in want and cfg.truth_scenes:
+        tasks["triangle truth (Section 3)"] = [truth_run_ms(cfg, r) for r in cfg.truth_scenes]
+    if "sweep" in want and cfg.sweep_scenes:
+        tasks["radius sweep (Section 4)"] = [sweep_run_ms(cfg, r) for r in cfg.sweep_scenes for _ in cfg.radii_of(r)]
+    if "worst" in want:
+        tasks["worst cases (Section 2)"] = [worst_case_ms(cfg)] * 3
+    if "fcl" in want:
+        tasks["FCL (Section 1)"] = [fcl_ms(cfg)]
+    if "work" in want:
+        tasks["work per thread (Section 5)"] = [work_ms(cfg)]
+    if "real" in want and cfg.funnel_factors:
+        tasks["real frames (Section 6)"] = [real_frames_ms(cfg)]
+    if "time_step" in want and cfg.time_step:
+        tasks["time step (Section 9)"] = [time_step_ms(cfg, dt) for dt in cfg.time_step.dts]
+    timed = {}
+    if "timing" in want:
+        timed["Fig. 12 timing (Section 5)"] = timing_ms(cfg)
+    if "step_timing" in want and cfg.step_timing:
+        timed["cloth step timing (Section 7)"] = step_timing_ms(cfg)
+    if "quadtree" in want and cfg.quadtree:
+        timed["quadtree (Section 8)"] = quadtree_ms(cfg)
     if not timing_alone:
-        tasks["Fig. 12 timing (Section 5)"] = [timing_ms(cfg)]
+        tasks.update({k: [v] for k, v in timed.items()})
     rows = [(stage, sum(ms) / 1e3) for stage, ms in tasks.items()]
     # the stages share the workers, and no run ends before its longest task
-    longest = max(max(ms) for ms in tasks.values()) / 1e3
+    longest = max((max(ms) for ms in tasks.values()), default=0.0) / 1e3
     shared = max(longest, sum(s for _, s in rows) / max(jobs, 1))
+    alone = 0.0
     if timing_alone:
-        rows.append(("Fig. 12 timing (Section 5, alone on the device)", alone))
+        for stage, ms in timed.items():
+            rows.append((stage.replace(")", ", alone on the device)"), ms / 1e3))
+            alone += ms / 1e3
     return rows + [("start-up", cfg.costs.fixed_s),
                    (f"total, wall clock, with {jobs} worker process{'es' if jobs > 1 else ''}",
                     shared + alone + cfg.costs.fixed_s)]

@@ -17,6 +17,10 @@ S_QUADTREE = "8. The quadtree (Sec. 2.1, 3.3)"
 S_DT = "9. The time step (Sec. 3.3)"
 S_DESIGN = "10. Design statements and claims not tested"
 S_APPENDIX = "Appendix: the stored benchmark in full"
+# the section each kind of task measures for (report.json's run.section_seconds)
+SECTION_OF_TASK = {"fcl": S_FCL, "worst": S_SQRT2, "truth": S_TRUTH, "sweep": S_SWEEP, "work": S_TIMING,
+                   "timing": S_TIMING, "real": S_REAL, "step_timing": S_STEP, "quadtree": S_QUADTREE,
+                   "time_step": S_DT}
 
 
 def anchor(heading: str) -> str:

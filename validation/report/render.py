@@ -12,8 +12,11 @@ from validation.report import figures as rf
 from validation.report import verdicts as V
 from validation.report.markdown import (S_APPENDIX, S_FCL, S_REAL, S_SQRT2, S_SWEEP, S_TIMING, S_TRUTH, S_VERDICTS,
                                         link, md_table)
+from validation.report.measures import reference_radius
 from validation.report.render_stored import (bench_appendix, bench_summary, cloth_runs_section, step_guarantees,
                                              sweep_run_name)
+from validation.report.render_studies import (NOT_RUN, design_section, quadtree_section, regimes_lines, sentences,
+                                              step_section, time_step_section)
 from validation.report.verdicts import contact_rows
 
 
@@ -22,18 +25,27 @@ def report_markdown(rep: dict, figs: dict, out: Path, cfg: rc.ReportConfig) -> s
     stored pictures it shows are copied there)."""
     s = (header(rep) + verdicts_section(rep) + fcl_section(rep, figs) + sqrt2_section(rep) + truth_section(rep)
          + sweep_section(rep, figs, cfg) + cloth_runs_section(out) + timing_section(rep, figs) + bench_summary()
-         + real_frames_section(rep) + appendix(out))
+         + real_frames_section(rep) + step_section(rep) + quadtree_section(rep) + time_step_section(rep)
+         + design_section(rep) + appendix(out))
     return "\n".join(s)
 
 
-def write_figures(rep: dict, out: Path) -> dict:
-    """This run's figures, drawn into ``out``: their file names, by what shows them."""
+def write_figures(rep: dict, out: Path, shapes: dict | None = None) -> dict:
+    """This run's figures, drawn into ``out``: their file names, by what shows them.  ``shapes``: the runs' final
+    shapes ({(kind, scene, value): shape}, ``measures.load_shapes``), for the side-by-side pictures."""
     figs = {}
     if rep.get("fcl_toi_diffs"):
         figs["fcl"] = rf.save(rf.toi_diff_figure(rep["fcl_toi_diffs"]), out / "fcl_toi_diff.png").name
-    sweep, _ = contact_rows(rep["radius_sweep"], V.had_contact)
+    sweep, _ = contact_rows(rep.get("radius_sweep", []), V.had_contact)
     if sweep:
         figs["sweep"] = rf.save(rf.radius_sweep_figure(sweep), out / "radius_sweep.png").name
+    for scene in dict.fromkeys(r["scene"] for r in rep.get("radius_sweep", [])):
+        runs = [(value, shape) for (kind, sc, value), shape in (shapes or {}).items() if kind == "sweep" and sc == scene]
+        if runs:
+            ref = reference_radius([v for v, _ in runs])
+            name = f"final_shapes_{scene}.png"
+            figs[("shapes", scene)] = rf.save(rf.final_shapes_figure(scene, runs, rep["radius_sweep"], ref),
+                                              out / name).name
     for k, data in enumerate(rep["timing"]):
         name = ("fig12_this_run.png" if data["source"] == "this run"
                 else f"fig12_{device_slug(data['device'])}_stored.png")
@@ -43,15 +55,13 @@ def write_figures(rep: dict, out: Path) -> dict:
 
 def verdict_table(verdicts) -> str:
     """The verdicts as a table, each row linking to its section."""
-    rows = [{"claim": v["claim"], "measured": v["measured"], "verdict": f"**{v['verdict']}**",
-             "section": link(v["section"])} for v in verdicts]
+    rows = [{"claim": v["claim"], "measured": v["measured"] + (f" (enforced by `{v['code']}`)" if v.get("code") else ""),
+             "verdict": f"**{v['verdict']}**", "section": link(v["section"])} for v in verdicts]
     return md_table(rows, ["claim", "measured", "verdict", "section"],
                     ["claim of the paper", "what this run measured", "verdict", "section"])
 
 
-def _sentences(verdicts, section) -> list[str]:
-    """The closing sentences of a section: its verdicts'."""
-    return [V.Verdict(**v).sentence() + "\n" for v in verdicts if v["section"] == section]
+_sentences = sentences
 
 
 def header(rep: dict) -> list[str]:
@@ -59,11 +69,24 @@ def header(rep: dict) -> list[str]:
     run = rep["run"]
     where = ("the CUDA SIMULATOR on the CPU at reduced sizes (no GPU was used; its timings are not GPU timings)"
              if run["simulator"] else f"the GPU {run['device']}")
-    return ["# Validation report: particle-based self-collision detection (Ji & Liu 2011)\n",
-            f"**Run:** {run['date']}, commit `{run['commit']}`, configuration `{run['config']}` "
-            f"(`validation/report/config.py`), seed {run['seed']}, on {where}; {run['seconds']} s with "
-            f"{run['jobs']} worker process(es). Command: `{run['command'].strip()}`. Every number below comes from "
-            "this run unless a table or figure names a stored run.\n"]
+    s = ["# Validation report: particle-based self-collision detection (Ji & Liu 2011)\n",
+         f"**Run:** {run['date']} on {where}, commit `{run['commit']}`, configuration `{run['config']}` "
+         f"(`validation/report/config.py`), seed {run['seed']}; {run['seconds']} s with "
+         f"{run['jobs']} worker process(es). Command: `{run['command'].strip()}`. Every number below comes from "
+         "this run unless a table or figure names a stored run.\n"]
+    if run.get("quick"):
+        s.append("**Quick run:** its sizes cannot decide some claims; those say *not measured at quick sizes* "
+                 "instead of a verdict the full run may contradict.\n")
+    for merged in run.get("merged", []):
+        s.append(f"- part: {merged['date']}, configuration `{merged['config']}`, commit `{merged['commit']}`, "
+                 f"{merged.get('seconds', '?')} s on {merged['device']}\n")
+    if run.get("section_seconds"):
+        s.append("\nHow long each section took (wall clock from its first task's start to its last one's end, the "
+                 "workers sharing it; and its tasks' seconds added up):\n\n"
+                 + md_table([dict(r, config=r.get("config", run["config"])) for r in run["section_seconds"]],
+                            ["config", "section", "tasks", "wall_seconds", "task_seconds"],
+                            ["configuration", "section", "tasks", "wall s", "tasks' s added up"]))
+    return s
 
 
 def verdicts_section(rep: dict) -> list[str]:
@@ -79,8 +102,10 @@ def verdicts_section(rep: dict) -> list[str]:
 
 def fcl_section(rep: dict, figs: dict) -> list[str]:
     """Section 1: every candidate of a random cloud and the built near pairs against FCL."""
-    run, verdicts, f = rep["run"], rep["verdicts"], rep["fcl"]
+    run, verdicts, f = rep["run"], rep["verdicts"], rep.get("fcl")
     s = [f"## {S_FCL}\n"]
+    if not f:
+        return s + [NOT_RUN] + _sentences(verdicts, S_FCL)
     s.append(f"Every AABB candidate of a random cloud (seed {run['seed']}), plus {f['near_pairs']} pairs built to "
              "pass each other at 2R(1 +- 1e-3), went to FCL (two `fcl.Sphere`, translation, conservative "
              "advancement). FCL stops conservative advancement at a fixed 1e-4 tolerance, so its times are early "
@@ -99,8 +124,10 @@ def fcl_section(rep: dict, figs: dict) -> list[str]:
 
 def sqrt2_section(rep: dict) -> list[str]:
     """Section 2: the smallest catching R/L of Fig. 9's worst cases, and one it does not draw."""
-    verdicts, q = rep["verdicts"], rep["sqrt2_over_4"]
+    verdicts, q = rep["verdicts"], rep.get("sqrt2_over_4")
     s = [f"## {S_SQRT2}\n"]
+    if not q:
+        return s + [NOT_RUN] + _sentences(verdicts, S_SQRT2)
     s.append("The orthogonal worst cases on a grid of spacing L, solved for the smallest R/L at which the particle "
              "spheres meet (bisection on `kernels.detect`, only the colliding elements' own four particles "
              "present):\n")
@@ -123,6 +150,8 @@ def truth_section(rep: dict) -> list[str]:
     """Section 3: the scenes run without response, against the exact triangle truth."""
     verdicts = rep["verdicts"]
     s = [f"## {S_TRUTH}\n"]
+    if not rep.get("triangle_truth"):
+        return s + [NOT_RUN] + _sentences(verdicts, S_TRUTH)
     truth, silent = contact_rows(rep["triangle_truth"], lambda r: r["vf_true"] + r["ee_true"] > 0)
     s.append("Scenes run *without* response, so that the cloth really passes through itself; the true vertex-face "
              "(VF) and edge-edge (EE) collisions of every step come from the exact ground truth (ipctk Tight "
@@ -134,10 +163,13 @@ def truth_section(rep: dict) -> list[str]:
              "catches between their mesh neighbourhoods (the patches the spheres stand for, where a response "
              "acts). *False alarms*: reported pairs that join the neighbourhoods of no true collision (Fig. 10's "
              "false positives, which the paper treats as collisions on purpose).\n")
-    s.append(md_table(truth, ["scene", "n", "steps", "R_over_L", "vf_true", "ee_true", "spring_joined", "far_true",
-                              "far_caught_own", "far_caught_patch", "reported", "false_alarms"],
+    rows = [dict(r, false_share=r["false_alarms"] / r["reported"] if r.get("reported") else None) for r in truth]
+    s.append(md_table(rows, ["scene", "n", "steps", "R_over_L", "vf_true", "ee_true", "spring_joined", "far_true",
+                             "far_caught_own", "far_caught_patch", "reported", "false_alarms", "false_share",
+                             "max_strain"],
                       ["scene", "n", "steps", "R/L", "true VF", "true EE", "spring-joined", "the others",
-                       "caught: own", "caught: 1-ring", "reported pairs", "false alarms"]))
+                       "caught: own", "caught: 1-ring", "reported pairs", "false alarms", "false alarm share",
+                       "max strain"]))
     if silent:
         s.append(f"\nLeft out: {', '.join(silent)} never crossed itself in its steps at this size.\n")
     s.append("\n" + truth_summary(truth) + "\n")
@@ -149,24 +181,35 @@ def sweep_section(rep: dict, figs: dict, cfg: rc.ReportConfig) -> list[str]:
     """Section 4: the scenes simulated with response at each R/L, against Table 1's bands."""
     run, verdicts = rep["run"], rep["verdicts"]
     s = [f"## {S_SWEEP}\n"]
+    if not rep.get("radius_sweep"):
+        return s + [NOT_RUN] + _sentences(verdicts, S_SWEEP)
     sweep, silent = contact_rows(rep["radius_sweep"], V.had_contact)
-    rows = [dict(r, band=V.paper_band(r["R_over_L"]).effect) for r in sweep]
-    s.append("Scenes simulated *with* response at each R/L. *Penetrations*: true triangle collisions during the "
-             "run (the cloth crossing itself although the particles were kept apart); *detected pairs*: what "
-             "detection reported over the run (the contact the response handled); *fell through*: particles of "
-             "the drape's falling layer that end below the table layer (of *over table* above it). In "
+    rows = [dict(r, band=V.paper_band(r["R_over_L"]).effect,
+                 truth=f"every {r['truth_every']}" if r.get("truth_every", 1) > 1 else "every")
+            for r in sweep]
+    s.append("Scenes simulated *with* response at each R/L. *Penetrations*: true triangle collisions between elements "
+             "no spring joins (the cloth crossing itself although the particles were kept apart; the exact truth of "
+             "every step, or of every k-th step and the last where *truth steps* says so, k stated); *spring-joined*: "
+             "collisions of a fold's own neighbours, which the method excludes by design and no radius can stop; "
+             "*detected pairs*: what detection reported over the run (the contact the response handled); *fell "
+             "through*: particles of the drape's falling layer that end below the table layer (of *over table* above "
+             "it). `gathered-curtain` is Fig. 7's curtain hung from hooks and drawn aside on its rail, with a draught "
+             "along it, until its pleats stack and press together (`validation.sim.scenes.gathered_curtain`); in "
              "`drape-staggered` the falling particles land on the centres of the table's quads, the worst case of "
-             "Fig. 9; in `drape` each lands on a particle. *Distortion*: the median height of the falling layer "
-             "above the table at the end, over L (the spheres hold layers about 2R apart where real cloth lies at "
-             "about 0), and the largest structural strain over the run (springs between two pinned particles left out: "
-             "the curtain's rail squeezes those). The paper's distortion is visual; the gap is the "
-             "measurable part of it.\n")
-    s.append(md_table(rows, ["scene", "n", "steps", "R_over_L", "band", "penetrations", "detected_pairs",
-                             "fell_through", "over_table", "layer_gap_over_L", "max_strain",
+             "Fig. 9; in `drape` each lands on a particle. *Distortion*: each run's final shape against its scene's "
+             "run in the good band (R = 0.35 L): the median particle's displacement and the 95th percentile's, over "
+             "L. It cannot follow 2R by construction: a larger sphere moves the final shape only as far as the "
+             "dynamics carry it, and two runs in the good band give the spread that chaos alone makes. The drape's "
+             "layer gap (its falling layer's median height over the table, over L), which does follow 2R, is "
+             "kept for reference. *Max strain*: the largest structural strain over the run (springs between two "
+             "pinned particles left out).\n")
+    s.append(md_table(rows, ["scene", "n", "steps", "truth", "R_over_L", "band", "penetrations_far",
+                             "penetrations_spring_joined", "detected_pairs", "fell_through", "over_table",
+                             "dev_median_over_L", "dev_p95_over_L", "layer_gap_over_L", "max_strain",
                              "frozen_after_step_10", "end_overlaps_total"],
-                      ["scene", "n", "steps", "R/L", "paper's band", "penetrations", "detected pairs",
-                       "fell through", "over table", "layer gap / L", "max strain", "frozen after step 10",
-                       "end overlaps"]))
+                      ["scene", "n", "steps", "truth steps", "R/L", "paper's band", "penetrations", "spring-joined",
+                       "detected pairs", "fell through", "over table", "displacement / L, median", "95th percentile",
+                       "layer gap / L", "max strain", "frozen after step 10", "end overlaps"]))
     s.append("\n" + step_guarantees(rep["radius_sweep"]) + "\n")  # every run, with contact or not
     s.append("\n" + twin_agreement(rep["radius_sweep"], "the CUDA simulator" if run["simulator"] else run["device"])
              + "\n")
@@ -175,19 +218,24 @@ def sweep_section(rep: dict, figs: dict, cfg: rc.ReportConfig) -> list[str]:
         notes.append(f"{', '.join(silent)} never touched itself in its steps at this size, so it is left out.")
     if notes:
         s.append("\n" + " ".join(notes) + "\n")
-    clean = [(sc, V.first_clean_radius(sweep, sc)) for sc in dict.fromkeys(r["scene"] for r in sweep)]
-    s.append("\nFree of penetration from: " + "; ".join(
-        f"{sc} R/L = {r:.3g}" if r is not None else f"{sc} never, up to R/L = "
-        f"{max(x['R_over_L'] for x in sweep if x['scene'] == sc):.3g}" for sc, r in clean)
-        + f" (sqrt(2)/4 = {V.CLAIMED:.3f}; the paper's 'good' band starts at 0.3).\n")
+    s.append("\nPenetration against R: " + "; ".join(V.penetration_falls(sweep, sc)
+                                                    for sc in dict.fromkeys(r["scene"] for r in sweep))
+             + f" (sqrt(2)/4 = {V.CLAIMED:.3f}; the paper's 'good' band starts at 0.3).\n")
     if "sweep" in figs:
         s.append(f"\n![radius sweep]({figs['sweep']})\n\n*Figure: left, penetrations against R/L (response on; "
-                 "symmetric log scale, 0 at the bottom); right, the resting gap between the drape's layers against "
-                 "R/L, beside 2R/L (black dotted: the spheres touching); grey dotted: Table 1's band edges, dashed: "
-                 "sqrt(2)/4.*\n")
+                 "symmetric log scale, 0 at the bottom); right, each run's final shape against its scene's run at "
+                 "R = 0.35 L (median and 95th percentile displacement over L; the drape's layer gap where no shapes "
+                 "were compared); grey dotted: Table 1's band edges, dashed: sqrt(2)/4.*\n")
+    for (kind, scene), name in ((k, v) for k, v in figs.items() if isinstance(k, tuple) and k[0] == "shapes"):
+        s.append(f"\n![{scene} at each R]({name})\n\n*Figure: {scene}, the final shape at each swept R side by side, "
+                 "on common axes, coloured by each particle's displacement from the run at R = 0.35 L (the good "
+                 "band's): Table 1's rows as a reader sees them.*\n")
     s.append("\n")
     s += _sentences(verdicts, S_SWEEP)
     return s
+
+
+
 
 
 def timing_section(rep: dict, figs: dict) -> list[str]:
@@ -197,9 +245,13 @@ def timing_section(rep: dict, figs: dict) -> list[str]:
     for k, data in enumerate(rep["timing"]):
         kind = "CPU times, not GPU times" if data["simulator"] else "GPU"
         s.append(f"![timing]({figs[('timing', k)]})\n\n*Figure: detection time per frame against n, {data['device']} "
-                 f"({kind}), {data['date']}, source: {data['source']}; Fig. 12's folded sheet, R = 0.4 L. Log-log "
-                 "slopes: " + ", ".join(f"{m} {v:.2f}" for m, v in data["slopes"].items()) + ".*\n")
-    w = rep["work_per_thread"]
+                 f"({kind}), {data['date']}, source: {data['source']}; Fig. 12's folded sheet, R = 0.4 L, one panel a "
+                 "family of methods. Log-log slopes over the whole range: "
+                 + ", ".join(f"{m} {v:.2f}" for m, v in data["slopes"].items()) + ".*\n")
+        s += regimes_lines(data)
+    w = rep.get("work_per_thread")
+    if not w:
+        return s + ["\n"] + _sentences(verdicts, S_TIMING)
     s.append("Work per thread of the count pass, measured on the kernels (every box overlapping every other, so a "
              "thread's count is the number of pairs it tested):\n")
     s.append(md_table([{"n": r["n"], "pairs": r["pairs"], **{f"{m}_{k}": r[m][k] for m in ("unbalanced", "balanced")
@@ -217,9 +269,11 @@ def timing_section(rep: dict, figs: dict) -> list[str]:
 
 def real_frames_section(rep: dict) -> list[str]:
     """Section 6: the cloth-funnel frames against their exact answers, one global R against a local one."""
-    r = rep["real_frames"]
+    r = rep.get("real_frames")
     s = [f"## {S_REAL}\n"]
-    if "skipped" in r:
+    if not r:
+        s.append(NOT_RUN)
+    elif "skipped" in r:
         s.append(r["skipped"] + "\n")
     else:
         nq = r["queries"]

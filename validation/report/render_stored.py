@@ -51,13 +51,15 @@ def twin_run_name(r) -> str:
     return f"{r['scene']} of {r['n']} particles ({r['steps']} steps, R = {r['radius_over_L']:g} L, {str(r['date'])[:10]})"
 
 
-def step_guarantees(runs, name=sweep_run_name) -> str:
+def step_guarantees(runs, name=sweep_run_name, stored: bool = False) -> str:
     """One sentence on the cloth step's guarantees over the runs (``Cloth.guarantees``: structural strain
     within the scene's limit, no fail-safe freeze after step 10, no end-of-step overlap), naming (``name``) every
     run that broke one.  The sweep's records, and the stored GPU runs of ``validation.sim.run``, whose
     records name the radius differently (hence ``name``) and, from before the step counted its freezes and
     overlaps, lack those counts: such a run is checked on its strain alone (against the default limit where it
-    did not record its own), and is said to be unchecked if its strain held."""
+    did not record its own), and is said to be unchecked if its strain held.  ``stored``: the runs are stored
+    files of older code (each with its date and the code of its day), so a broken one is said plainly, not in
+    bold as a failure of today's code."""
     broken, unknown = [], []
     for r in runs:
         counted = counts_guarantees(r)
@@ -81,7 +83,11 @@ def step_guarantees(runs, name=sweep_run_name) -> str:
             "step 10, no pair that was apart at a step's start overlapping at its end)")
     checked = len(runs) - len(unknown)
     runs_word = lambda k: "the one run" if k == 1 else f"{k} runs"  # noqa: E731
-    if broken:
+    if broken and stored:
+        line = (f"In these stored runs, each of the code of its own date, {what[0].lower() + what[1:]} broke in "
+                f"{'the one run' if checked == 1 else f'{len(broken)} of the {checked} runs'} checked (older code, "
+                "not this run's): " + "; ".join(broken) + ".")
+    elif broken:
         line = (f"**{what} broke in {'the one run' if checked == 1 else f'{len(broken)} of the {checked} runs'} "
                 f"checked:** " + "; ".join(broken) + ".")
     elif not unknown:
@@ -118,7 +124,7 @@ def cloth_runs_section(out: Path, folder: Path | None = None) -> list[str]:
                       ["scene", "n", "method", "strain sweeps", "device", "date", "steps", "ms a step (median)",
                        "target ms", "one graph", "max strain", "limit", "frozen after step 10", "end overlaps",
                        "pairs, most in a step"]))
-    s.append("\n" + step_guarantees([r for _, r in runs], name=stored_run_name) + "\n")
+    s.append("\n" + step_guarantees([r for _, r in runs], name=stored_run_name, stored=True) + "\n")
     s += ["\n" + line + "\n" for line in sweep_ratio_lines([r for _, r in runs])]
     s += _pictures(runs, out)
     return s + twin_runs_section(out, folder) + ["\n"]
@@ -161,7 +167,7 @@ def twin_runs_section(out: Path, folder: Path | None = None) -> list[str]:
                    "pairs_max"],
                   ["scene", "n", "R", "date", "steps", "max strain", "limit", "frozen after step 10", "end overlaps",
                    "steps with contact", "pairs, most in a step"]),
-         "\n" + step_guarantees([r for _, r in runs], name=twin_run_name) + "\n"]
+         "\n" + step_guarantees([r for _, r in runs], name=twin_run_name, stored=True) + "\n"]
     return s + _pictures(runs, out)
 
 

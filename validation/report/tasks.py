@@ -152,6 +152,7 @@ def truth_task(run: rc.SceneRun, radii, tick=None) -> list[dict]:
         frames.append((a, b))
         truths.append(gt.triangle_collisions(a, b, cloth.faces))
         _tick(tick)
+    strain = cloth.guarantees()
     records = []
     for r_over_l in radii:
         agg: dict = {}
@@ -161,20 +162,60 @@ def truth_task(run: rc.SceneRun, radii, tick=None) -> list[dict]:
                 agg[k] = agg.get(k, 0) + v
             _tick(tick)
         records.append({"scene": run.label, "n": cloth.n, "steps": run.steps, "R_over_L": float(r_over_l), **agg,
-                        "spring_joined": agg["vf_true"] + agg["ee_true"] - agg["far_true"]})
+                        "spring_joined": agg["vf_true"] + agg["ee_true"] - agg["far_true"],
+                        # the largest structural strain of the run (springs with a free end): what Fig. 9's bound
+                        # needs of the springs' stiffness (verdicts_cloth.stiff_springs)
+                        "max_strain": strain["max_strain"], "stretch_limit": strain["stretch_limit"]})
     return records
 
 
-def sweep_task(run: rc.SceneRun, r_over_l: float, tick=None) -> dict:
-    """Section 4: one scene stepped WITH response at one R/L; the true triangle collisions that got through; and
-    at ``config.twin_check_steps`` the device step against its float64 twin, each particle within its own
-    rounding tolerance (``validation.sim.twin.step_tolerance``)."""
+class Penetrations:
+    """The exact triangle truth of a run's steps, every ``every``-th one (and the last), split into collisions
+    between elements no spring joins (``far``: what detection could have stopped) and the spring-joined rest."""
+
+    def __init__(self, cloth, every: int = 1):
+        self.every, self.faces = max(1, int(every)), cloth.faces
+        self.springs = set(map(tuple, np.sort(cloth.springs, axis=1).tolist()))
+        self.ring = one_ring(cloth.faces, cloth.n)
+        self.total = self.far = self.checked = 0
+
+    def wanted(self, k: int, steps: int) -> bool:
+        return k % self.every == 0 or k == steps - 1
+
+    def add(self, a, b) -> None:
+        from validation import ground_truth as gt
+
+        truth = gt.triangle_collisions(a, b, self.faces)
+        split = classify_collisions(np.zeros((0, 2), np.int64), truth, self.faces, self.springs, self.ring)
+        self.total += split["vf_true"] + split["ee_true"]
+        self.far += split["far_true"]
+        self.checked += 1
+
+    def record(self) -> dict:
+        return {"truth_every": self.every, "truth_steps": self.checked, "penetrations": self.total,
+                "penetrations_far": self.far, "penetrations_spring_joined": self.total - self.far}
+
+
+def _final_shape(cloth) -> dict:
+    """What ``assemble`` needs of a run's end (popped from the record before report.json is written): the final
+    positions, for the distortion against the good band's run and the pictures; its angles go in the record."""
+    from validation.report.measures import angle_record
+
+    x = cloth.x
+    return {**angle_record(x, cloth.faces, cloth.nx, cloth.ny),
+            "final_shape": {"x": x.astype(np.float32), "nx": cloth.nx, "ny": cloth.ny,
+                            "rest_length": float(cloth.rest_length)}}
+
+
+def sweep_task(run: rc.SceneRun, r_over_l: float, truth_every: int = 1, tick=None) -> dict:
+    """Section 4: one scene stepped WITH response at one R/L; the true triangle collisions that got through (every
+    ``truth_every``-th step's, and the last's); and at ``config.twin_check_steps`` the device step against its
+    float64 twin, each particle within its own rounding tolerance (``validation.sim.twin.step_tolerance``)."""
     from validation.sim import twin as cloth_reference
-    from validation import ground_truth as gt
     from validation.sim import scenes
 
     cloth = scenes.SCENES[run.scene](radius_over_L=r_over_l, **run.size)
-    penetrations = 0
+    truth = Penetrations(cloth, truth_every)
     checks = rc.twin_check_steps(run)
     worst, outside = 0.0, 0
     for k in range(run.steps):
@@ -182,22 +223,27 @@ def sweep_task(run: rc.SceneRun, r_over_l: float, tick=None) -> dict:
             x, v = cloth.x, cloth.v
             want, _ = cloth.reference_step(x, v)
             tolerance = cloth_reference.step_tolerance(cloth, cloth_reference.step_run(cloth, x, v), seed=k, want=want)
-        a, b = cloth.step()
+        read = k in checks or truth.wanted(k, run.steps)
+        ends = cloth.step(read_back=read)
         if k in checks:
+            b = ends[1]
             err = np.abs(b - want).max(axis=1)
             share = np.divide(err, tolerance, out=np.where(err > 0, np.inf, 0.0), where=tolerance > 0)
             worst = max(worst, float(share.max()))
             outside += len(cloth_reference.mismatches(b, want, tolerance))
-        truth = gt.triangle_collisions(a, b, cloth.faces)
-        penetrations += len(truth.vf) + len(truth.ee)
+        if truth.wanted(k, run.steps):
+            truth.add(*ends)
         _tick(tick)
+    hist = cloth.history
     rec = {"scene": run.label, "R_over_L": float(r_over_l), "n": cloth.n, "steps": run.steps,
            "twin_checked_steps": list(checks), "twin_worst": worst if checks else None, "twin_outside": outside,
-           "penetrations": penetrations, "detected_pairs": int(sum(h.get("pairs", 0) for h in cloth.history)),
+           **truth.record(), "detected_pairs": int(sum(h.get("pairs", 0) for h in hist)),
+           "pairs_max": int(max(h.get("pairs", 0) for h in hist)),
+           "steps_with_contact": int(sum(h.get("pairs", 0) > 0 for h in hist)),
            # the step's own measurements, every step: the largest strain over the run (without the springs between
            # two pinned particles: a curtain's rail squeezes those by design; the limiter cannot touch them), the
            # fail-safe's freezes after step 10 and the end-of-step overlaps
-           **cloth.guarantees()}
+           **cloth.guarantees(), **_final_shape(cloth)}
     if hasattr(cloth, "upper_layer"):
         table = cloth.x[cloth.pinned]
         over = cloth.upper_layer & np.all((cloth.x[:, :2] >= table[:, :2].min(0))
@@ -206,6 +252,96 @@ def sweep_task(run: rc.SceneRun, r_over_l: float, tick=None) -> dict:
         rec["over_table"] = int(over.sum())
         rec["layer_gap_over_L"] = float(np.median(cloth.x[over, 2]) / cloth.rest_length) if over.any() else None
     return rec
+
+
+def time_step_task(run: rc.SceneRun, dt: float, r_over_l: float, sim_time: float, truth_every: int = 1,
+                   tick=None) -> dict:
+    """Section 9: one scene at one R/L stepped with response for ``sim_time`` seconds at time step ``dt`` (its
+    springs' stiffness chosen for that dt, as every cloth's is): penetrations (the exact truth every
+    ``truth_every``-th step), strain, freezes, overlaps, and the final shape for the comparison across dt."""
+    from validation.sim import scenes
+
+    cloth = scenes.SCENES[run.scene](radius_over_L=r_over_l, **dict(run.size, dt=dt))
+    steps = max(2, int(round(sim_time / dt)))
+    truth = Penetrations(cloth, truth_every)
+    for k in range(steps):
+        ends = cloth.step(read_back=truth.wanted(k, steps))
+        if truth.wanted(k, steps):
+            truth.add(*ends)
+        _tick(tick)
+    hist = cloth.history
+    return {"scene": run.label, "n": cloth.n, "dt": float(dt), "steps": steps, "sim_time": float(sim_time),
+            "R_over_L": float(r_over_l), **truth.record(), "detected_pairs": int(sum(h["pairs"] for h in hist)),
+            **cloth.guarantees(), **_final_shape(cloth)}
+
+
+def quadtree_task(sizes, folded_share: float, leaf_sizes, repeats: int, balanced_up_to: int, tick=None) -> dict:
+    """Section 8: the hierarchy (Fig. 5) on large partly folded frames (``measures.partly_folded_sheet``): per n and
+    leaf size (the depth at which traversal stops), the particles it flags (exactly the particles of some
+    candidate pair) and its stage times (refit, traverse, compact, then the balanced passes on the flagged set),
+    against the balanced pass over every particle (up to ``balanced_up_to``: its n^2 beyond)."""
+    import kernels
+    from validation.report.measures import partly_folded_sheet
+
+    def timed(**kw):
+        kernels.detect(x0, x1, radius, exclude=table, **kw)  # warm-up (and compilation)
+        runs = [kernels.detect(x0, x1, radius, exclude=table, **kw) for _ in range(repeats)]
+        stage = {k: float(np.median([r.timings[k] for r in runs])) for k in runs[0].timings}
+        return runs[0], stage, stage["total"] - stage.get("upload", 0.0)
+
+    records, balanced = [], []
+    for n_target in sizes:
+        x0, x1, springs, grid = partly_folded_sheet(n_target, folded_share)
+        n, radius = len(x0), 0.4 * 0.01
+        table = kernels.ExclusionTable(springs, n)
+        if n <= balanced_up_to:
+            res, stage, ms = timed(method="balanced")
+            balanced.append({"n": n, "frame_ms": ms, "stage_ms": stage, "candidates": len(res.candidates)})
+        for leaf in leaf_sizes:
+            res, stage, ms = timed(method="hierarchy", grid=grid, leaf_size=leaf)
+            records.append({"n": n, "leaf_size": int(leaf), "flagged": int(len(np.unique(res.candidates))),
+                            "candidates": len(res.candidates), "frame_ms": ms, "stage_ms": stage})
+            _tick(tick)
+    return {"device": kernels.device_name(), "simulator": kernels.IS_SIMULATOR, "source": "this run",
+            "contact_share": float(folded_share), "records": records, "balanced": balanced}
+
+
+def step_timing_task(run: rc.SceneRun, r_over_l: float, steps: int, repeats: int, tick=None) -> dict:
+    """Section 7: the cloth step timed (``step()`` without reading positions back, after its first ten steps), then
+    its detection alone on the last step's frame, as the step runs it: twice, the candidates at R (1 + margin)
+    and the check at R (``DetectGraph``, the frame the step captures), and the triangle workload on the same
+    frame, what a step detecting with triangles would pay instead."""
+    import time
+
+    import kernels
+    from kernels.frame_graph import DetectGraph
+    from validation.sim import scenes
+
+    cloth = scenes.SCENES[run.scene](radius_over_L=r_over_l, **run.size)
+    for _ in range(steps - 1):
+        cloth.step(read_back=False)
+        _tick(tick)
+    a, b = cloth.step(read_back=True)
+    step_ms = [h["step_ms"] for h in cloth.history[min(10, steps - 1):]]
+    radius = r_over_l * cloth.rest_length
+    detect = []
+    for r in (radius * (1 + cloth.candidate_margin), radius):
+        graph = DetectGraph(cloth.n, r, method=cloth.method, exclude=cloth.exclusion)
+        graph.run(a, b)  # loads the frame, records the graph
+        times = []
+        for _ in range(repeats):
+            t = time.perf_counter()
+            graph.run()
+            times.append((time.perf_counter() - t) * 1e3)
+        detect.append(float(np.median(times)))
+    kernels.detect_triangles(a, b, cloth.faces)
+    tri = [kernels.detect_triangles(a, b, cloth.faces).timings for _ in range(repeats)]
+    tri_ms = float(np.median([t["total"] - t.get("upload", 0.0) for t in tri]))
+    return {"device": kernels.device_name(), "simulator": kernels.IS_SIMULATOR, "source": "this run",
+            "scene": run.label, "n": cloth.n, "R_over_L": float(r_over_l), "steps": steps,
+            "step_ms_median": float(np.median(step_ms)), "detect_ms": detect, "detect_ms_per_step": float(sum(detect)),
+            "triangles_ms_per_step": 2 * tri_ms, "pairs_last_step": int(cloth.history[-1]["pairs"]),
+            "method": cloth.method, "uses_graph": bool(cloth.captured.uses_graph)}
 
 
 def work_task(sizes, tick=None) -> list[dict]:
@@ -225,10 +361,10 @@ def work_task(sizes, tick=None) -> list[dict]:
     return out
 
 
-def timing_task(sizes, repeats: int, triangles_up_to: int, tick=None) -> list[dict]:
+def timing_task(sizes, repeats: int, triangles_up_to: int, all_pairs_up_to: int | None = None, tick=None) -> list[dict]:
     from validation.bench import fig12
 
-    records = fig12.run(list(sizes), repeats, triangles_up_to)
+    records = fig12.run(list(sizes), repeats, triangles_up_to, all_pairs_up_to=all_pairs_up_to)
     _tick(tick)
     return records
 

@@ -97,6 +97,9 @@ def curtain(nx: int = 160, ny: int = 150, close_to: float = 0.6, close_steps: in
 
 
 GATHER_WIND = 2.0  # m/s^2 along the rail, towards the gathered end: what presses the hanging pleats together
+# m/s: the gathered curtain's far hook at its fastest.  Twice the closing rail's: hooks drag the fabric through
+# their tethers, which the strain limiter follows (a 32 x 12 twin: 7.6% strain with its hooks at 1.2 m/s)
+GATHER_PEAK_SPEED = 1.4
 
 
 def gathered_curtain(nx: int = 160, ny: int = 150, hooks_every: int = 8, close_to: float = 0.2,
@@ -110,7 +113,7 @@ def gathered_curtain(nx: int = 160, ny: int = 150, hooks_every: int = 8, close_t
     steady draught along the rail towards that end (``wind``, m/s^2, added to gravity) keeps the hanging pleats
     leaning on each other, so the folds press together over the whole height of the stack instead of only at the
     rail.  ``close_steps`` defaults to ``rail_close_steps`` (the far hook never faster than
-    ``RAIL_PEAK_SPEED``: for a 160-wide curtain drawn to 20%, 560 steps).  The hooks stay apart: two hooks end
+    ``GATHER_PEAK_SPEED``: for a 160-wide curtain drawn to 20%, 424 steps).  The hooks stay apart: two hooks end
     ``hooks_every`` columns x ``close_to`` of the spacing apart, more than 2R at R = L/2 for the defaults, so no
     contact is ever asked between two particles that cannot move (a pinned pair cannot be pushed apart).
 
@@ -128,7 +131,7 @@ def gathered_curtain(nx: int = 160, ny: int = 150, hooks_every: int = 8, close_t
         # the far hook moves (1 - close_to) of the width (the rail closes towards its first hook)
         width = float(fx[-1])
         peak = 1.5 * (1.0 - close_to) * width / kw.get("dt", DEFAULT_DT)
-        close_steps = max(RAIL_LEAST_STEPS // 2, int(np.ceil(peak / RAIL_PEAK_SPEED)))
+        close_steps = max(RAIL_LEAST_STEPS // 2, int(np.ceil(peak / GATHER_PEAK_SPEED)))
     check_count("close_steps", close_steps, 1)
     ix, iy = np.meshgrid(np.arange(nx), np.arange(ny))
     x = np.stack([fx[ix.ravel()], fy[ix.ravel()], -(ny - 1 - iy.ravel()) * L], axis=1)
