@@ -87,20 +87,38 @@ def subsampled(cloth, target: int = 80):
     return ids, triangulate_grid(flat_grid(len(ix), len(iy)), len(ix), len(iy))
 
 
-def draw(ax, x, faces, title):
+def frame_limits(frames) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(lower corner, upper corner, box) of axes that hold every one of ``frames`` ((step, positions) pairs), fixed
+    for the whole animation: a thin side (a curtain's depth) gets a fifth of the largest, so that its ticks do not
+    collide, and every frame is drawn in the same box (the curtain's x no longer shrinks from +-0.4 to +-0.3
+    while its rail closes)."""
+    every = np.concatenate([np.asarray(x) for _, x in frames])
+    lo, hi = every.min(axis=0), every.max(axis=0)
+    box = np.maximum(hi - lo, 0.2 * (hi - lo).max()) + 1e-9
+    mid = (lo + hi) / 2
+    return mid - box / 2, mid + box / 2, box
+
+
+def draw(ax, x, faces, title, limits=None):
+    """One frame on ``ax``, inside ``limits`` (``frame_limits``; by default this frame's own)."""
+    from matplotlib.ticker import FixedLocator, MaxNLocator
+
     ax.clear()
     ax.plot_trisurf(x[:, 0], x[:, 1], x[:, 2], triangles=faces, cmap="viridis", linewidth=0.05, edgecolor="k")
-    ax.set_xlabel("x (m)")
-    ax.set_ylabel("y (m)")
-    ax.set_zlabel("z (m)")
+    lo, hi, box = frame_limits([(0, x)]) if limits is None else limits
+    ax.set_xlim(lo[0], hi[0])
+    ax.set_ylim(lo[1], hi[1])
+    ax.set_zlim(lo[2], hi[2])
+    ax.set_box_aspect(box)
+    for axis, a, b, side in zip((ax.xaxis, ax.yaxis, ax.zaxis), lo, hi, box):
+        # a side under half the largest gets two ticks, near its ends: three labels on a short axis run into each other
+        thin = side < 0.5 * box.max()
+        axis.set_major_locator(FixedLocator(np.round([a + 0.2 * side, b - 0.2 * side], 2)) if thin else MaxNLocator(4))
+    ax.tick_params(axis="z", pad=6)
+    ax.set_xlabel("x (m)", labelpad=6)
+    ax.set_ylabel("y (m)", labelpad=6)
+    ax.set_zlabel("z (m)", labelpad=14)  # clear of the z ticks' labels (-0.8 collided with it)
     ax.set_title(title, fontsize=9)
-    from matplotlib.ticker import MaxNLocator
-
-    extent = np.ptp(x, axis=0)
-    # a thin axis (a curtain's depth) keeps a fifth of the largest extent, so that its tick labels do not collide
-    ax.set_box_aspect(np.maximum(extent, 0.2 * extent.max()) + 1e-9)
-    for axis in (ax.xaxis, ax.yaxis, ax.zaxis):
-        axis.set_major_locator(MaxNLocator(4))
 
 
 def plot_steps(history, path: Path, title: str) -> Path:
@@ -229,9 +247,11 @@ def main(argv=None):
         fig = plt.figure(figsize=(5.5, 4.6))
         ax = fig.add_subplot(projection="3d")
         label = lambda s: f"{args.scene}, {cloth.n} particles, step {s} ({where})"  # noqa: E731
-        anim = FuncAnimation(fig, lambda f: draw(ax, frames[f][1], faces, label(frames[f][0])), frames=len(frames))
+        limits = frame_limits(frames)  # one box for every frame
+        anim = FuncAnimation(fig, lambda f: draw(ax, frames[f][1], faces, label(frames[f][0]), limits),
+                             frames=len(frames))
         anim.save(args.out / f"{stem}.gif", writer=PillowWriter(fps=6))
-        draw(ax, frames[-1][1], faces, label(frames[-1][0]))
+        draw(ax, frames[-1][1], faces, label(frames[-1][0]), limits)
         fig.savefig(args.out / f"{stem}_final.png", dpi=110, bbox_inches="tight")
         plt.close(fig)
     print(json.dumps({k: v for k, v in out.items() if k != "step_ms"}, indent=1))
