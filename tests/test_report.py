@@ -45,8 +45,14 @@ def test_report_quick(tmp_path):
     assert rep["run"]["simulator"] is True and rep["run"]["seed"] == 2011
     from validation.report import verdicts as V
 
-    assert rep["verdicts"] and all(set(v) == {"claim", "measured", "verdict", "section"} and v["verdict"] in V.VERDICTS
-                                   for v in rep["verdicts"])
+    assert len(rep["verdicts"]) >= 20 and all(set(v) == {"claim", "measured", "verdict", "section", "id", "code"}
+                                              and v["verdict"] in V.VERDICTS for v in rep["verdicts"])
+    said = {v["id"]: v["verdict"] for v in rep["verdicts"]}
+    # what the quick sizes cannot decide says so, instead of another verdict than the full run's
+    assert said["table1_severe"] == said["table1_local"] == said["table1_good"] == V.UNMEASURED_QUICK
+    assert rep["run"]["quick"] and rep["run"]["section_seconds"]
+    assert rep["time_step"] and rep["quadtree"]["records"] and rep["step_timing"]["step_ms_median"] > 0
+    assert (tmp_path / "final_shapes.npz").exists()
     f = rep["fcl"]
     assert f["compared"] > 0 and f["agree"] + f["misses"] + f["extras"] == f["compared"] and f["unexplained"] == 0
     q = rep["sqrt2_over_4"]
@@ -55,6 +61,7 @@ def test_report_quick(tmp_path):
     # every row informative: each scene of Sections 3 and 4 really collided
     assert all(r["vf_true"] + r["ee_true"] > 0 for r in rep["triangle_truth"])
     assert all(V.had_contact(r) for r in rep["radius_sweep"])
+    assert all(r["dev_reference_R"] == 0.35 and r["max_angle_split_deg"] > 0 for r in rep["radius_sweep"])
     assert all(len(r["twin_checked_steps"]) == 2 and r["twin_outside"] == 0 for r in rep["radius_sweep"])
     assert "skipped" not in rep["real_frames"] and rep["real_frames"]["records"]  # the data travels with the repo
     md = (tmp_path / "report.md").read_text()
@@ -68,6 +75,9 @@ def test_report_quick(tmp_path):
     for png in re.findall(r"!\[[^\]]*\]\(([^)]+\.png)\)", md):
         assert (tmp_path / png).stat().st_size > 1000, png
     assert "Beyond the paper: the benchmark" in md
+    for heading in ("## 7.", "## 8.", "## 9.", "## 10.", "not measured at quick sizes", "by construction"):
+        assert heading in md, heading
+    assert "(final_shapes_drape-staggered.png)" in md
     if (ROOT / "figures" / "bench.json").exists():
         assert "NVIDIA" in md.split("Beyond the paper")[1].split("## 6.")[0]
 
@@ -76,7 +86,9 @@ def test_report_refuses_bad_arguments_at_once(tmp_path):
     a_file = tmp_path / "a_file"
     a_file.write_text("x")
     cases = [["--out", str(a_file)], ["--out", str(a_file / "below")], ["--seed", "many"], ["--jobs", "0"],
-             ["--config", "huge"]]
+             ["--config", "huge"], ["--config", "gpu", "--out", str(tmp_path / "gpu")],
+             ["--config", "gpu-extended", "--out", str(tmp_path / "gpu")], ["--quick", "--config", "simulator"],
+             ["--merge", str(tmp_path / "nowhere")]]
     if Path("/sys").is_dir():
         cases.append(["--out", "/sys/no-report-here"])  # read-only, even for root
     for args in cases:
@@ -86,13 +98,27 @@ def test_report_refuses_bad_arguments_at_once(tmp_path):
         assert proc.returncode == 2, (args, proc.stdout, proc.stderr)
         assert "Traceback" not in proc.stderr and proc.stderr.strip().splitlines()[-1].startswith("python -m "), args
         assert elapsed < 60, (args, elapsed)
+        if "gpu" in args[1:2]:  # a gpu configuration on a CPU: one line, saying what to do
+            assert proc.stderr.strip().count("\n") == 0 and "--force" in proc.stderr and not proc.stdout, proc.stderr
     assert not list(tmp_path.glob("**/report.json"))
+
+
+def test_report_takes_a_gpu_configuration_on_a_cpu_only_with_force(tmp_path):
+    from validation.report.cli import parse_args, where_line
+    from validation.report import config as rc
+
+    args = parse_args(["--config", "gpu", "--force", "--out", str(tmp_path)])
+    assert args.force and args.config == "gpu"
+    line = where_line(rc.GPU, True)
+    assert "--force" in line and "hours" in line and "kept small" not in line
+    assert "kept small" not in where_line(rc.SIMULATOR, False)
 
 
 def test_report_help_and_plan():
     proc = report("--help", timeout=120)
     assert proc.returncode == 0
-    for flag in ("--quick", "--out", "--seed", "--config", "--jobs", "--plan", "out/report/", "2011", "figures"):
+    for flag in ("--quick", "--out", "--seed", "--config", "--jobs", "--plan", "out/report/", "2011", "figures",
+                 "--force", "--merge"):
         assert flag in proc.stdout, flag
     proc = report("--plan", "--config", "gpu", timeout=300)  # imports the kernels, runs nothing
     assert proc.returncode == 0 and "total, wall clock" in proc.stdout and "24000" in proc.stdout, proc.stderr[-2000:]
@@ -307,8 +333,10 @@ def test_stored_cloth_runs_show_their_numbers_still_and_animation(tmp_path):
     (figs / "curtain_1000000_GPU_X.json").write_text(json.dumps(dict(rec, n=10**6, max_strain=0.16)))
     (figs / "curtain_24000_GPU_Z.json").write_text(json.dumps({k: v for k, v in rec.items() if k != "stretch_limit"}))
     text = "\n".join(cloth_runs_section(out, figs))
-    assert ("broke in 1 of the 5 runs checked:** curtain of 1000000 particles on GPU X (2026-12-17, before the tiled "
-            "sweep) (strain 0.16 over its limit 0.1)." in text)
+    # stored runs keep the code of their day: a broken one is said plainly, never in bold as today's failure
+    assert ("broke in 1 of the 5 runs checked (older code, not this run's): curtain of 1000000 particles on GPU X "
+            "(2026-12-17, before the tiled sweep) (strain 0.16 over its limit 0.1)." in text)
+    assert "**" not in [line for line in text.splitlines() if "broke in" in line][0]
     assert "One stored run predates the count" not in text  # GPU Z lacks only its limit: checked against 0.1
     # the tiled and the colour-launched curtain of one day, compared over the steps both ran
     steps = dict(rec, steps=8, step_ms=[9.0] * 5 + [1.0, 1.2, 0.8])
@@ -334,7 +362,8 @@ def test_stored_cloth_runs_show_their_numbers_still_and_animation(tmp_path):
     assert "held in the one run." in text.split("float64 twin on a CPU")[1]
     (figs / "curtain_24000_float64-twin.json").write_text(json.dumps(dict(twin, end_overlaps_total=2)))
     broke = "\n".join(cloth_runs_section(out, figs)).split("float64 twin on a CPU")[1]
-    assert "broke in the one run checked:** curtain of 24000 particles (300 steps, R = 0.4 L, 2026-12-18) (2 end" in broke
+    assert ("broke in the one run checked (older code, not this run's): curtain of 24000 particles (300 steps, R = 0.4 "
+            "L, 2026-12-18) (2 end" in broke)
     empty = tmp_path / "only_twin"
     empty.mkdir()
     (empty / "curtain_24000_float64-twin.json").write_text(json.dumps(twin))
@@ -401,3 +430,52 @@ def test_the_reports_modules_import_one_way_and_stay_readable():
     imported = {n.module for n in ast.walk(runs) if isinstance(n, ast.ImportFrom)} | {
         a.name for n in ast.walk(runs) if isinstance(n, ast.Import) for a in n.names}
     assert not {m for m in imported if m and m.startswith(("validation.report", "validation.bench", "validation.sim"))}
+
+
+def test_the_gpu_configurations_are_planned_to_fit_their_runs():
+    """gpu under 8 minutes with 12 workers (issue 31), gpu-extended under one 10-minute device call; and the sweep
+    scene at the paper's scale, its truth every k-th step with k said."""
+    from validation.report import config as rc
+
+    total = lambda cfg: rc.plan(cfg, 12, timing_alone=True)[-1][1]  # noqa: E731
+    assert total(rc.GPU) < 480 and total(rc.GPU_EXTENDED) < 600
+    big = [r for r in rc.GPU.sweep_scenes if r.n >= 24000]
+    assert big and big[0].scene == "gathered-curtain" and big[0].truth_every > 1
+    assert max(rc.GPU_EXTENDED.timing_sizes) >= 1_000_000 and min(rc.GPU_EXTENDED.quadtree.sizes) >= 96000
+
+
+def test_merge_joins_two_runs_and_renders_every_section(tmp_path):
+    """--merge: one report of a gpu run and a gpu-extended run (recorded simulator runs and stored GPU records stand
+    for them): each section from the run that has it, the two runs' Fig. 12 records in one sweep, verdicts anew;
+    and report.md renders GPU-shaped sections (the step timing, the quadtree) without a GPU."""
+    import copy
+
+    from validation.report import config as rc
+    from validation.report.cli import merge_reports, write_report
+
+    fix = ROOT / "tests" / "fixtures"
+    full = json.loads((fix / "report_simulator_2026-12-23.json").read_text())
+    part_a = {k: v for k, v in copy.deepcopy(full).items() if k not in ("quadtree", "time_step")}
+    fig12 = json.loads((fix / "fig12_NVIDIA_H200_2026-12-13.json").read_text())
+    part_a["timing"] = [dict(copy.deepcopy(fig12), source="this run",
+                             records=[r for r in fig12["records"] if r["n"] <= 24000])]
+    part_b = {"run": dict(full["run"], config="gpu-extended", seconds=100.0),
+              "quadtree": json.loads((fix / "quadtree_handwritten.json").read_text()),
+              "time_step": full["time_step"],
+              "timing": [dict(copy.deepcopy(fig12), source="this run",
+                              records=[r for r in fig12["records"] if r["n"] > 24000])]}
+    merged = merge_reports([part_a, part_b])
+    assert merged["quadtree"] and merged["radius_sweep"] and merged["time_step"]
+    this = [d for d in merged["timing"] if d["source"] == "this run"]
+    assert len(this) == 1 and len(this[0]["records"]) == len(fig12["records"])
+    said = {v["id"]: v["verdict"] for v in merged["verdicts"]}
+    assert said["quadtree_depth"] == "holds" and said["linear_time"] == "holds in part"
+    assert merged["run"]["config"].endswith("+ gpu-extended") and len(merged["run"]["merged"]) == 2
+    merged["step_timing"] = {"device": "GPU X", "simulator": False, "source": "stored", "scene": "gathered-curtain",
+                             "n": 24000, "R_over_L": 0.35, "steps": 480, "step_ms_median": 1.2,
+                             "detect_ms_per_step": 0.3, "triangles_ms_per_step": 20.0, "pairs_last_step": 900,
+                             "method": "spatial-hash", "uses_graph": True}
+    write_report(merged, rc.GPU, tmp_path)
+    md = (tmp_path / "report.md").read_text()
+    for part in ("## 7.", "## 8.", "## 9.", "## 10.", "| 95922 | 4 |", "gpu-extended", "Regimes of"):
+        assert part in md, part

@@ -1,160 +1,352 @@
-"""The report's verdict rules, fed made-up numbers: each must be able to say 'holds' and to say 'does not hold'."""
+"""The report's verdict rules, each fed a recorded run's JSON (``tests/fixtures/``, copied there so that regenerating
+``figures/`` cannot break them), its numbers then altered so that the claim breaks: the verdict must turn.
+
+Fixtures (each a recorded run unless it says otherwise):
+* ``report_simulator_2026-12-22.json``: the reference report committed in figures/ before issue 31 (the CUDA
+  simulator, code of 2026-12-22), whose records predate the penetration split, the distortion and the studies;
+* ``report_simulator_2026-12-23.json`` and ``report_simulator-quick_2026-12-23.json``: today's code in the simulator,
+  full and quick, with every section (``python -m validation.report [--quick]``);
+* ``fig12_NVIDIA_H200_2026-12-13.json``: a stored Fig. 12 sweep on an H200 to 96K;
+* ``curtain_run_NVIDIA_H200_2026-12-13.json``: a stored 24K curtain run on an H200 with its detection time per step;
+* ``curtain_24000_NVIDIA_H100_80GB_HBM3_colours_2026-12-22.json``: a stored 24K curtain run on an H100;
+* ``quadtree_handwritten.json``: HAND-WRITTEN (no recorded run has the quadtree study at 96K and up yet; its note
+  says how it was made).
+The design statements (by construction) and CDCD (not tested) need no mutation: a test checks that each names code
+that exists, or its reason.
+"""
+
+import copy
+import json
+import re
+from pathlib import Path
 
 import pytest
 
 from validation.report import verdicts as V
-from validation.runs import frame_ms, loglog_slope
 
+ROOT = Path(__file__).resolve().parents[1]
+FIX = Path(__file__).resolve().parent / "fixtures"
 S = "section"
 
 
-def test_verdict_rejects_unknown_words():
+def load(name):
+    return json.loads((FIX / name).read_text())
+
+
+OLD = load("report_simulator_2026-12-22.json")
+NEW = load("report_simulator_2026-12-23.json")
+QUICK = load("report_simulator-quick_2026-12-23.json")
+FIG12 = load("fig12_NVIDIA_H200_2026-12-13.json")
+
+
+def verdict(rep, rid):
+    return next(v for v in V.compute_verdicts(rep) if v.id == rid)
+
+
+def with_fig12(rep, fig12=FIG12):
+    """The report with the stored H200 sweep as its GPU timing (the simulator's own stays beside it)."""
+    rep = copy.deepcopy(rep)
+    rep["timing"] = [d for d in rep["timing"] if d["simulator"]] + [dict(copy.deepcopy(fig12), source="stored run")]
+    return rep
+
+
+def turn(rep, rid, mutate, want_before, want_after):
+    """The verdict ``rid`` on ``rep`` is ``want_before``; after ``mutate(copy)`` it is ``want_after``."""
+    before = verdict(rep, rid)
+    assert before.verdict == want_before, before
+    changed = copy.deepcopy(rep)
+    mutate(changed)
+    after = verdict(changed, rid)
+    assert after.verdict == want_after, after
+    return before, after
+
+
+def test_verdict_rejects_unknown_words_and_a_construction_without_code():
     with pytest.raises(ValueError):
         V.Verdict("claim", "measured", "probably", S)
+    with pytest.raises(ValueError):
+        V.Verdict("claim", "measured", V.BY_CONSTRUCTION, S)
 
 
-def fcl(**kw):
-    return {"compared": 100, "agree": 100, "misses": 0, "extras": 0, "unexplained": 0, "max_toi_diff": 9e-5} | kw
+def test_every_claim_has_one_record_and_the_design_statements_name_real_code():
+    for rep in (OLD, NEW, QUICK):
+        vs = V.compute_verdicts(rep)
+        assert len(vs) >= 20 and len({v.id for v in vs}) == len(vs)
+        assert all(v.verdict in V.VERDICTS and v.claim and v.measured and v.section for v in vs)
+    built = [v for v in V.compute_verdicts(NEW) if v.verdict == V.BY_CONSTRUCTION]
+    assert {v.id for v in built} == {"radius_bound", "shorter_diagonal", "pass2_repeats"}
+    for v in built:
+        for part in v.code.split(";"):
+            path, func = (p.strip() for p in part.split(":"))
+            assert re.search(rf"^def {func}\(", (ROOT / path).read_text(), flags=re.M), part
+    untested = [v for v in V.compute_verdicts(NEW) if v.verdict == V.UNTESTED]
+    assert [v.id for v in untested] == ["cdcd"] and "not available" in untested[0].measured
+    assert set(NEW["verdicts"][0]) == {"claim", "measured", "verdict", "section", "id", "code"}
 
+
+def test_quick_says_not_measured_where_the_full_run_decides_otherwise():
+    """A quick run gives the full run's verdict or 'not measured at quick sizes', never another verdict."""
+    full = {v.id: v.verdict for v in V.compute_verdicts(NEW)}
+    quick = {v.id: v.verdict for v in V.compute_verdicts(QUICK)}
+    assert quick.keys() == full.keys()
+    for rid, said in quick.items():
+        assert said in (full[rid], V.UNMEASURED_QUICK), (rid, said, full[rid])
+    assert sum(s == V.UNMEASURED_QUICK for s in quick.values()) >= 5
+    assert QUICK["run"]["quick"] and not NEW["run"]["quick"]
+    # and the recorded quick run wrote them so
+    assert {v["id"]: v["verdict"] for v in QUICK["verdicts"]} == quick
+
+
+# ------------------------------------------------------------------ Sections 1-3 --------------------------
 
 def test_fcl_agreement():
-    assert V.fcl_agreement(fcl(), S).verdict == V.HOLDS
-    assert V.fcl_agreement(fcl(agree=98, misses=2, unexplained=2), S).verdict == V.FAILS
-    assert V.fcl_agreement(fcl(agree=99, extras=1, unexplained=0), S).verdict == V.HOLDS  # explained by FCL's limits
-    assert V.fcl_agreement(fcl(max_toi_diff=3e-3), S).verdict == V.PARTLY
-    assert V.fcl_agreement(fcl(compared=0), S).verdict == V.UNMEASURED
+    turn(OLD, "fcl_agreement", lambda r: r["fcl"].update(unexplained=1, misses=1, agree=r["fcl"]["agree"] - 1),
+         V.HOLDS, V.FAILS)
+    turn(OLD, "fcl_agreement", lambda r: r["fcl"].update(max_toi_diff=3e-3), V.HOLDS, V.PARTLY)
 
 
 def test_fig9_threshold():
-    assert V.fig9_threshold({"edge_edge": 0.3536, "vertex_face": 0.3535}, S).verdict == V.HOLDS
-    assert "tight" in V.fig9_threshold({"edge_edge": 0.3536, "vertex_face": 0.3535}, S).measured
-    v = V.fig9_threshold({"edge_edge": 0.41, "vertex_face": 0.3536}, S)
-    assert v.verdict == V.FAILS and "misses" in v.measured
-    assert "not tight" in V.fig9_threshold({"edge_edge": 0.30, "vertex_face": 0.31}, S).measured
+    turn(OLD, "fig9_threshold", lambda r: r["sqrt2_over_4"].update(edge_edge=0.41), V.HOLDS, V.FAILS)
 
 
-def truth(scene, r, far, own, patch):
-    return {"scene": scene, "R_over_L": r, "far_true": far, "far_caught_own": own, "far_caught_patch": patch}
+def _at_claimed(rep):
+    return [r for r in rep["triangle_truth"] if abs(r["R_over_L"] - V.CLAIMED) < 1e-3]
 
 
 def test_no_collision_missed():
-    ok = [truth("a", 0.3, 10, 5, 8), truth("a", V.CLAIMED, 10, 10, 10), truth("b", V.CLAIMED, 4, 4, 4)]
-    assert V.no_collision_missed(ok, S).verdict == V.HOLDS
-    only_patch = [truth("a", V.CLAIMED, 10, 9, 10), truth("b", V.CLAIMED, 4, 4, 4)]
-    assert V.no_collision_missed(only_patch, S).verdict == V.PARTLY  # b's own particles catch all
-    # every scene's own particles miss, the neighbourhoods catch all (as they do at R/L = 0.25): no credit
-    patches_only = [truth("a", V.CLAIMED, 10, 9, 10), truth("b", V.CLAIMED, 4, 0, 4)]
-    said = V.no_collision_missed(patches_only, S)
-    assert said.verdict == V.FAILS and "no credit" in said.measured
-    one_misses = [truth("a", V.CLAIMED, 10, 9, 9), truth("b", V.CLAIMED, 4, 4, 4)]
-    assert V.no_collision_missed(one_misses, S).verdict == V.PARTLY
-    all_miss = [truth("a", V.CLAIMED, 10, 9, 9), truth("b", V.CLAIMED, 4, 2, 3)]
-    assert V.no_collision_missed(all_miss, S).verdict == V.FAILS
-    assert V.no_collision_missed([truth("a", 0.3, 10, 10, 10)], S).verdict == V.UNMEASURED  # nothing at sqrt(2)/4
-    assert V.no_collision_missed([truth("a", 0.4, 0, 0, 0)], S).verdict == V.UNMEASURED  # no collision to catch
+    def catch_all(r):
+        for row in _at_claimed(r):
+            row["far_caught_own"] = row["far_true"]
+    turn(OLD, "no_collision_missed", catch_all, V.FAILS, V.HOLDS)
 
 
-def run(scene, r, pen, gap=None, fell=0, over=10, pairs=50):
-    rec = {"scene": scene, "R_over_L": r, "penetrations": pen, "detected_pairs": pairs}
-    if gap is not None:
-        rec |= {"layer_gap_over_L": gap, "fell_through": fell, "over_table": over}
-    return rec
+def test_false_alarms_rare():
+    def no_alarms(r):
+        for row in _at_claimed(r):
+            row["false_alarms"] = 0
+    turn(OLD, "false_alarms_rare", no_alarms, V.FAILS, V.HOLDS)
+    rare = copy.deepcopy(OLD)
+    no_alarms(rare)
+    _at_claimed(rare)[0]["false_alarms"] = _at_claimed(rare)[0]["reported"]  # one scene's all false
+    assert verdict(rare, "false_alarms_rare").verdict == V.PARTLY
 
 
-def paper_like():
-    """What Table 1 describes: a little penetration below 0.3, none above, distortion growing with R."""
-    return [run("d", 0.2, 12, 0.1, fell=1), run("d", 0.25, 5, 0.2, fell=1), run("d", 0.3, 0, 0.5),
-            run("d", 0.35, 0, 0.55), run("d", 0.4, 0, 0.8), run("d", 0.45, 0, 0.9), run("d", 0.5, 0, 1.2)]
+def test_stiff_springs():
+    before, _ = turn(NEW, "stiff_springs", lambda r: r["triangle_truth"][0].update(max_strain=0.3),
+                     verdict(NEW, "stiff_springs").verdict, V.FAILS)
+    assert before.verdict in (V.HOLDS, V.PARTLY)
+
+    def miss_where_stretch_cannot_explain(r):
+        for row in r["triangle_truth"]:
+            if row["R_over_L"] >= 0.5 - 1e-9 and row["far_true"]:
+                row["far_caught_own"] = row["far_true"] - 1
+    turn(NEW, "stiff_springs", miss_where_stretch_cannot_explain, before.verdict, V.FAILS)
+    assert verdict(OLD, "stiff_springs").verdict == V.UNMEASURED  # the old records kept no strain
 
 
-@pytest.mark.parametrize("band", V.TABLE1, ids=lambda b: b.effect)
-def test_table1_holds_on_what_the_paper_describes(band):
-    assert V.table1_band(paper_like(), band, S).verdict == V.HOLDS
+# ------------------------------------------------------------------ Section 4: Table 1 ---------------------
+
+def _rows(rep, lo, hi):
+    return [r for r in rep["radius_sweep"] if lo - 1e-12 <= r["R_over_L"] < hi]
 
 
-def test_table1_fails_where_the_numbers_disagree():
-    little, good, local, severe = V.TABLE1
-    no_penetration = [run("d", r, 0, 2 * r) for r in (0.2, 0.25, 0.3, 0.35, 0.4, 0.45, 0.5)]
-    assert V.table1_band(no_penetration, little, S).verdict == V.FAILS
-    leaking = [run("d", r, 30, -1.0, fell=5) for r in (0.3, 0.35)]
-    assert V.table1_band(leaking, good, S).verdict == V.FAILS
-    assert V.table1_band(leaking + [run("e", 0.35, 0, 0.6)], good, S).verdict == V.PARTLY
-    a_lot = [run("d", 0.25, 90, -3.0, fell=8, over=8)]
-    v = V.table1_band(a_lot, little, S)
-    assert v.verdict == V.PARTLY and "not a little" in v.measured
-    flat = [run("d", 0.35, 0, 0.7), run("d", 0.45, 0, 0.7), run("d", 0.5, 0, 0.7)]
-    assert V.table1_band(flat, local, S).verdict == V.FAILS  # no more distortion than the band below
-    assert V.table1_band(flat, severe, S).verdict == V.FAILS
-    leaky_local = [run("d", 0.35, 0, 0.5), run("d", 0.4, 3, 0.8), run("e", 0.45, 0, 0.9)]
-    assert V.table1_band(leaky_local, local, S).verdict == V.PARTLY
+def test_table1_little_penetration():
+    before = verdict(NEW, "table1_little").verdict
+    assert before in (V.HOLDS, V.PARTLY)
+    turn(NEW, "table1_little", lambda r: [row.update(penetrations=0, penetrations_far=0, fell_through=0)
+                                          for row in _rows(r, 0, 0.3)], before, V.FAILS)
+    # the old report: not a little (every falling particle of the staggered drape went through at 0.25)
+    turn(OLD, "table1_little", lambda r: [row.update(fell_through=0) for row in _rows(r, 0, 0.3)], V.PARTLY, V.HOLDS)
 
 
-def test_table1_ignores_runs_without_contact():
-    silent = [run("d", 0.35, 0, None, pairs=0)]
-    assert V.table1_band(silent, V.TABLE1[1], S).verdict == V.UNMEASURED
+def test_table1_good():
+    turn(OLD, "table1_good", lambda r: [row.update(penetrations=0, fell_through=0) for row in _rows(r, 0.3, 0.4)],
+         V.PARTLY, V.HOLDS)
+    turn(OLD, "table1_good", lambda r: [row.update(penetrations=5) for row in _rows(r, 0.3, 0.4)], V.PARTLY, V.FAILS)
 
 
-def test_first_clean_radius():
-    rs = [run("d", 0.3, 5), run("d", 0.35, 0), run("d", 0.4, 2), run("d", 0.45, 0), run("d", 0.5, 0)]
-    assert V.first_clean_radius(rs, "d") == 0.45
-    assert V.first_clean_radius([run("d", 0.5, 1)], "d") is None
+def _displace(rep, lo, hi, median, p95):
+    for row in _rows(rep, lo, hi):
+        if row.get("dev_median_over_L") is not None:
+            row.update(dev_median_over_L=median, dev_p95_over_L=p95)
 
 
-def timing(count_b, count_u, slope=1.0, tri=2.0, ns=(1000, 4000, 16000)):
-    recs = []
-    for n in ns:
-        base = (n / ns[0]) ** slope
-        recs += [{"method": "balanced", "n": n, "stage_ms": {"total": base + 0.5, "upload": 0.5, "count": count_b}},
-                 {"method": "unbalanced", "n": n, "stage_ms": {"total": base + 0.5, "upload": 0.5, "count": count_u}},
-                 {"method": "triangles", "n": n, "stage_ms": {"total": tri * base + 0.5, "upload": 0.5}}]
-    return {"device": "GPU X", "source": "made up", "records": recs}
+def test_table1_local_distortion():
+    """Judged on the final shapes against the good band's run: not on a gap that follows 2R."""
+    base = copy.deepcopy(NEW)
+    _displace(base, 0.4, 0.5, 0.05, 1.0)  # displaced somewhere (95th percentile a spring), not overall
+    assert verdict(base, "table1_local").verdict == V.HOLDS
+    turn(base, "table1_local", lambda r: _displace(r, 0.4, 0.5, 0.0, 0.0), V.HOLDS, V.FAILS)
+    turn(base, "table1_local", lambda r: _displace(r, 0.4, 0.5, 2.0, 3.0), V.HOLDS, V.PARTLY)  # severe, not local
+    # no distortion measure at all (the old records): not measured, never 'holds'
+    assert verdict(OLD, "table1_local").verdict == V.UNMEASURED
 
 
-def test_linear_time():
-    assert V.linear_time(timing(1, 2, slope=1.0), S).verdict == V.HOLDS
-    assert V.linear_time(timing(1, 2, slope=2.0), S).verdict == V.FAILS
-    assert V.linear_time(timing(1, 2, slope=1.4), S).verdict == V.PARTLY
-    assert V.linear_time(None, S).verdict == V.UNMEASURED
-    bent = timing(1, 2)
-    for r in bent["records"]:  # flat, then steep at the top: linear overall, not at the top
-        if r["method"] == "balanced":
-            r["stage_ms"]["total"] = {1000: 2.5, 4000: 2.6, 16000: 12.0}[r["n"]]
-    assert V.linear_time(bent, S).verdict == V.PARTLY
-    steep = timing(1, 2)
-    for r in steep["records"]:  # flat, then n^2 at the top: under 1.6 overall, quadratic where it counts
-        if r["method"] == "balanced":
-            r["stage_ms"]["total"] = {1000: 2.5, 4000: 2.6, 16000: 0.5 + 2.1 * 16}[r["n"]]
-    said = V.linear_time(steep, S)
-    assert said.verdict == V.FAILS and loglog_slope(*V._series(steep["records"], "balanced", frame_ms)) < 1.6
+def test_table1_severe_distortion():
+    base = copy.deepcopy(NEW)
+    _displace(base, 0.5, 9, 2.0, 3.0)
+    assert verdict(base, "table1_severe").verdict == V.HOLDS
+    turn(base, "table1_severe", lambda r: _displace(r, 0.5, 9, 0.0, 0.0), V.HOLDS, V.FAILS)
+    turn(base, "table1_severe", lambda r: _displace(r, 0.5, 9, 0.05, 1.0), V.HOLDS, V.PARTLY)  # local only
 
 
-def work(bal_max=20, bal_min=20, unb_max=40, total=820):
-    return [{"n": 41, "pairs": 820, "balanced": {"max": bal_max, "min": bal_min, "total": total},
-             "unbalanced": {"max": unb_max, "min": 0, "total": 820}}]
+def test_the_distortion_verdicts_do_not_follow_2r():
+    """Grow every run's 2R-bound layer gap as 2R does: the distortion verdicts do not move (they do not read it)."""
+    bumped = copy.deepcopy(NEW)
+    for row in bumped["radius_sweep"]:
+        if row.get("layer_gap_over_L") is not None:
+            row["layer_gap_over_L"] = 2 * row["R_over_L"] * 1.5
+    for rid in ("table1_local", "table1_severe"):
+        assert verdict(bumped, rid).verdict == verdict(NEW, rid).verdict
+
+
+def test_table1_best_band():
+    base = copy.deepcopy(NEW)
+    for row in _rows(base, 0.3, 0.4):
+        row.update(penetrations=0, penetrations_far=0, fell_through=0)
+    for row in _rows(base, 0, 0.3):
+        row.update(penetrations_far=max(row["penetrations_far"], 3))
+    _displace(base, 0.4, 9, 1.0, 2.0)
+    assert verdict(base, "table1_best").verdict == V.HOLDS
+    turn(base, "table1_best", lambda r: [row.update(penetrations_far=7) for row in _rows(r, 0.3, 0.4)], V.HOLDS,
+         V.FAILS)
+    turn(base, "table1_best", lambda r: _displace(r, 0.4, 9, 0.0, 0.0), V.HOLDS, V.PARTLY)
+
+
+def test_triangle_angles():
+    worst = max(r["max_angle_split_deg"] for r in NEW["radius_sweep"])
+    before = verdict(NEW, "triangle_angles").verdict
+    assert before == (V.HOLDS if worst <= 90.5 else V.PARTLY)
+    turn(NEW, "triangle_angles", lambda r: r["radius_sweep"][0].update(max_angle_split_deg=170.0), before, V.FAILS)
+    turn(NEW, "triangle_angles", lambda r: [row.update(max_angle_split_deg=90.0) for row in r["radius_sweep"]],
+         before, V.HOLDS)
+
+
+# ------------------------------------------------------------------ Section 5: timing ----------------------
+
+def _balanced(rep):
+    return [r for d in rep["timing"] if not d["simulator"] for r in d["records"] if r["method"] == "balanced"]
+
+
+def test_linear_time_names_its_regimes():
+    rep = with_fig12(OLD)
+    v = verdict(rep, "linear_time")
+    assert v.verdict == V.PARTLY and "linear from n = 1012 to 48050" in v.measured and "no n^2 regime" in v.measured
+
+    def linear(r):
+        for rec in _balanced(r):
+            rec["stage_ms"] = {"total": rec["n"] / 1000, "upload": 0.0, "count": 0.1}
+    turn(rep, "linear_time", linear, V.PARTLY, V.HOLDS)
+
+    def quadratic(r):
+        for rec in _balanced(r):
+            rec["stage_ms"] = {"total": (rec["n"] / 1000) ** 2, "upload": 0.0, "count": 0.1}
+    _, after = turn(rep, "linear_time", quadratic, V.PARTLY, V.FAILS)
+    assert "n^2 from n = 1012 on" in after.measured
+    # a sweep that stops at 24K cannot decide
+    short = copy.deepcopy(FIG12)
+    short["records"] = [r for r in short["records"] if r["n"] <= 24000]
+    assert verdict(with_fig12(OLD, short), "linear_time").verdict == V.UNMEASURED
 
 
 def test_balanced_work():
-    assert V.balanced_work(work(), timing(1.0, 1.8), S).verdict == V.HOLDS
-    assert V.balanced_work(work(), timing(1.0, 1.0), S).verdict == V.PARTLY  # balanced, but not faster
-    assert V.balanced_work(work(), timing(3.0, 1.0), S).verdict == V.FAILS  # the unbalanced pass is faster
-    assert V.balanced_work(work(), timing(1.05, 1.0), S).verdict == V.PARTLY  # within noise either way
-    assert V.balanced_work(work(), None, S).verdict == V.PARTLY
-    assert V.balanced_work(work(bal_max=30, bal_min=10), timing(1.0, 1.8), S).verdict == V.FAILS  # not balanced
-    assert V.balanced_work(work(total=800), timing(1.0, 1.8), S).verdict == V.FAILS  # pairs missed
-    assert V.balanced_work([], None, S).verdict == V.UNMEASURED
+    rep = with_fig12(OLD)
+
+    def unbalanced_faster(r):
+        for d in r["timing"]:
+            for rec in d["records"]:
+                if rec["method"] == "unbalanced":
+                    rec["stage_ms"]["count"] = 0.1
+    turn(rep, "balanced_work", unbalanced_faster, V.HOLDS, V.FAILS)
+    turn(rep, "balanced_work", lambda r: r["work_per_thread"][0]["balanced"].update(max=30, min=10), V.HOLDS, V.FAILS)
 
 
-def test_particles_vs_triangles():
-    load = {"n": 100, "candidates": 90, "triangle_candidates": 300}
-    assert V.particles_vs_triangles(load, timing(1, 2, tri=2.0), S).verdict == V.HOLDS
-    assert V.particles_vs_triangles(load, timing(1, 2, tri=0.5), S).verdict == V.FAILS
-    assert V.particles_vs_triangles(load, timing(1, 2, tri=1.0), S).verdict == V.PARTLY
-    assert V.particles_vs_triangles(load, None, S).verdict == V.PARTLY
-    assert V.particles_vs_triangles({"n": 100, "candidates": 900, "triangle_candidates": 10}, None, S).verdict == V.FAILS
-    assert V.particles_vs_triangles(None, None, S).verdict == V.UNMEASURED
+def test_particles_vs_triangles_is_judged_on_time():
+    rep = with_fig12(OLD)
+
+    def triangles_faster(r):
+        for d in r["timing"]:
+            for rec in d["records"]:
+                if rec["method"] == "triangles" and not d["simulator"]:
+                    rec["stage_ms"] = {k: v * 0.2 for k, v in rec["stage_ms"].items()}
+    turn(rep, "particles_vs_triangles", triangles_faster, V.HOLDS, V.FAILS)
+    # the narrow-phase test counts alone cannot decide: with no GPU timing it is not measured
+    only_sim = copy.deepcopy(OLD)
+    only_sim["timing"] = [d for d in only_sim["timing"] if d["simulator"]]
+    assert verdict(only_sim, "particles_vs_triangles").verdict == V.UNMEASURED
 
 
-def test_every_verdict_sentence_names_claim_and_numbers():
-    v = V.fcl_agreement(fcl(), S)
-    assert v.sentence().startswith("**Result: holds.**") and "100 of 100" in v.sentence()
-    assert set(v.as_record()) == {"claim", "measured", "verdict", "section"}
+# ------------------------------------------------------------------ Section 7: the cloth step -------------
+
+def stored_step(name):
+    """A stored cloth run of validation.sim.run as the step timing the rules read."""
+    rec = load(name)
+    out = {"device": rec["device"], "simulator": rec["simulator"], "source": f"stored run {name}",
+           "scene": rec["scene"], "n": rec["n"], "step_ms_median": rec["step_ms_median"]}
+    if "detect_ms_median_per_step" in rec:
+        out["detect_ms_per_step"] = rec["detect_ms_median_per_step"]
+    return out
+
+
+def test_detection_share():
+    rep = dict(copy.deepcopy(NEW), step_timing=stored_step("curtain_run_NVIDIA_H200_2026-12-13.json"))
+    v = verdict(rep, "detection_share")
+    assert v.verdict == V.FAILS and "45%" in v.measured  # 14.3 of 31.9 ms
+    turn(rep, "detection_share", lambda r: r["step_timing"].update(step_ms_median=20.0), V.FAILS, V.HOLDS)
+    turn(rep, "detection_share", lambda r: r["step_timing"].update(triangles_ms_per_step=60.0), V.FAILS, V.PARTLY)
+    assert verdict(NEW, "detection_share").verdict == V.UNMEASURED  # the simulator's are CPU times
+
+
+def test_interactive_rate():
+    rep = dict(copy.deepcopy(NEW), step_timing=stored_step("curtain_24000_NVIDIA_H100_80GB_HBM3_colours_2026-12-22.json"))
+    turn(rep, "interactive_rate", lambda r: r["step_timing"].update(step_ms_median=500.0), V.HOLDS, V.FAILS)
+    turn(rep, "interactive_rate", lambda r: r["step_timing"].update(step_ms_median=60.0), V.HOLDS, V.PARTLY)
+    turn(rep, "interactive_rate", lambda r: r["step_timing"].update(n=1000), V.HOLDS, V.UNMEASURED)
+
+
+# ------------------------------------------------------------------ Section 8: the quadtree ---------------
+
+QUAD = load("quadtree_handwritten.json")
+
+
+def with_quad(quad=QUAD):
+    return dict(copy.deepcopy(NEW), quadtree=copy.deepcopy(quad))
+
+
+def test_quadtree_culls():
+    turn(with_quad(), "quadtree_culls", lambda r: [rec.update(flagged=int(0.8 * rec["n"])) for rec in
+                                                   r["quadtree"]["records"]], V.HOLDS, V.FAILS)
+    turn(with_quad(), "quadtree_culls", lambda r: [b.update(frame_ms=1.0) for b in r["quadtree"]["balanced"]],
+         V.HOLDS, V.PARTLY)
+    assert verdict(NEW, "quadtree_culls").verdict == V.UNMEASURED  # the simulator's sizes are far below 96K
+
+
+def test_quadtree_update():
+    turn(with_quad(), "quadtree_update", lambda r: [rec["stage_ms"].update(refit=0.5 * rec["frame_ms"]) for rec in
+                                                    r["quadtree"]["records"]], V.HOLDS, V.FAILS)
+
+
+def test_quadtree_depth():
+    turn(with_quad(), "quadtree_depth", lambda r: [rec.update(frame_ms=1.0 if rec["leaf_size"] == 1 else 5.0) for rec
+                                                   in r["quadtree"]["records"]], V.HOLDS, V.FAILS)
+
+
+# ------------------------------------------------------------------ Section 9: the time step --------------
+
+def test_time_step():
+    before = verdict(NEW, "time_step").verdict
+    rs = NEW["time_step"]
+    assert len(rs) >= 3
+
+    def clean(r):
+        for row in r["time_step"]:
+            row.update(penetrations=0, penetrations_far=0, frozen_after_step_10=0, end_overlaps_total=0,
+                       max_strain=0.05, dev_p95_over_L=0.0)
+
+    def breaks_at_large_dt(r):
+        clean(r)
+        r["time_step"][-1].update(penetrations_far=12, max_strain=0.3)
+    turn(NEW, "time_step", clean, before, V.FAILS)
+    turn(NEW, "time_step", breaks_at_large_dt, before, V.HOLDS)
+    turn(NEW, "time_step", lambda r: (breaks_at_large_dt(r), r["time_step"][-1].update(max_strain=0.05)), before,
+         V.PARTLY)  # misses, but does not distort
