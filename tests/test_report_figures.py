@@ -44,32 +44,63 @@ def assert_readable(fig, n_axes: int):
         assert box.x0 >= page.x0 - 1 and box.x1 <= page.x1 + 1, f"title {text.get_text()!r} runs off the figure"
 
 
-def a_sweep(layered=True):
+def a_sweep(layered=True, distorted=False):
     recs = []
     for scene, base in (("drape-staggered", 130), ("drape", 40), ("curtain", 900)):
         for r in (0.25, 0.3, 0.35, 0.4, 0.5):
             rec = {"scene": scene, "R_over_L": r, "penetrations": max(0, int(base * (0.42 - r) * 10))}
             if layered and scene != "curtain":
                 rec["layer_gap_over_L"] = 2 * r - 0.1
+            if distorted:
+                rec.update(dev_median_over_L=abs(r - 0.35), dev_p95_over_L=3 * abs(r - 0.35), dev_reference_R=0.35)
             recs.append(rec)
     return recs
 
 
-@pytest.mark.parametrize("layered", [True, False])
-def test_radius_sweep_figure(layered):
-    assert_readable(rf.radius_sweep_figure(a_sweep(layered)), 2 if layered else 1)
+@pytest.mark.parametrize("layered,distorted", [(True, False), (False, False), (False, True)])
+def test_radius_sweep_figure(layered, distorted):
+    assert_readable(rf.radius_sweep_figure(a_sweep(layered, distorted)), 2 if layered or distorted else 1)
 
 
-def a_timing(simulator):
+def a_timing(simulator, methods=("balanced", "unbalanced", "triangles")):
     recs = [{"method": m, "n": n, "stage_ms": {"total": k * n / 1e3 + 2, "upload": 0.5}}
-            for k, m in enumerate(("balanced", "unbalanced", "triangles"), 1) for n in (1000, 4000, 16000)]
+            for k, m in enumerate(methods, 1) for n in (1000, 4000, 16000)]
     device = "CUDA simulator (CPU)" if simulator else "NVIDIA H100 80GB HBM3"
     return {"device": device, "date": "2026-12-14", "simulator": simulator, "records": recs}
 
 
 @pytest.mark.parametrize("simulator", [True, False])
 def test_timing_figure(simulator):
-    assert_readable(rf.timing_figure(a_timing(simulator)), 1)
+    assert_readable(rf.timing_figure(a_timing(simulator)), 2)  # the paper's passes; the triangles beside balanced
+
+
+def test_timing_figure_has_a_panel_a_family_and_at_most_eight_lines_each():
+    import kernels
+
+    methods = kernels.METHODS + kernels.TOPOLOGY_METHODS + ("triangles",)
+    fig = rf.timing_figure(a_timing(False, methods))
+    assert_readable(fig, 3)
+    assert all(len(ax.lines) <= 8 for ax in fig.axes)
+    shown = {line.get_label().split(" ")[0] for ax in fig.axes for line in ax.lines}
+    assert set(methods) <= shown
+
+
+def test_final_shapes_figure():
+    """Table 1's rows side by side: one panel a radius, common axes, each titled with its radius and band."""
+    from validation.grids import flat_grid
+
+    base = flat_grid(6, 5, 0.01)
+    runs = [(r, {"x": base + [0, 0, 0.01 * r], "nx": 6, "ny": 5, "rest_length": 0.01}) for r in (0.2, 0.35, 0.5)]
+    recs = [{"scene": "gathered-curtain", "R_over_L": r, "penetrations": 3, "penetrations_far": 1} for r, _ in runs]
+    fig = rf.final_shapes_figure("gathered-curtain", runs, recs, 0.35)
+    fig.canvas.draw()
+    panels = [ax for ax in fig.axes if ax.name == "3d"]
+    assert len(panels) == 3 and len(fig.axes) == 4  # and the colour bar
+    assert len({(ax.get_xlim(), ax.get_ylim(), ax.get_zlim()) for ax in panels}) == 1
+    titles = [ax.get_title() for ax in panels]
+    assert "R = 0.2 L" in titles[0] and "a little penetration" in titles[0] and "good" in titles[1]
+    assert "1 penetrations" in titles[0] and "severe distortion" in titles[2]
+    assert "displacement from R = 0.35 L" in fig.axes[-1].get_ylabel()
 
 
 def test_toi_diff_figure():

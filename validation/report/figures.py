@@ -140,7 +140,7 @@ def timing_figure(data: dict):
     if rest:
         families.append(("other methods", rest))
     fig, axes = plt.subplots(1, len(families), figsize=(5.2 * len(families), 4.8), layout="constrained",
-                             squeeze=False, sharey=True)
+                             squeeze=False)
     axes = axes[0]
     all_ms = [frame_ms(r) for r in data["records"] if frame_ms(r) > 0]
     for ax, (title, methods) in zip(axes, families):
@@ -210,7 +210,7 @@ def final_shapes_figure(scene: str, runs, records=(), reference: float | None = 
         ax.set_xlim(lo[0], lo[0] + extent[0])
         ax.set_ylim(lo[1], lo[1] + extent[1])
         ax.set_zlim(lo[2], lo[2] + extent[2])
-        ax.set_box_aspect(extent)
+        ax.set_box_aspect(tuple(extent))  # (it scales an array it is given in place)
         ax.view_init(elev=12, azim=-70)
         for axis in (ax.xaxis, ax.yaxis, ax.zaxis):
             axis.set_ticklabels([])

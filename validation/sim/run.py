@@ -109,7 +109,7 @@ def draw(ax, x, faces, title, limits=None):
     ax.set_xlim(lo[0], hi[0])
     ax.set_ylim(lo[1], hi[1])
     ax.set_zlim(lo[2], hi[2])
-    ax.set_box_aspect(box)
+    ax.set_box_aspect(tuple(box))  # (it scales an array it is given in place)
     for axis, a, b, side in zip((ax.xaxis, ax.yaxis, ax.zaxis), lo, hi, box):
         # a side under half the largest gets two ticks, near its ends: three labels on a short axis run into each other
         thin = side < 0.5 * box.max()
