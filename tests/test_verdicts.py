@@ -132,15 +132,22 @@ def test_false_alarms_rare():
 
 
 def test_stiff_springs():
-    before, _ = turn(NEW, "stiff_springs", lambda r: r["triangle_truth"][0].update(max_strain=0.3),
-                     verdict(NEW, "stiff_springs").verdict, V.FAILS)
-    assert before.verdict in (V.HOLDS, V.PARTLY)
-
-    def miss_where_stretch_cannot_explain(r):
+    """The simulator's truth scenes are driven harder than their limiter follows (the twist stretches 30%), and the
+    radius covering that stretch catches what sqrt(2)/4 missed: the springs' fault.  Held within the limit, it
+    holds; over-stretched with nothing more caught at the covering radius, it holds in part."""
+    def within_limit(r):
         for row in r["triangle_truth"]:
-            if row["R_over_L"] >= 0.5 - 1e-9 and row["far_true"]:
-                row["far_caught_own"] = row["far_true"] - 1
-    turn(NEW, "stiff_springs", miss_where_stretch_cannot_explain, before.verdict, V.FAILS)
+            row["max_strain"] = min(row["max_strain"], 0.08)
+    _, after = turn(NEW, "stiff_springs", within_limit, V.FAILS, V.HOLDS)
+    assert "missed there for another reason" in after.measured  # the drape's misses at 0.4 L are not the springs'
+    ok = copy.deepcopy(NEW)
+    within_limit(ok)
+
+    def stretched_without_cost(r):  # the curtain catches 303 of 304 at sqrt(2)/4 and at 0.4 L, which covers 12%
+        for row in r["triangle_truth"]:
+            if row["scene"] == "curtain":
+                row["max_strain"] = 0.12
+    turn(ok, "stiff_springs", stretched_without_cost, V.HOLDS, V.PARTLY)
     assert verdict(OLD, "stiff_springs").verdict == V.UNMEASURED  # the old records kept no strain
 
 
@@ -174,10 +181,12 @@ def _displace(rep, lo, hi, median, p95):
 def test_table1_local_distortion():
     """Judged on the final shapes against the good band's run: not on a gap that follows 2R."""
     base = copy.deepcopy(NEW)
-    _displace(base, 0.4, 0.5, 0.05, 1.0)  # displaced somewhere (95th percentile a spring), not overall
+    # displaced somewhere (the 95th percentile particle by five springs: beyond every scene's good-band spread), not
+    # over most of the cloth
+    _displace(base, 0.4, 0.5, 0.05, 5.0)
     assert verdict(base, "table1_local").verdict == V.HOLDS
     turn(base, "table1_local", lambda r: _displace(r, 0.4, 0.5, 0.0, 0.0), V.HOLDS, V.FAILS)
-    turn(base, "table1_local", lambda r: _displace(r, 0.4, 0.5, 2.0, 3.0), V.HOLDS, V.PARTLY)  # severe, not local
+    turn(base, "table1_local", lambda r: _displace(r, 0.4, 0.5, 2.0, 5.0), V.HOLDS, V.PARTLY)  # severe, not local
     # no distortion measure at all (the old records): not measured, never 'holds'
     assert verdict(OLD, "table1_local").verdict == V.UNMEASURED
 
@@ -187,7 +196,7 @@ def test_table1_severe_distortion():
     _displace(base, 0.5, 9, 2.0, 3.0)
     assert verdict(base, "table1_severe").verdict == V.HOLDS
     turn(base, "table1_severe", lambda r: _displace(r, 0.5, 9, 0.0, 0.0), V.HOLDS, V.FAILS)
-    turn(base, "table1_severe", lambda r: _displace(r, 0.5, 9, 0.05, 1.0), V.HOLDS, V.PARTLY)  # local only
+    turn(base, "table1_severe", lambda r: _displace(r, 0.5, 9, 0.05, 5.0), V.HOLDS, V.PARTLY)  # local only
 
 
 def test_the_distortion_verdicts_do_not_follow_2r():
@@ -206,7 +215,7 @@ def test_table1_best_band():
         row.update(penetrations=0, penetrations_far=0, fell_through=0)
     for row in _rows(base, 0, 0.3):
         row.update(penetrations_far=max(row["penetrations_far"], 3))
-    _displace(base, 0.4, 9, 1.0, 2.0)
+    _displace(base, 0.4, 9, 1.0, 5.0)
     assert verdict(base, "table1_best").verdict == V.HOLDS
     turn(base, "table1_best", lambda r: [row.update(penetrations_far=7) for row in _rows(r, 0.3, 0.4)], V.HOLDS,
          V.FAILS)

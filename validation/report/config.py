@@ -176,8 +176,10 @@ SIMULATOR = ReportConfig(
     step_timing=StepTiming(SceneRun("gathered-curtain", "gathered-curtain",
                                     dict(nx=8, ny=6, hooks_every=4, close_to=0.5, close_steps=8), 12), 0.35, 12, 2),
     quadtree=QuadtreeStudy(sizes=(300,), folded_share=0.1, leaf_sizes=(1, 4), repeats=1, balanced_up_to=10**9),
+    # at R = 0.4 L, above the staggered drape's sqrt(2)/4, so that a small dt runs clean (at 0.35 L it penetrates at
+    # every dt: the worst case of Fig. 9, not the step)
     time_step=TimeStepStudy(SceneRun("drape-staggered", "drape", dict(nx=5, ny=10, stagger=True)),
-                            dts=(1 / 800, 1 / 400, 1 / 200, 1 / 100, 1 / 50), r_over_l=0.35, sim_time=0.1))
+                            dts=(1 / 400, 1 / 200, 1 / 100, 1 / 50), r_over_l=0.4, sim_time=0.1))
 
 SIMULATOR_QUICK = ReportConfig(
     name="simulator-quick", costs=COSTS["simulator"], fcl_n=100, fcl_near=10, bisection_iters=14,
@@ -193,7 +195,7 @@ SIMULATOR_QUICK = ReportConfig(
                                     dict(nx=6, ny=4, hooks_every=4, close_to=0.5, close_steps=4), 4), 0.35, 4, 1),
     quadtree=QuadtreeStudy(sizes=(120,), folded_share=0.2, leaf_sizes=(4,), repeats=1, balanced_up_to=10**9),
     time_step=TimeStepStudy(SceneRun("drape-staggered", "drape", dict(nx=4, ny=6, stagger=True)),
-                            dts=(1 / 200, 1 / 100), r_over_l=0.35, sim_time=0.04))
+                            dts=(1 / 200, 1 / 100), r_over_l=0.4, sim_time=0.04))
 
 # The 24K curtain: the paper's Fig. 7-8 size; its rail closes to 30% of its width over 60 steps, so the folds
 # press into each other from about step 25 on (seen on a 48 x 4 strip of it in the simulator's float64 twin; the
@@ -237,7 +239,7 @@ GPU_EXTENDED = ReportConfig(
     quadtree=QuadtreeStudy(sizes=(96000, 384000, 1000000), folded_share=0.1, leaf_sizes=(1, 2, 4, 8, 16, 32),
                            repeats=5, balanced_up_to=384000),
     time_step=TimeStepStudy(SceneRun("drape-staggered", "drape", dict(nx=16, ny=24, stagger=True)),
-                            dts=(1 / 1600, 1 / 800, 1 / 400, 1 / 200, 1 / 100, 1 / 50), r_over_l=0.35,
+                            dts=(1 / 1600, 1 / 800, 1 / 400, 1 / 200, 1 / 100, 1 / 50), r_over_l=0.4,
                             sim_time=0.15),
     tasks=frozenset({"timing", "quadtree", "time_step"}))
 

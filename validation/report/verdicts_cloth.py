@@ -90,40 +90,44 @@ def false_alarms_rare(truth_records, section: str) -> Verdict:
 
 def stiff_springs(truth_records, section: str) -> Verdict:
     """Sec. 3.1, Fig. 11: springs stiff in stretch keep any spring from over-stretching enough to let a collision
-    slip between particles.  Stretched by s, Fig. 9's worst case needs R >= (sqrt(2)/4)(1 + s) L, so: holds when
-    every scene's largest structural strain stays within its limit and, at the smallest swept R/L >= (sqrt(2)/4)
-    (1 + that strain), the own particles catch every collision between elements no spring joins; does not hold
-    when a spring over-stretches, or collisions are missed where stretching cannot explain it; in part when a
-    scene has no such radius."""
+    slip between particles.  Stretched by s, Fig. 9's worst case needs R >= (sqrt(2)/4)(1 + s) L.  Per truth
+    scene (run without response): its largest structural strain against its limit, and the collisions between
+    elements no spring joins that the own particles catch at sqrt(2)/4 against those caught at the smallest swept
+    R covering the strain.  holds: no scene over-stretches; does not hold: a scene over-stretches and the radius
+    covering its stretch catches collisions sqrt(2)/4 missed (misses the stretch caused); in part: a scene
+    over-stretches but no miss is traced to it.  Misses that remain at the covering radius have another cause
+    (Section 2: crossing hypotenuses need L/2) and are said, not charged to the springs."""
     claim = "Stiff springs keep the cloth from over-stretching enough to let collisions slip through (Sec. 3.1)"
     scenes = dict.fromkeys(r["scene"] for r in truth_records if r.get("max_strain") is not None)
     if not scenes:
         return Verdict(claim, "the truth runs did not record their strain", UNMEASURED, section)
-    parts, over, missed, unjudged = [], [], [], []
+    parts, caused, over = [], [], []
     for scene in scenes:
         rs = sorted((r for r in truth_records if r["scene"] == scene), key=lambda r: r["R_over_L"])
         strain = max(r["max_strain"] for r in rs)
         limit = max(r.get("stretch_limit", 0.1) for r in rs)
         need = CLAIMED * (1 + strain)
-        at = [r for r in rs if r["R_over_L"] >= need - 1e-9 and r["far_true"] > 0]
+        at = next((r for r in rs if r["R_over_L"] >= CLAIMED - 1e-9), None)
+        cover = next((r for r in rs if r["R_over_L"] >= need - 1e-9), None)
+        text = f"{scene}: largest strain {100 * strain:.1f}% (limit {100 * limit:g}%), covered from R = {need:.3f} L"
         if strain > limit:
             over.append(scene)
-        text = f"{scene}: largest strain {100 * strain:.1f}% (limit {100 * limit:g}%), so R >= {need:.3f} L suffices"
-        if at:
-            r = at[0]
-            text += f"; at R/L = {fmt(r['R_over_L'])} own particles caught {r['far_caught_own']} of {r['far_true']}"
-            if r["far_caught_own"] < r["far_true"]:
-                missed.append(scene)
-        else:
-            unjudged.append(scene)
-            text += "; no swept radius that large with a collision to catch"
+        if at is not None and cover is not None and at["far_true"]:
+            text += (f"; own particles caught {at['far_caught_own']} of {at['far_true']} at R/L {fmt(at['R_over_L'])}, "
+                     f"{cover['far_caught_own']} at {fmt(cover['R_over_L'])}")
+            if strain > limit and cover["far_caught_own"] > at["far_caught_own"]:
+                caused.append(scene)
+            if cover["far_caught_own"] < cover["far_true"]:
+                text += f" ({cover['far_true'] - cover['far_caught_own']} missed there for another reason)"
         parts.append(text)
     measured = "; ".join(parts)
-    if over or missed:
-        why = ([f"springs over-stretch in {', '.join(over)}"] if over else []) + (
-            [f"collisions missed where stretching cannot explain it in {', '.join(missed)}"] if missed else [])
-        return Verdict(claim, measured + ": " + "; ".join(why), FAILS, section)
-    return Verdict(claim, measured, PARTLY if unjudged else HOLDS, section)
+    if caused:
+        return Verdict(claim, measured + f": springs over-stretch in {', '.join(over)}, and the stretch costs "
+                       f"collisions in {', '.join(caused)}", FAILS, section)
+    if over:
+        return Verdict(claim, measured + f": springs over-stretch in {', '.join(over)}, no miss traced to it", PARTLY,
+                       section)
+    return Verdict(claim, measured, HOLDS, section)
 
 
 # ------------------------------------------------------------------ 4. Table 1 ------------------------------
