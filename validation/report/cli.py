@@ -273,12 +273,13 @@ def merge_reports(reports: list[dict]) -> dict:
             out[key] = value
     records: dict = {}
     stored: dict = {}
+    these = []
     for rep in reports:
         for sweep in rep.get("timing", []):
             if sweep["source"] == "this run":
                 for r in sweep["records"]:
                     records[(r["method"], r["n"])] = dict(r)
-                this = sweep
+                these.append(sweep)
             else:
                 stored[sweep["source"]] = sweep
     runs = [rep["run"] for rep in reports]
@@ -293,10 +294,9 @@ def merge_reports(reports: list[dict]) -> dict:
                   "section_seconds": [dict(s, config=r["config"]) for r in runs for s in r.get("section_seconds", [])]}
     timing = list(stored.values())
     if records:
-        timing.append({"device": this["device"], "date": max(r["date"] for r in runs)[:10],
-                       "simulator": out["run"]["simulator"], "records": sorted(records.values(),
-                                                                               key=lambda r: (r["method"], r["n"])),
-                       "source": "this run"})
+        timing.append({"device": these[-1]["device"], "date": max(d["date"] for d in these),
+                       "simulator": any(d["simulator"] for d in these),
+                       "records": sorted(records.values(), key=lambda r: (r["method"], r["n"])), "source": "this run"})
     for sweep in timing:
         sweep.pop("slopes", None)
     out["timing"] = timing_sweeps(None) if not timing else _with_slopes(timing)
