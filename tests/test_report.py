@@ -479,3 +479,32 @@ def test_merge_joins_two_runs_and_renders_every_section(tmp_path):
     md = (tmp_path / "report.md").read_text()
     for part in ("## 7.", "## 8.", "## 9.", "## 10.", "| 95922 | 4 |", "gpu-extended", "Regimes of"):
         assert part in md, part
+
+
+def test_an_extended_only_run_writes_its_report(tmp_path):
+    """The gpu-extended configuration's shape (Fig. 12 with the all-pairs passes capped, the quadtree, the time step;
+    no FCL, truth or sweep) run end to end at simulator sizes in this process: every section renders, the ones it
+    does not run say so, and the all-pairs methods stop at their cap."""
+    import time as _time
+    from dataclasses import replace
+
+    from validation.report import config as rc
+    from validation.report.cli import assemble, measure, run_record, parse_args, write_report
+
+    cfg = replace(rc.GPU_EXTENDED, name="extended-at-simulator-sizes", costs=rc.COSTS["simulator"],
+                  timing_sizes=(24, 40), timing_repeats=1, triangles_up_to=40, all_pairs_up_to=24,
+                  quadtree=rc.QuadtreeStudy((120,), 0.2, (2, 4), 1, 10**9),
+                  time_step=rc.TimeStepStudy(rc.SceneRun("drape-staggered", "drape", dict(nx=3, ny=6, stagger=True)),
+                                             (1 / 200, 1 / 100), 0.4, 0.02))
+    run = run_record(cfg, parse_args(["--out", str(tmp_path)]), 1, [])
+    rep = assemble(run, measure(cfg, 2011, 1, run, tmp_path), _time.time(), tmp_path)
+    write_report(rep, cfg, tmp_path)
+    this = next(d for d in rep["timing"] if d["source"] == "this run")
+    assert {r["n"] for r in this["records"] if r["method"] == "balanced"} == {24}
+    assert {r["n"] for r in this["records"] if r["method"] == "spatial-hash"} == {24, 40}
+    assert len(rep["quadtree"]["records"]) == 2 and len(rep["time_step"]) == 2
+    assert rep["time_step"][0]["dev_p95_over_L"] == 0.0  # the smallest dt is its own reference
+    md = (tmp_path / "report.md").read_text()
+    assert md.count("Not run in this configuration") >= 4 and "## 8." in md and "## 9." in md
+    said = {v["id"]: v["verdict"] for v in rep["verdicts"]}
+    assert said["fcl_agreement"] == "not measured" and len(said) >= 20
