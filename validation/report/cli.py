@@ -202,7 +202,8 @@ def section_seconds(tasks: list[Task]) -> list[dict]:
         rec["task_seconds"] += t.seconds
         rec["start"], rec["end"] = min(rec["start"], t.started), max(rec["end"], t.started + t.seconds)
     return [{"section": r["section"], "tasks": r["tasks"], "task_seconds": round(r["task_seconds"], 1),
-             "wall_seconds": round(r["end"] - r["start"], 1)} for r in out.values()]
+             "wall_seconds": round(r["end"] - r["start"], 1)}
+            for r in sorted(out.values(), key=lambda r: int(r["section"].split(".")[0]))]
 
 
 def assemble(run: dict, tasks: list[Task], t0: float, out: Path | None = None) -> dict:

@@ -64,9 +64,10 @@ def add_deviations(records, shapes: dict, key: str = "R_over_L", reference=refer
             r["dev_median_over_L"], r["dev_p95_over_L"] = deviation(x, ref, rest)
 
 
-def partly_folded_sheet(n: int, folded_share: float, spacing: float = 0.01, gap: float = 1.2, fall: float = 0.25):
+def partly_folded_sheet(n: int, folded_share: float, spacing: float = 0.01, gap: float = 1.2, fall: float = 1.0):
     """A sheet of about n particles in two layers of one row-major grid (the hierarchy's topology: nx x 2ny), the
-    upper layer ``gap`` L above the lower and falling ``fall`` L in the step, slid sideways so that only
+    upper layer ``gap`` L above the lower and falling ``fall`` L in the step (onto it: Fig. 12's sheet), slid
+    sideways so that only
     ``folded_share`` of the cloth lies over the other layer: a large frame where part of the cloth touches itself
     and the rest only its neighbours (the quadtree's case).  (x0, x1, springs, (nx, 2 ny))."""
     nx = max(2, int(round(np.sqrt(n / 2))))

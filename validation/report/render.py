@@ -246,7 +246,9 @@ def timing_section(rep: dict, figs: dict) -> list[str]:
         kind = "CPU times, not GPU times" if data["simulator"] else "GPU"
         s.append(f"![timing]({figs[('timing', k)]})\n\n*Figure: detection time per frame against n, {data['device']} "
                  f"({kind}), {data['date']}, source: {data['source']}; Fig. 12's folded sheet, R = 0.4 L, one panel a "
-                 "family of methods. Log-log slopes over the whole range: "
+                 "family of methods. The all-pairs passes (the hierarchy among them: on a folded sheet it flags every "
+                 "particle) stop where a run caps them, their n^2 having taken over; the quadtree on large frames "
+                 "where it can cull is Section 8. Log-log slopes over the whole range: "
                  + ", ".join(f"{m} {v:.2f}" for m, v in data["slopes"].items()) + ".*\n")
         s += regimes_lines(data)
     w = rep.get("work_per_thread")
