@@ -141,9 +141,25 @@ def print_plan(cfg: rc.ReportConfig, jobs: int, simulator: bool) -> None:
         print(f"  triangle truth: {run.label} {run.size} (n = {run.n}), {run.steps} steps, R/L "
               f"{[round(r, 4) for r in cfg.truth_radii]}")
     for run in cfg.sweep_scenes:
+        truth = "every step" if run.truth_every == 1 else f"every {run.truth_every}th step and the last"
         print(f"  radius sweep:   {run.label} {run.size} (n = {run.n}), {run.steps} steps at each R/L of "
-              f"{[round(r, 4) for r in cfg.sweep_radii]}")
-    print(f"  Fig. 12 sizes {list(cfg.timing_sizes)}, {cfg.timing_repeats} repeats; FCL {cfg.fcl_n} particles")
+              f"{[round(r, 4) for r in cfg.radii_of(run)]}, the triangle truth {truth}")
+    if "timing" in cfg.tasks:
+        cap = "" if cfg.all_pairs_up_to is None else f", the all-pairs passes up to {cfg.all_pairs_up_to}"
+        print(f"  Fig. 12 sizes {list(cfg.timing_sizes)}{cap}, {cfg.timing_repeats} repeats")
+    if "fcl" in cfg.tasks:
+        print(f"  FCL {cfg.fcl_n} particles")
+    if cfg.step_timing and "step_timing" in cfg.tasks:
+        st = cfg.step_timing
+        print(f"  cloth step:     {st.run.label} {st.run.size} (n = {st.run.n}), {st.steps} steps at R/L {st.r_over_l}")
+    if cfg.quadtree and "quadtree" in cfg.tasks:
+        q = cfg.quadtree
+        print(f"  quadtree:       sizes {list(q.sizes)}, leaf sizes {list(q.leaf_sizes)}, {100 * q.folded_share:g}% "
+              "folded over")
+    if cfg.time_step and "time_step" in cfg.tasks:
+        t = cfg.time_step
+        print(f"  time step:      {t.run.label} {t.run.size}, dt {[f'1/{1 / d:.0f}' for d in t.dts]} over "
+              f"{t.sim_time} s at R/L {t.r_over_l}")
     print("estimated from the per-step costs in config.COSTS:")
     for stage, s in rc.plan(cfg, jobs, timing_alone=not timing_shares_workers(simulator, jobs)):
         print(f"  {stage:<52} {s:6.0f} s")
