@@ -66,3 +66,22 @@ def test_a_small_one_penetrates_at_a_small_radius_and_not_at_half_l():
     assert pairs > 300  # the pleats press together
     for g in (g_small, g_large):
         assert g["max_strain"] <= g["stretch_limit"] and g["frozen_after_step_10"] == 0 and g["end_overlaps_total"] == 0
+
+
+def test_the_cheap_far_count_is_the_classified_one(rng):
+    """Penetrations counts the collisions between elements no spring joins without building neighbourhoods; it must
+    agree with classify_collisions' far_true on a step that crosses itself."""
+    from validation import ground_truth as gt
+    from validation.report.tasks import classify_collisions, far_collisions, one_ring
+
+    cloth = scenes.twist(nx=9, ny=4, turns_per_second=10, slack=0.5, dt=1 / 200, collisions=False)
+    springs = set(map(tuple, np.sort(cloth.springs, axis=1).tolist()))
+    ring = one_ring(cloth.faces, cloth.n)
+    seen = 0
+    for _ in range(14):
+        a, b = cloth.step()
+        truth = gt.triangle_collisions(a, b, cloth.faces)
+        want = classify_collisions(np.zeros((0, 2), np.int64), truth, cloth.faces, springs, ring)["far_true"]
+        assert far_collisions(truth, cloth.faces, springs) == want
+        seen += len(truth.vf) + len(truth.ee)
+    assert seen > 0

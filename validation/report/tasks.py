@@ -108,6 +108,18 @@ def _pairs_between(side_a, side_b) -> set:
     return {(min(a, b), max(a, b)) for a in side_a for b in side_b if a != b}
 
 
+def collision_sides(truth, faces) -> list:
+    """Each true collision as the two sides' particles: (vertex, face) and (edge, edge)."""
+    return [([int(v)], faces[f].tolist()) for v, f in truth.vf] + [(truth.edges[e].tolist(), truth.edges[g].tolist())
+                                                                  for e, g in truth.ee]
+
+
+def far_collisions(truth, faces, springs: set) -> int:
+    """How many of a step's true collisions join elements none of whose particles a spring joins
+    (``classify_collisions``'s ``far_true``, without its neighbourhoods: cheap on a 24K stack's thousands)."""
+    return sum(1 for side_a, side_b in collision_sides(truth, faces) if not (_pairs_between(side_a, side_b) & springs))
+
+
 def classify_collisions(pairs, truth, faces, springs: set, ring: list[set]) -> dict:
     """How the reported particle pairs see one step's true triangle collisions.
 
@@ -117,8 +129,7 @@ def classify_collisions(pairs, truth, faces, springs: set, ring: list[set]) -> d
     neighbourhoods; false alarms: reported pairs that join the neighbourhoods of no true collision.
     """
     joined = set(map(tuple, np.sort(np.asarray(pairs, np.int64).reshape(-1, 2), axis=1).tolist()))
-    sides = [([int(v)], faces[f].tolist()) for v, f in truth.vf] + [(truth.edges[e].tolist(), truth.edges[g].tolist())
-                                                                  for e, g in truth.ee]
+    sides = collision_sides(truth, faces)
     out = {"vf_true": len(truth.vf), "ee_true": len(truth.ee), "far_true": 0, "far_caught_own": 0,
            "far_caught_patch": 0}
     explained = set()
@@ -176,7 +187,6 @@ class Penetrations:
     def __init__(self, cloth, every: int = 1):
         self.every, self.faces = max(1, int(every)), cloth.faces
         self.springs = set(map(tuple, np.sort(cloth.springs, axis=1).tolist()))
-        self.ring = one_ring(cloth.faces, cloth.n)
         self.total = self.far = self.checked = 0
 
     def wanted(self, k: int, steps: int) -> bool:
@@ -186,9 +196,8 @@ class Penetrations:
         from validation import ground_truth as gt
 
         truth = gt.triangle_collisions(a, b, self.faces)
-        split = classify_collisions(np.zeros((0, 2), np.int64), truth, self.faces, self.springs, self.ring)
-        self.total += split["vf_true"] + split["ee_true"]
-        self.far += split["far_true"]
+        self.total += len(truth.vf) + len(truth.ee)
+        self.far += far_collisions(truth, self.faces, self.springs)
         self.checked += 1
 
     def record(self) -> dict:
