@@ -15,7 +15,7 @@ import numpy as np
 from validation.report.verdict_core import CLAIMED
 from validation.report.verdicts_cloth import TABLE1, paper_band, penetrations
 from validation.report.verdicts_timing import regimes
-from validation.runs import frame_ms, loglog_slope
+from validation.runs import frame_ms
 
 # Fig. 12's panels: one a family of methods, at most eight lines a panel (the reference lines included)
 FAMILIES = (("the paper's passes: all pairs, with or without the quadtree",
