@@ -49,12 +49,13 @@ def test_its_device_step_matches_the_twin_where_the_pleats_touch(rng):
 
 
 def test_a_small_one_penetrates_at_a_small_radius_and_not_at_half_l():
-    """In the float64 twin (the device step's twin, a test above): 16 x 6 particles, 30 steps."""
+    """In the float64 twin (the device step's twin, a test above): 16 x 6 particles, 30 steps, the draught at 2 m/s^2
+    (at the default 1 m/s^2 so small a curtain barely presses at R = 0.2 L)."""
     from validation.report.tasks import Penetrations
 
     def run(r):
         cloth = scenes.gathered_curtain(nx=16, ny=6, hooks_every=4, close_to=0.4, close_steps=20, dt=1 / 200,
-                                        radius_over_L=r)
+                                        radius_over_L=r, wind=2.0)
         twin = cloth_reference.TwinCloth(cloth)
         truth = Penetrations(cloth)
         for _ in range(30):

@@ -151,8 +151,9 @@ class ReportConfig:
 _SIM_DRAPE = dict(nx=5, ny=10, dt=1 / 200)  # the falling half lands on the table by step 13
 _SIM_TWIST = dict(nx=16, ny=4, turns_per_second=10, slack=0.5, dt=1 / 200)  # crosses itself from step 8 on
 _SIM_CURTAIN = dict(nx=32, ny=3, close_to=0.15, close_steps=10, dt=1 / 200)  # from step 2
-# The gathered curtain at a size the simulator steps (checked in the float64 twin: far penetrations 133, 36, 1, 0, 0
-# at R/L 0.2, 0.3, 0.35, 0.4, 0.5 over 45 steps, strain 7.3% at most, no freeze, no end overlap)
+# The gathered curtain at a size the simulator steps (checked in the float64 twin, its draught at the scene's 1 m/s^2:
+# far penetrations 70, 30, 17, 0, 0 at R/L 0.2, 0.3, 0.35, 0.4, 0.5 over 45 steps, strain 7.1% at most, no freeze,
+# no end overlap)
 _SIM_GATHERED = dict(nx=24, ny=8, hooks_every=4, close_to=0.35, close_steps=30, dt=1 / 200)
 _SIM_RADII = (0.25, 0.3, 0.35, 0.375, 0.4, 0.45, 0.5)
 
@@ -202,11 +203,11 @@ SIMULATOR_QUICK = ReportConfig(
 # drape and the twist below were checked at their full sizes: they cross themselves from steps 25 and 2).  Run
 # without response (Section 3), so the rail's speed does not matter there.
 _CURTAIN_24K = dict(nx=160, ny=150, close_to=0.3, close_steps=60)
-# Table 1 at the paper's scale: the 24K curtain hung from a hook every 8 columns and drawn aside to 20% of its
-# rail's width over 424 steps (its far hook at 1.4 m/s at most, scenes.GATHER_PEAK_SPEED), with a draught along the
-# rail, then 56 steps of rest: its pleats stack and press together (`validation.sim.scenes.gathered_curtain`).  The
-# exact triangle truth checks every 10th step (and the last): 48 of the 480, at about 0.5-3 s each on a CPU core.
-_GATHERED_24K = dict(nx=160, ny=150, hooks_every=8, close_to=0.2)
+# Table 1 at the paper's scale: the 24K curtain hung from a hook every 8 columns and drawn aside to 35% of its
+# rail's width over 344 steps (its far hook at 1.4 m/s at most, scenes.GATHER_PEAK_SPEED), with a draught along the
+# rail, then 136 steps of rest: its pleats stack and press together (`validation.sim.scenes.gathered_curtain`).  The
+# exact triangle truth checks every 10th step (and the last): 49 of the 480, at about 0.5-3 s each on a CPU core.
+_GATHERED_24K = dict(nx=160, ny=150, hooks_every=8, close_to=0.35)
 GATHERED_24K = SceneRun("gathered-curtain", "gathered-curtain", _GATHERED_24K, 480, truth_every=10)
 _GPU_RADII = (0.2, 0.25, 0.3, 0.35, 0.375, 0.4, 0.45, 0.5)
 

@@ -96,13 +96,16 @@ def curtain(nx: int = 160, ny: int = 150, close_to: float = 0.6, close_steps: in
                  scene={"close_steps": int(close_steps)}, **kw)
 
 
-GATHER_WIND = 2.0  # m/s^2 along the rail, towards the gathered end: what presses the hanging pleats together
+# m/s^2 along the rail, towards the gathered end: what presses the hanging pleats together.  At 2 m/s^2 and drawn to
+# 20% of its rail, the 24K curtain's stack was too tight for spheres of R = L/2 (in its float64 twin: strain 80%,
+# freezes and overlaps from step 370 on); at 1 m/s^2 and 35%, an 80 x 75 one kept 9.0% at R = L/2
+GATHER_WIND = 1.0
 # m/s: the gathered curtain's far hook at its fastest.  Twice the closing rail's: hooks drag the fabric through
 # their tethers, which the strain limiter follows (a 32 x 12 twin: 7.6% strain with its hooks at 1.2 m/s)
 GATHER_PEAK_SPEED = 1.4
 
 
-def gathered_curtain(nx: int = 160, ny: int = 150, hooks_every: int = 8, close_to: float = 0.2,
+def gathered_curtain(nx: int = 160, ny: int = 150, hooks_every: int = 8, close_to: float = 0.35,
                      close_steps: int | None = None, wind: float = GATHER_WIND, **kw) -> Cloth:
     """Fig. 7's curtain drawn aside on its rail until its pleats stack: the paper-scale scene of Table 1.
 
@@ -113,7 +116,7 @@ def gathered_curtain(nx: int = 160, ny: int = 150, hooks_every: int = 8, close_t
     steady draught along the rail towards that end (``wind``, m/s^2, added to gravity) keeps the hanging pleats
     leaning on each other, so the folds press together over the whole height of the stack instead of only at the
     rail.  ``close_steps`` defaults to ``rail_close_steps`` (the far hook never faster than
-    ``GATHER_PEAK_SPEED``: for a 160-wide curtain drawn to 20%, 424 steps).  The hooks stay apart: two hooks end
+    ``GATHER_PEAK_SPEED``: for a 160-wide curtain drawn to 35%, 344 steps).  The hooks stay apart: two hooks end
     ``hooks_every`` columns x ``close_to`` of the spacing apart, more than 2R at R = L/2 for the defaults, so no
     contact is ever asked between two particles that cannot move (a pinned pair cannot be pushed apart).
 
