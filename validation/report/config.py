@@ -151,9 +151,9 @@ class ReportConfig:
 _SIM_DRAPE = dict(nx=5, ny=10, dt=1 / 200)  # the falling half lands on the table by step 13
 _SIM_TWIST = dict(nx=16, ny=4, turns_per_second=10, slack=0.5, dt=1 / 200)  # crosses itself from step 8 on
 _SIM_CURTAIN = dict(nx=32, ny=3, close_to=0.15, close_steps=10, dt=1 / 200)  # from step 2
-# The gathered curtain at a size the simulator steps (checked in the float64 twin, its draught at the scene's 1 m/s^2:
-# far penetrations 70, 30, 17, 0, 0 at R/L 0.2, 0.3, 0.35, 0.4, 0.5 over 45 steps, strain 7.1% at most, no freeze,
-# no end overlap)
+# The gathered curtain at a size the simulator steps (checked in the float64 twin, with the scene's draught, sweeps
+# and rounds: far penetrations 75, 28, 23, 0, 0 at R/L 0.2, 0.3, 0.35, 0.4, 0.5 over 45 steps, strain 7.0% at most,
+# no freeze, no end overlap)
 _SIM_GATHERED = dict(nx=24, ny=8, hooks_every=4, close_to=0.35, close_steps=30, dt=1 / 200)
 _SIM_RADII = (0.25, 0.3, 0.35, 0.375, 0.4, 0.45, 0.5)
 
@@ -205,10 +205,13 @@ SIMULATOR_QUICK = ReportConfig(
 _CURTAIN_24K = dict(nx=160, ny=150, close_to=0.3, close_steps=60)
 # Table 1 at the paper's scale: the 24K curtain hung from a hook every 8 columns and drawn aside to 35% of its
 # rail's width over 344 steps (its far hook at 1.4 m/s at most, scenes.GATHER_PEAK_SPEED), with a draught along the
-# rail, then 136 steps of rest: its pleats stack and press together (`validation.sim.scenes.gathered_curtain`).  The
-# exact triangle truth checks every 10th step (and the last): 49 of the 480, at about 0.5-3 s each on a CPU core.
+# rail, then 76 steps of rest: its pleats stack and press together (`validation.sim.scenes.gathered_curtain`; in its
+# float64 twin at R = L/2: 1.76 million contact pairs over the 420 steps, strain 9.45%, no freeze, no end overlap).
+# Not longer: the draught then piles the hem into the stack (at 2 m/s^2 and 6 sweeps, 36 rounds, the twin jammed
+# from step 450).  The exact triangle truth checks every 10th step (and the last): 43 of the 420, at about 0.5-3 s
+# each on a CPU core.
 _GATHERED_24K = dict(nx=160, ny=150, hooks_every=8, close_to=0.35)
-GATHERED_24K = SceneRun("gathered-curtain", "gathered-curtain", _GATHERED_24K, 480, truth_every=10)
+GATHERED_24K = SceneRun("gathered-curtain", "gathered-curtain", _GATHERED_24K, 420, truth_every=10)
 _GPU_RADII = (0.2, 0.25, 0.3, 0.35, 0.375, 0.4, 0.45, 0.5)
 
 GPU = ReportConfig(
@@ -224,7 +227,7 @@ GPU = ReportConfig(
                     "curtain's kind, and Section 3 runs them without response."),
     timing_sizes=(1000, 2000, 4000, 8000, 16000, 24000), timing_repeats=10, triangles_up_to=24000,
     work_sizes=(1000, 1001), funnel_crop=None, funnel_factors=(0.1, 0.2, 0.3, 0.4, 0.5),
-    step_timing=StepTiming(SceneRun("gathered-curtain", "gathered-curtain", _GATHERED_24K, 480), 0.35, 480, 20),
+    step_timing=StepTiming(SceneRun("gathered-curtain", "gathered-curtain", _GATHERED_24K, 420), 0.35, 420, 20),
     tasks=frozenset({"fcl", "worst", "truth", "sweep", "work", "real", "timing", "step_timing"}))
 
 # The studies that do not fit beside the gpu run's 8 minutes; merged with it into the reference report.  Fig. 12 to

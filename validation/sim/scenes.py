@@ -120,8 +120,13 @@ def gathered_curtain(nx: int = 160, ny: int = 150, hooks_every: int = 8, close_t
     ``hooks_every`` columns x ``close_to`` of the spacing apart, more than 2R at R = L/2 for the defaults, so no
     contact is ever asked between two particles that cannot move (a pinned pair cannot be pushed apart).
 
+    Eight strain sweeps before detection and 48 contact rounds instead of the curtain's six and 36: the stack's
+    contact is dense (20,000 pairs a step at 24K and R = L/2), and with 6 and 36 the 24K twin at R = L/2 ended steps
+    at 10.3% strain (with 8 and 48: 9.45%, no freeze, no end overlap over its 420 steps).
+
     The scene's facts: ``close_steps``, ``hooks`` (the pinned particles) and ``anchor_x`` (the rail's end)."""
-    kw.setdefault("limit_iterations", 6)
+    kw.setdefault("limit_iterations", 8)
+    kw.setdefault("response_rounds", 48)
     check_grid_side("nx", nx), check_grid_side("ny", ny)
     check_count("hooks_every", hooks_every, 1)
     if not 0.0 < as_number("close_to", close_to, positive=True) <= 1.0:
