@@ -12,7 +12,15 @@ S_TRUTH = "3. Triangle truth: what the particles catch"
 S_SWEEP = "4. Table 1 measured: the radius sweep"
 S_TIMING = "5. Time per frame (Fig. 12), balanced work, particles against triangles"
 S_REAL = "6. Real frames (cloth-funnel, 9450 vertices)"
+S_STEP = "7. The cloth step: detection's share and the rate"
+S_QUADTREE = "8. The quadtree (Sec. 2.1, 3.3)"
+S_DT = "9. The time step (Sec. 3.3)"
+S_DESIGN = "10. Design statements and claims not tested"
 S_APPENDIX = "Appendix: the stored benchmark in full"
+# the section each kind of task measures for (report.json's run.section_seconds)
+SECTION_OF_TASK = {"fcl": S_FCL, "worst": S_SQRT2, "truth": S_TRUTH, "sweep": S_SWEEP, "work": S_TIMING,
+                   "timing": S_TIMING, "real": S_REAL, "step_timing": S_STEP, "quadtree": S_QUADTREE,
+                   "time_step": S_DT}
 
 
 def anchor(heading: str) -> str:
