@@ -42,6 +42,9 @@ method                   count pass                              emit pass      
 
 .. END method table
 
+``method="auto"`` is no method of the table but a chooser in front of it (``kernels.auto.choose_method``): it
+picks one of them from n and the last frame's density, with thresholds read off the recorded GPU timings.
+
 All methods share the bounds computation, so they return identical sets.
 
 Precision: the kernels compute in float32 and round every comparison outward by its own error
@@ -55,9 +58,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .auto import FrameStats, check_name, resolve
 from .backend import device_name
 from .frame import frame_input
 from .hierarchy import check_leaf_size, grid_shape
+from .memory import require_frame_memory, require_memory
 from .methods import GRAPH_METHODS, METHODS, TOPOLOGY_METHODS, Frame, Method, block_defaults, get  # noqa: F401
 from .scan import exclusive_scan
 from .status import STATUS_TOTAL, grown_capacity, overflowed, raise_on_bad_status
@@ -207,15 +212,18 @@ def launch_detection(method, x0, x1, radius, table: ExclusionTable, status, ws: 
     return launch_frame(chosen, frame, capacity=capacity)
 
 
-def run_eager(method, build_frame, ws) -> tuple[Launched, int, Frame]:
+def run_eager(method, build_frame, ws, table=None) -> tuple[Launched, int, Frame]:
     """One eager frame to completion: (what it launched, m, the frame).  Methods that write into a fixed
-    capacity get the workspace's (``ws.capacity``), grown and rerun when a frame overflows it."""
+    capacity get the workspace's (``ws.capacity``), grown and rerun when a frame overflows it (with ``table``, the
+    frame's ``ExclusionTable``, the grown output is checked first: ``kernels.memory.require_frame_memory``).  The
+    frame's ``FrameStats`` (n, m) is left in ``ws.frame_stats`` for the next frame's ``method="auto"``."""
     from numba import cuda
 
     if method.emit_needs_m:
         frame = build_frame()
         out = launch_frame(method, frame, None)
         cuda.synchronize()
+        ws.frame_stats = FrameStats(frame.n, out.m)
         return out, out.m, frame
     while True:
         frame = build_frame()
@@ -225,8 +233,11 @@ def run_eager(method, build_frame, ws) -> tuple[Launched, int, Frame]:
         status = frame.status
         if not overflowed(status):
             ws.capacity = capacity
+            ws.frame_stats = FrameStats(frame.n, int(status[STATUS_TOTAL]))
             return out, int(status[STATUS_TOTAL]), frame
         ws.capacity = grown_capacity(int(status[STATUS_TOTAL]), capacity)  # this frame again
+        if table is not None:  # a clear error before the regrown output, not the driver's
+            require_frame_memory(frame.n, ws.capacity, method, ws, table, what="detect")
 
 
 def detect(x0, x1, radius, method: str = "balanced", exclude=None, *,
@@ -245,6 +256,9 @@ def detect(x0, x1, radius, method: str = "balanced", exclude=None, *,
     threads_per_block overrides every stage's block size (results do not depend on it).
     keep_buffers=True adds each stage's device output to ``result.buffers`` (for lessons), and the method's
     own (``Method.debug_buffers``).
+    method="auto" runs the method ``kernels.auto.choose_method`` picks from n (thresholds from the recorded GPU
+    timings; ``workspace``'s last frame gives its density) and returns exactly that method's result, under its
+    name (``result.method``).
     method="hierarchy" culls with a quadtree over the cloth grid first (``kernels.hierarchy``):
     it needs grid=(nx, ny) with the particles row-major (index = iy * nx + ix); leaf_size is
     the side of the tree's leaf blocks (a power of two).
@@ -254,15 +268,19 @@ def detect(x0, x1, radius, method: str = "balanced", exclude=None, *,
     the whole call from outside.  origin: the point subtracted from host inputs before rounding
     (default: this frame's robust centre, ``kernels.frame``).
     """
-    chosen = get(method)
+    check_name(method)  # a registered method or "auto"
     if output not in ("host", "device"):
         raise ValueError(f"output must be 'host' or 'device', got {output!r}")
-    tpb = block_sizes(threads_per_block, chosen)
+    block_sizes(threads_per_block)  # checked before any work, whichever method runs
     leaf_size = check_leaf_size(leaf_size)
     ws = workspace or Workspace()
     timer = StageTimer(enabled=stage_timing)
     timer.start()
     inp = frame_input(x0, x1, radius, exclude, ws, origin=origin)
+    method = resolve(method, inp.n, ws.frame_stats)  # "auto": chosen from n and the workspace's last frame
+    chosen = get(method)
+    tpb = block_sizes(threads_per_block, chosen)
+    require_memory(inp, chosen, ws)  # kernels.memory: a clear error before a frame the device cannot hold
     shape = grid_shape(grid, inp.n) if chosen.needs_grid else None
     timer.mark("upload")
     if inp.n < 2:
@@ -276,7 +294,7 @@ def detect(x0, x1, radius, method: str = "balanced", exclude=None, *,
         return Frame(inp.n, inp.x0, inp.x1, inp.radius, inp.table.d_off, inp.table.d_nbr, ws.status(), ws, tpb,
                      timer=timer, grid=shape, leaf_size=leaf_size)
 
-    out, m, frame = run_eager(chosen, build_frame, ws)
+    out, m, frame = run_eager(chosen, build_frame, ws, inp.table)
     status = frame.status
     if output == "device":
         timer.mark("check")

@@ -40,6 +40,10 @@ input boundary as ``detect``: checked, centred on an origin kept from frame to
 frame, rounded once).  The frame itself is ``kernels.detect.launch_frame``, the
 same function ``detect`` runs, with a capacity instead of m.
 
+``method="auto"`` (``kernels.auto``) picks one of ``GRAPH_METHODS`` before each frame from n and the last
+frame's candidates per particle (``ws.frame_stats``); when the pick changes (a flat sheet that folds), the graph
+is dropped and recorded again after the next frame, which runs the new method, as after an overflow.
+
 Only methods whose launch sizes depend on n alone can be captured
 (``GRAPH_METHODS``, from each method's ``graphable``): the paper's emit needs m
 threads, a launch size only the host can choose, and ``hierarchy`` sizes its
@@ -54,9 +58,11 @@ from __future__ import annotations
 
 import numpy as np
 
+from .auto import AUTO, FrameStats, check_name, choose_method
 from .backend import device_name
 from .detect import MIN_CAPACITY, DeviceDetectResult, block_sizes, launch_detection
 from .frame import OriginTracker, frame_points, frame_radius
+from .memory import require_frame_memory
 from .methods import GRAPH_METHODS, get
 from .capture import Captured
 from .status import STATUS_TOTAL, grown_capacity, host_view, overflowed, raise_on_bad_status
@@ -67,7 +73,9 @@ class DetectGraph:
     """``detect`` for a fixed particle count, captured once and replayed each frame.
 
     n: particles; radius: scalar R or (n,) radii (numpy or float32 device array);
-    method: one of ``GRAPH_METHODS``; exclude: index pairs or an ``ExclusionTable``;
+    method: one of ``GRAPH_METHODS``, or "auto" (``kernels.auto``: chosen before each frame from n and the last
+    frame's density, kept in ``ws.frame_stats``; ``chosen`` names it, and a frame whose choice differs from the
+    last one's records the graph again, as a grown capacity does); exclude: index pairs or an ``ExclusionTable``;
     capacity: output slots to reserve at first (grown as needed; default max(1024, 2n));
     use_graph=False launches eagerly every frame (for comparison).
 
@@ -79,30 +87,53 @@ class DetectGraph:
 
     def __init__(self, n: int, radius, method: str = "spatial-hash", exclude=None, *, capacity: int | None = None,
                  threads_per_block: int | None = None, use_graph: bool = True):
-        chosen = get(method)
-        if not chosen.graphable:
-            raise ValueError(f"DetectGraph captures only {GRAPH_METHODS} (their launch sizes depend on n alone); "
-                             f"got {method!r}: use kernels.detect for it")
+        if check_name(method) != AUTO and not get(method).graphable:
+            raise ValueError(f"DetectGraph captures only {GRAPH_METHODS} (their launch sizes depend on n alone) or "
+                             f"{AUTO!r}; got {method!r}: use kernels.detect for it")
         if isinstance(n, bool) or int(n) != n or n < 2:
             raise ValueError(f"n must be an integer >= 2, got {n!r}")
         if capacity is not None and (isinstance(capacity, bool) or int(capacity) != capacity or capacity < 1):
             raise ValueError(f"capacity must be a positive integer, got {capacity!r}")
-        self.tpb = block_sizes(threads_per_block, chosen)
+        block_sizes(threads_per_block)  # checked here, whichever method runs
         self.n = n = int(n)
-        self.method = method
-        self._method = chosen
+        self.method = method  # as asked for: a method's name or "auto"
+        self._threads_per_block = threads_per_block
+        self.chosen = None  # the method the frames run (set by _choose, again before each frame under "auto")
         self.table = ExclusionTable.of(exclude, n)
         self.ws = Workspace()
+        self.capacity = int(capacity or max(MIN_CAPACITY, 2 * n))
+        first = method if method != AUTO else choose_method(n, None, graph=True)
+        self._require_memory(first, "DetectGraph")  # before its buffers: kernels.memory's clear error
         self.d_r = frame_radius(radius, n, self.ws, on_device=True)
         self.x0 = self.ws.array("x0", (n, 3), np.float32)
         self.x1 = self.ws.array("x1", (n, 3), np.float32)
         self.origin = np.zeros(3)  # of the coordinates now in x0 / x1
         self._origins = OriginTracker()
-        self.capacity = int(capacity or max(MIN_CAPACITY, 2 * n))
         self._status = self.ws.status()  # mapped host memory: its pointer is what the graph records
         self._flags = host_view(self._status)  # the same memory, read as numpy
         self.captured = Captured(self._launch_frame, use_graph=use_graph)
         self._device_name = device_name()  # asked once: a frame's result carries it
+        self._choose()
+
+    def _choose(self) -> None:
+        """Set the method the next frame runs: the one asked for, or under "auto" ``choose_method``'s pick for n and
+        the last frame's stats; a pick that differs from the recorded graph's drops the graph (recorded again after
+        the next frame, as for a grown capacity)."""
+        name = self.method if self.method != AUTO else choose_method(self.n, self.ws.frame_stats, graph=True)
+        if name == self.chosen:
+            return
+        if self.chosen is not None:  # another method's buffers: checked as at construction
+            self._require_memory(name, "DetectGraph.run")
+        self._method = get(name)
+        self.tpb = block_sizes(self._threads_per_block, self._method)
+        if self.chosen is not None:
+            self.captured.invalidate()
+        self.chosen = name
+
+    def _require_memory(self, method: str, what: str, capacity: int | None = None) -> None:
+        """``kernels.memory.require_frame_memory`` for a frame of this graph's n and ``capacity`` (default: its
+        own) by ``method``."""
+        require_frame_memory(self.n, capacity or self.capacity, method, self.ws, self.table, what=what)
 
     @property
     def stream(self):
@@ -147,6 +178,8 @@ class DetectGraph:
             raise ValueError("run takes both x0 and x1, or neither (to detect on the graph's own buffers)")
         if x0 is not None:
             self.load(x0, x1)
+        if self.method == AUTO:
+            self._choose()
         flags = self._flags
         flags[:] = 0
         recording = not self.captured.uses_graph  # the first frame: eager, recorded once it is known to fit
@@ -155,7 +188,9 @@ class DetectGraph:
             # not returned: grow to fit this frame with room to spare and run it again eagerly (which allocates
             # the bigger output outside any capture); the graph is recorded after that run, not before, so a
             # frame that overflows costs no recording of launches about to be discarded
-            self.capacity = grown_capacity(int(flags[STATUS_TOTAL]), self.capacity)
+            grown = grown_capacity(int(flags[STATUS_TOTAL]), self.capacity)
+            self._require_memory(self.chosen, "DetectGraph.run", grown)  # before the bigger output
+            self.capacity = grown
             self.captured.invalidate()
             flags[:] = 0
             self.captured.run(record=False)
@@ -163,5 +198,6 @@ class DetectGraph:
         if recording:
             self.captured.record()
         m = int(flags[STATUS_TOTAL])
-        raise_on_bad_status(flags, self.method)
-        return DeviceDetectResult(self._slots, self._toi, m, {}, self.method, self._device_name, self.origin)
+        raise_on_bad_status(flags, self.chosen)
+        self.ws.frame_stats = FrameStats(self.n, m)
+        return DeviceDetectResult(self._slots, self._toi, m, {}, self.chosen, self._device_name, self.origin)

@@ -35,7 +35,7 @@ import numpy as np
 from numba import cuda
 
 from .precision import ONE as _ONE
-from .precision import TOI_LIMIT
+from .precision import TOI_LIMIT, contact_distance_certified
 from .precision import ZERO as _ZERO
 
 NO_CONTACT = np.float32(np.inf)  # toi value meaning "the spheres do not meet in [0, 1]"
@@ -101,7 +101,34 @@ def toi_kernel(d0, dv, r, out):
         out[k] = toi_from_relative(d0[k, 0], d0[k, 1], d0[k, 2], dv[k, 0], dv[k, 1], dv[k, 2], r)
 
 
+@cuda.jit
+def certified_toi_of_pairs(x0, x1, radius, out):
+    """Harness: ``out[k]`` = the time of impact the detection kernels report for particles 2k and 2k + 1
+    (``swept_sphere_toi`` with ``contact_distance_certified``, as every method's emit computes it)."""
+    k = cuda.grid(1)
+    if k < out.shape[0]:
+        out[k] = swept_sphere_toi(x0, x1, 2 * k, 2 * k + 1, contact_distance_certified(x0, x1, radius, 2 * k, 2 * k + 1))
+
+
+TPB_PAIRS = 128
+
+
+def certified_toi(x0i, x1i, x0j, x1j, radius) -> np.ndarray:
+    """The device's certified time of impact of each row's pair (float32 rows; ``radius`` one a row, both spheres),
+    as float32 on the host; inf where the spheres do not meet in [0, 1]."""
+    n = len(x0i)
+    x0, x1 = np.empty((2 * n, 3), np.float32), np.empty((2 * n, 3), np.float32)
+    x0[0::2], x0[1::2], x1[0::2], x1[1::2] = x0i, x0j, x1i, x1j
+    out = cuda.device_array(max(n, 1), np.float32)
+    if n:
+        certified_toi_of_pairs[(n + TPB_PAIRS - 1) // TPB_PAIRS, TPB_PAIRS](
+            cuda.to_device(x0), cuda.to_device(x1), cuda.to_device(np.repeat(np.asarray(radius, np.float32), 2)),
+            out)
+    return out.copy_to_host()[:n]
+
+
 def compile_examples() -> dict:
-    """Example arguments of this module's test harness, for ``validation.bench.compile_check``."""
+    """Example arguments of this module's test harnesses, for ``validation.bench.compile_check``."""
     f32 = lambda *shape: np.zeros(shape, np.float32)  # noqa: E731
-    return {toi_kernel: (f32(4, 3), f32(4, 3), np.float32(0.1), f32(4))}
+    return {toi_kernel: (f32(4, 3), f32(4, 3), np.float32(0.1), f32(4)),
+            certified_toi_of_pairs: (f32(4, 3), f32(4, 3), f32(4), f32(2))}

@@ -22,6 +22,7 @@ class Workspace:
         self._views: dict[str, tuple] = {}
         self._radius_key = None
         self.capacity: int | None = None  # output slots of the last frame of fixed capacity (grown on overflow)
+        self.frame_stats = None  # the last frame's ``kernels.auto.FrameStats`` (n, m): what method="auto" reads
 
     def array(self, name: str, shape, dtype):
         shape = (int(shape),) if np.isscalar(shape) else tuple(int(s) for s in shape)

@@ -112,3 +112,29 @@ def tiny_method_package(folder: Path) -> str:
     (folder / "tiny_methods" / "__init__.py").write_text("")
     (folder / "tiny_methods" / "pairs_above.py").write_text(TINY_METHOD)
     return "tiny_methods.pairs_above"
+
+
+class ReplayByRelaunching:
+    """Stands in for a recorded graph where there are none (the simulator): a replay launches the sequence again."""
+
+    def __init__(self, captured):
+        self.captured = captured
+
+    def launch(self):
+        self.captured._launch(self.captured.stream)
+
+    def wait(self):
+        self.captured.stream.synchronize()
+
+
+def fake_graph_capture(monkeypatch):
+    """Make every ``Captured`` "record" its graph as a relaunching stand-in, counting recordings in ``captures``,
+    so that tests of when ``DetectGraph`` records run wherever the simulator does."""
+    from kernels.capture import Captured
+
+    def fake_capture(self):
+        self._graph, self._replay = "recorded", ReplayByRelaunching(self)
+        self.captures += 1
+        self.capture_api = "fake"
+
+    monkeypatch.setattr(Captured, "_capture", fake_capture)

@@ -19,7 +19,7 @@ from kernels.inputs import blocks_for
 
 from validation.checks import assert_matches_reference
 
-from conftest import random_motion, skip_on_cudasim, sparse_box
+from conftest import fake_graph_capture, random_motion, skip_on_cudasim, sparse_box
 
 
 def device_frame(rng, n, step=0.04):
@@ -218,30 +218,12 @@ def test_driver_capture_route_matches_detect_on_a_gpu(rng, monkeypatch):
     assert_same(got, detect_like(got, x0, x1, 0.05, "spatial-hash"))
 
 
-class _ReplayByRelaunching:
-    """Stands in for a recorded graph where there are none (the simulator): a replay launches the sequence again."""
-
-    def __init__(self, captured):
-        self.captured = captured
-
-    def launch(self):
-        self.captured._launch(self.captured.stream)
-
-    def wait(self):
-        self.captured.stream.synchronize()
-
-
 def test_a_frame_is_recorded_once_it_fits(rng, monkeypatch):
     """DetectGraph records its graph after the first frame that fits its output, not before: a first frame that
     overflows grows the output and is rerun, and only then recorded (one recording, not one thrown away); a later
     frame that overflows is recorded again once.  The recording is faked (a replay relaunches), so this runs
     wherever the simulator does; the real capture is ``test_graph_is_captured_and_replayed_on_a_gpu``."""
-    def fake_capture(self):
-        self._graph, self._replay = "recorded", _ReplayByRelaunching(self)
-        self.captures += 1
-        self.capture_api = "fake"
-
-    monkeypatch.setattr(Captured, "_capture", fake_capture)
+    fake_graph_capture(monkeypatch)
     n = 301
     x0, x1 = device_frame(rng, n)
     graph = DetectGraph(n, 0.05, "spatial-hash", capacity=8)

@@ -34,11 +34,16 @@ def fake_session(folder: Path) -> None:
     recs.append(dict(graph, scene="curtain", n=24000, device_ms=0.12, replay_ms=0.045))  # one missed, one met
     recs.append(dict(graph, method="spatial-hash-rows+graph", scene="curtain", n=24000, device_ms=0.09,
                      replay_ms=0.07))
+    # the tuned HashGrid as one graph (the stored H100 runs timed only the 128^3 one, relabelled warp-grid128+graph)
+    grid128 = next(r for r in recs if r.get("peer") == "warp-grid128+graph" and r["scene"] == "curtain")
+    recs.append(dict(grid128, peer="warp+graph", config={"fair": True, "text": "tuned"}, n=24000, device_ms=0.25))
     runs[-1] = dict(runs[-1], scan_versions=[
         {"version": "v2", "frame_n": 24000, "n_values": 65536, "error": "differs from numpy: not timed"},
         {"version": "v3", "frame_n": 24000, "n_values": 65536, "tiles": 32, "scan_us": 4.25, "zero_us": 1.5,
          "timing": "graph replays"}])
-    (folder / "bench.json").write_text(json.dumps({"runs": runs, "records": recs}))
+    certification = {"kind": "certification", "device": DEVICE, "date": "2026-12-14", "started": "2026-12-14T11:00:00",
+                     "cases": 10_000_000, "missed": 0, "late": 0, "seeds": list(range(10)), "seconds": 40.0}
+    (folder / "bench.json").write_text(json.dumps({"runs": runs, "records": recs, "certifications": [certification]}))
     (folder / "profile_NVIDIA_H100_80GB_HBM3.json").write_text(
         (FIGURES / "profile_NVIDIA_H100_80GB_HBM3.json").read_text())
     (folder / "session_log.txt").write_text("NVIDIA H100 80GB HBM3, 1980 MHz\n")
@@ -80,7 +85,16 @@ def test_a_session_is_ingested_once_and_read_against_the_targets(tmp_path):
             in text)
     assert "the 24K wall and GPU bests are two walks: no one configuration was measured at both" in text
     assert "1M folded frame ms: not measured" in text  # the stored H100 runs timed no 1M graph
-    assert "faster" in text or "slower" in text  # against Warp's graph, size by size
+    # the stored H100 runs' HashGrid is the 128^3 grid issue 33 found mis-configured: never compared against; the
+    # planted tuned HashGrid and the stored Bvh (set up as its user would) are
+    peer_lines = [line for line in text.splitlines() if line.startswith("issue 33:")]
+    assert ("issue 33: curtain n = 24000: ours (spatial-hash-rows+graph) 0.090 ms against the fastest peer, "
+            "warp-bvh+graph (Warp Bvh over the swept boxes, refitted each frame, queried with each swept box) 0.222 ms: "
+            "2.46x faster (met; target >= 1.25x); ours 0.09 (missed; target <= 0.05) ms") in peer_lines  # 0.222 < 0.250
+    assert not any("grid128" in line for line in peer_lines)
+    assert "issue 33: folded n = 999698: ours not measured beside the peers" in peer_lines  # the test kept no 1M walk
+    assert ("issue 33: device certification of the time of impact on NVIDIA H100 80GB HBM3: 10,000,000 cases, "
+            "missed 0, late 0: met") in text
     assert ("scan v2 alone, the bucket table of a 24000-particle frame: differs from numpy: not timed" in text
             and "scan v3 alone, the bucket table of a 24000-particle frame: 4.2 us for 65536 values (32 tiles); "
                 "graph replays, the zeroing's 1.5 us included" in text)
@@ -89,6 +103,7 @@ def test_a_session_is_ingested_once_and_read_against_the_targets(tmp_path):
     again = "\n".join(ingest.ingest(session, out))  # a second time: nothing doubles
     assert json.loads((out / "profile_NVIDIA_H100_80GB_HBM3.json").read_text()) == profile
     assert len(json.loads((out / "bench.json").read_text())["records"]) == len(bench["records"])
+    assert len(json.loads((out / "bench.json").read_text())["certifications"]) == 1
     assert "added 0 of" in again
     assert "already held walk_detail_NVIDIA_H100_80GB_HBM3.txt" in again
     assert (out / "walk_detail_NVIDIA_H100_80GB_HBM3.txt").read_text().count("ncu says") == 1
@@ -130,3 +145,22 @@ def test_a_missed_guarantee_and_an_empty_folder(tmp_path):
     assert "issue 14: no bench.json in this session: nothing of the frame measured" in lines
     assert ingest._verdict(1.0, 1.0) == "1 (met; target <= 1)" and "missed" in ingest._verdict(1.001, 1.0)
     assert "missed" in ingest._verdict(0.49, 0.5, "min") and ingest._verdict(None, 1.0) == "not measured"
+
+
+def test_ours_is_compared_with_the_fastest_fair_peer_and_its_targets():
+    """Issue 33's lines: the fastest of the tuned peers at each frame, the ratio against 1.25x and the absolute
+    target; the mis-configured 128^3 grid never the peer compared against, however fast it is recorded."""
+    ours = {"method": "spatial-hash+graph", "scene": "folded", "n": 1000000, "device_ms": 0.8}
+    peers = [{"peer": "warp+graph", "scene": "folded", "n": 1000000, "device_ms": 0.9, "config": {"text": "tuned"}},
+             {"peer": "warp-sort+graph", "scene": "folded", "n": 1000000, "device_ms": 0.5},
+             {"peer": "warp-grid128+graph", "scene": "folded", "n": 1000000, "device_ms": 0.1}]
+    recs = [ours, *peers]
+    latest = lambda who, scene, lo, hi: next((r for r in reversed(recs) if (r.get("method") or r.get("peer")) == who  # noqa
+                                              and r["scene"] == scene and lo <= r["n"] <= hi), None)
+    best = lambda scene, lo, hi: latest("spatial-hash+graph", scene, lo, hi)  # noqa: E731
+    line, = ingest.peer_lines(recs, best, latest)
+    assert "against the fastest peer, warp-sort+graph (configuration not recorded) 0.500 ms: 0.62x slower (missed" in line
+    assert "ours 0.8 (missed; target <= 0.6) ms" in line
+    ours["device_ms"] = 0.35
+    line, = ingest.peer_lines(recs, best, latest)
+    assert "1.43x faster (met; target >= 1.25x); ours 0.35 (met; target <= 0.6) ms" in line

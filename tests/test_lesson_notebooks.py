@@ -51,8 +51,8 @@ def literal_or_none(node):
         return None
 
 
-def test_there_are_thirteen_lessons():
-    assert [p.stem[:2] for p in LESSONS] == [f"{k:02d}" for k in range(1, 14)]
+def test_there_are_fourteen_lessons():
+    assert [p.stem[:2] for p in LESSONS] == [f"{k:02d}" for k in range(1, 15)]
 
 
 @pytest.mark.parametrize("path", LESSONS, ids=[p.stem for p in LESSONS])

@@ -2,6 +2,7 @@
 refuses bad arguments before doing any work."""
 
 import contextlib
+import importlib.util
 import io
 import os
 import re
@@ -22,7 +23,7 @@ LESSONS = sorted((ROOT / "lessons").glob("[0-9][0-9]_*.py"))
 # workers; lesson 12 the slowest seen, its PTX compile does not use the simulator); the subprocess timeout is ten
 # times that and at least a minute, so a busy machine does not fail the suite.
 MEASURED_S = {"01": 5, "02": 4, "03": 3, "04": 3, "05": 1, "06": 2, "07": 5, "08": 5, "09": 13, "10": 5,
-              "11": 5, "12": 52, "13": 8}
+              "11": 5, "12": 52, "13": 8, "14": 4}
 
 
 def test_lessons_exist():
@@ -30,8 +31,15 @@ def test_lessons_exist():
     assert {p.stem[:2] for p in LESSONS} == set(MEASURED_S), "measure the new lesson's time and add it above"
 
 
+# lessons that need an optional extra: the module they import, and the extra that installs it
+NEEDS = {"14": ("warp", "peers")}
+
+
 @pytest.mark.parametrize("path", LESSONS, ids=[p.stem for p in LESSONS])
 def test_lesson_runs(path, tmp_path):
+    module, extra = NEEDS.get(path.stem[:2], (None, None))
+    if module and importlib.util.find_spec(module) is None:
+        pytest.skip(f"{module} is not installed (the {extra} extra)")
     env = subprocess_env()
     proc = subprocess.run([sys.executable, str(path), "--out", str(tmp_path)], cwd=ROOT, env=env,
                           capture_output=True, text=True, timeout=max(60, 10 * MEASURED_S[path.stem[:2]]),

@@ -36,7 +36,10 @@ def test_report_quick(tmp_path):
     before = git_status()
     # about 25 s on 2 busy cores (two worker processes; 45-75 s before the simulator ran greenlets); the timeout
     # leaves ten times the slower figure, inside the suite's 600 s a test (pyproject.toml)
-    proc = report("--quick", "--out", str(tmp_path), timeout=500)
+    # on a GPU --quick is gpu-quick (no quadtree, no time step, larger frames): the simulator's quick sizes are asked
+    # for by name there, so that the same sections are checked wherever the suite runs
+    sim = __import__("kernels").IS_SIMULATOR
+    proc = report(*(["--quick"] if sim else ["--config", "simulator-quick"]), "--out", str(tmp_path), timeout=500)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     assert git_status() == before  # the run wrote only into --out
     rep = json.loads((tmp_path / "report.json").read_text())
@@ -66,8 +69,8 @@ def test_report_quick(tmp_path):
     assert all(len(r["twin_checked_steps"]) == 2 and r["twin_outside"] == 0 for r in rep["radius_sweep"])
     assert "skipped" not in rep["real_frames"] and rep["real_frames"]["records"]  # the data travels with the repo
     md = (tmp_path / "report.md").read_text()
-    assert "SIMULATOR" in md
-    assert "the device step (the CUDA simulator) was compared with its float64 twin" in md
+    assert ("SIMULATOR" in md) is sim
+    assert ("the device step (the CUDA simulator) was compared with its float64 twin" in md) is sim
     first_section = re.search(r"^## (.+)$", md, flags=re.M).group(1)
     assert first_section == "Verdicts" and md.index("| claim of the paper |") < md.index("## 1.")
     assert md.count("**Result:") >= len(rep["verdicts"])  # every verdict closes its section
@@ -87,9 +90,10 @@ def test_report_refuses_bad_arguments_at_once(tmp_path):
     a_file = tmp_path / "a_file"
     a_file.write_text("x")
     cases = [["--out", str(a_file)], ["--out", str(a_file / "below")], ["--seed", "many"], ["--jobs", "0"],
-             ["--config", "huge"], ["--config", "gpu", "--out", str(tmp_path / "gpu")],
-             ["--config", "gpu-extended", "--out", str(tmp_path / "gpu")], ["--quick", "--config", "simulator"],
-             ["--merge", str(tmp_path / "nowhere")]]
+             ["--config", "huge"], ["--quick", "--config", "simulator"], ["--merge", str(tmp_path / "nowhere")]]
+    if __import__("kernels").IS_SIMULATOR:  # a GPU configuration is refused only in the CUDA simulator (a GPU runs it)
+        cases += [["--config", "gpu", "--out", str(tmp_path / "gpu")],
+                  ["--config", "gpu-extended", "--out", str(tmp_path / "gpu")]]
     if Path("/sys").is_dir():
         cases.append(["--out", "/sys/no-report-here"])  # read-only, even for root
     for args in cases:
@@ -104,6 +108,8 @@ def test_report_refuses_bad_arguments_at_once(tmp_path):
     assert not list(tmp_path.glob("**/report.json"))
 
 
+@pytest.mark.skipif(not __import__("kernels").IS_SIMULATOR,
+                    reason="what the CUDA simulator says of a GPU configuration: a GPU runs it as asked")
 def test_report_takes_a_gpu_configuration_on_a_cpu_only_with_force(tmp_path):
     from validation.report.cli import parse_args, where_line
     from validation.report import config as rc
@@ -423,7 +429,7 @@ def test_merge_joins_two_runs_and_renders_every_section(tmp_path):
     part_a["timing"] = [dict(copy.deepcopy(fig12), source="this run",
                              records=[r for r in fig12["records"] if r["n"] <= 24000])]
     part_b = {"run": dict(full["run"], config="gpu-extended", seconds=100.0),
-              "quadtree": json.loads((fix / "quadtree_handwritten.json").read_text()),
+              "quadtree": json.loads((fix / "quadtree_NVIDIA_H200_2026-12-24.json").read_text()),
               "time_step": full["time_step"],
               "timing": [dict(copy.deepcopy(fig12), source="this run",
                               records=[r for r in fig12["records"] if r["n"] > 24000])]}
@@ -432,7 +438,7 @@ def test_merge_joins_two_runs_and_renders_every_section(tmp_path):
     this = [d for d in merged["timing"] if d["source"] == "this run"]
     assert len(this) == 1 and len(this[0]["records"]) == len(fig12["records"])
     said = {v["id"]: v["verdict"] for v in merged["verdicts"]}
-    assert said["quadtree_depth"] == "holds" and said["linear_time"] == "holds in part"
+    assert said["quadtree_depth"] == "holds in part" and said["linear_time"] == "holds in part"  # as recorded
     assert merged["run"]["config"].endswith("+ gpu-extended") and len(merged["run"]["merged"]) == 2
     merged["step_timing"] = {"device": "GPU X", "simulator": False, "source": "stored", "scene": "gathered-curtain",
                              "n": 24000, "R_over_L": 0.35, "steps": 480, "step_ms_median": 1.2,

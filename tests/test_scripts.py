@@ -36,15 +36,22 @@ def test_bench_code_path(tmp_path):
     """The benchmark in the simulator: every method checked and timed, CPU peers checked, a labelled file."""
     import json
 
+    from validation.bench.benchmark import METHODS
+
     out = run_module("validation.bench", "--sizes", "60", "--peers", "ckdtree,ipctk,fcl,cupy", "--scenes", "folded",
-                     "--graphs", "spatial-hash", "--sweeps", "versions,leaves,blocks", "--versions", "v6,v3",
+                     "--methods", ",".join(METHODS) + ",auto", "--graphs", "spatial-hash,auto", "--sweeps", "versions,leaves,blocks", "--versions", "v6,v3",
                      "--out", str(tmp_path))  # two versions: every one is checked in test_tuned and lesson 12
     assert "only proves the code path" in out
     data = json.loads((tmp_path / "bench_simulator.json").read_text())
     methods = {r["method"] for r in data["records"] if "method" in r}
     from kernels.frame_graph import GRAPH_METHODS
 
-    assert methods == set(__import__("kernels").METHODS) | {"hierarchy", "spatial-hash+graph"}
+    assert methods == set(__import__("kernels").METHODS) | {"hierarchy", "spatial-hash+graph", "auto", "auto+graph"}
+    from kernels.auto import choose_method
+
+    picked = {r["method"]: r.get("picked") for r in data["records"] if r.get("method", "").startswith("auto")}
+    assert picked == {"auto": choose_method(60), "auto+graph": choose_method(60, 1.0, graph=True)}, picked
+    assert all("picked" not in r for r in data["records"] if not r.get("method", "").startswith("auto"))
     assert {"spatial-hash", "balanced-tiled"} <= set(GRAPH_METHODS)
     peer_recs = [r for r in data["records"] if "peer" in r]
     assert {r["peer"] for r in peer_recs} == {"ckdtree", "ipctk", "fcl"} and all(r["agrees"] for r in peer_recs)
@@ -381,10 +388,15 @@ def test_the_benchmark_summary_names_the_fastest_peer_and_each_graph_once():
                dict(peer, peer="warp-bvh+graph", device_ms=0.5)]
     text = summary({"runs": [run], "records": records}, dev)
     assert "best `spatial-hash+graph`, 0.200 ms device time" in text and "200.0x faster than cupy (40.00 ms)" in text
-    assert "2.5x faster than the fastest other GPU peer, warp-bvh+graph (0.50 ms)" in text
+    assert "2.5x faster than the fastest GPU peer measured at this frame, warp-bvh+graph (0.50 ms)" in text
     assert text.count("`spatial-hash+graph` (curtain, n = 100)") == 1 and "0.200 ms a frame" in text
     slow = summary({"runs": [run], "records": [ours, dict(peer, peer="warp-bvh+graph", device_ms=0.05)]}, dev)
     assert "2.0x slower than warp-bvh+graph (0.05 ms)" in slow
+    # a peer stored with a configuration issue 33 found wrong is shown, never the peer ours is said to beat
+    old = dict(peer, peer="warp-grid128+graph", device_ms=0.02, config={"fair": False, "text": "Warp, 128^3 grid"})
+    text = summary({"runs": [run], "records": [ours, old, dict(peer, peer="warp+graph", device_ms=0.4)]}, dev)
+    assert "4.0x faster than the fastest GPU peer measured at this frame, warp+graph (0.40 ms)" in text  # ours: 0.1 ms
+    assert "warp-grid128+graph 0.02 ms, mis-configured (Warp, 128^3 grid), no comparison" in text
 
 
 def test_the_gpu_suite_record_reads_junit_and_is_green_only_when_it_should_be(tmp_path, capsys):
@@ -401,9 +413,11 @@ def test_the_gpu_suite_record_reads_junit_and_is_green_only_when_it_should_be(tm
                      '<testcase classname="tests.a" name="ok"/>'
                      '<testcase classname="tests.a" name="sim"><skipped message="holds only in the CUDA simulator"/></testcase>'
                      '<testcase classname="tests.b" name="page"><skipped message="jupytext is not installed"/></testcase>'
-                     '</testsuite></testsuites>')
+                     '<testcase classname="" name="tests.test_peers"><skipped message="collection skipped">'
+                     "could not import 'warp': No module named 'warp'</skipped></testcase>"
+                     '<testcase time="0.000" /></testsuite></testsuites>')  # what an interrupted run leaves
     counts = gpu_tests.parse_junit(junit)
-    assert (counts["passed"], counts["failed"], counts["skipped"]) == (1, 0, 2)
+    assert (counts["passed"], counts["failed"], counts["skipped"]) == (1, 0, 3)  # the module skip's reason read
     assert gpu_tests.verdict(counts)["green"]
     broken = dict(counts, failed=1, failures=[{"test": "tests.c::x", "message": ["boom"]}])
     assert not gpu_tests.verdict(broken)["green"]  # a failure turns it
@@ -414,3 +428,49 @@ def test_the_gpu_suite_record_reads_junit_and_is_green_only_when_it_should_be(tm
     gpu_tests.merge(tmp_path / "rec.json", tmp_path / "figs")
     gpu_tests.merge(tmp_path / "rec.json", tmp_path / "figs")  # the same run twice: kept once
     assert len(json.loads((tmp_path / "figs" / "gpu_tests.json").read_text())) == 1
+
+
+def test_the_gpu_suite_is_interrupted_at_its_deadline_and_still_writes_what_finished(tmp_path):
+    """At ``--deadline`` pytest gets SIGINT (as from Ctrl-C), so that it writes its junit file before a hard limit
+    kills it; a run that finishes in time is not reported as stopped."""
+    import sys
+
+    from validation.bench import gpu_tests
+
+    marker = tmp_path / "wrote"
+    slow = [sys.executable, "-c", "import time, pathlib\ntry:\n    time.sleep(60)\nexcept KeyboardInterrupt:\n"
+            f"    pathlib.Path({str(marker)!r}).write_text('junit')\n    raise SystemExit(2)"]
+    returncode, cut_off = gpu_tests.run_pytest(slow, dict(__import__("os").environ), 2)
+    assert cut_off and returncode == 2 and marker.read_text() == "junit"
+    assert gpu_tests.run_pytest([sys.executable, "-c", "pass"], {}, 30) == (0, False)
+
+
+def test_the_benchmark_figure_draws_at_most_eight_lines_a_panel_each_a_group_fastest():
+    """``records.figure``: seventeen methods and peers become at most eight lines, each group's fastest at each n
+    (ours captured, ours eager, each peer kind); the mis-configured 128^3 grid its own grey line; a wrong answer no
+    point."""
+    from validation.bench import records
+
+    dev = "GPU X"
+    recs = []
+    for n in (1000, 24000):
+        for k, m in enumerate(["balanced", "balanced-tiled", "spatial-hash", "spatial-hash-layers", "hierarchy",
+                               "spatial-hash+graph", "spatial-hash-rows+graph", "spatial-hash-layers+graph"]):
+            recs.append({"device": dev, "scene": "folded", "n": n, "method": m, "device_ms": 1.0 + k,
+                         "stage_ms": {"count": 0.5, "emit": 0.2}})
+        for k, p in enumerate(["warp", "warp+graph", "warp-sort+graph", "warp-bvh", "warp-bvh+graph",
+                               "warp-grid128+graph", "cupy"]):
+            recs.append({"device": dev, "scene": "folded", "n": n, "peer": p, "on": "GPU", "device_ms": 2.0 + k})
+        recs += [{"device": dev, "scene": "folded", "n": n, "peer": "ckdtree", "on": "CPU", "total_ms": 50.0},
+                 {"device": dev, "scene": "folded", "n": n, "peer": "ipctk", "on": "CPU", "total_ms": 9.0}]
+    recs.append(dict(recs[5], device_ms=0.01, agrees=False))  # spatial-hash+graph's latest at 1000 is wrong: no time
+    lines = records.figure_lines(recs)
+    assert len(lines) == 8
+    by_label = {label: points for (label, _, _), points in lines.items()}
+    assert by_label["ours: fastest captured method at each n"] == {1000: 7.0, 24000: 6.0}  # rows, then spatial-hash
+    assert by_label["ours: fastest eager method at each n"] == {1000: 1.0, 24000: 1.0}
+    assert by_label["Warp HashGrid, tuned (best cell factor)"] == {1000: 2.0, 24000: 2.0}
+    assert by_label["fastest CPU peer (cKDTree, ipctk, FCL)"] == {1000: 9.0, 24000: 9.0}
+    fig = records.figure({"records": recs}, dev, sim=False)
+    assert len(fig.axes[0].get_lines()) == 8 and len({tuple(ln.get_color()) if not isinstance(ln.get_color(), str)
+                                                      else ln.get_color() for ln in fig.axes[0].get_lines()}) == 8

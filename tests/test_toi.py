@@ -6,9 +6,10 @@ from numba import cuda
 
 import kernels
 from kernels import reference as ref
-from kernels.precision import TOI_SLACK, contact_distance_certified, relative_toi_rounding
-from kernels.toi import swept_sphere_toi, toi_kernel
+from kernels.precision import TOI_SLACK, relative_toi_rounding
+from kernels.toi import certified_toi, toi_kernel
 from validation.checks import toi_outside_window
+from validation.toi_cases import as_device_inputs, closing_cases, judge  # the device certification's cases too (validation.bench.certify)
 
 
 def device_toi(d0, dv, r):
@@ -139,27 +140,6 @@ def _float32_toi(x0i, x1i, x0j, x1j, ri, rj, pad):
     return np.where(c <= 0, f32(0), t)
 
 
-def _closing_cases(rng, n):
-    """n pairs that approach from up to 1000 r away and pass within r (1 - 1e-9 .. 1 - 1e-3) of each other at a
-    time in [0, 1.5], at coordinate magnitudes 1e-3 to 1e3 and radii 1e-5 to 1e-1 of them: (x0i, x1i, x0j, x1j, R)
-    in float64; the grazing, far-closing kind of case where a float32 root lands late or misses."""
-    m = 10.0 ** rng.uniform(-3, 3, n)
-    radius = m * 10.0 ** rng.uniform(-5, -1, n)
-    r = 2 * radius
-    x0i = m[:, None] * rng.uniform(-1, 1, (n, 3))
-    u = rng.normal(size=(n, 3))
-    u /= np.linalg.norm(u, axis=1)[:, None]
-    w = np.cross(u, rng.normal(size=(n, 3)))
-    w /= np.linalg.norm(w, axis=1)[:, None]
-    closest = r * (1 - 10.0 ** rng.uniform(-9, -3, n))
-    t_closest = rng.uniform(0.0, 1.5, n)
-    speed = r * 10.0 ** rng.uniform(0, 3, n) / np.maximum(t_closest, 1e-3)
-    d0 = closest[:, None] * u - (t_closest * speed)[:, None] * w
-    dv = speed[:, None] * w
-    x1i = x0i + rng.normal(0, 0.5, (n, 3)) * speed[:, None]
-    return x0i, x1i, x0i - d0, x1i - (d0 + dv), radius
-
-
 def _misses_and_late(cases, pad):
     """Pairs float64 sees touching within the step that the float32 model misses, and those it times late."""
     x0i, x1i, x0j, x1j, radius = cases
@@ -174,25 +154,6 @@ def _misses_and_late(cases, pad):
     return int((hit & ~np.isfinite(got)).sum()), int((hit & np.isfinite(got) & (got > want + TOI_SLACK)).sum())
 
 
-@cuda.jit
-def _certified_toi_of_pairs(x0, x1, radius, out):
-    k = cuda.grid(1)
-    if k < out.shape[0]:
-        out[k] = swept_sphere_toi(x0, x1, 2 * k, 2 * k + 1, contact_distance_certified(x0, x1, radius, 2 * k, 2 * k + 1))
-
-
-def _device_certified_toi(x0i, x1i, x0j, x1j, radius):
-    """The device's certified time of impact (``swept_sphere_toi`` with ``contact_distance_certified``) of each
-    row's pair, from float32 rows."""
-    n = len(x0i)
-    x0, x1 = np.empty((2 * n, 3), np.float32), np.empty((2 * n, 3), np.float32)
-    x0[0::2], x0[1::2], x1[0::2], x1[1::2] = x0i, x0j, x1i, x1j
-    out = cuda.to_device(np.zeros(n, np.float32))
-    _certified_toi_of_pairs[(n + 127) // 128, 128](cuda.to_device(x0), cuda.to_device(x1),
-                                                    cuda.to_device(np.repeat(np.asarray(radius, np.float32), 2)), out)
-    return out.copy_to_host()
-
-
 @pytest.mark.skipif(not kernels.IS_SIMULATOR,
                     reason="bit-for-bit float32 model holds only in the CUDA simulator: a GPU contracts to FMA")
 def test_the_float32_model_is_the_device_time_of_impact(rng):
@@ -201,17 +162,17 @@ def test_the_float32_model_is_the_device_time_of_impact(rng):
     from kernels.precision import CONTACT_PAD
 
     n = 700
-    x0i, x1i, x0j, x1j, radius = (np.asarray(v, np.float32) for v in _closing_cases(rng, n))
+    x0i, x1i, x0j, x1j, radius = (np.asarray(v, np.float32) for v in closing_cases(rng, n))
     want = _float32_toi(x0i, x1i, x0j, x1j, radius, radius, CONTACT_PAD)
     assert np.isfinite(want).sum() > n // 3 and (want > 0).sum() > n // 3  # hits, not only starting in contact
-    np.testing.assert_array_equal(_device_certified_toi(x0i, x1i, x0j, x1j, radius), want)
+    np.testing.assert_array_equal(certified_toi(x0i, x1i, x0j, x1j, radius), want)
     for k in (-90, 90):
         scaled = [np.ldexp(v, k).astype(np.float32) for v in (x0i, x1i, x0j, x1j, radius)]
         np.testing.assert_array_equal(_float32_toi(*scaled, scaled[-1], CONTACT_PAD), want, err_msg=f"2^{k}")
     some = slice(0, 120)  # the simulator's kernel at the two scales, on fewer rows
     for k in (-90, 90):
         scaled = [np.ldexp(v[some], k).astype(np.float32) for v in (x0i, x1i, x0j, x1j, radius)]
-        np.testing.assert_array_equal(_device_certified_toi(*scaled), want[some], err_msg=f"2^{k}")
+        np.testing.assert_array_equal(certified_toi(*scaled), want[some], err_msg=f"2^{k}")
 
 
 @pytest.mark.parametrize("power", [0, -12, 12])
@@ -221,25 +182,15 @@ def test_the_device_time_of_impact_is_certified_against_float64(rng, power):
     cases' own scale and at 1e-12 and 1e12 times it, no pair float64 sees touching is missed, no time is later
     than float64's first root (+ TOI_SLACK), and none comes before the first contact of the spheres inflated by the
     pair's contact bound."""
-    from kernels.precision import contact_bound, magnitudes
-    from validation.checks import _late_and_early, spheres_touch_by
-
     n = 700
-    cases = _closing_cases(rng, n)
-    x0i, x1i, x0j, x1j, radius = (np.asarray(v * 10.0 ** power, np.float32) for v in cases)
-    got = _device_certified_toi(x0i, x1i, x0j, x1j, radius).astype(np.float64)
-    x0i, x1i, x0j, x1j, radius = (v.astype(np.float64) for v in (x0i, x1i, x0j, x1j, radius))
-    d0, dv = x0i - x0j, (x1i - x0i) - (x1j - x0j)
-    contact = 2 * radius
-    reach = contact + contact_bound(magnitudes(x0i, x1i, radius), magnitudes(x0j, x1j, radius))
-    touches = spheres_touch_by(d0, dv, contact, np.ones(n))
-    hit = np.isfinite(got)
-    assert touches.sum() > n // 3 and (hit & (got > 0)).sum() > n // 3  # hits, not only starting in contact
-    assert not np.any(touches & ~hit), "missed"
-    assert not np.any(hit & ~spheres_touch_by(d0, dv, reach, np.ones(n))), "a contact beyond the bound"
-    late, early = _late_and_early(np.where(hit, got, 1.0), d0, dv, contact, reach)
-    assert not np.any(hit & late), "later than float64's first contact"
-    assert not np.any(hit & early), "before the inflated spheres' first contact"
+    cases = as_device_inputs(closing_cases(rng, n), 10.0 ** power)
+    got = certified_toi(*cases)
+    v = judge(got, cases)
+    assert v.touches.sum() > n // 3 and (v.hit & (got > 0)).sum() > n // 3  # hits, not only starting in contact
+    assert not v.missed.any(), "missed"
+    assert not v.beyond_bound.any(), "a contact beyond the bound"
+    assert not v.late.any(), "later than float64's first contact"
+    assert not v.early.any(), "before the inflated spheres' first contact"
 
 
 def test_the_contact_pad_holds_where_smaller_pads_miss():
@@ -249,7 +200,7 @@ def test_the_contact_pad_holds_where_smaller_pads_miss():
     fails here, where the property test only tries 0."""
     from kernels.precision import CONTACT_PAD, U32
 
-    cases = _closing_cases(np.random.default_rng(20261219), 1_000_000)
+    cases = closing_cases(np.random.default_rng(20261219), 1_000_000)
     assert _misses_and_late(cases, CONTACT_PAD) == (0, 0)
     assert _misses_and_late(cases, np.float32(4 * U32)) == (0, 0)
     assert sum(_misses_and_late(cases, np.float32(2 * U32))) > 0

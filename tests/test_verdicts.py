@@ -9,8 +9,8 @@ Fixtures (each a recorded run unless it says otherwise):
 * ``fig12_NVIDIA_H200_2026-12-13.json``: a stored Fig. 12 sweep on an H200 to 96K;
 * ``curtain_run_NVIDIA_H200_2026-12-13.json``: a stored 24K curtain run on an H200 with its detection time per step;
 * ``curtain_24000_NVIDIA_H100_80GB_HBM3_colours_2026-12-22.json``: a stored 24K curtain run on an H100;
-* ``quadtree_handwritten.json``: HAND-WRITTEN (no recorded run has the quadtree study at 96K and up yet; its note
-  says how it was made).
+* ``quadtree_NVIDIA_H200_2026-12-24.json``: the quadtree study of the gpu-extended report on an H200 at 96K, 384K
+  and 1M (it replaced a hand-written fixture made before any run had recorded the study).
 The design statements (by construction) and CDCD (not tested) need no mutation: a test checks that each names code
 that exists, or its reason.
 """
@@ -315,29 +315,41 @@ def test_interactive_rate():
 
 # ------------------------------------------------------------------ Section 8: the quadtree ---------------
 
-QUAD = load("quadtree_handwritten.json")
+QUAD = load("quadtree_NVIDIA_H200_2026-12-24.json")
 
 
 def with_quad(quad=QUAD):
     return dict(copy.deepcopy(NEW), quadtree=copy.deepcopy(quad))
 
 
+def timed_at_1m():
+    """The recorded study with a balanced frame at 1M too (the run skipped it: 1M all pairs), slower than the tree."""
+    rep = with_quad()
+    rep["quadtree"]["balanced"].append({"n": 999698, "frame_ms": 1500.0, "candidates": 0})
+    return rep
+
+
 def test_quadtree_culls():
+    # the recorded run: 89-90% culled at every size, faster than balanced at 96K and 384K, 1M's balanced not timed
     turn(with_quad(), "quadtree_culls", lambda r: [rec.update(flagged=int(0.8 * rec["n"])) for rec in
-                                                   r["quadtree"]["records"]], V.HOLDS, V.FAILS)
-    turn(with_quad(), "quadtree_culls", lambda r: [b.update(frame_ms=1.0) for b in r["quadtree"]["balanced"]],
+                                                   r["quadtree"]["records"]], V.PARTLY, V.FAILS)
+    turn(timed_at_1m(), "quadtree_culls", lambda r: [b.update(frame_ms=1.0) for b in r["quadtree"]["balanced"]],
          V.HOLDS, V.PARTLY)
     assert verdict(NEW, "quadtree_culls").verdict == V.UNMEASURED  # the simulator's sizes are far below 96K
 
 
 def test_quadtree_update():
+    # recorded: the refit is 10%, 5% and 2% of the best frame
     turn(with_quad(), "quadtree_update", lambda r: [rec["stage_ms"].update(refit=0.5 * rec["frame_ms"]) for rec in
                                                     r["quadtree"]["records"]], V.HOLDS, V.FAILS)
 
 
 def test_quadtree_depth():
+    # recorded: leaf 1 is 18% and 28% slower than the best leaf at 96K and 1M, level with it at 384K
     turn(with_quad(), "quadtree_depth", lambda r: [rec.update(frame_ms=1.0 if rec["leaf_size"] == 1 else 5.0) for rec
-                                                   in r["quadtree"]["records"]], V.HOLDS, V.FAILS)
+                                                   in r["quadtree"]["records"]], V.PARTLY, V.FAILS)
+    turn(with_quad(), "quadtree_depth", lambda r: [rec.update(frame_ms=rec["frame_ms"] * 2) for rec
+                                                   in r["quadtree"]["records"] if rec["leaf_size"] == 1], V.PARTLY, V.HOLDS)
 
 
 # ------------------------------------------------------------------ Section 9: the time step --------------

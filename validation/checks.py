@@ -55,6 +55,7 @@ class Comparison:
     early_toi: np.ndarray  # pairs whose time comes before the inflated spheres' first contact: must be empty
     max_toi_error: float  # max |toi - toi_ref| over the pairs both found (earliness is allowed within bounds)
     bad_boxes: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))  # particles whose box breaks its bound
+    reference_candidates: np.ndarray = field(default_factory=lambda: np.zeros((0, 2), np.int64))  # float64's own set
 
     @property
     def ok(self) -> bool:
@@ -220,7 +221,7 @@ def compare_with_reference(result, x0, x1, radius, exclude=None, origin=None) ->
     if "lo_f32" in buffers and buffers.get("subset") is None:
         bad_boxes = check_boxes(buffers["lo_f32"], buffers["hi_f32"], x0, x1, radius, origin)
     return Comparison(len(cand), len(pairs), len(extra_c) - len(bad_c), len(extra_p) - len(bad_p), missed_c,
-                      missed_p, bad_c, bad_p, late, early, max_err, bad_boxes)
+                      missed_p, bad_c, bad_p, late, early, max_err, bad_boxes, np.asarray(cand, np.int64))
 
 
 def check_boxes(lo_dev, hi_dev, x0, x1, radius, origin) -> np.ndarray:

@@ -20,9 +20,12 @@ touch.  Then, in this order:
    (``kernels.frame_graph.DetectGraph``), checked against ``detect`` first:
    ``device_ms`` (events around ``run()``: replay, sync, read of m) and
    ``replay_ms`` (back-to-back replays: the GPU's own time per frame);
-4. **peers**, same frame, same check of their candidate count: CuPy brute force
-   and Warp's HashGrid on the GPU (wall clock after a synchronize), scipy's
-   cKDTree, ipctk's LBVH and FCL's dynamic AABB tree on the CPU;
+4. **peers**, same frame, checked first: CuPy brute force (wall clock after a
+   synchronize), Warp's tuned HashGrid, its Bvh and a sort-based uniform grid on
+   Warp's radix sort, each eager and as one CUDA graph, their pair sets checked
+   against the float64 reference and timed with ours' clocks, the grids' cell
+   width swept with the best kept (``validation.bench.peer_runs``); scipy's
+   cKDTree, ipctk's LBVH and FCL's dynamic AABB tree on the CPU (counts checked);
 5. **the roofline**: the GPU's peak AABB-test rate (``kernels.roofline``), the
    cost of one launch, the count pass's versions v1-v3 on their own, a
    block-size sweep of the tiled count pass and a
@@ -51,6 +54,7 @@ from pathlib import Path
 from tqdm import tqdm
 
 import kernels
+from kernels.auto import AUTO
 from kernels.count_tiled import COUNT_VERSIONS
 from kernels.spatial_hash import WALK_MAX_REGISTERS
 from validation import cli
@@ -62,10 +66,16 @@ from validation.bench.timing import is_all_pairs, run_peer, time_graph, time_met
 
 GPU_SIZES = (24000, 96000, 1000000)  # the main table; 4K and 384K by --sizes
 VERSION_SIZES = (96000, 384000)  # the count pass's versions alone, on folded sheets (--sweeps versions)
-PEERS = ("cupy", "warp", "warp+graph", "warp-bvh", "warp-bvh+graph", "ckdtree", "ipctk", "fcl")
+# the Warp peers (validation.bench.peer_runs): warp is the tuned HashGrid, warp-grid128 the configuration used until
+# issue 33, warp-sort the sort-based uniform grid; +graph: captured as one CUDA graph a frame
+PEERS = ("cupy", "warp", "warp+graph", "warp-bvh", "warp-bvh+graph", "warp-sort", "warp-sort+graph", "warp-grid128",
+         "warp-grid128+graph", "ckdtree", "ipctk", "fcl")
 SIM_SIZES = (60, 150)
 SWEEPS = ("versions", "blocks", "leaves", "scans", "none")  # --sweeps: the extra measurements
-METHODS = kernels.METHODS + kernels.TOPOLOGY_METHODS
+METHODS = kernels.METHODS + kernels.TOPOLOGY_METHODS  # the registry's, timed by default
+# --methods and --graphs also take "auto" (kernels.auto: a chooser in front of the registry, not a method of its
+# own): timed like a method, its record ("auto", "auto+graph") names the method it picked ("picked")
+METHOD_CHOICES = METHODS + (AUTO,)
 VERSIONS_JOB = "count versions"
 
 
@@ -98,7 +108,7 @@ def parse_args(argv=None) -> argparse.Namespace:
                     help="comma-separated particle counts, each at least 4 (default: 24K, 96K and 1M on a GPU)")
     ap.add_argument("--repeats", type=cli.positive_int, default=None,
                     help="timed runs per method (default 20; 1 in the simulator)")
-    ap.add_argument("--peers", default=",".join(p for p in PEERS if p != "fcl"),
+    ap.add_argument("--peers", default=",".join(p for p in PEERS if p != "fcl" and "grid128" not in p),
                     type=cli.as_text(cli.choice_list(PEERS, allow_empty=True)),
                     help=f"comma-separated peers from {','.join(PEERS)} (+graph: captured as one CUDA graph; '' for "
                          "none)")
@@ -112,12 +122,13 @@ def parse_args(argv=None) -> argparse.Namespace:
                          "which are always computed)")
     ap.add_argument("--scenes", default="curtain,folded", type=cli.as_text(cli.choice_list(("curtain", "folded"))),
                     help="curtain (sparse contact), folded (dense)")
-    ap.add_argument("--methods", default=",".join(METHODS), type=cli.as_text(cli.choice_list(METHODS)),
-                    help=f"which of kernels' methods to time, of {', '.join(METHODS)}")
+    ap.add_argument("--methods", default=",".join(METHODS), type=cli.as_text(cli.choice_list(METHOD_CHOICES)),
+                    help=f"which of kernels' methods to time, of {', '.join(METHOD_CHOICES)} (auto: the method "
+                         "kernels.auto picks, recorded with its pick)")
     ap.add_argument("--graphs", default="spatial-hash,balanced-direct",
-                    type=cli.as_text(cli.choice_list(GRAPH_METHODS, allow_empty=True)),
+                    type=cli.as_text(cli.choice_list((*GRAPH_METHODS, AUTO), allow_empty=True)),
                     help="methods also timed as one captured CUDA graph per frame (kernels.frame_graph), of "
-                         f"{', '.join(GRAPH_METHODS)} ('' for none)")
+                         f"{', '.join((*GRAPH_METHODS, AUTO))} ('' for none)")
     ap.add_argument("--budget-s", type=cli.positive_float, default=45.0,
                     help="skip what would take longer than this per size")
     ap.add_argument("--settle", type=cli.nonnegative_int, default=None,
@@ -209,7 +220,7 @@ class Run:
             self.skipped.append({"method": "all", "scene": scene, "n": frame.n,
                                  "why": f"FAILED validation {type(exc).__name__}: {exc}"[:400]})
             return
-        print(f"{frame.label} (n={frame.n}): {checked}")
+        print(f"{frame.label} (n={frame.n}): {({k: v for k, v in checked.items() if k != 'reference_pairs'})}")
         self.time_methods(frame, expected)
         self.time_peers(frame, expected, checked)
         self.frame_sweeps(frame, n_target)
@@ -241,13 +252,13 @@ class Run:
         for method in self.args.methods.split(","):
             self.measure(frame, method, predicted_s(history, (scene, method), frame.n, runs),
                          f"predicted over {budget:.0f} s for its runs at this size (all-pairs work grows as n^2)",
-                         lambda: time_method(frame, method, expected, repeats), is_all_pairs(method))
+                         lambda: time_method(frame, method, expected, repeats), is_all_pairs(method, frame.n))
         for method in [m for m in self.args.graphs.split(",") if m]:
             label = method + "+graph"
             self.measure(frame, label, max(predicted_s(history, (scene, method), frame.n, runs),
                                            predicted_s(history, (scene, label), frame.n, runs)),
                          f"predicted over {budget:.0f} s for its runs at this size",
-                         lambda: time_graph(frame, method, repeats), is_all_pairs(method))
+                         lambda: time_graph(frame, method, repeats), is_all_pairs(method, frame.n, graph=True))
 
     def time_peers(self, frame, expected, checked: dict) -> None:
         """Every ``--peers`` peer, its candidate count checked against ours (and the reference's, if checked)."""
@@ -264,7 +275,8 @@ class Run:
                                      "why": f"predicted over {self.args.budget_s:.0f} s"})
                 continue
             try:
-                rec = run_peer(name, frame, len(expected.candidates), peer_repeats, checked.get("reference_candidates"))
+                rec = run_peer(name, frame, len(expected.candidates), peer_repeats, checked.get("reference_candidates"),
+                               ours=expected.candidates, reference_pairs=checked.get("reference_pairs"))
             except Exception as exc:  # a peer that cannot run here is reported, not fatal
                 self.skipped.append({"peer": name, "scene": scene, "n": frame.n,
                                      "why": f"{type(exc).__name__}: {exc}"[:300]})

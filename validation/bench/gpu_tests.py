@@ -20,6 +20,7 @@ import datetime
 import json
 import os
 import re
+import signal
 import subprocess
 import sys
 import tempfile
@@ -42,11 +43,15 @@ def parse_junit(path: Path) -> dict:
     passed, skipped, failed = 0, [], []
     for suite in suites:
         for case in suite.iter("testcase"):
+            if not case.get("name"):  # the unnamed entry an interrupted run leaves for the test it stopped
+                continue
             name = f"{case.get('classname', '')}::{case.get('name', '')}"
             skip = case.find("skipped")
             bad = case.find("failure") if case.find("failure") is not None else case.find("error")
             if skip is not None:
-                skipped.append({"test": name, "reason": (skip.get("message") or "").strip()})
+                # a module skipped at collection says "collection skipped" and gives its reason in the body
+                reason = " ".join(t.strip() for t in (skip.get("message"), skip.text) if t and t.strip())
+                skipped.append({"test": name, "reason": reason})
             elif bad is not None:
                 failed.append({"test": name, "message": (bad.get("message") or "").strip().splitlines()[:1]})
             else:
@@ -73,22 +78,42 @@ def git_commit() -> str:
         return "unknown"
 
 
-def run_suite(out: Path, workers: int, extra: list[str]) -> dict:
+def run_pytest(cmd: list[str], env: dict, deadline_s: float | None) -> tuple[int, bool]:
+    """pytest's exit status, and whether it was stopped at ``deadline_s``.  At the deadline pytest gets SIGINT, as
+    from Ctrl-C, so that it still writes its junit file with the tests that finished; a caller's own hard limit
+    (``timeout`` in the session script) would kill it before it wrote anything."""
+    proc = subprocess.Popen(cmd, cwd=ROOT, env=env, stdin=subprocess.DEVNULL)
+    try:
+        return proc.wait(timeout=deadline_s), False
+    except subprocess.TimeoutExpired:
+        proc.send_signal(signal.SIGINT)
+        try:
+            return proc.wait(timeout=30), True
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            return proc.wait(), True
+
+
+def run_suite(out: Path, workers: int, extra: list[str], deadline_s: float | None = None,
+              dist: str = "loadfile") -> dict:
     import kernels
 
     junit = Path(tempfile.mkdtemp()) / "junit.xml"  # not in out: a device call returns only a few files
-    cmd = [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "-rfs", "--tb=short",
-           f"--junitxml={junit}", *(["-n", str(workers), "--dist", "loadfile"] if workers > 1 else []), *extra]
+    cmd = [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "-rfs", "--tb=short", "--durations=15",
+           f"--junitxml={junit}", *(["-n", str(workers), "--dist", dist] if workers > 1 else []), *extra]
     env = dict(os.environ, NUMBA_ENABLE_CUDASIM="0")
     t0 = time.perf_counter()
-    proc = subprocess.run(cmd, cwd=ROOT, env=env, stdin=subprocess.DEVNULL)
+    returncode, cut_off = run_pytest(cmd, env, deadline_s)
     seconds = time.perf_counter() - t0
     counts = parse_junit(junit) if junit.exists() else {"passed": 0, "failed": 0, "skipped": 0, "failures": [
-        {"test": "(pytest)", "message": [f"exit {proc.returncode}, no junit file"]}], "skips": []}
+        {"test": "(pytest)", "message": [f"exit {returncode}, no junit file"]}], "skips": []}
+    judged = verdict(counts)
+    if cut_off:  # the tests that finished are recorded; a suite that did not finish is not green
+        judged["green"] = False
     return {"device": kernels.device_name(), "date": datetime.date.today().isoformat(), "commit": git_commit(),
             "command": "NUMBA_ENABLE_CUDASIM=0 " + " ".join(["python -m pytest", *cmd[3:]]).replace(str(junit), "..."),
-            "workers": workers, "seconds": round(seconds, 1), "pytest_exit": proc.returncode,
-            **counts, **verdict(counts)}
+            "workers": workers, "seconds": round(seconds, 1), "pytest_exit": returncode,
+            "cut_off_at_s": deadline_s if cut_off else None, **counts, **judged}
 
 
 def merge(record_file: Path, out: Path) -> Path:
@@ -110,6 +135,10 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m validation.bench.gpu_tests", description=__doc__.splitlines()[0])
     ap.add_argument("--out", type=Path, default=ROOT / "out" / "gpu_tests")
     ap.add_argument("--workers", type=cli.positive_int, default=8, help="pytest-xdist workers (default 8)")
+    ap.add_argument("--dist", choices=("loadfile", "load"), default="loadfile",
+                    help="how xdist hands out tests: a file a worker (default), or test by test (a long file spread)")
+    ap.add_argument("--deadline", type=cli.positive_int, metavar="S",
+                    help="stop pytest after S seconds and record the tests that finished (not green)")
     ap.add_argument("--merge", type=cli.existing_file, help="a gpu_tests.json record of a device call, to add to --out")
     args = ap.parse_args(argv)
     cli.check_output_folder(ap, args.out)
@@ -120,10 +149,11 @@ def main(argv=None) -> int:
 
     if kernels.IS_SIMULATOR:
         ap.error("needs a CUDA GPU (the simulator's suite is the README's test command: NUMBA_ENABLE_CUDASIM=1)")
-    record = run_suite(args.out, args.workers, extra)
+    record = run_suite(args.out, args.workers, extra, args.deadline, args.dist)
     (args.out / "gpu_tests.json").write_text(json.dumps(record, indent=1) + "\n")
     print(f"{record['device']}: {record['passed']} passed, {record['failed']} failed, {record['skipped']} skipped in "
-          f"{record['seconds']} s; green: {record['green']}")
+          f"{record['seconds']} s; green: {record['green']}"
+          + (f" (stopped at its deadline, {args.deadline} s)" if record["cut_off_at_s"] else ""))
     for s in record["unexplained_skips"]:
         print(f"  a skip whose reason names neither the simulator nor a missing extra: {s['test']}: {s['reason']}")
     return 0 if record["green"] else 1

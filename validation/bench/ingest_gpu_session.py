@@ -104,6 +104,39 @@ def _verdict(value, bound, sense="max") -> str:
     return f"{value:.4g} ({'met' if met else 'missed'}; target {'<=' if sense == 'max' else '>='} {bound:g})"
 
 
+FAIR_PEER_GRAPHS = ("warp+graph", "warp-sort+graph", "warp-bvh+graph")  # issue 33's peers, each set up as its best
+# user would (the 128^3 HashGrid, warp-grid128, is kept in the records but never compared against)
+PEER_RATIO = 1.25  # issue 33: ours this much faster than the best peer
+FRAME_MS = {("curtain", 24000): 0.05, ("folded", 24000): 0.05, ("folded", 1000000): 0.6, ("curtain", 1000000): 0.4}
+
+
+def peer_lines(recs, best, latest) -> list[str]:
+    """Issue 33: at each frame where a fair peer was captured, ours (its fastest captured walk) against the fastest of
+    them, with the ratio and, at 24K and 1M, the absolute target; "not measured" where no fair peer ran."""
+    lines = []
+    frames = sorted({(r["scene"], r["n"]) for r in recs if r.get("peer") in FAIR_PEER_GRAPHS and r.get("device_ms")
+                     and r.get("agrees", True)})
+    for scene, n in frames:
+        peers = [latest(p, scene, n, n) for p in FAIR_PEER_GRAPHS]
+        peers = [p for p in peers if p and p.get("device_ms") and p.get("agrees", True)]
+        ours, top = best(scene, n, n), min(peers, key=lambda p: p["device_ms"])
+        if not ours:
+            lines.append(f"issue 33: {scene} n = {n}: ours not measured beside the peers")
+            continue
+        ratio = top["device_ms"] / ours["device_ms"]
+        config = (top.get("config") or {}).get("text", "configuration not recorded")
+        line = (f"issue 33: {scene} n = {n}: ours ({ours['method']}) {ours['device_ms']:.3f} ms against the fastest "
+                f"peer, {top['peer']} ({config}) {top['device_ms']:.3f} ms: {ratio:.2f}x "
+                f"{'faster' if ratio >= 1 else 'slower'} ({'met' if ratio >= PEER_RATIO else 'missed'}; target "
+                f">= {PEER_RATIO}x)")
+        bound = next((ms for (sc, size), ms in FRAME_MS.items() if sc == scene and 0.9 * size <= n <= 1.1 * size), None)
+        lines.append(line + (f"; ours {_verdict(ours['device_ms'], bound)} ms" if bound else ""))
+    if not frames:
+        lines.append("issue 33: ours against the fastest fairly set-up peer: not measured (no tuned peer's captured "
+                     "frame in this session)")
+    return lines
+
+
 def targets(curtains: list[dict], bench: dict | None) -> list[str]:
     """One line per target of issues 15 (the cloth step) and 14 (the detection frame)."""
     lines = []
@@ -130,6 +163,12 @@ def targets(curtains: list[dict], bench: dict | None) -> list[str]:
     if bench is None:
         lines.append("issue 14: no bench.json in this session: nothing of the frame measured")
         return lines
+    from validation.bench.records import certification_counts, latest_certifications
+
+    for device, c in latest_certifications(bench).items():
+        lines.append(f"issue 33: device certification of the time of impact on {device}: {certification_counts(c)}: "
+                     + ("met" if not any(c.get(k) for k in ("missed", "late", "early", "beyond_bound"))
+                        and c.get("complete", True) else "missed"))
     recs = bench["records"]
     name = lambda r: r.get("method") or r.get("peer")  # noqa: E731
 
@@ -154,13 +193,7 @@ def targets(curtains: list[dict], bench: dict | None) -> list[str]:
                      "at both)")
     for scene in ("folded", "curtain"):
         lines.append(f"issue 14: 1M {scene} frame ms: " + verdict(best(scene, 900_000, 1_100_000), "device_ms", 1.5))
-    for scene in ("folded", "curtain"):
-        for n in sorted({r["n"] for r in recs if r["scene"] == scene and name(r) == "warp+graph"}):
-            ours, warp = best(scene, n, n), latest("warp+graph", scene, n, n)
-            if ours and warp and warp.get("device_ms"):
-                lines.append(f"issue 14: {scene} n = {n}: ours ({name(ours)}) {ours['device_ms']:.3f} ms against "
-                             f"Warp's graph {warp['device_ms']:.3f} ms: "
-                             f"{'faster' if ours['device_ms'] < warp['device_ms'] else 'slower'}")
+    lines += peer_lines(recs, best, latest)
     for run in bench["runs"][-1:]:
         for v in run.get("scan_versions", []):
             lines.append(f"issue 14: scan {v['version']} alone, the bucket table of a {v.get('frame_n', '?')}-particle "

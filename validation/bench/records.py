@@ -3,6 +3,12 @@
 ``write`` keeps, per device, scene, method (or peer) and n, the latest record, and every run; ``merge`` brings a
 device call's file in; ``figure`` / ``plot`` draw it; ``summary`` and ``table`` are the report's benchmark lines
 (``validation.report``).
+
+The device certifications of the time of impact (``validation.bench.certify``: ``kind: "certification"``, with
+``device``, ``date``, ``started``, ``cases``, ``missed``, ``late``, ``seeds``, ``seconds``) are kept beside the timing
+records, under the file's ``certifications`` key (they have no scene, method or n, which every reader of
+``records`` expects): ``write_certification`` adds or replaces one (by device and start), ``merge`` brings them in
+too, and ``certification_line`` is the report's one line for a device's latest.
 """
 
 from __future__ import annotations
@@ -46,15 +52,91 @@ def write(out: Path, run: dict, records: list, sim: bool, with_plot: bool = True
 
 
 def merge(other: dict, out: Path) -> list[str]:
-    """Write every run of ``other`` (a device call's bench.json) with its records into ``out``'s (``write``);
-    returns a line per run."""
+    """Write every run of ``other`` (a device call's bench.json) with its records into ``out``'s (``write``), and its
+    certifications (``write_certification``); returns a line per run and per certification."""
     lines = []
-    for run in other["runs"]:
+    for run in other.get("runs", []):
         recs = [r for r in other["records"] if r["device"] == run["device"] and r.get("scene") in run["scenes"]]
         path = write(out, run, recs, sim=False)
         lines.append(f"merged {len(recs)} records of {run['device']} ({', '.join(run['scenes'])}, {run['date']}) "
                      f"into {path}")
+    for rec in other.get("certifications", []):
+        path = write_certification(out, rec, sim=False)
+        lines.append(f"merged the certification of {rec['device']} ({rec['date']}: {certification_counts(rec)}) "
+                     f"into {path}")
     return lines
+
+
+CERTIFICATION = "certification"  # the ``kind`` of a certification record
+
+
+def certification_key(r: dict) -> tuple:
+    return r["device"], r.get("started", r["date"])
+
+
+def write_certification(out: Path, rec: dict, sim: bool) -> Path:
+    """Add ``rec`` (a ``kind: "certification"`` record) to ``out``'s bench.json (``bench_simulator.json`` in the
+    simulator), replacing the record of the same device and start (a run that rewrites its record batch by batch,
+    or the same file merged twice); the runs and timing records there are kept."""
+    if rec.get("kind") != CERTIFICATION:
+        raise ValueError(f"not a certification record (kind {rec.get('kind')!r})")
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / ("bench_simulator.json" if sim else "bench.json")
+    data = json.loads(path.read_text()) if path.exists() else {"runs": [], "records": []}
+    key = certification_key(rec)
+    data["certifications"] = [r for r in data.get("certifications", []) if certification_key(r) != key] + [rec]
+    path.write_text(json.dumps(data, indent=1))
+    return path
+
+
+def latest_certifications(data: dict | None) -> dict:
+    """{device: its latest certification record} of a bench.json's data (by start, the order kept as a tie-break)."""
+    recs = sorted((data or {}).get("certifications", []), key=lambda r: r.get("started", r["date"]))
+    return latest_by(recs, lambda r: r["device"])
+
+
+def certification_counts(r: dict) -> str:
+    more = "".join(f", {k.replace('_', ' ')} {r[k]}" for k in ("early", "beyond_bound") if r.get(k))
+    cut = "" if r.get("complete", True) else f" (cut off: {r['cases']} of {r['planned']} cases judged)"
+    return f"{r['cases']:,} cases, missed {r['missed']}, late {r['late']}{more}{cut}"
+
+
+def certification_line(data: dict | None) -> str:
+    """The report's line: each device's latest certification (cases, missed, late, device, date), or "not
+    measured"."""
+    latest = latest_certifications(data)
+    if not latest:
+        return ("Device certification of the time of impact (`python -m validation.bench.certify`): not measured.")
+    return ("Device certification of the time of impact (`python -m validation.bench.certify`, far-closing grazing "
+            "pairs against float64): " + "; ".join(f"{certification_counts(r)}, on {r['device']}, {r['date']}"
+                                                    for r in latest.values()) + ".")
+
+
+def is_fair(r: dict) -> bool:
+    """Whether a peer's record may stand as a comparison: not one of the configurations issue 33 found set up wrong
+    (its ``config`` says ``fair: false``: Warp's HashGrid with a 128^3 grid folding a large frame's cells)."""
+    return (r.get("config") or {}).get("fair", True)
+
+
+def fairness_rows(records: list) -> list[dict]:
+    """Frames where one device measured ours and Warp's HashGrid in both settings (lesson 14): per (device, scene, n)
+    the latest records of ours' fastest method, of ``warp-grid128`` (the 128^3 grid) and of the tuned ``warp``,
+    each peer captured as a graph where it was measured so (else eager), with the names used."""
+    latest = latest_by(records, record_key)
+    frames = sorted({(r["device"], r.get("scene", "curtain"), r["n"]) for r in latest.values()})
+    rows = []
+    for device, scene, n in frames:
+        here = [r for r in latest.values() if (r["device"], r.get("scene", "curtain"), r["n"]) == (device, scene, n)
+                and r.get("device_ms") and r.get("agrees", True) and r.get("on", "GPU") == "GPU"]
+        peer = lambda *names: next((r for name in names for r in here if r.get("peer") == name), None)  # noqa
+        old, tuned = peer("warp-grid128+graph", "warp-grid128"), peer("warp+graph", "warp")
+        ours = [r for r in here if r.get("method")]
+        if old and tuned and ours:
+            best = min(ours, key=lambda r: r["device_ms"])
+            rows.append({"device": device, "scene": scene, "n": n, "ours": best["method"], "ours_ms": best["device_ms"],
+                         "old": old["peer"], "old_ms": old["device_ms"], "tuned": tuned["peer"],
+                         "tuned_ms": tuned["device_ms"]})
+    return rows
 
 
 def who(r: dict) -> str:
@@ -69,8 +151,40 @@ def plot(data: dict, out: Path, device: str, sim: bool) -> Path:
     return save(figure(data, device, sim), out / f"bench_{slug}.png")
 
 
+LINE_GROUPS = (  # (label, style, colour, which records): at most eight lines a panel, in colours told apart
+    ("ours: fastest captured method at each n", "-o", "#1f77b4", lambda r: (r.get("method") or "").endswith("+graph")),
+    ("ours: fastest eager method at each n", "-o", "#17becf",
+     lambda r: bool(r.get("method")) and not r["method"].endswith("+graph")),
+    ("Warp HashGrid, tuned (best cell factor)", "--s", "#d62728", lambda r: r.get("peer") in ("warp", "warp+graph")),
+    ("sort-based grid (Warp)", "--s", "#ff7f0e", lambda r: r.get("peer") in ("warp-sort", "warp-sort+graph")),
+    ("Warp Bvh", "--s", "#2ca02c", lambda r: r.get("peer") in ("warp-bvh", "warp-bvh+graph")),
+    ("Warp HashGrid 128^3 (mis-configured)", ":x", "#7f7f7f",
+     lambda r: r.get("peer") in ("warp-grid128", "warp-grid128+graph")),
+    ("CuPy brute force", "--^", "#9467bd", lambda r: r.get("peer") == "cupy"),
+    ("fastest CPU peer (cKDTree, ipctk, FCL)", "--v", "#8c564b", lambda r: r.get("on") == "CPU"),
+)
+
+
+def figure_lines(recs: list) -> dict:
+    """The benchmark figure's lines: per group of ``LINE_GROUPS``, the fastest time at each n among the latest
+    records of its members (a peer's wrong answer is no time).  Keys (label, style, colour); groups with no record
+    are left out."""
+    latest = latest_by(recs, record_key).values()
+    lines = {}
+    for label, style, colour, member in LINE_GROUPS:
+        points = {}
+        for r in latest:
+            ms = r.get("device_ms") if r.get("device_ms") is not None else r.get("total_ms")
+            if member(r) and ms is not None and r.get("agrees", True):
+                points[r["n"]] = min(ms, points.get(r["n"], ms))
+        if points:
+            lines[(label, style, colour)] = points
+    return lines
+
+
 def figure(data: dict, device: str, sim: bool):
-    """One row per scene: time per frame against n (methods solid, peers dashed), and the stages at 24K.
+    """One row per scene: time per frame against n (ours solid, peers dashed; at most eight lines, ``LINE_GROUPS``:
+    every method's own numbers are in ``bench.json`` and the report's table), and the stages at 24K.
     Legends sit under their panels, off the data."""
     from validation.plots import plain_numbers, pyplot
 
@@ -83,12 +197,9 @@ def figure(data: dict, device: str, sim: bool):
     for row, scene in enumerate(scenes):
         at_scene = [r for r in recs if r["scene"] == scene]
         ax = axes[row, 0]
-        for k, name in enumerate(sorted({who(r) for r in at_scene})):
-            rs = sorted([r for r in at_scene if who(r) == name], key=lambda r: r["n"])
-            ys = [r["device_ms"] if r.get("device_ms") is not None else r["total_ms"] for r in rs]
-            peer = name.startswith("peer")
-            ax.plot([r["n"] for r in rs], ys, "--" if peer else "-", marker="s" if peer else "o",
-                    color=colours[(2 * k) % 20 if k < 10 else (2 * k + 1) % 20], label=name)
+        for (label, style, colour), points in figure_lines(at_scene).items():
+            ns = sorted(points)
+            ax.plot(ns, [points[n] for n in ns], style, color=colour, label=label)
         ax.set_xscale("log")
         ax.set_yscale("log")
         plain_numbers(ax.xaxis)
@@ -97,7 +208,7 @@ def figure(data: dict, device: str, sim: bool):
         ax.set_ylabel("ms per frame (device_ms; CPU peers: wall clock)")
         ax.set_title(f"{scene} frames: detection time per frame ({where})", fontsize=9)
         ax.grid(True, which="both", alpha=0.3)
-        ax.legend(fontsize=7, ncol=3, loc="upper center", bbox_to_anchor=(0.5, -0.12))
+        ax.legend(fontsize=8, ncol=2, loc="upper center", bbox_to_anchor=(0.5, -0.12))
         ax = axes[row, 1]
         methods = [r for r in at_scene if r.get("method")]
         ns = sorted({r["n"] for r in methods})
@@ -137,14 +248,18 @@ def summary(data: dict, device: str) -> str:
             latest = latest_by((r for r in recs if r.get("peer") and r.get("on") == "GPU" and r["n"] == n
                                  and r["scene"] == scene and r["device_ms"]), lambda r: r["peer"])
             latest = {k: r for k, r in latest.items() if r.get("agrees", True)}  # a peer's wrong count is no time
+            unfair = {k: latest.pop(k) for k in [k for k, r in latest.items() if not is_fair(r)]}
             cupy = latest.pop("cupy", None)
             if cupy:
                 text += f"; {cupy['device_ms'] / best['device_ms']:.1f}x faster than cupy ({cupy['device_ms']:.2f} ms)"
             if latest:  # against the fastest of the others (Warp's, eager or captured), named
                 p = min(latest.values(), key=lambda r: r["device_ms"])
                 ratio = p["device_ms"] / best["device_ms"]
-                text += (f"; {ratio:.1f}x faster than the fastest other GPU peer, {p['peer']} ({p['device_ms']:.2f} ms)"
+                text += (f"; {ratio:.1f}x faster than the fastest GPU peer measured at this frame, {p['peer']} ({p['device_ms']:.2f} ms)"
                          if ratio >= 1 else f"; {1 / ratio:.1f}x slower than {p['peer']} ({p['device_ms']:.2f} ms)")
+            for r in unfair.values():  # measured, kept, and never the peer ours is said to beat
+                text += (f"; {r['peer']} {r['device_ms']:.2f} ms, mis-configured ({r['config']['text']}), "
+                         "no comparison")
             lines.append(text)
     roof = run["roofline"]["tests_per_s"]
     for method in ("balanced", "balanced-tiled"):

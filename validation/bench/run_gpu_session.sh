@@ -6,19 +6,39 @@
 #   curtain-24K, curtain-1M, curtain-24K-tiled, curtain-1M-tiled   the cloth step (validation.sim.run)
 #   tiled-tests      the tiled sweep against the colour launches, blocks really in parallel
 #   profile-*, walk-detail-*, overhead    the detection frame's per-node profile, ncu's sections, DetectGraph.run()
-#   bench            the benchmark (BENCH_ARGS replaces its selection): bench.json
+#   bench            the benchmark (BENCH_ARGS replaces its selection): bench.json; its peers are the Warp peers of
+#                    issue 33 as one graph a frame (tuned HashGrid, sort-based grid, Bvh, the old 128^3 HashGrid)
+#   peers            the same peers against our captured walks at 24K, 96K, 384K and 1M (PEERS_ARGS replaces its
+#                    selection), into the same bench.json: off by default (T_PEERS), about 4 minutes estimated
+#   scale-10M        the benchmark at 10,000,000 particles (curtain and folded), the captured spatial-hash walks only
+#                    (the eager spatial-hash beside them, which validates the frame), no float64 check (above
+#                    --check-up-to 1000000), no peers, no sweeps (SCALE_ARGS replaces its selection), into the same
+#                    bench.json: off by default (T_SCALE); a frame needs an estimated 2,163,411,372 B (2.16 GB) of
+#                    device memory with spatial-hash (kernels.memory.bytes_needed(10_000_000, 20_000_000,
+#                    "spatial-hash") on a GPU's layout: 161 B a particle plus 20 B a slot of 2 n slots), and its
+#                    host side is heavy: building the 10M curtain took 48 s and 16 GB of host memory on a CPU (the
+#                    folded sheet 7 s), before its 30 settle steps; give it 400 s or more
+#   certify          the device's certified time of impact on far-closing grazing pairs against float64
+#                    (python -m validation.bench.certify; CERTIFY_ARGS replaces its --cases 10000000), its record
+#                    (kind "certification": cases, missed, late, seeds) into the same bench.json: off by default
+#                    (T_CERTIFY); estimated at under a minute for 1e7: the float64 judge takes about 19 s a
+#                    million pairs on one CPU core (measured without a GPU) and runs in 8 processes
 #   bench-base       the same benchmark run from another checkout (BASE, a folder the call carries, such as the
 #                    code before a change: git archive REV kernels validation pyproject.toml | tar -x -C .carry/base):
 #                    bench_base.json, so that before and after are timed on one device in one call
 #   property-tests   the property and capture tests only a GPU runs (they are also in the suite)
 #   report           the validation report (REPORT_ARGS, e.g. "--config gpu --jobs 12"): report.tar
-# Each part's limit is T_<PART> in seconds (0 skips it; suite, bench-base, report and the 1M tiled and uncapped
-# runs are 0 unless asked for); the defaults add up to about 585 s: call it with the tool's timeout at 590 s.
+# Each part's limit is T_<PART> in seconds (0 skips it; suite, peers, scale-10M, certify, bench-base, report and the
+# 1M tiled and uncapped runs are 0 unless asked for); the defaults add up to about 585 s: call it with the tool's
+# timeout at 590 s.
 # Each part ends with a line "== <part>: exit <status> after <s> s of its <limit> s" (124: cut off by its limit;
 # a cut-off curtain run still writes the steps it took, and the benchmark writes after every frame).
 # Usage: bash validation/bench/run_gpu_session.sh OUTDIR   with the wheels the GPU image lacks (greenlet, ipctk,
 # python-fcl, meshio; warp-lang 1.0.2 for the Warp peers) in the carried folder WHEELS (default .whl), fetched
-# where pip works as the device tool's README says (cp312, manylinux, --no-deps).
+# where pip works as the device tool's README says (cp312, manylinux, --no-deps).  A call carries 64 MiB with the
+# tracked tree (about 8 MB): the 55 MB Warp wheel fits beside ipctk and meshio but not python-fcl too, so a call for
+# the peers (bench, peers) carries its own folder (WHEELS=.whl_peers: warp-lang, ipctk, meshio) and the suite and
+# the report another (.whl: greenlet, ipctk, python-fcl, meshio).
 # Back on the CPU: python -m validation.bench.ingest_gpu_session OUTDIR --out figures  puts the files in place and
 # prints each target of the open issues beside what the call measured.
 set -o pipefail
@@ -66,7 +86,9 @@ for wheel in "${WHEELS:-.whl}"/*.whl; do
 done
 
 # the suite first: a GPU's rounding (FMA) and atomics (any order) are what the simulator cannot show
-TAIL=12 part suite "${T_SUITE:-0}" python3 -m validation.bench.gpu_tests --workers "${SUITE_WORKERS:-8}" --out "$out"
+# (its deadline 45 s inside the part's limit, so that pytest is interrupted and still writes what finished)
+TAIL=${SUITE_TAIL:-40} part suite "${T_SUITE:-0}" python3 -m validation.bench.gpu_tests --workers "${SUITE_WORKERS:-8}" \
+  --dist "${SUITE_DIST:-loadfile}" --deadline "$(( ${T_SUITE:-0} > 90 ? ${T_SUITE:-0} - 45 : ${T_SUITE:-1} ))" --out "$out"
 
 part curtain-24K "${T_CLOTH:-60}" python3 -m validation.sim.run --nx 160 --ny 150 --steps 300 --frames 24 \
   --out /tmp/runs/c24
@@ -125,7 +147,24 @@ copier=$!
 TAIL=50 part bench "${T_BENCH:-180}" python3 -m validation.bench ${BENCH_ARGS:---sizes 24000,1000000 --repeats 10 \
   --budget-s 10 --scenes curtain,folded --methods spatial-hash,spatial-hash-layers,balanced-tiled,hierarchy \
   --graphs spatial-hash,spatial-hash-layers,spatial-hash-rows,balanced-direct \
-  --peers warp,warp+graph,warp-bvh,warp-bvh+graph,cupy,ipctk --sweeps versions,scans} --out /tmp/runs/bench
+  --peers warp+graph,warp-sort+graph,warp-bvh+graph,warp-grid128+graph,cupy,ipctk --sweeps versions,scans} \
+  --out /tmp/runs/bench
+# the peers at every size of issue 33 (24K to 1M, both scenes), against our captured walks, each checked against the
+# float64 reference first; written into the same folder, so bench.json holds both parts (0, its default, skips it)
+TAIL=60 part peers "${T_PEERS:-0}" python3 -m validation.bench ${PEERS_ARGS:---sizes 24000,96000,384000,1000000 \
+  --repeats 10 --budget-s 30 --scenes curtain,folded --methods spatial-hash \
+  --graphs spatial-hash,spatial-hash-layers,spatial-hash-rows \
+  --peers warp+graph,warp-sort+graph,warp-bvh+graph,warp-grid128+graph --sweeps none} --out /tmp/runs/bench
+# the benchmark at 10M particles: the captured spatial-hash walks, both scenes, no float64 check (above 1M), no
+# peers or sweeps, into the same folder (0, its default, skips it)
+TAIL=30 part scale-10M "${T_SCALE:-0}" python3 -m validation.bench ${SCALE_ARGS:---sizes 10000000 --repeats 5 \
+  --budget-s 60 --scenes curtain,folded --methods spatial-hash \
+  --graphs spatial-hash,spatial-hash-layers,spatial-hash-rows --check-up-to 1000000 --peers= --sweeps none} \
+  --out /tmp/runs/bench
+# the device certification of the time of impact (1e7 pairs by default), batch by batch, its record rewritten into
+# the same bench.json after every batch (0, its default, skips it; exit 1 when any pair is missed or late)
+TAIL=6 part certify "${T_CERTIFY:-0}" python3 -m validation.bench.certify ${CERTIFY_ARGS:---cases 10000000} \
+  --out /tmp/runs/bench
 kill "$copier" 2>/dev/null
 cp /tmp/runs/bench/bench.json "$out/" 2>/dev/null  # the picture is redrawn here by bench --merge
 

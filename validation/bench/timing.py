@@ -14,15 +14,17 @@ import numpy as np
 from numba import cuda
 
 import kernels
+from kernels.auto import AUTO, resolve
 from kernels.methods import get
 from validation.bench import peers
 from validation.bench.frames import Frame
 from validation.checks import assert_matches_reference
 
 
-def is_all_pairs(method: str) -> bool:
-    """Whether ``method``'s count pass tests all n(n-1)/2 pairs (``Method.all_pairs``: its registry entry says)."""
-    return get(method).all_pairs
+def is_all_pairs(method: str, n: int = 0, graph: bool = False) -> bool:
+    """Whether ``method``'s count pass tests all n(n-1)/2 pairs (``Method.all_pairs``: its registry entry says);
+    for ``"auto"``, whether the method it picks at n (a flat frame, eager or ``graph``) does."""
+    return get(resolve(method, n, None, graph)).all_pairs
 
 
 def event_ms(fn) -> float:
@@ -71,10 +73,13 @@ def validate(frame: Frame, check_reference: bool) -> tuple[np.ndarray, dict]:
                                        frame.springs)
         summary["reference"] = cmp.summary()
         summary["reference_candidates"] = cmp.n_candidates
+        summary["reference_pairs"] = cmp.reference_candidates  # the set itself, for the peers' exact check
     return res, summary
 
 
 def time_method(frame: Frame, method: str, expected, repeats: int) -> dict:
+    """``method`` (a registered method or ``"auto"``) eagerly, checked against ``expected`` first; an ``"auto"``
+    record names the method auto ran in its timed calls (``picked``)."""
     ws = kernels.Workspace()
     kw = dict(method=method, exclude=frame.table, workspace=ws, **frame.kwargs(method))
     got = kernels.detect(frame.x0, frame.x1, frame.radius, **kw)
@@ -94,17 +99,21 @@ def time_method(frame: Frame, method: str, expected, repeats: int) -> dict:
                                                                 stage_timing=False))
                                 for _ in range(repeats)]))
     n = frame.n
-    tests = n * (n - 1) / 2 if is_all_pairs(method) else None
+    picked = on_device(stage_timing=False).method  # auto's pick at the timed calls (after a frame: its density)
+    tests = n * (n - 1) / 2 if is_all_pairs(picked) else None
     count_ms = stage_ms.get("count", 0.0)
-    return {"method": method, "n": n, "stage_ms": stage_ms, "device_ms": device_ms, "wall_device_ms": wall_device_ms,
-            "total_ms": total_ms, "count_tests": tests,
+    extra = {"picked": picked} if method == AUTO else {}
+    return {"method": method, **extra, "n": n, "stage_ms": stage_ms, "device_ms": device_ms,
+            "wall_device_ms": wall_device_ms, "total_ms": total_ms, "count_tests": tests,
             "tests_per_s": tests / (count_ms * 1e-3) if tests and count_ms > 0 else None,
             "candidates": len(got.candidates), "pairs": len(got.pairs), "repeats": repeats}
 
 
 def time_graph(frame: Frame, method: str, repeats: int) -> dict:
     """``method`` captured as one CUDA graph per frame (``kernels.frame_graph``), checked against
-    ``detect`` on the same device inputs first.
+    ``detect`` on the same device inputs first.  ``method="auto"``: ``DetectGraph(method="auto")``, checked against
+    ``detect`` with the method it picked, and recorded as ``auto+graph`` with that pick (``picked``, the pick at the
+    timed frames: after the first frame the choice also knows the frame's density).
 
     device_ms: CUDA events around ``run()`` (graph launch, sync, read of m and the flags) on the graph's
     stream, inputs already in its buffers: what a simulation loop pays.  replay_ms: back-to-back replays
@@ -114,7 +123,7 @@ def time_graph(frame: Frame, method: str, repeats: int) -> dict:
 
     graph = DetectGraph(frame.n, frame.radius, method, exclude=frame.table)
     got = graph.run(frame.d_x0, frame.d_x1).to_host()
-    want = kernels.detect(frame.d_x0, frame.d_x1, frame.radius, method=method, exclude=frame.table,
+    want = kernels.detect(frame.d_x0, frame.d_x1, frame.radius, method=got.method, exclude=frame.table,
                           output="device").to_host()
     if not (np.array_equal(got.candidates, want.candidates) and np.array_equal(got.toi, want.toi)):
         raise AssertionError(f"{method} as a graph at n={frame.n} differs from detect: "
@@ -139,8 +148,9 @@ def time_graph(frame: Frame, method: str, repeats: int) -> dict:
         replay_ms = graph_replay_ms(graph.captured, max(3, repeats // 4))
         graph.run()  # leave the buffers consistent with the flags
     total_ms = float(np.median([wall_ms(lambda: graph.run(frame.x0, frame.x1).to_host()) for _ in range(repeats)]))
-    return {"method": method + "+graph", "n": frame.n, "stage_ms": {"graph": device_ms}, "device_ms": device_ms,
-            "wall_device_ms": wall_device_ms, "replay_ms": replay_ms, "total_ms": total_ms,
+    extra = {"picked": graph.chosen} if method == AUTO else {}
+    return {"method": method + "+graph", **extra, "n": frame.n, "stage_ms": {"graph": device_ms},
+            "device_ms": device_ms, "wall_device_ms": wall_device_ms, "replay_ms": replay_ms, "total_ms": total_ms,
             "uses_graph": graph.uses_graph, "why_eager": graph.why_eager, "captures": graph.captures,
             "capture_api": graph.capture_api,
             "capacity": graph.capacity, "count_tests": None, "tests_per_s": None,
@@ -148,13 +158,19 @@ def time_graph(frame: Frame, method: str, repeats: int) -> dict:
 
 
 def run_peer(name: str, frame: Frame, expected_candidates: int, repeats: int,
-             reference_candidates: int | None = None) -> dict:
+             reference_candidates: int | None = None, ours=None, reference_pairs=None) -> dict:
     """Time one peer; its candidate count must match ours (plus overlapping springs where it cannot exclude).
 
     With ``reference_candidates`` (the float64 reference's count, where the frame was checked) a count between it
     and ours agrees too: ours holds, besides the reference's, the extras within their certified float32 bounds
-    (the checker's), which a peer testing the boxes as they are need not find."""
+    (the checker's), which a peer testing the boxes as they are need not find.  The Warp peers return their pairs,
+    so theirs is checked as a set (``validation.bench.peer_runs``): every pair of ``reference_pairs`` (the float64
+    reference's) found, none beyond ``ours`` (our candidate pairs, each extra within its certified bound)."""
     n = frame.n
+    if name.startswith("warp"):
+        from validation.bench.peer_runs import run_warp_peer
+
+        return run_warp_peer(name, frame, repeats, ours, reference_pairs)
     springs = peers.overlapping_springs(frame.x0, frame.x1, frame.radius, frame.springs)
     raw = expected_candidates + springs
     least = expected_candidates if reference_candidates is None else reference_candidates
@@ -164,18 +180,6 @@ def run_peer(name: str, frame: Frame, expected_candidates: int, repeats: int,
         d_keys = cp.asarray(frame.keys)
         fn = lambda: int(peers.cupy_brute_force(frame.d_x0, frame.d_x1, frame.radius, d_keys)[0].shape[0])  # noqa
         want, gpu = expected_candidates, True
-    elif name.startswith("warp"):
-        from validation.bench.peers_warp import WarpBvh, WarpHashGrid
-
-        peer = (WarpBvh if name.startswith("warp-bvh") else WarpHashGrid)(frame.x0, frame.x1, frame.radius,
-                                                                           frame.table.off, frame.table.nbr)
-        want, gpu = expected_candidates, True
-        if name.endswith("+graph"):  # captured as one CUDA graph, reach and capacity fixed ahead, as DetectGraph
-            m = peer.run()
-            peer.capture(capacity=max(1024, 2 * m))
-            fn = peer.replay
-        else:
-            fn = peer.run
     elif name == "ckdtree":
         fn = lambda: peers.ckdtree(frame.x0, frame.x1, frame.radius, frame.keys)  # noqa: E731
         want, gpu = expected_candidates, False

@@ -239,7 +239,7 @@ GPU_EXTENDED = ReportConfig(
     truth_radii=(), sweep_scenes=(), sweep_radii=(), sweep_left_out="",
     timing_sizes=(1000, 4000, 16000, 24000, 48000, 96000, 192000, 384000, 1000000), timing_repeats=5,
     triangles_up_to=96000, work_sizes=(1000, 1001), funnel_crop=None, funnel_factors=(),
-    all_pairs_up_to=192000,
+    all_pairs_up_to=200000,  # the 192K sheet has 192,200 particles: a bound of 192000 left it out (2026-12-24 run)
     quadtree=QuadtreeStudy(sizes=(96000, 384000, 1000000), folded_share=0.1, leaf_sizes=(1, 2, 4, 8, 16, 32),
                            repeats=5, balanced_up_to=384000),
     time_step=TimeStepStudy(SceneRun("drape-staggered", "drape", dict(nx=16, ny=24, stagger=True)),

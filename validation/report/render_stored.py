@@ -197,11 +197,18 @@ def bench_summary_rows(recs) -> list[dict]:
         for n in sorted({r["n"] for r in methods}):
             at = [r for r in methods if r["n"] == n]
             best = min(at, key=lambda r: r["device_ms"])
-            peer = lambda name: next((p["device_ms"] for p in recs if p.get("peer") == name and p["n"] == n  # noqa
-                                      and p["scene"] == scene and p.get("device_ms")), None)
+            def peer(*names):  # the latest record of the first of names measured here (graphs before eager)
+                for name in names:
+                    found = [p["device_ms"] for p in recs if p.get("peer") == name and p["n"] == n
+                             and p["scene"] == scene and p.get("device_ms") and p.get("agrees", True)]
+                    if found:
+                        return found[-1]
+                return None
             eager = next((r["device_ms"] for r in at if r["method"] == "spatial-hash"), None)
             rows.append({"frame": f"{scene} {n}", "candidates": at[0]["candidates"], "best": f"`{best['method']}`",
-                         "best_ms": best["device_ms"], "eager": eager, "warp": peer("warp"), "cupy": peer("cupy")})
+                         "best_ms": best["device_ms"], "eager": eager, "warp": peer("warp+graph", "warp"),
+                         "sort": peer("warp-sort+graph", "warp-sort"), "bvh": peer("warp-bvh+graph", "warp-bvh"),
+                         "grid128": peer("warp-grid128+graph", "warp-grid128"), "cupy": peer("cupy")})
     return rows
 
 
@@ -231,16 +238,26 @@ def bench_summary() -> list[str]:
     """Section 5b: a short table per device of the stored GPU benchmark; its full tables are in the appendix."""
     data = bench_data()
     s = ["### Beyond the paper: the benchmark (`python -m validation.bench`)\n"]
+    from validation.bench.records import certification_line  # the device's certified time of impact, one line
+
     if data is None:
-        return s + ["No GPU benchmark is stored (`figures/bench.json`); run `python -m validation.bench` on a GPU.\n"]
+        return s + ["No GPU benchmark is stored (`figures/bench.json`); run `python -m validation.bench` on a GPU.\n",
+                    certification_line(None) + "\n"]
+    s.append(certification_line(data) + "\n")
     for device in dict.fromkeys(r["device"] for r in data["runs"]):
         runs = [r for r in data["runs"] if r["device"] == device]
         recs = [r for r in data["records"] if r["device"] == device]
         s.append(bench_runs_line(runs, device, recs) + " Times are device_ms: inputs on the GPU, results left "
                  "there.\n")
-        s.append(md_table(bench_summary_rows(recs), ["frame", "candidates", "best", "best_ms", "eager", "warp", "cupy"],
+        s.append(md_table(bench_summary_rows(recs), ["frame", "candidates", "best", "best_ms", "eager", "warp", "sort",
+                                                      "bvh", "grid128", "cupy"],
                           ["frame, n", "candidates", "fastest", "its ms", "eager `spatial-hash` ms",
-                           "Warp `HashGrid` ms", "CuPy brute force ms"]))
+                           "Warp `HashGrid`, tuned, ms", "sort-based grid (Warp) ms", "Warp `Bvh` ms",
+                           "Warp `HashGrid` with a 128^3 grid (mis-configured) ms", "CuPy brute force ms"]))
+        s.append("\nPeers' times are one CUDA graph a frame where measured so (eager otherwise); they compute the "
+                 "candidate pairs only, ours its time of impact too. The 128^3 `HashGrid` is the configuration used "
+                 "before issue 33: Warp wraps cell coordinates modulo the dims, so a large frame folds many cells onto "
+                 "one; it is kept to show what that setting cost, not as a comparison.\n")
         fractions = [r for r in recs if r.get("roofline_fraction")]
         lines = []
         if fractions:

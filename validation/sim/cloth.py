@@ -57,6 +57,7 @@ from kernels.cloth.sweep_tiled import N_COLOURS, N_STRUCTURAL_COLOURS, launch_sw
 from kernels.frame import frame_points
 from kernels.inputs import as_points, stride_launch
 from kernels.methods import get as get_method
+from kernels.memory import require_frame_memory
 from kernels.status import STATUS_TOTAL, grown_capacity, overflowed, raise_on_bad_status
 
 from . import twin
@@ -98,6 +99,9 @@ class Cloth(ClothView):
                                          response_rounds=response_rounds, collisions=collisions, sweep=sweep,
                                          capacity=2 * n + 64)
         self.ws = kernels.Workspace()
+        self.exclusion = kernels.ExclusionTable(model.springs, n)
+        if self.settings.collisions:  # the detection frame's buffers: a clear error before the step's allocations
+            self._require_memory("Cloth")
         self.state = ClothState(cuda.device_array((n, 3), np.float32),
                                 cuda.to_device(np.zeros((n, 3), np.float32)))
         rest_pos = cuda.device_array((n, 3), np.float32)
@@ -107,14 +111,21 @@ class Cloth(ClothView):
         self.buffers = StepBuffers.allocate(n, model.n_groups)
         self._stats = self.buffers.stats  # numpy views of the mapped memory, made once
         self._flags = self.buffers.flags
-        self.exclusion = kernels.ExclusionTable(model.springs, n)
         self.tpb = kernels.block_sizes(None, get_method(method))
         self.captured = Captured(self._launch_step, use_graph=use_graph)
         self.step_index = 0
         self.history: list[dict] = []
         self._host_cache = {}
 
+    def _require_memory(self, what: str, capacity: int | None = None) -> None:
+        """``kernels.memory.require_frame_memory`` for the step's detection frame (n, ``capacity``: default the
+        settings')."""
+        require_frame_memory(self.model.n, capacity or self.settings.capacity, self.model.method, self.ws,
+                             self.exclusion, what=what)
+
     def settings_changed(self, name: str) -> None:
+        if name == "collisions" and self.settings.collisions:
+            self._require_memory("Cloth")
         if name == "radius":
             self.device.set_radius(self.model, self.settings.radius)  # new buffers: the old step points elsewhere
         self.captured.invalidate()
@@ -257,7 +268,9 @@ class Cloth(ClothView):
             # undo the step from the kept start state, grow the output, record the step again, and redo it
             self.state.x.copy_to_device(self.buffers.x0)
             self.state.v.copy_to_device(self.buffers.v0)
-            self.capacity = grown_capacity(max(overflow), self.settings.capacity)  # (records the step again)
+            grown = grown_capacity(max(overflow), self.settings.capacity)
+            self._require_memory("Cloth.step", grown)
+            self.capacity = grown  # (records the step again)
         stats = {"step": self.step_index, "candidates": int(candidates[STATUS_TOTAL]),
                  "pairs": int(verify[STATUS_TOTAL]) if self.settings.collisions else 0,
                  "frozen": int(self._stats[STAT_FROZEN]), "end_overlaps": int(self._stats[STAT_OVERLAPS]),
