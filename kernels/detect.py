@@ -14,31 +14,37 @@ with the same output:
 
 .. BEGIN method table: generated from kernels/methods by ``python -m kernels.methods``; do not edit by hand
 
-=======================  ======================================  ==============================  ================
-method                   count pass                              emit pass                       work
-=======================  ======================================  ==============================  ================
-``unbalanced``           thread i tests every j > i (Fig. 3)     the paper's, one thread per     n(n-1)/2,
-                                                                 slot                            unbalanced
-``balanced``             the paper's Algorithm 1 (Fig. 4)        the paper's (Algorithm 2), one  n(n-1)/2
-                                                                 thread per slot
-``balanced-direct``      Algorithm 1                             one thread per primitive        n(n-1)/2
-                                                                 writes all its hits from its
-                                                                 scan offset
-``balanced-tiled``       Algorithm 1 with partner boxes staged   direct, same tiles              n(n-1)/2
-                         in shared-memory tiles
-``spatial-hash``         beyond the paper: 27 cells of a         direct, same cells, in the      O(n) on cloth
-                         uniform grid (cell = largest box side   same launch as the count and
-                         of the bulk), big boxes against all     its scan
-``spatial-hash-layers``  the same walk split over three threads  direct, same slot ranges        O(n) on cloth
-                         a particle, one per layer of cells      (three times the loads in
-                                                                 flight)
-``spatial-hash-rows``    the same walk split over nine threads   direct, same slot ranges (nine  O(n) on cloth
-                         a particle, one per row of three cells  times the loads in flight)
-                         (for small frames)
-``hierarchy``            quadtree culling over the cloth grid    direct                          needs ``grid=``
-                         (Fig. 5), then Algorithm 1 on the
-                         flagged set
-=======================  ======================================  ==============================  ================
+============================  ======================================  ==============================  ================
+method                        count pass                              emit pass                       work
+============================  ======================================  ==============================  ================
+``unbalanced``                thread i tests every j > i (Fig. 3)     the paper's, one thread per     n(n-1)/2,
+                                                                      slot                            unbalanced
+``balanced``                  the paper's Algorithm 1 (Fig. 4)        the paper's (Algorithm 2), one  n(n-1)/2
+                                                                      thread per slot
+``balanced-direct``           Algorithm 1                             one thread per primitive        n(n-1)/2
+                                                                      writes all its hits from its
+                                                                      scan offset
+``balanced-tiled``            Algorithm 1 with partner boxes staged   direct, same tiles              n(n-1)/2
+                              in shared-memory tiles
+``spatial-hash``              beyond the paper: 27 cells of a         direct, same cells, in the      O(n) on cloth
+                              uniform grid (cell = largest box side   same launch as the count and
+                              of the bulk), big boxes against all     its scan
+``spatial-hash-layers``       the same walk split over three threads  direct, same slot ranges        O(n) on cloth
+                              a particle, one per layer of cells      (three times the loads in
+                                                                      flight)
+``spatial-hash-rows``         the same walk split over nine threads   direct, same slot ranges (nine  O(n) on cloth
+                              a particle, one per row of three cells  times the loads in flight)
+                              (for small frames)
+``spatial-hash-runs``         the uniform grid with each row of       direct, same cells, in the      O(n) on cloth
+                              three cells one run of buckets: 9       same launch as the count and
+                              ranges instead of 27 buckets            its scan
+``spatial-hash-runs-layers``  the row-run walk split over three       direct, same slot ranges        O(n) on cloth
+                              threads a particle, one per layer of    (three times the loads in
+                              rows                                    flight)
+``hierarchy``                 quadtree culling over the cloth grid    direct                          needs ``grid=``
+                              (Fig. 5), then Algorithm 1 on the
+                              flagged set
+============================  ======================================  ==============================  ================
 
 .. END method table
 

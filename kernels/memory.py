@@ -74,7 +74,7 @@ def _scan(n_values: int, layout: Layout) -> int:
 
 def bucket_table_size(n: int, layout: Layout) -> int:
     """``kernels.spatial_hash.bucket_table_size`` under ``layout``."""
-    return 1 << max(1, int(layout.buckets_per_particle * max(n, 1) - 1).bit_length())
+    return 1 << max(2, int(layout.buckets_per_particle * max(n, 1) - 1).bit_length())
 
 
 def grid_tree_nodes(nx: int, ny: int) -> tuple[int, int]:

@@ -112,8 +112,9 @@ BUCKETS_PER_PARTICLE = 1 if IS_SIMULATOR else 2
 
 
 def bucket_table_size(n: int) -> int:
-    """T: the power of two >= BUCKETS_PER_PARTICLE * n (at least 2)."""
-    return 1 << max(1, int(BUCKETS_PER_PARTICLE * max(n, 1) - 1).bit_length())
+    """T: the power of two >= BUCKETS_PER_PARTICLE * n (at least 4, so that a run of three consecutive buckets,
+    ``kernels.spatial_hash_runs``, never meets itself modulo T)."""
+    return 1 << max(2, int(BUCKETS_PER_PARTICLE * max(n, 1) - 1).bit_length())
 
 
 @cuda.jit(device=True, inline=True)
@@ -272,6 +273,13 @@ def bounds_and_cell_size(x0, x1, radius, lo, hi, status, counters, bin_count, bi
 @cuda.jit
 def hash_cells(lo, hi, grid, cells, bucket, rank, bucket_count, big_ids, counters):
     """Small boxes: cell, bucket and rank in the bucket; big boxes: a slot in the big list (bucket -1)."""
+    hash_particles(lo, hi, grid, cells, bucket, rank, bucket_count, big_ids, counters, bucket_of)
+
+
+@cuda.jit(device=True, inline=True)
+def hash_particles(lo, hi, grid, cells, bucket, rank, bucket_count, big_ids, counters, bucket_of_cell):
+    """``hash_cells``' body, the cell's bucket from ``bucket_of_cell(cx, cy, cz, mask)`` (``bucket_of`` here,
+    ``kernels.spatial_hash_runs.run_bucket_of`` for the row runs): a grid-stride loop over the particles."""
     h = grid[GRID_CELL]
     for i in range(cuda.grid(1), lo.shape[0], cuda.gridsize(1)):
         if side_bin(box_side(lo, hi, i)) >= grid[GRID_BIG_BIN]:
@@ -280,7 +288,7 @@ def hash_cells(lo, hi, grid, cells, bucket, rank, bucket_count, big_ids, counter
             continue
         for a in range(3):
             cells[i, a] = cell_coordinate(lo[i, a], hi[i, a], h)
-        b = bucket_of(cells[i, 0], cells[i, 1], cells[i, 2], bucket_count.shape[0] - 1)
+        b = bucket_of_cell(cells[i, 0], cells[i, 1], cells[i, 2], bucket_count.shape[0] - 1)
         bucket[i] = b
         rank[i] = cuda.atomic.add(bucket_count, b, 1)  # the old value: this particle's place in its bucket
 
@@ -388,6 +396,15 @@ def neighbour_hits(i, lo, hi, cells, bucket_start, sorted_id, sorted_cells, sort
                         hits += 1
     if not with_big:
         return hits
+    return big_list_hits(i, small, lx, ly, lz, hx, hy, hz, lo, hi, big_ids, counters, excl_off, excl_nbr, excl_local,
+                         n_local, first_slot, end_slot, pairs, cache, mode, hits)
+
+
+@cuda.jit(device=True, inline=True)
+def big_list_hits(i, small, lx, ly, lz, hx, hy, hz, lo, hi, big_ids, counters, excl_off, excl_nbr, excl_local,
+                  n_local, first_slot, end_slot, pairs, cache, mode, hits):
+    """i (box (l, h)) against the big list, after ``hits`` found in the cells: the new total, or -1 if writing
+    would pass end_slot.  Every walk ends with it, whatever its cells."""
     for q in range(counters[COUNTER_BIG]):
         j = big_ids[q]
         # a small particle owns its pairs with every big one; a big one those with bigger-indexed big ones
@@ -401,12 +418,14 @@ def neighbour_hits(i, lo, hi, cells, bucket_start, sorted_id, sorted_cells, sort
 
 
 @cuda.jit(device=True)
-def walk_scan_emit_tile(shared, layers, lo, hi, cells, bucket_start, sorted_id, sorted_cells, sorted_boxes, bucket,
-                        big_ids, counters, excl_off, excl_nbr, x0, x1, radius, counts, offsets, pairs, toi, status,
-                        tiles, ticket):
+def walk_scan_emit_tile(shared, layers, hits_of, lo, hi, cells, bucket_start, sorted_id, sorted_cells, sorted_boxes,
+                        bucket, big_ids, counters, excl_off, excl_nbr, x0, x1, radius, counts, offsets, pairs, toi,
+                        status, tiles, ticket):
     """One block of the fused walk, with ``layers`` threads a particle (1: all 27 cells; 3: one layer of 9 each,
     dz = -1, 0, +1; 9: one row of 3 each; the last thread also tests the big list).  ``shared`` is the block's
     scan buffer (blockDim long, a multiple of ``layers``).  The look-back is the scan's v3 (``kernels.scan``).
+    ``hits_of`` is the walk, a device function with ``neighbour_hits``' arguments (``kernels.spatial_hash_runs``
+    passes its own): Numba compiles the tile once for each, so the choice costs nothing at run time.
 
     The block scan runs over the threads' counts in thread order, which is particle order and, within a
     particle, the walk's own order, so on the same sorted grid every pair lands in the same slot whatever
@@ -438,8 +457,8 @@ def walk_scan_emit_tile(shared, layers, lo, hi, cells, bucket_start, sorted_id, 
         if n_local <= EXCL_LOCAL:
             for k in range(n_local):
                 excl_local[k] = excl_nbr[start + k]
-        hits = neighbour_hits(i, lo, hi, cells, bucket_start, sorted_id, sorted_cells, sorted_boxes, bucket, big_ids,
-                              counters, excl_off, excl_nbr, excl_local, n_local, 0, 0, pairs, cache, WALK_COUNT,
+        hits = hits_of(i, lo, hi, cells, bucket_start, sorted_id, sorted_cells, sorted_boxes, bucket, big_ids,
+                       counters, excl_off, excl_nbr, excl_local, n_local, 0, 0, pairs, cache, WALK_COUNT,
                               row_first, row_last, last_layer)
     before, total = block_exclusive_scan(shared, tid, hits)
     exclusive = block_tile_prefix(tiles, tile, total)  # every thread: the look-back reads a window at a time
@@ -461,8 +480,8 @@ def walk_scan_emit_tile(shared, layers, lo, hi, cells, bucket_start, sorted_id, 
             if first + k < capacity:
                 write_pair(x0, x1, radius, i, cache[k], first + k, pairs, toi)
     else:  # more hits than the cache holds (rare on cloth): walk again, writing
-        found = neighbour_hits(i, lo, hi, cells, bucket_start, sorted_id, sorted_cells, sorted_boxes, bucket,
-                               big_ids, counters, excl_off, excl_nbr, excl_local, n_local, first, min(end, capacity),
+        found = hits_of(i, lo, hi, cells, bucket_start, sorted_id, sorted_cells, sorted_boxes, bucket,
+                        big_ids, counters, excl_off, excl_nbr, excl_local, n_local, first, min(end, capacity),
                                pairs, cache, WALK_WRITE, row_first, row_last, last_layer)
         check_found(status, found, first, end, min(end, capacity))
         # the times of impact after the walk, not inside it: the walk's live registers and the time of impact's
@@ -484,9 +503,9 @@ def walk_scan_emit(lo, hi, cells, bucket_start, sorted_id, sorted_cells, sorted_
     One thread a particle (``walk_scan_emit_tile``).
     """
     shared = cuda.shared.array(TPB_WALK, dtype=np.int64)
-    walk_scan_emit_tile(shared, 1, lo, hi, cells, bucket_start, sorted_id, sorted_cells, sorted_boxes, bucket,
-                        big_ids, counters, excl_off, excl_nbr, x0, x1, radius, counts, offsets, pairs, toi, status,
-                        tiles, ticket)
+    walk_scan_emit_tile(shared, 1, neighbour_hits, lo, hi, cells, bucket_start, sorted_id, sorted_cells,
+                        sorted_boxes, bucket, big_ids, counters, excl_off, excl_nbr, x0, x1, radius, counts, offsets,
+                        pairs, toi, status, tiles, ticket)
 
 
 @jit_kernel(WALK_MAX_REGISTERS)
@@ -500,9 +519,9 @@ def walk_scan_emit_layers(lo, hi, cells, bucket_start, sorted_id, sorted_cells, 
     atomics, in both).  ``tiles`` and ``ticket`` must be zero (one tile a block).
     """
     shared = cuda.shared.array(TPB_LAYERS, dtype=np.int64)
-    walk_scan_emit_tile(shared, LAYERS, lo, hi, cells, bucket_start, sorted_id, sorted_cells, sorted_boxes, bucket,
-                        big_ids, counters, excl_off, excl_nbr, x0, x1, radius, counts, offsets, pairs, toi, status,
-                        tiles, ticket)
+    walk_scan_emit_tile(shared, LAYERS, neighbour_hits, lo, hi, cells, bucket_start, sorted_id, sorted_cells,
+                        sorted_boxes, bucket, big_ids, counters, excl_off, excl_nbr, x0, x1, radius, counts, offsets,
+                        pairs, toi, status, tiles, ticket)
 
 
 @cuda.jit
@@ -516,6 +535,6 @@ def walk_scan_emit_rows(lo, hi, cells, bucket_start, sorted_id, sorted_cells, so
     ``walk_scan_emit``; ``tiles`` and ``ticket`` must be zero (one tile a block).
     """
     shared = cuda.shared.array(TPB_ROWS, dtype=np.int64)
-    walk_scan_emit_tile(shared, ROWS, lo, hi, cells, bucket_start, sorted_id, sorted_cells, sorted_boxes, bucket,
-                        big_ids, counters, excl_off, excl_nbr, x0, x1, radius, counts, offsets, pairs, toi, status,
-                        tiles, ticket)
+    walk_scan_emit_tile(shared, ROWS, neighbour_hits, lo, hi, cells, bucket_start, sorted_id, sorted_cells,
+                        sorted_boxes, bucket, big_ids, counters, excl_off, excl_nbr, x0, x1, radius, counts, offsets,
+                        pairs, toi, status, tiles, ticket)

@@ -264,7 +264,7 @@ def test_v5_and_the_hash_walk_spend_few_instructions_on_loading_a_partner():
     """v5's point, checked on the PTX itself (compiled for sm_90 without a GPU, in a fresh interpreter):
     the six loads of a tile partner share one address, where v4 wraps every signed index in 64 bits; the
     spatial hash's walk reads each bucket entry through unsigned indices too (signed ones: 3 wraps, 34
-    instructions before the entry's first box test)."""
+    instructions before the entry's first box test), and the row-run walk issues an entry's loads together."""
     from validation.bench.ptx_inner_loop import counts_from_a_fresh_interpreter
 
     counts, _ = counts_from_a_fresh_interpreter(timeout_s=240)
@@ -274,6 +274,11 @@ def test_v5_and_the_hash_walk_spend_few_instructions_on_loading_a_partner():
     assert 12 < counts["roofline_per_test"] < 30
     walk = counts["walk"]
     assert walk["global_loads"] >= 5 and walk["sign_wraps"] == 0 and walk["instructions"] <= 28, walk
+    # spatial-hash's "and" chain waits on each load before issuing the next; the row-run walk's & issues an
+    # entry's id, row and six box sides together
+    runs = counts["walk_runs"]
+    assert walk["loads_before_branch"] == 1 and runs["loads_before_branch"] >= 9, (walk, runs)
+    assert runs["sign_wraps"] == 0 and runs["instructions"] <= 28, runs
 
 
 def test_spatial_hash_particles_with_more_hits_than_the_walk_remembers(rng):
@@ -367,7 +372,7 @@ def test_the_slot_range_check_sees_a_pair_moved_to_another_owner():
 def test_the_spatial_hash_frame_at_the_gpus_launch_shapes(rng, monkeypatch, scene, concurrent):
     """The simulator launches the frame in small blocks (32 threads, a 64-long scan tile, one bucket a particle,
     grid-stride kernels in one block); a GPU launches 128 and 192 threads a block, a 256 x 8 scan tile, two buckets
-    a particle and the grid-stride kernels across many blocks; the row walk 288.  The walks at the GPU's shapes must
+    a particle and the grid-stride kernels across many blocks; the row walk 288 (the row-run walks 128 and 192).  The walks at the GPU's shapes must
     still give the balanced pass's pairs and times, on 150 particles: two walk blocks, three layer blocks and five
     row blocks, so the tiles' look-back runs between blocks, and with ``concurrent`` those blocks run at once
     (``concurrent_blocks``), so a block really waits for the one before and reads its partial totals."""
@@ -381,10 +386,15 @@ def test_the_spatial_hash_frame_at_the_gpus_launch_shapes(rng, monkeypatch, scen
     from kernels.methods import spatial_hash as method_sh
     from kernels.methods import spatial_hash_layers as method_layers
     from kernels.methods import spatial_hash_rows as method_rows
+    from kernels import spatial_hash_runs as runs
+    from kernels.methods import spatial_hash_runs as method_runs
+    from kernels.methods import spatial_hash_runs_layers as method_runs_layers
 
     for module, name, value in [(sh, "TPB_HASH", 128), (method_sh, "TPB_HASH", 128), (sh, "TPB_WALK", 128),
                                 (method_sh, "TPB_WALK", 128), (sh, "TPB_LAYERS", 192), (method_layers, "TPB_LAYERS", 192),
-                                (sh, "TPB_ROWS", 288), (method_rows, "TPB_ROWS", 288),
+                                (sh, "TPB_ROWS", 288), (method_rows, "TPB_ROWS", 288), (runs, "TPB_RUNS", 128),
+                                (method_runs, "TPB_RUNS", 128), (runs, "TPB_RUNS_LAYERS", 192),
+                                (method_runs_layers, "TPB_RUNS_LAYERS", 192),
                                 (sh, "BUCKETS_PER_PARTICLE", 2), (scan, "TPB_SCAN", 256), (scan, "ITEMS_PER_THREAD", 8),
                                 (scan, "TILE", 256 * 8)]:
         monkeypatch.setattr(module, name, value)
@@ -408,13 +418,15 @@ def test_the_spatial_hash_frame_at_the_gpus_launch_shapes(rng, monkeypatch, scen
         if scene == "one fast":
             x1[9] = across_the_scene(x0, x1, 9, 10)
     want = kernels.detect(x0, x1, r, method="balanced", exclude=exclude)
-    for method in ("spatial-hash", "spatial-hash-layers", "spatial-hash-rows"):
+    for method in ("spatial-hash", "spatial-hash-layers", "spatial-hash-rows", "spatial-hash-runs",
+                   "spatial-hash-runs-layers"):
         with concurrent_blocks(resident=2, seed=rng.integers(1 << 30)) if concurrent else contextlib.nullcontext():
             got = kernels.detect(x0, x1, r, method=method, exclude=exclude)
         same_result(got, want)
         assert_matches_reference(got, x0, x1, r, exclude)
     assert ("walk_scan_emit", 2, 128) in launched and ("walk_scan_emit_layers", 3, 192) in launched
     assert ("walk_scan_emit_rows", 5, 288) in launched
+    assert ("walk_scan_emit_runs", 2, 128) in launched and ("walk_scan_emit_runs_layers", 3, 192) in launched
     assert len(want.candidates) > 0
 
 

@@ -48,7 +48,7 @@ class SpatialHash(Method):
         bucket = ws.array("bucket", n, np.int32)
         rank = ws.array("rank", n, np.int32)
         big_ids = ws.array("big_ids", n, np.int32)
-        stride_launch(hash_cells, n, frame.tpb["count"], frame.stream, lo, hi, grid, cells, bucket, rank, bucket_count,
+        stride_launch(self.hash_kernel(), n, frame.tpb["count"], frame.stream, lo, hi, grid, cells, bucket, rank, bucket_count,
                       big_ids, counters)
         frame.timer.mark("hash")
         bucket_start = exclusive_scan(bucket_count, n_buckets, workspace=ws, name="bucket_start", stream=frame.stream,
@@ -67,6 +67,10 @@ class SpatialHash(Method):
         """The grid's cell size and how many boxes went to the list of big ones."""
         return {"cell_size": float(frame.extra["grid"].copy_to_host()[0]),
                 "big": int(frame.extra["counters"].copy_to_host()[1])}
+
+    def hash_kernel(self):
+        """The kernel that gives each particle its cell, bucket and rank (``spatial-hash-runs`` has its own)."""
+        return hash_cells
 
     threads_per_particle = 1  # the split walks (spatial-hash-layers, -rows) set more, and their own walk()
 
@@ -90,7 +94,7 @@ class SpatialHash(Method):
         return {reset_frame_counters: (i32(2), i32(256), i32(256), i64(1), i32(1), i64(1), i32(1)),
                 bounds_and_cell_size: (POINTS, POINTS, RADII, BOXES, BOXES, STATUS, i32(2), i32(256), i32(256), f64(2),
                                        i32(8)),
-                hash_cells: (BOXES, BOXES, f64(2), i32(4, 3), i32(4), i32(4), i32(8), i32(4), i32(2)),
+                self.hash_kernel(): (BOXES, BOXES, f64(2), i32(4, 3), i32(4), i32(4), i32(8), i32(4), i32(2)),
                 scatter_to_buckets: (i32(4), i32(4), i64(9), i32(4, 3), BOXES, BOXES, i32(4), i32(4, 3), f32(4, 6)),
                 self.walk()[0]: (BOXES, BOXES, *walk, *EXCLUSIONS, POINTS, POINTS, RADII, COUNTS, OFFSETS, *SLOTS,
                                  STATUS, i64(1), i32(1))}

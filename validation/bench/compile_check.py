@@ -35,6 +35,7 @@ from validation.bench.ptx import compile_ptx, compile_without_a_gpu
 FLOAT64_BY_DESIGN = {
     "bounds_and_cell_size": "box sides in float64, where the difference of two float32 is exact (spatial_hash)",
     "hash_cells": "cell coordinates from float64 box centres, exact for float32 corners (spatial_hash)",
+    "hash_cells_runs": "the same cell coordinates as hash_cells, another bucket of them (spatial_hash_runs)",
 }
 
 

@@ -38,7 +38,8 @@ from validation import cli
 CURTAIN_NAME = re.compile(r"^[a-z-]+_\d+_[A-Za-z0-9_]+_(tiled|colours)\.json$")
 
 # the captured frames that count as ours: the spatial hash with each of its walks
-OUR_GRAPHS = ("spatial-hash+graph", "spatial-hash-layers+graph", "spatial-hash-rows+graph")
+OUR_GRAPHS = ("spatial-hash+graph", "spatial-hash-layers+graph", "spatial-hash-rows+graph", "spatial-hash-runs+graph",
+              "spatial-hash-runs-layers+graph")
 
 # issue 15's step targets: (what, n, the record's key, the most it may be)
 STEP_TARGETS = (("24K curtain step, ms (median over the timed steps)", 24000, "step_ms_median", 1.0),

@@ -78,10 +78,11 @@ def assemble(ptx: str, max_registers: int | None = None) -> str:
 
 def block_size(name: str) -> int | None:
     """The block size the package launches ``name`` with, where one module constant names it."""
-    from kernels import scan, spatial_hash as sh
+    from kernels import scan, spatial_hash as sh, spatial_hash_runs as runs
 
     sizes = {"walk_scan_emit": sh.TPB_WALK, "walk_scan_emit_layers": sh.TPB_LAYERS, "walk_scan_emit_rows": sh.TPB_ROWS,
-             "hash_cells": sh.TPB_HASH, "bounds_and_cell_size": sh.TPB_HASH, "scatter_to_buckets": sh.TPB_HASH,
+             "walk_scan_emit_runs": runs.TPB_RUNS, "walk_scan_emit_runs_layers": runs.TPB_RUNS_LAYERS,
+             "hash_cells": sh.TPB_HASH, "hash_cells_runs": sh.TPB_HASH, "bounds_and_cell_size": sh.TPB_HASH, "scatter_to_buckets": sh.TPB_HASH,
              "scan_single_pass": scan.TPB_SCAN, "scan_single_pass_wide": scan.TPB_SCAN}
     return sizes.get(name)
 

@@ -33,6 +33,9 @@ INSTRUCTION = re.compile(r"^\s+(@%p\d+\s+)?([a-z][a-z0-9._]*)")
 WIDE = re.compile(r"\.(s64|u64|b64)\b")
 
 
+WALK_METHODS = {"kernels.spatial_hash": "spatial-hash", "kernels.spatial_hash_runs": "spatial-hash-runs"}
+
+
 def ptx_of(kernel_name: str, module: str = "kernels.count_tiled") -> str:
     import importlib
 
@@ -41,9 +44,9 @@ def ptx_of(kernel_name: str, module: str = "kernels.count_tiled") -> str:
     boxes = types.float32[:, :]
     if module == "kernels.roofline":
         sig = (boxes, types.int64, types.int64[:])
-    elif module == "kernels.spatial_hash":  # the walk's many arguments: its method's compile example
+    elif module in WALK_METHODS:  # the walk's many arguments: its method's compile example
         from kernels.methods import get
-        return compile_ptx(kernel, get("spatial-hash").compile_examples()[kernel])
+        return compile_ptx(kernel, get(WALK_METHODS[module]).compile_examples()[kernel])
     else:
         sig = (boxes, boxes, types.int64[:], types.int32[:], types.int32[:])
     ptx, _ = cuda.compile_ptx(kernel.py_func, sig, cc=CC)
@@ -67,6 +70,18 @@ def before_first_test(ptx: str, anchor: str = "ld.shared.f32") -> list[str]:
     head = max(k for k in range(first) if lines[k].startswith("$L__BB"))
     end = next(k for k in range(first, len(lines)) if "setp.gtu.f32" in lines[k] or "setp.le.f32" in lines[k])
     return instructions(lines[head + 1:end])
+
+
+def loads_before_first_branch(ptx: str, anchor: str) -> int:
+    """Global loads of the loop block holding the first ``anchor`` (a walk's box comparison) issued before that
+    block's first branch: what one round trip to memory fetches for a bucket entry.  A chain of short-circuit
+    "and"s branches after each load (1); tests combined with & put an entry's every load before one branch."""
+    lines = ptx.splitlines()
+    first = next(k for k, line in enumerate(lines) if anchor in line)
+    head = max(k for k in range(first) if lines[k].startswith("$L__BB"))
+    block = instructions(lines[head + 1:])
+    branch = next(k for k, line in enumerate(block) if " bra" in line or line.startswith("bra"))
+    return sum("ld.global" in line for line in block[:branch])
 
 
 SIGN_WRAP = re.compile(r"shr\.s64\s+%rd\d+,\s*%rd\d+,\s*63;")
@@ -118,12 +133,17 @@ def main(argv=None) -> dict:
         loads = sum("ld.shared" in i for i in pre)
         result[version] = {"kernel": name, "instructions": len(pre), "wide": wide, "shared_loads": loads}
         print(f"| {version} | `{name}` | {len(pre)} | {wide} | {loads} |")
-    walk = before_first_test(ptx_of("walk_scan_emit", "kernels.spatial_hash"), anchor="setp.gtu.f32")
-    result["walk"] = {"kernel": "walk_scan_emit", "instructions": len(walk),
-                      "wide": sum(bool(WIDE.search(i)) for i in walk), "global_loads": sum("ld.global" in i for i in walk),
-                      "sign_wraps": sum(bool(SIGN_WRAP.search(i)) for i in walk)}
-    print(f"spatial hash walk (`walk_scan_emit`): {len(walk)} instructions per bucket entry before its first box test "
-          f"({result['walk']['wide']} of them 64-bit, {result['walk']['sign_wraps']} sign wraps)")
+    for key, name, module, anchor in (("walk", "walk_scan_emit", "kernels.spatial_hash", "setp.gtu.f32"),
+                                      ("walk_runs", "walk_scan_emit_runs", "kernels.spatial_hash_runs", "setp.le.f32")):
+        ptx = ptx_of(name, module)
+        walk = before_first_test(ptx, anchor=anchor)
+        result[key] = {"kernel": name, "instructions": len(walk), "wide": sum(bool(WIDE.search(i)) for i in walk),
+                       "global_loads": sum("ld.global" in i for i in walk),
+                       "sign_wraps": sum(bool(SIGN_WRAP.search(i)) for i in walk),
+                       "loads_before_branch": loads_before_first_branch(ptx, anchor)}
+        print(f"spatial hash walk (`{name}`): {len(walk)} instructions per bucket entry before its first box test "
+              f"({result[key]['wide']} of them 64-bit, {result[key]['sign_wraps']} sign wraps); "
+              f"{result[key]['loads_before_branch']} of its loads issued before its first branch")
     roof = per_test_in_roofline(ptx_of("aabb_test_peak", "kernels.roofline"))
     result["roofline_per_test"] = roof
     print(f"roofline kernel: {roof:.1f} instructions per box test (6 of them additions standing in for loads)")

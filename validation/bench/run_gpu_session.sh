@@ -126,6 +126,11 @@ TAIL=25 part profile-1M "$(( ${T_PROFILE:-50} - profile_24k ))" python3 -m valid
 TAIL=12 part profile-1M-uncapped "${T_PROFILE_UNCAPPED:-0}" env KERNELS_WALK_MAX_REGISTERS=0 \
   python3 -m validation.bench.profile_frame --sizes 1000000 --out "$out"
 
+# the row-run walk's nodes at 1M and 24K (kernels.spatial_hash_runs: nine ranges instead of 27 buckets), beside the
+# profile of spatial-hash above, for the before-and-after of the walk on one device
+TAIL=12 part profile-runs "${T_PROFILE_RUNS:-30}" python3 -m validation.bench.profile_frame --sizes 24000,1000000 \
+  --method spatial-hash-runs --out "$out"
+
 # the rows walk's nodes at 24K; ncu's sections on the walk at 24K (rows) and 1M (one thread a particle), as text
 TAIL=12 part profile-24K-rows "${T_PROFILE_ROWS:-25}" python3 -m validation.bench.profile_frame --sizes 24000 \
   --method spatial-hash-rows --out "$out"
@@ -146,20 +151,21 @@ TAIL=8 part overhead "${T_OVERHEAD:-35}" python3 -m validation.bench.graph_overh
 copier=$!
 TAIL=50 part bench "${T_BENCH:-180}" python3 -m validation.bench ${BENCH_ARGS:---sizes 24000,1000000 --repeats 10 \
   --budget-s 10 --scenes curtain,folded --methods spatial-hash,spatial-hash-layers,balanced-tiled,hierarchy \
-  --graphs spatial-hash,spatial-hash-layers,spatial-hash-rows,balanced-direct \
+  --graphs spatial-hash,spatial-hash-layers,spatial-hash-rows,spatial-hash-runs,spatial-hash-runs-layers,balanced-direct \
   --peers warp+graph,warp-sort+graph,warp-bvh+graph,warp-grid128+graph,cupy,ipctk --sweeps versions,scans} \
   --out /tmp/runs/bench
 # the peers at every size of issue 33 (24K to 1M, both scenes), against our captured walks, each checked against the
 # float64 reference first; written into the same folder, so bench.json holds both parts (0, its default, skips it)
 TAIL=60 part peers "${T_PEERS:-0}" python3 -m validation.bench ${PEERS_ARGS:---sizes 24000,96000,384000,1000000 \
-  --repeats 10 --budget-s 30 --scenes curtain,folded --methods spatial-hash \
-  --graphs spatial-hash,spatial-hash-layers,spatial-hash-rows \
+  --repeats 10 --budget-s 30 --scenes curtain,folded --methods spatial-hash,spatial-hash-runs \
+  --graphs spatial-hash,spatial-hash-layers,spatial-hash-rows,spatial-hash-runs,spatial-hash-runs-layers \
   --peers warp+graph,warp-sort+graph,warp-bvh+graph,warp-grid128+graph --sweeps none} --out /tmp/runs/bench
 # the benchmark at 10M particles: the captured spatial-hash walks, both scenes, no float64 check (above 1M), no
 # peers or sweeps, into the same folder (0, its default, skips it)
 TAIL=30 part scale-10M "${T_SCALE:-0}" python3 -m validation.bench ${SCALE_ARGS:---sizes 10000000 --repeats 5 \
   --budget-s 60 --scenes curtain,folded --methods spatial-hash \
-  --graphs spatial-hash,spatial-hash-layers,spatial-hash-rows --check-up-to 1000000 --peers= --sweeps none} \
+  --graphs spatial-hash,spatial-hash-layers,spatial-hash-rows,spatial-hash-runs,spatial-hash-runs-layers \
+  --check-up-to 1000000 --peers= --sweeps none} \
   --out /tmp/runs/bench
 # the device certification of the time of impact (1e7 pairs by default), batch by batch, its record rewritten into
 # the same bench.json after every batch (0, its default, skips it; exit 1 when any pair is missed or late)

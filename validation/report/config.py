@@ -339,16 +339,21 @@ def real_frames_ms(cfg: ReportConfig) -> float:
 
 
 def timing_ms(cfg: ReportConfig) -> float:
-    """The Fig. 12 sweep: eight methods (and the triangles), a warm-up and the repeats, at every size; on a GPU the
-    all-pairs methods' n^2 box tests (five of them, up to ``all_pairs_up_to``) and the triangles' (2n faces)."""
+    """The Fig. 12 sweep: every registered method (and the triangles), a warm-up and the repeats, at every size; on
+    a GPU the all-pairs methods' n^2 box tests (up to ``all_pairs_up_to``) and the triangles' (2n faces)."""
+    from kernels.methods import REGISTRY  # the registry imports numba: only an estimate that needs it pays for it
+    from validation.bench.fig12 import ALL_PAIRS
+
     gpu = cfg.costs is COSTS["gpu"]
+    n_all_pairs = len(ALL_PAIRS)  # on Fig. 12's folded sheet the hierarchy flags every particle: all pairs too
+    n_linear = len(REGISTRY) - n_all_pairs
     ms = 0.0
     for n in cfg.timing_sizes:
         all_pairs = cfg.all_pairs_up_to is None or n <= cfg.all_pairs_up_to
-        methods = 3 + (5 if all_pairs else 0) + (n <= cfg.triangles_up_to)
+        methods = n_linear + (n_all_pairs if all_pairs else 0) + (n <= cfg.triangles_up_to)
         ms += methods * (cfg.timing_repeats + 1) * cfg.costs.detect(n)
         if gpu:
-            ms += (cfg.timing_repeats + 1) * ((5 * n * n / 2 if all_pairs else 0.0)
+            ms += (cfg.timing_repeats + 1) * ((n_all_pairs * n * n / 2 if all_pairs else 0.0)
                                              + (2 * n * 2 * n / 2 if n <= cfg.triangles_up_to else 0.0)
                                              ) / ALL_PAIRS_TESTS_PER_MS
     return ms

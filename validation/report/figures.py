@@ -20,7 +20,8 @@ from validation.runs import frame_ms
 # Fig. 12's panels: one a family of methods, at most eight lines a panel (the reference lines included)
 FAMILIES = (("the paper's passes: all pairs, with or without the quadtree",
              ("unbalanced", "balanced", "balanced-direct", "balanced-tiled", "hierarchy")),
-            ("beyond the paper: the uniform grid", ("spatial-hash", "spatial-hash-layers", "spatial-hash-rows")),
+            ("beyond the paper: the uniform grid", ("spatial-hash", "spatial-hash-layers", "spatial-hash-rows",
+                                                    "spatial-hash-runs", "spatial-hash-runs-layers")),
             ("the triangle workload it replaces (all pairs of 2n faces)", ("triangles", "balanced")))
 
 

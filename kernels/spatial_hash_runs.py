@@ -1,0 +1,153 @@
+"""Beyond the paper: the spatial hash with each row of three cells stored as one run of consecutive buckets.
+
+``kernels.spatial_hash`` hashes every cell on its own (three primes, xor), so the 27 cells around a particle
+are 27 unrelated buckets, and its walk is 27 dependent chains: a bucket's start and end, then its entries.  On an
+H100 that walk is about 80% of a 1M frame, waiting on its loads (``figures/PERF_NOTES.md``).  The sort-based
+uniform grid, the standard particle method, does better there because its cells are numbered densely: the cells
+of one row (a fixed y and z, three consecutive x) are consecutive in its sorted array, so a row is one range.
+
+This module gets that property without a dense grid (whose size follows the frame's extent, not n):
+
+    bucket(cx, cy, cz) = (row_hash(cy, cz) + cx) mod T,     row_hash(cy, cz) = (cy * 19349663) xor (cz * 83492791)
+
+so the cells (cx - 1, cy, cz), (cx, cy, cz), (cx + 1, cy, cz) are the buckets b - 1, b, b + 1, and after the
+counting sort their entries are one range of the sorted arrays, from ``bucket_start[b - 1]`` to
+``bucket_start[b + 2]`` (two ranges where the run wraps past T - 1; ``bucket_start[0]`` is 0, so the second
+starts at slot 0).  The walk is nine chains of two independent loads each, then a contiguous read, instead of
+27; everything else (the boxes, the cell size, the big list, the counting sort, the fused scan and emit) is
+``kernels.spatial_hash``'s, unchanged.
+
+Why it is still exact, and counts each pair once.  A partner j whose box meets i's has its cell within one of
+i's on every axis (``kernels.spatial_hash``), so its row (cy_j, cz_j) is one of i's nine and its cx_j one of
+the three in that row's run: j's bucket is in the run, and j's slot in the run's range.  The walk accepts an
+entry only if its row is the row being walked (two rows may share buckets, and a bucket may hold any row), so
+j is accepted in exactly one of the nine rows, and within that row's run it appears once (T >= 4, so the run's
+three buckets are distinct modulo T).  Its x needs no check: an entry of the right row but a far x (a row
+longer than T cells, folded onto the run modulo T) has a box that meets nothing of i's, and the box test that
+follows rejects it, as it rejects every near entry whose box does not meet.
+
+The price: the hash of a row is random, so rows collide in the table as cells did before (the table has about
+2n buckets), and a run's range may hold entries of other rows, read and rejected by the row check.
+
+Napkin math, a flat 1M sheet, cell h about the box side (a particle a cell on average): the old walk reads 54
+bucket bounds in 27 chains and visits about 27 x 0.5 entries; this one reads 18 bounds in 9 chains (two of
+them independent, in flight together) and the same entries, each row's contiguous.  Not yet timed on a GPU:
+``validation.bench`` times it beside ``spatial-hash`` (methods ``spatial-hash-runs`` and
+``spatial-hash-runs-layers``, and their ``+graph`` frames).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import cuda
+
+from .backend import jit_kernel
+from .spatial_hash import (CELL_LIMIT, HASH_Y, HASH_Z, LAYERS, TPB_LAYERS, TPB_WALK, WALK_MAX_REGISTERS,
+                           big_list_hits, excluded_local, hash_particles, record_hit, walk_scan_emit_tile)
+
+RUN = 3  # cells a run: a row of three, dx = -1, 0, +1
+TPB_RUNS = TPB_WALK  # one thread a particle, the block of spatial-hash's walk
+TPB_RUNS_LAYERS = TPB_LAYERS  # three threads a particle (one per layer dz), a multiple of LAYERS
+
+
+@cuda.jit(device=True, inline=True)
+def run_bucket_of(cx, cy, cz, mask):
+    """The bucket of cell (cx, cy, cz): its row (cy, cz) hashed, plus cx, modulo T = mask + 1 (a power of two)."""
+    return (((np.int64(cy) * HASH_Y) ^ (np.int64(cz) * HASH_Z)) + np.int64(cx)) & mask
+
+
+@cuda.jit
+def hash_cells_runs(lo, hi, grid, cells, bucket, rank, bucket_count, big_ids, counters):
+    """``kernels.spatial_hash.hash_cells`` with ``run_bucket_of``: each small box's cell, bucket and rank in the
+    bucket; each big box a slot in the big list (bucket -1)."""
+    hash_particles(lo, hi, grid, cells, bucket, rank, bucket_count, big_ids, counters, run_bucket_of)
+
+
+@cuda.jit(device=True, inline=True)
+def entry_meets(owned, sorted_cells, sorted_boxes, q, qy, qz, lx, ly, lz, hx, hy, hz):
+    """Slot q is a partner of the walking particle: owned (j > i), in row (qy, qz), its box meeting (l, h)
+    (``kernels.spatial_hash.box_meets``' closed comparisons), every test evaluated."""
+    in_row = (sorted_cells[q, 1] == qy) & (sorted_cells[q, 2] == qz)
+    meets = ((lx <= sorted_boxes[q, 3]) & (sorted_boxes[q, 0] <= hx) & (ly <= sorted_boxes[q, 4])
+             & (sorted_boxes[q, 1] <= hy) & (lz <= sorted_boxes[q, 5]) & (sorted_boxes[q, 2] <= hz))
+    return owned & in_row & meets
+
+
+@cuda.jit(device=True)
+def run_hits(i, lo, hi, cells, bucket_start, sorted_id, sorted_cells, sorted_boxes, bucket, big_ids, counters,
+             excl_off, excl_nbr, excl_local, n_local, first_slot, end_slot, pairs, cache, mode, row_first, row_last,
+             with_big):
+    """``kernels.spatial_hash.neighbour_hits`` (the same arguments, the same rows 0..8 numbered
+    (dz + 1) * 3 + dy + 1, the same result) walking each row as one run of buckets (module docstring).  Within a
+    row the entries come in slot order, so the pairs of a particle come in another order than spatial-hash's: the
+    same set, the same slot range."""
+    lx = lo[i, 0]
+    ly = lo[i, 1]
+    lz = lo[i, 2]
+    hx = hi[i, 0]
+    hy = hi[i, 1]
+    hz = hi[i, 2]
+    hits = 0
+    small = bucket[i] >= 0
+    if small:
+        n_buckets = np.uint64(bucket_start.shape[0] - 1)  # bucket_start holds T + 1 entries
+        mask = bucket_start.shape[0] - 2
+        cx = cells[i, 0]
+        cy = cells[i, 1]
+        cz = cells[i, 2]
+        for row in range(row_first, row_last + 1):
+            dz = np.int32(row >= 3) + np.int32(row >= 6) - 1  # row // 3 - 1 without a signed division
+            qz = cz + dz
+            qy = cy + (row - (dz + 1) * 3 - 1)
+            if max(abs(qy), abs(qz)) > CELL_LIMIT:
+                continue  # beyond the clamp: no particle lives in this row
+            first_bucket = np.uint64(run_bucket_of(cx - 1, qy, qz, mask))
+            end_bucket = first_bucket + np.uint64(RUN)  # one past the run's last bucket, before wrapping
+            # the two bounds do not depend on each other: both loads are in flight at once
+            q_first = bucket_start[first_bucket]
+            if end_bucket <= n_buckets:
+                q_end = bucket_start[end_bucket]
+                wrapped = 0
+            else:  # the run wraps past T - 1: its tail is buckets 0.. (slots from bucket_start[0] = 0)
+                q_end = bucket_start[n_buckets]
+                wrapped = bucket_start[end_bucket - n_buckets]
+            head = q_end - q_first
+            for k in range(head + wrapped):
+                q = np.uint64(q_first + k) if k < head else np.uint64(k - head)
+                j = sorted_id[q]
+                # the entry's id, row and box tested with & rather than "and": no test waits on the one before,
+                # so the entry's nine loads are in flight together (a chain of "and"s issues them one by one,
+                # each after the branch on the last); the exclusions, rarely reached, stay behind a branch
+                if (entry_meets(j > i, sorted_cells, sorted_boxes, q, qy, qz, lx, ly, lz, hx, hy, hz)
+                        and not excluded_local(excl_local, n_local, excl_off, excl_nbr, i, j)):
+                    if not record_hit(mode, i, j, hits, cache, first_slot, end_slot, pairs):
+                        return -1
+                    hits += 1
+    if not with_big:
+        return hits
+    return big_list_hits(i, small, lx, ly, lz, hx, hy, hz, lo, hi, big_ids, counters, excl_off, excl_nbr, excl_local,
+                         n_local, first_slot, end_slot, pairs, cache, mode, hits)
+
+
+@jit_kernel(WALK_MAX_REGISTERS)
+def walk_scan_emit_runs(lo, hi, cells, bucket_start, sorted_id, sorted_cells, sorted_boxes, bucket, big_ids, counters,
+                        excl_off, excl_nbr, x0, x1, radius, counts, offsets, pairs, toi, status, tiles, ticket):
+    """``kernels.spatial_hash.walk_scan_emit`` (walk, scan and emit in one launch, one thread a particle) over row
+    runs.  ``tiles`` and ``ticket`` must be zero."""
+    shared = cuda.shared.array(TPB_RUNS, dtype=np.int64)
+    walk_scan_emit_tile(shared, 1, run_hits, lo, hi, cells, bucket_start, sorted_id, sorted_cells, sorted_boxes,
+                        bucket, big_ids, counters, excl_off, excl_nbr, x0, x1, radius, counts, offsets, pairs, toi,
+                        status, tiles, ticket)
+
+
+@jit_kernel(WALK_MAX_REGISTERS)
+def walk_scan_emit_runs_layers(lo, hi, cells, bucket_start, sorted_id, sorted_cells, sorted_boxes, bucket, big_ids,
+                               counters, excl_off, excl_nbr, x0, x1, radius, counts, offsets, pairs, toi, status,
+                               tiles, ticket):
+    """``walk_scan_emit_runs`` with three threads a particle, one per layer dz of its nine rows (the last also
+    tests the big list), for frames too small to fill the GPU with one thread each.  On the same grid every pair
+    lands in the slot ``walk_scan_emit_runs`` gives it.  ``tiles`` and ``ticket`` must be zero."""
+    shared = cuda.shared.array(TPB_RUNS_LAYERS, dtype=np.int64)
+    walk_scan_emit_tile(shared, LAYERS, run_hits, lo, hi, cells, bucket_start, sorted_id, sorted_cells,
+                        sorted_boxes, bucket, big_ids, counters, excl_off, excl_nbr, x0, x1, radius, counts, offsets,
+                        pairs, toi, status, tiles, ticket)

@@ -1,0 +1,145 @@
+"""The row-run spatial hash (``kernels.spatial_hash_runs``): each row of three cells one run of buckets.
+
+Every method also runs through ``test_detect.run_all`` and the certification and scale tests (all of
+``kernels.METHODS``); these tests aim at what is particular to the runs: a run that wraps past the table's end,
+rows that share buckets (the row check is what keeps a pair from being counted twice), the layered walk filling
+the spatial-hash-runs slots, and the host-side picture of the table that the module docstring draws.
+"""
+
+import numpy as np
+import pytest
+
+import kernels
+from kernels.spatial_hash import bucket_table_size, cell_coordinate
+from kernels.spatial_hash_runs import RUN, run_bucket_of
+from validation.checks import assert_matches_reference
+from validation.grids import flat_grid, grid_springs
+
+from conftest import random_motion, sparse_box
+from test_tuned import across_the_scene, same_result, slots_by_owner
+
+RUNS = ("spatial-hash-runs", "spatial-hash-runs-layers")
+
+
+def cells_and_runs(lo, hi, cell, n):
+    """(cells (n, 3), runs (n, 9, 3)) on the host: each particle's cell with the kernel's own formula, and the
+    buckets of each of its nine row runs, with T = bucket_table_size(n)."""
+    mask = bucket_table_size(n) - 1
+    cells = np.array([[cell_coordinate.py_func(lo[i, a], hi[i, a], cell) for a in range(3)] for i in range(n)])
+    runs = np.empty((n, 9, RUN), np.int64)
+    for i, (cx, cy, cz) in enumerate(cells):
+        for row in range(9):
+            dz, dy = row // 3 - 1, row % 3 - 1
+            first = run_bucket_of.py_func(int(cx) - 1, int(cy) + dy, int(cz) + dz, mask)
+            runs[i, row] = (first + np.arange(RUN)) & mask
+    return cells, runs
+
+
+@pytest.mark.parametrize("method", RUNS)
+@pytest.mark.parametrize("scene", ["sparse", "one fast", "dense", "excluded grid", "spread wide"])
+def test_runs_give_the_balanced_pairs(rng, scene, method):
+    """The balanced pass's pairs and times, and float64's set, on the scenes that stress a grid: big boxes, a
+    clump with more hits than a walk caches, springs excluded, and a spread far wider than the table (many rows
+    sharing buckets); sizes not a multiple of any block."""
+    n = {"sparse": 43, "one fast": 61, "dense": 37, "excluded grid": 42, "spread wide": 91}[scene]
+    exclude, r = None, 0.05
+    if scene == "excluded grid":
+        x0 = flat_grid(7, 6, spacing=0.1) + rng.normal(0, 0.01, (n, 3))
+        x1 = x0 + rng.normal(0, 0.02, x0.shape)
+        exclude, r = grid_springs(7, 6), 0.11
+    elif scene == "spread wide":
+        x0 = rng.uniform(-30, 30, (n, 3))
+        k = len(x0[1::3])
+        x0[1::3] = x0[::3][:k] + rng.normal(0, 0.02, (k, 3))  # close partners, so that hits exist
+        x1 = x0 + rng.normal(0, 0.01, x0.shape)
+    else:
+        x0, x1 = random_motion(rng, n, box=sparse_box(n, per_50=0.05 if scene == "dense" else 0.3), step=0.02)
+        if scene == "one fast":
+            x1[9] = across_the_scene(x0, x1, 9, 10)
+    got = kernels.detect(x0, x1, r, method=method, exclude=exclude, keep_buffers=True)
+    same_result(got, kernels.detect(x0, x1, r, method="balanced", exclude=exclude))
+    assert_matches_reference(got, x0, x1, r, exclude)
+    assert len(got.candidates) > 0 and len(np.unique(got.candidates, axis=0)) == len(got.candidates)
+    if scene == "one fast":
+        assert got.buffers["big"] == 1 and np.any(got.candidates == 9)
+    if scene == "dense":  # some particle needed the second walk
+        assert np.bincount(got.candidates[:, 0]).max() > kernels.spatial_hash.CACHED_HITS
+
+
+def test_a_run_that_wraps_past_the_tables_end(rng):
+    """A tiny frame has a table of a few buckets, so some runs wrap from T - 1 to 0 and are read as two ranges;
+    a pair whose partner sits in the wrapped part is still found, and found once."""
+    for seed in range(40):
+        sub = np.random.default_rng(seed)
+        n = 5
+        x0 = sub.uniform(0, 0.3, (n, 3))
+        x1 = x0 + sub.normal(0, 0.01, x0.shape)
+        got = kernels.detect(x0, x1, 0.06, method="spatial-hash-runs", keep_buffers=True)
+        lo, hi = got.buffers["lo_f32"], got.buffers["hi_f32"]
+        cells, runs = cells_and_runs(lo, hi, got.buffers["cell_size"], n)
+        mask = bucket_table_size(n) - 1
+        bucket = np.array([run_bucket_of.py_func(*map(int, c), mask) for c in cells])
+        pairs = {tuple(p) for p in got.candidates.tolist()}
+        # a pair whose partner's bucket is in a run of the owner's that wraps (its first bucket above its last)
+        wrapped = [(i, j) for i, j in pairs
+                   if any(runs[i, row, 0] > runs[i, row, -1] and bucket[j] in runs[i, row] for row in range(9))]
+        if wrapped:
+            break
+    else:
+        pytest.fail("no seed gave a pair found through a wrapped run")
+    same_result(got, kernels.detect(x0, x1, 0.06, method="balanced"))
+    assert_matches_reference(got, x0, x1, 0.06)
+
+
+def test_rows_that_share_buckets_count_each_pair_once(rng):
+    """Rows of other cells land in a run's buckets (the table has ~2n buckets, the rows are hashed at random),
+    so a run's range holds entries of other rows; the walk must take only its own row's.  The scene is checked to
+    have such shared buckets, and the result to hold every pair once."""
+    n = 64
+    x0 = flat_grid(8, 8, spacing=0.1) + rng.normal(0, 0.005, (n, 3))
+    x1 = x0 + rng.normal(0, 0.01, x0.shape)
+    got = kernels.detect(x0, x1, 0.045, method="spatial-hash-runs", keep_buffers=True)
+    cells, runs = cells_and_runs(got.buffers["lo_f32"], got.buffers["hi_f32"], got.buffers["cell_size"], n)
+    mask = bucket_table_size(n) - 1
+    bucket = np.array([run_bucket_of.py_func(*map(int, c), mask) for c in cells])
+    rows = {}
+    for c, b in zip(cells, bucket):
+        rows.setdefault(int(b), set()).add((int(c[1]), int(c[2])))
+    assert any(len(v) > 1 for v in rows.values()), "no bucket holds two rows: the scene tests nothing"
+    same_result(got, kernels.detect(x0, x1, 0.045, method="balanced"))
+    assert len(np.unique(got.candidates, axis=0)) == len(got.candidates) > 0
+
+
+@pytest.mark.parametrize("scene", ["sparse", "one fast", "dense"])
+def test_the_layered_runs_fill_the_same_slots(rng, scene):
+    """Three threads a particle over the row runs: each particle's count and offset, and inside its range the
+    same pairs and times, as one thread (in the simulator, the very same slots)."""
+    n = {"sparse": 43, "one fast": 61, "dense": 37}[scene]
+    x0, x1 = random_motion(rng, n, box=sparse_box(n, per_50=0.05 if scene == "dense" else 0.3), step=0.02)
+    if scene == "one fast":
+        x1[9] = across_the_scene(x0, x1, 9, 10)
+    one = kernels.detect(x0, x1, 0.05, method="spatial-hash-runs", keep_buffers=True)
+    got = kernels.detect(x0, x1, 0.05, method="spatial-hash-runs-layers", keep_buffers=True)
+    same_result(got, one)
+    for key in ("counts", "offsets"):
+        np.testing.assert_array_equal(got.buffers[key], one.buffers[key], err_msg=key)
+    for key, a, b in zip(("owner", "pairs", "toi"), slots_by_owner(got.buffers), slots_by_owner(one.buffers)):
+        np.testing.assert_array_equal(a, b, err_msg=key)
+    if kernels.IS_SIMULATOR:
+        for key in ("slot_pairs", "slot_toi"):
+            np.testing.assert_array_equal(got.buffers[key], one.buffers[key], err_msg=key)
+
+
+def test_a_row_of_cells_is_a_run_of_buckets():
+    """The property the method rests on: cells (cx, cy, cz) and (cx + 1, cy, cz) are consecutive buckets
+    modulo T, for cells near the clamp too; and two rows do not simply shift onto each other."""
+    from kernels.spatial_hash import CELL_LIMIT
+
+    mask = (1 << 10) - 1
+    for cy, cz in [(0, 0), (-3, 7), (CELL_LIMIT, -CELL_LIMIT), (12345, -678)]:
+        for cx in (-CELL_LIMIT, -1, 0, 5, CELL_LIMIT - 1):
+            b = run_bucket_of.py_func(cx, cy, cz, mask)
+            assert 0 <= b <= mask
+            assert run_bucket_of.py_func(cx + 1, cy, cz, mask) == (b + 1) & mask
+    firsts = {run_bucket_of.py_func(0, cy, cz, mask) for cy in range(-4, 5) for cz in range(-4, 5)}
+    assert len(firsts) > 60  # the 81 rows around a cell start at (mostly) different buckets
