@@ -519,6 +519,18 @@ def register_cap(variable: str, default: int | None) -> int | None:
     return value or None
 
 
+def switch(variable: str, default: bool) -> bool:
+    """A kernel's on/off setting: the environment variable ``variable`` if set ("1" on, "0" off), else
+    ``default``.  Like ``register_cap``, for one run to measure the other side of a measured choice; Numba reads
+    a module's global when it compiles, so the setting is fixed for the process and costs no branch."""
+    text = os.environ.get(variable)
+    if text is None:
+        return default
+    if text not in ("0", "1"):
+        raise ValueError(f"{variable} must be 0 (off) or 1 (on), got {text!r}")
+    return text == "1"
+
+
 def jit_kernel(max_registers: int | None = None):
     """``cuda.jit`` with at most ``max_registers`` registers a thread (None: no cap).  The simulator's jit takes
     no such option and has no registers to cap, so it gets plain ``cuda.jit``."""

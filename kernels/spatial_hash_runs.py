@@ -41,11 +41,15 @@ from __future__ import annotations
 import numpy as np
 from numba import cuda
 
-from .backend import jit_kernel
+from .backend import jit_kernel, switch
 from .spatial_hash import (CELL_LIMIT, HASH_Y, HASH_Z, LAYERS, TPB_LAYERS, TPB_WALK, WALK_MAX_REGISTERS,
-                           big_list_hits, excluded_local, hash_particles, record_hit, walk_scan_emit_tile)
+                           big_list_hits, box_meets, excluded_local, hash_particles, record_hit,
+                           walk_scan_emit_tile)
 
 RUN = 3  # cells a run: a row of three, dx = -1, 0, +1
+# an entry's tests combined with & (entry_meets), so that its loads leave together; KERNELS_RUNS_EAGER_ENTRY=0 tests
+# it with spatial-hash's chain of "and"s instead: the other side of the measurement, what the runs alone buy
+EAGER_ENTRY = switch("KERNELS_RUNS_EAGER_ENTRY", True)
 TPB_RUNS = TPB_WALK  # one thread a particle, the block of spatial-hash's walk
 TPB_RUNS_LAYERS = TPB_LAYERS  # three threads a particle (one per layer dz), a multiple of LAYERS
 
@@ -118,8 +122,14 @@ def run_hits(i, lo, hi, cells, bucket_start, sorted_id, sorted_cells, sorted_box
                 # the entry's id, row and box tested with & rather than "and": no test waits on the one before,
                 # so the entry's nine loads are in flight together (a chain of "and"s issues them one by one,
                 # each after the branch on the last); the exclusions, rarely reached, stay behind a branch
-                if (entry_meets(j > i, sorted_cells, sorted_boxes, q, qy, qz, lx, ly, lz, hx, hy, hz)
-                        and not excluded_local(excl_local, n_local, excl_off, excl_nbr, i, j)):
+                if EAGER_ENTRY:
+                    partner = entry_meets(j > i, sorted_cells, sorted_boxes, q, qy, qz, lx, ly, lz, hx, hy, hz)
+                else:
+                    partner = (j > i and sorted_cells[q, 1] == qy and sorted_cells[q, 2] == qz
+                               and box_meets(lx, ly, lz, hx, hy, hz, sorted_boxes[q, 0], sorted_boxes[q, 1],
+                                             sorted_boxes[q, 2], sorted_boxes[q, 3], sorted_boxes[q, 4],
+                                             sorted_boxes[q, 5]))
+                if partner and not excluded_local(excl_local, n_local, excl_off, excl_nbr, i, j):
                     if not record_hit(mode, i, j, hits, cache, first_slot, end_slot, pairs):
                         return -1
                     hits += 1

@@ -91,23 +91,48 @@ def test_a_run_that_wraps_past_the_tables_end(rng):
     assert_matches_reference(got, x0, x1, 0.06)
 
 
-def test_rows_that_share_buckets_count_each_pair_once(rng):
-    """Rows of other cells land in a run's buckets (the table has ~2n buckets, the rows are hashed at random),
-    so a run's range holds entries of other rows; the walk must take only its own row's.  The scene is checked to
-    have such shared buckets, and the result to hold every pair once."""
-    n = 64
-    x0 = flat_grid(8, 8, spacing=0.1) + rng.normal(0, 0.005, (n, 3))
-    x1 = x0 + rng.normal(0, 0.01, x0.shape)
-    got = kernels.detect(x0, x1, 0.045, method="spatial-hash-runs", keep_buffers=True)
+def collisions_that_would_count_twice(got, n):
+    """Pairs (i, j) found whose partner j also lies in the run of another of i's nine rows (a row j is not in):
+    without the row check the walk would take j twice.  Returns the axes in which that other row differs from
+    j's ("y", "z" or "yz") for each such pair."""
     cells, runs = cells_and_runs(got.buffers["lo_f32"], got.buffers["hi_f32"], got.buffers["cell_size"], n)
     mask = bucket_table_size(n) - 1
     bucket = np.array([run_bucket_of.py_func(*map(int, c), mask) for c in cells])
-    rows = {}
-    for c, b in zip(cells, bucket):
-        rows.setdefault(int(b), set()).add((int(c[1]), int(c[2])))
-    assert any(len(v) > 1 for v in rows.values()), "no bucket holds two rows: the scene tests nothing"
-    same_result(got, kernels.detect(x0, x1, 0.045, method="balanced"))
-    assert len(np.unique(got.candidates, axis=0)) == len(got.candidates) > 0
+    kinds = set()
+    for i, j in got.candidates.tolist():
+        for row in range(9):
+            qy, qz = cells[i, 1] + row % 3 - 1, cells[i, 2] + row // 3 - 1
+            other = (qy != cells[j, 1], qz != cells[j, 2])
+            if any(other) and bucket[j] in runs[i, row]:
+                kinds.add("yz" if all(other) else "y" if other[0] else "z")
+    return kinds
+
+
+@pytest.mark.parametrize("eager", [True, False] if kernels.IS_SIMULATOR else [True])
+def test_rows_that_share_buckets_count_each_pair_once(monkeypatch, eager):
+    """Rows are hashed at random, so a run's buckets also hold other rows' entries: a partner can sit in the run of
+    a row it is not in.  Only the row check keeps the walk from taking it twice.  Small clumps (a table of a few
+    buckets) are searched until such partners exist with the other row differing in y only and in z only (so
+    each half of the check is needed), and each such frame must give the balanced pass's pairs.  Both entry tests
+    (``EAGER_ENTRY``; the simulator reads the global at every call, a GPU once a process)."""
+    from kernels import spatial_hash_runs
+
+    monkeypatch.setattr(spatial_hash_runs, "EAGER_ENTRY", eager)
+    seen = set()
+    for seed in range(400):
+        sub = np.random.default_rng(seed)
+        n = int(sub.integers(6, 14))
+        x0 = sub.uniform(0, 0.25, (n, 3))
+        x1 = x0 + sub.normal(0, 0.01, x0.shape)
+        got = kernels.detect(x0, x1, 0.05, method="spatial-hash-runs", keep_buffers=True)
+        kinds = collisions_that_would_count_twice(got, n) - seen
+        if kinds & {"y", "z"}:
+            same_result(got, kernels.detect(x0, x1, 0.05, method="balanced"))
+            assert len(np.unique(got.candidates, axis=0)) == len(got.candidates)
+            seen |= kinds
+        if {"y", "z"} <= seen:
+            return
+    pytest.fail(f"found partners in another row's run only for {sorted(seen)}: the scenes test too little")
 
 
 @pytest.mark.parametrize("scene", ["sparse", "one fast", "dense"])
@@ -143,3 +168,36 @@ def test_a_row_of_cells_is_a_run_of_buckets():
             assert run_bucket_of.py_func(cx + 1, cy, cz, mask) == (b + 1) & mask
     firsts = {run_bucket_of.py_func(0, cy, cz, mask) for cy in range(-4, 5) for cz in range(-4, 5)}
     assert len(firsts) > 60  # the 81 rows around a cell start at (mostly) different buckets
+
+
+@pytest.mark.skipif(not kernels.IS_SIMULATOR, reason="a GPU compiles the setting in once a process; the simulator "
+                                                     "reads the module's global at every call")
+@pytest.mark.parametrize("eager", [True, False])
+def test_both_entry_tests_give_the_same_pairs(rng, monkeypatch, eager):
+    """The entry tested with & (the default) and with the chain of "and"s (KERNELS_RUNS_EAGER_ENTRY=0, the
+    measurement's other side): the same pairs, excluded springs and big boxes included."""
+    from kernels import spatial_hash_runs
+
+    monkeypatch.setattr(spatial_hash_runs, "EAGER_ENTRY", eager)
+    layer = flat_grid(9, 7, spacing=0.1)
+    # two sheets a few cells apart in z, crumpled: rows differ in y and in z, so both halves of the row check count
+    x0 = np.vstack([layer, layer + [0.03, 0.02, 0.25]]) + rng.normal(0, 0.04, (126, 3))
+    x1 = x0 + rng.normal(0, 0.02, x0.shape)
+    x1[5] = across_the_scene(x0, x1, 5, 6)
+    springs = grid_springs(9, 7)
+    got = kernels.detect(x0, x1, 0.06, method="spatial-hash-runs", exclude=springs, keep_buffers=True)
+    same_result(got, kernels.detect(x0, x1, 0.06, method="balanced", exclude=springs))
+    assert got.buffers["big"] >= 1 and len(got.candidates) > 0
+
+
+def test_a_switch_takes_0_or_1_only(monkeypatch):
+    from kernels.backend import switch
+
+    monkeypatch.delenv("KERNELS_TEST_SWITCH", raising=False)
+    assert switch("KERNELS_TEST_SWITCH", True) is True
+    for text, want in (("0", False), ("1", True)):
+        monkeypatch.setenv("KERNELS_TEST_SWITCH", text)
+        assert switch("KERNELS_TEST_SWITCH", True) is want
+    monkeypatch.setenv("KERNELS_TEST_SWITCH", "yes")
+    with pytest.raises(ValueError, match="KERNELS_TEST_SWITCH must be 0 .* or 1"):
+        switch("KERNELS_TEST_SWITCH", True)

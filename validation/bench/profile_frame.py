@@ -220,9 +220,12 @@ def main(argv=None):
         records = per_node(proc.stdout, args.frames, kernels.device_name(), args.method,
                            datetime.datetime.now().isoformat(timespec="seconds"))
         from kernels.spatial_hash import WALK_MAX_REGISTERS
+        from kernels.spatial_hash_runs import EAGER_ENTRY
 
-        for rec in records:  # the profiled process inherits this one's environment, so the same cap
+        for rec in records:  # the profiled process inherits this one's environment, so the same settings
             rec["walk_max_registers"] = WALK_MAX_REGISTERS
+            if args.method.startswith("spatial-hash-runs"):
+                rec["runs_eager_entry"] = EAGER_ENTRY
         if len(records) != len(args.sizes):
             raise ValueError(f"ncu's table held {len(records)} of the {len(args.sizes)} sizes")
     except ValueError as err:  # keep what ncu said, so that the device time is not lost with the table

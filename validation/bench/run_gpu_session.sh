@@ -130,6 +130,9 @@ TAIL=12 part profile-1M-uncapped "${T_PROFILE_UNCAPPED:-0}" env KERNELS_WALK_MAX
 # profile of spatial-hash above, for the before-and-after of the walk on one device
 TAIL=12 part profile-runs "${T_PROFILE_RUNS:-30}" python3 -m validation.bench.profile_frame --sizes 24000,1000000 \
   --method spatial-hash-runs --out "$out"
+# the same with the entry's tests as a chain of "and"s (KERNELS_RUNS_EAGER_ENTRY=0): what the runs alone buy
+TAIL=12 part profile-runs-chain "${T_PROFILE_RUNS:-30}" env KERNELS_RUNS_EAGER_ENTRY=0 \
+  python3 -m validation.bench.profile_frame --sizes 24000,1000000 --method spatial-hash-runs --out "$out"
 
 # the rows walk's nodes at 24K; ncu's sections on the walk at 24K (rows) and 1M (one thread a particle), as text
 TAIL=12 part profile-24K-rows "${T_PROFILE_ROWS:-25}" python3 -m validation.bench.profile_frame --sizes 24000 \
