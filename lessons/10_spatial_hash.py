@@ -7,6 +7,7 @@ What you will learn:
   around a particle's cell hold every partner whose box can overlap its box;
 * how a hash, one atomic increment and the stage-3 scan make a counting sort,
   and why a partner is accepted only if its own cell is the cell being visited;
+* how hashing a row instead of a cell turns 27 lookups into 9 contiguous slices;
 * that the result is the same set as the paper's passes, and what it costs.
 """
 
@@ -116,6 +117,42 @@ distinct = np.array([len(np.unique(cells[bucket == b], axis=0)) for b in np.flat
 print(f"{T} buckets, {np.count_nonzero(count)} used, {np.sum(distinct > 1)} of them shared by two or more cells; "
       f"first buckets' counts {count[:8].tolist()} -> starts {start[:9].tolist()}")
 
+# %% [markdown]
+# Rows as runs.  With that hash the 27 cells around a particle are 27 unrelated buckets, and
+# the walk is 27 chains of dependent loads (a bucket's start and end, then its entries): on a
+# GPU that wait is most of a large frame.  The sort-based grid of particle codes numbers its
+# cells densely, so the three cells of a row (one y and z, three x) sit side by side in its
+# sorted array.  A hash can keep that property: hash the *row* (y, z) and add x,
+# bucket = (row_hash(y, z) + x) mod T.  Then a row's cells are three consecutive buckets, and
+# after the counting sort their entries are one slice of the sorted array, from
+# start[b - 1] to start[b + 2]: nine slices a particle instead of 27 lookups
+# (``kernels/spatial_hash_runs.py``, method ``spatial-hash-runs``).  Rows still share
+# buckets, so the walk accepts an entry only if its row is the row being walked.
+
+# %%
+lesson.cell("Rows as runs, by hand",
+            "The row hash in numpy: a row's three cells are one slice of the sorted array.")
+from kernels.spatial_hash_runs import run_bucket_of  # noqa: E402
+
+run_bucket = run_bucket_of.py_func(cells[:, 0], cells[:, 1], cells[:, 2], T - 1).astype(np.int64)
+run_start = np.concatenate([[0], np.cumsum(np.bincount(run_bucket, minlength=T))])
+run_sorted = np.argsort(run_bucket, kind="stable")
+i = int(np.argmax(np.bincount(run_bucket, minlength=T)[run_bucket]))  # a particle in a busy bucket
+cx, cy, cz = map(int, cells[i])
+first = int(run_bucket_of.py_func(cx - 1, cy, cz, T - 1))
+if first + 3 <= T:  # the run does not wrap past T - 1 (the kernel reads a wrapped one as two slices)
+    in_slice = set(run_sorted[run_start[first]:run_start[first + 3]].tolist())
+    in_row = {j for j in range(n) if cells[j, 1] == cy and cells[j, 2] == cz and abs(int(cells[j, 0]) - cx) <= 1}
+    check(in_row <= in_slice, "the row's three cells are one slice of the sorted array")
+    print(f"particle {i}, row (y, z) = ({cy}, {cz}): buckets {first}..{first + 2}, slots "
+          f"{run_start[first]}..{run_start[first + 3] - 1}: {len(in_slice)} entries, {len(in_row)} of them in the row")
+else:
+    print(f"particle {i}'s run wraps past bucket {T - 1}: the kernel reads it as two slices")
+runs_res = kernels.detect(x0, x1, radius, method="spatial-hash-runs", exclude=springs)
+check(np.array_equal(runs_res.candidates, res.candidates) and np.array_equal(runs_res.toi, res.toi),
+      "spatial-hash-runs finds the same candidates and times")
+print("lookups a particle: 27 buckets (spatial-hash) against 9 runs (spatial-hash-runs)")
+
 # %%
 lesson.cell("Correctness: the same set as the paper's passes, and the float64 reference",
             "Each particle visits the 27 cells around its own and tests the j > i whose own cell is the one visited.")
@@ -129,14 +166,14 @@ check(len(res.candidates) > 0, "the frame has candidates, so the comparisons abo
 
 # %%
 lesson.cell("Benchmark: time per frame against n, all-pairs against the grid",
-            "Median frame time of the balanced passes and of the grid at three sizes.")
+            "Median frame time of the balanced passes and of the two grids at three sizes.")
 sizes = [lesson.n // 4, lesson.n // 2, lesson.n] if kernels.IS_SIMULATOR else [2000, 8000, 24000, 96000]
 table = kernels.ExclusionTable
 rows = []
 for size in sizes:
     a0, a1, s, _ = sheet_of(size)
     t = table(s, len(a0))
-    for method in ("balanced-direct", "spatial-hash"):
+    for method in ("balanced-direct", "spatial-hash", "spatial-hash-runs"):
         kernels.detect(a0, a1, radius, method=method, exclude=t)  # warm-up
         runs = [kernels.detect(a0, a1, radius, method=method, exclude=t).timings for _ in range(3)]
         ms = float(np.median([r["total"] - r.get("upload", 0.0) for r in runs]))
@@ -144,7 +181,7 @@ for size in sizes:
         print(f"{method:>16} n = {len(a0):6d}: {ms:9.3f} ms")
 p = plt()
 fig, ax = p.subplots(figsize=(6, 3.8))
-for method in ("balanced-direct", "spatial-hash"):
+for method in ("balanced-direct", "spatial-hash", "spatial-hash-runs"):
     r = [x for x in rows if x[0] == method]
     ax.loglog([x[1] for x in r], [x[2] for x in r], "o-", label=method)
 ax.set_xlabel("particles n")
@@ -156,12 +193,14 @@ lesson.save(fig, "10_spatial_hash.png")
 
 # %% [markdown]
 # On a GPU the all-pairs line bends towards slope 2 once every lane is busy (between
-# 24K and 48K particles on an H200), while the grid stays near slope 1: its work per
-# particle is the occupancy of 27 cells, a constant for cloth.  In the simulator the
-# lines measure Python, not a GPU: there the grid is usually *slower* at these tiny
-# sizes, because its extra launches (cell size, hashing, the bucket scan, the scatter)
-# cost more than the few all-pairs tests they save (three runs each, on a CPU that may
-# be busy: the order can flip).  The same is true on a GPU for small n: launch overhead,
-# not arithmetic, is what the grid pays.  `python -m validation.bench` measures both
-# against CuPy and Warp at 24K, 96K and a million particles by default (`--sizes` picks
-# others).
+# 24K and 48K particles on an H200), while the grids stay near slope 1: their work per
+# particle is the occupancy of 27 cells, a constant for cloth.  Whether the runs beat the
+# 27 lookups is a GPU question (the simulator has no memory latency to hide); on a GPU
+# this cell times both, and ``validation.bench`` times them at a million particles.  In
+# the simulator the lines measure Python, not a GPU: there the grids are usually *slower*
+# at these tiny sizes, because their extra launches (cell size, hashing, the bucket scan,
+# the scatter) cost more than the few all-pairs tests they save (three runs each, on a
+# CPU that may be busy: the order can flip).  The same is true on a GPU for small n:
+# launch overhead, not arithmetic, is what a grid pays.  `python -m validation.bench`
+# measures them against CuPy and Warp at 24K, 96K and a million particles by default
+# (`--sizes` picks others).
