@@ -6,6 +6,9 @@
 #   curtain-24K, curtain-1M, curtain-24K-tiled, curtain-1M-tiled   the cloth step (validation.sim.run)
 #   tiled-tests      the tiled sweep against the colour launches, blocks really in parallel
 #   profile-*, walk-detail-*, overhead    the detection frame's per-node profile, ncu's sections, DetectGraph.run()
+#   profile-runs, profile-runs-chain      spatial-hash-runs' per-node profile at 24K and 1M, with the entry's tests
+#                    combined with & and as a chain of ands (KERNELS_RUNS_EAGER_ENTRY=0): off by default
+#                    (T_PROFILE_RUNS, each part's limit; 30 s should do)
 #   bench            the benchmark (BENCH_ARGS replaces its selection): bench.json; its peers are the Warp peers of
 #                    issue 33 as one graph a frame (tuned HashGrid, sort-based grid, Bvh, the old 128^3 HashGrid)
 #   peers            the same peers against our captured walks at 24K, 96K, 384K and 1M (PEERS_ARGS replaces its
@@ -28,8 +31,8 @@
 #                    bench_base.json, so that before and after are timed on one device in one call
 #   property-tests   the property and capture tests only a GPU runs (they are also in the suite)
 #   report           the validation report (REPORT_ARGS, e.g. "--config gpu --jobs 12"): report.tar
-# Each part's limit is T_<PART> in seconds (0 skips it; suite, peers, scale-10M, certify, bench-base, report and the
-# 1M tiled and uncapped runs are 0 unless asked for); the defaults add up to about 585 s: call it with the tool's
+# Each part's limit is T_<PART> in seconds (0 skips it; suite, peers, scale-10M, certify, bench-base, report, the
+# runs' profiles and the 1M tiled and uncapped runs are 0 unless asked for); the defaults add up to about 585 s: call it with the tool's
 # timeout at 590 s.
 # Each part ends with a line "== <part>: exit <status> after <s> s of its <limit> s" (124: cut off by its limit;
 # a cut-off curtain run still writes the steps it took, and the benchmark writes after every frame).
@@ -128,10 +131,10 @@ TAIL=12 part profile-1M-uncapped "${T_PROFILE_UNCAPPED:-0}" env KERNELS_WALK_MAX
 
 # the row-run walk's nodes at 1M and 24K (kernels.spatial_hash_runs: nine ranges instead of 27 buckets), beside the
 # profile of spatial-hash above, for the before-and-after of the walk on one device
-TAIL=12 part profile-runs "${T_PROFILE_RUNS:-30}" python3 -m validation.bench.profile_frame --sizes 24000,1000000 \
+TAIL=12 part profile-runs "${T_PROFILE_RUNS:-0}" python3 -m validation.bench.profile_frame --sizes 24000,1000000 \
   --method spatial-hash-runs --out "$out"
 # the same with the entry's tests as a chain of "and"s (KERNELS_RUNS_EAGER_ENTRY=0): what the runs alone buy
-TAIL=12 part profile-runs-chain "${T_PROFILE_RUNS:-30}" env KERNELS_RUNS_EAGER_ENTRY=0 \
+TAIL=12 part profile-runs-chain "${T_PROFILE_RUNS:-0}" env KERNELS_RUNS_EAGER_ENTRY=0 \
   python3 -m validation.bench.profile_frame --sizes 24000,1000000 --method spatial-hash-runs --out "$out"
 
 # the rows walk's nodes at 24K; ncu's sections on the walk at 24K (rows) and 1M (one thread a particle), as text
