@@ -531,6 +531,17 @@ def switch(variable: str, default: bool) -> bool:
     return text == "1"
 
 
+def choice(variable: str, default: int, allowed: tuple) -> int:
+    """A kernel's setting among a few integers: the environment variable ``variable`` if set, else ``default``
+    (fixed for the process, like ``switch``)."""
+    text = os.environ.get(variable)
+    if text is None:
+        return default
+    if text not in {str(a) for a in allowed}:
+        raise ValueError(f"{variable} must be one of {', '.join(map(str, allowed))}, got {text!r}")
+    return int(text)
+
+
 def jit_kernel(max_registers: int | None = None):
     """``cuda.jit`` with at most ``max_registers`` registers a thread (None: no cap).  The simulator's jit takes
     no such option and has no registers to cap, so it gets plain ``cuda.jit``."""

@@ -116,8 +116,9 @@ def _bytes_needed(n: int, capacity: int, m, exclusions: int, grid, layout: Layou
         total += 4 * 2 + 2 * 4 * SIDE_BINS + 8 * 2  # counters, the side bins' counts and codes, the grid
         total += 4 * buckets + _scan(buckets, layout)  # bucket counts and their scan (bucket_start)
         total += 8 * _flat((n + per_block - 1) // per_block) + 4  # the walk's look-back tiles and ticket
-        total += 4 * _flat(n, 3) * 2 + 4 * _flat(n) * 4 + 4 * _flat(n, 6)  # cells, sorted cells; bucket, rank,
-        return total  # big_ids, sorted_id; sorted boxes
+        total += 4 * _flat(n, m.cell_columns) + 4 * _flat(n, 3)  # cells, sorted cells
+        total += 4 * _flat(n) * 4 + 4 * _flat(n, 6)  # bucket, rank, big_ids, sorted_id; sorted boxes
+        return total
     k = n  # the particles the passes run on: the hierarchy's flagged set, at its worst every particle
     if m.needs_grid:  # kernels.hierarchy.colliding_set and kernels.methods.hierarchy.prepare
         if grid is None:  # a near-square grid: ceil(sqrt n) x ceil(n / that)

@@ -273,13 +273,6 @@ def bounds_and_cell_size(x0, x1, radius, lo, hi, status, counters, bin_count, bi
 @cuda.jit
 def hash_cells(lo, hi, grid, cells, bucket, rank, bucket_count, big_ids, counters):
     """Small boxes: cell, bucket and rank in the bucket; big boxes: a slot in the big list (bucket -1)."""
-    hash_particles(lo, hi, grid, cells, bucket, rank, bucket_count, big_ids, counters, bucket_of)
-
-
-@cuda.jit(device=True, inline=True)
-def hash_particles(lo, hi, grid, cells, bucket, rank, bucket_count, big_ids, counters, bucket_of_cell):
-    """``hash_cells``' body, the cell's bucket from ``bucket_of_cell(cx, cy, cz, mask)`` (``bucket_of`` here,
-    ``kernels.spatial_hash_runs.run_bucket_of`` for the row runs): a grid-stride loop over the particles."""
     h = grid[GRID_CELL]
     for i in range(cuda.grid(1), lo.shape[0], cuda.gridsize(1)):
         if side_bin(box_side(lo, hi, i)) >= grid[GRID_BIG_BIN]:
@@ -288,7 +281,7 @@ def hash_particles(lo, hi, grid, cells, bucket, rank, bucket_count, big_ids, cou
             continue
         for a in range(3):
             cells[i, a] = cell_coordinate(lo[i, a], hi[i, a], h)
-        b = bucket_of_cell(cells[i, 0], cells[i, 1], cells[i, 2], bucket_count.shape[0] - 1)
+        b = bucket_of(cells[i, 0], cells[i, 1], cells[i, 2], bucket_count.shape[0] - 1)
         bucket[i] = b
         rank[i] = cuda.atomic.add(bucket_count, b, 1)  # the old value: this particle's place in its bucket
 

@@ -26,6 +26,15 @@ three buckets are distinct modulo T).  Its x needs no check: an entry of the rig
 longer than T cells, folded onto the run modulo T) has a box that meets nothing of i's, and the box test that
 follows rejects it, as it rejects every near entry whose box does not meet.
 
+Cells twice the reach (``CELL_FACTOR`` 2, set by KERNELS_RUNS_CELL_FACTOR=2).  With cells w = 2h wide, a
+partner's centre lies within h of i's on every axis, so in one of the two cells from floor((c - h) / w) to
+floor((c + h) / w), which differ by at most one and include i's own cell; ``hash_cells_runs`` keeps, per axis,
+whether that pair of cells starts one below i's cell (bit a of ``cells[i, 3]``), and the walk reads four rows of
+two cells instead of nine of three: fewer chains, each range about twice as full, and 8 w^3 = 64 h^3 of space
+read instead of 27 h^3 (on a sheet, 16 h^2 of area instead of 9 h^2).  Warp's HashGrid was fastest with this
+ratio of cell to query at every size issue 33 measured; which is faster here is for a GPU to say (the session
+script's profile-runs-wide part).
+
 The price: the hash of a row is random, so rows collide in the table as cells did before (the table has about
 2n buckets), and a run's range may hold entries of other rows, read and rejected by the row check.
 
@@ -38,18 +47,25 @@ them independent, in flight together) and the same entries, each row's contiguou
 
 from __future__ import annotations
 
-import numpy as np
-from numba import cuda
+import math
 
-from .backend import jit_kernel, switch
-from .spatial_hash import (CELL_LIMIT, HASH_Y, HASH_Z, LAYERS, TPB_LAYERS, TPB_WALK, WALK_MAX_REGISTERS,
-                           big_list_hits, box_meets, excluded_local, hash_particles, record_hit,
-                           walk_scan_emit_tile)
+import numpy as np
+from numba import cuda, float64
+
+from .backend import choice, jit_kernel, switch
+from .spatial_hash import (CELL_LIMIT, COUNTER_BIG, GRID_BIG_BIN, GRID_CELL, HASH_Y, HASH_Z, LAYERS, TPB_LAYERS,
+                           TPB_WALK, WALK_MAX_REGISTERS, big_list_hits, box_meets, box_side, cell_coordinate,
+                           excluded_local, record_hit, side_bin, walk_scan_emit_tile)
 
 RUN = 3  # cells a run: a row of three, dx = -1, 0, +1
 # an entry's tests combined with & (entry_meets), so that its loads leave together; KERNELS_RUNS_EAGER_ENTRY=0 tests
 # it with spatial-hash's chain of "and"s instead: the other side of the measurement, what the runs alone buy
 EAGER_ENTRY = switch("KERNELS_RUNS_EAGER_ENTRY", True)
+# the cell's width over the reach h (the largest small side): 1, a query spans three cells an axis (nine runs of
+# three); KERNELS_RUNS_CELL_FACTOR=2, cells 2h wide, two an axis (four runs of two, each twice as full): Warp's
+# HashGrid was fastest with cells twice its query radius at every size it was measured at (issue 33)
+CELL_FACTOR = choice("KERNELS_RUNS_CELL_FACTOR", 1, (1, 2))
+CELL_COLUMNS = 4  # a particle's cells row: cx, cy, cz, and (cells 2h wide) the axes on which its query reaches down
 TPB_RUNS = TPB_WALK  # one thread a particle, the block of spatial-hash's walk
 TPB_RUNS_LAYERS = TPB_LAYERS  # three threads a particle (one per layer dz), a multiple of LAYERS
 
@@ -60,11 +76,41 @@ def run_bucket_of(cx, cy, cz, mask):
     return (((np.int64(cy) * HASH_Y) ^ (np.int64(cz) * HASH_Z)) + np.int64(cx)) & mask
 
 
+@cuda.jit(device=True, inline=True)
+def reach_cell(lo, hi, h, w):
+    """floor((centre - h) / w), clamped as ``kernels.spatial_hash.cell_coordinate`` clamps: the cell where the
+    query of half-side h around the centre begins (monotone in the centre, as the cells are)."""
+    q = (0.5 * (float64(lo) + float64(hi)) - h) / w
+    if not q >= -CELL_LIMIT:
+        return np.int32(-CELL_LIMIT)
+    if not q <= CELL_LIMIT:
+        return np.int32(CELL_LIMIT)
+    return np.int32(math.floor(q))
+
+
 @cuda.jit
 def hash_cells_runs(lo, hi, grid, cells, bucket, rank, bucket_count, big_ids, counters):
-    """``kernels.spatial_hash.hash_cells`` with ``run_bucket_of``: each small box's cell, bucket and rank in the
-    bucket; each big box a slot in the big list (bucket -1)."""
-    hash_particles(lo, hi, grid, cells, bucket, rank, bucket_count, big_ids, counters, run_bucket_of)
+    """``kernels.spatial_hash.hash_cells`` with ``run_bucket_of`` and cells ``CELL_FACTOR`` h wide: each small
+    box's cell, bucket and rank in the bucket (and with cells 2h wide, in ``cells[i, 3]``, bit a set where the
+    query reaches the cell below on axis a rather than the one above); each big box a slot in the big list
+    (bucket -1)."""
+    h = grid[GRID_CELL]
+    w = h * CELL_FACTOR
+    for i in range(cuda.grid(1), lo.shape[0], cuda.gridsize(1)):
+        if side_bin(box_side(lo, hi, i)) >= grid[GRID_BIG_BIN]:
+            big_ids[cuda.atomic.add(counters, COUNTER_BIG, 1)] = i
+            bucket[i] = -1
+            continue
+        down = 0
+        for a in range(3):
+            c = cell_coordinate(lo[i, a], hi[i, a], w)
+            cells[i, a] = c
+            if CELL_FACTOR == 2 and reach_cell(lo[i, a], hi[i, a], h, w) < c:
+                down |= 1 << a
+        cells[i, 3] = down
+        b = run_bucket_of(cells[i, 0], cells[i, 1], cells[i, 2], bucket_count.shape[0] - 1)
+        bucket[i] = b
+        rank[i] = cuda.atomic.add(bucket_count, b, 1)  # the old value: this particle's place in its bucket
 
 
 @cuda.jit(device=True, inline=True)
@@ -99,14 +145,31 @@ def run_hits(i, lo, hi, cells, bucket_start, sorted_id, sorted_cells, sorted_box
         cx = cells[i, 0]
         cy = cells[i, 1]
         cz = cells[i, 2]
+        if CELL_FACTOR == 1:  # three cells an axis, from one below: nine rows, runs of three
+            run_length = RUN
+            x_first = cx - 1
+            y_first = cy - 1
+            z_first = cz - 1
+        else:  # two an axis, from one below where the query reaches down: four rows, runs of two
+            run_length = 2
+            down = cells[i, 3]
+            x_first = cx - (down & 1)
+            y_first = cy - ((down >> 1) & 1)
+            z_first = cz - ((down >> 2) & 1)
         for row in range(row_first, row_last + 1):
-            dz = np.int32(row >= 3) + np.int32(row >= 6) - 1  # row // 3 - 1 without a signed division
-            qz = cz + dz
-            qy = cy + (row - (dz + 1) * 3 - 1)
+            if CELL_FACTOR == 1:
+                dz = np.int32(row >= 3) + np.int32(row >= 6)  # row // 3 without a signed division
+                qz = z_first + dz
+                qy = y_first + (row - dz * 3)
+            else:
+                if row >= 4:
+                    break
+                qz = z_first + (row >> 1)
+                qy = y_first + (row & 1)
             if max(abs(qy), abs(qz)) > CELL_LIMIT:
                 continue  # beyond the clamp: no particle lives in this row
-            first_bucket = np.uint64(run_bucket_of(cx - 1, qy, qz, mask))
-            end_bucket = first_bucket + np.uint64(RUN)  # one past the run's last bucket, before wrapping
+            first_bucket = np.uint64(run_bucket_of(x_first, qy, qz, mask))
+            end_bucket = first_bucket + np.uint64(run_length)  # one past the run's last bucket, before wrapping
             # the two bounds do not depend on each other: both loads are in flight at once
             q_first = bucket_start[first_bucket]
             if end_bucket <= n_buckets:

@@ -11,7 +11,8 @@ import pytest
 
 import kernels
 from kernels.spatial_hash import bucket_table_size, cell_coordinate
-from kernels.spatial_hash_runs import RUN, run_bucket_of
+from kernels import spatial_hash_runs
+from kernels.spatial_hash_runs import RUN, reach_cell, run_bucket_of
 from validation.checks import assert_matches_reference
 from validation.grids import flat_grid, grid_springs
 
@@ -21,23 +22,44 @@ from test_tuned import across_the_scene, same_result, slots_by_owner
 RUNS = ("spatial-hash-runs", "spatial-hash-runs-layers")
 
 
-def cells_and_runs(lo, hi, cell, n):
-    """(cells (n, 3), runs (n, 9, 3)) on the host: each particle's cell with the kernel's own formula, and the
-    buckets of each of its nine row runs, with T = bucket_table_size(n)."""
+FACTORS = [1, 2] if kernels.IS_SIMULATOR else [spatial_hash_runs.CELL_FACTOR]
+
+
+@pytest.fixture(params=FACTORS, ids=lambda f: f"cells {f}h")
+def cell_factor(request, monkeypatch):
+    """Cells as wide as the reach (nine runs of three) and twice as wide (four runs of two): the simulator reads
+    ``CELL_FACTOR`` at every call, so both are tested here; a GPU compiles one a process
+    (KERNELS_RUNS_CELL_FACTOR), which is the one its run tests."""
+    monkeypatch.setattr(spatial_hash_runs, "CELL_FACTOR", request.param)
+    return request.param
+
+
+def host_table(got, n, factor):
+    """The frame's table on the host, with the kernels' own formulas: (cells (n, 3), bucket (n,), rows), rows[i]
+    the (qy, qz, buckets of the run) of each row particle i walks, for T = bucket_table_size(n)."""
+    lo, hi, h = got.buffers["lo_f32"], got.buffers["hi_f32"], got.buffers["cell_size"]
     mask = bucket_table_size(n) - 1
-    cells = np.array([[cell_coordinate.py_func(lo[i, a], hi[i, a], cell) for a in range(3)] for i in range(n)])
-    runs = np.empty((n, 9, RUN), np.int64)
-    for i, (cx, cy, cz) in enumerate(cells):
-        for row in range(9):
-            dz, dy = row // 3 - 1, row % 3 - 1
-            first = run_bucket_of.py_func(int(cx) - 1, int(cy) + dy, int(cz) + dz, mask)
-            runs[i, row] = (first + np.arange(RUN)) & mask
-    return cells, runs
+    w = h * factor
+    cells = np.array([[cell_coordinate.py_func(lo[i, a], hi[i, a], w) for a in range(3)] for i in range(n)])
+    bucket = np.array([run_bucket_of.py_func(*map(int, c), mask) for c in cells])
+    rows = []
+    for i, c in enumerate(cells):
+        if factor == 1:
+            first, length = c - 1, RUN
+        else:
+            down = [int(reach_cell.py_func(lo[i, a], hi[i, a], h, w) < c[a]) for a in range(3)]
+            first, length = c - down, 2
+        extent = 3 if factor == 1 else 2
+        rows.append([(int(first[1]) + dy, int(first[2]) + dz,
+                      [(run_bucket_of.py_func(int(first[0]), int(first[1]) + dy, int(first[2]) + dz, mask) + k) & mask
+                       for k in range(length)])
+                     for dz in range(extent) for dy in range(extent)])
+    return cells, bucket, rows
 
 
 @pytest.mark.parametrize("method", RUNS)
 @pytest.mark.parametrize("scene", ["sparse", "one fast", "dense", "excluded grid", "spread wide"])
-def test_runs_give_the_balanced_pairs(rng, scene, method):
+def test_runs_give_the_balanced_pairs(rng, scene, method, cell_factor):
     """The balanced pass's pairs and times, and float64's set, on the scenes that stress a grid: big boxes, a
     clump with more hits than a walk caches, springs excluded, and a spread far wider than the table (many rows
     sharing buckets); sizes not a multiple of any block."""
@@ -66,23 +88,19 @@ def test_runs_give_the_balanced_pairs(rng, scene, method):
         assert np.bincount(got.candidates[:, 0]).max() > kernels.spatial_hash.CACHED_HITS
 
 
-def test_a_run_that_wraps_past_the_tables_end(rng):
+def test_a_run_that_wraps_past_the_tables_end(rng, cell_factor):
     """A tiny frame has a table of a few buckets, so some runs wrap from T - 1 to 0 and are read as two ranges;
     a pair whose partner sits in the wrapped part is still found, and found once."""
-    for seed in range(40):
+    for seed in range(60):
         sub = np.random.default_rng(seed)
         n = 5
         x0 = sub.uniform(0, 0.3, (n, 3))
         x1 = x0 + sub.normal(0, 0.01, x0.shape)
         got = kernels.detect(x0, x1, 0.06, method="spatial-hash-runs", keep_buffers=True)
-        lo, hi = got.buffers["lo_f32"], got.buffers["hi_f32"]
-        cells, runs = cells_and_runs(lo, hi, got.buffers["cell_size"], n)
-        mask = bucket_table_size(n) - 1
-        bucket = np.array([run_bucket_of.py_func(*map(int, c), mask) for c in cells])
-        pairs = {tuple(p) for p in got.candidates.tolist()}
+        _, bucket, rows = host_table(got, n, cell_factor)
         # a pair whose partner's bucket is in a run of the owner's that wraps (its first bucket above its last)
-        wrapped = [(i, j) for i, j in pairs
-                   if any(runs[i, row, 0] > runs[i, row, -1] and bucket[j] in runs[i, row] for row in range(9))]
+        wrapped = [(i, j) for i, j in got.candidates.tolist()
+                   if any(run[0] > run[-1] and bucket[j] in run for _, _, run in rows[i])]
         if wrapped:
             break
     else:
@@ -91,32 +109,27 @@ def test_a_run_that_wraps_past_the_tables_end(rng):
     assert_matches_reference(got, x0, x1, 0.06)
 
 
-def collisions_that_would_count_twice(got, n):
-    """Pairs (i, j) found whose partner j also lies in the run of another of i's nine rows (a row j is not in):
-    without the row check the walk would take j twice.  Returns the axes in which that other row differs from
-    j's ("y", "z" or "yz") for each such pair."""
-    cells, runs = cells_and_runs(got.buffers["lo_f32"], got.buffers["hi_f32"], got.buffers["cell_size"], n)
-    mask = bucket_table_size(n) - 1
-    bucket = np.array([run_bucket_of.py_func(*map(int, c), mask) for c in cells])
+def collisions_that_would_count_twice(got, n, factor):
+    """Pairs (i, j) found whose partner j also lies in the run of another of the rows i walks (a row j is not
+    in): without the row check the walk would take j twice.  Returns the axes in which that other row differs
+    from j's ("y", "z" or "yz") for each such pair."""
+    cells, bucket, rows = host_table(got, n, factor)
     kinds = set()
     for i, j in got.candidates.tolist():
-        for row in range(9):
-            qy, qz = cells[i, 1] + row % 3 - 1, cells[i, 2] + row // 3 - 1
+        for qy, qz, run in rows[i]:
             other = (qy != cells[j, 1], qz != cells[j, 2])
-            if any(other) and bucket[j] in runs[i, row]:
+            if any(other) and bucket[j] in run:
                 kinds.add("yz" if all(other) else "y" if other[0] else "z")
     return kinds
 
 
 @pytest.mark.parametrize("eager", [True, False] if kernels.IS_SIMULATOR else [True])
-def test_rows_that_share_buckets_count_each_pair_once(monkeypatch, eager):
+def test_rows_that_share_buckets_count_each_pair_once(monkeypatch, eager, cell_factor):
     """Rows are hashed at random, so a run's buckets also hold other rows' entries: a partner can sit in the run of
     a row it is not in.  Only the row check keeps the walk from taking it twice.  Small clumps (a table of a few
     buckets) are searched until such partners exist with the other row differing in y only and in z only (so
     each half of the check is needed), and each such frame must give the balanced pass's pairs.  Both entry tests
     (``EAGER_ENTRY``; the simulator reads the global at every call, a GPU once a process)."""
-    from kernels import spatial_hash_runs
-
     monkeypatch.setattr(spatial_hash_runs, "EAGER_ENTRY", eager)
     seen = set()
     for seed in range(400):
@@ -125,7 +138,7 @@ def test_rows_that_share_buckets_count_each_pair_once(monkeypatch, eager):
         x0 = sub.uniform(0, 0.25, (n, 3))
         x1 = x0 + sub.normal(0, 0.01, x0.shape)
         got = kernels.detect(x0, x1, 0.05, method="spatial-hash-runs", keep_buffers=True)
-        kinds = collisions_that_would_count_twice(got, n) - seen
+        kinds = collisions_that_would_count_twice(got, n, cell_factor) - seen
         if kinds & {"y", "z"}:
             same_result(got, kernels.detect(x0, x1, 0.05, method="balanced"))
             assert len(np.unique(got.candidates, axis=0)) == len(got.candidates)
@@ -136,7 +149,7 @@ def test_rows_that_share_buckets_count_each_pair_once(monkeypatch, eager):
 
 
 @pytest.mark.parametrize("scene", ["sparse", "one fast", "dense"])
-def test_the_layered_runs_fill_the_same_slots(rng, scene):
+def test_the_layered_runs_fill_the_same_slots(rng, scene, cell_factor):
     """Three threads a particle over the row runs: each particle's count and offset, and inside its range the
     same pairs and times, as one thread (in the simulator, the very same slots)."""
     n = {"sparse": 43, "one fast": 61, "dense": 37}[scene]
@@ -173,11 +186,9 @@ def test_a_row_of_cells_is_a_run_of_buckets():
 @pytest.mark.skipif(not kernels.IS_SIMULATOR, reason="a GPU compiles the setting in once a process; the simulator "
                                                      "reads the module's global at every call")
 @pytest.mark.parametrize("eager", [True, False])
-def test_both_entry_tests_give_the_same_pairs(rng, monkeypatch, eager):
+def test_both_entry_tests_give_the_same_pairs(rng, monkeypatch, eager, cell_factor):
     """The entry tested with & (the default) and with the chain of "and"s (KERNELS_RUNS_EAGER_ENTRY=0, the
     measurement's other side): the same pairs, excluded springs and big boxes included."""
-    from kernels import spatial_hash_runs
-
     monkeypatch.setattr(spatial_hash_runs, "EAGER_ENTRY", eager)
     layer = flat_grid(9, 7, spacing=0.1)
     # two sheets a few cells apart in z, crumpled: rows differ in y and in z, so both halves of the row check count

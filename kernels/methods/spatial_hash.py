@@ -44,7 +44,7 @@ class SpatialHash(Method):
         frame.launch(bounds_and_cell_size, n, TPB_HASH, frame.x0, frame.x1, frame.radius, lo, hi, frame.status,
                      counters, bin_count, bin_code, grid, bucket_count)
         frame.timer.mark("bounds")
-        cells = ws.array("cells", (n, 3), np.int32)
+        cells = ws.array("cells", (n, self.cell_columns), np.int32)
         bucket = ws.array("bucket", n, np.int32)
         rank = ws.array("rank", n, np.int32)
         big_ids = ws.array("big_ids", n, np.int32)
@@ -72,6 +72,8 @@ class SpatialHash(Method):
         """The kernel that gives each particle its cell, bucket and rank (``spatial-hash-runs`` has its own)."""
         return hash_cells
 
+    cell_columns = 3  # a particle's row of ``cells``: cx, cy, cz (spatial-hash-runs keeps a fourth)
+
     threads_per_particle = 1  # the split walks (spatial-hash-layers, -rows) set more, and their own walk()
 
     def walk(self):
@@ -90,12 +92,13 @@ class SpatialHash(Method):
                      frame.status, *frame.extra["scan"])
 
     def compile_examples(self):
-        walk = (i32(4, 3), i64(9), i32(4), i32(4, 3), f32(4, 6), i32(4), i32(4), i32(2))
+        cells = i32(4, self.cell_columns)
+        walk = (cells, i64(9), i32(4), i32(4, 3), f32(4, 6), i32(4), i32(4), i32(2))
         return {reset_frame_counters: (i32(2), i32(256), i32(256), i64(1), i32(1), i64(1), i32(1)),
                 bounds_and_cell_size: (POINTS, POINTS, RADII, BOXES, BOXES, STATUS, i32(2), i32(256), i32(256), f64(2),
                                        i32(8)),
-                self.hash_kernel(): (BOXES, BOXES, f64(2), i32(4, 3), i32(4), i32(4), i32(8), i32(4), i32(2)),
-                scatter_to_buckets: (i32(4), i32(4), i64(9), i32(4, 3), BOXES, BOXES, i32(4), i32(4, 3), f32(4, 6)),
+                self.hash_kernel(): (BOXES, BOXES, f64(2), cells, i32(4), i32(4), i32(8), i32(4), i32(2)),
+                scatter_to_buckets: (i32(4), i32(4), i64(9), cells, BOXES, BOXES, i32(4), i32(4, 3), f32(4, 6)),
                 self.walk()[0]: (BOXES, BOXES, *walk, *EXCLUSIONS, POINTS, POINTS, RADII, COUNTS, OFFSETS, *SLOTS,
                                  STATUS, i64(1), i32(1))}
 

@@ -7,7 +7,7 @@ walk's order.
 
 from __future__ import annotations
 
-from ..spatial_hash_runs import TPB_RUNS, hash_cells_runs, walk_scan_emit_runs
+from ..spatial_hash_runs import CELL_COLUMNS, TPB_RUNS, hash_cells_runs, walk_scan_emit_runs
 from .spatial_hash import SpatialHash
 
 
@@ -17,6 +17,8 @@ class SpatialHashRuns(SpatialHash):
     count_pass = ("the uniform grid with each row of three cells one run of buckets: 9 ranges instead of 27 "
                   "buckets")
     emit_pass = "direct, same cells, in the same launch as the count and its scan"
+
+    cell_columns = CELL_COLUMNS
 
     def hash_kernel(self):
         return hash_cells_runs

@@ -6,9 +6,10 @@
 #   curtain-24K, curtain-1M, curtain-24K-tiled, curtain-1M-tiled   the cloth step (validation.sim.run)
 #   tiled-tests      the tiled sweep against the colour launches, blocks really in parallel
 #   profile-*, walk-detail-*, overhead    the detection frame's per-node profile, ncu's sections, DetectGraph.run()
-#   profile-runs, profile-runs-chain      spatial-hash-runs' per-node profile at 24K and 1M, with the entry's tests
-#                    combined with & and as a chain of ands (KERNELS_RUNS_EAGER_ENTRY=0): off by default
-#                    (T_PROFILE_RUNS, each part's limit; 30 s should do)
+#   profile-runs, profile-runs-chain, profile-runs-wide   spatial-hash-runs' per-node profile at 24K and 1M as
+#                    built, with the entry's tests as a chain of ands (KERNELS_RUNS_EAGER_ENTRY=0), and with cells
+#                    twice the reach (KERNELS_RUNS_CELL_FACTOR=2): off by default (T_PROFILE_RUNS, each part's
+#                    limit; 30 s should do)
 #   bench            the benchmark (BENCH_ARGS replaces its selection): bench.json; its peers are the Warp peers of
 #                    issue 33 as one graph a frame (tuned HashGrid, sort-based grid, Bvh, the old 128^3 HashGrid)
 #   peers            the same peers against our captured walks at 24K, 96K, 384K and 1M (PEERS_ARGS replaces its
@@ -135,6 +136,9 @@ TAIL=12 part profile-runs "${T_PROFILE_RUNS:-0}" python3 -m validation.bench.pro
   --method spatial-hash-runs --out "$out"
 # the same with the entry's tests as a chain of "and"s (KERNELS_RUNS_EAGER_ENTRY=0): what the runs alone buy
 TAIL=12 part profile-runs-chain "${T_PROFILE_RUNS:-0}" env KERNELS_RUNS_EAGER_ENTRY=0 \
+  python3 -m validation.bench.profile_frame --sizes 24000,1000000 --method spatial-hash-runs --out "$out"
+# and with cells twice the reach (KERNELS_RUNS_CELL_FACTOR=2): four runs of two cells instead of nine of three
+TAIL=12 part profile-runs-wide "${T_PROFILE_RUNS:-0}" env KERNELS_RUNS_CELL_FACTOR=2 \
   python3 -m validation.bench.profile_frame --sizes 24000,1000000 --method spatial-hash-runs --out "$out"
 
 # the rows walk's nodes at 24K; ncu's sections on the walk at 24K (rows) and 1M (one thread a particle), as text
