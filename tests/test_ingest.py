@@ -164,3 +164,28 @@ def test_ours_is_compared_with_the_fastest_fair_peer_and_its_targets():
     ours["device_ms"] = 0.35
     line, = ingest.peer_lines(recs, best, latest)
     assert "1.43x faster (met; target >= 1.25x); ours 0.35 (met; target <= 0.6) ms" in line
+
+
+def test_the_walk_variants_are_set_side_by_side(tmp_path):
+    """A call's per-node profiles of spatial-hash and the row-run walk's settings print as one table, a row each,
+    each setting named (the entry's & or chain of ands, the cell factor, the register cap), the walk's and the
+    scatter's node times summed from the nodes; a session without profiles prints no table."""
+    base = json.loads((FIGURES / "profile_NVIDIA_H100_80GB_HBM3.json").read_text())[-1]
+    nodes = [{"kernel": "bounds_and_cell_size", "us": 50.0}, {"kernel": "scatter_to_buckets", "us": 200.0}]
+    records = [dict(base, method="spatial-hash", total_us=1700.0, walk_max_registers=64,
+                    nodes=nodes + [{"kernel": "walk_scan_emit", "us": 1380.0}])]
+    for eager, factor, walk in ((True, 1, 600.0), (False, 1, 900.0), (True, 2, 500.0)):
+        records.append(dict(base, method="spatial-hash-runs", total_us=walk + 250.0, walk_max_registers=64,
+                            runs_eager_entry=eager, runs_cell_factor=factor,
+                            nodes=nodes + [{"kernel": "walk_scan_emit_runs", "us": walk}]))
+    rows = ingest.walk_variants(records)
+    assert len(rows) == 2 + 4
+    assert "| spatial-hash | cap 64 | 1700.0 | 1380.0 | 200.0 |" in rows[2]
+    assert any("| spatial-hash-runs | entry and-chain, cells 1h, cap 64 | 1150.0 | 900.0 | 200.0 |" in r for r in rows)
+    assert any("entry &, cells 2h, cap 64 | 750.0 | 500.0 |" in r for r in rows)
+    assert ingest.walk_variants([]) == []
+    (tmp_path / "call").mkdir()
+    (tmp_path / "call" / "profile_NVIDIA_H100_80GB_HBM3.json").write_text(json.dumps(records))
+    (tmp_path / "out").mkdir()
+    printed = ingest.ingest(tmp_path / "call", tmp_path / "out")
+    assert "this call's per-node profiles (GPU time):" in printed and rows[3] in printed

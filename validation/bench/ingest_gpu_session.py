@@ -213,6 +213,31 @@ def targets(curtains: list[dict], bench: dict | None) -> list[str]:
     return lines
 
 
+def walk_variants(records: list) -> list[str]:
+    """The per-node profiles of one call side by side, a row a (size, method, setting): the frame's GPU time, its
+    walk and its scatter, in microseconds; the settings are the runs' (``runs_eager_entry``: the entry's tests
+    with & or as a chain of ands; ``runs_cell_factor``: cells 1 or 2 reaches wide) and the walk's register cap.
+    What tells the row-run walk's changes apart (``figures/PERF_NOTES.md``, "The walk as nine runs")."""
+    def node_us(rec, prefix):
+        return sum(node["us"] for node in rec.get("nodes", []) if node["kernel"].startswith(prefix))
+
+    def setting(rec):
+        parts = []
+        if "runs_eager_entry" in rec:
+            parts.append("entry &" if rec["runs_eager_entry"] else "entry and-chain")
+        if "runs_cell_factor" in rec:
+            parts.append(f"cells {rec['runs_cell_factor']}h")
+        cap = rec.get("walk_max_registers")
+        parts.append(f"cap {cap}" if cap else "no cap")
+        return ", ".join(parts)
+
+    rows = ["| n | method | setting | frame us | walk us | scatter us |", "| --- | --- | --- | --- | --- | --- |"]
+    for rec in sorted(records, key=lambda r: (r["n"], r["method"], setting(r))):
+        rows.append(f"| {rec['n']} | {rec['method']} | {setting(rec)} | {rec['total_us']:.1f} | "
+                    f"{node_us(rec, 'walk_scan_emit'):.1f} | {node_us(rec, 'scatter_to_buckets'):.1f} |")
+    return rows if len(rows) > 2 else []
+
+
 def session_files(folder: Path) -> list[Path]:
     """The files of ``folder`` that this module takes."""
     named = [folder / n for n in ("bench.json", "pictures.tar", "session_log.txt")]
@@ -237,11 +262,13 @@ def ingest(folder: Path, out: Path) -> list[str]:
 
         bench = json.loads((folder / "bench.json").read_text())
         done += merge(bench, out)
+    profiles = []
     for path in sorted(folder.glob("profile_*.json")):
         records = json.loads(path.read_text())
         if records:
             target, added = add_profile(records, out)
             done.append(f"added {added} of {len(records)} profile records to {target}")
+            profiles += records
     for path in sorted(folder.glob("overhead_*.json")):
         records = json.loads(path.read_text())
         if records:
@@ -260,6 +287,9 @@ def ingest(folder: Path, out: Path) -> list[str]:
         kept = unused_name(out, f"gpu_session_{cli.device_slug(device)}_{date}", ".txt", log.read_bytes())
         shutil.copyfile(log, kept)
         done.append(f"kept the log as {kept.name}")
+    variants = walk_variants(profiles)
+    if variants:
+        done += ["", "this call's per-node profiles (GPU time):"] + variants
     return done + ["", "targets:"] + targets([c for _, c in curtains], bench)
 
 
