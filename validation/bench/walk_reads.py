@@ -3,7 +3,7 @@
     python -m validation.bench.walk_reads [--sizes 24000,1000000] [--scenes flat,folded]
 
 For a frame's boxes (R = 0.4 L, as the benchmark's; every box small, as on these sheets) it builds the tables the
-kernels build, with their own hash functions (``kernels.spatial_hash.bucket_of``,
+kernels build on a GPU (``kernels.memory.GPU``'s buckets a particle, also in the simulator, which uses fewer), with their own hash functions (``kernels.spatial_hash.bucket_of``,
 ``kernels.spatial_hash_runs.run_bucket_of``, run element-wise on numpy arrays), and counts per particle:
 
 * **lookups**: dependent chains before any entry (27 buckets for ``spatial-hash``, 9 runs for
@@ -28,7 +28,8 @@ import sys
 
 import numpy as np
 
-from kernels.spatial_hash import CELL_MARGIN, bucket_of, bucket_table_size
+from kernels.memory import GPU, bucket_table_size
+from kernels.spatial_hash import CELL_MARGIN, bucket_of
 from kernels.spatial_hash_runs import run_bucket_of
 from validation import cli
 
@@ -96,7 +97,7 @@ def count(scene: str, n: int) -> list[dict]:
     n = len(x0)
     h = float(np.max(hi - lo)) * CELL_MARGIN
     centre = 0.5 * (lo + hi)
-    n_buckets = bucket_table_size(n)
+    n_buckets = bucket_table_size(n, GPU)  # a GPU's table (2 buckets a particle), whatever runs this
     mask = n_buckets - 1
     rows = []
     # spatial-hash: 27 cells, each its own bucket
