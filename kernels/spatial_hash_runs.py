@@ -8,9 +8,9 @@ of one row (a fixed y and z, three consecutive x) are consecutive in its sorted 
 
 This module gets that property without a dense grid (whose size follows the frame's extent, not n):
 
-    bucket(cx, cy, cz) = (row_hash(cy, cz) + cx) mod T,     row_hash(cy, cz) = (cy * 19349663) xor (cz * 83492791)
+    bucket(cx, cy, cz) = (row_hash(cy, cz) + cx) mod T
 
-so the cells (cx - 1, cy, cz), (cx, cy, cz), (cx + 1, cy, cz) are the buckets b - 1, b, b + 1, and after the
+where ``row_hash`` mixes (cy * 19349663) xor (cz * 83492791) until its low bits are well spread.  So the cells (cx - 1, cy, cz), (cx, cy, cz), (cx + 1, cy, cz) are the buckets b - 1, b, b + 1, and after the
 counting sort their entries are one range of the sorted arrays, from ``bucket_start[b - 1]`` to
 ``bucket_start[b + 2]`` (two ranges where the run wraps past T - 1; ``bucket_start[0]`` is 0, so the second
 starts at slot 0).  The walk is nine chains of two independent loads each, then a contiguous read, instead of
@@ -58,6 +58,8 @@ from .spatial_hash import (CELL_LIMIT, COUNTER_BIG, GRID_BIG_BIN, GRID_CELL, HAS
                            excluded_local, record_hit, side_bin, walk_scan_emit_tile)
 
 RUN = 3  # cells a run: a row of three, dx = -1, 0, +1
+ROW_MIX_1, ROW_MIX_2 = 0x5BD1E995, 0x27D4EB2D  # odd multipliers below 2^31 (MurmurHash2's m, and a second)
+LOW31 = 0x7FFFFFFF
 # an entry's tests combined with & (entry_meets), so that its loads leave together; KERNELS_RUNS_EAGER_ENTRY=0 tests
 # it with spatial-hash's chain of "and"s instead: the other side of the measurement, what the runs alone buy
 EAGER_ENTRY = switch("KERNELS_RUNS_EAGER_ENTRY", True)
@@ -71,9 +73,21 @@ TPB_RUNS_LAYERS = TPB_LAYERS  # three threads a particle (one per layer dz), a m
 
 
 @cuda.jit(device=True, inline=True)
+def row_hash(cy, cz):
+    """Row (cy, cz) to a 62-bit number whose low bits depend on every bit of both: the cell hash's primes, then two
+    rounds of xor-shift and multiply on the low 31 bits, so that no product passes 2^62 (no overflow on a GPU, no
+    NumPy overflow warning in the simulator).  Without the rounds the low bits that pick a bucket are a lattice
+    of the rows (cy * 19349663 mod T), and a flat 24K sheet read 60% more entries (``validation.bench.walk_reads``)."""
+    k = (np.int64(cy) * HASH_Y) ^ (np.int64(cz) * HASH_Z)
+    k = ((k ^ (k >> 29)) & LOW31) * ROW_MIX_1
+    k = ((k ^ (k >> 31)) & LOW31) * ROW_MIX_2
+    return k ^ (k >> 31)
+
+
+@cuda.jit(device=True, inline=True)
 def run_bucket_of(cx, cy, cz, mask):
     """The bucket of cell (cx, cy, cz): its row (cy, cz) hashed, plus cx, modulo T = mask + 1 (a power of two)."""
-    return (((np.int64(cy) * HASH_Y) ^ (np.int64(cz) * HASH_Z)) + np.int64(cx)) & mask
+    return (row_hash(cy, cz) + np.int64(cx)) & mask
 
 
 @cuda.jit(device=True, inline=True)

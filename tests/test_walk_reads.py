@@ -40,3 +40,11 @@ def test_a_wrapped_run_counts_both_of_its_ranges():
 def test_refuses_an_unknown_scene():
     with pytest.raises(SystemExit):
         walk_reads.main(["--scenes", "wavy", "--sizes", "100"])
+
+
+@pytest.mark.parametrize("scene, n", [("flat", 24000), ("folded", 24000), ("flat", 96000)])
+def test_the_row_hash_spreads_rows_as_well_as_the_cell_hash(scene, n):
+    """The runs read about the entries the 27 buckets do: rows hashed without mixing fall on a lattice of the
+    table (cy * 19349663 mod T) and the flat 24K sheet read 31.7 entries a particle against the cell hash's 19.5."""
+    rows = {r["method"]: r for r in walk_reads.count(scene, n)}
+    assert rows["spatial-hash-runs"]["entries"] <= 1.15 * rows["spatial-hash"]["entries"], rows
