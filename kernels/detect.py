@@ -35,12 +35,13 @@ method                        count pass                              emit pass 
 ``spatial-hash-rows``         the same walk split over nine threads   direct, same slot ranges (nine  O(n) on cloth
                               a particle, one per row of three cells  times the loads in flight)
                               (for small frames)
-``spatial-hash-runs``         the uniform grid with each row of       direct, same cells, in the      O(n) on cloth
-                              three cells one run of buckets: 9       same launch as the count and
-                              ranges instead of 27 buckets            its scan
+``spatial-hash-runs``         the uniform grid with each row of       direct, same runs, in the same  O(n) on cloth
+                              three cells one run of buckets, over    launch as the count and its
+                              half the neighbourhood: 5 ranges        scan
+                              instead of 27 buckets
 ``spatial-hash-runs-layers``  the row-run walk split over three       direct, same slot ranges        O(n) on cloth
-                              threads a particle, one per layer of    (three times the loads in
-                              rows                                    flight)
+                              threads a particle (rows 0-1, 2-3 and   (three times the loads in
+                              4 of the five)                          flight)
 ``hierarchy``                 quadtree culling over the cloth grid    direct                          needs ``grid=``
                               (Fig. 5), then Algorithm 1 on the
                               flagged set

@@ -26,11 +26,25 @@ three buckets are distinct modulo T).  Its x needs no check: an entry of the rig
 longer than T cells, folded onto the run modulo T) has a box that meets nothing of i's, and the box test that
 follows rejects it, as it rejects every near entry whose box does not meet.
 
+Half the neighbourhood (``HALF_SHELL``, as built; KERNELS_RUNS_HALF_SHELL=0 walks all of it).  Every pair is
+found by one of its two particles, so each need walk only half of the 27 cells, as molecular dynamics codes
+walk a "half shell" of neighbour cells: a pair in two different cells belongs to the particle whose cell comes
+first in (z, y, x) order, a pair in one cell to the lower index.  The cells after i's own are the 9 of the layer
+above (three full runs), the 3 of the row above in its own layer (one run) and the one after it in its own row;
+with its own cell that is five runs: the own row from cx (two cells, entries of its own cell owned only when
+j > i, of any other x always: a far x of the same row fails the box test), then four runs of three.  Why each
+pair is counted once: two particles whose boxes meet have cells d apart with every component in -1..1 (see
+above); if d = 0 the lower index owns the pair; otherwise exactly one of d and -d comes after zero in (z, y, x)
+order, so exactly one of the two walks visits the other's cell, and in that walk the partner is in one of the
+five runs, in the right row, once.  A walk reads about half the entries (``validation.bench.walk_reads``), and
+each pair is written by the particle that found it, so a particle's slots hold its half-shell pairs, not its
+pairs with higher indices: the same set, in another arrangement of slots.
+
 Cells twice the reach (``CELL_FACTOR`` 2, set by KERNELS_RUNS_CELL_FACTOR=2).  With cells w = 2h wide, a
 partner's centre lies within h of i's on every axis, so in one of the two cells from floor((c - h) / w) to
 floor((c + h) / w), which differ by at most one and include i's own cell; ``hash_cells_runs`` keeps, per axis,
 whether that pair of cells starts one below i's cell (bit a of ``cells[i, 3]``), and the walk reads four rows of
-two cells instead of nine of three: fewer chains, each range about twice as full, and 8 w^3 = 64 h^3 of space
+two cells instead of nine of three (all of its window: the half shell is for cells of the reach only): fewer chains, each range about twice as full, and 8 w^3 = 64 h^3 of space
 read instead of 27 h^3 (on a sheet, 16 h^2 of area instead of 9 h^2).  Warp's HashGrid was fastest with this
 ratio of cell to query at every size issue 33 measured; which is faster here is for a GPU to say (the session
 script's profile-runs-wide part).
@@ -68,6 +82,10 @@ EAGER_ENTRY = switch("KERNELS_RUNS_EAGER_ENTRY", True)
 # HashGrid was fastest with cells twice its query radius at every size it was measured at (issue 33)
 CELL_FACTOR = choice("KERNELS_RUNS_CELL_FACTOR", 1, (1, 2))
 CELL_COLUMNS = 4  # a particle's cells row: cx, cy, cz, and (cells 2h wide) the axes on which its query reaches down
+# half the neighbourhood (cells of the reach only): a pair in two cells is owned by the particle whose cell comes
+# first (z, then y, then x), a pair in one cell by the lower index, so a walk reads 5 runs (its own cell and the
+# 13 cells after it) instead of 9; KERNELS_RUNS_HALF_SHELL=0 walks all 27 cells, owning the pairs j > i
+HALF_SHELL = switch("KERNELS_RUNS_HALF_SHELL", True)
 TPB_RUNS = TPB_WALK  # one thread a particle, the block of spatial-hash's walk
 TPB_RUNS_LAYERS = TPB_LAYERS  # three threads a particle (one per layer dz), a multiple of LAYERS
 
@@ -159,7 +177,7 @@ def run_hits(i, lo, hi, cells, bucket_start, sorted_id, sorted_cells, sorted_box
         cx = cells[i, 0]
         cy = cells[i, 1]
         cz = cells[i, 2]
-        if CELL_FACTOR == 1:  # three cells an axis, from one below: nine rows, runs of three
+        if CELL_FACTOR == 1:  # three cells an axis, from one below: nine rows (five, half shell), runs of three
             run_length = RUN
             x_first = cx - 1
             y_first = cy - 1
@@ -170,8 +188,23 @@ def run_hits(i, lo, hi, cells, bucket_start, sorted_id, sorted_cells, sorted_box
             x_first = cx - (down & 1)
             y_first = cy - ((down >> 1) & 1)
             z_first = cz - ((down >> 2) & 1)
-        for row in range(row_first, row_last + 1):
-            if CELL_FACTOR == 1:
+        first_row = row_first
+        last_row = row_last
+        if CELL_FACTOR == 1 and HALF_SHELL:  # the caller's share of nine rows as a share of five: 0-8 stays 0-4,
+            first_row = (row_first * 5 + 8) // 9  # and three threads' 0-2, 3-5, 6-8 become 0-1, 2-3, 4
+            last_row = ((row_last + 1) * 5 + 8) // 9 - 1
+        for row in range(first_row, last_row + 1):
+            own_row = False
+            if CELL_FACTOR == 1 and HALF_SHELL:
+                # row 0: the own row from the own cell (the cell after it too); row 1: dy = +1; rows 2-4: dz = +1
+                if row >= 5:
+                    break
+                own_row = row == 0
+                qz = cz + np.int32(row >= 2)
+                qy = cy + 1 if row == 1 else (cy + (row - 3) if row >= 2 else cy)
+                x_first = cx if own_row else cx - 1
+                run_length = 2 if own_row else RUN
+            elif CELL_FACTOR == 1:
                 dz = np.int32(row >= 3) + np.int32(row >= 6)  # row // 3 without a signed division
                 qz = z_first + dz
                 qy = y_first + (row - dz * 3)
@@ -199,10 +232,20 @@ def run_hits(i, lo, hi, cells, bucket_start, sorted_id, sorted_cells, sorted_box
                 # the entry's id, row and box tested with & rather than "and": no test waits on the one before,
                 # so the entry's nine loads are in flight together (a chain of "and"s issues them one by one,
                 # each after the branch on the last); the exclusions, rarely reached, stay behind a branch
+                # whose pair: j > i, or (half shell) any j in a cell after i's: a row after the own one, or the
+                # own row's cell after i's (an x other than i's: a far x of the same row fails the box test)
                 if EAGER_ENTRY:
-                    partner = entry_meets(j > i, sorted_cells, sorted_boxes, q, qy, qz, lx, ly, lz, hx, hy, hz)
+                    if CELL_FACTOR == 1 and HALF_SHELL:
+                        owned = (j > i) | (not own_row) | (sorted_cells[q, 0] != cx)
+                    else:
+                        owned = j > i
+                    partner = entry_meets(owned, sorted_cells, sorted_boxes, q, qy, qz, lx, ly, lz, hx, hy, hz)
                 else:
-                    partner = (j > i and sorted_cells[q, 1] == qy and sorted_cells[q, 2] == qz
+                    if CELL_FACTOR == 1 and HALF_SHELL:
+                        owned = (not own_row) or j > i or sorted_cells[q, 0] != cx
+                    else:
+                        owned = j > i
+                    partner = (owned and sorted_cells[q, 1] == qy and sorted_cells[q, 2] == qz
                                and box_meets(lx, ly, lz, hx, hy, hz, sorted_boxes[q, 0], sorted_boxes[q, 1],
                                              sorted_boxes[q, 2], sorted_boxes[q, 3], sorted_boxes[q, 4],
                                              sorted_boxes[q, 5]))

@@ -7,7 +7,8 @@ What you will learn:
   around a particle's cell hold every partner whose box can overlap its box;
 * how a hash, one atomic increment and the stage-3 scan make a counting sort,
   and why a partner is accepted only if its own cell is the cell being visited;
-* how hashing a row instead of a cell turns 27 lookups into 9 contiguous slices;
+* how hashing a row instead of a cell turns 27 lookups into 9 contiguous slices, and half the
+  neighbourhood (a pair owned by the particle whose cell comes first) into 5;
 * that the result is the same set as the paper's passes, and what it costs.
 """
 
@@ -125,9 +126,14 @@ print(f"{T} buckets, {np.count_nonzero(count)} used, {np.sum(distinct > 1)} of t
 # sorted array.  A hash can keep that property: hash the *row* (y, z) and add x,
 # bucket = (row_hash(y, z) + x) mod T.  Then a row's cells are three consecutive buckets, and
 # after the counting sort their entries are one slice of the sorted array, from
-# start[b - 1] to start[b + 2]: nine slices a particle instead of 27 lookups
-# (``kernels/spatial_hash_runs.py``, method ``spatial-hash-runs``).  Rows still share
-# buckets, so the walk accepts an entry only if its row is the row being walked.
+# start[b - 1] to start[b + 2]: nine slices a particle instead of 27 lookups.  Rows still
+# share buckets, so the walk accepts an entry only if its row is the row being walked.
+# And a pair needs finding once, not from both sides: let a pair in two cells belong to the
+# particle whose cell comes first in (z, y, x) order, and a pair in one cell to the lower
+# index.  Then a particle walks its own cell and the 13 after it: the own row from its own
+# cell, the row above, and the three rows of the layer above, five slices
+# (``kernels/spatial_hash_runs.py``, method ``spatial-hash-runs``; molecular dynamics codes
+# call it a half shell).
 
 # %%
 lesson.cell("Rows as runs, by hand",
@@ -137,10 +143,12 @@ from kernels.spatial_hash_runs import run_bucket_of  # noqa: E402
 run_bucket = run_bucket_of.py_func(cells[:, 0], cells[:, 1], cells[:, 2], T - 1).astype(np.int64)
 run_start = np.concatenate([[0], np.cumsum(np.bincount(run_bucket, minlength=T))])
 run_sorted = np.argsort(run_bucket, kind="stable")
-i = int(np.argmax(np.bincount(run_bucket, minlength=T)[run_bucket]))  # a particle in a busy bucket
+firsts = run_bucket_of.py_func(cells[:, 0] - 1, cells[:, 1], cells[:, 2], T - 1).astype(np.int64)
+busy = np.where(firsts + 3 <= T, np.bincount(run_bucket, minlength=T)[run_bucket], -1)
+i = int(np.argmax(busy))  # a particle in a busy bucket whose own row's run does not wrap past T - 1
 cx, cy, cz = map(int, cells[i])
-first = int(run_bucket_of.py_func(cx - 1, cy, cz, T - 1))
-if first + 3 <= T:  # the run does not wrap past T - 1 (the kernel reads a wrapped one as two slices)
+first = int(firsts[i])
+if first + 3 <= T:  # (a run that wraps, the kernel reads as two slices)
     in_slice = set(run_sorted[run_start[first]:run_start[first + 3]].tolist())
     in_row = {j for j in range(n) if cells[j, 1] == cy and cells[j, 2] == cz and abs(int(cells[j, 0]) - cx) <= 1}
     check(in_row <= in_slice, "the row's three cells are one slice of the sorted array")
@@ -151,7 +159,7 @@ else:
 runs_res = kernels.detect(x0, x1, radius, method="spatial-hash-runs", exclude=springs)
 check(np.array_equal(runs_res.candidates, res.candidates) and np.array_equal(runs_res.toi, res.toi),
       "spatial-hash-runs finds the same candidates and times")
-print("lookups a particle: 27 buckets (spatial-hash) against 9 runs (spatial-hash-runs)")
+print("lookups a particle: 27 buckets (spatial-hash) against 5 runs (spatial-hash-runs, half the neighbourhood)")
 
 # %%
 lesson.cell("Correctness: the same set as the paper's passes, and the float64 reference",

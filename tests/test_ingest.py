@@ -176,13 +176,13 @@ def test_the_walk_variants_are_set_side_by_side(tmp_path):
                     nodes=nodes + [{"kernel": "walk_scan_emit", "us": 1380.0}])]
     for eager, factor, walk in ((True, 1, 600.0), (False, 1, 900.0), (True, 2, 500.0)):
         records.append(dict(base, method="spatial-hash-runs", total_us=walk + 250.0, walk_max_registers=64,
-                            runs_eager_entry=eager, runs_cell_factor=factor,
+                            runs_eager_entry=eager, runs_cell_factor=factor, runs_half_shell=False,
                             nodes=nodes + [{"kernel": "walk_scan_emit_runs", "us": walk}]))
     rows = ingest.walk_variants(records)
     assert len(rows) == 2 + 4
     assert "| spatial-hash | cap 64 | 1700.0 | 1380.0 | 200.0 |" in rows[2]
-    assert any("| spatial-hash-runs | entry and-chain, cells 1h, cap 64 | 1150.0 | 900.0 | 200.0 |" in r for r in rows)
-    assert any("entry &, cells 2h, cap 64 | 750.0 | 500.0 |" in r for r in rows)
+    assert any("| spatial-hash-runs | entry and-chain, cells 1h, all 27 cells, cap 64 | 1150.0 | 900.0 | 200.0 |" in r for r in rows)
+    assert any("entry &, cells 2h, all 27 cells, cap 64 | 750.0 | 500.0 |" in r for r in rows)
     assert ingest.walk_variants([]) == []
     (tmp_path / "call").mkdir()
     (tmp_path / "call" / "profile_NVIDIA_H100_80GB_HBM3.json").write_text(json.dumps(records))

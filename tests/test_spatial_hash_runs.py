@@ -25,13 +25,20 @@ RUNS = ("spatial-hash-runs", "spatial-hash-runs-layers")
 FACTORS = [1, 2] if kernels.IS_SIMULATOR else [spatial_hash_runs.CELL_FACTOR]
 
 
-@pytest.fixture(params=FACTORS, ids=lambda f: f"cells {f}h")
+SHAPES = ([(1, True), (1, False), (2, False)] if kernels.IS_SIMULATOR
+          else [(spatial_hash_runs.CELL_FACTOR, spatial_hash_runs.HALF_SHELL)])
+
+
+@pytest.fixture(params=SHAPES, ids=lambda p: f"cells {p[0]}h" + (", half shell" if p[0] == 1 and p[1] else ""))
 def cell_factor(request, monkeypatch):
-    """Cells as wide as the reach (nine runs of three) and twice as wide (four runs of two): the simulator reads
-    ``CELL_FACTOR`` at every call, so both are tested here; a GPU compiles one a process
-    (KERNELS_RUNS_CELL_FACTOR), which is the one its run tests."""
-    monkeypatch.setattr(spatial_hash_runs, "CELL_FACTOR", request.param)
-    return request.param
+    """The walk's three shapes: cells as wide as the reach, half the neighbourhood (five runs) and all of it (nine
+    runs of three), and cells twice as wide (four runs of two).  The simulator reads ``CELL_FACTOR`` and
+    ``HALF_SHELL`` at every call, so all are tested here; a GPU compiles one a process (KERNELS_RUNS_CELL_FACTOR,
+    KERNELS_RUNS_HALF_SHELL), which is the one its run tests.  Returns the factor."""
+    factor, half = request.param
+    monkeypatch.setattr(spatial_hash_runs, "CELL_FACTOR", factor)
+    monkeypatch.setattr(spatial_hash_runs, "HALF_SHELL", half)
+    return factor
 
 
 def host_table(got, n, factor):
@@ -43,7 +50,15 @@ def host_table(got, n, factor):
     cells = np.array([[cell_coordinate.py_func(lo[i, a], hi[i, a], w) for a in range(3)] for i in range(n)])
     bucket = np.array([run_bucket_of.py_func(*map(int, c), mask) for c in cells])
     rows = []
+    half = factor == 1 and spatial_hash_runs.HALF_SHELL
     for i, c in enumerate(cells):
+        if half:  # the own row from the own cell, then the rows after it: (dy, dz) = (1, 0), (-1..1, 1)
+            cx, cy, cz = map(int, c)
+            walked = [(cx, cy, cz, 2)] + [(cx - 1, cy + dy, cz + dz, RUN) for dy, dz in
+                                          [(1, 0), (-1, 1), (0, 1), (1, 1)]]
+            rows.append([(qy, qz, [(run_bucket_of.py_func(x, qy, qz, mask) + k) & mask for k in range(length)])
+                         for x, qy, qz, length in walked])
+            continue
         if factor == 1:
             first, length = c - 1, RUN
         else:

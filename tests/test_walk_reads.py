@@ -9,17 +9,18 @@ from validation.bench import walk_reads
 
 @pytest.mark.parametrize("scene", ["flat", "folded"])
 def test_the_counts_follow_the_walks(scene):
-    """Three walks a frame, with their chains (27, 9, 4); a walk reads at least the particle itself and both sides
+    """Four walks a frame, with their chains (27; 5, 9, 4); a walk reads at least the particle itself and both sides
     of each candidate pair (the count pass's, float64 boxes aside, on the same frame); a warp loads at most two
     bounds a chain a particle and writes between 1 and 32 lines."""
     rows = walk_reads.count(scene, 300)
-    assert [r["lookups"] for r in rows] == [27, 9, 4]
+    assert [r["lookups"] for r in rows] == [27, 5, 9, 4]
     x0, x1 = walk_reads.frame(scene, 300)
     pairs = kernels.detect(x0, x1, walk_reads.RADIUS, method="balanced").candidates
     floor = 1 + 2 * len(pairs) / len(x0)
     assert len(pairs) > 0
-    for r in rows:
-        assert r["entries"] >= floor * (1 - 1e-3), (r, floor)
+    for r in rows:  # half the shell reads each pair from one side: the particle and one side of each pair
+        least = (1 + len(pairs) / len(x0)) if "half" in r["method"] else floor
+        assert r["entries"] >= least * (1 - 1e-3), (r, least)
         assert 1 <= r["scatter_lines"] <= 32 and r["bounds_a_warp"] <= 2 * r["lookups"] * 32
 
 
@@ -28,7 +29,7 @@ def test_the_runs_scatter_coalesces_on_a_sheet_whose_rows_run_along_x():
     sheet whose grid rows run along x writes a few lines a warp where the cell hash writes about one a particle:
     the prediction the GPU profile is to check."""
     rows = {r["method"]: r for r in walk_reads.count("flat", 4000)}
-    assert rows["spatial-hash-runs"]["scatter_lines"] * 3 < rows["spatial-hash"]["scatter_lines"]
+    assert rows["spatial-hash-runs, half shell"]["scatter_lines"] * 3 < rows["spatial-hash"]["scatter_lines"]
 
 
 def test_a_wrapped_run_counts_both_of_its_ranges():
@@ -47,4 +48,5 @@ def test_the_row_hash_spreads_rows_as_well_as_the_cell_hash(scene, n):
     """The runs read about the entries the 27 buckets do: rows hashed without mixing fall on a lattice of the
     table (cy * 19349663 mod T) and the flat 24K sheet read 31.7 entries a particle against the cell hash's 19.5."""
     rows = {r["method"]: r for r in walk_reads.count(scene, n)}
-    assert rows["spatial-hash-runs"]["entries"] <= 1.15 * rows["spatial-hash"]["entries"], rows
+    assert rows["spatial-hash-runs, all 27 cells"]["entries"] <= 1.15 * rows["spatial-hash"]["entries"], rows
+    assert rows["spatial-hash-runs, half shell"]["entries"] <= 0.65 * rows["spatial-hash"]["entries"], rows

@@ -1,8 +1,8 @@
 """``spatial-hash-runs``: ``spatial-hash`` with each row of three cells one run of consecutive buckets
 (``kernels.spatial_hash_runs``).  The same boxes, cell size, big list, counting sort and fused walk, scan and emit;
 the cells are hashed by row (``hash_cells_runs``) and the walk reads nine ranges instead of 27 buckets
-(``walk_scan_emit_runs``).  The same candidate set; within a particle's slot range the pairs come in the row
-walk's order.
+(``walk_scan_emit_runs``), over half the neighbourhood (five runs: a pair is owned by the particle whose cell
+comes first).  The same candidate set; a particle's slots hold the pairs its walk found, in the row walk's order.
 """
 
 from __future__ import annotations
@@ -14,9 +14,9 @@ from .spatial_hash import SpatialHash
 class SpatialHashRuns(SpatialHash):
     name = "spatial-hash-runs"
     order = 4  # beside spatial-hash (ties go by name)
-    count_pass = ("the uniform grid with each row of three cells one run of buckets: 9 ranges instead of 27 "
-                  "buckets")
-    emit_pass = "direct, same cells, in the same launch as the count and its scan"
+    count_pass = ("the uniform grid with each row of three cells one run of buckets, over half the "
+                  "neighbourhood: 5 ranges instead of 27 buckets")
+    emit_pass = "direct, same runs, in the same launch as the count and its scan"
 
     cell_columns = CELL_COLUMNS
 

@@ -216,8 +216,9 @@ def targets(curtains: list[dict], bench: dict | None) -> list[str]:
 def walk_variants(records: list) -> list[str]:
     """The per-node profiles of one call side by side, a row a (size, method, setting): the frame's GPU time, its
     walk and its scatter, in microseconds; the settings are the runs' (``runs_eager_entry``: the entry's tests
-    with & or as a chain of ands; ``runs_cell_factor``: cells 1 or 2 reaches wide) and the walk's register cap.
-    What tells the row-run walk's changes apart (``figures/PERF_NOTES.md``, "The walk as nine runs")."""
+    with & or as a chain of ands; ``runs_cell_factor``: cells 1 or 2 reaches wide; ``runs_half_shell``: half the
+    neighbourhood or all of it) and the walk's register cap.
+    What tells the row-run walk's changes apart (``figures/PERF_NOTES.md``, "The walk as five runs")."""
     def node_us(rec, prefix):
         return sum(node["us"] for node in rec.get("nodes", []) if node["kernel"].startswith(prefix))
 
@@ -227,6 +228,8 @@ def walk_variants(records: list) -> list[str]:
             parts.append("entry &" if rec["runs_eager_entry"] else "entry and-chain")
         if "runs_cell_factor" in rec:
             parts.append(f"cells {rec['runs_cell_factor']}h")
+        if "runs_half_shell" in rec:
+            parts.append("half shell" if rec["runs_half_shell"] else "all 27 cells")
         cap = rec.get("walk_max_registers")
         parts.append(f"cap {cap}" if cap else "no cap")
         return ", ".join(parts)

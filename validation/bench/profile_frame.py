@@ -220,13 +220,14 @@ def main(argv=None):
         records = per_node(proc.stdout, args.frames, kernels.device_name(), args.method,
                            datetime.datetime.now().isoformat(timespec="seconds"))
         from kernels.spatial_hash import WALK_MAX_REGISTERS
-        from kernels.spatial_hash_runs import CELL_FACTOR, EAGER_ENTRY
+        from kernels.spatial_hash_runs import CELL_FACTOR, EAGER_ENTRY, HALF_SHELL
 
         for rec in records:  # the profiled process inherits this one's environment, so the same settings
             rec["walk_max_registers"] = WALK_MAX_REGISTERS
             if args.method.startswith("spatial-hash-runs"):
                 rec["runs_eager_entry"] = EAGER_ENTRY
                 rec["runs_cell_factor"] = CELL_FACTOR
+                rec["runs_half_shell"] = HALF_SHELL and CELL_FACTOR == 1
         if len(records) != len(args.sizes):
             raise ValueError(f"ncu's table held {len(records)} of the {len(args.sizes)} sizes")
     except ValueError as err:  # keep what ncu said, so that the device time is not lost with the table

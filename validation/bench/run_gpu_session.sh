@@ -6,10 +6,10 @@
 #   curtain-24K, curtain-1M, curtain-24K-tiled, curtain-1M-tiled   the cloth step (validation.sim.run)
 #   tiled-tests      the tiled sweep against the colour launches, blocks really in parallel
 #   profile-*, walk-detail-*, overhead    the detection frame's per-node profile, ncu's sections, DetectGraph.run()
-#   profile-runs, profile-runs-chain, profile-runs-wide   spatial-hash-runs' per-node profile at 24K and 1M as
-#                    built, with the entry's tests as a chain of ands (KERNELS_RUNS_EAGER_ENTRY=0), and with cells
-#                    twice the reach (KERNELS_RUNS_CELL_FACTOR=2): off by default (T_PROFILE_RUNS, each part's
-#                    limit; 30 s should do)
+#   profile-runs, profile-runs-chain, profile-runs-full, profile-runs-wide   spatial-hash-runs' per-node profile
+#                    at 24K and 1M as built, with the entry's tests as a chain of ands (KERNELS_RUNS_EAGER_ENTRY=0),
+#                    with all 27 cells (KERNELS_RUNS_HALF_SHELL=0), and with cells twice the reach
+#                    (KERNELS_RUNS_CELL_FACTOR=2): off by default (T_PROFILE_RUNS, each part's limit; 30 s should do)
 #   bench            the benchmark (BENCH_ARGS replaces its selection): bench.json; its peers are the Warp peers of
 #                    issue 33 as one graph a frame (tuned HashGrid, sort-based grid, Bvh, the old 128^3 HashGrid)
 #   peers            the same peers against our captured walks at 24K, 96K, 384K and 1M (PEERS_ARGS replaces its
@@ -137,7 +137,10 @@ TAIL=12 part profile-runs "${T_PROFILE_RUNS:-0}" python3 -m validation.bench.pro
 # the same with the entry's tests as a chain of "and"s (KERNELS_RUNS_EAGER_ENTRY=0): what the runs alone buy
 TAIL=12 part profile-runs-chain "${T_PROFILE_RUNS:-0}" env KERNELS_RUNS_EAGER_ENTRY=0 \
   python3 -m validation.bench.profile_frame --sizes 24000,1000000 --method spatial-hash-runs --out "$out"
-# and with cells twice the reach (KERNELS_RUNS_CELL_FACTOR=2): four runs of two cells instead of nine of three
+# with all 27 cells (KERNELS_RUNS_HALF_SHELL=0): what the half shell buys
+TAIL=12 part profile-runs-full "${T_PROFILE_RUNS:-0}" env KERNELS_RUNS_HALF_SHELL=0 \
+  python3 -m validation.bench.profile_frame --sizes 24000,1000000 --method spatial-hash-runs --out "$out"
+# and with cells twice the reach (KERNELS_RUNS_CELL_FACTOR=2): four runs of two cells, the whole window
 TAIL=12 part profile-runs-wide "${T_PROFILE_RUNS:-0}" env KERNELS_RUNS_CELL_FACTOR=2 \
   python3 -m validation.bench.profile_frame --sizes 24000,1000000 --method spatial-hash-runs --out "$out"
 

@@ -6,8 +6,8 @@ For a frame's boxes (R = 0.4 L, as the benchmark's; every box small, as on these
 kernels build on a GPU (``kernels.memory.GPU``'s buckets a particle, also in the simulator, which uses fewer), with their own hash functions (``kernels.spatial_hash.bucket_of``,
 ``kernels.spatial_hash_runs.run_bucket_of``, run element-wise on numpy arrays), and counts per particle:
 
-* **lookups**: dependent chains before any entry (27 buckets for ``spatial-hash``, 9 runs for
-  ``spatial-hash-runs``, 4 with cells twice the reach);
+* **lookups**: dependent chains before any entry (27 buckets for ``spatial-hash``; for ``spatial-hash-runs`` 5
+  runs over half the neighbourhood, as built, 9 over all of it, 4 with cells twice the reach);
 * **entries**: the bucket entries the walk reads (a bucket met twice among the 27 is read twice, as the walk
   does), of which the particle's own candidates are a handful;
 * **bounds a warp**: the distinct ``bucket_start`` entries the 32 consecutive particles of a warp load (what L1
@@ -16,7 +16,7 @@ kernels build on a GPU (``kernels.memory.GPU``'s buckets a particle, also in the
   particles write in the counting sort's scatter (1 is fully coalesced, 32 is one line a particle).
 
 Counts are not times: what they predict (fewer chains, more entries) is for a GPU to weigh
-(``figures/PERF_NOTES.md``, "The walk as nine runs").  The flat sheet lies in the plane z = 0.3 L (inside a
+(``figures/PERF_NOTES.md``, "The walk as five runs").  The flat sheet lies in the plane z = 0.3 L (inside a
 layer of cells), its rows along x, with a small random motion; the folded one is the benchmark's
 (``fig12.sheet_of``).
 """
@@ -115,25 +115,29 @@ def count(scene: str, n: int) -> list[dict]:
     rows.append(dict(scene=scene, n=n, method="spatial-hash", lookups=27, entries=float(entries.mean()),
                      bounds_a_warp=per_warp_distinct(np.stack(bounds, axis=1)),
                      scatter_lines=per_warp_distinct((slot // LINE_IDS)[:, None])))
-    for factor in (1, 2):
+    for shape in ("half shell", "all 27 cells", "cells 2h"):
+        factor = 2 if shape == "cells 2h" else 1
         w = h * factor
         cells = np.floor(centre / w).astype(np.int64)
         bucket = run_bucket_of.py_func(cells[:, 0], cells[:, 1], cells[:, 2], mask).astype(np.int64)
         start, slot = table(bucket, n_buckets)
-        if factor == 1:
-            first, extent, length = cells - 1, 3, 3
-        else:
-            first, extent, length = cells - (np.floor((centre - h) / w).astype(np.int64) < cells), 2, 2
+        if shape == "half shell":  # the own row from the own cell, then (dy, dz) = (1, 0), (-1..1, 1)
+            runs = [(0, 0, 0, 2)] + [(-1, dy, dz, 3) for dy, dz in ((1, 0), (-1, 1), (0, 1), (1, 1))]
+            first = cells
+        elif shape == "all 27 cells":
+            runs = [(-1, dy, dz, 3) for dz in (-1, 0, 1) for dy in (-1, 0, 1)]
+            first = cells
+        else:  # two cells an axis, from one below where the query reaches down
+            first = cells - (np.floor((centre - h) / w).astype(np.int64) < cells)
+            runs = [(0, dy, dz, 2) for dz in (0, 1) for dy in (0, 1)]
         entries = np.zeros(n, np.int64)
         bounds = []
-        for dz in range(extent):
-            for dy in range(extent):
-                b = run_bucket_of.py_func(first[:, 0], first[:, 1] + dy, first[:, 2] + dz, mask).astype(np.int64)
-                entries += run_entries(start, b, length, n_buckets)
-                bounds += [b, np.minimum(b + length, n_buckets)]
-        rows.append(dict(scene=scene, n=n, method="spatial-hash-runs" + ("" if factor == 1 else ", cells 2h"),
-                         lookups=extent * extent, entries=float(entries.mean()),
-                         bounds_a_warp=per_warp_distinct(np.stack(bounds, axis=1)),
+        for dx, dy, dz, length in runs:
+            b = run_bucket_of.py_func(first[:, 0] + dx, first[:, 1] + dy, first[:, 2] + dz, mask).astype(np.int64)
+            entries += run_entries(start, b, length, n_buckets)
+            bounds += [b, np.minimum(b + length, n_buckets)]
+        rows.append(dict(scene=scene, n=n, method=f"spatial-hash-runs, {shape}", lookups=len(runs),
+                         entries=float(entries.mean()), bounds_a_warp=per_warp_distinct(np.stack(bounds, axis=1)),
                          scatter_lines=per_warp_distinct((slot // LINE_IDS)[:, None])))
     return rows
 
