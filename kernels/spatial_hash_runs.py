@@ -10,14 +10,16 @@ This module gets that property without a dense grid (whose size follows the fram
 
     bucket(cx, cy, cz) = (row_hash(cy, cz) + cx) mod T
 
-where ``row_hash`` mixes (cy * 19349663) xor (cz * 83492791) until its low bits are well spread.  So the cells (cx - 1, cy, cz), (cx, cy, cz), (cx + 1, cy, cz) are the buckets b - 1, b, b + 1, and after the
-counting sort their entries are one range of the sorted arrays, from ``bucket_start[b - 1]`` to
-``bucket_start[b + 2]`` (two ranges where the run wraps past T - 1; ``bucket_start[0]`` is 0, so the second
-starts at slot 0).  The walk is nine chains of two independent loads each, then a contiguous read, instead of
-27; everything else (the boxes, the cell size, the big list, the counting sort, the fused scan and emit) is
+where ``row_hash`` mixes (cy * 19349663) xor (cz * 83492791) until its low bits are well spread.  So the cells
+(cx - 1, cy, cz), (cx, cy, cz), (cx + 1, cy, cz) are the buckets b - 1, b, b + 1, and after the counting sort
+their entries are one range of the sorted arrays, from ``bucket_start[b - 1]`` to ``bucket_start[b + 2]`` (two
+ranges where the run wraps past T - 1; ``bucket_start[0]`` is 0, so the second starts at slot 0).  Over the 27
+cells the walk is nine chains of two independent loads each, then a contiguous read, instead of 27 chains; over
+half of them (the half shell below, as built) five; everything else (the boxes, the cell size, the big list, the counting sort, the fused scan and emit) is
 ``kernels.spatial_hash``'s, unchanged.
 
-Why it is still exact, and counts each pair once.  A partner j whose box meets i's has its cell within one of
+Why it is still exact, and counts each pair once (all 27 cells; the half shell's argument follows).  A partner
+j whose box meets i's has its cell within one of
 i's on every axis (``kernels.spatial_hash``), so its row (cy_j, cz_j) is one of i's nine and its cx_j one of
 the three in that row's run: j's bucket is in the run, and j's slot in the run's range.  The walk accepts an
 entry only if its row is the row being walked (two rows may share buckets, and a bucket may hold any row), so
@@ -147,8 +149,9 @@ def hash_cells_runs(lo, hi, grid, cells, bucket, rank, bucket_count, big_ids, co
 
 @cuda.jit(device=True, inline=True)
 def entry_meets(owned, sorted_cells, sorted_boxes, q, qy, qz, lx, ly, lz, hx, hy, hz):
-    """Slot q is a partner of the walking particle: owned (j > i), in row (qy, qz), its box meeting (l, h)
-    (``kernels.spatial_hash.box_meets``' closed comparisons), every test evaluated."""
+    """Slot q is a partner of the walking particle: ``owned`` (the walk's rule: j > i, or with the half shell a j
+    in a cell after i's), in row (qy, qz), its box meeting (l, h) (``kernels.spatial_hash.box_meets``' closed
+    comparisons), every test evaluated."""
     in_row = (sorted_cells[q, 1] == qy) & (sorted_cells[q, 2] == qz)
     meets = ((lx <= sorted_boxes[q, 3]) & (sorted_boxes[q, 0] <= hx) & (ly <= sorted_boxes[q, 4])
              & (sorted_boxes[q, 1] <= hy) & (lz <= sorted_boxes[q, 5]) & (sorted_boxes[q, 2] <= hz))
@@ -159,10 +162,12 @@ def entry_meets(owned, sorted_cells, sorted_boxes, q, qy, qz, lx, ly, lz, hx, hy
 def run_hits(i, lo, hi, cells, bucket_start, sorted_id, sorted_cells, sorted_boxes, bucket, big_ids, counters,
              excl_off, excl_nbr, excl_local, n_local, first_slot, end_slot, pairs, cache, mode, row_first, row_last,
              with_big):
-    """``kernels.spatial_hash.neighbour_hits`` (the same arguments, the same rows 0..8 numbered
-    (dz + 1) * 3 + dy + 1, the same result) walking each row as one run of buckets (module docstring).  Within a
-    row the entries come in slot order, so the pairs of a particle come in another order than spatial-hash's: the
-    same set, the same slot range."""
+    """``kernels.spatial_hash.neighbour_hits``' arguments and result (the pairs found, cached or written, or -1),
+    walking each row as one run of buckets (module docstring).  ``row_first``..``row_last`` is the caller's share of
+    nine rows, taken as the same share of the walk's own rows (five in the half shell, four with cells 2h wide,
+    nine over all 27 cells).  Over all 27 cells a particle owns the pairs with j > i, as in spatial-hash (in
+    another order: a row's entries come in slot order); in the half shell it owns those in the cells after its
+    own, so counts and slots differ from spatial-hash's, the set of pairs is the same."""
     lx = lo[i, 0]
     ly = lo[i, 1]
     lz = lo[i, 2]
@@ -188,11 +193,13 @@ def run_hits(i, lo, hi, cells, bucket_start, sorted_id, sorted_cells, sorted_box
             x_first = cx - (down & 1)
             y_first = cy - ((down >> 1) & 1)
             z_first = cz - ((down >> 2) & 1)
-        first_row = row_first
-        last_row = row_last
-        if CELL_FACTOR == 1 and HALF_SHELL:  # the caller's share of nine rows as a share of five: 0-8 stays 0-4,
-            first_row = (row_first * 5 + 8) // 9  # and three threads' 0-2, 3-5, 6-8 become 0-1, 2-3, 4
-            last_row = ((row_last + 1) * 5 + 8) // 9 - 1
+        # the caller's share of nine rows as the same share of this walk's: three threads' 0-2, 3-5 and 6-8 are
+        # 0-1, 2-3 and 4 of the half shell's five, 0-1, 2 and 3 of the wide cells' four (one thread's 0-8 all)
+        rows = 5 if HALF_SHELL else 9
+        if CELL_FACTOR == 2:
+            rows = 4
+        first_row = (row_first * rows + 8) // 9
+        last_row = ((row_last + 1) * rows + 8) // 9 - 1
         for row in range(first_row, last_row + 1):
             own_row = False
             if CELL_FACTOR == 1 and HALF_SHELL:
@@ -274,8 +281,9 @@ def walk_scan_emit_runs(lo, hi, cells, bucket_start, sorted_id, sorted_cells, so
 def walk_scan_emit_runs_layers(lo, hi, cells, bucket_start, sorted_id, sorted_cells, sorted_boxes, bucket, big_ids,
                                counters, excl_off, excl_nbr, x0, x1, radius, counts, offsets, pairs, toi, status,
                                tiles, ticket):
-    """``walk_scan_emit_runs`` with three threads a particle, one per layer dz of its nine rows (the last also
-    tests the big list), for frames too small to fill the GPU with one thread each.  On the same grid every pair
+    """``walk_scan_emit_runs`` with three threads a particle, each a third of its rows (of the half shell's five
+    runs two, two and one; of nine, a layer each; the last thread also tests the big list), for frames too small
+    to fill the GPU with one thread each.  On the same grid every pair
     lands in the slot ``walk_scan_emit_runs`` gives it.  ``tiles`` and ``ticket`` must be zero."""
     shared = cuda.shared.array(TPB_RUNS_LAYERS, dtype=np.int64)
     walk_scan_emit_tile(shared, LAYERS, run_hits, lo, hi, cells, bucket_start, sorted_id, sorted_cells,

@@ -1,7 +1,7 @@
 """``spatial-hash-runs``: ``spatial-hash`` with each row of three cells one run of consecutive buckets
 (``kernels.spatial_hash_runs``).  The same boxes, cell size, big list, counting sort and fused walk, scan and emit;
-the cells are hashed by row (``hash_cells_runs``) and the walk reads nine ranges instead of 27 buckets
-(``walk_scan_emit_runs``), over half the neighbourhood (five runs: a pair is owned by the particle whose cell
+the cells are hashed by row (``hash_cells_runs``) and the walk reads five ranges instead of 27 buckets
+(``walk_scan_emit_runs``): rows as runs, over half the neighbourhood (a pair is owned by the particle whose cell
 comes first).  The same candidate set; a particle's slots hold the pairs its walk found, in the row walk's order.
 """
 
