@@ -69,7 +69,8 @@ import numpy as np
 from numba import cuda, float64
 
 from .backend import choice, jit_kernel, switch
-from .spatial_hash import (CELL_LIMIT, COUNTER_BIG, GRID_BIG_BIN, GRID_CELL, HASH_Y, HASH_Z, LAYERS, TPB_LAYERS,
+from . import spatial_hash as grid  # CELL_LIMIT read through the module: one clamp, also where a test lowers it
+from .spatial_hash import (COUNTER_BIG, GRID_BIG_BIN, GRID_CELL, HASH_Y, HASH_Z, LAYERS, TPB_LAYERS,
                            TPB_WALK, WALK_MAX_REGISTERS, big_list_hits, box_meets, box_side, cell_coordinate,
                            excluded_local, record_hit, side_bin, walk_scan_emit_tile)
 
@@ -115,10 +116,10 @@ def reach_cell(lo, hi, h, w):
     """floor((centre - h) / w), clamped as ``kernels.spatial_hash.cell_coordinate`` clamps: the cell where the
     query of half-side h around the centre begins (monotone in the centre, as the cells are)."""
     q = (0.5 * (float64(lo) + float64(hi)) - h) / w
-    if not q >= -CELL_LIMIT:
-        return np.int32(-CELL_LIMIT)
-    if not q <= CELL_LIMIT:
-        return np.int32(CELL_LIMIT)
+    if not q >= -grid.CELL_LIMIT:
+        return np.int32(-grid.CELL_LIMIT)
+    if not q <= grid.CELL_LIMIT:
+        return np.int32(grid.CELL_LIMIT)
     return np.int32(math.floor(q))
 
 
@@ -220,7 +221,7 @@ def run_hits(i, lo, hi, cells, bucket_start, sorted_id, sorted_cells, sorted_box
                     break
                 qz = z_first + (row >> 1)
                 qy = y_first + (row & 1)
-            if max(abs(qy), abs(qz)) > CELL_LIMIT:
+            if max(abs(qy), abs(qz)) > grid.CELL_LIMIT:
                 continue  # beyond the clamp: no particle lives in this row
             first_bucket = np.uint64(run_bucket_of(x_first, qy, qz, mask))
             end_bucket = first_bucket + np.uint64(run_length)  # one past the run's last bucket, before wrapping

@@ -227,3 +227,20 @@ def test_a_switch_takes_0_or_1_only(monkeypatch):
     monkeypatch.setenv("KERNELS_TEST_SWITCH", "yes")
     with pytest.raises(ValueError, match="KERNELS_TEST_SWITCH must be 0 .* or 1"):
         switch("KERNELS_TEST_SWITCH", True)
+
+
+@pytest.mark.skipif(not kernels.IS_SIMULATOR, reason="a GPU compiles the clamp in; the simulator reads it at each call")
+def test_cells_clamped_near_the_walk_keep_every_pair(rng, monkeypatch, cell_factor):
+    """With the clamp lowered to two cells from the origin, most particles sit in clamped cells (the walk's rows
+    past the clamp skipped, its x runs reaching past it): still the balanced pass's pairs, once each.  Host inputs
+    never reach the real clamp (their cells stay within about 1e6), so the clamp is tested this way."""
+    from kernels import spatial_hash
+
+    monkeypatch.setattr(spatial_hash, "CELL_LIMIT", 2)
+    x0 = rng.uniform(-0.6, 0.6, (120, 3))
+    x1 = x0 + rng.normal(0, 0.01, x0.shape)
+    got = kernels.detect(x0, x1, 0.05, method="spatial-hash-runs", keep_buffers=True)
+    cell = got.buffers["cell_size"] * cell_factor
+    assert np.abs(np.floor((got.buffers["lo_f32"] + got.buffers["hi_f32"]) / 2 / cell)).max() > 2  # clamped
+    same_result(got, kernels.detect(x0, x1, 0.05, method="balanced"))
+    assert len(got.candidates) > 0
