@@ -159,6 +159,25 @@ def entry_meets(owned, sorted_cells, sorted_boxes, q, qy, qz, lx, ly, lz, hx, hy
     return owned & in_row & meets
 
 
+@cuda.jit(device=True, inline=True)
+def row_run(row, cx, cy, cz, down):
+    """Row ``row`` of the walk of cell (cx, cy, cz): (first cell's x, y, z, cells in the run, is it the own row).
+    Half shell (cells of the reach): row 0 the own row from the own cell, 1 the row dy = +1, 2-4 the rows dz = +1.
+    All 27 cells: rows (dz + 1) * 3 + dy + 1, each from x - 1.  Cells 2h wide: four rows of two from the corner
+    the query reaches down to (``down``'s bits, ``hash_cells_runs``)."""
+    if CELL_FACTOR == 2:
+        return (cx - (down & 1), cy - ((down >> 1) & 1) + (row & 1), cz - ((down >> 2) & 1) + (row >> 1), 2,
+                False)
+    if HALF_SHELL:
+        if row == 0:
+            return cx, cy, cz, 2, True
+        if row == 1:
+            return cx - 1, cy + 1, cz, RUN, False
+        return cx - 1, cy + (row - 3), cz + 1, RUN, False
+    dz = np.int32(row >= 3) + np.int32(row >= 6)  # row // 3 without a signed division
+    return cx - 1, cy - 1 + (row - dz * 3), cz - 1 + dz, RUN, False
+
+
 @cuda.jit(device=True)
 def run_hits(i, lo, hi, cells, bucket_start, sorted_id, sorted_cells, sorted_boxes, bucket, big_ids, counters,
              excl_off, excl_nbr, excl_local, n_local, first_slot, end_slot, pairs, cache, mode, row_first, row_last,
@@ -183,44 +202,14 @@ def run_hits(i, lo, hi, cells, bucket_start, sorted_id, sorted_cells, sorted_box
         cx = cells[i, 0]
         cy = cells[i, 1]
         cz = cells[i, 2]
-        if CELL_FACTOR == 1:  # three cells an axis, from one below: nine rows (five, half shell), runs of three
-            run_length = RUN
-            x_first = cx - 1
-            y_first = cy - 1
-            z_first = cz - 1
-        else:  # two an axis, from one below where the query reaches down: four rows, runs of two
-            run_length = 2
-            down = cells[i, 3]
-            x_first = cx - (down & 1)
-            y_first = cy - ((down >> 1) & 1)
-            z_first = cz - ((down >> 2) & 1)
+        down = cells[i, 3]
         # the caller's share of nine rows as the same share of this walk's: three threads' 0-2, 3-5 and 6-8 are
         # 0-1, 2-3 and 4 of the half shell's five, 0-1, 2 and 3 of the wide cells' four (one thread's 0-8 all)
-        rows = 5 if HALF_SHELL else 9
-        if CELL_FACTOR == 2:
-            rows = 4
+        rows = 4 if CELL_FACTOR == 2 else (5 if HALF_SHELL else 9)
         first_row = (row_first * rows + 8) // 9
         last_row = ((row_last + 1) * rows + 8) // 9 - 1
         for row in range(first_row, last_row + 1):
-            own_row = False
-            if CELL_FACTOR == 1 and HALF_SHELL:
-                # row 0: the own row from the own cell (the cell after it too); row 1: dy = +1; rows 2-4: dz = +1
-                if row >= 5:
-                    break
-                own_row = row == 0
-                qz = cz + np.int32(row >= 2)
-                qy = cy + 1 if row == 1 else (cy + (row - 3) if row >= 2 else cy)
-                x_first = cx if own_row else cx - 1
-                run_length = 2 if own_row else RUN
-            elif CELL_FACTOR == 1:
-                dz = np.int32(row >= 3) + np.int32(row >= 6)  # row // 3 without a signed division
-                qz = z_first + dz
-                qy = y_first + (row - dz * 3)
-            else:
-                if row >= 4:
-                    break
-                qz = z_first + (row >> 1)
-                qy = y_first + (row & 1)
+            x_first, qy, qz, run_length, own_row = row_run(row, cx, cy, cz, down)
             if max(abs(qy), abs(qz)) > grid.CELL_LIMIT:
                 continue  # beyond the clamp: no particle lives in this row
             first_bucket = np.uint64(run_bucket_of(x_first, qy, qz, mask))
@@ -238,7 +227,7 @@ def run_hits(i, lo, hi, cells, bucket_start, sorted_id, sorted_cells, sorted_box
                 q = np.uint64(q_first + k) if k < head else np.uint64(k - head)
                 j = sorted_id[q]
                 # the entry's id, row and box tested with & rather than "and": no test waits on the one before,
-                # so the entry's nine loads are in flight together (a chain of "and"s issues them one by one,
+                # so the entry's loads are in flight together (a chain of "and"s issues them one by one,
                 # each after the branch on the last); the exclusions, rarely reached, stay behind a branch
                 # whose pair: j > i, or (half shell) any j in a cell after i's: a row after the own one, or the
                 # own row's cell after i's (an x other than i's: a far x of the same row fails the box test)
