@@ -244,3 +244,16 @@ def test_cells_clamped_near_the_walk_keep_every_pair(rng, monkeypatch, cell_fact
     assert np.abs(np.floor((got.buffers["lo_f32"] + got.buffers["hi_f32"]) / 2 / cell)).max() > 2  # clamped
     same_result(got, kernels.detect(x0, x1, 0.05, method="balanced"))
     assert len(got.candidates) > 0
+
+
+def test_a_choice_takes_only_its_values(monkeypatch):
+    from kernels.backend import choice
+
+    monkeypatch.delenv("KERNELS_TEST_CHOICE", raising=False)
+    assert choice("KERNELS_TEST_CHOICE", 1, (1, 2)) == 1
+    monkeypatch.setenv("KERNELS_TEST_CHOICE", "2")
+    assert choice("KERNELS_TEST_CHOICE", 1, (1, 2)) == 2
+    for bad in ("3", "two", ""):
+        monkeypatch.setenv("KERNELS_TEST_CHOICE", bad)
+        with pytest.raises(ValueError, match="KERNELS_TEST_CHOICE must be one of 1, 2"):
+            choice("KERNELS_TEST_CHOICE", 1, (1, 2))
